@@ -1,0 +1,148 @@
+//! Health bookkeeping shared by every device plugin.
+
+use protocol::{DeviceKind, DeviceState, DeviceStatus};
+use std::collections::VecDeque;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// Window over which the sample rate is measured.
+const RATE_WINDOW: Duration = Duration::from_secs(2);
+
+/// Health of one device plugin, updated by the plugin's task and read by the
+/// server whenever it publishes device states.
+#[derive(Debug)]
+pub struct DeviceHealth {
+    id: String,
+    kind: DeviceKind,
+    name: String,
+    /// A connected device that sends nothing for this long is reported
+    /// disconnected.
+    stale_after: Duration,
+    inner: Mutex<Inner>,
+}
+
+#[derive(Debug)]
+struct Inner {
+    status: DeviceStatus,
+    detail: String,
+    sample_count: u64,
+    error_count: u64,
+    recent_samples: VecDeque<Instant>,
+}
+
+impl DeviceHealth {
+    pub fn new(id: &str, kind: DeviceKind, name: &str, stale_after: Duration) -> Arc<DeviceHealth> {
+        Arc::new(DeviceHealth {
+            id: id.to_string(),
+            kind,
+            name: name.to_string(),
+            stale_after,
+            inner: Mutex::new(Inner {
+                status: DeviceStatus::Connecting,
+                detail: String::new(),
+                sample_count: 0,
+                error_count: 0,
+                recent_samples: VecDeque::new(),
+            }),
+        })
+    }
+
+    pub fn id(&self) -> &str {
+        &self.id
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, Inner> {
+        // A panic while holding this lock cannot leave the counters invalid.
+        self.inner.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+    }
+
+    /// A sample was delivered at `at`; the device counts as connected.
+    pub fn record_sample(&self, at: Instant) {
+        let mut inner = self.lock();
+        inner.status = DeviceStatus::Connected;
+        inner.sample_count += 1;
+        inner.recent_samples.push_back(at);
+        while inner.recent_samples.front().is_some_and(|&t| at.duration_since(t) > RATE_WINDOW) {
+            inner.recent_samples.pop_front();
+        }
+    }
+
+    /// Something went wrong; the device stays in its current status.
+    pub fn record_error(&self, detail: impl Into<String>) {
+        let mut inner = self.lock();
+        inner.error_count += 1;
+        inner.detail = detail.into();
+    }
+
+    pub fn set_status(&self, status: DeviceStatus, detail: impl Into<String>) {
+        let mut inner = self.lock();
+        inner.status = status;
+        inner.detail = detail.into();
+    }
+
+    /// The state to show at time `now`.
+    pub fn state(&self, now: Instant) -> DeviceState {
+        let inner = self.lock();
+        let last = inner.recent_samples.back().copied();
+        let age = last.map(|t| now.saturating_duration_since(t));
+        let mut status = inner.status;
+        let mut detail = inner.detail.clone();
+        if status == DeviceStatus::Connected && age.is_some_and(|a| a > self.stale_after) {
+            status = DeviceStatus::Disconnected;
+            detail = format!("no sample for {:.0} ms", age.unwrap_or_default().as_secs_f64() * 1e3);
+        }
+        let recent: Vec<Instant> = inner
+            .recent_samples
+            .iter()
+            .copied()
+            .filter(|&t| now.saturating_duration_since(t) <= RATE_WINDOW)
+            .collect();
+        let sample_rate_hz = match (recent.first(), recent.last()) {
+            (Some(first), Some(last)) if recent.len() >= 2 && last > first => {
+                Some((recent.len() - 1) as f64 / last.duration_since(*first).as_secs_f64())
+            }
+            _ => None,
+        };
+        DeviceState {
+            id: self.id.clone(),
+            kind: self.kind,
+            name: self.name.clone(),
+            status,
+            detail,
+            sample_count: inner.sample_count,
+            sample_rate_hz,
+            last_sample_age_ms: age.map(|a| a.as_secs_f64() * 1e3),
+            error_count: inner.error_count,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rate_age_and_staleness_follow_the_samples() {
+        let health = DeviceHealth::new("x", DeviceKind::ShapeSensor, "x", Duration::from_millis(500));
+        let t0 = Instant::now();
+        assert_eq!(health.state(t0).status, DeviceStatus::Connecting);
+        for k in 0..31 {
+            health.record_sample(t0 + Duration::from_millis(1000 * k / 30));
+        }
+        let now = t0 + Duration::from_millis(1010);
+        let state = health.state(now);
+        assert_eq!(state.status, DeviceStatus::Connected);
+        assert_eq!(state.sample_count, 31);
+        let rate = state.sample_rate_hz.unwrap();
+        assert!((rate - 30.0).abs() < 0.5, "{rate}");
+        assert!((state.last_sample_age_ms.unwrap() - 10.0).abs() < 1e-6);
+
+        let later = t0 + Duration::from_millis(1600);
+        let stale = health.state(later);
+        assert_eq!(stale.status, DeviceStatus::Disconnected);
+        assert!(stale.detail.contains("no sample for 600 ms"), "{}", stale.detail);
+
+        health.record_error("bad datagram");
+        assert_eq!(health.state(later).error_count, 1);
+    }
+}

@@ -1,0 +1,15 @@
+//! CathSense device plugins.
+//!
+//! Every device is a plugin that runs as its own task, publishes typed,
+//! time-stamped samples and reports its health through a [`health::DeviceHealth`]
+//! that the server turns into [`protocol::DeviceState`] for the console.
+//!
+//! - [`input`]: line- and field-precise parsing of the JSON Lines file
+//!   contracts (frames, ground truth) of DESIGN.md.
+//! - [`replay`]: the recorded-frames shape sensor (and the reference force
+//!   sensor of a recorded ground truth), replayed at the frames' own
+//!   timestamps, looping.
+
+pub mod health;
+pub mod input;
+pub mod replay;

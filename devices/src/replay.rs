@@ -1,0 +1,275 @@
+//! Shape sensor that replays a recorded frames file at its own timestamps,
+//! looping, optionally with the matching ground-truth file as a reference
+//! force sensor.
+
+use crate::health::DeviceHealth;
+use crate::input::{self, Frame, InputError, TruthRecord};
+use protocol::{DeviceKind, DeviceStatus};
+use std::path::Path;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use tokio::sync::watch;
+
+/// Interval assumed after the last frame of a file with a single frame (the
+/// thesis cameras' 30 Hz).
+const SINGLE_FRAME_INTERVAL_S: f64 = 1.0 / 30.0;
+
+/// If the replay falls this far behind its schedule (a suspended machine, an
+/// overloaded core), it restarts its clock instead of bursting to catch up.
+const MAX_LAG: Duration = Duration::from_millis(500);
+
+/// One delivered frame.
+#[derive(Debug, Clone)]
+pub struct Reading {
+    /// Id of the shape-sensor plugin.
+    pub source_id: &'static str,
+    pub frame: Arc<Frame>,
+    /// The ground truth recorded with this frame, when a truth file was given.
+    pub reference: Option<TruthRecord>,
+    /// Frames delivered so far, from 1.
+    pub frame_count: u64,
+    /// When the frame was delivered.
+    pub delivered_at: Instant,
+}
+
+/// Device id of the replayed shape sensor.
+pub const REPLAY_ID: &str = "replay";
+/// Device id of the replayed reference force sensor.
+pub const REFERENCE_ID: &str = "reference-replay";
+
+/// A recorded insertion, validated and ready to replay.
+#[derive(Debug)]
+pub struct FrameReplay {
+    frames: Vec<Arc<Frame>>,
+    truth: Option<Vec<TruthRecord>>,
+    loop_period_s: f64,
+    shape_health: Arc<DeviceHealth>,
+    reference_health: Option<Arc<DeviceHealth>>,
+}
+
+impl FrameReplay {
+    /// Loads and validates a frames file and, optionally, its ground truth.
+    pub fn load(frames_path: &Path, truth_path: Option<&Path>) -> Result<FrameReplay, InputError> {
+        let frames_name = frames_path.display().to_string();
+        let frames = input::parse_frames(&frames_name, &input::read_file(frames_path)?)?;
+        let truth = match truth_path {
+            Some(path) => {
+                let name = path.display().to_string();
+                Some((name.clone(), input::parse_truth(&name, &input::read_file(path)?)?))
+            }
+            None => None,
+        };
+        FrameReplay::new(&frames_name, frames, truth)
+    }
+
+    /// Builds a replay from parsed frames and `(file name, records)` of truth;
+    /// the truth must have one record per frame with the same timestamps.
+    pub fn new(
+        frames_name: &str,
+        frames: Vec<Frame>,
+        truth: Option<(String, Vec<TruthRecord>)>,
+    ) -> Result<FrameReplay, InputError> {
+        if let Some((truth_name, records)) = &truth {
+            if records.len() != frames.len() {
+                return Err(InputError {
+                    file: truth_name.clone(),
+                    line: None,
+                    field: None,
+                    problem: format!(
+                        "has {} records but {frames_name} has {} frames",
+                        records.len(),
+                        frames.len()
+                    ),
+                });
+            }
+            for (k, (record, frame)) in records.iter().zip(&frames).enumerate() {
+                if (record.t_s - frame.t_s).abs() > 1e-6 {
+                    return Err(InputError {
+                        file: truth_name.clone(),
+                        line: Some(k + 1),
+                        field: Some("t".into()),
+                        problem: format!(
+                            "{} s does not match frame {} of {frames_name} at {} s",
+                            record.t_s,
+                            k + 1,
+                            frame.t_s
+                        ),
+                    });
+                }
+            }
+        }
+        let loop_period_s = loop_period_s(&frames);
+        let shape_health = DeviceHealth::new(
+            REPLAY_ID,
+            DeviceKind::ShapeSensor,
+            &format!("frames replay: {frames_name}"),
+            Duration::from_secs(1),
+        );
+        let reference_health = truth.as_ref().map(|(name, _)| {
+            DeviceHealth::new(
+                REFERENCE_ID,
+                DeviceKind::ForceSensor,
+                &format!("reference force (recorded ground truth): {name}"),
+                Duration::from_secs(1),
+            )
+        });
+        Ok(FrameReplay {
+            frames: frames.into_iter().map(Arc::new).collect(),
+            truth: truth.map(|(_, records)| records),
+            loop_period_s,
+            shape_health,
+            reference_health,
+        })
+    }
+
+    /// Duration of one pass through the file, s.
+    pub fn loop_period_s(&self) -> f64 {
+        self.loop_period_s
+    }
+
+    pub fn frame_count(&self) -> usize {
+        self.frames.len()
+    }
+
+    /// Health of the devices this replay provides (shape, then reference).
+    pub fn health(&self) -> Vec<Arc<DeviceHealth>> {
+        std::iter::once(self.shape_health.clone()).chain(self.reference_health.clone()).collect()
+    }
+
+    /// Delivers the frames at their timestamps into `out`, looping, until
+    /// every receiver is gone. Only the latest frame is kept: a slow consumer
+    /// drops frames, it never queues them.
+    pub async fn run(self, out: watch::Sender<Option<Reading>>) {
+        let t0 = self.frames[0].t_s;
+        let mut clock_start = Instant::now();
+        let mut frame_count = 0u64;
+        for health in self.health() {
+            health.set_status(DeviceStatus::Connecting, "");
+        }
+        for pass in 0u64.. {
+            for (k, frame) in self.frames.iter().enumerate() {
+                let offset_s = pass as f64 * self.loop_period_s + (frame.t_s - t0);
+                let mut deadline = clock_start + Duration::from_secs_f64(offset_s);
+                let now = Instant::now();
+                if now > deadline + MAX_LAG {
+                    tracing::warn!(
+                        lag_ms = (now - deadline).as_secs_f64() * 1e3,
+                        "replay fell behind its schedule; restarting its clock"
+                    );
+                    clock_start += now - deadline;
+                    deadline = now;
+                }
+                tokio::time::sleep_until(deadline.into()).await;
+                frame_count += 1;
+                let delivered_at = Instant::now();
+                let reference = self.truth.as_ref().map(|records| records[k].clone());
+                out.send_replace(Some(Reading {
+                    source_id: REPLAY_ID,
+                    frame: frame.clone(),
+                    reference,
+                    frame_count,
+                    delivered_at,
+                }));
+                self.shape_health.record_sample(delivered_at);
+                if let Some(health) = &self.reference_health {
+                    health.record_sample(delivered_at);
+                }
+                if out.is_closed() {
+                    return;
+                }
+            }
+        }
+    }
+}
+
+/// Span of the timestamps plus one typical (median) frame interval, so that
+/// the last frame is shown as long as the others before the loop restarts.
+fn loop_period_s(frames: &[Frame]) -> f64 {
+    let mut intervals: Vec<f64> = frames.windows(2).map(|w| w[1].t_s - w[0].t_s).collect();
+    if intervals.is_empty() {
+        return SINGLE_FRAME_INTERVAL_S;
+    }
+    intervals.sort_by(f64::total_cmp);
+    let median = intervals[intervals.len() / 2];
+    frames[frames.len() - 1].t_s - frames[0].t_s + median
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn frame(t_s: f64) -> Frame {
+        Frame {
+            t_s,
+            points_mm: vec![[0.0, 0.0, 0.0], [t_s, 1.0, 0.0]],
+            inserted_length_mm: None,
+            tip_moment_nmm: None,
+        }
+    }
+
+    fn truth(t_s: f64) -> TruthRecord {
+        TruthRecord { t_s, insertion_force_n: t_s, base_force_n: [t_s, 0.0, 0.0], axial_force_n: t_s }
+    }
+
+    #[test]
+    fn truth_must_pair_with_the_frames() {
+        let frames = vec![frame(0.0), frame(0.1)];
+        let short = FrameReplay::new("f", frames.clone(), Some(("g".into(), vec![truth(0.0)])));
+        assert_eq!(short.unwrap_err().to_string(), "g: has 1 records but f has 2 frames");
+        let shifted = FrameReplay::new("f", frames, Some(("g".into(), vec![truth(0.0), truth(0.2)])));
+        assert_eq!(
+            shifted.unwrap_err().to_string(),
+            "g:2: field `t`: 0.2 s does not match frame 2 of f at 0.1 s"
+        );
+    }
+
+    #[test]
+    fn loop_period_adds_one_median_interval() {
+        let frames = vec![frame(0.0), frame(0.1), frame(0.2), frame(0.5)];
+        assert!((loop_period_s(&frames) - 0.6).abs() < 1e-12);
+        assert!((loop_period_s(&frames[..1]) - SINGLE_FRAME_INTERVAL_S).abs() < 1e-12);
+    }
+
+    #[tokio::test]
+    async fn replays_at_the_file_timestamps_and_loops_with_truth() {
+        // 5 frames 20 ms apart: a pass lasts 100 ms.
+        let frames: Vec<Frame> = (0..5).map(|k| frame(k as f64 * 0.02)).collect();
+        let records = (0..5).map(|k| truth(k as f64 * 0.02)).collect();
+        let replay = FrameReplay::new("f", frames, Some(("g".into(), records))).unwrap();
+        let health = replay.health();
+        let (tx, mut rx) = watch::channel(None);
+        let task = tokio::spawn(replay.run(tx));
+        let start = Instant::now();
+        let mut seen = Vec::new();
+        while seen.len() < 12 {
+            rx.changed().await.unwrap();
+            let reading = rx.borrow_and_update().clone().unwrap();
+            seen.push((reading.frame_count, reading.frame.t_s, reading.reference.unwrap().t_s, reading.delivered_at));
+        }
+        drop(rx);
+        task.await.unwrap();
+        // Frame times cycle 0, 0.02, ..., 0.08, 0, ... and truth stays paired.
+        // A slow reader may skip frames (latest-only), so check each reading
+        // against its own count: frame times cycle 0, 0.02, ..., 0.08, 0, ...
+        // and the truth stays paired with its frame.
+        for pair in seen.windows(2) {
+            assert!(pair[1].0 > pair[0].0, "frame counts must increase");
+        }
+        for (count, t, truth_t, delivered_at) in &seen {
+            let k = count - 1;
+            assert!((t - (k % 5) as f64 * 0.02).abs() < 1e-12, "frame {count} at t = {t}");
+            assert_eq!(t, truth_t);
+            // Frame k is due k * 20 ms after the start, never earlier.
+            let elapsed = delivered_at.duration_since(start).as_secs_f64();
+            assert!(elapsed >= k as f64 * 0.02 - 1e-4, "frame {count} delivered early: {elapsed} s");
+        }
+        assert_eq!(health.len(), 2);
+        assert!(health[0].state(Instant::now()).sample_count >= seen.last().unwrap().0);
+    }
+
+    #[test]
+    fn load_names_the_missing_file() {
+        let err = FrameReplay::load(Path::new("/no/such/frames.jsonl"), None).unwrap_err();
+        assert!(err.to_string().starts_with("/no/such/frames.jsonl: cannot read"), "{err}");
+    }
+}

@@ -1,0 +1,228 @@
+//! Wire types shared by the `cathsense` server and the browser console.
+//!
+//! Everything here is plain data with serde derives: no I/O, no async, so the
+//! crate compiles unchanged for the server (x86_64) and the console (wasm32).
+//! Units are part of every field name (`_mm`, `_n`, `_s`, `_hz`, `_ms`);
+//! vectors are in the rig's world frame unless the name says otherwise.
+
+use serde::{Deserialize, Serialize};
+
+/// Version of the websocket snapshot schema; bumped on incompatible changes.
+pub const STREAM_SCHEMA_VERSION: u32 = 1;
+
+/// Path of the snapshot websocket.
+pub const STREAM_PATH: &str = "/api/v1/stream";
+/// Path of the health endpoint.
+pub const HEALTH_PATH: &str = "/api/v1/health";
+
+/// One message on `/api/v1/stream`: the pipeline's latest state.
+///
+/// Each client receives the newest snapshot available when it is ready to
+/// send; a slow client skips snapshots (visible as gaps in `seq`) and never
+/// receives a backlog.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Snapshot {
+    /// [`STREAM_SCHEMA_VERSION`] of the server that sent it.
+    pub schema: u32,
+    /// Strictly increasing by one per published snapshot, from 1.
+    pub seq: u64,
+    /// Seconds since server start on the server's monotonic clock.
+    pub server_time_s: f64,
+    /// The shape that this snapshot shows, if any frame has arrived yet.
+    pub shape: Option<ShapeSnapshot>,
+    /// Force time series, newest sample last; windowed to
+    /// [`FORCE_WINDOW_S`] seconds of `server_time_s`.
+    pub forces: Vec<ForceSeries>,
+    /// Every device plugin the server runs, connected or not.
+    pub devices: Vec<DeviceState>,
+    /// The catheter the estimators assume.
+    pub catheter: CatheterInfo,
+}
+
+/// The catheter in use, as the console shows it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CatheterInfo {
+    /// Library id or file name.
+    pub id: String,
+    pub length_mm: f64,
+    pub outer_diameter_mm: f64,
+    /// Bending stiffness EI, N*mm^2.
+    pub bending_stiffness_nmm2: f64,
+    /// Relative 1-sigma uncertainty of EI (0.034 = 3.4 %).
+    pub stiffness_rel_uncertainty: f64,
+}
+
+/// Seconds of force history carried by each snapshot.
+pub const FORCE_WINDOW_S: f64 = 10.0;
+
+/// The catheter shape of one frame.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ShapeSnapshot {
+    /// Id of the shape-sensor plugin that produced the frame.
+    pub source: String,
+    /// The frame's own timestamp `t` (s), as the sensor stamped it.
+    pub frame_time_s: f64,
+    /// How many frames this source has delivered since the server started.
+    pub frame_count: u64,
+    /// Catheter centerline from the port (first point) to the tip (last), mm.
+    pub centerline_mm: Vec<[f64; 3]>,
+    /// Robot-inserted length beyond the port, mm, when the source knows it.
+    pub inserted_length_mm: Option<f64>,
+    /// Tip moment applied by a steerable catheter's tendon, N*mm, if known.
+    pub tip_moment_nmm: Option<f64>,
+}
+
+/// Where a force series comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ForceSource {
+    /// Measured by a reference sensor, or recorded ground truth replayed.
+    Reference,
+    /// Estimated from the catheter shape.
+    Estimate,
+}
+
+/// A named insertion-force time series.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ForceSeries {
+    /// Stable id, e.g. `reference` or `balance`.
+    pub id: String,
+    /// Human-readable label for legends.
+    pub label: String,
+    pub source: ForceSource,
+    /// Oldest first.
+    pub samples: Vec<ForceSample>,
+}
+
+/// One insertion-force sample (sign conventions as in DESIGN.md).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ForceSample {
+    /// Server time of the sample, s (continuous across replay loops).
+    pub t_s: f64,
+    /// Magnitude of the force the port exerts on the catheter, N.
+    pub insertion_force_n: f64,
+    /// Component of that force along the port tangent d1, N; positive when
+    /// the vessel resists insertion.
+    pub axial_force_n: f64,
+}
+
+/// What kind of device a plugin drives.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DeviceKind {
+    ShapeSensor,
+    ForceSensor,
+    WristSensor,
+    HapticBrake,
+    PatientRobot,
+}
+
+/// Connection status of a device plugin.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DeviceStatus {
+    /// Started, no sample yet.
+    Connecting,
+    /// Samples arriving.
+    Connected,
+    /// Was connected, samples stopped (stale) or link closed; retrying.
+    Disconnected,
+    /// Unrecoverable until the operator acts; `detail` says why.
+    Fault,
+}
+
+/// Health of one device plugin.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DeviceState {
+    /// Stable id, e.g. `replay`.
+    pub id: String,
+    pub kind: DeviceKind,
+    /// Human-readable description (what it is, where it reads from).
+    pub name: String,
+    pub status: DeviceStatus,
+    /// Extra information for the operator (last error, file, port).
+    pub detail: String,
+    /// Samples delivered since start.
+    pub sample_count: u64,
+    /// Measured sample rate over the last second or so, Hz.
+    pub sample_rate_hz: Option<f64>,
+    /// Time since the last sample, ms.
+    pub last_sample_age_ms: Option<f64>,
+    /// Errors seen since start (malformed input, dropped links).
+    pub error_count: u64,
+}
+
+/// Body of `GET /api/v1/health`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Health {
+    /// Server crate version.
+    pub version: String,
+    /// Seconds since server start.
+    pub uptime_s: f64,
+    /// Every device plugin; `connected_devices` counts those connected.
+    pub devices: Vec<DeviceState>,
+    pub connected_devices: usize,
+    pub catheter: CatheterInfo,
+}
+
+/// Error body of every REST endpoint.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ApiError {
+    pub error: String,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn snapshot_round_trips_through_json_with_snake_case_enums() {
+        let snapshot = Snapshot {
+            schema: STREAM_SCHEMA_VERSION,
+            seq: 7,
+            server_time_s: 1.5,
+            shape: Some(ShapeSnapshot {
+                source: "replay".into(),
+                frame_time_s: 0.033,
+                frame_count: 2,
+                centerline_mm: vec![[0.0, 0.0, 0.0], [1.0, 0.5, -0.25]],
+                inserted_length_mm: Some(50.0),
+                tip_moment_nmm: None,
+            }),
+            forces: vec![ForceSeries {
+                id: "reference".into(),
+                label: "reference".into(),
+                source: ForceSource::Reference,
+                samples: vec![ForceSample {
+                    t_s: 1.5,
+                    insertion_force_n: 0.19,
+                    axial_force_n: -0.01,
+                }],
+            }],
+            devices: vec![DeviceState {
+                id: "replay".into(),
+                kind: DeviceKind::ShapeSensor,
+                name: "frames replay".into(),
+                status: DeviceStatus::Connected,
+                detail: String::new(),
+                sample_count: 2,
+                sample_rate_hz: Some(30.0),
+                last_sample_age_ms: Some(3.0),
+                error_count: 0,
+            }],
+            catheter: CatheterInfo {
+                id: "runway-6fr".into(),
+                length_mm: 1000.0,
+                outer_diameter_mm: 2.14,
+                bending_stiffness_nmm2: 715.7,
+                stiffness_rel_uncertainty: 0.034,
+            },
+        };
+        let json = serde_json::to_string(&snapshot).unwrap();
+        assert!(json.contains("\"kind\":\"shape_sensor\""), "{json}");
+        assert!(json.contains("\"status\":\"connected\""), "{json}");
+        assert!(json.contains("\"source\":\"reference\""), "{json}");
+        let back: Snapshot = serde_json::from_str(&json).unwrap();
+        assert_eq!(back, snapshot);
+    }
+}

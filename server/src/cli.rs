@@ -1,0 +1,145 @@
+//! The `cathsense` command line.
+
+use clap::{Args, Parser, Subcommand};
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// CathSense: catheter shape and contact force from images, rendered as
+/// haptic feedback for robot-assisted cardiovascular intervention.
+///
+/// Every stage is a subcommand that works on files (JSON Lines in, JSON Lines
+/// out), so a lab can script it; `serve` runs them live behind the console.
+#[derive(Debug, Parser)]
+#[command(name = "cathsense", version, propagate_version = true)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Run the live pipeline and the console at http://ADDR/.
+    ///
+    /// Serves the console from --static-dir, the health endpoint at
+    /// /api/v1/health and the snapshot websocket at /api/v1/stream. The shape
+    /// source replays a recorded frames file (JSON Lines, DESIGN.md) at its
+    /// own timestamps, looping; a ground-truth file beside it is replayed as
+    /// the reference force sensor.
+    Serve(ServeArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct ServeArgs {
+    /// Address to listen on; port 0 picks a free port (the chosen address is
+    /// printed on stdout as `cathsense listening on http://...`).
+    #[arg(long, default_value = "127.0.0.1:8080", value_name = "IP:PORT")]
+    pub addr: SocketAddr,
+
+    /// Frames file to replay: one JSON object per line, {"t": s, "points":
+    /// [[x,y,z] mm, port first], "inserted_length": mm?, "tip_moment": N*mm?}.
+    #[arg(long, default_value = "data/sample-insertion.frames.jsonl", value_name = "FILE")]
+    pub frames: PathBuf,
+
+    /// Ground truth replayed as the reference force sensor, one record per
+    /// frame ({"t", "insertion_force" N, "base_force" [N;3], "axial_force" N}).
+    /// Default: NAME.truth.jsonl beside a NAME.frames.jsonl, if it exists.
+    #[arg(long, value_name = "FILE", conflicts_with = "no_truth")]
+    pub truth: Option<PathBuf>,
+
+    /// Replay no ground truth, even if one lies beside the frames file.
+    #[arg(long)]
+    pub no_truth: bool,
+
+    /// Catheter: a built-in id (runway-6fr) or a catheter JSON file
+    /// ({"length" mm, "outer_diameter" mm, "inner_diameter" mm,
+    /// "youngs_modulus" MPa, "poisson", "density" kg/mm^3}).
+    #[arg(long, default_value = "data/sample-insertion.catheter.json", value_name = "ID|FILE")]
+    pub catheter: String,
+
+    /// Folder with index.html and the built console bundle (pkg/).
+    #[arg(long, default_value = "static", value_name = "DIR")]
+    pub static_dir: PathBuf,
+}
+
+/// Parses the command line and runs the subcommand. Every failure is one
+/// line on stderr and a non-zero exit: 2 for a bad command line, 1 for a bad
+/// input or a runtime fault.
+pub fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => return usage_error(e),
+    };
+    init_tracing();
+    let result = match cli.command {
+        Command::Serve(args) => crate::serve::run(args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(message) => {
+            eprintln!("cathsense: error: {message}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// `--help` and `--version` print as usual; any other clap error is folded to
+/// one line that names the problem and where to read more.
+fn usage_error(e: clap::Error) -> ExitCode {
+    use clap::error::ErrorKind;
+    match e.kind() {
+        ErrorKind::DisplayHelp
+        | ErrorKind::DisplayVersion
+        | ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand => {
+            let _ = e.print();
+            if e.kind() == ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand {
+                ExitCode::from(2)
+            } else {
+                ExitCode::SUCCESS
+            }
+        }
+        _ => {
+            let rendered = e.render().to_string();
+            let first = rendered.lines().next().unwrap_or("invalid command line");
+            let first = first.strip_prefix("error: ").unwrap_or(first);
+            eprintln!("cathsense: error: {first} (see 'cathsense --help')");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn init_tracing() {
+    use tracing_subscriber::EnvFilter;
+    let filter = EnvFilter::try_from_env("CATHSENSE_LOG").unwrap_or_else(|_| EnvFilter::new("info"));
+    use std::io::IsTerminal;
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_ansi(std::io::stderr().is_terminal())
+        .with_writer(std::io::stderr)
+        .init();
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::CommandFactory;
+
+    #[test]
+    fn the_command_line_is_consistent() {
+        Cli::command().debug_assert();
+    }
+
+    #[test]
+    fn serve_defaults_point_at_the_sample_insertion() {
+        let cli = Cli::try_parse_from(["cathsense", "serve"]).unwrap();
+        let Command::Serve(args) = cli.command;
+        assert_eq!(args.addr.to_string(), "127.0.0.1:8080");
+        assert_eq!(args.frames, PathBuf::from("data/sample-insertion.frames.jsonl"));
+        assert!(args.truth.is_none() && !args.no_truth);
+    }
+
+    #[test]
+    fn truth_and_no_truth_conflict() {
+        assert!(Cli::try_parse_from(["cathsense", "serve", "--truth", "x", "--no-truth"]).is_err());
+    }
+}

@@ -1,0 +1,13 @@
+//! The CathSense server: pipeline orchestration, websocket stream, REST API.
+//!
+//! - [`cli`]: the `cathsense` command line (clap), one subcommand per stage.
+//! - [`pipeline`]: turns shape-sensor readings into [`protocol::Snapshot`]s,
+//!   serialised once and published latest-only.
+//! - [`app`]: the axum router: static console, `/api/v1/health`,
+//!   `/api/v1/stream`.
+//! - [`serve`]: `cathsense serve`: loads inputs, starts plugins, runs the app.
+
+pub mod app;
+pub mod cli;
+pub mod pipeline;
+pub mod serve;

@@ -1,0 +1,244 @@
+//! The live pipeline: shape-sensor readings in, snapshots out.
+//!
+//! Readings arrive latest-only (a `watch` channel): when a step is slow the
+//! pipeline works on the newest frame and drops the ones in between. Each
+//! snapshot is serialised once and published latest-only too, so every
+//! websocket client sends the newest JSON text without re-encoding it and a
+//! slow client skips snapshots without holding anyone back.
+
+use axum::extract::ws::Utf8Bytes;
+use devices::health::DeviceHealth;
+use devices::replay::Reading;
+use protocol::{
+    CatheterInfo, DeviceState, ForceSample, ForceSeries, ForceSource, ShapeSnapshot, Snapshot,
+    FORCE_WINDOW_S, STREAM_SCHEMA_VERSION,
+};
+use std::collections::VecDeque;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use tokio::sync::watch;
+
+/// Without new frames, device states are still republished this often.
+const IDLE_PUBLISH_INTERVAL: Duration = Duration::from_millis(500);
+
+/// A snapshot as sent on the wire.
+#[derive(Debug, Clone)]
+pub struct Published {
+    pub seq: u64,
+    /// The snapshot's JSON text, shared by every client.
+    pub json: Utf8Bytes,
+}
+
+/// The devices every snapshot and health report lists.
+#[derive(Debug, Clone)]
+pub struct DeviceRegistry {
+    devices: Arc<Vec<Arc<DeviceHealth>>>,
+}
+
+impl DeviceRegistry {
+    pub fn new(devices: Vec<Arc<DeviceHealth>>) -> DeviceRegistry {
+        DeviceRegistry { devices: Arc::new(devices) }
+    }
+
+    pub fn states(&self, now: Instant) -> Vec<DeviceState> {
+        self.devices.iter().map(|d| d.state(now)).collect()
+    }
+}
+
+/// A time series kept to the last [`FORCE_WINDOW_S`] seconds.
+#[derive(Debug)]
+struct WindowedSeries {
+    id: &'static str,
+    label: &'static str,
+    source: ForceSource,
+    samples: VecDeque<ForceSample>,
+}
+
+impl WindowedSeries {
+    fn push(&mut self, sample: ForceSample) {
+        self.samples.push_back(sample);
+        while self.samples.front().is_some_and(|s| sample.t_s - s.t_s > FORCE_WINDOW_S) {
+            self.samples.pop_front();
+        }
+    }
+
+    fn to_wire(&self) -> ForceSeries {
+        ForceSeries {
+            id: self.id.into(),
+            label: self.label.into(),
+            source: self.source,
+            samples: self.samples.iter().copied().collect(),
+        }
+    }
+}
+
+/// Builds snapshots from readings; all state of the live pipeline.
+#[derive(Debug)]
+pub struct Pipeline {
+    started: Instant,
+    seq: u64,
+    catheter: CatheterInfo,
+    devices: DeviceRegistry,
+    shape: Option<ShapeSnapshot>,
+    reference: WindowedSeries,
+}
+
+impl Pipeline {
+    pub fn new(started: Instant, catheter: CatheterInfo, devices: DeviceRegistry) -> Pipeline {
+        Pipeline {
+            started,
+            seq: 0,
+            catheter,
+            devices,
+            shape: None,
+            reference: WindowedSeries {
+                id: "reference",
+                label: "reference sensor (recorded ground truth)",
+                source: ForceSource::Reference,
+                samples: VecDeque::new(),
+            },
+        }
+    }
+
+    /// Takes in one reading (the newest the sensor had).
+    pub fn ingest(&mut self, reading: &Reading) {
+        let t_s = reading.delivered_at.saturating_duration_since(self.started).as_secs_f64();
+        let frame = &reading.frame;
+        self.shape = Some(ShapeSnapshot {
+            source: reading.source_id.to_string(),
+            frame_time_s: frame.t_s,
+            frame_count: reading.frame_count,
+            centerline_mm: frame.points_mm.clone(),
+            inserted_length_mm: frame.inserted_length_mm,
+            tip_moment_nmm: frame.tip_moment_nmm,
+        });
+        if let Some(truth) = &reading.reference {
+            self.reference.push(ForceSample {
+                t_s,
+                insertion_force_n: truth.insertion_force_n,
+                axial_force_n: truth.axial_force_n,
+            });
+        }
+    }
+
+    /// The next snapshot at `now`.
+    pub fn snapshot(&mut self, now: Instant) -> Snapshot {
+        self.seq += 1;
+        let forces = if self.reference.samples.is_empty() { vec![] } else { vec![self.reference.to_wire()] };
+        Snapshot {
+            schema: STREAM_SCHEMA_VERSION,
+            seq: self.seq,
+            server_time_s: now.saturating_duration_since(self.started).as_secs_f64(),
+            shape: self.shape.clone(),
+            forces,
+            devices: self.devices.states(now),
+            catheter: self.catheter.clone(),
+        }
+    }
+
+    /// Serialises the next snapshot for the wire.
+    pub fn publish(&mut self, now: Instant) -> Published {
+        let snapshot = self.snapshot(now);
+        let json = serde_json::to_string(&snapshot).expect("snapshots contain only finite numbers and strings");
+        Published { seq: snapshot.seq, json: Utf8Bytes::from(json) }
+    }
+
+    /// Runs until the process stops: one snapshot per new reading, and one
+    /// every [`IDLE_PUBLISH_INTERVAL`] while the sensor is silent so that the
+    /// console sees devices go stale.
+    pub async fn run(mut self, mut readings: watch::Receiver<Option<Reading>>, out: watch::Sender<Arc<Published>>) {
+        let mut idle = tokio::time::interval(IDLE_PUBLISH_INTERVAL);
+        idle.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        let mut sensor_open = true;
+        let mut last_publish = Instant::now();
+        loop {
+            tokio::select! {
+                changed = readings.changed(), if sensor_open => {
+                    if changed.is_err() {
+                        tracing::warn!("shape sensor stopped");
+                        sensor_open = false;
+                        continue;
+                    }
+                    let reading = readings.borrow_and_update().clone();
+                    if let Some(reading) = reading {
+                        self.ingest(&reading);
+                    }
+                }
+                _ = idle.tick() => {
+                    if last_publish.elapsed() < IDLE_PUBLISH_INTERVAL {
+                        continue;
+                    }
+                }
+            }
+            last_publish = Instant::now();
+            out.send_replace(Arc::new(self.publish(last_publish)));
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use devices::input::{Frame, TruthRecord};
+    use protocol::DeviceKind;
+
+    fn catheter() -> CatheterInfo {
+        CatheterInfo {
+            id: "c".into(),
+            length_mm: 80.0,
+            outer_diameter_mm: 2.14,
+            bending_stiffness_nmm2: 715.7,
+            stiffness_rel_uncertainty: 0.0,
+        }
+    }
+
+    fn reading(started: Instant, t_s: f64, force_n: f64, count: u64) -> Reading {
+        Reading {
+            source_id: "replay",
+            frame: Arc::new(Frame {
+                t_s,
+                points_mm: vec![[0.0; 3], [t_s, 0.0, 0.0]],
+                inserted_length_mm: Some(50.0),
+                tip_moment_nmm: None,
+            }),
+            reference: Some(TruthRecord {
+                t_s,
+                insertion_force_n: force_n,
+                base_force_n: [force_n, 0.0, 0.0],
+                axial_force_n: force_n,
+            }),
+            frame_count: count,
+            delivered_at: started + Duration::from_secs_f64(t_s),
+        }
+    }
+
+    #[test]
+    fn snapshots_carry_shape_windowed_forces_and_increasing_seq() {
+        let started = Instant::now();
+        let health = DeviceHealth::new("replay", DeviceKind::ShapeSensor, "r", Duration::from_secs(1));
+        let mut pipeline = Pipeline::new(started, catheter(), DeviceRegistry::new(vec![health]));
+        let empty = pipeline.snapshot(started);
+        assert_eq!(empty.seq, 1);
+        assert!(empty.shape.is_none() && empty.forces.is_empty());
+        assert_eq!(empty.devices.len(), 1);
+
+        // 15 s of readings at 10 Hz: the force window keeps the last 10 s.
+        for k in 0..150 {
+            pipeline.ingest(&reading(started, k as f64 * 0.1, k as f64 * 0.01, k + 1));
+        }
+        let snap = pipeline.snapshot(started + Duration::from_secs(15));
+        assert_eq!(snap.seq, 2);
+        let shape = snap.shape.unwrap();
+        assert_eq!(shape.frame_count, 150);
+        assert!((shape.frame_time_s - 14.9).abs() < 1e-9);
+        let samples = &snap.forces[0].samples;
+        let span = samples.last().unwrap().t_s - samples[0].t_s;
+        assert!(span <= FORCE_WINDOW_S + 1e-9 && span > FORCE_WINDOW_S - 0.11, "{span}");
+        assert!((samples.last().unwrap().insertion_force_n - 1.49).abs() < 1e-9);
+
+        let published = pipeline.publish(started + Duration::from_secs(15));
+        assert_eq!(published.seq, 3);
+        let back: Snapshot = serde_json::from_str(published.json.as_str()).unwrap();
+        assert_eq!(back.seq, 3);
+    }
+}

@@ -1,0 +1,129 @@
+//! `cathsense serve`: load and validate the inputs, start the device plugins
+//! and the pipeline, and serve the console until Ctrl-C or SIGTERM.
+
+use crate::app::{self, AppState};
+use crate::cli::ServeArgs;
+use crate::pipeline::{DeviceRegistry, Pipeline};
+use devices::replay::FrameReplay;
+use estimators::catheter::Catheter;
+use protocol::CatheterInfo;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+use tokio::sync::watch;
+
+/// Runs `cathsense serve`; errors are one-line messages for the operator.
+pub fn run(args: ServeArgs) -> Result<(), String> {
+    let catheter = load_catheter(&args.catheter)?;
+    let truth = truth_path(&args);
+    let replay = FrameReplay::load(&args.frames, truth.as_deref()).map_err(|e| e.to_string())?;
+    tracing::info!(
+        frames = replay.frame_count(),
+        loop_s = replay.loop_period_s(),
+        truth = ?truth,
+        "replaying {}",
+        args.frames.display()
+    );
+    if !args.static_dir.join("index.html").is_file() {
+        return Err(format!("{}: no index.html: is --static-dir the repository's static/ folder?", args.static_dir.display()));
+    }
+    if !args.static_dir.join("pkg").is_dir() {
+        tracing::warn!(
+            "{}/pkg is missing: the console bundle is not built (run scripts/setup)",
+            args.static_dir.display()
+        );
+    }
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| format!("cannot start the async runtime: {e}"))?;
+    runtime.block_on(serve(args, catheter, replay))
+}
+
+/// `--truth`, or NAME.truth.jsonl beside NAME.frames.jsonl unless `--no-truth`.
+fn truth_path(args: &ServeArgs) -> Option<PathBuf> {
+    if args.no_truth {
+        return None;
+    }
+    if let Some(path) = &args.truth {
+        return Some(path.clone());
+    }
+    let name = args.frames.file_name()?.to_str()?;
+    let stem = name.strip_suffix(".frames.jsonl")?;
+    let beside = args.frames.with_file_name(format!("{stem}.truth.jsonl"));
+    beside.is_file().then_some(beside)
+}
+
+fn load_catheter(spec: &str) -> Result<Catheter, String> {
+    if estimators::catheter::builtin_ids().contains(&spec) {
+        return Catheter::builtin(spec).map_err(|e| e.to_string());
+    }
+    let path = Path::new(spec);
+    let text = std::fs::read_to_string(path).map_err(|e| {
+        format!(
+            "{spec}: cannot read catheter file ({e}); built-in ids: {}",
+            estimators::catheter::builtin_ids().join(", ")
+        )
+    })?;
+    Catheter::from_json(spec, &text).map_err(|e| format!("{spec}: {e}"))
+}
+
+fn catheter_info(catheter: &Catheter) -> CatheterInfo {
+    CatheterInfo {
+        id: catheter.id.clone(),
+        length_mm: catheter.length_mm,
+        outer_diameter_mm: catheter.outer_diameter_mm,
+        bending_stiffness_nmm2: catheter.bending_stiffness_nmm2(),
+        stiffness_rel_uncertainty: catheter.stiffness_rel_uncertainty,
+    }
+}
+
+async fn serve(args: ServeArgs, catheter: Catheter, replay: FrameReplay) -> Result<(), String> {
+    let started = Instant::now();
+    let listener = tokio::net::TcpListener::bind(args.addr)
+        .await
+        .map_err(|e| format!("cannot listen on {}: {e}", args.addr))?;
+    let local = listener.local_addr().map_err(|e| format!("cannot read the bound address: {e}"))?;
+
+    let devices = DeviceRegistry::new(replay.health());
+    let info = catheter_info(&catheter);
+    let mut pipeline = Pipeline::new(started, info.clone(), devices.clone());
+    let (snapshot_tx, snapshot_rx) = watch::channel(Arc::new(pipeline.publish(started)));
+    let (reading_tx, reading_rx) = watch::channel(None);
+    tokio::spawn(replay.run(reading_tx));
+    tokio::spawn(pipeline.run(reading_rx, snapshot_tx));
+
+    let state = AppState { started, devices, catheter: info, snapshots: snapshot_rx };
+    let app = app::router(state, &args.static_dir);
+    // The one line on stdout: tests and scripts read the chosen port here.
+    println!("cathsense listening on http://{local}");
+    let _ = std::io::stdout().flush();
+    tracing::info!("console at http://{local}/ (catheter {}, EI {:.1} N*mm^2)", catheter.id, catheter.bending_stiffness_nmm2());
+    axum::serve(listener, app)
+        .with_graceful_shutdown(shutdown_signal())
+        .await
+        .map_err(|e| format!("server failed: {e}"))
+}
+
+async fn shutdown_signal() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    #[cfg(unix)]
+    let terminate = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut signal) => {
+                signal.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let terminate = std::future::pending::<()>();
+    tokio::select! {
+        _ = ctrl_c => {}
+        _ = terminate => {}
+    }
+    tracing::info!("shutting down");
+}
