@@ -1,1 +1,128 @@
+//! The CathSense console: a leptos client-side-rendered app compiled to
+//! wasm32. It connects to `/api/v1/stream`, keeps the newest
+//! [`protocol::Snapshot`] in a signal and renders it: connection state, a 3D
+//! view of the centerline (orbit and zoom), a scrolling insertion-force plot
+//! and the devices panel.
+//!
+//! wasm constraints: no threads, no blocking; everything is driven by browser
+//! events (websocket messages, mouse, timers). Drawing uses the 2D canvas
+//! (no WebGL), so it runs in headless Chromium without a GPU.
 
+mod connection;
+mod devices_panel;
+mod force_plot;
+mod format;
+mod shape_view;
+
+use connection::{Connection, LinkState};
+use leptos::prelude::*;
+use protocol::Snapshot;
+use wasm_bindgen::prelude::*;
+
+#[wasm_bindgen(start)]
+pub fn start() {
+    console_error_panic_hook::set_once();
+    leptos::mount::mount_to_body(App);
+}
+
+#[component]
+fn App() -> impl IntoView {
+    let connection = Connection::open();
+    let snapshot = connection.snapshot;
+    view! {
+        <header class="topbar">
+            <h1>"CathSense"</h1>
+            <span class="subtitle">"image-based catheter force console"</span>
+            <LinkBadge connection=connection.clone()/>
+            <CatheterBadge snapshot/>
+        </header>
+        <main class="layout">
+            <section class="panel shape-panel">
+                <h2>"Catheter shape " <span class="unit">"(world frame, mm)"</span></h2>
+                <shape_view::ShapeView snapshot/>
+            </section>
+            <section class="panel side">
+                <h2>"Live values"</h2>
+                <Readouts snapshot/>
+                <h2>"Devices"</h2>
+                <devices_panel::DevicesPanel snapshot/>
+            </section>
+            <section class="panel plot-panel">
+                <h2>"Insertion force " <span class="unit">"(N over s)"</span></h2>
+                <force_plot::ForcePlot snapshot/>
+            </section>
+        </main>
+    }
+}
+
+#[component]
+fn LinkBadge(connection: Connection) -> impl IntoView {
+    let state = connection.state;
+    let rate = connection.rate_hz;
+    let snapshot = connection.snapshot;
+    view! {
+        <span id="conn-state" class=move || format!("badge link-{}", state.get().css()) data-state=move || state.get().css()>
+            {move || state.get().label()}
+        </span>
+        <span class="link-stats" id="link-stats">
+            {move || match state.get() {
+                LinkState::Live => format!(
+                    "{:.1} Hz · seq {}",
+                    rate.get(),
+                    snapshot.with(|s| s.as_ref().map_or(0, |s| s.seq))
+                ),
+                _ => String::new(),
+            }}
+        </span>
+    }
+}
+
+#[component]
+fn CatheterBadge(snapshot: RwSignal<Option<Snapshot>>) -> impl IntoView {
+    view! {
+        <span class="catheter">
+            {move || snapshot.with(|s| s.as_ref().map(|s| {
+                let c = &s.catheter;
+                format!(
+                    "catheter {} · OD {:.2} mm · EI {:.1} N·mm²{}",
+                    c.id,
+                    c.outer_diameter_mm,
+                    c.bending_stiffness_nmm2,
+                    if c.stiffness_rel_uncertainty > 0.0 {
+                        format!(" ± {:.1} %", c.stiffness_rel_uncertainty * 100.0)
+                    } else {
+                        String::new()
+                    }
+                )
+            }).unwrap_or_default())}
+        </span>
+    }
+}
+
+#[component]
+fn Readouts(snapshot: RwSignal<Option<Snapshot>>) -> impl IntoView {
+    let latest_force = move || {
+        snapshot.with(|s| {
+            s.as_ref().and_then(|s| s.forces.first()).and_then(|series| series.samples.last().copied())
+        })
+    };
+    let shape = move |f: fn(&protocol::ShapeSnapshot) -> String| {
+        snapshot.with(|s| s.as_ref().and_then(|s| s.shape.as_ref()).map(f).unwrap_or_else(|| "—".into()))
+    };
+    view! {
+        <dl class="readouts">
+            <dt>"insertion force"</dt>
+            <dd id="readout-force">{move || latest_force().map_or("—".into(), |f| format::newtons(f.insertion_force_n))}</dd>
+            <dt>"axial force"</dt>
+            <dd>{move || latest_force().map_or("—".into(), |f| format::newtons(f.axial_force_n))}</dd>
+            <dt>"inserted length"</dt>
+            <dd>{move || shape(|s| s.inserted_length_mm.map_or("—".into(), |l| format!("{l:.1} mm")))}</dd>
+            <dt>"frame time"</dt>
+            <dd>{move || shape(|s| format!("{:.3} s", s.frame_time_s))}</dd>
+            <dt>"centerline points"</dt>
+            <dd>{move || shape(|s| format!("{}", s.centerline_mm.len()))}</dd>
+            <dt>"server time"</dt>
+            <dd>{move || snapshot.with(|s| s.as_ref().map_or("—".into(), |s| format!("{:.1} s", s.server_time_s)))}</dd>
+        </dl>
+    }
+}

@@ -1,0 +1,161 @@
+//! The websocket link to `/api/v1/stream`, reconnecting with backoff.
+
+use leptos::prelude::*;
+use protocol::{Snapshot, STREAM_PATH, STREAM_SCHEMA_VERSION};
+use std::collections::VecDeque;
+use wasm_bindgen::prelude::*;
+use wasm_bindgen::JsCast;
+use web_sys::{CloseEvent, MessageEvent, WebSocket};
+
+/// Reconnect delays grow from this, doubling, up to [`MAX_BACKOFF_MS`].
+const FIRST_BACKOFF_MS: i32 = 250;
+const MAX_BACKOFF_MS: i32 = 4000;
+/// Window of the client-side message-rate estimate, ms.
+const RATE_WINDOW_MS: f64 = 2000.0;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LinkState {
+    Connecting,
+    Live,
+    Reconnecting,
+}
+
+impl LinkState {
+    pub fn css(self) -> &'static str {
+        match self {
+            LinkState::Connecting => "connecting",
+            LinkState::Live => "live",
+            LinkState::Reconnecting => "reconnecting",
+        }
+    }
+
+    pub fn label(self) -> &'static str {
+        match self {
+            LinkState::Connecting => "connecting…",
+            LinkState::Live => "live",
+            LinkState::Reconnecting => "link lost, reconnecting…",
+        }
+    }
+}
+
+/// Reactive view of the link: state, newest snapshot, measured rate.
+#[derive(Clone)]
+pub struct Connection {
+    pub state: RwSignal<LinkState>,
+    pub snapshot: RwSignal<Option<Snapshot>>,
+    /// Snapshots received per second over the last two seconds, Hz.
+    pub rate_hz: RwSignal<f64>,
+    arrivals_ms: StoredValue<VecDeque<f64>>,
+    backoff_ms: StoredValue<i32>,
+}
+
+impl Connection {
+    /// Creates the signals and opens the socket.
+    pub fn open() -> Connection {
+        let connection = Connection {
+            state: RwSignal::new(LinkState::Connecting),
+            snapshot: RwSignal::new(None),
+            rate_hz: RwSignal::new(0.0),
+            arrivals_ms: StoredValue::new(VecDeque::new()),
+            backoff_ms: StoredValue::new(FIRST_BACKOFF_MS),
+        };
+        connection.connect();
+        connection
+    }
+
+    fn connect(&self) {
+        let url = stream_url();
+        let socket = match WebSocket::new(&url) {
+            Ok(socket) => socket,
+            Err(e) => {
+                web_sys::console::warn_2(&"cannot open the stream websocket".into(), &e);
+                self.schedule_reconnect();
+                return;
+            }
+        };
+        let on_open = {
+            let this = self.clone();
+            Closure::<dyn FnMut()>::new(move || {
+                this.state.set(LinkState::Live);
+                this.backoff_ms.set_value(FIRST_BACKOFF_MS);
+            })
+        };
+        let on_message = {
+            let this = self.clone();
+            Closure::<dyn FnMut(MessageEvent)>::new(move |event: MessageEvent| {
+                let Some(text) = event.data().as_string() else { return };
+                match serde_json::from_str::<Snapshot>(&text) {
+                    Ok(snapshot) if snapshot.schema == STREAM_SCHEMA_VERSION => {
+                        this.note_arrival();
+                        this.snapshot.set(Some(snapshot));
+                    }
+                    Ok(snapshot) => web_sys::console::warn_1(
+                        &format!(
+                            "stream schema {} is not the console's {STREAM_SCHEMA_VERSION}: reload the page",
+                            snapshot.schema
+                        )
+                        .into(),
+                    ),
+                    Err(e) => web_sys::console::warn_1(&format!("malformed snapshot: {e}").into()),
+                }
+            })
+        };
+        let on_close = {
+            let this = self.clone();
+            Closure::<dyn FnMut(CloseEvent)>::new(move |_event: CloseEvent| {
+                this.state.set(LinkState::Reconnecting);
+                this.schedule_reconnect();
+            })
+        };
+        socket.set_onopen(Some(on_open.as_ref().unchecked_ref()));
+        socket.set_onmessage(Some(on_message.as_ref().unchecked_ref()));
+        socket.set_onclose(Some(on_close.as_ref().unchecked_ref()));
+        // The socket owns its handlers for the page's lifetime; a reconnect
+        // makes a new socket with new handlers and the old ones never fire again.
+        on_open.forget();
+        on_message.forget();
+        on_close.forget();
+    }
+
+    fn schedule_reconnect(&self) {
+        let delay = self.backoff_ms.get_value();
+        self.backoff_ms.set_value((delay * 2).min(MAX_BACKOFF_MS));
+        let this = self.clone();
+        let retry = Closure::once_into_js(move || this.connect());
+        let scheduled = web_sys::window().map(|w| {
+            w.set_timeout_with_callback_and_timeout_and_arguments_0(retry.unchecked_ref(), delay)
+        });
+        if !matches!(scheduled, Some(Ok(_))) {
+            web_sys::console::warn_1(&"cannot schedule a reconnect".into());
+        }
+    }
+
+    fn note_arrival(&self) {
+        let Some(now) = now_ms() else { return };
+        let mut rate = 0.0;
+        self.arrivals_ms.update_value(|arrivals| {
+            arrivals.push_back(now);
+            while arrivals.front().is_some_and(|&t| now - t > RATE_WINDOW_MS) {
+                arrivals.pop_front();
+            }
+            if let (Some(first), true) = (arrivals.front(), arrivals.len() >= 2) {
+                if now > *first {
+                    rate = (arrivals.len() - 1) as f64 / ((now - first) / 1000.0);
+                }
+            }
+        });
+        self.rate_hz.set(rate);
+    }
+}
+
+fn now_ms() -> Option<f64> {
+    Some(web_sys::window()?.performance()?.now())
+}
+
+/// `ws://host/api/v1/stream` (or `wss://` behind TLS) for the page's host.
+fn stream_url() -> String {
+    let location = web_sys::window().map(|w| w.location());
+    let host = location.as_ref().and_then(|l| l.host().ok()).unwrap_or_else(|| "127.0.0.1:8080".into());
+    let secure = location.and_then(|l| l.protocol().ok()).is_some_and(|p| p == "https:");
+    format!("{}://{host}{STREAM_PATH}", if secure { "wss" } else { "ws" })
+}

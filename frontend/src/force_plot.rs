@@ -1,0 +1,146 @@
+//! Scrolling insertion-force plot (SVG): the last
+//! [`protocol::FORCE_WINDOW_S`] seconds of every force series, N over s.
+
+use crate::format::{newtons, tick_step};
+use leptos::prelude::*;
+use protocol::{ForceSeries, ForceSource, Snapshot, FORCE_WINDOW_S};
+
+const WIDTH: f64 = 640.0;
+const HEIGHT: f64 = 220.0;
+const LEFT: f64 = 56.0;
+const RIGHT: f64 = 12.0;
+const TOP: f64 = 12.0;
+const BOTTOM: f64 = 30.0;
+/// The force axis spans at least this much, N (the thesis's requirement is
+/// 0-2 N; quiet phases should not blow noise up to full height).
+const MIN_FORCE_SPAN_N: f64 = 0.25;
+
+/// Axis ranges of the current window.
+#[derive(Clone, Copy)]
+struct Axes {
+    t_min_s: f64,
+    t_max_s: f64,
+    f_min_n: f64,
+    f_max_n: f64,
+}
+
+impl Axes {
+    fn fit(series: &[ForceSeries], now_s: f64) -> Axes {
+        let (mut lo, mut hi) = (0.0f64, MIN_FORCE_SPAN_N);
+        for sample in series.iter().flat_map(|s| &s.samples) {
+            lo = lo.min(sample.insertion_force_n.min(sample.axial_force_n));
+            hi = hi.max(sample.insertion_force_n.max(sample.axial_force_n));
+        }
+        let pad = 0.08 * (hi - lo);
+        // The window scrolls with server time once it has filled; before
+        // that it starts at server start.
+        let t_min_s = (now_s - FORCE_WINDOW_S).max(0.0);
+        Axes {
+            t_min_s,
+            t_max_s: t_min_s + FORCE_WINDOW_S,
+            f_min_n: if lo < 0.0 { lo - pad } else { 0.0 },
+            f_max_n: hi + pad,
+        }
+    }
+
+    fn x(&self, t_s: f64) -> f64 {
+        LEFT + (t_s - self.t_min_s) / (self.t_max_s - self.t_min_s) * (WIDTH - LEFT - RIGHT)
+    }
+
+    fn y(&self, f_n: f64) -> f64 {
+        HEIGHT - BOTTOM - (f_n - self.f_min_n) / (self.f_max_n - self.f_min_n) * (HEIGHT - TOP - BOTTOM)
+    }
+}
+
+/// SVG path data through the samples' `value`, clipped to the window.
+fn path(series: &ForceSeries, axes: &Axes, value: fn(&protocol::ForceSample) -> f64) -> String {
+    let mut d = String::new();
+    for sample in series.samples.iter().filter(|s| s.t_s >= axes.t_min_s) {
+        let command = if d.is_empty() { 'M' } else { 'L' };
+        d.push_str(&format!("{command}{:.1},{:.1} ", axes.x(sample.t_s), axes.y(value(sample))));
+    }
+    d
+}
+
+fn color(series: &ForceSeries) -> &'static str {
+    match series.source {
+        ForceSource::Reference => "#7fd1ff",
+        ForceSource::Estimate => "#ffb454",
+    }
+}
+
+#[component]
+pub fn ForcePlot(snapshot: RwSignal<Option<Snapshot>>) -> impl IntoView {
+    let data = move || {
+        snapshot.with(|s| {
+            s.as_ref().map(|s| (s.forces.clone(), s.server_time_s)).unwrap_or_else(|| (vec![], FORCE_WINDOW_S))
+        })
+    };
+    let sample_count = move || data().0.iter().map(|s| s.samples.len()).sum::<usize>().to_string();
+    view! {
+        <svg id="force-plot" class="force-plot" viewBox=format!("0 0 {WIDTH} {HEIGHT}")
+             preserveAspectRatio="none" data-samples=sample_count>
+            {move || {
+                let (series, now_s) = data();
+                let axes = Axes::fit(&series, now_s);
+                let f_step = tick_step(axes.f_max_n - axes.f_min_n, 4.0);
+                let mut force_ticks = Vec::new();
+                let mut f = (axes.f_min_n / f_step).ceil() * f_step;
+                while f <= axes.f_max_n + 1e-12 {
+                    force_ticks.push(f);
+                    f += f_step;
+                }
+                let time_ticks: Vec<f64> = {
+                    let first = (axes.t_min_s / 2.0).ceil() * 2.0;
+                    (0..=5).map(|k| first + 2.0 * k as f64).filter(|t| *t <= axes.t_max_s).collect()
+                };
+                let grid_f = force_ticks.into_iter().map(|f| {
+                    let y = axes.y(f);
+                    view! {
+                        <line class="grid" x1=LEFT x2=WIDTH - RIGHT y1=y y2=y/>
+                        <text class="tick" x=LEFT - 6.0 y=y + 4.0 text-anchor="end">{format!("{f:.2}")}</text>
+                    }
+                }).collect_view();
+                let grid_t = time_ticks.into_iter().map(|t| {
+                    let x = axes.x(t);
+                    view! {
+                        <line class="grid" x1=x x2=x y1=TOP y2=HEIGHT - BOTTOM/>
+                        <text class="tick" x=x y=HEIGHT - BOTTOM + 16.0 text-anchor="middle">{format!("{t:.0}")}</text>
+                    }
+                }).collect_view();
+                let curves = series.iter().map(|s| {
+                    let stroke = color(s);
+                    view! {
+                        <path class="curve insertion" data-series=s.id.clone() d=path(s, &axes, |x| x.insertion_force_n)
+                              stroke=stroke fill="none" stroke-width="2"/>
+                        <path class="curve axial" data-series=s.id.clone() d=path(s, &axes, |x| x.axial_force_n)
+                              stroke=stroke fill="none" stroke-width="1.2" stroke-dasharray="5 4" opacity="0.8"/>
+                    }
+                }).collect_view();
+                let legend = series.iter().enumerate().map(|(k, s)| {
+                    let y = TOP + 14.0 + 16.0 * k as f64;
+                    let last = s.samples.last().map(|x| newtons(x.insertion_force_n)).unwrap_or_default();
+                    view! {
+                        <text class="legend" x=LEFT + 10.0 y=y fill=color(s)>
+                            {format!("{} — |base force| {last} (solid), axial (dashed)", s.label)}
+                        </text>
+                    }
+                }).collect_view();
+                let empty = series.is_empty().then(|| view! {
+                    <text class="legend" x=WIDTH / 2.0 y=HEIGHT / 2.0 text-anchor="middle">"no force source yet"</text>
+                });
+                view! {
+                    {grid_f}
+                    {grid_t}
+                    <line class="axis" x1=LEFT x2=LEFT y1=TOP y2=HEIGHT - BOTTOM/>
+                    <line class="axis" x1=LEFT x2=WIDTH - RIGHT y1=axes.y(0.0) y2=axes.y(0.0)/>
+                    <text class="axis-label" x=14.0 y=HEIGHT / 2.0 transform=format!("rotate(-90 14 {})", HEIGHT / 2.0) text-anchor="middle">"force (N)"</text>
+                    <text class="axis-label" x=WIDTH - RIGHT y=HEIGHT - 4.0 text-anchor="end">"server time (s)"</text>
+                    {curves}
+                    {legend}
+                    {empty}
+                }
+            }}
+        </svg>
+    }
+}
