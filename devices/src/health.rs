@@ -53,7 +53,9 @@ impl DeviceHealth {
 
     fn lock(&self) -> std::sync::MutexGuard<'_, Inner> {
         // A panic while holding this lock cannot leave the counters invalid.
-        self.inner.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+        self.inner
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner())
     }
 
     /// A sample was delivered at `at`; the device counts as connected.
@@ -62,7 +64,11 @@ impl DeviceHealth {
         inner.status = DeviceStatus::Connected;
         inner.sample_count += 1;
         inner.recent_samples.push_back(at);
-        while inner.recent_samples.front().is_some_and(|&t| at.duration_since(t) > RATE_WINDOW) {
+        while inner
+            .recent_samples
+            .front()
+            .is_some_and(|&t| at.duration_since(t) > RATE_WINDOW)
+        {
             inner.recent_samples.pop_front();
         }
     }
@@ -89,7 +95,10 @@ impl DeviceHealth {
         let mut detail = inner.detail.clone();
         if status == DeviceStatus::Connected && age.is_some_and(|a| a > self.stale_after) {
             status = DeviceStatus::Disconnected;
-            detail = format!("no sample for {:.0} ms", age.unwrap_or_default().as_secs_f64() * 1e3);
+            detail = format!(
+                "no sample for {:.0} ms",
+                age.unwrap_or_default().as_secs_f64() * 1e3
+            );
         }
         let recent: Vec<Instant> = inner
             .recent_samples
@@ -123,7 +132,12 @@ mod tests {
 
     #[test]
     fn rate_age_and_staleness_follow_the_samples() {
-        let health = DeviceHealth::new("x", DeviceKind::ShapeSensor, "x", Duration::from_millis(500));
+        let health = DeviceHealth::new(
+            "x",
+            DeviceKind::ShapeSensor,
+            "x",
+            Duration::from_millis(500),
+        );
         let t0 = Instant::now();
         assert_eq!(health.state(t0).status, DeviceStatus::Connecting);
         for k in 0..31 {
@@ -140,7 +154,11 @@ mod tests {
         let later = t0 + Duration::from_millis(1600);
         let stale = health.state(later);
         assert_eq!(stale.status, DeviceStatus::Disconnected);
-        assert!(stale.detail.contains("no sample for 600 ms"), "{}", stale.detail);
+        assert!(
+            stale.detail.contains("no sample for 600 ms"),
+            "{}",
+            stale.detail
+        );
 
         health.record_error("bad datagram");
         assert_eq!(health.state(later).error_count, 1);

@@ -78,13 +78,20 @@ pub fn parse_frames(file: &str, text: &str) -> Result<Vec<Frame>, InputError> {
     let mut frames: Vec<Frame> = Vec::new();
     for (line_no, object) in json_lines(file, text) {
         let object = object?;
-        let at = Cursor { file, line: line_no, object: &object };
+        let at = Cursor {
+            file,
+            line: line_no,
+            object: &object,
+        };
         let t_s = at.number("t")?;
         if let Some(previous) = frames.last() {
             if t_s <= previous.t_s {
                 return Err(at.error(
                     "t",
-                    format!("timestamps must increase: {t_s} s follows {} s", previous.t_s),
+                    format!(
+                        "timestamps must increase: {t_s} s follows {} s",
+                        previous.t_s
+                    ),
                 ));
             }
         }
@@ -96,7 +103,12 @@ pub fn parse_frames(file: &str, text: &str) -> Result<Vec<Frame>, InputError> {
             }
         }
         let tip_moment_nmm = at.optional_number("tip_moment")?;
-        frames.push(Frame { t_s, points_mm, inserted_length_mm, tip_moment_nmm });
+        frames.push(Frame {
+            t_s,
+            points_mm,
+            inserted_length_mm,
+            tip_moment_nmm,
+        });
     }
     if frames.is_empty() {
         return Err(InputError {
@@ -115,7 +127,11 @@ pub fn parse_truth(file: &str, text: &str) -> Result<Vec<TruthRecord>, InputErro
     let mut records = Vec::new();
     for (line_no, object) in json_lines(file, text) {
         let object = object?;
-        let at = Cursor { file, line: line_no, object: &object };
+        let at = Cursor {
+            file,
+            line: line_no,
+            object: &object,
+        };
         records.push(TruthRecord {
             t_s: at.number("t")?,
             insertion_force_n: at.number("insertion_force")?,
@@ -132,25 +148,28 @@ fn json_lines<'a>(
     file: &'a str,
     text: &'a str,
 ) -> impl Iterator<Item = (usize, Result<Map<String, Value>, InputError>)> + 'a {
-    text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()).map(move |(i, line)| {
-        let line_no = i + 1;
-        let parsed = match serde_json::from_str::<Value>(line) {
-            Ok(Value::Object(map)) => Ok(map),
-            Ok(other) => Err(InputError {
-                file: file.to_string(),
-                line: Some(line_no),
-                field: None,
-                problem: format!("expected a JSON object, got {}", kind_of(&other)),
-            }),
-            Err(e) => Err(InputError {
-                file: file.to_string(),
-                line: Some(line_no),
-                field: None,
-                problem: format!("malformed JSON at column {}: {e}", e.column()),
-            }),
-        };
-        (line_no, parsed)
-    })
+    text.lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+        .map(move |(i, line)| {
+            let line_no = i + 1;
+            let parsed = match serde_json::from_str::<Value>(line) {
+                Ok(Value::Object(map)) => Ok(map),
+                Ok(other) => Err(InputError {
+                    file: file.to_string(),
+                    line: Some(line_no),
+                    field: None,
+                    problem: format!("expected a JSON object, got {}", kind_of(&other)),
+                }),
+                Err(e) => Err(InputError {
+                    file: file.to_string(),
+                    line: Some(line_no),
+                    field: None,
+                    problem: format!("malformed JSON at column {}: {e}", e.column()),
+                }),
+            };
+            (line_no, parsed)
+        })
 }
 
 /// Field access on one line's object, with errors that locate the field.
@@ -173,7 +192,10 @@ impl Cursor<'_> {
     fn finite(&self, field: &str, value: &Value) -> Result<f64, InputError> {
         match value.as_f64() {
             Some(x) if x.is_finite() => Ok(x),
-            _ => Err(self.error(field, format!("expected a finite number, got {}", kind_of(value)))),
+            _ => Err(self.error(
+                field,
+                format!("expected a finite number, got {}", kind_of(value)),
+            )),
         }
     }
 
@@ -214,10 +236,16 @@ impl Cursor<'_> {
             return Err(self.error(field, "missing".into()));
         };
         let Some(items) = value.as_array() else {
-            return Err(self.error(field, format!("expected an array of [x, y, z] mm, got {}", kind_of(value))));
+            return Err(self.error(
+                field,
+                format!("expected an array of [x, y, z] mm, got {}", kind_of(value)),
+            ));
         };
         if items.len() < 2 {
-            return Err(self.error(field, format!("needs at least 2 points, got {}", items.len())));
+            return Err(self.error(
+                field,
+                format!("needs at least 2 points, got {}", items.len()),
+            ));
         }
         items
             .iter()
@@ -251,15 +279,27 @@ mod tests {
         assert_eq!(frames.len(), 90);
         assert!(frames.iter().all(|f| f.points_mm.len() == 200));
         assert_eq!(frames[0].points_mm[0], [0.0, 0.0, 0.0]);
-        let lengths: Vec<f64> = frames.iter().map(|f| f.inserted_length_mm.unwrap()).collect();
-        assert!((lengths[0] - 50.0).abs() < 1e-9 && (lengths[89] - 80.0).abs() < 0.5, "{lengths:?}");
+        let lengths: Vec<f64> = frames
+            .iter()
+            .map(|f| f.inserted_length_mm.unwrap())
+            .collect();
+        assert!(
+            (lengths[0] - 50.0).abs() < 1e-9 && (lengths[89] - 80.0).abs() < 0.5,
+            "{lengths:?}"
+        );
         let dt = frames[1].t_s - frames[0].t_s;
         assert!((dt - 1.0 / 30.0).abs() < 1e-3, "{dt}");
 
         let truth = parse_truth("truth", SAMPLE_TRUTH).unwrap();
         assert_eq!(truth.len(), 90);
-        let peak = truth.iter().map(|r| r.insertion_force_n).fold(0.0, f64::max);
-        assert!((0.15..0.25).contains(&peak), "peak insertion force {peak} N");
+        let peak = truth
+            .iter()
+            .map(|r| r.insertion_force_n)
+            .fold(0.0, f64::max);
+        assert!(
+            (0.15..0.25).contains(&peak),
+            "peak insertion force {peak} N"
+        );
         for r in &truth {
             let norm = r.base_force_n.iter().map(|x| x * x).sum::<f64>().sqrt();
             assert!((norm - r.insertion_force_n).abs() < 1e-9);
@@ -274,10 +314,15 @@ mod tests {
     fn errors_name_file_line_and_field() {
         let good = r#"{"t": 0, "points": [[0,0,0],[1,0,0]]}"#;
         assert_eq!(
-            err(&format!("{good}\n{{\"t\": 1, \"points\": [[0,0,0],[1,\"a\",0]]}}")),
+            err(&format!(
+                "{good}\n{{\"t\": 1, \"points\": [[0,0,0],[1,\"a\",0]]}}"
+            )),
             "f.jsonl:2: field `points[1][1]`: expected a finite number, got string \"a\""
         );
-        assert_eq!(err(r#"{"points": [[0,0,0],[1,0,0]]}"#), "f.jsonl:1: field `t`: missing");
+        assert_eq!(
+            err(r#"{"points": [[0,0,0],[1,0,0]]}"#),
+            "f.jsonl:1: field `t`: missing"
+        );
         assert_eq!(err(r#"{"t": 0}"#), "f.jsonl:1: field `points`: missing");
         assert_eq!(
             err(r#"{"t": 0, "points": [[0,0,0]]}"#),
@@ -291,8 +336,15 @@ mod tests {
             err(&format!("{good}\n\n{good}")),
             "f.jsonl:3: field `t`: timestamps must increase: 0 s follows 0 s"
         );
-        assert!(err("{\"t\": 0, ").starts_with("f.jsonl:1: malformed JSON at column"), "{}", err("{"));
-        assert_eq!(err("[1, 2]"), "f.jsonl:1: expected a JSON object, got an array of 2");
+        assert!(
+            err("{\"t\": 0, ").starts_with("f.jsonl:1: malformed JSON at column"),
+            "{}",
+            err("{")
+        );
+        assert_eq!(
+            err("[1, 2]"),
+            "f.jsonl:1: expected a JSON object, got an array of 2"
+        );
         assert_eq!(err("\n\n"), "f.jsonl: no frames in file");
         assert_eq!(
             err(r#"{"t": 0, "points": [[0,0,0],[1,0,0]], "inserted_length": -3}"#),
@@ -302,7 +354,12 @@ mod tests {
 
     #[test]
     fn missing_file_is_named() {
-        let e = read_file(Path::new("/nonexistent/frames.jsonl")).unwrap_err().to_string();
-        assert!(e.starts_with("/nonexistent/frames.jsonl: cannot read:"), "{e}");
+        let e = read_file(Path::new("/nonexistent/frames.jsonl"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.starts_with("/nonexistent/frames.jsonl: cannot read:"),
+            "{e}"
+        );
     }
 }

@@ -55,7 +55,10 @@ impl FrameReplay {
         let truth = match truth_path {
             Some(path) => {
                 let name = path.display().to_string();
-                Some((name.clone(), input::parse_truth(&name, &input::read_file(path)?)?))
+                Some((
+                    name.clone(),
+                    input::parse_truth(&name, &input::read_file(path)?)?,
+                ))
             }
             None => None,
         };
@@ -133,7 +136,9 @@ impl FrameReplay {
 
     /// Health of the devices this replay provides (shape, then reference).
     pub fn health(&self) -> Vec<Arc<DeviceHealth>> {
-        std::iter::once(self.shape_health.clone()).chain(self.reference_health.clone()).collect()
+        std::iter::once(self.shape_health.clone())
+            .chain(self.reference_health.clone())
+            .collect()
     }
 
     /// Delivers the frames at their timestamps into `out`, looping, until
@@ -208,15 +213,27 @@ mod tests {
     }
 
     fn truth(t_s: f64) -> TruthRecord {
-        TruthRecord { t_s, insertion_force_n: t_s, base_force_n: [t_s, 0.0, 0.0], axial_force_n: t_s }
+        TruthRecord {
+            t_s,
+            insertion_force_n: t_s,
+            base_force_n: [t_s, 0.0, 0.0],
+            axial_force_n: t_s,
+        }
     }
 
     #[test]
     fn truth_must_pair_with_the_frames() {
         let frames = vec![frame(0.0), frame(0.1)];
         let short = FrameReplay::new("f", frames.clone(), Some(("g".into(), vec![truth(0.0)])));
-        assert_eq!(short.unwrap_err().to_string(), "g: has 1 records but f has 2 frames");
-        let shifted = FrameReplay::new("f", frames, Some(("g".into(), vec![truth(0.0), truth(0.2)])));
+        assert_eq!(
+            short.unwrap_err().to_string(),
+            "g: has 1 records but f has 2 frames"
+        );
+        let shifted = FrameReplay::new(
+            "f",
+            frames,
+            Some(("g".into(), vec![truth(0.0), truth(0.2)])),
+        );
         assert_eq!(
             shifted.unwrap_err().to_string(),
             "g:2: field `t`: 0.2 s does not match frame 2 of f at 0.1 s"
@@ -244,7 +261,12 @@ mod tests {
         while seen.len() < 12 {
             rx.changed().await.unwrap();
             let reading = rx.borrow_and_update().clone().unwrap();
-            seen.push((reading.frame_count, reading.frame.t_s, reading.reference.unwrap().t_s, reading.delivered_at));
+            seen.push((
+                reading.frame_count,
+                reading.frame.t_s,
+                reading.reference.unwrap().t_s,
+                reading.delivered_at,
+            ));
         }
         drop(rx);
         task.await.unwrap();
@@ -257,11 +279,17 @@ mod tests {
         }
         for (count, t, truth_t, delivered_at) in &seen {
             let k = count - 1;
-            assert!((t - (k % 5) as f64 * 0.02).abs() < 1e-12, "frame {count} at t = {t}");
+            assert!(
+                (t - (k % 5) as f64 * 0.02).abs() < 1e-12,
+                "frame {count} at t = {t}"
+            );
             assert_eq!(t, truth_t);
             // Frame k is due k * 20 ms after the start, never earlier.
             let elapsed = delivered_at.duration_since(start).as_secs_f64();
-            assert!(elapsed >= k as f64 * 0.02 - 1e-4, "frame {count} delivered early: {elapsed} s");
+            assert!(
+                elapsed >= k as f64 * 0.02 - 1e-4,
+                "frame {count} delivered early: {elapsed} s"
+            );
         }
         assert_eq!(health.len(), 2);
         assert!(health[0].state(Instant::now()).sample_count >= seen.last().unwrap().0);
@@ -270,6 +298,10 @@ mod tests {
     #[test]
     fn load_names_the_missing_file() {
         let err = FrameReplay::load(Path::new("/no/such/frames.jsonl"), None).unwrap_err();
-        assert!(err.to_string().starts_with("/no/such/frames.jsonl: cannot read"), "{err}");
+        assert!(
+            err.to_string()
+                .starts_with("/no/such/frames.jsonl: cannot read"),
+            "{err}"
+        );
     }
 }

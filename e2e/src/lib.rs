@@ -1,1 +1,116 @@
-//! Harness for the end-to-end tests (see tests/).
+//! Harness for the end-to-end tests in `tests/`: start the real `cathsense`
+//! binary on a free port, talk to it over real HTTP and websockets, and drive
+//! real headless Chromium through the DevTools protocol.
+//!
+//! The binary is `target/debug/cathsense` (build it first: `scripts/test`
+//! does) or the path in `CATHSENSE_BIN`.
+
+pub mod cdp;
+pub mod http;
+
+use std::io::{BufRead, BufReader};
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc;
+use std::time::Duration;
+
+/// The repository root (parent of this crate).
+pub fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("e2e/ lives in the workspace")
+        .to_path_buf()
+}
+
+/// Where tests leave artifacts (screenshots, server logs).
+pub fn artifacts_dir() -> PathBuf {
+    let dir = workspace_root().join("e2e").join("artifacts");
+    std::fs::create_dir_all(&dir).expect("create e2e/artifacts");
+    dir
+}
+
+/// The server binary under test.
+pub fn cathsense_bin() -> PathBuf {
+    let path = std::env::var_os("CATHSENSE_BIN")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| {
+            workspace_root()
+                .join("target")
+                .join("debug")
+                .join("cathsense")
+        });
+    assert!(
+        path.is_file(),
+        "{} not found: build it first (`cargo build -p server`, which scripts/test does) or set CATHSENSE_BIN",
+        path.display()
+    );
+    path
+}
+
+/// Runs `cathsense ARGS` to completion from the repository root.
+pub fn run_cathsense(args: &[&str]) -> std::process::Output {
+    Command::new(cathsense_bin())
+        .args(args)
+        .current_dir(workspace_root())
+        .output()
+        .expect("run cathsense")
+}
+
+/// A running `cathsense serve`, killed on drop.
+pub struct Server {
+    child: Child,
+    pub addr: SocketAddr,
+}
+
+impl Server {
+    /// Starts `cathsense serve --addr 127.0.0.1:0 EXTRA...` from the
+    /// repository root (so the default sample data and static/ are used) and
+    /// waits for its "listening" line. Its stderr goes to
+    /// `e2e/artifacts/NAME.server.log`.
+    pub fn start(name: &str, extra: &[&str]) -> Server {
+        let log = std::fs::File::create(artifacts_dir().join(format!("{name}.server.log")))
+            .expect("server log");
+        let mut child = Command::new(cathsense_bin())
+            .args(["serve", "--addr", "127.0.0.1:0"])
+            .args(extra)
+            .current_dir(workspace_root())
+            .env("CATHSENSE_LOG", "info")
+            .stdout(Stdio::piped())
+            .stderr(log)
+            .spawn()
+            .expect("spawn cathsense serve");
+        let stdout = child.stdout.take().expect("piped stdout");
+        let (tx, rx) = mpsc::channel();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+                if let Some(url) = line.strip_prefix("cathsense listening on http://") {
+                    let _ = tx.send(url.trim().to_string());
+                }
+            }
+        });
+        let addr = match rx.recv_timeout(Duration::from_secs(30)) {
+            Ok(addr) => addr.parse().expect("listening address"),
+            Err(_) => {
+                let _ = child.kill();
+                panic!("cathsense serve did not report its address within 30 s; see e2e/artifacts/{name}.server.log");
+            }
+        };
+        Server { child, addr }
+    }
+
+    pub fn http_url(&self, path: &str) -> String {
+        format!("http://{}{path}", self.addr)
+    }
+
+    pub fn ws_url(&self, path: &str) -> String {
+        format!("ws://{}{path}", self.addr)
+    }
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}

@@ -35,7 +35,10 @@ pub enum CatheterError {
     #[error("catheter JSON is malformed: {0}")]
     Json(String),
     #[error("field `{field}`: {problem}")]
-    Field { field: &'static str, problem: String },
+    Field {
+        field: &'static str,
+        problem: String,
+    },
     #[error("unknown catheter id `{0}` (built-in: {list})", list = builtin_ids().join(", "))]
     UnknownId(String),
 }
@@ -184,7 +187,11 @@ mod tests {
     fn runway_section_properties_match_the_corrected_tables() {
         let c = Catheter::builtin(RUNWAY_6FR).unwrap();
         // NOTES.md: I = 0.455 mm^4, A = 0.909 mm^2, EI measured 715.7 N*mm^2 +- 3.4 %.
-        assert!(rel(c.second_moment_mm4(), 0.455) < 2e-3, "{}", c.second_moment_mm4());
+        assert!(
+            rel(c.second_moment_mm4(), 0.455) < 2e-3,
+            "{}",
+            c.second_moment_mm4()
+        );
         assert!(rel(c.area_mm2(), 0.909) < 2e-3, "{}", c.area_mm2());
         assert!(rel(c.bending_stiffness_nmm2(), 715.7) < 1e-3);
         assert!(rel(c.stiffness_rel_uncertainty, 0.034) < 0.01);
@@ -202,7 +209,11 @@ mod tests {
     fn sample_catheter_file_parses_to_the_measured_stiffness() {
         let text = include_str!("../../data/sample-insertion.catheter.json");
         let c = Catheter::from_json("sample", text).unwrap();
-        assert!(rel(c.bending_stiffness_nmm2(), 715.7) < 1e-3, "{}", c.bending_stiffness_nmm2());
+        assert!(
+            rel(c.bending_stiffness_nmm2(), 715.7) < 1e-3,
+            "{}",
+            c.bending_stiffness_nmm2()
+        );
         assert_eq!(c.length_mm, 80.0);
     }
 
@@ -214,9 +225,18 @@ mod tests {
         assert!(err.to_string().contains("inner_diameter"), "{err}");
         let text = r#"{"length": -1, "outer_diameter": 2.0, "inner_diameter": 1.5,
                         "youngs_modulus": 1500, "poisson": 0.4, "density": 1e-6}"#;
-        assert!(Catheter::from_json("x", text).unwrap_err().to_string().contains("`length`"));
+        assert!(Catheter::from_json("x", text)
+            .unwrap_err()
+            .to_string()
+            .contains("`length`"));
         let missing = r#"{"length": 80}"#;
-        assert!(Catheter::from_json("x", missing).unwrap_err().to_string().contains("outer_diameter"));
-        assert!(matches!(Catheter::builtin("nope"), Err(CatheterError::UnknownId(_))));
+        assert!(Catheter::from_json("x", missing)
+            .unwrap_err()
+            .to_string()
+            .contains("outer_diameter"));
+        assert!(matches!(
+            Catheter::builtin("nope"),
+            Err(CatheterError::UnknownId(_))
+        ));
     }
 }

@@ -83,7 +83,9 @@ impl Connection {
         let on_message = {
             let this = self.clone();
             Closure::<dyn FnMut(MessageEvent)>::new(move |event: MessageEvent| {
-                let Some(text) = event.data().as_string() else { return };
+                let Some(text) = event.data().as_string() else {
+                    return;
+                };
                 match serde_json::from_str::<Snapshot>(&text) {
                     Ok(snapshot) if snapshot.schema == STREAM_SCHEMA_VERSION => {
                         this.note_arrival();
@@ -155,7 +157,15 @@ fn now_ms() -> Option<f64> {
 /// `ws://host/api/v1/stream` (or `wss://` behind TLS) for the page's host.
 fn stream_url() -> String {
     let location = web_sys::window().map(|w| w.location());
-    let host = location.as_ref().and_then(|l| l.host().ok()).unwrap_or_else(|| "127.0.0.1:8080".into());
-    let secure = location.and_then(|l| l.protocol().ok()).is_some_and(|p| p == "https:");
-    format!("{}://{host}{STREAM_PATH}", if secure { "wss" } else { "ws" })
+    let host = location
+        .as_ref()
+        .and_then(|l| l.host().ok())
+        .unwrap_or_else(|| "127.0.0.1:8080".into());
+    let secure = location
+        .and_then(|l| l.protocol().ok())
+        .is_some_and(|p| p == "https:");
+    format!(
+        "{}://{host}{STREAM_PATH}",
+        if secure { "wss" } else { "ws" }
+    )
 }

@@ -48,7 +48,9 @@ impl Axes {
     }
 
     fn y(&self, f_n: f64) -> f64 {
-        HEIGHT - BOTTOM - (f_n - self.f_min_n) / (self.f_max_n - self.f_min_n) * (HEIGHT - TOP - BOTTOM)
+        HEIGHT
+            - BOTTOM
+            - (f_n - self.f_min_n) / (self.f_max_n - self.f_min_n) * (HEIGHT - TOP - BOTTOM)
     }
 }
 
@@ -57,7 +59,11 @@ fn path(series: &ForceSeries, axes: &Axes, value: fn(&protocol::ForceSample) -> 
     let mut d = String::new();
     for sample in series.samples.iter().filter(|s| s.t_s >= axes.t_min_s) {
         let command = if d.is_empty() { 'M' } else { 'L' };
-        d.push_str(&format!("{command}{:.1},{:.1} ", axes.x(sample.t_s), axes.y(value(sample))));
+        d.push_str(&format!(
+            "{command}{:.1},{:.1} ",
+            axes.x(sample.t_s),
+            axes.y(value(sample))
+        ));
     }
     d
 }
@@ -73,10 +79,19 @@ fn color(series: &ForceSeries) -> &'static str {
 pub fn ForcePlot(snapshot: RwSignal<Option<Snapshot>>) -> impl IntoView {
     let data = move || {
         snapshot.with(|s| {
-            s.as_ref().map(|s| (s.forces.clone(), s.server_time_s)).unwrap_or_else(|| (vec![], FORCE_WINDOW_S))
+            s.as_ref()
+                .map(|s| (s.forces.clone(), s.server_time_s))
+                .unwrap_or_else(|| (vec![], FORCE_WINDOW_S))
         })
     };
-    let sample_count = move || data().0.iter().map(|s| s.samples.len()).sum::<usize>().to_string();
+    let sample_count = move || {
+        data()
+            .0
+            .iter()
+            .map(|s| s.samples.len())
+            .sum::<usize>()
+            .to_string()
+    };
     view! {
         <svg id="force-plot" class="force-plot" viewBox=format!("0 0 {WIDTH} {HEIGHT}")
              preserveAspectRatio="none" data-samples=sample_count>

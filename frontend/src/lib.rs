@@ -103,11 +103,18 @@ fn CatheterBadge(snapshot: RwSignal<Option<Snapshot>>) -> impl IntoView {
 fn Readouts(snapshot: RwSignal<Option<Snapshot>>) -> impl IntoView {
     let latest_force = move || {
         snapshot.with(|s| {
-            s.as_ref().and_then(|s| s.forces.first()).and_then(|series| series.samples.last().copied())
+            s.as_ref()
+                .and_then(|s| s.forces.first())
+                .and_then(|series| series.samples.last().copied())
         })
     };
     let shape = move |f: fn(&protocol::ShapeSnapshot) -> String| {
-        snapshot.with(|s| s.as_ref().and_then(|s| s.shape.as_ref()).map(f).unwrap_or_else(|| "—".into()))
+        snapshot.with(|s| {
+            s.as_ref()
+                .and_then(|s| s.shape.as_ref())
+                .map(f)
+                .unwrap_or_else(|| "—".into())
+        })
     };
     view! {
         <dl class="readouts">

@@ -22,7 +22,11 @@ pub struct Camera {
 
 impl Default for Camera {
     fn default() -> Self {
-        Camera { yaw_rad: -0.5, pitch_rad: 0.45, zoom: 1.0 }
+        Camera {
+            yaw_rad: -0.5,
+            pitch_rad: 0.45,
+            zoom: 1.0,
+        }
     }
 }
 
@@ -42,7 +46,10 @@ struct Bounds {
 impl Bounds {
     fn of(points: &[[f64; 3]]) -> Option<Bounds> {
         let first = *points.first()?;
-        let mut b = Bounds { min: first, max: first };
+        let mut b = Bounds {
+            min: first,
+            max: first,
+        };
         for p in points {
             for k in 0..3 {
                 b.min[k] = b.min[k].min(p[k]);
@@ -110,14 +117,22 @@ impl Projection {
 
     /// Pixel position and depth (mm in front of the camera), or None behind it.
     fn project(&self, p: &[f64; 3]) -> Option<(f64, f64, f64)> {
-        let d = [p[0] - self.center[0], p[1] - self.center[1], p[2] - self.center[2]];
+        let d = [
+            p[0] - self.center[0],
+            p[1] - self.center[1],
+            p[2] - self.center[2],
+        ];
         let dot = |a: &[f64; 3]| a[0] * d[0] + a[1] * d[1] + a[2] * d[2];
         let depth = self.distance_mm + dot(&self.basis[2]);
         if depth < 1e-3 * self.distance_mm {
             return None;
         }
         let scale = self.focal_px / depth;
-        Some((self.origin_px.0 + dot(&self.basis[0]) * scale, self.origin_px.1 - dot(&self.basis[1]) * scale, depth))
+        Some((
+            self.origin_px.0 + dot(&self.basis[0]) * scale,
+            self.origin_px.1 - dot(&self.basis[1]) * scale,
+            depth,
+        ))
     }
 
     /// Pixels per mm at a depth.
@@ -135,14 +150,18 @@ pub fn ShapeView(snapshot: RwSignal<Option<Snapshot>>) -> impl IntoView {
 
     Effect::new(move |_| {
         let cam = camera.get();
-        let Some(canvas) = canvas_ref.get() else { return };
+        let Some(canvas) = canvas_ref.get() else {
+            return;
+        };
         snapshot.with(|s| draw(&canvas, s.as_ref(), &cam, bounds));
     });
 
     let on_down = move |ev: MouseEvent| drag_from.set_value(Some((ev.client_x(), ev.client_y())));
     let on_up = move |_: MouseEvent| drag_from.set_value(None);
     let on_move = move |ev: MouseEvent| {
-        let Some((x0, y0)) = drag_from.get_value() else { return };
+        let Some((x0, y0)) = drag_from.get_value() else {
+            return;
+        };
         let (x, y) = (ev.client_x(), ev.client_y());
         drag_from.set_value(Some((x, y)));
         camera.update(|c| {
@@ -171,15 +190,33 @@ pub fn ShapeView(snapshot: RwSignal<Option<Snapshot>>) -> impl IntoView {
 }
 
 fn context(canvas: &HtmlCanvasElement) -> Option<CanvasRenderingContext2d> {
-    canvas.get_context("2d").ok()??.dyn_into::<CanvasRenderingContext2d>().ok()
+    canvas
+        .get_context("2d")
+        .ok()??
+        .dyn_into::<CanvasRenderingContext2d>()
+        .ok()
 }
 
-/// Renders one snapshot; records the drawn sequence number in `data-seq`.
-fn draw(canvas: &HtmlCanvasElement, snapshot: Option<&Snapshot>, camera: &Camera, bounds: StoredValue<Option<Bounds>>) {
+/// Renders one snapshot; records the drawn sequence number in `data-seq` and
+/// the camera (yaw rad, pitch rad, zoom) in `data-camera`.
+fn draw(
+    canvas: &HtmlCanvasElement,
+    snapshot: Option<&Snapshot>,
+    camera: &Camera,
+    bounds: StoredValue<Option<Bounds>>,
+) {
     // Match the backing store to the displayed size (and the pixel ratio).
-    let ratio = web_sys::window().map_or(1.0, |w| w.device_pixel_ratio()).max(1.0);
-    let (css_w, css_h) = (canvas.client_width().max(1) as f64, canvas.client_height().max(1) as f64);
-    let (w, h) = ((css_w * ratio).round() as u32, (css_h * ratio).round() as u32);
+    let ratio = web_sys::window()
+        .map_or(1.0, |w| w.device_pixel_ratio())
+        .max(1.0);
+    let (css_w, css_h) = (
+        canvas.client_width().max(1) as f64,
+        canvas.client_height().max(1) as f64,
+    );
+    let (w, h) = (
+        (css_w * ratio).round() as u32,
+        (css_h * ratio).round() as u32,
+    );
     if canvas.width() != w || canvas.height() != h {
         canvas.set_width(w);
         canvas.set_height(h);
@@ -194,24 +231,52 @@ fn draw(canvas: &HtmlCanvasElement, snapshot: Option<&Snapshot>, camera: &Camera
         return;
     };
     let _ = canvas.set_attribute("data-seq", &snapshot.seq.to_string());
+    let _ = canvas.set_attribute(
+        "data-camera",
+        &format!(
+            "{:.4} {:.4} {:.4}",
+            camera.yaw_rad, camera.pitch_rad, camera.zoom
+        ),
+    );
     let Some(shape) = snapshot.shape.as_ref() else {
-        label(&ctx, "no shape source has delivered a frame yet", 12.0, 22.0, "#8a96a3");
+        label(
+            &ctx,
+            "no shape source has delivered a frame yet",
+            12.0,
+            22.0,
+            "#8a96a3",
+        );
         return;
     };
     let points = &shape.centerline_mm;
-    let Some(frame_bounds) = Bounds::of(points) else { return };
-    let view_bounds = bounds.get_value().map_or(frame_bounds, |b| b.union(frame_bounds));
+    let Some(frame_bounds) = Bounds::of(points) else {
+        return;
+    };
+    let view_bounds = bounds
+        .get_value()
+        .map_or(frame_bounds, |b| b.union(frame_bounds));
     bounds.set_value(Some(view_bounds));
     let projection = Projection::new(camera, &view_bounds, css_w, css_h);
 
     draw_grid(&ctx, &projection, &view_bounds);
     draw_axes(&ctx, &projection, &points[0], view_bounds.radius_mm());
-    draw_catheter(&ctx, &projection, points, snapshot.catheter.outer_diameter_mm);
+    draw_catheter(
+        &ctx,
+        &projection,
+        points,
+        snapshot.catheter.outer_diameter_mm,
+    );
 
-    let length = shape.inserted_length_mm.map_or(String::new(), |l| format!(" · inserted {l:.1} mm"));
+    let length = shape
+        .inserted_length_mm
+        .map_or(String::new(), |l| format!(" · inserted {l:.1} mm"));
     label(
         &ctx,
-        &format!("frame t = {:.3} s · {} points{length}", shape.frame_time_s, points.len()),
+        &format!(
+            "frame t = {:.3} s · {} points{length}",
+            shape.frame_time_s,
+            points.len()
+        ),
         12.0,
         22.0,
         "#c9d3dd",
@@ -255,12 +320,25 @@ fn draw_grid(ctx: &CanvasRenderingContext2d, projection: &Projection, bounds: &B
 }
 
 /// World axes at the port: x red, y green, z blue.
-fn draw_axes(ctx: &CanvasRenderingContext2d, projection: &Projection, port: &[f64; 3], radius_mm: f64) {
+fn draw_axes(
+    ctx: &CanvasRenderingContext2d,
+    projection: &Projection,
+    port: &[f64; 3],
+    radius_mm: f64,
+) {
     let length = crate::format::tick_step(radius_mm, 3.0);
-    let axes = [("x", [1.0, 0.0, 0.0], "#e5484d"), ("y", [0.0, 1.0, 0.0], "#46a758"), ("z", [0.0, 0.0, 1.0], "#3e8ef7")];
+    let axes = [
+        ("x", [1.0, 0.0, 0.0], "#e5484d"),
+        ("y", [0.0, 1.0, 0.0], "#46a758"),
+        ("z", [0.0, 0.0, 1.0], "#3e8ef7"),
+    ];
     ctx.set_line_width(1.5);
     for (name, dir, color) in axes {
-        let end = [port[0] + dir[0] * length, port[1] + dir[1] * length, port[2] + dir[2] * length];
+        let end = [
+            port[0] + dir[0] * length,
+            port[1] + dir[1] * length,
+            port[2] + dir[2] * length,
+        ];
         ctx.set_stroke_style_str(color);
         segment(ctx, projection, port, &end);
         if let Some(p) = projection.project(&end) {
@@ -271,15 +349,29 @@ fn draw_axes(ctx: &CanvasRenderingContext2d, projection: &Projection, port: &[f6
 
 /// The centerline as a tube of the catheter's outer diameter, nearer parts
 /// brighter; port and tip marked.
-fn draw_catheter(ctx: &CanvasRenderingContext2d, projection: &Projection, points: &[[f64; 3]], diameter_mm: f64) {
-    let projected: Vec<Option<(f64, f64, f64)>> = points.iter().map(|p| projection.project(p)).collect();
+fn draw_catheter(
+    ctx: &CanvasRenderingContext2d,
+    projection: &Projection,
+    points: &[[f64; 3]],
+    diameter_mm: f64,
+) {
+    let projected: Vec<Option<(f64, f64, f64)>> =
+        points.iter().map(|p| projection.project(p)).collect();
     let depths: Vec<f64> = projected.iter().flatten().map(|p| p.2).collect();
-    let (near, far) = depths.iter().fold((f64::MAX, f64::MIN), |(lo, hi), &d| (lo.min(d), hi.max(d)));
+    let (near, far) = depths
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(lo, hi), &d| (lo.min(d), hi.max(d)));
     ctx.set_line_cap("round");
     for pair in projected.windows(2) {
-        let (Some(a), Some(b)) = (pair[0], pair[1]) else { continue };
+        let (Some(a), Some(b)) = (pair[0], pair[1]) else {
+            continue;
+        };
         let depth = 0.5 * (a.2 + b.2);
-        let nearness = if far > near { (far - depth) / (far - near) } else { 1.0 };
+        let nearness = if far > near {
+            (far - depth) / (far - near)
+        } else {
+            1.0
+        };
         let lightness = 45.0 + 30.0 * nearness;
         ctx.set_stroke_style_str(&format!("hsl(38, 95%, {lightness:.0}%)"));
         ctx.set_line_width((diameter_mm * projection.px_per_mm(depth)).max(2.0));
@@ -303,7 +395,12 @@ fn draw_catheter(ctx: &CanvasRenderingContext2d, projection: &Projection, points
 }
 
 /// A scale bar valid at the depth of the view centre.
-fn draw_scale_bar(ctx: &CanvasRenderingContext2d, projection: &Projection, width: f64, height: f64) {
+fn draw_scale_bar(
+    ctx: &CanvasRenderingContext2d,
+    projection: &Projection,
+    width: f64,
+    height: f64,
+) {
     let px_per_mm = projection.px_per_mm(projection.distance_mm);
     let bar_mm = crate::format::tick_step(0.2 * width / px_per_mm, 1.0);
     let bar_px = bar_mm * px_per_mm;

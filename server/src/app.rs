@@ -38,13 +38,19 @@ pub fn router(state: AppState, static_dir: &Path) -> Router {
         .route("/api/{*rest}", any(api_not_found))
         .fallback_service(console)
         // The console bundle is rebuilt in place; never serve a stale one.
-        .layer(SetResponseHeaderLayer::overriding(header::CACHE_CONTROL, HeaderValue::from_static("no-cache")))
+        .layer(SetResponseHeaderLayer::overriding(
+            header::CACHE_CONTROL,
+            HeaderValue::from_static("no-cache"),
+        ))
         .with_state(state)
 }
 
 async fn health(State(state): State<AppState>) -> Json<Health> {
     let devices = state.devices.states(Instant::now());
-    let connected_devices = devices.iter().filter(|d| d.status == DeviceStatus::Connected).count();
+    let connected_devices = devices
+        .iter()
+        .filter(|d| d.status == DeviceStatus::Connected)
+        .count();
     Json(Health {
         version: env!("CARGO_PKG_VERSION").to_string(),
         uptime_s: state.started.elapsed().as_secs_f64(),
@@ -55,7 +61,13 @@ async fn health(State(state): State<AppState>) -> Json<Health> {
 }
 
 async fn api_not_found(uri: axum::http::Uri) -> Response {
-    (StatusCode::NOT_FOUND, Json(ApiError { error: format!("no such endpoint: {}", uri.path()) })).into_response()
+    (
+        StatusCode::NOT_FOUND,
+        Json(ApiError {
+            error: format!("no such endpoint: {}", uri.path()),
+        }),
+    )
+        .into_response()
 }
 
 async fn stream(ws: WebSocketUpgrade, State(state): State<AppState>) -> Response {
@@ -71,11 +83,18 @@ async fn send_snapshots(socket: WebSocket, mut snapshots: watch::Receiver<Arc<Pu
     let mut next = Some(snapshots.borrow_and_update().clone());
     loop {
         if let Some(published) = next.take() {
-            match tokio::time::timeout(SEND_TIMEOUT, sink.send(Message::Text(published.json.clone()))).await {
+            match tokio::time::timeout(
+                SEND_TIMEOUT,
+                sink.send(Message::Text(published.json.clone())),
+            )
+            .await
+            {
                 Ok(Ok(())) => {}
                 Ok(Err(_)) => return,
                 Err(_) => {
-                    tracing::info!("dropping a websocket client that read nothing for {SEND_TIMEOUT:?}");
+                    tracing::info!(
+                        "dropping a websocket client that read nothing for {SEND_TIMEOUT:?}"
+                    );
                     return;
                 }
             }

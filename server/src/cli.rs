@@ -38,7 +38,11 @@ pub struct ServeArgs {
 
     /// Frames file to replay: one JSON object per line, {"t": s, "points":
     /// [[x,y,z] mm, port first], "inserted_length": mm?, "tip_moment": N*mm?}.
-    #[arg(long, default_value = "data/sample-insertion.frames.jsonl", value_name = "FILE")]
+    #[arg(
+        long,
+        default_value = "data/sample-insertion.frames.jsonl",
+        value_name = "FILE"
+    )]
     pub frames: PathBuf,
 
     /// Ground truth replayed as the reference force sensor, one record per
@@ -54,7 +58,11 @@ pub struct ServeArgs {
     /// Catheter: a built-in id (runway-6fr) or a catheter JSON file
     /// ({"length" mm, "outer_diameter" mm, "inner_diameter" mm,
     /// "youngs_modulus" MPa, "poisson", "density" kg/mm^3}).
-    #[arg(long, default_value = "data/sample-insertion.catheter.json", value_name = "ID|FILE")]
+    #[arg(
+        long,
+        default_value = "data/sample-insertion.catheter.json",
+        value_name = "ID|FILE"
+    )]
     pub catheter: String,
 
     /// Folder with index.html and the built console bundle (pkg/).
@@ -110,7 +118,8 @@ fn usage_error(e: clap::Error) -> ExitCode {
 
 fn init_tracing() {
     use tracing_subscriber::EnvFilter;
-    let filter = EnvFilter::try_from_env("CATHSENSE_LOG").unwrap_or_else(|_| EnvFilter::new("info"));
+    let filter =
+        EnvFilter::try_from_env("CATHSENSE_LOG").unwrap_or_else(|_| EnvFilter::new("info"));
     use std::io::IsTerminal;
     tracing_subscriber::fmt()
         .with_env_filter(filter)
@@ -134,7 +143,10 @@ mod tests {
         let cli = Cli::try_parse_from(["cathsense", "serve"]).unwrap();
         let Command::Serve(args) = cli.command;
         assert_eq!(args.addr.to_string(), "127.0.0.1:8080");
-        assert_eq!(args.frames, PathBuf::from("data/sample-insertion.frames.jsonl"));
+        assert_eq!(
+            args.frames,
+            PathBuf::from("data/sample-insertion.frames.jsonl")
+        );
         assert!(args.truth.is_none() && !args.no_truth);
     }
 

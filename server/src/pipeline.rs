@@ -37,7 +37,9 @@ pub struct DeviceRegistry {
 
 impl DeviceRegistry {
     pub fn new(devices: Vec<Arc<DeviceHealth>>) -> DeviceRegistry {
-        DeviceRegistry { devices: Arc::new(devices) }
+        DeviceRegistry {
+            devices: Arc::new(devices),
+        }
     }
 
     pub fn states(&self, now: Instant) -> Vec<DeviceState> {
@@ -57,7 +59,11 @@ struct WindowedSeries {
 impl WindowedSeries {
     fn push(&mut self, sample: ForceSample) {
         self.samples.push_back(sample);
-        while self.samples.front().is_some_and(|s| sample.t_s - s.t_s > FORCE_WINDOW_S) {
+        while self
+            .samples
+            .front()
+            .is_some_and(|s| sample.t_s - s.t_s > FORCE_WINDOW_S)
+        {
             self.samples.pop_front();
         }
     }
@@ -102,7 +108,10 @@ impl Pipeline {
 
     /// Takes in one reading (the newest the sensor had).
     pub fn ingest(&mut self, reading: &Reading) {
-        let t_s = reading.delivered_at.saturating_duration_since(self.started).as_secs_f64();
+        let t_s = reading
+            .delivered_at
+            .saturating_duration_since(self.started)
+            .as_secs_f64();
         let frame = &reading.frame;
         self.shape = Some(ShapeSnapshot {
             source: reading.source_id.to_string(),
@@ -124,7 +133,11 @@ impl Pipeline {
     /// The next snapshot at `now`.
     pub fn snapshot(&mut self, now: Instant) -> Snapshot {
         self.seq += 1;
-        let forces = if self.reference.samples.is_empty() { vec![] } else { vec![self.reference.to_wire()] };
+        let forces = if self.reference.samples.is_empty() {
+            vec![]
+        } else {
+            vec![self.reference.to_wire()]
+        };
         Snapshot {
             schema: STREAM_SCHEMA_VERSION,
             seq: self.seq,
@@ -139,14 +152,22 @@ impl Pipeline {
     /// Serialises the next snapshot for the wire.
     pub fn publish(&mut self, now: Instant) -> Published {
         let snapshot = self.snapshot(now);
-        let json = serde_json::to_string(&snapshot).expect("snapshots contain only finite numbers and strings");
-        Published { seq: snapshot.seq, json: Utf8Bytes::from(json) }
+        let json = serde_json::to_string(&snapshot)
+            .expect("snapshots contain only finite numbers and strings");
+        Published {
+            seq: snapshot.seq,
+            json: Utf8Bytes::from(json),
+        }
     }
 
     /// Runs until the process stops: one snapshot per new reading, and one
     /// every [`IDLE_PUBLISH_INTERVAL`] while the sensor is silent so that the
     /// console sees devices go stale.
-    pub async fn run(mut self, mut readings: watch::Receiver<Option<Reading>>, out: watch::Sender<Arc<Published>>) {
+    pub async fn run(
+        mut self,
+        mut readings: watch::Receiver<Option<Reading>>,
+        out: watch::Sender<Arc<Published>>,
+    ) {
         let mut idle = tokio::time::interval(IDLE_PUBLISH_INTERVAL);
         idle.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
         let mut sensor_open = true;
@@ -215,7 +236,12 @@ mod tests {
     #[test]
     fn snapshots_carry_shape_windowed_forces_and_increasing_seq() {
         let started = Instant::now();
-        let health = DeviceHealth::new("replay", DeviceKind::ShapeSensor, "r", Duration::from_secs(1));
+        let health = DeviceHealth::new(
+            "replay",
+            DeviceKind::ShapeSensor,
+            "r",
+            Duration::from_secs(1),
+        );
         let mut pipeline = Pipeline::new(started, catheter(), DeviceRegistry::new(vec![health]));
         let empty = pipeline.snapshot(started);
         assert_eq!(empty.seq, 1);
@@ -233,7 +259,10 @@ mod tests {
         assert!((shape.frame_time_s - 14.9).abs() < 1e-9);
         let samples = &snap.forces[0].samples;
         let span = samples.last().unwrap().t_s - samples[0].t_s;
-        assert!(span <= FORCE_WINDOW_S + 1e-9 && span > FORCE_WINDOW_S - 0.11, "{span}");
+        assert!(
+            span <= FORCE_WINDOW_S + 1e-9 && span > FORCE_WINDOW_S - 0.11,
+            "{span}"
+        );
         assert!((samples.last().unwrap().insertion_force_n - 1.49).abs() < 1e-9);
 
         let published = pipeline.publish(started + Duration::from_secs(15));

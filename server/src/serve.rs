@@ -4,6 +4,7 @@
 use crate::app::{self, AppState};
 use crate::cli::ServeArgs;
 use crate::pipeline::{DeviceRegistry, Pipeline};
+use axum::serve::ListenerExt;
 use devices::replay::FrameReplay;
 use estimators::catheter::Catheter;
 use protocol::CatheterInfo;
@@ -12,6 +13,12 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 use tokio::sync::watch;
+
+/// Kernel send buffer of each connection. Left to autotuning, Linux lets a
+/// client that falls behind queue megabytes (seconds) of stale snapshots;
+/// bounded, a lagging console is at most a few snapshots behind live and the
+/// server skips the rest for it (DESIGN.md: slow clients drop frames).
+const SEND_BUFFER_BYTES: usize = 64 * 1024;
 
 /// Runs `cathsense serve`; errors are one-line messages for the operator.
 pub fn run(args: ServeArgs) -> Result<(), String> {
@@ -26,7 +33,10 @@ pub fn run(args: ServeArgs) -> Result<(), String> {
         args.frames.display()
     );
     if !args.static_dir.join("index.html").is_file() {
-        return Err(format!("{}: no index.html: is --static-dir the repository's static/ folder?", args.static_dir.display()));
+        return Err(format!(
+            "{}: no index.html: is --static-dir the repository's static/ folder?",
+            args.static_dir.display()
+        ));
     }
     if !args.static_dir.join("pkg").is_dir() {
         tracing::warn!(
@@ -84,7 +94,9 @@ async fn serve(args: ServeArgs, catheter: Catheter, replay: FrameReplay) -> Resu
     let listener = tokio::net::TcpListener::bind(args.addr)
         .await
         .map_err(|e| format!("cannot listen on {}: {e}", args.addr))?;
-    let local = listener.local_addr().map_err(|e| format!("cannot read the bound address: {e}"))?;
+    let local = listener
+        .local_addr()
+        .map_err(|e| format!("cannot read the bound address: {e}"))?;
 
     let devices = DeviceRegistry::new(replay.health());
     let info = catheter_info(&catheter);
@@ -94,12 +106,26 @@ async fn serve(args: ServeArgs, catheter: Catheter, replay: FrameReplay) -> Resu
     tokio::spawn(replay.run(reading_tx));
     tokio::spawn(pipeline.run(reading_rx, snapshot_tx));
 
-    let state = AppState { started, devices, catheter: info, snapshots: snapshot_rx };
+    let state = AppState {
+        started,
+        devices,
+        catheter: info,
+        snapshots: snapshot_rx,
+    };
     let app = app::router(state, &args.static_dir);
     // The one line on stdout: tests and scripts read the chosen port here.
     println!("cathsense listening on http://{local}");
     let _ = std::io::stdout().flush();
-    tracing::info!("console at http://{local}/ (catheter {}, EI {:.1} N*mm^2)", catheter.id, catheter.bending_stiffness_nmm2());
+    tracing::info!(
+        "console at http://{local}/ (catheter {}, EI {:.1} N*mm^2)",
+        catheter.id,
+        catheter.bending_stiffness_nmm2()
+    );
+    let listener = listener.tap_io(|tcp| {
+        if let Err(e) = socket2::SockRef::from(&*tcp).set_send_buffer_size(SEND_BUFFER_BYTES) {
+            tracing::warn!("cannot bound a connection's send buffer: {e}");
+        }
+    });
     axum::serve(listener, app)
         .with_graceful_shutdown(shutdown_signal())
         .await

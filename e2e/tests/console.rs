@@ -1,0 +1,141 @@
+//! The console in real headless Chromium against a real server: it goes
+//! live, the 3D view and the force plot update with the stream, the view
+//! orbits under a mouse drag, and the browser console stays free of errors.
+
+use e2e::cdp::Browser;
+use e2e::{artifacts_dir, Server};
+use std::time::Duration;
+
+/// A cheap fingerprint of the canvas pixels (FNV-1a over the PNG data URL).
+const CANVAS_HASH: &str = "(() => { const s = document.querySelector('#shape-view').toDataURL(); \
+    let h = 2166136261; for (let i = 0; i < s.length; i++) { h ^= s.charCodeAt(i); h = Math.imul(h, 16777619) >>> 0; } \
+    return h; })()";
+const CANVAS_SEQ: &str = "Number(document.querySelector('#shape-view')?.dataset.seq || 0)";
+const PLOT_PATH: &str =
+    "document.querySelector('#force-plot path.insertion')?.getAttribute('d') || ''";
+const PLOT_SAMPLES: &str = "Number(document.querySelector('#force-plot')?.dataset.samples || 0)";
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn console_goes_live_and_updates_without_errors() {
+    let bundle = e2e::workspace_root().join("static/pkg/frontend_bg.wasm");
+    assert!(
+        bundle.is_file(),
+        "{} missing: run scripts/setup to build the console",
+        bundle.display()
+    );
+    let server = Server::start("console", &[]);
+    let browser = Browser::launch("console").await;
+    let page = browser.new_page().await;
+    page.navigate(&server.http_url("/")).await;
+
+    let state = page
+        .wait_for(
+            "document.querySelector('#conn-state')?.dataset.state === 'live'",
+            Duration::from_secs(30),
+        )
+        .await;
+    assert_eq!(state, serde_json::json!(true));
+    page.wait_for(
+        &format!("{CANVAS_SEQ} > 0 && {PLOT_SAMPLES} > 5"),
+        Duration::from_secs(15),
+    )
+    .await;
+
+    // The 3D view redraws with new snapshots: its sequence number and pixels change.
+    let seq_1 = page.eval(CANVAS_SEQ).await.unwrap().as_f64().unwrap();
+    let hash_1 = page.eval(CANVAS_HASH).await.unwrap();
+    let path_1 = page.eval(PLOT_PATH).await.unwrap();
+    tokio::time::sleep(Duration::from_millis(700)).await;
+    let seq_2 = page.eval(CANVAS_SEQ).await.unwrap().as_f64().unwrap();
+    let hash_2 = page.eval(CANVAS_HASH).await.unwrap();
+    let path_2 = page.eval(PLOT_PATH).await.unwrap();
+    assert!(
+        seq_2 >= seq_1 + 10.0,
+        "3D view drew seq {seq_1} then {seq_2} in 0.7 s (expect ~21 at 30 Hz)"
+    );
+    assert_ne!(hash_1, hash_2, "3D view pixels did not change");
+    assert_ne!(path_1, path_2, "force plot did not scroll");
+    assert!(
+        path_2.as_str().unwrap().starts_with('M'),
+        "force path: {path_2}"
+    );
+
+    // Drag orbits the camera (8 mrad per pixel), the wheel zooms, a
+    // double-click resets; the view keeps drawing new frames meanwhile.
+    let rect = page
+        .eval("(() => { const r = document.querySelector('#shape-view').getBoundingClientRect(); return [r.x, r.y, r.width, r.height]; })()")
+        .await
+        .unwrap();
+    let r: Vec<f64> = rect
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    let centre = (r[0] + r[2] / 2.0, r[1] + r[3] / 2.0);
+    let camera_0 = camera(&page).await;
+    page.drag(centre, (centre.0 + 100.0, centre.1 + 25.0)).await;
+    let camera_1 = camera(&page).await;
+    assert!(
+        (camera_1[0] - (camera_0[0] - 0.8)).abs() < 1e-3,
+        "yaw {camera_0:?} -> {camera_1:?}"
+    );
+    assert!(
+        (camera_1[1] - (camera_0[1] + 0.2)).abs() < 1e-3,
+        "pitch {camera_0:?} -> {camera_1:?}"
+    );
+    page.wheel(centre, -400.0).await;
+    let camera_2 = camera(&page).await;
+    assert!(
+        camera_2[2] > 1.5 * camera_1[2],
+        "zoom {camera_1:?} -> {camera_2:?}"
+    );
+    let seq_3 = page.eval(CANVAS_SEQ).await.unwrap().as_f64().unwrap();
+    page.wait_for(&format!("{CANVAS_SEQ} > {seq_3}"), Duration::from_secs(5))
+        .await;
+
+    // Units on the numbers; both replayed devices listed as connected.
+    let force_text = page
+        .eval("document.querySelector('#readout-force').textContent")
+        .await
+        .unwrap();
+    assert!(force_text.as_str().unwrap().ends_with(" N"), "{force_text}");
+    let devices = page
+        .eval("[...document.querySelectorAll('#devices tbody tr')].map(r => r.dataset.device + ':' + r.querySelector('.badge').textContent)")
+        .await
+        .unwrap();
+    assert_eq!(
+        devices,
+        serde_json::json!(["replay:connected", "reference-replay:connected"])
+    );
+    let stats = page
+        .eval("document.querySelector('#link-stats').textContent")
+        .await
+        .unwrap();
+    assert!(stats.as_str().unwrap().contains(" Hz · seq "), "{stats}");
+
+    let png = page.screenshot_png().await;
+    assert!(png.starts_with(b"\x89PNG"), "screenshot is not a PNG");
+    let shot = artifacts_dir().join("console.png");
+    std::fs::write(&shot, &png).unwrap();
+    eprintln!("screenshot: {}", shot.display());
+
+    let problems = page.console_problems();
+    assert!(
+        problems.is_empty(),
+        "browser console reported problems: {problems:#?}"
+    );
+}
+
+/// The drawn camera: [yaw rad, pitch rad, zoom].
+async fn camera(page: &e2e::cdp::Page) -> Vec<f64> {
+    let text = page
+        .eval("document.querySelector('#shape-view').dataset.camera")
+        .await
+        .unwrap();
+    text.as_str()
+        .unwrap()
+        .split(' ')
+        .map(|x| x.parse().unwrap())
+        .collect()
+}

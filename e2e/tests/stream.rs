@@ -1,0 +1,224 @@
+//! The websocket stream and the health endpoint of a real `cathsense serve`.
+
+use e2e::{http, Server};
+use futures_util::StreamExt;
+use protocol::{DeviceStatus, Health, Snapshot, HEALTH_PATH, STREAM_PATH, STREAM_SCHEMA_VERSION};
+use std::time::{Duration, Instant};
+use tokio_tungstenite::tungstenite::Message;
+
+/// Reads snapshots for `window`, returning each with its arrival time.
+async fn read_for<S>(
+    socket: &mut S,
+    window: Duration,
+) -> Vec<(Instant, Snapshot, serde_json::Value)>
+where
+    S: futures_util::Stream<Item = Result<Message, tokio_tungstenite::tungstenite::Error>> + Unpin,
+{
+    let deadline = Instant::now() + window;
+    let mut out = Vec::new();
+    while let Ok(Some(message)) = tokio::time::timeout_at(deadline.into(), socket.next()).await {
+        let Message::Text(text) = message.expect("websocket read") else {
+            continue;
+        };
+        let raw: serde_json::Value = serde_json::from_str(&text).expect("snapshot is JSON");
+        let snapshot: Snapshot = serde_json::from_str(&text)
+            .unwrap_or_else(|e| panic!("schema mismatch: {e}: {text:.300}"));
+        out.push((Instant::now(), snapshot, raw));
+    }
+    out
+}
+
+fn rate_hz(arrivals: &[Instant]) -> f64 {
+    let span = arrivals
+        .last()
+        .unwrap()
+        .duration_since(arrivals[0])
+        .as_secs_f64();
+    (arrivals.len() - 1) as f64 / span
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn snapshots_follow_the_schema_at_25_hz_or_more() {
+    let server = Server::start("stream_schema", &[]);
+    let (mut socket, _) = tokio_tungstenite::connect_async(server.ws_url(STREAM_PATH))
+        .await
+        .unwrap();
+    // Let the replay and the reference series get going, then measure.
+    let _warmup = read_for(&mut socket, Duration::from_millis(500)).await;
+    let messages = read_for(&mut socket, Duration::from_secs(3)).await;
+    assert!(
+        messages.len() > 50,
+        "only {} snapshots in 3 s",
+        messages.len()
+    );
+
+    let arrivals: Vec<Instant> = messages.iter().map(|m| m.0).collect();
+    let rate = rate_hz(&arrivals);
+    assert!(rate >= 25.0, "stream runs at {rate:.1} Hz");
+
+    for pair in messages.windows(2) {
+        assert!(
+            pair[1].1.seq > pair[0].1.seq,
+            "seq must increase: {} then {}",
+            pair[0].1.seq,
+            pair[1].1.seq
+        );
+        assert!(
+            pair[1].1.server_time_s >= pair[0].1.server_time_s,
+            "server time must not go back"
+        );
+    }
+    for (_, snapshot, raw) in &messages {
+        assert_eq!(snapshot.schema, STREAM_SCHEMA_VERSION);
+        for key in [
+            "schema",
+            "seq",
+            "server_time_s",
+            "shape",
+            "forces",
+            "devices",
+            "catheter",
+        ] {
+            assert!(raw.get(key).is_some(), "snapshot lacks `{key}`");
+        }
+        let shape = snapshot
+            .shape
+            .as_ref()
+            .expect("the replay delivers a shape");
+        // The sample insertion: 200 points, port at the origin, 50-80 mm.
+        assert_eq!(shape.centerline_mm.len(), 200);
+        assert_eq!(shape.centerline_mm[0], [0.0, 0.0, 0.0]);
+        let length = shape.inserted_length_mm.unwrap();
+        assert!(
+            (49.9..=80.1).contains(&length),
+            "inserted length {length} mm"
+        );
+        assert_eq!(shape.source, "replay");
+
+        let reference = snapshot
+            .forces
+            .iter()
+            .find(|s| s.id == "reference")
+            .expect("reference force series");
+        assert!(!reference.samples.is_empty());
+        for sample in &reference.samples {
+            assert!(sample.t_s <= snapshot.server_time_s + 1e-9);
+            assert!(
+                sample.insertion_force_n >= 0.0 && sample.insertion_force_n < 0.3,
+                "{sample:?}"
+            );
+            assert!(sample.axial_force_n.abs() <= sample.insertion_force_n + 1e-12);
+        }
+        let replay = snapshot
+            .devices
+            .iter()
+            .find(|d| d.id == "replay")
+            .expect("replay device");
+        assert_eq!(replay.status, DeviceStatus::Connected);
+    }
+    // The replayed force reaches the sample's documented peak within a pass (3 s).
+    let peak = messages
+        .iter()
+        .flat_map(|m| {
+            m.1.forces
+                .iter()
+                .flat_map(|s| s.samples.iter().map(|x| x.insertion_force_n))
+        })
+        .fold(0.0, f64::max);
+    assert!(
+        (0.15..0.25).contains(&peak),
+        "peak reference force {peak} N"
+    );
+
+    let health = http::get(server.addr, HEALTH_PATH).await.unwrap();
+    assert_eq!(health.status, 200);
+    assert!(health
+        .header("content-type")
+        .unwrap()
+        .starts_with("application/json"));
+    let health: Health = serde_json::from_slice(&health.body).unwrap();
+    assert_eq!(health.version, env!("CARGO_PKG_VERSION"));
+    assert!(health.uptime_s > 3.0, "uptime {} s", health.uptime_s);
+    assert_eq!(health.connected_devices, 2, "{:?}", health.devices);
+    let replay_rate = health.devices[0].sample_rate_hz.unwrap();
+    assert!(
+        (replay_rate - 30.0).abs() < 3.0,
+        "replay at {replay_rate} Hz, file is 30 Hz"
+    );
+    assert!((health.catheter.bending_stiffness_nmm2 - 715.7).abs() < 0.5);
+
+    let missing = http::get(server.addr, "/api/v1/nope").await.unwrap();
+    assert_eq!(missing.status, 404);
+    assert!(
+        missing.text().contains("no such endpoint: /api/v1/nope"),
+        "{}",
+        missing.text()
+    );
+    let index = http::get(server.addr, "/").await.unwrap();
+    assert_eq!(index.status, 200);
+    assert!(index.text().contains("/pkg/frontend.js"));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_client_that_stops_reading_skips_snapshots_and_slows_no_one() {
+    let server = Server::start("stream_slow_client", &[]);
+
+    // The stalled client: a tiny receive buffer so the server's send to it
+    // blocks soon after it stops reading.
+    let socket = tokio::net::TcpSocket::new_v4().unwrap();
+    socket.set_recv_buffer_size(4096).unwrap();
+    let tcp = socket.connect(server.addr).await.unwrap();
+    let (mut stalled, _) = tokio_tungstenite::client_async(server.ws_url(STREAM_PATH), tcp)
+        .await
+        .unwrap();
+    let first = read_for(&mut stalled, Duration::from_millis(300)).await;
+    let last_seq_before = first
+        .last()
+        .expect("stalled client got snapshots before stalling")
+        .1
+        .seq;
+
+    // It now reads nothing for 6 s while a second client measures the stream.
+    let (mut healthy, _) = tokio_tungstenite::connect_async(server.ws_url(STREAM_PATH))
+        .await
+        .unwrap();
+    let _ = read_for(&mut healthy, Duration::from_secs(2)).await;
+    let measured = read_for(&mut healthy, Duration::from_secs(4)).await;
+    let arrivals: Vec<Instant> = measured.iter().map(|m| m.0).collect();
+    let rate = rate_hz(&arrivals);
+    assert!(
+        rate >= 25.0,
+        "second client got {rate:.1} Hz while the first one stalled"
+    );
+    // Latest-only delivery may skip a snapshot under scheduler jitter, but a
+    // reading client on loopback gets nearly all of them.
+    let newest_seq = measured.last().unwrap().1.seq;
+    let published = newest_seq - measured[0].1.seq + 1;
+    assert!(
+        measured.len() as f64 >= 0.97 * published as f64,
+        "reading client got {} of {published} snapshots",
+        measured.len()
+    );
+
+    // When the stalled client reads again it gets a few buffered snapshots,
+    // then the newest: it skipped the ones published while it was stuck, and
+    // no backlog of the 6 s is queued for it.
+    let resumed = read_for(&mut stalled, Duration::from_millis(1500)).await;
+    let seqs: Vec<u64> = resumed.iter().map(|m| m.1.seq).collect();
+    assert!(seqs.iter().all(|&s| s > last_seq_before));
+    let published_meanwhile = newest_seq - last_seq_before;
+    eprintln!("stalled client: {} snapshots after resuming, {published_meanwhile} published while stalled", seqs.len());
+    assert!(
+        (seqs.len() as u64) < published_meanwhile,
+        "stalled client received {} snapshots after resuming, as many as the {published_meanwhile} published: not skipped",
+        seqs.len()
+    );
+    assert!(
+        seqs.windows(2).any(|w| w[1] > w[0] + 1),
+        "no gap in the resumed client's seqs: {seqs:?}"
+    );
+    assert!(
+        *seqs.last().unwrap() >= newest_seq,
+        "resumed client is not at the newest snapshot"
+    );
+}
