@@ -3,8 +3,16 @@
 //! Modules so far:
 //! - [`catheter`]: the catheter library (geometry, material, derived section
 //!   properties such as the bending stiffness EI that every force scales with).
+//! - [`shape`]: ordered 3D points to a differentiable centerline (published
+//!   single Bezier, or composite quintic B-spline), its arc length,
+//!   rotation-minimising frame, curvature and bending vector.
 //!
-//! Shape fitting, rod statics and the force estimators arrive with their
-//! issues; see ARCHITECTURE.md for the data flow they slot into.
+//! Rod statics and the force estimators arrive with their issues; see
+//! ARCHITECTURE.md for the data flow they slot into.
+
+// Numerical kernels index arrays the way the published algorithms are written
+// (de Casteljau, The NURBS Book A2.3); iterator rewrites would obscure them.
+#![allow(clippy::needless_range_loop)]
 
 pub mod catheter;
+pub mod shape;

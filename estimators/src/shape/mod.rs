@@ -1,0 +1,590 @@
+//! Catheter shape from ordered 3D points (thesis Sec. 3.2.2, 4.2.2-4.2.3,
+//! Appendix A, with the corrections of NOTES.md).
+//!
+//! [`fit`] turns the points of one frame (port first, tip last, mm) into a
+//! [`Shape`]: a differentiable centerline with its arc length, the
+//! rotation-minimising frame (d1 tangent, d2, d3), curvature kappa, its
+//! components (kappa_g, kappa_n) in that frame and the Cosserat bending
+//! vector u. Every query takes the normalised arc length `s` in [0, 1].
+//!
+//! Two centerline models:
+//! - `Bezier` (the published option, Eq. 47-51): one Bezier of degree <= 10,
+//!   least squares by QR. Degree rule: the lowest degree, searched from the
+//!   previous frame's, whose length is within 5 % of the inserted length (the
+//!   thesis's rule, when the inserted length is known) **and** whose
+//!   residuals look like the noise: RSS / sigma^2 within the upper 5-sigma
+//!   bound of a chi-square with 3 (m - n - 1) degrees of freedom, and no
+//!   correlation along the curve (Ljung-Box over K = min(20, m / 10) lags per
+//!   axis, within the 5-sigma bound of a chi-square with 3 K dof). sigma is
+//!   the sensor's noise ([`FitOptions::noise_mm`]) or estimated from the
+//!   points. The whiteness test matters: a systematic misfit as small as the
+//!   noise passes the chi-square yet bends the curvature by tens of percent.
+//!   When no degree <= 10 passes, the Bezier under-fits.
+//! - `Composite` (the default wherever the Bezier under-fits): a quintic
+//!   B-spline on uniform knots (continuous curvature and curvature rate),
+//!   penalised least squares, smoothing chosen so the residual matches the
+//!   noise estimated from the points (discrepancy principle, see [`bspline`]).
+//!
+//! Parameters: chord length (Eq. 45) is biased under noise (summed noisy
+//! chords overestimate the length), so after each fit every point is
+//! re-projected onto the curve (Newton on |c(u) - p|^2, "parameter
+//! correction") and the curve refitted, [`FitOptions::parameter_iterations`]
+//! times. The first point stays at u = 0 (the port), the last at u = 1.
+
+pub mod bezier;
+pub mod bspline;
+pub mod curve;
+pub mod frame;
+mod lstsq;
+pub mod quadrature;
+
+use curve::{CurveDerivatives, ParametricCurve};
+use frame::{ArcLengthTable, Frame, FrameTable};
+use nalgebra::Vector3;
+
+/// Why a frame's points could not be fitted.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ShapeError {
+    #[error("needs at least {needed} distinct points, got {got}")]
+    TooFewPoints { needed: usize, got: usize },
+    #[error("point {index} is not finite")]
+    NotFinite { index: usize },
+    #[error("points are not ordered along the catheter: a jump of {jump_mm:.1} mm between points {index} and {next} (median spacing {median_mm:.2} mm)", next = index + 1)]
+    Unordered {
+        index: usize,
+        jump_mm: f64,
+        median_mm: f64,
+    },
+    #[error("points do not lie along one curve: residual {residual_mm:.2} mm RMS against {noise_mm:.2} mm of noise")]
+    NotACurve { residual_mm: f64, noise_mm: f64 },
+    #[error("the least-squares problem is rank deficient")]
+    IllConditioned,
+}
+
+/// Fewest points for the composite curve (3 per coefficient of a one-piece
+/// quintic); smaller frames are fitted with the Bezier.
+pub const MIN_COMPOSITE_POINTS: usize = 3 * (bspline::DEGREE + 1);
+
+/// Which centerline model to fit.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum CurveModel {
+    /// Bezier when it fits to the noise level, composite otherwise (default).
+    #[default]
+    Auto,
+    /// The published single Bezier (degree <= 10), even when it under-fits.
+    Bezier,
+    /// The composite quintic B-spline.
+    Composite,
+}
+
+/// Settings of [`fit`]; the defaults are the product's.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FitOptions {
+    pub model: CurveModel,
+    /// Robot-reported inserted length, mm: the published 5 % length check.
+    pub inserted_length_mm: Option<f64>,
+    /// Published length tolerance (fraction).
+    pub length_tolerance: f64,
+    /// Degree chosen for the previous frame (warm start of the search).
+    pub previous_degree: Option<usize>,
+    /// Parameter-correction passes after the chord-length fit.
+    pub parameter_iterations: usize,
+    /// Target knot spacing of the composite curve, mm.
+    pub segment_length_mm: f64,
+    /// Per-axis RMS noise of the points, mm, when the sensor knows it (its
+    /// calibration's reprojection RMS); None estimates it from the points.
+    pub noise_mm: Option<f64>,
+    /// Noise assumed at least, mm per axis (so noise-free input has a finite
+    /// chi-square).
+    pub noise_floor_mm: f64,
+}
+
+impl Default for FitOptions {
+    fn default() -> Self {
+        FitOptions {
+            model: CurveModel::Auto,
+            inserted_length_mm: None,
+            length_tolerance: 0.05,
+            previous_degree: None,
+            parameter_iterations: 3,
+            segment_length_mm: 8.0,
+            noise_mm: None,
+            noise_floor_mm: 1e-4,
+        }
+    }
+}
+
+/// The centerline model that was fitted.
+#[derive(Debug, Clone, PartialEq)]
+pub enum FittedModel {
+    Bezier {
+        degree: usize,
+        control_points_mm: Vec<Vector3<f64>>,
+    },
+    Composite {
+        segments: usize,
+        lambda: f64,
+        effective_dof: f64,
+        control_points_mm: Vec<Vector3<f64>>,
+    },
+}
+
+/// How the fit went.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FitReport {
+    pub model: FittedModel,
+    /// RMS distance of the points from the curve, mm.
+    pub residual_rms_mm: f64,
+    /// Noise per axis estimated from the points' second differences, mm
+    /// (root of the mean of the three axes' variances).
+    pub noise_estimate_mm: f64,
+    /// Points used, after dropping consecutive duplicates.
+    pub points_used: usize,
+    pub duplicates_dropped: usize,
+    /// The single Bezier did not reach the noise level at any degree <= 10
+    /// (with `CurveModel::Bezier` the under-fitting curve is kept anyway).
+    pub bezier_underfit: bool,
+    /// Estimated error of the curve length from quadrature, mm.
+    pub length_quadrature_error_mm: f64,
+}
+
+/// A fitted centerline, queried by normalised arc length s in [0, 1].
+#[derive(Debug, Clone)]
+pub struct Shape {
+    curve: Curve,
+    arc: ArcLengthTable,
+    frames: FrameTable,
+    pub report: FitReport,
+}
+
+#[derive(Debug, Clone)]
+enum Curve {
+    Bezier(bezier::Bezier),
+    Spline(bspline::BSpline),
+}
+
+impl Curve {
+    fn as_dyn(&self) -> &dyn ParametricCurve {
+        match self {
+            Curve::Bezier(b) => b,
+            Curve::Spline(b) => b,
+        }
+    }
+}
+
+/// Geometry of the centerline at one s.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ShapeSample {
+    /// Normalised arc length from the port.
+    pub s: f64,
+    pub position_mm: Vector3<f64>,
+    /// Rotation-minimising frame: d1 tangent, d2, d3 normal-plane axes.
+    pub frame: Frame,
+    /// kappa = |c' x c''| / |c'|^3, 1/mm (Appendix A (5)).
+    pub curvature_per_mm: f64,
+    /// Curvature vector component along d2, 1/mm.
+    pub kappa_g_per_mm: f64,
+    /// Curvature vector component along d3, 1/mm.
+    pub kappa_n_per_mm: f64,
+    /// Cosserat bending/twist vector u in the local frame (d1, d2, d3),
+    /// 1/mm, with d_i' = u x d_i: (0, -kappa_n, kappa_g). The twist u1 is 0
+    /// in this frame: material twist is not visible from a centerline.
+    pub bending_u_per_mm: Vector3<f64>,
+}
+
+impl Shape {
+    pub fn length_mm(&self) -> f64 {
+        self.arc.length_mm()
+    }
+
+    /// Curve parameter at normalised arc length s.
+    fn u_at(&self, s: f64) -> f64 {
+        self.arc.u_at(self.curve.as_dyn(), s)
+    }
+
+    pub fn position_mm(&self, s: f64) -> Vector3<f64> {
+        self.curve.as_dyn().derivatives(self.u_at(s)).position
+    }
+
+    /// Position, frame and curvature at normalised arc length s.
+    pub fn sample(&self, s: f64) -> ShapeSample {
+        let s = s.clamp(0.0, 1.0);
+        let u = self.u_at(s);
+        let derivatives: CurveDerivatives = self.curve.as_dyn().derivatives(u);
+        let frame = self.frames.at(self.curve.as_dyn(), u);
+        let k = derivatives.curvature_vector();
+        let kappa_g = k.dot(&frame.d2);
+        let kappa_n = k.dot(&frame.d3);
+        ShapeSample {
+            s,
+            position_mm: derivatives.position,
+            frame,
+            curvature_per_mm: k.norm(),
+            kappa_g_per_mm: kappa_g,
+            kappa_n_per_mm: kappa_n,
+            bending_u_per_mm: Vector3::new(0.0, -kappa_n, kappa_g),
+        }
+    }
+
+    /// `n` samples at evenly spaced s from 0 to 1 (n >= 2).
+    pub fn samples(&self, n: usize) -> Vec<ShapeSample> {
+        let n = n.max(2);
+        (0..n)
+            .map(|i| self.sample(i as f64 / (n - 1) as f64))
+            .collect()
+    }
+
+    /// Frenet torsion at s, 1/mm; None where the curve is straight.
+    pub fn torsion_per_mm(&self, s: f64) -> Option<f64> {
+        self.curve.as_dyn().derivatives(self.u_at(s)).torsion()
+    }
+
+    /// Degree of the Bezier, if that is the model.
+    pub fn bezier_degree(&self) -> Option<usize> {
+        match &self.report.model {
+            FittedModel::Bezier { degree, .. } => Some(*degree),
+            FittedModel::Composite { .. } => None,
+        }
+    }
+}
+
+/// Validated points: finite, consecutive duplicates dropped, ordered.
+fn clean_points(points: &[[f64; 3]]) -> Result<(Vec<Vector3<f64>>, usize), ShapeError> {
+    let mut clean: Vec<Vector3<f64>> = Vec::with_capacity(points.len());
+    let mut duplicates = 0;
+    for (index, p) in points.iter().enumerate() {
+        if !p.iter().all(|x| x.is_finite()) {
+            return Err(ShapeError::NotFinite { index });
+        }
+        let v = Vector3::new(p[0], p[1], p[2]);
+        if clean
+            .last()
+            .is_some_and(|last: &Vector3<f64>| (last - v).norm() < 1e-9)
+        {
+            duplicates += 1;
+            continue;
+        }
+        clean.push(v);
+    }
+    if clean.len() < 2 {
+        return Err(ShapeError::TooFewPoints {
+            needed: 2,
+            got: clean.len(),
+        });
+    }
+    let chords: Vec<f64> = clean.windows(2).map(|w| (w[1] - w[0]).norm()).collect();
+    let mut sorted = chords.clone();
+    sorted.sort_by(f64::total_cmp);
+    let median = sorted[sorted.len() / 2];
+    if let Some((index, &jump)) = chords
+        .iter()
+        .enumerate()
+        .find(|(_, &c)| c > 20.0 * median && c > 1.0)
+    {
+        return Err(ShapeError::Unordered {
+            index,
+            jump_mm: jump,
+            median_mm: median,
+        });
+    }
+    Ok((clean, duplicates))
+}
+
+/// Per-axis noise from third differences: for a smooth curve sampled
+/// densely, p_{j+3} - 3 p_{j+2} + 3 p_{j+1} - p_j is noise of variance
+/// 20 sigma^2 (the curve itself contributes about kappa^2 h^3, far below
+/// stereo noise; second differences would mistake kappa h^2 for noise on
+/// tight bends). Robust (median absolute deviation). Returns the root of the
+/// mean of the three axes' variances, mm.
+///
+/// Valid for noise that is independent from point to point. Noise that is
+/// correlated along the curve partly cancels in the differences and is
+/// underestimated: pass the sensor's calibrated noise as
+/// [`FitOptions::noise_mm`] instead.
+pub fn noise_estimate_mm(points: &[Vector3<f64>]) -> f64 {
+    if points.len() < 4 {
+        return 0.0;
+    }
+    let mut variance_sum = 0.0;
+    for axis in 0..3 {
+        let mut d: Vec<f64> = points
+            .windows(4)
+            .map(|w| w[3][axis] - 3.0 * w[2][axis] + 3.0 * w[1][axis] - w[0][axis])
+            .collect();
+        d.sort_by(f64::total_cmp);
+        let median = d[d.len() / 2];
+        let mut dev: Vec<f64> = d.iter().map(|x| (x - median).abs()).collect();
+        dev.sort_by(f64::total_cmp);
+        let sigma = 1.4826 * dev[dev.len() / 2] / 20f64.sqrt();
+        variance_sum += sigma * sigma;
+    }
+    (variance_sum / 3.0).sqrt()
+}
+
+/// Ljung-Box statistic of the residuals, summed over the three axes: under
+/// independent noise it follows a chi-square with 3 K degrees of freedom; a
+/// curve that misses the shape leaves residuals correlated along the curve
+/// and a large statistic.
+fn ljung_box(residuals: &[Vector3<f64>], lags: usize) -> f64 {
+    let m = residuals.len();
+    let mut q = 0.0;
+    for axis in 0..3 {
+        let mean = residuals.iter().map(|r| r[axis]).sum::<f64>() / m as f64;
+        let x: Vec<f64> = residuals.iter().map(|r| r[axis] - mean).collect();
+        let c0: f64 = x.iter().map(|v| v * v).sum();
+        if c0 <= 0.0 {
+            continue;
+        }
+        for k in 1..=lags {
+            let ck: f64 = x.windows(k + 1).map(|w| w[0] * w[k]).sum();
+            let rho = ck / c0;
+            q += rho * rho / (m - k) as f64;
+        }
+    }
+    q * m as f64 * (m as f64 + 2.0)
+}
+
+/// Lags of the whiteness test for m residuals.
+fn whiteness_lags(m: usize) -> usize {
+    (m / 10).clamp(1, 20)
+}
+
+/// Upper 5-sigma bound of a chi-square with `dof` degrees of freedom.
+fn chi2_upper(dof: f64) -> f64 {
+    dof + 5.0 * (2.0 * dof).sqrt()
+}
+
+/// Chord-length parameters (Eq. 45), normalised so the last point is at 1.
+fn chord_parameters(points: &[Vector3<f64>]) -> Vec<f64> {
+    let mut params = Vec::with_capacity(points.len());
+    let mut total = 0.0;
+    params.push(0.0);
+    for w in points.windows(2) {
+        total += (w[1] - w[0]).norm();
+        params.push(total);
+    }
+    params.iter().map(|p| p / total).collect()
+}
+
+/// Parameter correction: each interior point's u moves to its foot point on
+/// the curve (two Newton steps on |c(u) - p|^2).
+fn reproject(curve: &dyn ParametricCurve, points: &[Vector3<f64>], params: &mut [f64]) {
+    let last = params.len() - 1;
+    for (j, (u, p)) in params.iter_mut().zip(points).enumerate() {
+        if j == 0 || j == last {
+            continue;
+        }
+        for _ in 0..2 {
+            let d = curve.derivatives(*u);
+            let r = d.position - p;
+            let g = r.dot(&d.d1);
+            let h = d.d1.norm_squared() + r.dot(&d.d2);
+            if h <= 0.0 {
+                break;
+            }
+            *u = (*u - g / h).clamp(0.0, 1.0);
+        }
+    }
+}
+
+fn rss(curve: &dyn ParametricCurve, points: &[Vector3<f64>], params: &[f64]) -> f64 {
+    points
+        .iter()
+        .zip(params)
+        .map(|(p, &u)| (curve.derivatives(u).position - p).norm_squared())
+        .sum()
+}
+
+/// A Bezier of `degree` with parameter correction; returns it with its RSS.
+fn fit_bezier(
+    points: &[Vector3<f64>],
+    degree: usize,
+    iterations: usize,
+) -> Result<(bezier::Bezier, Vec<f64>, f64), ShapeError> {
+    let mut params = chord_parameters(points);
+    let mut curve = bezier::fit(points, &params, degree)?;
+    for _ in 0..iterations {
+        reproject(&curve, points, &mut params);
+        curve = bezier::fit(points, &params, degree)?;
+    }
+    let r = rss(&curve, points, &params);
+    Ok((curve, params, r))
+}
+
+/// Fits a centerline to one frame's points (port first).
+pub fn fit(points: &[[f64; 3]], options: &FitOptions) -> Result<Shape, ShapeError> {
+    let (points, duplicates_dropped) = clean_points(points)?;
+    let m = points.len();
+    let noise = options
+        .noise_mm
+        .unwrap_or_else(|| noise_estimate_mm(&points))
+        .max(options.noise_floor_mm);
+
+    let mut bezier_choice: Option<(bezier::Bezier, f64)> = None;
+    let mut bezier_underfit = false;
+    // A quintic spline needs a few points per coefficient; frames with fewer
+    // points than that get the Bezier whatever the model asked for.
+    let composite_possible = m >= MIN_COMPOSITE_POINTS;
+    if options.model != CurveModel::Composite || !composite_possible {
+        let max_degree = bezier::MAX_DEGREE.min(m.saturating_sub(2)).max(1);
+        let accept = |curve: &bezier::Bezier, params: &[f64], rss_mm2: f64| -> bool {
+            let n = curve.degree();
+            let dof = 3.0 * (m as f64 - n as f64 - 1.0);
+            let chi2_ok = dof > 0.0 && rss_mm2 / (noise * noise) <= chi2_upper(dof);
+            let residuals: Vec<Vector3<f64>> = points
+                .iter()
+                .zip(params)
+                .map(|(p, &u)| p - curve.derivatives(u).position)
+                .collect();
+            let lags = whiteness_lags(m);
+            // A residual a tenth of the noise or less leaves nothing to
+            // detect (and round-off residuals are correlated by nature).
+            let negligible = rss_mm2 <= 0.01 * dof * noise * noise;
+            let white = m < 20
+                || negligible
+                || ljung_box(&residuals, lags) <= chi2_upper(3.0 * lags as f64);
+            let length_ok = options.inserted_length_mm.is_none_or(|target| {
+                let length = ArcLengthTable::new(curve).length_mm();
+                (length - target).abs() <= options.length_tolerance * target
+            });
+            chi2_ok && white && length_ok
+        };
+        // Warm start at the previous degree; go down while the lower degree
+        // still passes, else up until one passes.
+        let start = options.previous_degree.unwrap_or(1).clamp(1, max_degree);
+        let mut results: Vec<Option<(bezier::Bezier, f64, bool)>> = vec![None; max_degree + 1];
+        let evaluate = |n: usize,
+                        results: &mut Vec<Option<(bezier::Bezier, f64, bool)>>|
+         -> Result<bool, ShapeError> {
+            if results[n].is_none() {
+                let (curve, params, r) = fit_bezier(&points, n, options.parameter_iterations)?;
+                let ok = accept(&curve, &params, r);
+                results[n] = Some((curve, r, ok));
+            }
+            Ok(results[n].as_ref().map(|x| x.2).unwrap_or(false))
+        };
+        let mut chosen = None;
+        if evaluate(start, &mut results)? {
+            let mut n = start;
+            while n > 1 && evaluate(n - 1, &mut results)? {
+                n -= 1;
+            }
+            chosen = Some(n);
+        } else {
+            for n in start + 1..=max_degree {
+                if evaluate(n, &mut results)? {
+                    chosen = Some(n);
+                    break;
+                }
+            }
+        }
+        match chosen {
+            Some(n) => {
+                let (curve, r, _) = results[n].take().expect("evaluated");
+                bezier_choice = Some((curve, r));
+            }
+            None => {
+                bezier_underfit = true;
+                if options.model == CurveModel::Bezier || !composite_possible {
+                    let best = results
+                        .into_iter()
+                        .flatten()
+                        .max_by_key(|x| x.0.degree())
+                        .expect("degree 1 at least");
+                    bezier_choice = Some((best.0, best.1));
+                }
+            }
+        }
+    }
+
+    let (curve, rss_mm2, model) = match bezier_choice {
+        Some((curve, r)) => {
+            let model = FittedModel::Bezier {
+                degree: curve.degree(),
+                control_points_mm: curve.control_points_mm.clone(),
+            };
+            (Curve::Bezier(curve), r, model)
+        }
+        None => fit_composite(&points, noise, options)?,
+    };
+    let residual_rms_mm = (rss_mm2 / m as f64).sqrt();
+    if residual_rms_mm > 10.0 * noise && residual_rms_mm > 1.0 {
+        return Err(ShapeError::NotACurve {
+            residual_mm: residual_rms_mm,
+            noise_mm: noise,
+        });
+    }
+    let arc = ArcLengthTable::new(curve.as_dyn());
+    let checked = quadrature::integrate_checked(
+        &|u| curve.as_dyn().derivatives(u).d1.norm(),
+        0.0,
+        1.0,
+        1e-10,
+    );
+    let length_quadrature_error_mm = (checked.value - arc.length_mm())
+        .abs()
+        .max(checked.error_estimate);
+    let frames = FrameTable::new(curve.as_dyn());
+    Ok(Shape {
+        curve,
+        arc,
+        frames,
+        report: FitReport {
+            model,
+            residual_rms_mm,
+            noise_estimate_mm: noise,
+            points_used: m,
+            duplicates_dropped,
+            bezier_underfit,
+            length_quadrature_error_mm,
+        },
+    })
+}
+
+fn fit_composite(
+    points: &[Vector3<f64>],
+    noise: f64,
+    options: &FitOptions,
+) -> Result<(Curve, f64, FittedModel), ShapeError> {
+    let m = points.len();
+    let polyline_mm: f64 = {
+        // Length of the polyline through every 5th point: less inflated by
+        // noise than the full polyline.
+        let coarse: Vec<&Vector3<f64>> = points.iter().step_by(5).chain(points.last()).collect();
+        coarse.windows(2).map(|w| (w[1] - w[0]).norm()).sum()
+    };
+    let max_segments = (m / 3).saturating_sub(bspline::DEGREE).max(1);
+    let mut segments = ((polyline_mm / options.segment_length_mm).round() as usize)
+        .clamp(1, max_segments.min(200));
+    let mut params = chord_parameters(points);
+    loop {
+        let attempt = (|| {
+            let mut fitted = bspline::fit_penalized(points, &params, segments, noise)?;
+            for _ in 0..options.parameter_iterations {
+                reproject(&fitted.curve, points, &mut params);
+                fitted = bspline::fit_penalized(points, &params, segments, noise)?;
+            }
+            Ok::<_, ShapeError>(fitted)
+        })();
+        match attempt {
+            Ok(fitted) => {
+                let model = FittedModel::Composite {
+                    segments,
+                    lambda: fitted.lambda,
+                    effective_dof: fitted.effective_dof,
+                    control_points_mm: fitted.curve.control_points_mm.clone(),
+                };
+                let r = rss(&fitted.curve, points, &params);
+                return Ok((Curve::Spline(fitted.curve), r, model));
+            }
+            Err(ShapeError::IllConditioned) if segments > 1 => {
+                segments = (segments * 2 / 3).max(1);
+                params = chord_parameters(points);
+            }
+            Err(e) => return Err(e),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests;
