@@ -76,39 +76,10 @@ pub fn read_file(path: &Path) -> Result<String, InputError> {
 /// be finite and strictly increasing; every frame needs at least two points.
 pub fn parse_frames(file: &str, text: &str) -> Result<Vec<Frame>, InputError> {
     let mut frames: Vec<Frame> = Vec::new();
-    for (line_no, object) in json_lines(file, text) {
-        let object = object?;
-        let at = Cursor {
-            file,
-            line: line_no,
-            object: &object,
-        };
-        let t_s = at.number("t")?;
-        if let Some(previous) = frames.last() {
-            if t_s <= previous.t_s {
-                return Err(at.error(
-                    "t",
-                    format!(
-                        "timestamps must increase: {t_s} s follows {} s",
-                        previous.t_s
-                    ),
-                ));
-            }
+    for (i, line) in text.lines().enumerate() {
+        if let Some(frame) = parse_frame_line(file, i + 1, line, frames.last().map(|f| f.t_s))? {
+            frames.push(frame);
         }
-        let points_mm = at.points("points")?;
-        let inserted_length_mm = at.optional_number("inserted_length")?;
-        if let Some(length) = inserted_length_mm {
-            if length < 0.0 {
-                return Err(at.error("inserted_length", format!("must be >= 0 mm, got {length}")));
-            }
-        }
-        let tip_moment_nmm = at.optional_number("tip_moment")?;
-        frames.push(Frame {
-            t_s,
-            points_mm,
-            inserted_length_mm,
-            tip_moment_nmm,
-        });
     }
     if frames.is_empty() {
         return Err(InputError {
@@ -119,6 +90,49 @@ pub fn parse_frames(file: &str, text: &str) -> Result<Vec<Frame>, InputError> {
         });
     }
     Ok(frames)
+}
+
+/// Parses line `line_no` (1-based) of a frames file; `None` for a blank
+/// line. `previous_t_s` is the timestamp of the frame before, which this one
+/// must follow. For streaming input (`-`), call it line by line.
+pub fn parse_frame_line(
+    file: &str,
+    line_no: usize,
+    line: &str,
+    previous_t_s: Option<f64>,
+) -> Result<Option<Frame>, InputError> {
+    if line.trim().is_empty() {
+        return Ok(None);
+    }
+    let object = parse_object(file, line_no, line)?;
+    let at = Cursor {
+        file,
+        line: line_no,
+        object: &object,
+    };
+    let t_s = at.number("t")?;
+    if let Some(previous) = previous_t_s {
+        if t_s <= previous {
+            return Err(at.error(
+                "t",
+                format!("timestamps must increase: {t_s} s follows {previous} s"),
+            ));
+        }
+    }
+    let points_mm = at.points("points")?;
+    let inserted_length_mm = at.optional_number("inserted_length")?;
+    if let Some(length) = inserted_length_mm {
+        if length < 0.0 {
+            return Err(at.error("inserted_length", format!("must be >= 0 mm, got {length}")));
+        }
+    }
+    let tip_moment_nmm = at.optional_number("tip_moment")?;
+    Ok(Some(Frame {
+        t_s,
+        points_mm,
+        inserted_length_mm,
+        tip_moment_nmm,
+    }))
 }
 
 /// Parses a ground-truth JSON Lines text (contacts are not needed yet and are
@@ -151,25 +165,26 @@ fn json_lines<'a>(
     text.lines()
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty())
-        .map(move |(i, line)| {
-            let line_no = i + 1;
-            let parsed = match serde_json::from_str::<Value>(line) {
-                Ok(Value::Object(map)) => Ok(map),
-                Ok(other) => Err(InputError {
-                    file: file.to_string(),
-                    line: Some(line_no),
-                    field: None,
-                    problem: format!("expected a JSON object, got {}", kind_of(&other)),
-                }),
-                Err(e) => Err(InputError {
-                    file: file.to_string(),
-                    line: Some(line_no),
-                    field: None,
-                    problem: format!("malformed JSON at column {}: {e}", e.column()),
-                }),
-            };
-            (line_no, parsed)
-        })
+        .map(move |(i, line)| (i + 1, parse_object(file, i + 1, line)))
+}
+
+/// One line as a JSON object.
+fn parse_object(file: &str, line_no: usize, line: &str) -> Result<Map<String, Value>, InputError> {
+    match serde_json::from_str::<Value>(line) {
+        Ok(Value::Object(map)) => Ok(map),
+        Ok(other) => Err(InputError {
+            file: file.to_string(),
+            line: Some(line_no),
+            field: None,
+            problem: format!("expected a JSON object, got {}", kind_of(&other)),
+        }),
+        Err(e) => Err(InputError {
+            file: file.to_string(),
+            line: Some(line_no),
+            field: None,
+            problem: format!("malformed JSON at column {}: {e}", e.column()),
+        }),
+    }
 }
 
 /// Field access on one line's object, with errors that locate the field.

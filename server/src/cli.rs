@@ -27,6 +27,58 @@ pub enum Command {
     /// own timestamps, looping; a ground-truth file beside it is replayed as
     /// the reference force sensor.
     Serve(ServeArgs),
+    /// Fit the catheter centerline of every frame (JSON Lines in, JSON Lines out).
+    ///
+    /// One output line per frame: t, model ("bezier" or "composite"), degree,
+    /// control_points (mm), length (mm), length_error (fraction of the
+    /// inserted length, if the frame has one), residual_rms (mm), noise (mm),
+    /// and samples at evenly spaced normalised arc length s in [0, 1] with
+    /// position (mm), tangent, curvature (1/mm), kappa_g and kappa_n (1/mm,
+    /// components in the rotation-minimising frame). A frame that cannot be
+    /// fitted gives {"t", "valid": false, "reason"}; malformed input stops
+    /// with an error naming the line and field.
+    Fit(FitArgs),
+}
+
+/// Centerline model of `fit`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum CurveModelArg {
+    /// The single Bezier where it fits to the noise level, else composite.
+    Auto,
+    /// The published single Bezier of degree <= 10 (thesis Eq. 47-51).
+    Bezier,
+    /// Composite quintic B-spline with continuous curvature.
+    Composite,
+}
+
+#[derive(Debug, Args)]
+pub struct FitArgs {
+    /// Catheter: a built-in id (runway-6fr) or a catheter JSON file; frames
+    /// whose inserted length exceeds its length are marked invalid.
+    #[arg(
+        long,
+        default_value = "data/sample-insertion.catheter.json",
+        value_name = "ID|FILE"
+    )]
+    pub catheter: String,
+
+    /// Frames JSON Lines file, or - for standard input (read line by line,
+    /// so `fit` works in a live pipe).
+    #[arg(long, default_value = "-", value_name = "FILE|-")]
+    pub input: String,
+
+    /// Samples per frame, evenly spaced in normalised arc length.
+    #[arg(long, default_value_t = 21, value_parser = clap::value_parser!(u32).range(2..=10000), value_name = "N")]
+    pub samples: u32,
+
+    /// Centerline model.
+    #[arg(long, value_enum, default_value_t = CurveModelArg::Auto)]
+    pub model: CurveModelArg,
+
+    /// Per-axis RMS noise of the points, mm (e.g. the stereo calibration's
+    /// reprojection RMS); default: estimated from each frame.
+    #[arg(long, value_name = "MM")]
+    pub noise_mm: Option<f64>,
 }
 
 #[derive(Debug, Args)]
@@ -81,6 +133,7 @@ pub fn main() -> ExitCode {
     init_tracing();
     let result = match cli.command {
         Command::Serve(args) => crate::serve::run(args),
+        Command::Fit(args) => crate::fit::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -141,7 +194,9 @@ mod tests {
     #[test]
     fn serve_defaults_point_at_the_sample_insertion() {
         let cli = Cli::try_parse_from(["cathsense", "serve"]).unwrap();
-        let Command::Serve(args) = cli.command;
+        let Command::Serve(args) = cli.command else {
+            panic!("parsed as serve")
+        };
         assert_eq!(args.addr.to_string(), "127.0.0.1:8080");
         assert_eq!(
             args.frames,

@@ -6,8 +6,12 @@
 //! - [`app`]: the axum router: static console, `/api/v1/health`,
 //!   `/api/v1/stream`.
 //! - [`serve`]: `cathsense serve`: loads inputs, starts plugins, runs the app.
+//! - [`fit`]: `cathsense fit`: frames to fitted centerlines (JSON Lines).
+//! - [`inputs`]: catheters and input streams shared by the subcommands.
 
 pub mod app;
 pub mod cli;
+pub mod fit;
+pub mod inputs;
 pub mod pipeline;
 pub mod serve;

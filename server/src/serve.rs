@@ -9,7 +9,7 @@ use devices::replay::FrameReplay;
 use estimators::catheter::Catheter;
 use protocol::CatheterInfo;
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Instant;
 use tokio::sync::watch;
@@ -22,7 +22,7 @@ const SEND_BUFFER_BYTES: usize = 64 * 1024;
 
 /// Runs `cathsense serve`; errors are one-line messages for the operator.
 pub fn run(args: ServeArgs) -> Result<(), String> {
-    let catheter = load_catheter(&args.catheter)?;
+    let catheter = crate::inputs::load_catheter(&args.catheter)?;
     let truth = truth_path(&args);
     let replay = FrameReplay::load(&args.frames, truth.as_deref()).map_err(|e| e.to_string())?;
     tracing::info!(
@@ -63,20 +63,6 @@ fn truth_path(args: &ServeArgs) -> Option<PathBuf> {
     let stem = name.strip_suffix(".frames.jsonl")?;
     let beside = args.frames.with_file_name(format!("{stem}.truth.jsonl"));
     beside.is_file().then_some(beside)
-}
-
-fn load_catheter(spec: &str) -> Result<Catheter, String> {
-    if estimators::catheter::builtin_ids().contains(&spec) {
-        return Catheter::builtin(spec).map_err(|e| e.to_string());
-    }
-    let path = Path::new(spec);
-    let text = std::fs::read_to_string(path).map_err(|e| {
-        format!(
-            "{spec}: cannot read catheter file ({e}); built-in ids: {}",
-            estimators::catheter::builtin_ids().join(", ")
-        )
-    })?;
-    Catheter::from_json(spec, &text).map_err(|e| format!("{spec}: {e}"))
 }
 
 fn catheter_info(catheter: &Catheter) -> CatheterInfo {

@@ -1,0 +1,175 @@
+//! `cathsense fit`: frames in, fitted centerlines out, one JSON line per
+//! frame (thesis Sec. 4.2.2; models and rules in `estimators::shape`).
+
+use crate::cli::{CurveModelArg, FitArgs};
+use crate::inputs;
+use estimators::shape::{self, CurveModel, FitOptions, FittedModel, Shape};
+use serde::Serialize;
+use std::io::{BufRead, Write};
+
+/// One output line for a frame that was fitted.
+#[derive(Debug, Serialize)]
+struct FitLine {
+    t: f64,
+    valid: bool,
+    /// "bezier" or "composite".
+    model: &'static str,
+    /// Bezier degree; null for the composite curve.
+    degree: Option<usize>,
+    /// Control points, mm (Bezier, or the composite B-spline's).
+    control_points: Vec<[f64; 3]>,
+    /// Arc length of the fitted centerline, mm.
+    length: f64,
+    /// (length - inserted length) / inserted length, when the frame has one.
+    length_error: Option<f64>,
+    /// RMS distance of the points from the curve, mm.
+    residual_rms: f64,
+    /// Per-axis noise used by the fit (given or estimated), mm.
+    noise: f64,
+    /// The single Bezier did not reach the noise level at any degree <= 10.
+    bezier_underfit: bool,
+    samples: Vec<SampleLine>,
+}
+
+/// The centerline at one normalised arc length.
+#[derive(Debug, Serialize)]
+struct SampleLine {
+    s: f64,
+    /// mm, world frame.
+    position: [f64; 3],
+    /// Unit tangent d1.
+    tangent: [f64; 3],
+    /// 1/mm.
+    curvature: f64,
+    /// Curvature component along d2 of the rotation-minimising frame, 1/mm.
+    kappa_g: f64,
+    /// Curvature component along d3, 1/mm.
+    kappa_n: f64,
+}
+
+/// A frame that could not be fitted.
+#[derive(Debug, Serialize)]
+struct InvalidLine {
+    t: f64,
+    valid: bool,
+    reason: String,
+}
+
+fn round(x: f64, decimals: i32) -> f64 {
+    let scale = 10f64.powi(decimals);
+    (x * scale).round() / scale
+}
+
+fn triple(v: &nalgebra::Vector3<f64>, decimals: i32) -> [f64; 3] {
+    [
+        round(v.x, decimals),
+        round(v.y, decimals),
+        round(v.z, decimals),
+    ]
+}
+
+fn fit_line(t: f64, shape: &Shape, inserted_length_mm: Option<f64>, samples: usize) -> FitLine {
+    let (model, degree, control) = match &shape.report.model {
+        FittedModel::Bezier {
+            degree,
+            control_points_mm,
+        } => ("bezier", Some(*degree), control_points_mm),
+        FittedModel::Composite {
+            control_points_mm, ..
+        } => ("composite", None, control_points_mm),
+    };
+    let length = shape.length_mm();
+    FitLine {
+        t,
+        valid: true,
+        model,
+        degree,
+        control_points: control.iter().map(|p| triple(p, 6)).collect(),
+        length: round(length, 6),
+        length_error: inserted_length_mm
+            .filter(|l| *l > 0.0)
+            .map(|l| round((length - l) / l, 8)),
+        residual_rms: round(shape.report.residual_rms_mm, 6),
+        noise: round(shape.report.noise_estimate_mm, 6),
+        bezier_underfit: shape.report.bezier_underfit,
+        samples: shape
+            .samples(samples)
+            .iter()
+            .map(|x| SampleLine {
+                s: round(x.s, 9),
+                position: triple(&x.position_mm, 6),
+                tangent: triple(&x.frame.d1, 9),
+                curvature: round(x.curvature_per_mm, 9),
+                kappa_g: round(x.kappa_g_per_mm, 9),
+                kappa_n: round(x.kappa_n_per_mm, 9),
+            })
+            .collect(),
+    }
+}
+
+/// Runs `cathsense fit`.
+pub fn run(args: FitArgs) -> Result<(), String> {
+    let catheter = inputs::load_catheter(&args.catheter)?;
+    let (name, reader) = inputs::open_input(&args.input)?;
+    let model = match args.model {
+        CurveModelArg::Auto => CurveModel::Auto,
+        CurveModelArg::Bezier => CurveModel::Bezier,
+        CurveModelArg::Composite => CurveModel::Composite,
+    };
+    let stdout = std::io::stdout();
+    let mut out = std::io::BufWriter::new(stdout.lock());
+    let mut previous_t = None;
+    let mut previous_degree = None;
+    for (i, line) in BufRead::lines(reader).enumerate() {
+        let line = line.map_err(|e| format!("{name}:{}: cannot read: {e}", i + 1))?;
+        let Some(frame) = devices::input::parse_frame_line(&name, i + 1, &line, previous_t)
+            .map_err(|e| e.to_string())?
+        else {
+            continue;
+        };
+        previous_t = Some(frame.t_s);
+        let too_long = frame.inserted_length_mm.filter(|l| *l > catheter.length_mm);
+        let json = if let Some(length) = too_long {
+            serde_json::to_string(&InvalidLine {
+                t: frame.t_s,
+                valid: false,
+                reason: format!(
+                    "inserted length {length} mm exceeds the catheter's {} mm ({})",
+                    catheter.length_mm, catheter.id
+                ),
+            })
+        } else {
+            let options = FitOptions {
+                model,
+                inserted_length_mm: frame.inserted_length_mm,
+                previous_degree,
+                noise_mm: args.noise_mm,
+                ..FitOptions::default()
+            };
+            match shape::fit(&frame.points_mm, &options) {
+                Ok(shape) => {
+                    previous_degree = shape.bezier_degree().or(previous_degree);
+                    serde_json::to_string(&fit_line(
+                        frame.t_s,
+                        &shape,
+                        frame.inserted_length_mm,
+                        args.samples as usize,
+                    ))
+                }
+                Err(e) => serde_json::to_string(&InvalidLine {
+                    t: frame.t_s,
+                    valid: false,
+                    reason: e.to_string(),
+                }),
+            }
+        }
+        .map_err(|e| format!("cannot encode the result of {name}:{}: {e}", i + 1))?;
+        match writeln!(out, "{json}").and_then(|_| out.flush()) {
+            Ok(()) => {}
+            // The reader went away (`cathsense fit | head`): stop quietly.
+            Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => return Ok(()),
+            Err(e) => return Err(format!("cannot write the output: {e}")),
+        }
+    }
+    Ok(())
+}
