@@ -88,19 +88,26 @@ fn find_span(knots: &[f64], degree: usize, n_ctrl: usize, u: f64) -> usize {
     lo
 }
 
-/// Nonzero basis functions and their derivatives up to `nder` at u
-/// (Piegl & Tiller, The NURBS Book, A2.3): out[k][j] = d^k N_{span-p+j} / du^k.
+/// Highest degree the fixed-size evaluation arrays hold.
+const MAX_DEGREE: usize = DEGREE;
+/// Highest derivative evaluated.
+const MAX_DERIVATIVE: usize = 3;
+
+/// Nonzero basis functions and their derivatives up to `nder` (<= 3) at u
+/// (Piegl & Tiller, The NURBS Book, A2.3), allocation-free:
+/// out[k][j] = d^k N_{span-p+j} / du^k.
 fn basis_derivatives(
     knots: &[f64],
     degree: usize,
     span: usize,
     u: f64,
     nder: usize,
-) -> Vec<Vec<f64>> {
+) -> [[f64; MAX_DEGREE + 1]; MAX_DERIVATIVE + 1] {
     let p = degree;
-    let mut ndu = vec![vec![0.0; p + 1]; p + 1];
-    let mut left = vec![0.0; p + 1];
-    let mut right = vec![0.0; p + 1];
+    debug_assert!(p <= MAX_DEGREE && nder <= MAX_DERIVATIVE);
+    let mut ndu = [[0.0; MAX_DEGREE + 1]; MAX_DEGREE + 1];
+    let mut left = [0.0; MAX_DEGREE + 1];
+    let mut right = [0.0; MAX_DEGREE + 1];
     ndu[0][0] = 1.0;
     for j in 1..=p {
         left[j] = u - knots[span + 1 - j];
@@ -114,11 +121,11 @@ fn basis_derivatives(
         }
         ndu[j][j] = saved;
     }
-    let mut ders = vec![vec![0.0; p + 1]; nder + 1];
+    let mut ders = [[0.0; MAX_DEGREE + 1]; MAX_DERIVATIVE + 1];
     for j in 0..=p {
         ders[0][j] = ndu[j][p];
     }
-    let mut a = vec![vec![0.0; p + 1]; 2];
+    let mut a = [[0.0; MAX_DEGREE + 1]; 2];
     for r in 0..=p {
         let (mut s1, mut s2) = (0usize, 1usize);
         a[0][0] = 1.0;
@@ -166,7 +173,7 @@ impl ParametricCurve for BSpline {
         let ders = basis_derivatives(&self.knots, self.degree, span, u, 3);
         let mut out = [Vector3::zeros(); 4];
         for (k, row) in ders.iter().enumerate() {
-            for (j, &b) in row.iter().enumerate() {
+            for (j, &b) in row.iter().take(self.degree + 1).enumerate() {
                 out[k] += self.control_points_mm[span - self.degree + j] * b;
             }
         }
@@ -219,7 +226,7 @@ pub fn fit_penalized(
     for (row, &u) in params.iter().enumerate() {
         let span = find_span(&knots, degree, k, u);
         let values = basis_derivatives(&knots, degree, span, u, 0);
-        for (j, &b) in values[0].iter().enumerate() {
+        for (j, &b) in values[0].iter().take(degree + 1).enumerate() {
             basis[(row, span - degree + j)] = b;
         }
     }

@@ -9,38 +9,46 @@
 //! where the curvature vanishes: nothing divides by |c' x c''|.
 
 use super::curve::ParametricCurve;
-use super::quadrature::gauss_legendre;
+use super::quadrature::{composite, gauss_legendre};
 use nalgebra::Vector3;
 
 /// Intervals of the arc-length and frame tables.
-pub const TABLE_INTERVALS: usize = 512;
+pub const TABLE_INTERVALS: usize = 128;
 
 /// Cumulative arc length s(u) on a uniform u grid, 5-node Gauss-Legendre on
-/// each of the [`TABLE_INTERVALS`] intervals.
+/// each of the [`TABLE_INTERVALS`] intervals, with a checked error: the same
+/// rule on half as many intervals differs from it by about the coarse rule's
+/// error, which bounds this one's (the 5-node composite error falls as h^10).
 #[derive(Debug, Clone)]
 pub struct ArcLengthTable {
     /// Arc length from u = 0 to u = k / TABLE_INTERVALS, mm.
     cumulative_mm: Vec<f64>,
+    /// |L(TABLE_INTERVALS) - L(TABLE_INTERVALS / 2)|, mm.
+    error_estimate_mm: f64,
 }
 
 impl ArcLengthTable {
     pub fn new(curve: &dyn ParametricCurve) -> ArcLengthTable {
-        let (nodes, weights) = gauss_legendre(5);
+        let rule = gauss_legendre(5);
+        let speed = |u: f64| curve.derivatives(u).d1.norm();
         let h = 1.0 / TABLE_INTERVALS as f64;
         let mut cumulative_mm = Vec::with_capacity(TABLE_INTERVALS + 1);
         cumulative_mm.push(0.0);
         let mut total = 0.0;
         for k in 0..TABLE_INTERVALS {
-            let mid = (k as f64 + 0.5) * h;
-            let piece: f64 = nodes
-                .iter()
-                .zip(&weights)
-                .map(|(x, w)| w * curve.derivatives(mid + 0.5 * h * x).d1.norm())
-                .sum();
-            total += 0.5 * h * piece;
+            total += composite(&speed, k as f64 * h, (k + 1) as f64 * h, 1, &rule);
             cumulative_mm.push(total);
         }
-        ArcLengthTable { cumulative_mm }
+        let coarse = composite(&speed, 0.0, 1.0, TABLE_INTERVALS / 2, &rule);
+        ArcLengthTable {
+            cumulative_mm,
+            error_estimate_mm: (total - coarse).abs(),
+        }
+    }
+
+    /// Estimated quadrature error of [`Self::length_mm`], mm.
+    pub fn length_error_estimate_mm(&self) -> f64 {
+        self.error_estimate_mm
     }
 
     pub fn length_mm(&self) -> f64 {

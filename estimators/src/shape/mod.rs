@@ -444,7 +444,9 @@ pub fn fit(points: &[[f64; 3]], options: &FitOptions) -> Result<Shape, ShapeErro
                 || negligible
                 || ljung_box(&residuals, lags) <= chi2_upper(3.0 * lags as f64);
             let length_ok = options.inserted_length_mm.is_none_or(|target| {
-                let length = ArcLengthTable::new(curve).length_mm();
+                let speed = |u: f64| curve.derivatives(u).d1.norm();
+                let length =
+                    quadrature::composite(&speed, 0.0, 1.0, 16, &quadrature::gauss_legendre(5));
                 (length - target).abs() <= options.length_tolerance * target
             });
             chi2_ok && white && length_ok
@@ -463,21 +465,27 @@ pub fn fit(points: &[[f64; 3]], options: &FitOptions) -> Result<Shape, ShapeErro
             }
             Ok(results[n].as_ref().map(|x| x.2).unwrap_or(false))
         };
-        let mut chosen = None;
-        if evaluate(start, &mut results)? {
+        // The degree rule is monotone in practice (a lower degree fits no
+        // better): when the highest degree fails, every degree does, and the
+        // frame goes to the composite curve after one Bezier fit.
+        let chosen = if !evaluate(max_degree, &mut results)? {
+            None
+        } else if evaluate(start, &mut results)? {
             let mut n = start;
             while n > 1 && evaluate(n - 1, &mut results)? {
                 n -= 1;
             }
-            chosen = Some(n);
+            Some(n)
         } else {
+            let mut found = None;
             for n in start + 1..=max_degree {
                 if evaluate(n, &mut results)? {
-                    chosen = Some(n);
+                    found = Some(n);
                     break;
                 }
             }
-        }
+            found
+        };
         match chosen {
             Some(n) => {
                 let (curve, r, _) = results[n].take().expect("evaluated");
@@ -515,15 +523,7 @@ pub fn fit(points: &[[f64; 3]], options: &FitOptions) -> Result<Shape, ShapeErro
         });
     }
     let arc = ArcLengthTable::new(curve.as_dyn());
-    let checked = quadrature::integrate_checked(
-        &|u| curve.as_dyn().derivatives(u).d1.norm(),
-        0.0,
-        1.0,
-        1e-10,
-    );
-    let length_quadrature_error_mm = (checked.value - arc.length_mm())
-        .abs()
-        .max(checked.error_estimate);
+    let length_quadrature_error_mm = arc.length_error_estimate_mm();
     let frames = FrameTable::new(curve.as_dyn());
     Ok(Shape {
         curve,

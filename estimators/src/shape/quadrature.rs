@@ -1,6 +1,7 @@
-//! Gauss-Legendre quadrature of any order, and a composite rule with an
-//! error check (NOTES.md: ||c'(s)|| is not a polynomial, so the thesis's claim
-//! that 5 nodes (Eq. 55, Table 4.2) integrate the length exactly is false).
+//! Gauss-Legendre quadrature of any order and its composite rule
+//! (NOTES.md: ||c'(s)|| is not a polynomial, so the thesis's claim that 5
+//! nodes (Eq. 55, Table 4.2) integrate the length exactly is false; the
+//! arc-length table checks its own error, see `frame::ArcLengthTable`).
 
 /// Nodes on [-1, 1] and weights of the `n`-point Gauss-Legendre rule.
 ///
@@ -62,37 +63,6 @@ pub fn composite(
     0.5 * h * total
 }
 
-/// An integral with a checked error estimate.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct CheckedIntegral {
-    pub value: f64,
-    /// |I(2k panels) - I(k panels)|, an upper estimate of the error of `value`.
-    pub error_estimate: f64,
-    pub panels: usize,
-}
-
-/// Integrates `f` over [a, b] with 5-node Gauss-Legendre panels, doubling the
-/// panels until two successive results agree to `rel_tol` (relative) or 4096
-/// panels are reached.
-pub fn integrate_checked(f: &impl Fn(f64) -> f64, a: f64, b: f64, rel_tol: f64) -> CheckedIntegral {
-    let rule = gauss_legendre(5);
-    let mut panels = 1;
-    let mut previous = composite(f, a, b, panels, &rule);
-    loop {
-        panels *= 2;
-        let current = composite(f, a, b, panels, &rule);
-        let error = (current - previous).abs();
-        if error <= rel_tol * current.abs().max(f64::MIN_POSITIVE) || panels >= 4096 {
-            return CheckedIntegral {
-                value: current,
-                error_estimate: error,
-                panels,
-            };
-        }
-        previous = current;
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -141,23 +111,18 @@ mod tests {
     }
 
     #[test]
-    fn checked_integral_reports_an_honest_error() {
-        // A speed-like integrand that is not a polynomial.
+    fn five_nodes_are_not_exact_for_a_speed_like_integrand() {
+        // |c'(u)| of a parabola: sqrt(1 + 50 u^2), not a polynomial (NOTES.md).
         let f = |u: f64| (1.0 + 50.0 * u * u).sqrt();
-        let exact = {
-            let a = 50f64.sqrt();
-            0.5 * ((1.0 + a * a).sqrt() + (a + (1.0 + a * a).sqrt()).ln() / a)
-        };
-        let single = composite(&f, 0.0, 1.0, 1, &gauss_legendre(5));
+        let a = 50f64.sqrt();
+        let exact = 0.5 * ((1.0 + a * a).sqrt() + (a + (1.0 + a * a).sqrt()).ln() / a);
+        let rule = gauss_legendre(5);
+        let single = composite(&f, 0.0, 1.0, 1, &rule);
         assert!(
             (single - exact).abs() > 1e-6,
             "one 5-node panel is not exact: {single} vs {exact}"
         );
-        let checked = integrate_checked(&f, 0.0, 1.0, 1e-12);
-        assert!(
-            (checked.value - exact).abs() < 1e-11,
-            "{checked:?} vs {exact}"
-        );
-        assert!(checked.error_estimate >= (checked.value - exact).abs() * 0.1);
+        let fine = composite(&f, 0.0, 1.0, 64, &rule);
+        assert!((fine - exact).abs() < 1e-12, "{fine} vs {exact}");
     }
 }

@@ -1,0 +1,69 @@
+//! Time per frame of the shape fit: the sample insertion's 200-point frames
+//! and a 400-point, 400 mm tortuous catheter with stereo noise (the issue's
+//! budget case), for each centerline model.
+
+use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
+use estimators::shape::{fit, CurveModel, FitOptions};
+use rand::SeedableRng;
+use rand_distr::{Distribution, Normal};
+use std::hint::black_box;
+
+/// 400 points 1 mm apart along x of a 3D curve with bends of 45-70 mm scale,
+/// with per-axis noise 0.21 / 0.07 / 0.35 mm.
+fn tortuous_frame() -> Vec<[f64; 3]> {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(1);
+    let sigma = [0.21, 0.07, 0.35];
+    let normal = Normal::new(0.0, 1.0).unwrap();
+    (0..400)
+        .map(|j| {
+            let t = j as f64 * 0.88;
+            let p = [t, 30.0 * (t / 45.0).sin(), 25.0 * (1.0 - (t / 70.0).cos())];
+            [0, 1, 2].map(|k| p[k] + sigma[k] * normal.sample(&mut rng))
+        })
+        .collect()
+}
+
+fn sample_frame() -> (Vec<[f64; 3]>, f64) {
+    let text = include_str!("../../data/sample-insertion.frames.jsonl");
+    let line = text.lines().nth(60).unwrap();
+    let v: serde_json::Value = serde_json::from_str(line).unwrap();
+    (
+        serde_json::from_value(v["points"].clone()).unwrap(),
+        v["inserted_length"].as_f64().unwrap(),
+    )
+}
+
+fn bench_fit(c: &mut Criterion) {
+    let mut group = c.benchmark_group("shape_fit");
+    let (sample, inserted) = sample_frame();
+    let tortuous = tortuous_frame();
+    for (name, model) in [
+        ("auto", CurveModel::Auto),
+        ("bezier", CurveModel::Bezier),
+        ("composite", CurveModel::Composite),
+    ] {
+        let options = FitOptions {
+            model,
+            inserted_length_mm: Some(inserted),
+            ..FitOptions::default()
+        };
+        group.bench_with_input(
+            BenchmarkId::new("sample_200pts", name),
+            &sample,
+            |b, points| b.iter(|| fit(black_box(points), &options).unwrap()),
+        );
+        let options = FitOptions {
+            model,
+            ..FitOptions::default()
+        };
+        group.bench_with_input(
+            BenchmarkId::new("tortuous_400pts", name),
+            &tortuous,
+            |b, points| b.iter(|| fit(black_box(points), &options).unwrap()),
+        );
+    }
+    group.finish();
+}
+
+criterion_group!(benches, bench_fit);
+criterion_main!(benches);
