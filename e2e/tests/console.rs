@@ -108,6 +108,20 @@ async fn console_goes_live_and_updates_without_errors() {
         devices,
         serde_json::json!(["replay:connected", "reference-replay:connected"])
     );
+    let fit_text = page
+        .eval("document.querySelector('#readout-fit').textContent")
+        .await
+        .unwrap();
+    assert!(
+        fit_text.as_str().unwrap().starts_with("Bezier n="),
+        "{fit_text}"
+    );
+    assert!(fit_text.as_str().unwrap().ends_with(" ms"), "{fit_text}");
+    let curvature = page
+        .eval("document.querySelector('#readout-curvature').textContent")
+        .await
+        .unwrap();
+    assert!(curvature.as_str().unwrap().contains("1/mm"), "{curvature}");
     let stats = page
         .eval("document.querySelector('#link-stats').textContent")
         .await

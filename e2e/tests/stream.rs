@@ -94,6 +94,21 @@ async fn snapshots_follow_the_schema_at_25_hz_or_more() {
             "inserted length {length} mm"
         );
         assert_eq!(shape.source, "replay");
+        let fit = shape
+            .fit
+            .as_ref()
+            .unwrap_or_else(|| panic!("frame not fitted: {:?}", shape.fit_error));
+        let length_error = fit.length_error.expect("the sample has inserted lengths");
+        assert!(
+            length_error.abs() < 0.05,
+            "fitted {} mm vs inserted {length} mm",
+            fit.length_mm
+        );
+        assert_eq!(fit.centerline_mm.len(), protocol::FITTED_SAMPLES);
+        assert!(fit
+            .curvature_per_mm
+            .iter()
+            .all(|k| k.is_finite() && *k < 0.05));
 
         let reference = snapshot
             .forces

@@ -126,8 +126,26 @@ fn Readouts(snapshot: RwSignal<Option<Snapshot>>) -> impl IntoView {
             <dd>{move || shape(|s| s.inserted_length_mm.map_or("—".into(), |l| format!("{l:.1} mm")))}</dd>
             <dt>"frame time"</dt>
             <dd>{move || shape(|s| format!("{:.3} s", s.frame_time_s))}</dd>
-            <dt>"centerline points"</dt>
+                        <dt>"centerline points"</dt>
             <dd>{move || shape(|s| format!("{}", s.centerline_mm.len()))}</dd>
+            <dt>"shape fit"</dt>
+            <dd id="readout-fit">{move || shape(|s| match (&s.fit, &s.fit_error) {
+                (Some(f), _) => format!("{} · {:.2} ms", shape_view::fit_label(f), f.fit_ms),
+                (None, Some(e)) => format!("failed: {e}"),
+                (None, None) => "—".into(),
+            })}</dd>
+            <dt>"fitted length"</dt>
+            <dd>{move || shape(|s| s.fit.as_ref().map_or("—".into(), |f| match f.length_error {
+                Some(e) => format!("{:.1} mm ({:+.1} %)", f.length_mm, 100.0 * e),
+                None => format!("{:.1} mm", f.length_mm),
+            }))}</dd>
+            <dt>"fit residual"</dt>
+            <dd>{move || shape(|s| s.fit.as_ref().map_or("—".into(), |f| format!("{:.2} mm RMS", f.residual_rms_mm)))}</dd>
+            <dt>"max curvature"</dt>
+            <dd id="readout-curvature">{move || shape(|s| s.fit.as_ref().map_or("—".into(), |f| {
+                let k = f.curvature_per_mm.iter().copied().fold(0.0, f64::max);
+                if k > 0.0 { format!("{k:.4} 1/mm (R {:.0} mm)", 1.0 / k) } else { "0 1/mm".into() }
+            }))}</dd>
             <dt>"server time"</dt>
             <dd>{move || snapshot.with(|s| s.as_ref().map_or("—".into(), |s| format!("{:.1} s", s.server_time_s)))}</dd>
         </dl>

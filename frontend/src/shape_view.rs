@@ -1,7 +1,8 @@
 //! 3D view of the catheter centerline on a 2D canvas: perspective
 //! projection with an orbit camera (drag to orbit, wheel to zoom,
-//! double-click to reset). The catheter is drawn at its true outer diameter
-//! in the view's scale, shaded by depth.
+//! double-click to reset). The fitted centerline is drawn as a tube of the
+//! catheter's true outer diameter in the view's scale, shaded by depth, over
+//! the sensor's points (dots); without a fit, the points themselves.
 
 use leptos::html::Canvas;
 use leptos::prelude::*;
@@ -260,20 +261,36 @@ fn draw(
 
     draw_grid(&ctx, &projection, &view_bounds);
     draw_axes(&ctx, &projection, &points[0], view_bounds.radius_mm());
-    draw_catheter(
-        &ctx,
-        &projection,
-        points,
-        snapshot.catheter.outer_diameter_mm,
-    );
+    match shape.fit.as_ref() {
+        Some(fit) => {
+            draw_points(&ctx, &projection, points);
+            draw_catheter(
+                &ctx,
+                &projection,
+                &fit.centerline_mm,
+                snapshot.catheter.outer_diameter_mm,
+            );
+        }
+        None => draw_catheter(
+            &ctx,
+            &projection,
+            points,
+            snapshot.catheter.outer_diameter_mm,
+        ),
+    }
 
     let length = shape
         .inserted_length_mm
         .map_or(String::new(), |l| format!(" · inserted {l:.1} mm"));
+    let fit = match (&shape.fit, &shape.fit_error) {
+        (Some(fit), _) => format!(" · fit {}", fit_label(fit)),
+        (None, Some(error)) => format!(" · fit failed: {error}"),
+        (None, None) => String::new(),
+    };
     label(
         &ctx,
         &format!(
-            "frame t = {:.3} s · {} points{length}",
+            "frame t = {:.3} s · {} points{length}{fit}",
             shape.frame_time_s,
             points.len()
         ),
@@ -282,6 +299,14 @@ fn draw(
         "#c9d3dd",
     );
     draw_scale_bar(&ctx, &projection, css_w, css_h);
+}
+
+/// "Bezier n=3" or "composite".
+pub fn fit_label(fit: &protocol::FittedShape) -> String {
+    match fit.degree {
+        Some(n) => format!("Bezier n={n}"),
+        None => fit.model.clone(),
+    }
 }
 
 fn label(ctx: &CanvasRenderingContext2d, text: &str, x: f64, y: f64, color: &str) {
@@ -344,6 +369,14 @@ fn draw_axes(
         if let Some(p) = projection.project(&end) {
             label(ctx, name, p.0 + 4.0, p.1 - 4.0, color);
         }
+    }
+}
+
+/// The sensor's points as small dots (the fitted tube is drawn over them).
+fn draw_points(ctx: &CanvasRenderingContext2d, projection: &Projection, points: &[[f64; 3]]) {
+    ctx.set_fill_style_str("#5d7a99");
+    for p in points.iter().filter_map(|p| projection.project(p)) {
+        ctx.fill_rect(p.0 - 1.0, p.1 - 1.0, 2.0, 2.0);
     }
 }
 

@@ -70,6 +70,34 @@ pub struct ShapeSnapshot {
     pub inserted_length_mm: Option<f64>,
     /// Tip moment applied by a steerable catheter's tendon, N*mm, if known.
     pub tip_moment_nmm: Option<f64>,
+    /// The fitted centerline, when the frame could be fitted.
+    pub fit: Option<FittedShape>,
+    /// Why the frame could not be fitted, when it could not.
+    pub fit_error: Option<String>,
+}
+
+/// Points of a fitted centerline sent per snapshot (evenly spaced in s).
+pub const FITTED_SAMPLES: usize = 101;
+
+/// The centerline fitted to one frame (estimators::shape).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FittedShape {
+    /// "bezier" (published single curve) or "composite".
+    pub model: String,
+    /// Degree of the Bezier; None for the composite curve.
+    pub degree: Option<u32>,
+    /// Arc length of the fitted centerline, mm.
+    pub length_mm: f64,
+    /// (length - inserted length) / inserted length, when known.
+    pub length_error: Option<f64>,
+    /// RMS distance of the frame's points from the curve, mm.
+    pub residual_rms_mm: f64,
+    /// Centerline at [`FITTED_SAMPLES`] evenly spaced s in [0, 1], mm.
+    pub centerline_mm: Vec<[f64; 3]>,
+    /// Curvature at the same samples, 1/mm.
+    pub curvature_per_mm: Vec<f64>,
+    /// Time the fit took on the server, ms.
+    pub fit_ms: f64,
 }
 
 /// Where a force series comes from.
@@ -188,6 +216,17 @@ mod tests {
                 centerline_mm: vec![[0.0, 0.0, 0.0], [1.0, 0.5, -0.25]],
                 inserted_length_mm: Some(50.0),
                 tip_moment_nmm: None,
+                fit: Some(FittedShape {
+                    model: "bezier".into(),
+                    degree: Some(3),
+                    length_mm: 50.2,
+                    length_error: Some(0.004),
+                    residual_rms_mm: 0.39,
+                    centerline_mm: vec![[0.0; 3], [50.2, 0.0, 0.0]],
+                    curvature_per_mm: vec![0.0, 0.001],
+                    fit_ms: 0.8,
+                }),
+                fit_error: None,
             }),
             forces: vec![ForceSeries {
                 id: "reference".into(),

@@ -1,4 +1,6 @@
-//! The live pipeline: shape-sensor readings in, snapshots out.
+//! The live pipeline: shape-sensor readings in, fitted shapes and snapshots
+//! out. The fit runs on the pipeline task (about 1-2 ms per frame at 30 Hz,
+//! see the shape_fit bench); heavier estimators will get a thread of their own.
 //!
 //! Readings arrive latest-only (a `watch` channel): when a step is slow the
 //! pipeline works on the newest frame and drops the ones in between. Each
@@ -8,10 +10,12 @@
 
 use axum::extract::ws::Utf8Bytes;
 use devices::health::DeviceHealth;
+use devices::input::Frame;
 use devices::replay::Reading;
+use estimators::shape::{self, FitOptions, ShapeError};
 use protocol::{
-    CatheterInfo, DeviceState, ForceSample, ForceSeries, ForceSource, ShapeSnapshot, Snapshot,
-    FORCE_WINDOW_S, STREAM_SCHEMA_VERSION,
+    CatheterInfo, DeviceState, FittedShape, ForceSample, ForceSeries, ForceSource, ShapeSnapshot,
+    Snapshot, FITTED_SAMPLES, FORCE_WINDOW_S, STREAM_SCHEMA_VERSION,
 };
 use std::collections::VecDeque;
 use std::sync::Arc;
@@ -87,6 +91,8 @@ pub struct Pipeline {
     devices: DeviceRegistry,
     shape: Option<ShapeSnapshot>,
     reference: WindowedSeries,
+    /// Bezier degree of the last fitted frame (warm start).
+    previous_degree: Option<usize>,
 }
 
 impl Pipeline {
@@ -97,6 +103,7 @@ impl Pipeline {
             catheter,
             devices,
             shape: None,
+            previous_degree: None,
             reference: WindowedSeries {
                 id: "reference",
                 label: "reference sensor (recorded ground truth)",
@@ -113,6 +120,10 @@ impl Pipeline {
             .saturating_duration_since(self.started)
             .as_secs_f64();
         let frame = &reading.frame;
+        let (fit, fit_error) = match self.fit(frame) {
+            Ok(fit) => (Some(fit), None),
+            Err(e) => (None, Some(e.to_string())),
+        };
         self.shape = Some(ShapeSnapshot {
             source: reading.source_id.to_string(),
             frame_time_s: frame.t_s,
@@ -120,6 +131,8 @@ impl Pipeline {
             centerline_mm: frame.points_mm.clone(),
             inserted_length_mm: frame.inserted_length_mm,
             tip_moment_nmm: frame.tip_moment_nmm,
+            fit,
+            fit_error,
         });
         if let Some(truth) = &reading.reference {
             self.reference.push(ForceSample {
@@ -128,6 +141,38 @@ impl Pipeline {
                 axial_force_n: truth.axial_force_n,
             });
         }
+    }
+
+    /// Fits the frame's centerline, warm-started from the previous degree.
+    fn fit(&mut self, frame: &Frame) -> Result<FittedShape, ShapeError> {
+        let started = Instant::now();
+        let options = FitOptions {
+            inserted_length_mm: frame.inserted_length_mm,
+            previous_degree: self.previous_degree,
+            ..FitOptions::default()
+        };
+        let shape = shape::fit(&frame.points_mm, &options)?;
+        self.previous_degree = shape.bezier_degree().or(self.previous_degree);
+        let samples = shape.samples(FITTED_SAMPLES);
+        let length_mm = shape.length_mm();
+        Ok(FittedShape {
+            model: if shape.bezier_degree().is_some() {
+                "bezier"
+            } else {
+                "composite"
+            }
+            .into(),
+            degree: shape.bezier_degree().map(|d| d as u32),
+            length_mm,
+            length_error: frame
+                .inserted_length_mm
+                .filter(|l| *l > 0.0)
+                .map(|l| (length_mm - l) / l),
+            residual_rms_mm: shape.report.residual_rms_mm,
+            centerline_mm: samples.iter().map(|x| x.position_mm.into()).collect(),
+            curvature_per_mm: samples.iter().map(|x| x.curvature_per_mm).collect(),
+            fit_ms: started.elapsed().as_secs_f64() * 1e3,
+        })
     }
 
     /// The next snapshot at `now`.
@@ -200,7 +245,7 @@ impl Pipeline {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use devices::input::{Frame, TruthRecord};
+    use devices::input::TruthRecord;
     use protocol::DeviceKind;
 
     fn catheter() -> CatheterInfo {
@@ -256,6 +301,12 @@ mod tests {
         assert_eq!(snap.seq, 2);
         let shape = snap.shape.unwrap();
         assert_eq!(shape.frame_count, 150);
+        // The last frame is a straight 14.9 mm segment: a degree-1 Bezier.
+        let fit = shape.fit.as_ref().expect("the frame was fitted");
+        assert_eq!(fit.degree, Some(1));
+        assert!((fit.length_mm - 14.9).abs() < 1e-9, "{}", fit.length_mm);
+        assert_eq!(fit.centerline_mm.len(), FITTED_SAMPLES);
+        assert!(fit.curvature_per_mm.iter().all(|k| k.abs() < 1e-9));
         assert!((shape.frame_time_s - 14.9).abs() < 1e-9);
         let samples = &snap.forces[0].samples;
         let span = samples.last().unwrap().t_s - samples[0].t_s;
