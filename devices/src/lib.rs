@@ -13,3 +13,4 @@
 pub mod health;
 pub mod input;
 pub mod replay;
+pub mod stereo;

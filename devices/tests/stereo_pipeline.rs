@@ -1,0 +1,189 @@
+//! Synthetic stereo images of a known 3D catheter through segmentation,
+//! correspondence and triangulation, checked against the true curve.
+
+use devices::stereo::camera::PinholeCamera;
+use devices::stereo::psi::PsiMapping;
+use devices::stereo::render::{background, catheter_image, SceneStyle};
+use devices::stereo::segment::{segment, SegmentError, SegmentationParams};
+use devices::stereo::triangulate::{
+    correspond, triangulate_pinhole, triangulate_psi, Correspondence,
+};
+use nalgebra::Vector3;
+use opencv::prelude::*;
+
+/// A 3D catheter from the port at the origin: about 160 mm, bending in y and z.
+fn true_curve(n: usize) -> Vec<Vector3<f64>> {
+    (0..n)
+        .map(|i| {
+            let t = 150.0 * i as f64 / (n - 1) as f64;
+            Vector3::new(t, 20.0 * (t / 40.0).sin(), 15.0 * (1.0 - (t / 50.0).cos()))
+        })
+        .collect()
+}
+
+/// Two 1080p cameras about 60 deg apart, 450-550 mm from the catheter.
+fn rig() -> (PinholeCamera, PinholeCamera) {
+    let target = Vector3::new(75.0, 5.0, 8.0);
+    let left = PinholeCamera::look_at(
+        Vector3::new(40.0, -520.0, 140.0),
+        target,
+        Vector3::z(),
+        1920,
+        1080,
+        32.0,
+    );
+    let right = PinholeCamera::look_at(
+        Vector3::new(150.0, -260.0, 460.0),
+        target,
+        Vector3::z(),
+        1920,
+        1080,
+        32.0,
+    );
+    (left, right)
+}
+
+fn distance_to_curve(p: &Vector3<f64>, curve: &[Vector3<f64>]) -> f64 {
+    curve
+        .windows(2)
+        .map(|w| {
+            let d = w[1] - w[0];
+            let a = ((p - w[0]).dot(&d) / d.norm_squared()).clamp(0.0, 1.0);
+            (p - (w[0] + d * a)).norm()
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
+#[test]
+fn rendered_stereo_pair_triangulates_to_the_true_curve_within_1_mm() {
+    let (left, right) = rig();
+    let curve = true_curve(2000);
+    let style = SceneStyle::default();
+    let mut paths = Vec::new();
+    for (k, camera) in [&left, &right].into_iter().enumerate() {
+        let reference = background(camera, &style, 10 + k as u64).unwrap();
+        // The reference frame is a separate exposure: its own sensor noise.
+        let mut empty = reference.try_clone().unwrap();
+        devices::stereo::render::add_noise(&mut empty, style.noise_gray, 100 + k as u64).unwrap();
+        let image =
+            catheter_image(camera, &reference, &curve, 2.14, &style, 20 + k as u64).unwrap();
+        let port = camera.project(&curve[0]).unwrap().0;
+        let seg = segment(
+            &image,
+            &empty,
+            [port.x, port.y],
+            &SegmentationParams::default(),
+        )
+        .unwrap();
+        let tip = camera.project(curve.last().unwrap()).unwrap().0;
+        let first = seg.path_px[0];
+        let last = *seg.path_px.last().unwrap();
+        assert!(
+            (first[0] - port.x).hypot(first[1] - port.y) < 12.0,
+            "camera {k}: path starts at {first:?}, port at {port}"
+        );
+        assert!(
+            (last[0] - tip.x).hypot(last[1] - tip.y) < 12.0,
+            "camera {k}: path ends at {last:?}, tip at {tip}"
+        );
+        paths.push(seg.path_px);
+    }
+    let pairs = correspond(
+        &paths[0],
+        &paths[1],
+        Correspondence::Epipolar,
+        Some((&left, &right)),
+        400,
+    );
+    assert!(pairs.len() > 300, "only {} epipolar matches", pairs.len());
+    let points = triangulate_pinhole(&left, &right, &pairs).unwrap();
+    let rms = (points
+        .iter()
+        .map(|p| distance_to_curve(p, &curve).powi(2))
+        .sum::<f64>()
+        / points.len() as f64)
+        .sqrt();
+    eprintln!(
+        "pinhole + epipolar: {} points, {rms:.3} mm RMS from the true curve",
+        points.len()
+    );
+    assert!(rms < 1.0, "pinhole triangulation {rms} mm RMS");
+    // The points cover the catheter from the port to the tip.
+    assert!(
+        (points[0] - curve[0]).norm() < 3.0,
+        "first point {:?}",
+        points[0]
+    );
+    assert!((points.last().unwrap() - curve.last().unwrap()).norm() < 3.0);
+
+    // And they fit to the true length.
+    let true_length: f64 = curve.windows(2).map(|w| (w[1] - w[0]).norm()).sum();
+    let as_arrays: Vec<[f64; 3]> = points.iter().map(|p| [p.x, p.y, p.z]).collect();
+    let shape =
+        estimators::shape::fit(&as_arrays, &estimators::shape::FitOptions::default()).unwrap();
+    assert!(
+        (shape.length_mm() - true_length).abs() / true_length < 0.02,
+        "{} vs {true_length}",
+        shape.length_mm()
+    );
+
+    // The thesis's linear Psi, fitted on a calibration volume around the
+    // catheter, with equal-arc-length correspondence: an approximation of
+    // the perspective cameras, reported for comparison.
+    let mut calibration_pairs = Vec::new();
+    let mut world = Vec::new();
+    for i in 0..8 {
+        for j in 0..6 {
+            for k in 0..5 {
+                let p = Vector3::new(
+                    -10.0 + 25.0 * i as f64,
+                    -30.0 + 12.0 * j as f64,
+                    -10.0 + 10.0 * k as f64,
+                );
+                let (l, _) = left.project(&p).unwrap();
+                let (r, _) = right.project(&p).unwrap();
+                calibration_pairs.push(([l.x, l.y], [r.x, r.y]));
+                world.push(p);
+            }
+        }
+    }
+    let psi = PsiMapping::fit(&calibration_pairs, &world).unwrap();
+    let fit = psi.assess(&calibration_pairs, &world);
+    let pairs = correspond(
+        &paths[0],
+        &paths[1],
+        Correspondence::EqualArcLength,
+        None,
+        400,
+    );
+    let points = triangulate_psi(&psi, &pairs);
+    let psi_rms = (points
+        .iter()
+        .map(|p| distance_to_curve(p, &curve).powi(2))
+        .sum::<f64>()
+        / points.len() as f64)
+        .sqrt();
+    eprintln!("psi + equal arc length: {psi_rms:.3} mm RMS; psi calibration per-axis RMS {:?} mm, R^2 {:?}", fit.rms_mm, fit.r_squared);
+    assert!(
+        psi_rms > rms,
+        "the linear Psi cannot beat the exact pinhole model here"
+    );
+    assert!(fit.r_squared.iter().all(|r| *r > 0.97), "{fit:?}");
+}
+
+#[test]
+fn an_image_without_a_catheter_is_an_error() {
+    let (left, _) = rig();
+    let style = SceneStyle::default();
+    let reference = background(&left, &style, 1).unwrap();
+    let mut image = reference.try_clone().unwrap();
+    devices::stereo::render::add_noise(&mut image, style.noise_gray, 2).unwrap();
+    let err = segment(
+        &image,
+        &reference,
+        [0.0, 0.0],
+        &SegmentationParams::default(),
+    )
+    .unwrap_err();
+    assert!(matches!(err, SegmentError::NoCatheter { .. }), "{err}");
+}
