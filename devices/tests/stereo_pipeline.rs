@@ -187,3 +187,96 @@ fn an_image_without_a_catheter_is_an_error() {
     .unwrap_err();
     assert!(matches!(err, SegmentError::NoCatheter { .. }), "{err}");
 }
+
+#[test]
+fn a_rendered_checkerboard_sequence_calibrates_under_half_a_millimetre() {
+    use devices::stereo::calibrate::{calibrate, StereoCalibration};
+    use devices::stereo::render::{checkerboard_image, BoardSpec};
+    use nalgebra::{Rotation3, Unit};
+    let (left, right) = rig();
+    let style = SceneStyle::default();
+    let board = BoardSpec {
+        inner_corners: [9, 6],
+        square_mm: 10.0,
+    };
+    // Board facing both cameras, tilted and shifted per pose.
+    let n = Vector3::new(0.0, -0.7, 0.55).normalize();
+    let x_b = Vector3::x();
+    let y_b = n.cross(&x_b);
+    let base = Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[x_b, y_b, n]));
+    let centre = Vector3::new(75.0, 5.0, 8.0);
+    let mut pairs = Vec::new();
+    let backgrounds: Vec<_> = [&left, &right]
+        .iter()
+        .enumerate()
+        .map(|(k, c)| background(c, &style, 50 + k as u64).unwrap())
+        .collect();
+    for pose in 0..12 {
+        let a = pose as f64;
+        let tilt = Rotation3::from_axis_angle(&Unit::new_normalize(x_b), 0.35 * (1.3 * a).sin())
+            * Rotation3::from_axis_angle(&Unit::new_normalize(y_b), 0.4 * (0.9 * a + 0.5).cos());
+        let orientation = tilt * base;
+        let shift = Vector3::new(
+            25.0 * (0.7 * a).sin(),
+            10.0 * (1.1 * a).cos(),
+            15.0 * (0.5 * a).sin(),
+        );
+        let half = Vector3::new(4.0 * board.square_mm, 2.5 * board.square_mm, 0.0);
+        let origin = centre + shift - orientation * half;
+        let images: Vec<_> = [&left, &right]
+            .iter()
+            .enumerate()
+            .map(|(k, c)| {
+                checkerboard_image(
+                    c,
+                    &backgrounds[k],
+                    &board,
+                    &orientation,
+                    &origin,
+                    &style,
+                    1000 + 10 * pose + k as u64,
+                )
+                .unwrap()
+            })
+            .collect();
+        pairs.push((images[0].clone(), images[1].clone()));
+    }
+    let calibration = calibrate(&pairs, &board).unwrap();
+    let report = &calibration.report;
+    eprintln!("calibration: {report:?}");
+    assert!(report.pairs_used >= 10, "{report:?}");
+    for axis in 0..3 {
+        assert!(
+            report.pinhole.rms_mm[axis] < 0.5,
+            "pinhole per-axis RMS {:?} mm",
+            report.pinhole.rms_mm
+        );
+        assert!(report.pinhole.r_squared[axis] > 0.99);
+    }
+    // The recovered intrinsics and baseline match the rig.
+    assert!(
+        (calibration.left.fx_px / left.fx_px - 1.0).abs() < 0.01,
+        "fx {} vs {}",
+        calibration.left.fx_px,
+        left.fx_px
+    );
+    assert!((calibration.right.cy_px - right.cy_px).abs() < 10.0);
+    let baseline = (left.centre_mm() - right.centre_mm()).norm();
+    let estimated = (calibration.left.centre_mm() - calibration.right.centre_mm()).norm();
+    assert!(
+        (estimated / baseline - 1.0).abs() < 0.01,
+        "baseline {estimated} vs {baseline} mm"
+    );
+
+    // Saved and loaded unchanged.
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("calib.json");
+    calibration.save(&path).unwrap();
+    assert_eq!(StereoCalibration::load(&path).unwrap(), calibration);
+    std::fs::write(&path, "{\"left\": 3}").unwrap();
+    let err = StereoCalibration::load(&path).unwrap_err().to_string();
+    assert!(
+        err.contains("calib.json:1: not a stereo calibration"),
+        "{err}"
+    );
+}

@@ -1,12 +1,14 @@
 //! Stereo (and monoplane) shape sensing: images of the catheter to ordered
 //! 3D points (thesis Sec. 4.2.1).
 //!
+//! - [`calibrate`]: checkerboard stereo calibration (pinhole and Psi), JSON.
 //! - [`camera`]: the pinhole model (world -> camera -> pixel).
 //! - [`psi`]: the thesis's linear 3 x 5 mapping Psi (Eq. 43-44).
 //! - [`render`]: synthetic camera images of a catheter (tests, simulated rig).
 //! - [`segment`]: catheter mask, skeleton and ordered centerline pixels.
 //! - [`triangulate`]: left/right correspondence and triangulation (pinhole or Psi).
 
+pub mod calibrate;
 pub mod camera;
 pub mod psi;
 pub mod render;

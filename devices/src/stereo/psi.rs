@@ -100,22 +100,23 @@ mod tests {
 
     #[test]
     fn psi_fits_exactly_where_the_cameras_are_affine_and_well_nearby() {
-        // Two far cameras with long lenses are nearly affine: Psi is accurate.
+        // Two cameras 30 m away with 0.8 deg lenses are nearly affine (depth
+        // varies by 0.3 % over the volume): Psi is accurate.
         let left = PinholeCamera::look_at(
-            Vector3::new(-300.0, -3000.0, 800.0),
+            Vector3::new(-3000.0, -30000.0, 8000.0),
             Vector3::zeros(),
             Vector3::z(),
             1920,
             1080,
-            8.0,
+            0.8,
         );
         let right = PinholeCamera::look_at(
-            Vector3::new(300.0, -3000.0, 800.0),
+            Vector3::new(3000.0, -30000.0, 8000.0),
             Vector3::zeros(),
             Vector3::z(),
             1920,
             1080,
-            8.0,
+            0.8,
         );
         let mut pairs = Vec::new();
         let mut world = Vec::new();

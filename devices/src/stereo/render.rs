@@ -121,3 +121,91 @@ pub fn add_noise(image: &mut Mat, sigma: f64, seed: u64) -> opencv::Result<()> {
     sum.convert_to(image, CV_8UC1, 1.0, 0.0)?;
     Ok(())
 }
+
+/// A checkerboard for calibration: `inner_corners` (columns, rows) of
+/// squares `square_mm` wide.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct BoardSpec {
+    pub inner_corners: [u32; 2],
+    pub square_mm: f64,
+}
+
+impl BoardSpec {
+    /// Inner corners in the board's own frame (z = 0), mm, row-major from
+    /// the first inner corner (OpenCV's order).
+    pub fn object_points_mm(&self) -> Vec<Vector3<f64>> {
+        let [cols, rows] = self.inner_corners;
+        (0..rows)
+            .flat_map(|j| (0..cols).map(move |i| (i, j)))
+            .map(|(i, j)| Vector3::new(i as f64 * self.square_mm, j as f64 * self.square_mm, 0.0))
+            .collect()
+    }
+}
+
+/// The board seen by `camera`, lying at `origin_mm` (its first inner
+/// corner) with its x and y axes along the first two columns of
+/// `orientation` (world frame), over `background`.
+pub fn checkerboard_image(
+    camera: &PinholeCamera,
+    background: &Mat,
+    board: &BoardSpec,
+    orientation: &nalgebra::Rotation3<f64>,
+    origin_mm: &Vector3<f64>,
+    style: &SceneStyle,
+    seed: u64,
+) -> opencv::Result<Mat> {
+    // Texture: (cols + 1) x (rows + 1) squares with a one-square white margin.
+    const PX_PER_MM: f64 = 6.0;
+    let [cols, rows] = board.inner_corners;
+    let sq_px = (board.square_mm * PX_PER_MM).round() as i32;
+    let (tw, th) = ((cols as i32 + 3) * sq_px, (rows as i32 + 3) * sq_px);
+    let mut texture = Mat::new_rows_cols_with_default(th, tw, CV_8UC1, Scalar::all(235.0))?;
+    for q in 0..=rows as i32 {
+        for p in 0..=cols as i32 {
+            if (p + q) % 2 == 0 {
+                let rect = core::Rect::new((p + 1) * sq_px, (q + 1) * sq_px, sq_px, sq_px);
+                imgproc::rectangle(
+                    &mut texture,
+                    rect,
+                    Scalar::all(25.0),
+                    -1,
+                    imgproc::LINE_8,
+                    0,
+                )?;
+            }
+        }
+    }
+    // Texture px -> board mm (first inner corner at 2 squares in) -> camera px.
+    let offset = 2.0 * board.square_mm;
+    let mm_per_px = board.square_mm / sq_px as f64;
+    let s = nalgebra::Matrix3::new(
+        mm_per_px, 0.0, -offset, 0.0, mm_per_px, -offset, 0.0, 0.0, 1.0,
+    );
+    let r = camera.rotation().matrix() * orientation.matrix();
+    let t = camera.rotation() * origin_mm + camera.translation();
+    let h_board =
+        nalgebra::Matrix3::from_columns(&[r.column(0).into_owned(), r.column(1).into_owned(), t]);
+    let h = camera.intrinsics() * h_board * s;
+    let h_mat = Mat::from_slice_2d(&[0, 1, 2].map(|i| [h[(i, 0)], h[(i, 1)], h[(i, 2)]]))?;
+    let mut image = background.try_clone()?;
+    imgproc::warp_perspective(
+        &texture,
+        &mut image,
+        &h_mat,
+        background.size()?,
+        imgproc::INTER_LINEAR,
+        core::BORDER_TRANSPARENT,
+        Scalar::all(0.0),
+    )?;
+    let mut blurred = Mat::default();
+    imgproc::gaussian_blur(
+        &image,
+        &mut blurred,
+        Size::new(3, 3),
+        0.8,
+        0.0,
+        core::BORDER_DEFAULT,
+    )?;
+    add_noise(&mut blurred, style.noise_gray, seed)?;
+    Ok(blurred)
+}

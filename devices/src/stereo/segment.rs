@@ -305,7 +305,8 @@ mod tests {
         let path = longest_path_from(&pixels, [-3.0, 10.0]);
         assert_eq!(path.first(), Some(&[0.0, 10.0]));
         assert_eq!(path.last(), Some(&[19.0, 29.0]));
-        assert_eq!(path.len(), 39);
+        // 20 + 19 pixels, less the corner the diagonal step cuts.
+        assert_eq!(path.len(), 38);
         assert!(path.iter().all(|p| p[0] <= 19.0));
     }
 }
