@@ -20,6 +20,9 @@ use opencv::{calib3d, imgproc};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
+/// Detected inner corners of one image, px.
+type Corners = Vec<[f64; 2]>;
+
 /// How the calibration went.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CalibrationReport {
@@ -198,7 +201,7 @@ pub fn calibrate(
     let mut object: Vector<Vector<Point3f>> = Vector::new();
     let (mut left_pts, mut right_pts): (Vector<Vector<Point2f>>, Vector<Vector<Point2f>>) =
         (Vector::new(), Vector::new());
-    let mut detections: Vec<(Vec<[f64; 2]>, Vec<[f64; 2]>)> = Vec::new();
+    let mut detections: Vec<(Corners, Corners)> = Vec::new();
     let mut image_size = Size::new(0, 0);
     for (left, right) in pairs {
         image_size = left.size()?;
