@@ -280,3 +280,54 @@ fn a_rendered_checkerboard_sequence_calibrates_under_half_a_millimetre() {
         "{err}"
     );
 }
+
+#[test]
+fn tracking_follows_a_growing_catheter_and_matches_full_frame_segmentation() {
+    use devices::stereo::segment::Tracker;
+    let (left, _) = rig();
+    let style = SceneStyle::default();
+    let reference = background(&left, &style, 7).unwrap();
+    let mut empty = reference.try_clone().unwrap();
+    devices::stereo::render::add_noise(&mut empty, style.noise_gray, 8).unwrap();
+    let full = true_curve(2000);
+    let port = left.project(&full[0]).unwrap().0;
+    let port = [port.x, port.y];
+    let mut tracker = Tracker::new();
+    let params = SegmentationParams::default();
+    let mut tracked_frames = 0;
+    for (frame, visible) in [1000usize, 1150, 1300, 1450, 1600, 1800, 2000]
+        .into_iter()
+        .enumerate()
+    {
+        let curve = &full[..visible];
+        let image =
+            catheter_image(&left, &reference, curve, 2.14, &style, 300 + frame as u64).unwrap();
+        let roi_before = tracker.roi();
+        let tracked = tracker.segment(&image, &empty, port, &params).unwrap();
+        let whole = segment(&image, &empty, port, &params).unwrap();
+        let tip = left.project(curve.last().unwrap()).unwrap().0;
+        let end = *tracked.path_px.last().unwrap();
+        assert!(
+            (end[0] - tip.x).hypot(end[1] - tip.y) < 12.0,
+            "frame {frame}: tracked tip {end:?} vs {tip}"
+        );
+        let (a, b) = (
+            tracked.path_px.last().unwrap(),
+            whole.path_px.last().unwrap(),
+        );
+        assert!(
+            (a[0] - b[0]).hypot(a[1] - b[1]) < 2.0,
+            "frame {frame}: tracked and full-image tips differ"
+        );
+        tracked_frames += usize::from(roi_before.is_some());
+    }
+    assert_eq!(
+        tracked_frames, 6,
+        "every frame after the first starts from the tracked region"
+    );
+    let roi = tracker.roi().unwrap();
+    assert!(
+        roi.width < 1920 || roi.height < 1080,
+        "the region is smaller than the image: {roi:?}"
+    );
+}

@@ -1,23 +1,28 @@
 //! Segmentation of the catheter in one camera image and ordering of its
 //! centerline pixels from the port to the tip (thesis Sec. 4.2.1, made
 //! robust): gray, absolute difference against a reference frame without the
-//! catheter, Gaussian smoothing, Otsu threshold, morphological opening
-//! (speckle) and closing (gaps), the largest connected component, Zhang-Suen
-//! thinning, then the longest geodesic path through the skeleton from the
-//! pixel nearest the configured port point.
+//! catheter, Gaussian smoothing, Otsu threshold (never below six times the
+//! difference image's own noise), morphological opening (speckle) and
+//! closing (gaps); then the catheter's connected region, flooded
+//! breadth-first from the foreground pixel nearest the configured port (the
+//! largest connected component when nothing lies near the port), whose last
+//! pixel reached is the tip; the path back from the tip, re-centred to
+//! sub-pixel precision on intensity-weighted profiles across the catheter.
+//!
+//! The flood touches only the catheter's pixels, where thinning and
+//! full-image labelling cost 200+ ms per 1080p image on one core.
 
-use opencv::core::{self, Mat, Point, Scalar, Size, Vector};
+use opencv::core::{self, Mat, Point, Size};
 use opencv::imgproc;
 use opencv::prelude::*;
-use std::cmp::Ordering;
-use std::collections::{BinaryHeap, HashMap};
 
 /// Settings of [`segment`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct SegmentationParams {
     /// Difference threshold in gray levels; None chooses it by Otsu's method.
     pub threshold_gray: Option<f64>,
-    /// Radius of the opening that removes speckle, px.
+    /// Radius of the opening that removes speckle, px; 0 skips it (the
+    /// flood from the port ignores speckle that does not touch the catheter).
     pub open_radius_px: i32,
     /// Radius of the closing that bridges small gaps, px.
     pub close_radius_px: i32,
@@ -29,7 +34,7 @@ impl Default for SegmentationParams {
     fn default() -> Self {
         SegmentationParams {
             threshold_gray: None,
-            open_radius_px: 1,
+            open_radius_px: 0,
             close_radius_px: 2,
             min_area_px: 200,
         }
@@ -56,12 +61,12 @@ impl From<opencv::Error> for SegmentError {
 /// The catheter in one image.
 #[derive(Debug)]
 pub struct Segmentation {
-    /// 255 on the catheter's component, 0 elsewhere.
+    /// 255 where the image differs from the reference (after morphology).
     pub mask: Mat,
-    /// One-pixel-wide skeleton of `mask`.
-    pub skeleton: Mat,
-    /// Centerline pixels (x right, y down, px) from the port to the tip.
+    /// Centerline (x right, y down, px, sub-pixel) from the port to the tip.
     pub path_px: Vec<[f64; 2]>,
+    /// Pixels of the catheter's connected region.
+    pub component_area_px: usize,
     /// The difference threshold applied, gray levels.
     pub threshold_gray: f64,
 }
@@ -69,16 +74,50 @@ pub struct Segmentation {
 /// The automatic threshold is at least this many noise standard deviations.
 pub const NOISE_MULTIPLE: f64 = 6.0;
 
-/// Noise of a difference image from its median: most pixels are background,
-/// where |difference| is half-normal with median 0.674 sigma. Histogram-based
-/// (one pass over the pixels).
-fn noise_sigma_gray(diff: &Mat) -> opencv::Result<f64> {
+/// Gray-level histogram of every other row (half the pixels are plenty
+/// for a threshold and a noise level).
+fn histogram_every_other_row(image: &Mat) -> opencv::Result<[u64; 256]> {
     let mut histogram = [0u64; 256];
-    let bytes = diff.data_bytes()?;
-    for &b in bytes {
-        histogram[b as usize] += 1;
+    let width = image.cols() as usize;
+    let bytes = image.data_bytes()?;
+    for row in bytes.chunks_exact(width).step_by(2) {
+        for &b in row {
+            histogram[b as usize] += 1;
+        }
     }
-    let half = bytes.len() as u64 / 2;
+    Ok(histogram)
+}
+
+/// Otsu's threshold: the level that maximises the between-class variance.
+fn otsu_threshold(histogram: &[u64; 256]) -> f64 {
+    let total: u64 = histogram.iter().sum();
+    let sum_all: f64 = histogram
+        .iter()
+        .enumerate()
+        .map(|(i, &c)| i as f64 * c as f64)
+        .sum();
+    let (mut weight_low, mut sum_low, mut best, mut best_level) = (0u64, 0.0, -1.0, 0usize);
+    for (level, &count) in histogram.iter().enumerate() {
+        weight_low += count;
+        if weight_low == 0 || weight_low == total {
+            continue;
+        }
+        sum_low += level as f64 * count as f64;
+        let (w0, w1) = (weight_low as f64, (total - weight_low) as f64);
+        let (m0, m1) = (sum_low / w0, (sum_all - sum_low) / w1);
+        let between = w0 * w1 * (m0 - m1).powi(2);
+        if between > best {
+            best = between;
+            best_level = level;
+        }
+    }
+    best_level as f64
+}
+
+/// Noise of a difference image from its median: most pixels are background,
+/// where |difference| is half-normal with median 0.674 sigma.
+fn noise_sigma_gray(histogram: &[u64; 256]) -> f64 {
+    let half = histogram.iter().sum::<u64>() / 2;
     let mut seen = 0;
     let median = histogram
         .iter()
@@ -87,16 +126,17 @@ fn noise_sigma_gray(diff: &Mat) -> opencv::Result<f64> {
             seen > half
         })
         .unwrap_or(0);
-    Ok((median as f64 + 0.5) / 0.674)
+    (median as f64 + 0.5) / 0.674
 }
 
-fn to_gray(image: &Mat) -> opencv::Result<Mat> {
+/// The image itself when it is gray already, else its gray conversion.
+fn to_gray(image: &Mat) -> opencv::Result<std::borrow::Cow<'_, Mat>> {
     if image.channels() == 1 {
-        return image.try_clone();
+        return Ok(std::borrow::Cow::Borrowed(image));
     }
     let mut gray = Mat::default();
     imgproc::cvt_color(image, &mut gray, imgproc::COLOR_BGR2GRAY, 0)?;
-    Ok(gray)
+    Ok(std::borrow::Cow::Owned(gray))
 }
 
 fn disk(radius: i32) -> opencv::Result<Mat> {
@@ -123,64 +163,117 @@ pub fn segment(
     }
     let (gray, background) = (to_gray(image)?, to_gray(reference)?);
     let mut diff = Mat::default();
-    core::absdiff(&gray, &background, &mut diff)?;
+    core::absdiff(&*gray, &*background, &mut diff)?;
     let mut smooth = Mat::default();
-    imgproc::gaussian_blur(
+    imgproc::blur(
         &diff,
         &mut smooth,
-        Size::new(5, 5),
-        0.0,
-        0.0,
+        Size::new(3, 3),
+        Point::new(-1, -1),
         core::BORDER_DEFAULT,
     )?;
-    let mut binary = Mat::default();
     let threshold_gray = match params.threshold_gray {
-        Some(t) => imgproc::threshold(&smooth, &mut binary, t, 255.0, imgproc::THRESH_BINARY)?,
+        Some(t) => t,
         None => {
             // Otsu splits any histogram, pure noise included: never go below
             // NOISE_MULTIPLE times the difference image's own noise.
-            let floor = NOISE_MULTIPLE * noise_sigma_gray(&smooth)?;
-            let otsu = imgproc::threshold(
-                &smooth,
-                &mut binary,
-                0.0,
-                255.0,
-                imgproc::THRESH_BINARY | imgproc::THRESH_OTSU,
-            )?;
-            if otsu < floor {
-                imgproc::threshold(&smooth, &mut binary, floor, 255.0, imgproc::THRESH_BINARY)?
-            } else {
-                otsu
-            }
+            let histogram = histogram_every_other_row(&smooth)?;
+            otsu_threshold(&histogram).max(NOISE_MULTIPLE * noise_sigma_gray(&histogram))
         }
     };
+    let mut binary = Mat::default();
+    imgproc::threshold(
+        &smooth,
+        &mut binary,
+        threshold_gray,
+        255.0,
+        imgproc::THRESH_BINARY,
+    )?;
     let border = imgproc::morphology_default_border_value()?;
-    let mut opened = Mat::default();
-    imgproc::morphology_ex(
-        &binary,
-        &mut opened,
-        imgproc::MORPH_OPEN,
-        &disk(params.open_radius_px)?,
-        Point::new(-1, -1),
-        1,
-        core::BORDER_CONSTANT,
-        border,
-    )?;
-    let mut closed = Mat::default();
-    imgproc::morphology_ex(
-        &opened,
-        &mut closed,
-        imgproc::MORPH_CLOSE,
-        &disk(params.close_radius_px)?,
-        Point::new(-1, -1),
-        1,
-        core::BORDER_CONSTANT,
-        border,
-    )?;
+    let mut closed = binary;
+    for (op, radius) in [
+        (imgproc::MORPH_OPEN, params.open_radius_px),
+        (imgproc::MORPH_CLOSE, params.close_radius_px),
+    ] {
+        if radius > 0 {
+            let mut out = Mat::default();
+            imgproc::morphology_ex(
+                &closed,
+                &mut out,
+                op,
+                &disk(radius)?,
+                Point::new(-1, -1),
+                1,
+                core::BORDER_CONSTANT,
+                border,
+            )?;
+            closed = out;
+        }
+    }
+    let (width, height) = (closed.cols(), closed.rows());
+    let foreground = closed.data_bytes()?;
+    let seed = match nearest_foreground(foreground, width, height, port_px, SEED_SEARCH_RADIUS_PX) {
+        Some(seed) => seed,
+        None => largest_component_seed(&closed, params)?,
+    };
+    let (queue, tip) = flood_from(foreground, width, height, seed);
+    if (queue.len() as i32) < params.min_area_px {
+        return Err(SegmentError::NoCatheter {
+            area_px: queue.len() as i32,
+            min_px: params.min_area_px,
+        });
+    }
+    let mut rough = Vec::new();
+    let mut at = tip;
+    while at != u32::MAX {
+        let (pixel, parent) = queue[at as usize];
+        rough.push(((pixel % width as u32) as f64, (pixel / width as u32) as f64));
+        at = parent;
+    }
+    rough.reverse();
+    let path_px = recentre(&rough, smooth.data_bytes()?, foreground, width, height);
+    Ok(Segmentation {
+        mask: closed,
+        path_px,
+        component_area_px: queue.len(),
+        threshold_gray,
+    })
+}
 
+/// How far from the configured port a foreground pixel may be to seed the
+/// catheter, px.
+pub const SEED_SEARCH_RADIUS_PX: i32 = 60;
+
+/// The foreground pixel nearest `port` within `radius`, as a pixel index.
+fn nearest_foreground(
+    foreground: &[u8],
+    width: i32,
+    height: i32,
+    port: [f64; 2],
+    radius: i32,
+) -> Option<u32> {
+    let (px, py) = (port[0].round() as i32, port[1].round() as i32);
+    let mut best: Option<(i64, u32)> = None;
+    for y in (py - radius).max(0)..=(py + radius).min(height - 1) {
+        for x in (px - radius).max(0)..=(px + radius).min(width - 1) {
+            let index = (y * width + x) as usize;
+            if foreground[index] != 0 {
+                let d = ((x - px) as i64).pow(2) + ((y - py) as i64).pow(2);
+                if best.is_none_or(|(bd, _)| d < bd) {
+                    best = Some((d, index as u32));
+                }
+            }
+        }
+    }
+    best.map(|(_, index)| index)
+}
+
+/// Fallback seed when nothing lies near the port: a pixel of the largest
+/// connected component (full-image labelling, the slow path).
+fn largest_component_seed(binary: &Mat, params: &SegmentationParams) -> Result<u32, SegmentError> {
     let (mut labels, mut stats, mut centroids) = (Mat::default(), Mat::default(), Mat::default());
     let count = imgproc::connected_components_with_stats(
-        &closed,
+        binary,
         &mut labels,
         &mut stats,
         &mut centroids,
@@ -201,95 +294,229 @@ pub fn segment(
             min_px: params.min_area_px,
         });
     }
-    let mut mask = Mat::default();
-    core::compare(&labels, &Scalar::all(best as f64), &mut mask, core::CMP_EQ)?;
-    let mut skeleton = Mat::default();
-    opencv::ximgproc::thinning(&mask, &mut skeleton, opencv::ximgproc::THINNING_ZHANGSUEN)?;
-    let mut pixels: Vector<Point> = Vector::new();
-    core::find_non_zero(&skeleton, &mut pixels)?;
-    let pixels: Vec<(i32, i32)> = pixels.iter().map(|p| (p.x, p.y)).collect();
-    let path_px = longest_path_from(&pixels, port_px);
-    Ok(Segmentation {
-        mask,
-        skeleton,
-        path_px,
-        threshold_gray,
-    })
-}
-
-#[derive(PartialEq)]
-struct Queued(f64, usize);
-impl Eq for Queued {}
-impl PartialOrd for Queued {
-    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
-        Some(self.cmp(other))
-    }
-}
-impl Ord for Queued {
-    fn cmp(&self, other: &Self) -> Ordering {
-        other.0.total_cmp(&self.0).then(other.1.cmp(&self.1))
-    }
-}
-
-/// The geodesic path through 8-connected skeleton pixels from the pixel
-/// nearest `port` to the pixel farthest from it along the skeleton (the
-/// tip); side branches from thinning are left out.
-pub fn longest_path_from(pixels: &[(i32, i32)], port: [f64; 2]) -> Vec<[f64; 2]> {
-    if pixels.is_empty() {
-        return Vec::new();
-    }
-    let index: HashMap<(i32, i32), usize> =
-        pixels.iter().enumerate().map(|(i, &p)| (p, i)).collect();
-    let start = (0..pixels.len())
-        .min_by(|&a, &b| {
-            let d = |i: usize| {
-                (pixels[i].0 as f64 - port[0]).powi(2) + (pixels[i].1 as f64 - port[1]).powi(2)
-            };
-            d(a).total_cmp(&d(b))
-        })
-        .expect("non-empty");
-    let mut distance = vec![f64::INFINITY; pixels.len()];
-    let mut previous = vec![usize::MAX; pixels.len()];
-    let mut heap = BinaryHeap::new();
-    distance[start] = 0.0;
-    heap.push(Queued(0.0, start));
-    while let Some(Queued(d, i)) = heap.pop() {
-        if d > distance[i] {
-            continue;
-        }
-        let (x, y) = pixels[i];
-        for dx in -1..=1 {
-            for dy in -1..=1 {
-                if dx == 0 && dy == 0 {
-                    continue;
-                }
-                if let Some(&j) = index.get(&(x + dx, y + dy)) {
-                    let step = if dx != 0 && dy != 0 {
-                        std::f64::consts::SQRT_2
-                    } else {
-                        1.0
-                    };
-                    if d + step < distance[j] {
-                        distance[j] = d + step;
-                        previous[j] = i;
-                        heap.push(Queued(d + step, j));
-                    }
-                }
+    let left = *stats.at_2d::<i32>(best, imgproc::CC_STAT_LEFT)?;
+    let top = *stats.at_2d::<i32>(best, imgproc::CC_STAT_TOP)?;
+    let w = *stats.at_2d::<i32>(best, imgproc::CC_STAT_WIDTH)?;
+    let h = *stats.at_2d::<i32>(best, imgproc::CC_STAT_HEIGHT)?;
+    for y in top..top + h {
+        for x in left..left + w {
+            if *labels.at_2d::<i32>(y, x)? == best {
+                return Ok((y * binary.cols() + x) as u32);
             }
         }
     }
-    let tip = (0..pixels.len())
-        .filter(|&i| distance[i].is_finite())
-        .max_by(|&a, &b| distance[a].total_cmp(&distance[b]))
-        .expect("start is reachable");
-    let mut path = Vec::new();
-    let mut at = tip;
-    while at != usize::MAX {
-        path.push([pixels[at].0 as f64, pixels[at].1 as f64]);
-        at = previous[at];
+    Err(SegmentError::NoCatheter {
+        area_px: 0,
+        min_px: params.min_area_px,
+    })
+}
+
+/// Breadth-first flood of the 8-connected foreground from `seed`: the queue
+/// of (pixel, index of its parent in the queue) and the index of the last
+/// pixel reached, the farthest from the seed (the tip).
+fn flood_from(foreground: &[u8], width: i32, height: i32, seed: u32) -> (Vec<(u32, u32)>, u32) {
+    let mut visited = vec![0u64; (width as usize * height as usize).div_ceil(64)];
+    let mark = |visited: &mut Vec<u64>, i: u32| {
+        let (word, bit) = (i as usize / 64, i % 64);
+        let fresh = visited[word] & (1 << bit) == 0;
+        visited[word] |= 1 << bit;
+        fresh
+    };
+    let mut queue: Vec<(u32, u32)> = Vec::with_capacity(1 << 16);
+    mark(&mut visited, seed);
+    queue.push((seed, u32::MAX));
+    let mut head = 0;
+    while head < queue.len() {
+        let pixel = queue[head].0 as i32;
+        let (x, y) = (pixel % width, pixel / width);
+        for (dx, dy) in [
+            (1, 0),
+            (-1, 0),
+            (0, 1),
+            (0, -1),
+            (1, 1),
+            (1, -1),
+            (-1, 1),
+            (-1, -1),
+        ] {
+            let (nx, ny) = (x + dx, y + dy);
+            if nx < 0 || ny < 0 || nx >= width || ny >= height {
+                continue;
+            }
+            let index = (ny * width + nx) as u32;
+            if foreground[index as usize] != 0 && mark(&mut visited, index) {
+                queue.push((index, head as u32));
+            }
+        }
+        head += 1;
     }
-    path.reverse();
-    path
+    let tip = queue.len() as u32 - 1;
+    (queue, tip)
+}
+
+/// Moves every second point of the rough path (which hugs the inside of
+/// bends) to the intensity-weighted centre of the catheter across it: the
+/// difference image sampled every 0.5 px along the local normal, as far as
+/// the foreground reaches on either side.
+fn recentre(
+    rough: &[(f64, f64)],
+    diff: &[u8],
+    foreground: &[u8],
+    width: i32,
+    height: i32,
+) -> Vec<[f64; 2]> {
+    const HALF_WINDOW: usize = 4;
+    const MAX_REACH_PX: f64 = 40.0;
+    let inside = |x: f64, y: f64| {
+        let (xi, yi) = (x.round() as i32, y.round() as i32);
+        xi >= 0
+            && yi >= 0
+            && xi < width
+            && yi < height
+            && foreground[(yi * width + xi) as usize] != 0
+    };
+    let sample = |x: f64, y: f64| {
+        // Bilinear interpolation of the difference image.
+        let (x0, y0) = (
+            x.floor().clamp(0.0, (width - 2) as f64),
+            y.floor().clamp(0.0, (height - 2) as f64),
+        );
+        let (fx, fy) = (x - x0, y - y0);
+        let at = |xx: f64, yy: f64| diff[(yy as i32 * width + xx as i32) as usize] as f64;
+        (1.0 - fy) * ((1.0 - fx) * at(x0, y0) + fx * at(x0 + 1.0, y0))
+            + fy * ((1.0 - fx) * at(x0, y0 + 1.0) + fx * at(x0 + 1.0, y0 + 1.0))
+    };
+    let n = rough.len();
+    let mut out = Vec::with_capacity(n / 2 + 1);
+    for i in (0..n)
+        .step_by(2)
+        .chain((n.is_multiple_of(2) && n > 0).then_some(n - 1))
+    {
+        let (a, b) = (
+            rough[i.saturating_sub(HALF_WINDOW)],
+            rough[(i + HALF_WINDOW).min(n - 1)],
+        );
+        let (tx, ty) = (b.0 - a.0, b.1 - a.1);
+        let norm = tx.hypot(ty);
+        let (x, y) = rough[i];
+        if norm == 0.0 {
+            out.push([x, y]);
+            continue;
+        }
+        let (nx, ny) = (-ty / norm, tx / norm);
+        let (mut weight, mut moment) = (0.0, 0.0);
+        for direction in [1.0, -1.0] {
+            let mut t: f64 = if direction > 0.0 { 0.0 } else { -0.5 };
+            while t.abs() <= MAX_REACH_PX && inside(x + nx * t, y + ny * t) {
+                let w = sample(x + nx * t, y + ny * t);
+                weight += w;
+                moment += w * t;
+                t += 0.5 * direction;
+            }
+        }
+        let offset = if weight > 0.0 { moment / weight } else { 0.0 };
+        out.push([x + nx * offset, y + ny * offset]);
+    }
+    out
+}
+
+/// Segmentation of a live image sequence that tracks a region of interest:
+/// each frame is processed only inside the previous frame's catheter
+/// bounding box grown by [`Tracker::MARGIN_PX`]. The whole image is used for
+/// the first frame, after a failure, and whenever the catheter reaches the
+/// region's edge (it grows as the robot inserts it).
+#[derive(Debug, Default)]
+pub struct Tracker {
+    roi: Option<core::Rect>,
+}
+
+impl Tracker {
+    /// Growth of the bounding box on every side, px.
+    pub const MARGIN_PX: i32 = 48;
+
+    pub fn new() -> Tracker {
+        Tracker::default()
+    }
+
+    /// The region the next frame will be processed in (None: whole image).
+    pub fn roi(&self) -> Option<core::Rect> {
+        self.roi
+    }
+
+    /// [`segment`] inside the tracked region; coordinates are full-image.
+    pub fn segment(
+        &mut self,
+        image: &Mat,
+        reference: &Mat,
+        port_px: [f64; 2],
+        params: &SegmentationParams,
+    ) -> Result<Segmentation, SegmentError> {
+        let size = image.size()?;
+        let result = match self.roi {
+            Some(roi) => {
+                let inside = segment_in(image, reference, port_px, params, roi)?;
+                if touches_edge(&inside.path_px, roi, size) {
+                    segment(image, reference, port_px, params)
+                } else {
+                    Ok(inside)
+                }
+            }
+            None => segment(image, reference, port_px, params),
+        };
+        self.roi = match &result {
+            Ok(seg) => bounding_roi(&seg.path_px, size),
+            Err(_) => None,
+        };
+        result
+    }
+}
+
+/// [`segment`] restricted to `roi`, with the path in full-image pixels.
+fn segment_in(
+    image: &Mat,
+    reference: &Mat,
+    port_px: [f64; 2],
+    params: &SegmentationParams,
+    roi: core::Rect,
+) -> Result<Segmentation, SegmentError> {
+    let (a, b) = (Mat::roi(image, roi)?, Mat::roi(reference, roi)?);
+    let local_port = [port_px[0] - roi.x as f64, port_px[1] - roi.y as f64];
+    let mut seg = segment(&a.try_clone()?, &b.try_clone()?, local_port, params)?;
+    for p in seg.path_px.iter_mut() {
+        p[0] += roi.x as f64;
+        p[1] += roi.y as f64;
+    }
+    Ok(seg)
+}
+
+/// Whether the path comes within a few pixels of the region's edge (where
+/// the image continues).
+fn touches_edge(path: &[[f64; 2]], roi: core::Rect, size: Size) -> bool {
+    const NEAR_PX: f64 = 4.0;
+    path.iter().any(|p| {
+        (roi.x > 0 && p[0] < (roi.x as f64) + NEAR_PX)
+            || (roi.y > 0 && p[1] < (roi.y as f64) + NEAR_PX)
+            || (roi.x + roi.width < size.width && p[0] > (roi.x + roi.width) as f64 - NEAR_PX)
+            || (roi.y + roi.height < size.height && p[1] > (roi.y + roi.height) as f64 - NEAR_PX)
+    })
+}
+
+/// The path's bounding box grown by the margin, clipped to the image.
+fn bounding_roi(path: &[[f64; 2]], size: Size) -> Option<core::Rect> {
+    let first = path.first()?;
+    let (mut x0, mut y0, mut x1, mut y1) = (first[0], first[1], first[0], first[1]);
+    for p in path {
+        x0 = x0.min(p[0]);
+        y0 = y0.min(p[1]);
+        x1 = x1.max(p[0]);
+        y1 = y1.max(p[1]);
+    }
+    let m = Tracker::MARGIN_PX as f64;
+    let left = (x0 - m).floor().max(0.0) as i32;
+    let top = (y0 - m).floor().max(0.0) as i32;
+    let right = ((x1 + m).ceil() as i32).min(size.width);
+    let bottom = ((y1 + m).ceil() as i32).min(size.height);
+    (right > left && bottom > top).then(|| core::Rect::new(left, top, right - left, bottom - top))
 }
 
 #[cfg(test)]
@@ -297,16 +524,46 @@ mod tests {
     use super::*;
 
     #[test]
-    fn longest_path_skips_spurs_and_starts_at_the_port() {
-        // An L-shaped skeleton with a 3-pixel spur at the corner.
-        let mut pixels: Vec<(i32, i32)> = (0..20).map(|x| (x, 10)).collect();
-        pixels.extend((11..30).map(|y| (19, y)));
-        pixels.extend((1..4).map(|k| (19 + k, 10 - k)));
-        let path = longest_path_from(&pixels, [-3.0, 10.0]);
-        assert_eq!(path.first(), Some(&[0.0, 10.0]));
-        assert_eq!(path.last(), Some(&[19.0, 29.0]));
-        // 20 + 19 pixels, less the corner the diagonal step cuts.
-        assert_eq!(path.len(), 38);
-        assert!(path.iter().all(|p| p[0] <= 19.0));
+    fn flood_finds_the_far_end_and_recentring_finds_the_band_centre() {
+        // An L-shaped band 9 px wide: along y = 20 (rows 16..=24) from x = 0
+        // to 100, then down x = 100 (columns 96..=104) to y = 80.
+        let (w, h) = (120, 100);
+        let mut fg = vec![0u8; w * h];
+        let mut diff = vec![0u8; w * h];
+        for y in 0..h {
+            for x in 0..w {
+                let horizontal = (16..=24).contains(&y) && x <= 104;
+                let vertical = (96..=104).contains(&x) && (16..=80).contains(&y);
+                if horizontal || vertical {
+                    fg[y * w + x] = 255;
+                    diff[y * w + x] = 140;
+                }
+            }
+        }
+        let seed = nearest_foreground(&fg, w as i32, h as i32, [-5.0, 20.0], 20).unwrap();
+        assert_eq!(seed, (20 * w) as u32);
+        let (queue, tip) = flood_from(&fg, w as i32, h as i32, seed);
+        assert_eq!(queue.len(), fg.iter().filter(|&&v| v != 0).count());
+        let tip_pixel = queue[tip as usize].0 as usize;
+        assert!(tip_pixel / w == 80, "tip at row {}", tip_pixel / w);
+        let mut rough = Vec::new();
+        let mut at = tip;
+        while at != u32::MAX {
+            let (p, parent) = queue[at as usize];
+            rough.push(((p % w as u32) as f64, (p / w as u32) as f64));
+            at = parent;
+        }
+        rough.reverse();
+        let path = recentre(&rough, &diff, &fg, w as i32, h as i32);
+        // Away from the corner and the ends, points sit on the band's axis.
+        for p in &path {
+            if p[0] > 5.0 && p[0] < 85.0 {
+                assert!((p[1] - 20.0).abs() < 0.3, "{p:?}");
+            }
+            if p[1] > 35.0 && p[1] < 75.0 {
+                assert!((p[0] - 100.0).abs() < 0.3, "{p:?}");
+            }
+        }
+        assert!(nearest_foreground(&fg, w as i32, h as i32, [60.0, 60.0], 10).is_none());
     }
 }
