@@ -8,7 +8,6 @@ use devices::stereo::camera::PinholeCamera;
 use devices::stereo::render::{add_noise, background, catheter_image, SceneStyle};
 use devices::stereo::segment::{segment, SegmentationParams};
 use devices::stereo::triangulate::{correspond, triangulate_pinhole, Correspondence};
-use nalgebra::Vector3;
 use opencv::prelude::*;
 use std::hint::black_box;
 
@@ -16,29 +15,8 @@ use std::hint::black_box;
 type View = (Mat, Mat, [f64; 2]);
 
 fn scene() -> ((PinholeCamera, PinholeCamera), Vec<View>) {
-    let target = Vector3::new(75.0, 5.0, 8.0);
-    let left = PinholeCamera::look_at(
-        Vector3::new(40.0, -520.0, 140.0),
-        target,
-        Vector3::z(),
-        1920,
-        1080,
-        32.0,
-    );
-    let right = PinholeCamera::look_at(
-        Vector3::new(150.0, -260.0, 460.0),
-        target,
-        Vector3::z(),
-        1920,
-        1080,
-        32.0,
-    );
-    let curve: Vec<Vector3<f64>> = (0..2000)
-        .map(|i| {
-            let t = 150.0 * i as f64 / 1999.0;
-            Vector3::new(t, 20.0 * (t / 40.0).sin(), 15.0 * (1.0 - (t / 50.0).cos()))
-        })
-        .collect();
+    let (left, right) = devices::stereo::synthetic::cameras();
+    let curve = devices::stereo::synthetic::catheter_curve(2000);
     let style = SceneStyle::default();
     let views = [&left, &right]
         .iter()

@@ -11,36 +11,14 @@ use devices::stereo::triangulate::{
 use nalgebra::Vector3;
 use opencv::prelude::*;
 
-/// A 3D catheter from the port at the origin: about 160 mm, bending in y and z.
+use devices::stereo::synthetic;
+
 fn true_curve(n: usize) -> Vec<Vector3<f64>> {
-    (0..n)
-        .map(|i| {
-            let t = 150.0 * i as f64 / (n - 1) as f64;
-            Vector3::new(t, 20.0 * (t / 40.0).sin(), 15.0 * (1.0 - (t / 50.0).cos()))
-        })
-        .collect()
+    synthetic::catheter_curve(n)
 }
 
-/// Two 1080p cameras about 60 deg apart, 450-550 mm from the catheter.
 fn rig() -> (PinholeCamera, PinholeCamera) {
-    let target = Vector3::new(75.0, 5.0, 8.0);
-    let left = PinholeCamera::look_at(
-        Vector3::new(40.0, -520.0, 140.0),
-        target,
-        Vector3::z(),
-        1920,
-        1080,
-        32.0,
-    );
-    let right = PinholeCamera::look_at(
-        Vector3::new(150.0, -260.0, 460.0),
-        target,
-        Vector3::z(),
-        1920,
-        1080,
-        32.0,
-    );
-    (left, right)
+    synthetic::cameras()
 }
 
 fn distance_to_curve(p: &Vector3<f64>, curve: &[Vector3<f64>]) -> f64 {
@@ -191,20 +169,10 @@ fn an_image_without_a_catheter_is_an_error() {
 #[test]
 fn a_rendered_checkerboard_sequence_calibrates_under_half_a_millimetre() {
     use devices::stereo::calibrate::{calibrate, StereoCalibration};
-    use devices::stereo::render::{checkerboard_image, BoardSpec};
-    use nalgebra::{Rotation3, Unit};
+    use devices::stereo::render::checkerboard_image;
     let (left, right) = rig();
     let style = SceneStyle::default();
-    let board = BoardSpec {
-        inner_corners: [9, 6],
-        square_mm: 10.0,
-    };
-    // Board facing both cameras, tilted and shifted per pose.
-    let n = Vector3::new(0.0, -0.7, 0.55).normalize();
-    let x_b = Vector3::x();
-    let y_b = n.cross(&x_b);
-    let base = Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[x_b, y_b, n]));
-    let centre = Vector3::new(75.0, 5.0, 8.0);
+    let board = synthetic::BOARD;
     let mut pairs = Vec::new();
     let backgrounds: Vec<_> = [&left, &right]
         .iter()
@@ -212,21 +180,12 @@ fn a_rendered_checkerboard_sequence_calibrates_under_half_a_millimetre() {
         .map(|(k, c)| background(c, &style, 50 + k as u64).unwrap())
         .collect();
     for pose in 0..12 {
-        let a = pose as f64;
-        let tilt = Rotation3::from_axis_angle(&Unit::new_normalize(x_b), 0.35 * (1.3 * a).sin())
-            * Rotation3::from_axis_angle(&Unit::new_normalize(y_b), 0.4 * (0.9 * a + 0.5).cos());
-        let orientation = tilt * base;
-        let shift = Vector3::new(
-            25.0 * (0.7 * a).sin(),
-            10.0 * (1.1 * a).cos(),
-            15.0 * (0.5 * a).sin(),
-        );
-        let half = Vector3::new(4.0 * board.square_mm, 2.5 * board.square_mm, 0.0);
-        let origin = centre + shift - orientation * half;
+        let (orientation, origin) = synthetic::board_pose(pose);
         let images: Vec<_> = [&left, &right]
             .iter()
             .enumerate()
             .map(|(k, c)| {
+                let seed = 1000 + 10 * pose as u64 + k as u64;
                 checkerboard_image(
                     c,
                     &backgrounds[k],
@@ -234,7 +193,7 @@ fn a_rendered_checkerboard_sequence_calibrates_under_half_a_millimetre() {
                     &orientation,
                     &origin,
                     &style,
-                    1000 + 10 * pose + k as u64,
+                    seed,
                 )
                 .unwrap()
             })
@@ -329,5 +288,43 @@ fn tracking_follows_a_growing_catheter_and_matches_full_frame_segmentation() {
     assert!(
         roi.width < 1920 || roi.height < 1080,
         "the region is smaller than the image: {roi:?}"
+    );
+}
+
+#[test]
+fn without_a_port_the_end_entering_from_the_image_border_is_the_port() {
+    use devices::stereo::segment::segment_auto_port;
+    let (left, _) = rig();
+    let style = SceneStyle::default();
+    // A catheter coming from far outside the view (x = -300 mm) into it.
+    let curve: Vec<Vector3<f64>> = (0..3000)
+        .map(|i| {
+            let t = -300.0 + 450.0 * i as f64 / 2999.0;
+            Vector3::new(
+                t,
+                20.0 * (t / 40.0).sin().max(-0.3),
+                15.0 * (1.0 - (t / 50.0).cos()).min(0.5),
+            )
+        })
+        .collect();
+    let reference = background(&left, &style, 5).unwrap();
+    let mut empty = reference.try_clone().unwrap();
+    devices::stereo::render::add_noise(&mut empty, style.noise_gray, 6).unwrap();
+    let image = catheter_image(&left, &reference, &curve, 2.14, &style, 9).unwrap();
+    let seg = segment_auto_port(&image, &empty, &SegmentationParams::default()).unwrap();
+    let first = seg.path_px[0];
+    let border = first[0]
+        .min(first[1])
+        .min(1919.0 - first[0])
+        .min(1079.0 - first[1]);
+    assert!(
+        border < 8.0,
+        "the path starts {border} px from the border at {first:?}"
+    );
+    let tip = left.project(curve.last().unwrap()).unwrap().0;
+    let last = *seg.path_px.last().unwrap();
+    assert!(
+        (last[0] - tip.x).hypot(last[1] - tip.y) < 12.0,
+        "path ends at {last:?}, tip at {tip}"
     );
 }

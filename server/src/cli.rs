@@ -38,6 +38,84 @@ pub enum Command {
     /// fitted gives {"t", "valid": false, "reason"}; malformed input stops
     /// with an error naming the line and field.
     Fit(FitArgs),
+    /// Calibrate a stereo camera pair from checkerboard image pairs.
+    ///
+    /// Finds the board's inner corners in each pair (sub-pixel), calibrates
+    /// each camera and the pair (OpenCV pinhole model with distortion) and
+    /// fits the thesis's linear 3x5 mapping Psi to the same corners. Reports
+    /// per-axis RMS (mm) and R^2 on stderr and as JSON on stdout; the world
+    /// frame is the board of the first usable pair.
+    Calibrate(CalibrateArgs),
+    /// Triangulate the catheter's centerline from one stereo image pair.
+    ///
+    /// Segments the catheter in each image against its reference (the same
+    /// camera's image without the catheter), orders it from the port to the
+    /// tip, pairs the two views and triangulates. Prints one frames line
+    /// {"t", "points": [[x,y,z] mm, port first]} that `fit` reads.
+    Triangulate(TriangulateArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct CalibrateArgs {
+    /// Inner corners of the checkerboard, columns x rows (the thesis: 19x12).
+    #[arg(long, value_parser = crate::stereo_cli::parse_board, value_name = "WxH")]
+    pub board: [u32; 2],
+    /// Side of one square, mm (the thesis: 20).
+    #[arg(long, value_name = "MM")]
+    pub square: f64,
+    /// Folder of image pairs: left/ and right/ subfolders, or files named
+    /// *left* and *right*; paired in name order.
+    #[arg(long, value_name = "DIR")]
+    pub pairs: PathBuf,
+    /// Where to write the calibration JSON.
+    #[arg(long, value_name = "FILE")]
+    pub out: PathBuf,
+}
+
+/// Stereo model of `triangulate`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum StereoModelArg {
+    /// Calibrated pinhole cameras, epipolar correspondence.
+    Pinhole,
+    /// The thesis's linear Psi (Eq. 43), equal-arc-length correspondence.
+    Psi,
+}
+
+#[derive(Debug, Args)]
+pub struct TriangulateArgs {
+    /// Calibration JSON written by `calibrate`.
+    #[arg(long, value_name = "FILE")]
+    pub calibration: PathBuf,
+    /// Left camera image.
+    #[arg(long, value_name = "IMG")]
+    pub left: PathBuf,
+    /// Right camera image.
+    #[arg(long, value_name = "IMG")]
+    pub right: PathBuf,
+    /// Left camera image of the scene without the catheter.
+    #[arg(long, value_name = "IMG")]
+    pub left_reference: PathBuf,
+    /// Right camera image of the scene without the catheter.
+    #[arg(long, value_name = "IMG")]
+    pub right_reference: PathBuf,
+    /// Port (catheter entry) in the left image, px; default: the catheter
+    /// end nearest the image border.
+    #[arg(long, value_name = "X,Y")]
+    pub left_port: Option<String>,
+    /// Port in the right image, px; default as for the left.
+    #[arg(long, value_name = "X,Y")]
+    pub right_port: Option<String>,
+    #[arg(long, value_enum, default_value_t = StereoModelArg::Pinhole)]
+    pub model: StereoModelArg,
+    /// Points along the centerline, at most.
+    #[arg(long, default_value_t = 400, value_parser = clap::value_parser!(u32).range(2..=100000), value_name = "N")]
+    pub points: u32,
+    /// Timestamp written into the output line, s.
+    #[arg(long, default_value_t = 0.0, value_name = "S")]
+    pub t: f64,
+    /// Write an overlay image (segmentation and centerline of both views).
+    #[arg(long, value_name = "PNG")]
+    pub overlay: Option<PathBuf>,
 }
 
 /// Centerline model of `fit`.
@@ -134,6 +212,8 @@ pub fn main() -> ExitCode {
     let result = match cli.command {
         Command::Serve(args) => crate::serve::run(args),
         Command::Fit(args) => crate::fit::run(args),
+        Command::Calibrate(args) => crate::stereo_cli::run_calibrate(args),
+        Command::Triangulate(args) => crate::stereo_cli::run_triangulate(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

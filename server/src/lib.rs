@@ -8,6 +8,7 @@
 //! - [`serve`]: `cathsense serve`: loads inputs, starts plugins, runs the app.
 //! - [`fit`]: `cathsense fit`: frames to fitted centerlines (JSON Lines).
 //! - [`inputs`]: catheters and input streams shared by the subcommands.
+//! - [`stereo_cli`]: `cathsense calibrate` and `cathsense triangulate`.
 
 pub mod app;
 pub mod cli;
@@ -15,3 +16,4 @@ pub mod fit;
 pub mod inputs;
 pub mod pipeline;
 pub mod serve;
+pub mod stereo_cli;

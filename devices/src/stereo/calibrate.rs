@@ -1,8 +1,10 @@
 //! Stereo calibration from checkerboard image pairs: OpenCV corner
 //! detection (sub-pixel), per-camera `calibrateCamera`, `stereoCalibrate`
 //! with the intrinsics fixed, and the thesis's linear Psi fitted to the same
-//! corners. The world frame is the board of the first usable pair (origin
-//! at its first inner corner, z normal to the board).
+//! corners. The world frame is the board of the first usable pair, as
+//! OpenCV orders its corners: origin at the first inner corner it reports, x
+//! along that corner's row, y along its column, z = x cross y (the board's
+//! normal towards the left camera for OpenCV's usual ordering).
 //!
 //! Reported as the thesis does (Sec. 4.2.1): per-axis RMS in mm and R^2.
 //! For the pinhole model the per-axis RMS is that of the triangulated

@@ -6,6 +6,7 @@
 //! - [`psi`]: the thesis's linear 3 x 5 mapping Psi (Eq. 43-44).
 //! - [`render`]: synthetic camera images of a catheter (tests, simulated rig).
 //! - [`segment`]: catheter mask, skeleton and ordered centerline pixels.
+//! - [`synthetic`]: a synthetic stereo bench (cameras, catheter, board poses).
 //! - [`triangulate`]: left/right correspondence and triangulation (pinhole or Psi).
 
 pub mod calibrate;
@@ -13,4 +14,5 @@ pub mod camera;
 pub mod psi;
 pub mod render;
 pub mod segment;
+pub mod synthetic;
 pub mod triangulate;

@@ -420,6 +420,33 @@ fn recentre(
     out
 }
 
+/// Segments without a configured port: the catheter's two ends are found
+/// by flooding twice (from the largest region, then from the end reached),
+/// and the end nearer the image border, where the catheter enters the view,
+/// is taken as the port.
+pub fn segment_auto_port(
+    image: &Mat,
+    reference: &Mat,
+    params: &SegmentationParams,
+) -> Result<Segmentation, SegmentError> {
+    let far = [-1e9, -1e9];
+    let first = segment(image, reference, far, params)?;
+    let end_a = *first.path_px.last().unwrap_or(&far);
+    let second = segment(image, reference, end_a, params)?;
+    let end_b = *second.path_px.last().unwrap_or(&end_a);
+    let size = image.size()?;
+    let border_distance = |p: [f64; 2]| {
+        p[0].min(p[1])
+            .min(size.width as f64 - 1.0 - p[0])
+            .min(size.height as f64 - 1.0 - p[1])
+    };
+    if border_distance(end_a) <= border_distance(end_b) {
+        Ok(second)
+    } else {
+        segment(image, reference, end_b, params)
+    }
+}
+
 /// Segmentation of a live image sequence that tracks a region of interest:
 /// each frame is processed only inside the previous frame's catheter
 /// bounding box grown by [`Tracker::MARGIN_PX`]. The whole image is used for

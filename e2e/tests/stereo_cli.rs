@@ -1,0 +1,267 @@
+//! `cathsense calibrate`, `triangulate` and `fit` chained on rendered images
+//! of the synthetic stereo bench, checked against its ground truth.
+
+use devices::stereo::render::{
+    add_noise, background, catheter_image, checkerboard_image, SceneStyle,
+};
+use devices::stereo::synthetic;
+use e2e::{artifacts_dir, cathsense_bin, run_cathsense};
+use opencv::core::Vector;
+use opencv::imgcodecs;
+use opencv::prelude::*;
+use std::io::Write;
+use std::process::{Command, Stdio};
+
+fn write_png(path: &std::path::Path, image: &Mat) {
+    assert!(
+        imgcodecs::imwrite(path.to_str().unwrap(), image, &Vector::new()).unwrap(),
+        "write {}",
+        path.display()
+    );
+}
+
+#[test]
+fn calibrate_then_triangulate_then_fit_recovers_the_catheter() {
+    let dir = tempfile::tempdir().unwrap();
+    let (left, right) = synthetic::cameras();
+    let style = SceneStyle::default();
+    let cameras = [&left, &right];
+    let backgrounds: Vec<Mat> = cameras
+        .iter()
+        .enumerate()
+        .map(|(k, c)| background(c, &style, 70 + k as u64).unwrap())
+        .collect();
+
+    // 1. Checkerboard pairs in pairs/left and pairs/right.
+    for side in ["left", "right"] {
+        std::fs::create_dir_all(dir.path().join("pairs").join(side)).unwrap();
+    }
+    for pose in 0..12 {
+        let (orientation, origin) = synthetic::board_pose(pose);
+        for (k, side) in ["left", "right"].iter().enumerate() {
+            let seed = 2000 + 10 * pose as u64 + k as u64;
+            let image = checkerboard_image(
+                cameras[k],
+                &backgrounds[k],
+                &synthetic::BOARD,
+                &orientation,
+                &origin,
+                &style,
+                seed,
+            )
+            .unwrap();
+            write_png(
+                &dir.path()
+                    .join("pairs")
+                    .join(side)
+                    .join(format!("{pose:02}.png")),
+                &image,
+            );
+        }
+    }
+    let calib = dir.path().join("calib.json");
+    let out = run_cathsense(&[
+        "calibrate",
+        "--board",
+        "9x6",
+        "--square",
+        "10",
+        "--pairs",
+        dir.path().join("pairs").to_str().unwrap(),
+        "--out",
+        calib.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(report["pairs_used"], 12);
+    for axis in 0..3 {
+        let rms = report["pinhole"]["rms_mm"][axis].as_f64().unwrap();
+        assert!(rms < 0.5, "pinhole per-axis RMS {rms} mm");
+        assert!(report["psi"]["r_squared"][axis].as_f64().unwrap() > 0.97);
+    }
+
+    // 2. A catheter pair and the references without it.
+    let curve = synthetic::catheter_curve(2000);
+    let mut files = Vec::new();
+    for (k, side) in ["left", "right"].iter().enumerate() {
+        let image = catheter_image(
+            cameras[k],
+            &backgrounds[k],
+            &curve,
+            2.14,
+            &style,
+            3000 + k as u64,
+        )
+        .unwrap();
+        let mut reference = backgrounds[k].try_clone().unwrap();
+        add_noise(&mut reference, style.noise_gray, 3100 + k as u64).unwrap();
+        let (img, refp) = (
+            dir.path().join(format!("{side}.png")),
+            dir.path().join(format!("{side}-reference.png")),
+        );
+        write_png(&img, &image);
+        write_png(&refp, &reference);
+        files.push((img, refp));
+    }
+    // The operator configures each camera's port pixel once.
+    let port_arg = |camera: &devices::stereo::camera::PinholeCamera| {
+        let p = camera.project(&curve[0]).unwrap().0;
+        format!("{:.1},{:.1}", p.x, p.y)
+    };
+    let overlay = artifacts_dir().join("triangulate-overlay.png");
+    let out = run_cathsense(&[
+        "triangulate",
+        "--calibration",
+        calib.to_str().unwrap(),
+        "--left",
+        files[0].0.to_str().unwrap(),
+        "--right",
+        files[1].0.to_str().unwrap(),
+        "--left-reference",
+        files[0].1.to_str().unwrap(),
+        "--right-reference",
+        files[1].1.to_str().unwrap(),
+        "--overlay",
+        overlay.to_str().unwrap(),
+        "--left-port",
+        &port_arg(&left),
+        "--right-port",
+        &port_arg(&right),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(overlay.is_file());
+    let frame: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let points: Vec<[f64; 3]> = serde_json::from_value(frame["points"].clone()).unwrap();
+    assert!(points.len() > 300, "{} points", points.len());
+
+    // The calibration's world is the first board with OpenCV's corner order:
+    // origin at the first corner it reports, x along its first row, y along
+    // its first column. Find that frame in the board's own coordinates.
+    let (orientation, origin) = synthetic::board_pose(0);
+    let pair0 = imgcodecs::imread(
+        dir.path().join("pairs/left/00.png").to_str().unwrap(),
+        imgcodecs::IMREAD_GRAYSCALE,
+    )
+    .unwrap();
+    let detected = devices::stereo::calibrate::detect_corners(&pair0, &synthetic::BOARD)
+        .unwrap()
+        .unwrap();
+    let model = synthetic::BOARD.object_points_mm();
+    let nearest_model = |px: [f64; 2]| {
+        model
+            .iter()
+            .min_by(|a, b| {
+                let d = |m: &nalgebra::Vector3<f64>| {
+                    let q = left.project(&(orientation * m + origin)).unwrap().0;
+                    (q.x - px[0]).hypot(q.y - px[1])
+                };
+                d(a).total_cmp(&d(b))
+            })
+            .copied()
+            .unwrap()
+    };
+    let cols = synthetic::BOARD.inner_corners[0] as usize;
+    let o = nearest_model(detected[0]);
+    let ax = (nearest_model(detected[1]) - o).normalize();
+    let ay = (nearest_model(detected[cols]) - o).normalize();
+    let az = ax.cross(&ay);
+    let to_calibration_world = |p: &nalgebra::Vector3<f64>| {
+        let b = orientation.inverse() * (p - origin) - o;
+        nalgebra::Vector3::new(ax.dot(&b), ay.dot(&b), az.dot(&b))
+    };
+    let truth: Vec<nalgebra::Vector3<f64>> = curve.iter().map(to_calibration_world).collect();
+    let distance = |p: &[f64; 3]| {
+        let p = nalgebra::Vector3::from(*p);
+        truth
+            .iter()
+            .map(|q| (p - q).norm())
+            .fold(f64::INFINITY, f64::min)
+    };
+    let rms =
+        (points.iter().map(|p| distance(p).powi(2)).sum::<f64>() / points.len() as f64).sqrt();
+    eprintln!(
+        "triangulated {} points, {rms:.3} mm RMS from the truth",
+        points.len()
+    );
+    assert!(rms < 1.0, "{rms} mm RMS");
+    // Ordered from the port.
+    assert!(
+        distance(&points[0]) < 3.0 && (nalgebra::Vector3::from(points[0]) - truth[0]).norm() < 5.0,
+        "first point {:?}",
+        points[0]
+    );
+
+    // 3. Into fit through a pipe.
+    let mut child = Command::new(cathsense_bin())
+        .args(["fit", "--catheter", "runway-6fr", "--samples", "5"])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    child.stdin.take().unwrap().write_all(&out.stdout).unwrap();
+    let fitted = child.wait_with_output().unwrap();
+    let fitted: serde_json::Value = serde_json::from_slice(&fitted.stdout).unwrap();
+    let true_length: f64 = truth.windows(2).map(|w| (w[1] - w[0]).norm()).sum();
+    let length = fitted["length"].as_f64().unwrap();
+    assert!(
+        (length - true_length).abs() / true_length < 0.02,
+        "fitted {length} mm vs {true_length} mm"
+    );
+}
+
+#[test]
+fn calibration_inputs_are_checked() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = run_cathsense(&[
+        "calibrate",
+        "--board",
+        "9by6",
+        "--square",
+        "10",
+        "--pairs",
+        ".",
+        "--out",
+        "x.json",
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("invalid board `9by6`"));
+    let out = run_cathsense(&[
+        "calibrate",
+        "--board",
+        "9x6",
+        "--square",
+        "10",
+        "--pairs",
+        dir.path().to_str().unwrap(),
+        "--out",
+        "x.json",
+    ]);
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("no left images"), "{err}");
+    let bad = dir.path().join("calib.json");
+    std::fs::write(&bad, "{}").unwrap();
+    let out = run_cathsense(&[
+        "triangulate",
+        "--calibration",
+        bad.to_str().unwrap(),
+        "--left",
+        "a.png",
+        "--right",
+        "b.png",
+        "--left-reference",
+        "c.png",
+        "--right-reference",
+        "d.png",
+    ]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("calib.json:1: not a stereo calibration"));
+}
