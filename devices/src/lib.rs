@@ -6,6 +6,9 @@
 //!
 //! - [`input`]: line- and field-precise parsing of the JSON Lines file
 //!   contracts (frames, ground truth) of DESIGN.md.
+//! - [`shape_sensor`]: the plugin trait every shape source implements.
+//! - [`stereo`]: stereo (and monoplane) cameras: capture, segmentation,
+//!   calibration, triangulation, and the stereo plugin.
 //! - [`replay`]: the recorded-frames shape sensor (and the reference force
 //!   sensor of a recorded ground truth), replayed at the frames' own
 //!   timestamps, looping.
@@ -13,4 +16,5 @@
 pub mod health;
 pub mod input;
 pub mod replay;
+pub mod shape_sensor;
 pub mod stereo;

@@ -85,7 +85,11 @@ fn insertion_images(frames: usize) -> Insertion {
         images.push([render(0, &left), render(1, &right)]);
         curves.push(curve);
     }
-        Insertion { images, references, curves }
+    Insertion {
+        images,
+        references,
+        curves,
+    }
 }
 
 fn ports() -> [[f64; 2]; 2] {
@@ -100,7 +104,11 @@ fn ports() -> [[f64; 2]; 2] {
 #[test]
 fn image_sequences_feed_the_stereo_sensor_frame_by_frame() {
     let dir = tempfile::tempdir().unwrap();
-        let Insertion { images, references, curves } = insertion_images(4);
+    let Insertion {
+        images,
+        references,
+        curves,
+    } = insertion_images(4);
     for side in ["l", "r"] {
         std::fs::create_dir_all(dir.path().join(side)).unwrap();
     }
@@ -156,7 +164,11 @@ fn image_sequences_feed_the_stereo_sensor_frame_by_frame() {
 #[test]
 fn a_pair_of_video_files_replays_with_file_timestamps() {
     let dir = tempfile::tempdir().unwrap();
-        let Insertion { images, references, curves } = insertion_images(3);
+    let Insertion {
+        images,
+        references,
+        curves,
+    } = insertion_images(3);
     let fps = 30.0;
     let fourcc = videoio::VideoWriter::fourcc('M', 'J', 'P', 'G').unwrap();
     for (k, name) in ["left.avi", "right.avi"].iter().enumerate() {

@@ -7,6 +7,7 @@
 
 pub mod cdp;
 pub mod http;
+pub mod scenes;
 
 use std::io::{BufRead, BufReader};
 use std::net::SocketAddr;

@@ -1,64 +1,17 @@
 //! `cathsense calibrate`, `triangulate` and `fit` chained on rendered images
 //! of the synthetic stereo bench, checked against its ground truth.
 
-use devices::stereo::render::{
-    add_noise, background, catheter_image, checkerboard_image, SceneStyle,
-};
 use devices::stereo::synthetic;
-use e2e::{artifacts_dir, cathsense_bin, run_cathsense};
-use opencv::core::Vector;
+use e2e::{artifacts_dir, cathsense_bin, run_cathsense, scenes};
 use opencv::imgcodecs;
-use opencv::prelude::*;
 use std::io::Write;
 use std::process::{Command, Stdio};
-
-fn write_png(path: &std::path::Path, image: &Mat) {
-    assert!(
-        imgcodecs::imwrite(path.to_str().unwrap(), image, &Vector::new()).unwrap(),
-        "write {}",
-        path.display()
-    );
-}
 
 #[test]
 fn calibrate_then_triangulate_then_fit_recovers_the_catheter() {
     let dir = tempfile::tempdir().unwrap();
     let (left, right) = synthetic::cameras();
-    let style = SceneStyle::default();
-    let cameras = [&left, &right];
-    let backgrounds: Vec<Mat> = cameras
-        .iter()
-        .enumerate()
-        .map(|(k, c)| background(c, &style, 70 + k as u64).unwrap())
-        .collect();
-
-    // 1. Checkerboard pairs in pairs/left and pairs/right.
-    for side in ["left", "right"] {
-        std::fs::create_dir_all(dir.path().join("pairs").join(side)).unwrap();
-    }
-    for pose in 0..12 {
-        let (orientation, origin) = synthetic::board_pose(pose);
-        for (k, side) in ["left", "right"].iter().enumerate() {
-            let seed = 2000 + 10 * pose as u64 + k as u64;
-            let image = checkerboard_image(
-                cameras[k],
-                &backgrounds[k],
-                &synthetic::BOARD,
-                &orientation,
-                &origin,
-                &style,
-                seed,
-            )
-            .unwrap();
-            write_png(
-                &dir.path()
-                    .join("pairs")
-                    .join(side)
-                    .join(format!("{pose:02}.png")),
-                &image,
-            );
-        }
-    }
+    let pairs = scenes::write_calibration_pairs(dir.path());
     let calib = dir.path().join("calib.json");
     let out = run_cathsense(&[
         "calibrate",
@@ -67,7 +20,7 @@ fn calibrate_then_triangulate_then_fit_recovers_the_catheter() {
         "--square",
         "10",
         "--pairs",
-        dir.path().join("pairs").to_str().unwrap(),
+        pairs.to_str().unwrap(),
         "--out",
         calib.to_str().unwrap(),
     ]);
@@ -86,27 +39,8 @@ fn calibrate_then_triangulate_then_fit_recovers_the_catheter() {
 
     // 2. A catheter pair and the references without it.
     let curve = synthetic::catheter_curve(2000);
-    let mut files = Vec::new();
-    for (k, side) in ["left", "right"].iter().enumerate() {
-        let image = catheter_image(
-            cameras[k],
-            &backgrounds[k],
-            &curve,
-            2.14,
-            &style,
-            3000 + k as u64,
-        )
-        .unwrap();
-        let mut reference = backgrounds[k].try_clone().unwrap();
-        add_noise(&mut reference, style.noise_gray, 3100 + k as u64).unwrap();
-        let (img, refp) = (
-            dir.path().join(format!("{side}.png")),
-            dir.path().join(format!("{side}-reference.png")),
-        );
-        write_png(&img, &image);
-        write_png(&refp, &reference);
-        files.push((img, refp));
-    }
+    let views = scenes::write_catheter_views(dir.path(), dir.path(), "catheter", &curve, 3000);
+    let references = scenes::write_references(dir.path());
     // The operator configures each camera's port pixel once.
     let port_arg = |camera: &devices::stereo::camera::PinholeCamera| {
         let p = camera.project(&curve[0]).unwrap().0;
@@ -118,13 +52,13 @@ fn calibrate_then_triangulate_then_fit_recovers_the_catheter() {
         "--calibration",
         calib.to_str().unwrap(),
         "--left",
-        files[0].0.to_str().unwrap(),
+        views[0].to_str().unwrap(),
         "--right",
-        files[1].0.to_str().unwrap(),
+        views[1].to_str().unwrap(),
         "--left-reference",
-        files[0].1.to_str().unwrap(),
+        references[0].to_str().unwrap(),
         "--right-reference",
-        files[1].1.to_str().unwrap(),
+        references[1].to_str().unwrap(),
         "--overlay",
         overlay.to_str().unwrap(),
         "--left-port",

@@ -24,8 +24,9 @@ pub enum Command {
     /// Serves the console from --static-dir, the health endpoint at
     /// /api/v1/health and the snapshot websocket at /api/v1/stream. The shape
     /// source replays a recorded frames file (JSON Lines, DESIGN.md) at its
-    /// own timestamps, looping; a ground-truth file beside it is replayed as
-    /// the reference force sensor.
+    /// own timestamps, looping, with a ground-truth file beside it replayed as
+    /// the reference force sensor; or, with --stereo, segments and
+    /// triangulates live stereo images.
     Serve(ServeArgs),
     /// Fit the catheter centerline of every frame (JSON Lines in, JSON Lines out).
     ///
@@ -194,6 +195,14 @@ pub struct ServeArgs {
         value_name = "ID|FILE"
     )]
     pub catheter: String,
+
+    /// Shape source: stereo cameras (or their recordings) configured by a
+    /// JSON file {"calibration", "source": {"cameras": [0, 1]} |
+    /// {"videos": [L, R]} | {"images": [LDIR, RDIR], "fps"}, "references":
+    /// [L, R], "ports_px": [[x, y], [x, y]], "model": "pinhole"|"psi"}
+    /// instead of --frames.
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["truth", "no_truth"])]
+    pub stereo: Option<PathBuf>,
 
     /// Folder with index.html and the built console bundle (pkg/).
     #[arg(long, default_value = "static", value_name = "DIR")]

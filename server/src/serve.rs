@@ -6,6 +6,8 @@ use crate::cli::ServeArgs;
 use crate::pipeline::{DeviceRegistry, Pipeline};
 use axum::serve::ListenerExt;
 use devices::replay::FrameReplay;
+use devices::shape_sensor::ShapeSensor;
+use devices::stereo::plugin::StereoPlugin;
 use estimators::catheter::Catheter;
 use protocol::CatheterInfo;
 use std::io::Write;
@@ -23,15 +25,7 @@ const SEND_BUFFER_BYTES: usize = 64 * 1024;
 /// Runs `cathsense serve`; errors are one-line messages for the operator.
 pub fn run(args: ServeArgs) -> Result<(), String> {
     let catheter = crate::inputs::load_catheter(&args.catheter)?;
-    let truth = truth_path(&args);
-    let replay = FrameReplay::load(&args.frames, truth.as_deref()).map_err(|e| e.to_string())?;
-    tracing::info!(
-        frames = replay.frame_count(),
-        loop_s = replay.loop_period_s(),
-        truth = ?truth,
-        "replaying {}",
-        args.frames.display()
-    );
+    let sensor = shape_sensor(&args)?;
     if !args.static_dir.join("index.html").is_file() {
         return Err(format!(
             "{}: no index.html: is --static-dir the repository's static/ folder?",
@@ -48,7 +42,27 @@ pub fn run(args: ServeArgs) -> Result<(), String> {
         .enable_all()
         .build()
         .map_err(|e| format!("cannot start the async runtime: {e}"))?;
-    runtime.block_on(serve(args, catheter, replay))
+    runtime.block_on(serve(args, catheter, sensor))
+}
+
+/// The shape source: the stereo plugin with `--stereo`, else the frames
+/// replay (with its ground truth as the reference force sensor).
+fn shape_sensor(args: &ServeArgs) -> Result<Box<dyn ShapeSensor>, String> {
+    if let Some(config) = &args.stereo {
+        let plugin = StereoPlugin::load(config)?;
+        tracing::info!("stereo shape sensor from {}", config.display());
+        return Ok(Box::new(plugin));
+    }
+    let truth = truth_path(args);
+    let replay = FrameReplay::load(&args.frames, truth.as_deref()).map_err(|e| e.to_string())?;
+    tracing::info!(
+        frames = replay.frame_count(),
+        loop_s = replay.loop_period_s(),
+        truth = ?truth,
+        "replaying {}",
+        args.frames.display()
+    );
+    Ok(Box::new(replay))
 }
 
 /// `--truth`, or NAME.truth.jsonl beside NAME.frames.jsonl unless `--no-truth`.
@@ -75,7 +89,11 @@ fn catheter_info(catheter: &Catheter) -> CatheterInfo {
     }
 }
 
-async fn serve(args: ServeArgs, catheter: Catheter, replay: FrameReplay) -> Result<(), String> {
+async fn serve(
+    args: ServeArgs,
+    catheter: Catheter,
+    sensor: Box<dyn ShapeSensor>,
+) -> Result<(), String> {
     let started = Instant::now();
     let listener = tokio::net::TcpListener::bind(args.addr)
         .await
@@ -84,12 +102,12 @@ async fn serve(args: ServeArgs, catheter: Catheter, replay: FrameReplay) -> Resu
         .local_addr()
         .map_err(|e| format!("cannot read the bound address: {e}"))?;
 
-    let devices = DeviceRegistry::new(replay.health());
+    let devices = DeviceRegistry::new(sensor.health());
     let info = catheter_info(&catheter);
     let mut pipeline = Pipeline::new(started, info.clone(), devices.clone());
     let (snapshot_tx, snapshot_rx) = watch::channel(Arc::new(pipeline.publish(started)));
     let (reading_tx, reading_rx) = watch::channel(None);
-    tokio::spawn(replay.run(reading_tx));
+    sensor.spawn(reading_tx);
     tokio::spawn(pipeline.run(reading_rx, snapshot_tx));
 
     let state = AppState {

@@ -3,6 +3,7 @@
 //!
 //! - [`calibrate`]: checkerboard stereo calibration (pinhole and Psi), JSON.
 //! - [`camera`]: the pinhole model (world -> camera -> pixel).
+//! - [`plugin`]: the stereo cameras as a shape-sensor plugin (JSON config).
 //! - [`psi`]: the thesis's linear 3 x 5 mapping Psi (Eq. 43-44).
 //! - [`render`]: synthetic camera images of a catheter (tests, simulated rig).
 //! - [`segment`]: catheter mask, skeleton and ordered centerline pixels.
@@ -13,6 +14,7 @@
 
 pub mod calibrate;
 pub mod camera;
+pub mod plugin;
 pub mod psi;
 pub mod render;
 pub mod segment;
