@@ -108,23 +108,7 @@ fn rendered_stereo_pair_triangulates_to_the_true_curve_within_1_mm() {
     // The thesis's linear Psi, fitted on a calibration volume around the
     // catheter, with equal-arc-length correspondence: an approximation of
     // the perspective cameras, reported for comparison.
-    let mut calibration_pairs = Vec::new();
-    let mut world = Vec::new();
-    for i in 0..8 {
-        for j in 0..6 {
-            for k in 0..5 {
-                let p = Vector3::new(
-                    -10.0 + 25.0 * i as f64,
-                    -30.0 + 12.0 * j as f64,
-                    -10.0 + 10.0 * k as f64,
-                );
-                let (l, _) = left.project(&p).unwrap();
-                let (r, _) = right.project(&p).unwrap();
-                calibration_pairs.push(([l.x, l.y], [r.x, r.y]));
-                world.push(p);
-            }
-        }
-    }
+    let (calibration_pairs, world) = synthetic::volume_correspondences(&left, &right);
     let psi = PsiMapping::fit(&calibration_pairs, &world).unwrap();
     let fit = psi.assess(&calibration_pairs, &world);
     let pairs = correspond(

@@ -24,22 +24,7 @@ fn distance_rms(points: &[[f64; 3]], curve: &[Vector3<f64>]) -> f64 {
 /// A Psi fitted on a volume around the bench (for the Psi model).
 fn bench_psi() -> PsiMapping {
     let (left, right) = synthetic::cameras();
-    let mut pairs = Vec::new();
-    let mut world = Vec::new();
-    for i in 0..8 {
-        for j in 0..6 {
-            for k in 0..5 {
-                let p = Vector3::new(
-                    -10.0 + 25.0 * i as f64,
-                    -30.0 + 12.0 * j as f64,
-                    -10.0 + 10.0 * k as f64,
-                );
-                let (l, r) = (left.project(&p).unwrap().0, right.project(&p).unwrap().0);
-                pairs.push(([l.x, l.y], [r.x, r.y]));
-                world.push(p);
-            }
-        }
-    }
+    let (pairs, world) = synthetic::volume_correspondences(&left, &right);
     PsiMapping::fit(&pairs, &world).unwrap()
 }
 

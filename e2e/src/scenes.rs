@@ -119,3 +119,30 @@ pub fn port_pixels() -> [[f64; 2]; 2] {
         [p.x, p.y]
     })
 }
+
+/// Renders the calibration pairs and runs `cathsense calibrate` on them;
+/// returns the calibration file `dir/calib.json` and the report it printed.
+pub fn calibrate_bench(dir: &Path) -> (PathBuf, serde_json::Value) {
+    let pairs = write_calibration_pairs(dir);
+    let calib = dir.join("calib.json");
+    let out = crate::run_cathsense(&[
+        "calibrate",
+        "--board",
+        "9x6",
+        "--square",
+        "10",
+        "--pairs",
+        pairs.to_str().unwrap(),
+        "--out",
+        calib.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "calibrate failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    (
+        calib,
+        serde_json::from_slice(&out.stdout).expect("calibrate prints its report as JSON"),
+    )
+}

@@ -11,25 +11,7 @@ use std::process::{Command, Stdio};
 fn calibrate_then_triangulate_then_fit_recovers_the_catheter() {
     let dir = tempfile::tempdir().unwrap();
     let (left, right) = synthetic::cameras();
-    let pairs = scenes::write_calibration_pairs(dir.path());
-    let calib = dir.path().join("calib.json");
-    let out = run_cathsense(&[
-        "calibrate",
-        "--board",
-        "9x6",
-        "--square",
-        "10",
-        "--pairs",
-        pairs.to_str().unwrap(),
-        "--out",
-        calib.to_str().unwrap(),
-    ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let (calib, report) = scenes::calibrate_bench(dir.path());
     assert_eq!(report["pairs_used"], 12);
     for axis in 0..3 {
         let rms = report["pinhole"]["rms_mm"][axis].as_f64().unwrap();

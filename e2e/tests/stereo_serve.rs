@@ -11,24 +11,7 @@ use tokio_tungstenite::tungstenite::Message;
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn stereo_images_become_a_live_fitted_shape() {
     let dir = tempfile::tempdir().unwrap();
-    let pairs = scenes::write_calibration_pairs(dir.path());
-    let calib = dir.path().join("calib.json");
-    let out = run_cathsense(&[
-        "calibrate",
-        "--board",
-        "9x6",
-        "--square",
-        "10",
-        "--pairs",
-        pairs.to_str().unwrap(),
-        "--out",
-        calib.to_str().unwrap(),
-    ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let (calib, _report) = scenes::calibrate_bench(dir.path());
 
     // An insertion: the visible catheter grows from 60 % to 100 % over 6 frames.
     let full = synthetic::catheter_curve(2000);
@@ -50,7 +33,7 @@ async fn stereo_images_become_a_live_fitted_shape() {
     let references = scenes::write_references(dir.path());
     let ports = scenes::port_pixels();
     let config = serde_json::json!({
-        "calibration": "calib.json",
+        "calibration": calib.file_name().unwrap().to_str(),
         "source": {"images": ["left", "right"], "fps": 10},
         "references": [references[0].file_name().unwrap().to_str(), references[1].file_name().unwrap().to_str()],
         "ports_px": ports,

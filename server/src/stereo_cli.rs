@@ -5,6 +5,7 @@ use crate::cli::{CalibrateArgs, StereoModelArg, TriangulateArgs};
 use devices::stereo::calibrate::{calibrate, StereoCalibration};
 use devices::stereo::render::BoardSpec;
 use devices::stereo::segment::{segment, segment_auto_port, Segmentation, SegmentationParams};
+use devices::stereo::source::sorted_images;
 use devices::stereo::triangulate::{
     correspond, triangulate_pinhole, triangulate_psi, Correspondence,
 };
@@ -25,36 +26,6 @@ fn read_gray(path: &Path) -> Result<Mat, String> {
         return Err(format!("{}: cannot read as an image", path.display()));
     }
     Ok(image)
-}
-
-fn is_image(path: &Path) -> bool {
-    let ext = path
-        .extension()
-        .and_then(|e| e.to_str())
-        .unwrap_or("")
-        .to_ascii_lowercase();
-    matches!(
-        ext.as_str(),
-        "png" | "jpg" | "jpeg" | "bmp" | "tif" | "tiff"
-    )
-}
-
-fn sorted_images(dir: &Path, name_filter: Option<&str>) -> Result<Vec<PathBuf>, String> {
-    let entries =
-        std::fs::read_dir(dir).map_err(|e| format!("{}: cannot list: {e}", dir.display()))?;
-    let mut files: Vec<PathBuf> = entries
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| is_image(p))
-        .filter(|p| {
-            name_filter.is_none_or(|f| {
-                p.file_name()
-                    .and_then(|n| n.to_str())
-                    .is_some_and(|n| n.to_ascii_lowercase().contains(f))
-            })
-        })
-        .collect();
-    files.sort();
-    Ok(files)
 }
 
 /// Left and right images of a pairs folder: `DIR/left/*` with `DIR/right/*`,

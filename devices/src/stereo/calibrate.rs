@@ -279,7 +279,8 @@ pub fn calibrate(
     // Psi: world positions of every view's corners from the left poses.
     let (mut psi_pairs, mut psi_world) = (Vec::new(), Vec::new());
     for (view, (l, rt)) in detections.iter().enumerate() {
-        let pairs: Vec<([f64; 2], [f64; 2])> = l.iter().copied().zip(rt.iter().copied()).collect();
+        let pairs: Vec<super::triangulate::PixelPair> =
+            l.iter().copied().zip(rt.iter().copied()).collect();
         let points = triangulate_pinhole(&left, &right, &pairs)?;
         let (rot, tr) = kabsch(&model, &points);
         truths.extend(model.iter().map(|m| rot * m + tr));

@@ -5,6 +5,7 @@
 //! cameras, an approximation for perspective ones (the thesis reports
 //! R^2 = 0.97 and 0.21 / 0.07 / 0.35 mm per-axis RMS).
 
+use super::triangulate::PixelPair;
 use nalgebra::{DMatrix, Vector3, Vector4};
 use serde::{Deserialize, Serialize};
 
@@ -32,7 +33,7 @@ impl PsiMapping {
 
     /// Least-squares Psi from pixel pairs and their world points (QR).
     /// Needs at least 5 non-degenerate correspondences.
-    pub fn fit(pairs: &[([f64; 2], [f64; 2])], world_mm: &[Vector3<f64>]) -> Option<PsiMapping> {
+    pub fn fit(pairs: &[PixelPair], world_mm: &[Vector3<f64>]) -> Option<PsiMapping> {
         let m = pairs.len();
         if m < 5 || world_mm.len() != m {
             return None;
@@ -64,7 +65,7 @@ impl PsiMapping {
     }
 
     /// Per-axis RMS and R^2 of the mapping on correspondences.
-    pub fn assess(&self, pairs: &[([f64; 2], [f64; 2])], world_mm: &[Vector3<f64>]) -> AxisFit {
+    pub fn assess(&self, pairs: &[PixelPair], world_mm: &[Vector3<f64>]) -> AxisFit {
         let estimates: Vec<Vector3<f64>> = pairs.iter().map(|(l, r)| self.map(*l, *r)).collect();
         axis_fit(&estimates, world_mm)
     }

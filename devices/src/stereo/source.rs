@@ -145,6 +145,39 @@ impl StereoSource for CapturePair {
     }
 }
 
+/// Whether a file name has an image extension OpenCV reads.
+pub fn is_image(path: &Path) -> bool {
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .unwrap_or("")
+        .to_ascii_lowercase();
+    matches!(
+        ext.as_str(),
+        "png" | "jpg" | "jpeg" | "bmp" | "tif" | "tiff"
+    )
+}
+
+/// The images in `dir` (whose names contain `name_filter`, if given, case
+/// insensitive), sorted by name.
+pub fn sorted_images(dir: &Path, name_filter: Option<&str>) -> Result<Vec<PathBuf>, String> {
+    let entries =
+        std::fs::read_dir(dir).map_err(|e| format!("{}: cannot list: {e}", dir.display()))?;
+    let mut files: Vec<PathBuf> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| is_image(p))
+        .filter(|p| {
+            name_filter.is_none_or(|f| {
+                p.file_name()
+                    .and_then(|n| n.to_str())
+                    .is_some_and(|n| n.to_ascii_lowercase().contains(f))
+            })
+        })
+        .collect();
+    files.sort();
+    Ok(files)
+}
+
 /// Two folders of images paired in name order, at a fixed frame interval.
 pub struct ImageSequencePair {
     pairs: Vec<(PathBuf, PathBuf)>,
@@ -160,26 +193,7 @@ impl ImageSequencePair {
         right_dir: &Path,
         interval_s: f64,
     ) -> Result<ImageSequencePair, SourceError> {
-        let list = |dir: &Path| -> Result<Vec<PathBuf>, SourceError> {
-            let entries = std::fs::read_dir(dir)
-                .map_err(|e| SourceError::Open(format!("{}: {e}", dir.display())))?;
-            let mut files: Vec<PathBuf> = entries
-                .filter_map(|e| e.ok().map(|e| e.path()))
-                .filter(|p| {
-                    let ext = p
-                        .extension()
-                        .and_then(|e| e.to_str())
-                        .unwrap_or("")
-                        .to_ascii_lowercase();
-                    matches!(
-                        ext.as_str(),
-                        "png" | "jpg" | "jpeg" | "bmp" | "tif" | "tiff"
-                    )
-                })
-                .collect();
-            files.sort();
-            Ok(files)
-        };
+        let list = |dir: &Path| sorted_images(dir, None).map_err(SourceError::Open);
         let (left, right) = (list(left_dir)?, list(right_dir)?);
         if left.is_empty() || left.len() != right.len() {
             return Err(SourceError::Input(format!(

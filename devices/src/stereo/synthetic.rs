@@ -5,6 +5,7 @@
 
 use super::camera::PinholeCamera;
 use super::render::BoardSpec;
+use super::triangulate::PixelPair;
 use nalgebra::{Matrix3, Rotation3, Unit, Vector3};
 
 /// Centre of the observed volume, world frame, mm.
@@ -71,4 +72,31 @@ pub fn board_pose(k: usize) -> (Rotation3<f64>, Vector3<f64>) {
         orientation,
         Vector3::from(TARGET_MM) + shift - orientation * half,
     )
+}
+
+/// Pixel pairs and world points of a 8 x 6 x 5 grid filling the observed
+/// volume (175 x 60 x 40 mm around the catheter): the correspondences a
+/// calibration of the linear Psi would use.
+pub fn volume_correspondences(
+    left: &PinholeCamera,
+    right: &PinholeCamera,
+) -> (Vec<PixelPair>, Vec<Vector3<f64>>) {
+    let mut pairs = Vec::new();
+    let mut world = Vec::new();
+    for i in 0..8 {
+        for j in 0..6 {
+            for k in 0..5 {
+                let p = Vector3::new(
+                    -10.0 + 25.0 * i as f64,
+                    -30.0 + 12.0 * j as f64,
+                    -10.0 + 10.0 * k as f64,
+                );
+                if let (Some((l, _)), Some((r, _))) = (left.project(&p), right.project(&p)) {
+                    pairs.push(([l.x, l.y], [r.x, r.y]));
+                    world.push(p);
+                }
+            }
+        }
+    }
+    (pairs, world)
 }

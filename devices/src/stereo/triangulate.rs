@@ -22,6 +22,9 @@ use nalgebra::{Matrix3, Vector3};
 use opencv::core::{Mat, Vector};
 use opencv::prelude::*;
 
+/// A left pixel and the right pixel of the same world point (x right, y down, px).
+pub type PixelPair = ([f64; 2], [f64; 2]);
+
 /// How left and right centerline pixels are paired.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Correspondence {
@@ -94,7 +97,7 @@ pub fn correspond(
     method: Correspondence,
     cameras: Option<(&PinholeCamera, &PinholeCamera)>,
     max_points: usize,
-) -> Vec<([f64; 2], [f64; 2])> {
+) -> Vec<PixelPair> {
     if left_path.len() < 2 || right_path.len() < 2 {
         return Vec::new();
     }
@@ -110,11 +113,7 @@ pub fn correspond(
     }
 }
 
-fn epipolar_pairs(
-    left: &[[f64; 2]],
-    right: &[[f64; 2]],
-    f: &Matrix3<f64>,
-) -> Vec<([f64; 2], [f64; 2])> {
+fn epipolar_pairs(left: &[[f64; 2]], right: &[[f64; 2]], f: &Matrix3<f64>) -> Vec<PixelPair> {
     let left_s = arc_fractions(left);
     let right_s = arc_fractions(right);
     let min_sin = MIN_CROSSING_ANGLE_DEG.to_radians().sin();
@@ -188,7 +187,7 @@ fn undistort(camera: &PinholeCamera, pixels: &[[f64; 2]]) -> opencv::Result<Vec<
 pub fn triangulate_pinhole(
     left: &PinholeCamera,
     right: &PinholeCamera,
-    pairs: &[([f64; 2], [f64; 2])],
+    pairs: &[PixelPair],
 ) -> opencv::Result<Vec<Vector3<f64>>> {
     if pairs.is_empty() {
         return Ok(Vec::new());
@@ -224,6 +223,6 @@ pub fn triangulate_pinhole(
 }
 
 /// World points (mm) of pixel pairs by the thesis's Psi.
-pub fn triangulate_psi(psi: &PsiMapping, pairs: &[([f64; 2], [f64; 2])]) -> Vec<Vector3<f64>> {
+pub fn triangulate_psi(psi: &PsiMapping, pairs: &[PixelPair]) -> Vec<Vector3<f64>> {
     pairs.iter().map(|(l, r)| psi.map(*l, *r)).collect()
 }
