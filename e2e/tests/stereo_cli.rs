@@ -181,3 +181,69 @@ fn calibration_inputs_are_checked() {
     assert_eq!(out.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&out.stderr).contains("calib.json:1: not a stereo calibration"));
 }
+
+#[test]
+fn monoplane_triangulation_gives_a_planar_shape_in_the_board_plane() {
+    let dir = tempfile::tempdir().unwrap();
+    let (calib, _) = scenes::calibrate_bench(dir.path());
+    // A catheter lying in the first board's plane: the calibration world's z = 0.
+    let (orientation, origin) = synthetic::board_pose(0);
+    let curve: Vec<nalgebra::Vector3<f64>> = (0..2000)
+        .map(|i| {
+            let t = 80.0 * i as f64 / 1999.0;
+            orientation * nalgebra::Vector3::new(t, 20.0 + 12.0 * (t / 30.0).sin(), 0.0) + origin
+        })
+        .collect();
+    let views = scenes::write_catheter_views(dir.path(), dir.path(), "planar", &curve, 4000);
+    let references = scenes::write_references(dir.path());
+    let (left, _) = synthetic::cameras();
+    let port = left.project(&curve[0]).unwrap().0;
+    let out = run_cathsense(&[
+        "triangulate",
+        "--monoplane",
+        "--calibration",
+        calib.to_str().unwrap(),
+        "--left",
+        views[0].to_str().unwrap(),
+        "--left-reference",
+        references[0].to_str().unwrap(),
+        "--left-port",
+        &format!("{:.1},{:.1}", port.x, port.y),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let frame: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let points: Vec<[f64; 3]> = serde_json::from_value(frame["points"].clone()).unwrap();
+    assert!(points.len() > 100);
+    assert!(
+        points.iter().all(|p| p[2].abs() < 1e-9),
+        "planar shape leaves z = 0"
+    );
+    // Its length matches the true one (the in-plane frame is OpenCV's).
+    let length: f64 = points
+        .windows(2)
+        .map(|w| (nalgebra::Vector3::from(w[1]) - nalgebra::Vector3::from(w[0])).norm())
+        .sum();
+    let true_length: f64 = curve.windows(2).map(|w| (w[1] - w[0]).norm()).sum();
+    assert!(
+        (length - true_length).abs() / true_length < 0.03,
+        "{length} vs {true_length} mm"
+    );
+    let missing = run_cathsense(&[
+        "triangulate",
+        "--calibration",
+        calib.to_str().unwrap(),
+        "--left",
+        views[0].to_str().unwrap(),
+        "--left-reference",
+        references[0].to_str().unwrap(),
+    ]);
+    assert_eq!(
+        missing.status.code(),
+        Some(2),
+        "stereo without --right is a usage error"
+    );
+}

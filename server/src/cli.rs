@@ -90,15 +90,15 @@ pub struct TriangulateArgs {
     /// Left camera image.
     #[arg(long, value_name = "IMG")]
     pub left: PathBuf,
-    /// Right camera image.
-    #[arg(long, value_name = "IMG")]
-    pub right: PathBuf,
+    /// Right camera image (not with --monoplane).
+    #[arg(long, value_name = "IMG", required_unless_present = "monoplane")]
+    pub right: Option<PathBuf>,
     /// Left camera image of the scene without the catheter.
     #[arg(long, value_name = "IMG")]
     pub left_reference: PathBuf,
     /// Right camera image of the scene without the catheter.
-    #[arg(long, value_name = "IMG")]
-    pub right_reference: PathBuf,
+    #[arg(long, value_name = "IMG", required_unless_present = "monoplane")]
+    pub right_reference: Option<PathBuf>,
     /// Port (catheter entry) in the left image, px; default: the catheter
     /// end nearest the image border.
     #[arg(long, value_name = "X,Y")]
@@ -114,6 +114,11 @@ pub struct TriangulateArgs {
     /// Timestamp written into the output line, s.
     #[arg(long, default_value_t = 0.0, value_name = "S")]
     pub t: f64,
+    /// One view only (a single camera or a fluoroscope): back-project the
+    /// left image's centerline onto the calibration world's z = 0 plane
+    /// (the first calibration board's plane), giving a planar shape.
+    #[arg(long, conflicts_with_all = ["right", "right_reference", "right_port"])]
+    pub monoplane: bool,
     /// Write an overlay image (segmentation and centerline of both views).
     #[arg(long, value_name = "PNG")]
     pub overlay: Option<PathBuf>,

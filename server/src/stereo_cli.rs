@@ -5,6 +5,7 @@ use crate::cli::{CalibrateArgs, StereoModelArg, TriangulateArgs};
 use devices::stereo::calibrate::{calibrate, StereoCalibration};
 use devices::stereo::render::BoardSpec;
 use devices::stereo::segment::{segment, segment_auto_port, Segmentation, SegmentationParams};
+use devices::stereo::sensor::back_project;
 use devices::stereo::source::sorted_images;
 use devices::stereo::triangulate::{
     correspond, triangulate_pinhole, triangulate_psi, Correspondence,
@@ -147,13 +148,8 @@ fn segment_view(
 pub fn run_triangulate(args: TriangulateArgs) -> Result<(), String> {
     let calibration = StereoCalibration::load(&args.calibration).map_err(|e| e.to_string())?;
     let params = SegmentationParams::default();
-    let (left, right) = (read_gray(&args.left)?, read_gray(&args.right)?);
-    let (left_ref, right_ref) = (
-        read_gray(&args.left_reference)?,
-        read_gray(&args.right_reference)?,
-    );
+    let (left, left_ref) = (read_gray(&args.left)?, read_gray(&args.left_reference)?);
     let left_port = args.left_port.as_deref().map(parse_pixel).transpose()?;
-    let right_port = args.right_port.as_deref().map(parse_pixel).transpose()?;
     let left_seg = segment_view(
         &left,
         &left_ref,
@@ -161,46 +157,72 @@ pub fn run_triangulate(args: TriangulateArgs) -> Result<(), String> {
         &params,
         &args.left.display().to_string(),
     )?;
-    let right_seg = segment_view(
-        &right,
-        &right_ref,
-        right_port,
-        &params,
-        &args.right.display().to_string(),
-    )?;
-    let points = match args.model {
-        StereoModelArg::Pinhole => {
-            let pairs = correspond(
-                &left_seg.path_px,
-                &right_seg.path_px,
-                Correspondence::Epipolar,
-                Some((&calibration.left, &calibration.right)),
-                args.points as usize,
-            );
-            triangulate_pinhole(&calibration.left, &calibration.right, &pairs).map_err(cv)?
-        }
-        StereoModelArg::Psi => {
-            let pairs = correspond(
-                &left_seg.path_px,
-                &right_seg.path_px,
-                Correspondence::EqualArcLength,
-                None,
-                args.points as usize,
-            );
-            triangulate_psi(&calibration.psi, &pairs)
-        }
+    let (points, right_view) = if args.monoplane {
+        let plane_point = nalgebra::Vector3::zeros();
+        let points: Vec<nalgebra::Vector3<f64>> = left_seg
+            .path_px
+            .iter()
+            .filter_map(|px| {
+                back_project(
+                    &calibration.left,
+                    *px,
+                    &plane_point,
+                    &nalgebra::Vector3::z(),
+                )
+            })
+            .collect();
+        (points, None)
+    } else {
+        let (right_path, right_ref_path) = match (&args.right, &args.right_reference) {
+            (Some(r), Some(rr)) => (r, rr),
+            _ => return Err("--right and --right-reference are needed unless --monoplane".into()),
+        };
+        let (right, right_ref) = (read_gray(right_path)?, read_gray(right_ref_path)?);
+        let right_port = args.right_port.as_deref().map(parse_pixel).transpose()?;
+        let right_seg = segment_view(
+            &right,
+            &right_ref,
+            right_port,
+            &params,
+            &right_path.display().to_string(),
+        )?;
+        let points = match args.model {
+            StereoModelArg::Pinhole => {
+                let cams = (&calibration.left, &calibration.right);
+                let pairs = correspond(
+                    &left_seg.path_px,
+                    &right_seg.path_px,
+                    Correspondence::Epipolar,
+                    Some(cams),
+                    args.points as usize,
+                );
+                triangulate_pinhole(cams.0, cams.1, &pairs).map_err(cv)?
+            }
+            StereoModelArg::Psi => {
+                let pairs = correspond(
+                    &left_seg.path_px,
+                    &right_seg.path_px,
+                    Correspondence::EqualArcLength,
+                    None,
+                    args.points as usize,
+                );
+                triangulate_psi(&calibration.psi, &pairs)
+            }
+        };
+        (points, Some((right, right_seg)))
     };
+    if let Some(path) = &args.overlay {
+        let mut views = vec![(&left, &left_seg)];
+        views.extend(right_view.as_ref().map(|(image, seg)| (image, seg)));
+        write_overlay(path, &views)?;
+        eprintln!("cathsense: overlay written to {}", path.display());
+    }
     if points.len() < 2 {
         return Err(format!(
-            "only {} matched points between {} and {}",
+            "only {} centerline points from {}",
             points.len(),
-            args.left.display(),
-            args.right.display()
+            args.left.display()
         ));
-    }
-    if let Some(path) = &args.overlay {
-        write_overlay(path, [(&left, &left_seg), (&right, &right_seg)])?;
-        eprintln!("cathsense: overlay written to {}", path.display());
     }
     let rounded: Vec<[f64; 3]> = points
         .iter()
@@ -210,11 +232,11 @@ pub fn run_triangulate(args: TriangulateArgs) -> Result<(), String> {
     Ok(())
 }
 
-/// Left and right side by side: the segmented region tinted, the ordered
+/// The views side by side: the segmented region tinted, the ordered
 /// centerline in green, the port as a blue circle, the tip as a red one.
-fn write_overlay(path: &Path, views: [(&Mat, &Segmentation); 2]) -> Result<(), String> {
+fn write_overlay(path: &Path, views: &[(&Mat, &Segmentation)]) -> Result<(), String> {
     let mut panels: Vector<Mat> = Vector::new();
-    for (image, seg) in views {
+    for (image, seg) in views.iter().copied() {
         let mut color = Mat::default();
         imgproc::cvt_color(image, &mut color, imgproc::COLOR_GRAY2BGR, 0).map_err(cv)?;
         let tint = Mat::new_size_with_default(
