@@ -15,4 +15,5 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod catheter;
+pub mod rod;
 pub mod shape;
