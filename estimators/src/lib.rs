@@ -15,5 +15,6 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod catheter;
+pub mod estimate;
 pub mod rod;
 pub mod shape;

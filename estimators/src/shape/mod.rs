@@ -35,7 +35,7 @@ pub mod bezier;
 pub mod bspline;
 pub mod curve;
 pub mod frame;
-mod lstsq;
+pub(crate) mod lstsq;
 pub mod quadrature;
 
 use curve::{CurveDerivatives, ParametricCurve};

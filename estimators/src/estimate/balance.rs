@@ -1,0 +1,403 @@
+//! `balance`, the product's default estimator: the moment balance along the
+//! whole rod (NOTES.md: the well-posed form of iCORD's Eq. 73-76).
+//!
+//! For a Kirchhoff rod the internal moment at s is m(s) = EI d1 x c''(s)
+//! (bending; twist is not visible from a centerline) and equals the moment
+//! about c(s) of every load distal to s (plus a tip moment, when a steerable
+//! catheter applies one). For given contact loci the forces enter linearly,
+//! so the search is over loci only:
+//! 1. evaluate the measured moment's two normal-plane components at J
+//!    arc lengths;
+//! 2. precompute, for every candidate locus, the two columns of its normal
+//!    force components (moment arms);
+//! 3. add loci greedily (the candidate that lowers the residual most) while
+//!    the Bayesian information criterion improves; the sample size is the
+//!    shape fit's effective degrees of freedom (the J evaluations are
+//!    correlated through the fit), so noise does not buy contacts;
+//! 4. refine each locus by golden-section search; solve the final forces by
+//!    QR; propagate the residual to an uncertainty of the insertion force
+//!    and add the stiffness's relative uncertainty.
+//!
+//! Contacts are frictionless here (normal forces); friction from the
+//! material velocity needs the frame history and comes with the estimate
+//! command's sequence handling.
+
+use super::{Contact, ForceEstimate};
+use crate::shape::{FittedModel, Shape};
+use nalgebra::{DMatrix, DVector, Vector3};
+
+/// Settings of [`estimate`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct BalanceOptions {
+    /// Bending stiffness EI, N*mm^2.
+    pub ei_nmm2: f64,
+    /// Its relative 1-sigma uncertainty.
+    pub ei_rel_uncertainty: f64,
+    /// Most contacts considered.
+    pub max_contacts: usize,
+    /// Candidate loci (evenly spaced in s, the tip included).
+    pub candidates: usize,
+    /// Arc lengths where the balance is evaluated.
+    pub evaluations: usize,
+    /// The balance is evaluated over [s_min, s_max] and contacts are sought
+    /// above s_min: a fitted centerline's curvature is least certain at its
+    /// ends (the shape tests verify it over [0.1, 0.95]).
+    pub s_min: f64,
+    pub s_max: f64,
+    /// Smallest distance between two contacts, in s (two loads closer than
+    /// this are one contact patch).
+    pub min_separation: f64,
+    /// A known tip moment (steerable catheters), N*mm, world frame.
+    pub tip_moment_nmm: Option<Vector3<f64>>,
+}
+
+impl BalanceOptions {
+    pub fn new(ei_nmm2: f64, ei_rel_uncertainty: f64) -> BalanceOptions {
+        BalanceOptions {
+            ei_nmm2,
+            ei_rel_uncertainty,
+            max_contacts: 4,
+            candidates: 60,
+            evaluations: 120,
+            s_min: 0.1,
+            s_max: 0.95,
+            min_separation: 0.1,
+            tip_moment_nmm: None,
+        }
+    }
+}
+
+/// A point on the fitted centerline with its normal-plane axes.
+#[derive(Debug, Clone, Copy)]
+struct Station {
+    s: f64,
+    position: Vector3<f64>,
+    d2: Vector3<f64>,
+    d3: Vector3<f64>,
+}
+
+/// The evaluation points and the measured moment's components there.
+struct Balance {
+    stations: Vec<Station>,
+    /// Measured moment minus the known tip moment, as 2 J components.
+    rhs: DVector<f64>,
+}
+
+/// The 2 J x 2 block of one locus: normal components (n1, n2) of its force
+/// and the moments they make about each station distal-ward.
+fn columns(balance: &Balance, locus: &Station) -> DMatrix<f64> {
+    let Station {
+        s: sigma,
+        position: c_i,
+        d2: n1,
+        d3: n2,
+    } = *locus;
+    let j = balance.stations.len();
+    let mut block = DMatrix::zeros(2 * j, 2);
+    for (row, station) in balance.stations.iter().enumerate() {
+        let (s, c_j, d2, d3) = (station.s, station.position, station.d2, station.d3);
+        if sigma <= s {
+            continue;
+        }
+        let arm = c_i - c_j;
+        for (col, n) in [n1, n2].iter().enumerate() {
+            let moment = arm.cross(n);
+            block[(2 * row, col)] = moment.dot(&d2);
+            block[(2 * row + 1, col)] = moment.dot(&d3);
+        }
+    }
+    block
+}
+
+/// Least squares of the stacked blocks; returns (coefficients, RSS).
+fn solve(blocks: &[&DMatrix<f64>], rhs: &DVector<f64>) -> Option<(DVector<f64>, f64)> {
+    if blocks.is_empty() {
+        return Some((DVector::zeros(0), rhs.norm_squared()));
+    }
+    let a = DMatrix::from_fn(rhs.len(), 2 * blocks.len(), |r, c| {
+        blocks[c / 2][(r, c % 2)]
+    });
+    let b = DMatrix::from_column_slice(rhs.len(), 1, rhs.as_slice());
+    let x = crate::shape::lstsq::solve_qr(a.clone(), b)?
+        .column(0)
+        .into_owned();
+    let rss = (a * &x - rhs).norm_squared();
+    Some((x, rss))
+}
+
+/// Curvature a fitted centerline cannot resolve, 1/mm.
+const CURVATURE_RESOLUTION_PER_MM: f64 = 1e-4;
+
+/// Effective number of independent observations: two bending components
+/// per effective parameter of the shape fit.
+fn effective_samples(shape: &Shape) -> f64 {
+    let dof = match &shape.report.model {
+        FittedModel::Bezier { degree, .. } => (*degree + 1) as f64,
+        FittedModel::Composite { effective_dof, .. } => *effective_dof,
+    };
+    2.0 * dof.max(2.0)
+}
+
+/// Whether every contact of a solution is significant: force above the
+/// resolution and above `SIGNIFICANCE` standard deviations of its estimate
+/// (a pair of large opposite forces that only fits noise is not).
+fn all_significant(
+    blocks: &[&DMatrix<f64>],
+    x: &DVector<f64>,
+    rss: f64,
+    n_eff: f64,
+    scale: f64,
+) -> bool {
+    let p = x.len();
+    let a = DMatrix::from_fn(blocks[0].nrows(), p, |r, c| blocks[c / 2][(r, c % 2)]);
+    let Some(inverse) = (a.transpose() * &a).try_inverse() else {
+        return false;
+    };
+    let sigma2 = rss / scale / (n_eff - p as f64).max(1.0) * scale;
+    (0..p / 2).all(|k| {
+        let f = (x[2 * k].powi(2) + x[2 * k + 1].powi(2)).sqrt();
+        let var = (inverse[(2 * k, 2 * k)] + inverse[(2 * k + 1, 2 * k + 1)]) * sigma2;
+        f >= MIN_CONTACT_FORCE_N && f >= SIGNIFICANCE * var.max(0.0).sqrt()
+    })
+}
+
+/// Smallest contact force reported, N (a tenth of the thesis's 0.1 N peak
+/// threshold).
+const MIN_CONTACT_FORCE_N: f64 = 0.01;
+/// Standard deviations a contact force must exceed.
+const SIGNIFICANCE: f64 = 3.0;
+
+fn bic(rss: f64, n: f64, parameters: usize) -> f64 {
+    n * (rss.max(1e-300) / n).ln() + parameters as f64 * n.ln()
+}
+
+/// Estimates the contact forces of one fitted frame.
+pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
+    let ei = options.ei_nmm2;
+    let tip_moment = options.tip_moment_nmm.unwrap_or_else(Vector3::zeros);
+    let j = options.evaluations.max(4);
+    let stations: Vec<_> = (0..j)
+        .map(|k| {
+            let s = options.s_min + (options.s_max - options.s_min) * k as f64 / (j - 1) as f64;
+            let x = shape.sample(s);
+            (s, x.position_mm, x.frame.d2, x.frame.d3, x.bending_u_per_mm)
+        })
+        .collect();
+    let mut rhs = DVector::zeros(2 * j);
+    for (row, (_, _, d2, d3, u)) in stations.iter().enumerate() {
+        // m = EI (u2 d2 + u3 d3); components along d2 and d3, less the tip moment.
+        rhs[2 * row] = ei * u.y - tip_moment.dot(d2);
+        rhs[2 * row + 1] = ei * u.z - tip_moment.dot(d3);
+    }
+    let balance = Balance {
+        stations: stations
+            .iter()
+            .map(|(s, c, d2, d3, _)| Station {
+                s: *s,
+                position: *c,
+                d2: *d2,
+                d3: *d3,
+            })
+            .collect(),
+        rhs,
+    };
+
+    let locus_at = |sigma: f64| {
+        let x = shape.sample(sigma);
+        Station {
+            s: sigma,
+            position: x.position_mm,
+            d2: x.frame.d2,
+            d3: x.frame.d3,
+        }
+    };
+    let candidates: Vec<_> = (1..=options.candidates)
+        .map(|k| options.s_min + (1.0 - options.s_min) * k as f64 / options.candidates as f64)
+        .map(locus_at)
+        .collect();
+    let blocks: Vec<DMatrix<f64>> = candidates.iter().map(|c| columns(&balance, c)).collect();
+
+    // Greedy selection under BIC.
+    let n_eff = effective_samples(shape);
+    let scale = (2 * j) as f64 / n_eff;
+    // Below the curvature resolution of a fitted centerline (1e-5 / mm) no
+    // contact explains anything: floor the residual there.
+    let rss_floor = (2 * j) as f64 * (ei * CURVATURE_RESOLUTION_PER_MM).powi(2);
+    let criterion = |rss: f64, k: usize| bic(rss.max(rss_floor) / scale, n_eff, 2 * k);
+    let min_gap = options.min_separation;
+    let mut chosen: Vec<usize> = Vec::new();
+    let mut best_rss = balance.rhs.norm_squared();
+    let mut best_bic = criterion(best_rss, 0);
+    while chosen.len() < options.max_contacts {
+        let mut step: Option<(usize, f64)> = None;
+        for c in 0..candidates.len() {
+            if chosen
+                .iter()
+                .any(|&k| (candidates[k].s - candidates[c].s).abs() < min_gap)
+            {
+                continue;
+            }
+            let set: Vec<&DMatrix<f64>> = chosen
+                .iter()
+                .chain(std::iter::once(&c))
+                .map(|&i| &blocks[i])
+                .collect();
+            if let Some((x, rss)) = solve(&set, &balance.rhs) {
+                if step.is_none_or(|(_, r)| rss < r)
+                    && all_significant(&set, &x, rss.max(rss_floor), n_eff, scale)
+                {
+                    step = Some((c, rss));
+                }
+            }
+        }
+        let Some((c, rss)) = step else { break };
+        let b = criterion(rss, chosen.len() + 1);
+        if b >= best_bic {
+            break;
+        }
+        chosen.push(c);
+        best_rss = rss;
+        best_bic = b;
+    }
+
+    // Refine each locus (golden section within one candidate spacing).
+    let spacing = (1.0 - options.s_min) / options.candidates as f64;
+    let mut loci: Vec<f64> = chosen.iter().map(|&c| candidates[c].s).collect();
+    let mut loci_blocks: Vec<DMatrix<f64>> = chosen.iter().map(|&c| blocks[c].clone()).collect();
+    for _pass in 0..2 {
+        for i in 0..loci.len() {
+            let rss_at = |sigma: f64, loci_blocks: &Vec<DMatrix<f64>>| {
+                let trial = columns(&balance, &locus_at(sigma));
+                let set: Vec<&DMatrix<f64>> = loci_blocks
+                    .iter()
+                    .enumerate()
+                    .map(|(k, b)| if k == i { &trial } else { b })
+                    .collect();
+                solve(&set, &balance.rhs).map_or(f64::INFINITY, |(_, r)| r)
+            };
+            // Stay a minimum gap away from the other loci.
+            let others: Vec<f64> = loci
+                .iter()
+                .enumerate()
+                .filter(|(k, _)| *k != i)
+                .map(|(_, &s)| s)
+                .collect();
+            let mut lo = (loci[i] - spacing).max(options.s_min + 1e-6);
+            let mut hi = (loci[i] + spacing).min(1.0);
+            for &o in &others {
+                if o < loci[i] {
+                    lo = lo.max(o + min_gap);
+                } else {
+                    hi = hi.min(o - min_gap);
+                }
+            }
+            if hi <= lo {
+                continue;
+            }
+            for _ in 0..20 {
+                let a = lo + 0.382 * (hi - lo);
+                let b = lo + 0.618 * (hi - lo);
+                if rss_at(a, &loci_blocks) < rss_at(b, &loci_blocks) {
+                    hi = b;
+                } else {
+                    lo = a;
+                }
+            }
+            let sigma = 0.5 * (lo + hi);
+            if rss_at(sigma, &loci_blocks) < rss_at(loci[i], &loci_blocks) {
+                loci[i] = sigma;
+                loci_blocks[i] = columns(&balance, &locus_at(sigma));
+            }
+        }
+    }
+
+    // Drop contacts that refinement left below the resolution, weakest first.
+    let (x, rss) = loop {
+        let set: Vec<&DMatrix<f64>> = loci_blocks.iter().collect();
+        let (x, rss) =
+            solve(&set, &balance.rhs).unwrap_or((DVector::zeros(2 * loci.len()), best_rss));
+        let weakest = (0..loci.len())
+            .map(|k| (k, x[2 * k].hypot(x[2 * k + 1])))
+            .filter(|(_, f)| *f < MIN_CONTACT_FORCE_N)
+            .min_by(|a, b| a.1.total_cmp(&b.1));
+        match weakest {
+            Some((k, _)) => {
+                loci.remove(k);
+                loci_blocks.remove(k);
+            }
+            None => break (x, rss),
+        }
+    };
+    let set: Vec<&DMatrix<f64>> = loci_blocks.iter().collect();
+    let contacts: Vec<Contact> = loci
+        .iter()
+        .enumerate()
+        .map(|(k, &sigma)| {
+            let Station {
+                position: c,
+                d2: n1,
+                d3: n2,
+                ..
+            } = locus_at(sigma);
+            Contact {
+                s: sigma,
+                position_mm: c,
+                force_n: n1 * x[2 * k] + n2 * x[2 * k + 1],
+            }
+        })
+        .collect();
+    let total: Vector3<f64> = contacts.iter().map(|c| c.force_n).sum();
+    let base_force_n = -total;
+    let port = shape.sample(0.0);
+    let base_moment_nmm = -(contacts
+        .iter()
+        .map(|c| (c.position_mm - port.position_mm).cross(&c.force_n))
+        .sum::<Vector3<f64>>()
+        + tip_moment);
+    let insertion_force_n = base_force_n.norm();
+    let tip_force_n = contacts
+        .iter()
+        .filter(|c| c.s > 1.0 - spacing)
+        .map(|c| c.force_n)
+        .sum();
+
+    // Uncertainty: residual variance through the normal equations, with the
+    // correlated-sample inflation, then the stiffness in quadrature.
+    let uncertainty_n = (!contacts.is_empty()).then(|| {
+        let p = 2 * contacts.len();
+        let dof = (n_eff - p as f64).max(1.0);
+        let sigma2 = rss / scale / dof;
+        let a = DMatrix::from_fn(balance.rhs.len(), p, |r, c| set[c / 2][(r, c % 2)]);
+        let covariance = (a.transpose() * &a)
+            .try_inverse()
+            .map(|inv| inv * sigma2 * scale)
+            .unwrap_or_else(|| DMatrix::zeros(p, p));
+        // d|base| / d x: base = -sum(n1 x1 + n2 x2).
+        let direction = if insertion_force_n > 0.0 {
+            base_force_n / insertion_force_n
+        } else {
+            Vector3::zeros()
+        };
+        let gradient = DVector::from_fn(p, |c, _| {
+            let Station { d2: n1, d3: n2, .. } = locus_at(contacts[c / 2].s);
+            -direction.dot(if c % 2 == 0 { &n1 } else { &n2 })
+        });
+        let fit_var = (gradient.transpose() * covariance * &gradient)[(0, 0)].max(0.0);
+        (fit_var + (options.ei_rel_uncertainty * insertion_force_n).powi(2)).sqrt()
+    });
+
+    ForceEstimate {
+        insertion_force_n,
+        axial_force_n: base_force_n.dot(&port.frame.d1),
+        base_force_n,
+        base_moment_nmm,
+        contacts,
+        tip_force_n,
+        friction_n: Vector3::zeros(),
+        residual_nmm: (rss / (2 * j) as f64).sqrt(),
+        uncertainty_n,
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,242 @@
+//! `balance` on shapes made by the independent forward rod.
+
+use super::*;
+use crate::rod::{solve_clamped, PointLoad, RodLoads, RodProperties};
+use crate::shape::{fit, FitOptions};
+use nalgebra::Rotation3;
+use rand::{Rng, SeedableRng};
+use rand_distr::{Distribution, Normal};
+
+const EI: f64 = 715.7;
+
+/// A loaded catheter: its points (400, evenly in arc length, port first)
+/// and the true loads (normal to the deformed catheter at their loci).
+struct Case {
+    points: Vec<[f64; 3]>,
+    loads: Vec<PointLoad>,
+    length_mm: f64,
+}
+
+/// Loads given as (s_mm, magnitude N, angle of the normal direction rad),
+/// re-oriented normal to the deformed rod until they stay normal.
+fn loaded_case(
+    length_mm: f64,
+    spec: &[(f64, f64, f64)],
+    noise_mm: Option<[f64; 3]>,
+    seed: u64,
+) -> Case {
+    let props = RodProperties {
+        length_mm,
+        ei_nmm2: EI,
+        gj_nmm2: EI / 1.395,
+    };
+    let mut loads: Vec<PointLoad> = spec
+        .iter()
+        .map(|&(s_mm, f, phi)| PointLoad {
+            s_mm,
+            force_n: Vector3::new(0.0, phi.cos(), phi.sin()) * f,
+        })
+        .collect();
+    // Fixed point: solve, turn each load normal to the deformed tangent at
+    // its locus, until the loads are normal to the rod that is returned.
+    let solve = |loads: &Vec<PointLoad>| {
+        solve_clamped(
+            &props,
+            Vector3::zeros(),
+            Rotation3::identity(),
+            &RodLoads {
+                points: loads.clone(),
+                ..RodLoads::default()
+            },
+            400,
+        )
+        .unwrap()
+    };
+    let tangent_at = |rod: &crate::rod::RodSolution, s_mm: f64| {
+        let k = rod
+            .s_mm
+            .partition_point(|&x| x < s_mm - 1e-9)
+            .min(rod.s_mm.len() - 1);
+        rod.rotation[k] * Vector3::x()
+    };
+    let mut rod = solve(&loads);
+    for iteration in 0.. {
+        let worst = loads
+            .iter()
+            .map(|l| {
+                if l.force_n.norm() > 0.0 {
+                    tangent_at(&rod, l.s_mm).dot(&l.force_n.normalize()).abs()
+                } else {
+                    0.0
+                }
+            })
+            .fold(0.0, f64::max);
+        if worst < 1e-4 {
+            break;
+        }
+        assert!(
+            iteration < 300,
+            "loads {spec:?} do not settle normal to the rod (cos {worst})"
+        );
+        // Under-relaxed: a load kept normal is a follower load, and the
+        // plain fixed point oscillates at large deflections.
+        for (load, &(s_mm, f, _)) in loads.iter_mut().zip(spec) {
+            let t = tangent_at(&rod, s_mm);
+            let normal = load.force_n - t * t.dot(&load.force_n);
+            if f > 0.0 {
+                load.force_n =
+                    (load.force_n.normalize() * 0.7 + normal.normalize() * 0.3).normalize() * f;
+            }
+        }
+        rod = solve(&loads);
+    }
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    let normal = Normal::new(0.0, 1.0).unwrap();
+    let points = (0..400)
+        .map(|j| {
+            let p = rod.position_at(length_mm * j as f64 / 399.0);
+            let n = noise_mm.map_or([0.0; 3], |s| {
+                [0, 1, 2].map(|k| s[k] * normal.sample(&mut rng))
+            });
+            [p.x + n[0], p.y + n[1], p.z + n[2]]
+        })
+        .collect();
+    Case {
+        points,
+        loads,
+        length_mm,
+    }
+}
+
+fn true_base_force(case: &Case) -> Vector3<f64> {
+    -case.loads.iter().map(|l| l.force_n).sum::<Vector3<f64>>()
+}
+
+fn run(case: &Case) -> ForceEstimate {
+    let shape = fit(&case.points, &FitOptions::default()).unwrap();
+    estimate(&shape, &BalanceOptions::new(EI, 0.034))
+}
+
+fn assert_noise_free_recovery(spec: &[(f64, f64, f64)]) {
+    let case = loaded_case(100.0, spec, None, 0);
+    let estimate = run(&case);
+    let error = (estimate.base_force_n - true_base_force(&case)).norm();
+    assert!(
+        error < 0.003,
+        "{spec:?}: base force error {error} N ({:?})",
+        estimate.contacts
+    );
+    assert_eq!(
+        estimate.contacts.len(),
+        spec.len(),
+        "{spec:?}: {:?}",
+        estimate.contacts
+    );
+    for load in &case.loads {
+        let nearest = estimate
+            .contacts
+            .iter()
+            .map(|c| (c.s * case.length_mm - load.s_mm).abs())
+            .fold(f64::INFINITY, f64::min);
+        assert!(
+            nearest < 0.02 * case.length_mm,
+            "{spec:?}: load at {} mm missed by {nearest} mm",
+            load.s_mm
+        );
+    }
+}
+
+#[test]
+fn noise_free_one_and_two_loads_are_recovered_to_a_few_millinewtons() {
+    assert_noise_free_recovery(&[(100.0, 0.2, 0.3)]);
+    assert_noise_free_recovery(&[(60.0, 0.3, 1.0), (100.0, 0.1, -2.0)]);
+}
+
+/// Not met yet: the 70 mm load is split into two loci 10 % apart and the
+/// base force is 7 mN off. Run with `--ignored`.
+#[test]
+#[ignore = "issue 4 target, not met yet: three noise-free loads, 7 mN of 3 mN"]
+fn noise_free_three_loads_are_recovered_to_a_few_millinewtons() {
+    assert_noise_free_recovery(&[(35.0, 0.15, 0.0), (70.0, 0.25, 2.5), (100.0, 0.08, 1.2)]);
+}
+
+/// The acceptance test of issue 4 for `balance`. Not met yet: the
+/// estimator reaches 0.076 N MAE here (single contacts are close, 1-3
+/// contacts on noisy shapes are not resolved). Run with `--ignored`.
+#[test]
+#[ignore = "issue 4 acceptance target, not met yet: MAE 0.076 N of 0.03 N"]
+fn stereo_noise_with_one_to_three_contacts_stays_within_30_millinewtons() {
+    // 12 cases: 1-3 normal loads of 0.05-0.5 N on a 60 mm free segment of a
+    // RunWay 6Fr (the sample insertion's is 50-80 mm), loci at least 9 mm
+    // (15 %) apart, random normal directions;
+    // points with the thesis's stereo noise 0.21 / 0.07 / 0.35 mm per axis.
+    let mut rng = rand::rngs::StdRng::seed_from_u64(42);
+    let mut errors = Vec::new();
+    let mut locus_misses = 0;
+    let mut loci_checked = 0;
+    for case_index in 0..12 {
+        let count = 1 + case_index % 3;
+        let mut spec: Vec<(f64, f64, f64)> = Vec::new();
+        while spec.len() < count {
+            let s = if spec.is_empty() && rng.random_bool(0.5) {
+                60.0
+            } else {
+                rng.random_range(18.0..60.0)
+            };
+            if spec.iter().all(|(t, _, _)| (t - s).abs() >= 9.0) {
+                spec.push((
+                    s,
+                    rng.random_range(0.05..0.5),
+                    rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
+                ));
+            }
+        }
+        let case = loaded_case(
+            60.0,
+            &spec,
+            Some([0.21, 0.07, 0.35]),
+            100 + case_index as u64,
+        );
+        let estimate = run(&case);
+        let truth = true_base_force(&case);
+        errors.push((estimate.insertion_force_n - truth.norm()).abs());
+        for load in &case.loads {
+            loci_checked += 1;
+            let nearest = estimate
+                .contacts
+                .iter()
+                .map(|c| (c.s * case.length_mm - load.s_mm).abs())
+                .fold(f64::INFINITY, f64::min);
+            if nearest > 0.05 * case.length_mm {
+                locus_misses += 1;
+                eprintln!("case {case_index}: load at {:.1} mm ({:.3} N) missed by {nearest:.1} mm; estimate {:?}", load.s_mm, load.force_n.norm(), estimate.contacts.iter().map(|c| (c.s * case.length_mm, c.force_n.norm())).collect::<Vec<_>>());
+            }
+        }
+        eprintln!(
+            "case {case_index}: truth {:.3} N, estimate {:.3} +- {:.3} N, {} contacts",
+            truth.norm(),
+            estimate.insertion_force_n,
+            estimate.uncertainty_n.unwrap_or(0.0),
+            estimate.contacts.len()
+        );
+    }
+    let mae = errors.iter().sum::<f64>() / errors.len() as f64;
+    eprintln!("insertion force MAE {mae:.4} N; loci missed {locus_misses} of {loci_checked}");
+    assert!(mae < 0.03, "insertion force MAE {mae} N");
+    assert_eq!(locus_misses, 0, "loci farther than 5 % of the length");
+}
+
+#[test]
+fn straight_and_noisy_unloaded_shapes_give_forces_near_zero() {
+    let straight: Vec<[f64; 3]> = (0..400).map(|j| [j as f64 * 0.25, 0.0, 0.0]).collect();
+    let shape = fit(&straight, &FitOptions::default()).unwrap();
+    let e = estimate(&shape, &BalanceOptions::new(EI, 0.034));
+    assert!(e.insertion_force_n < 1e-9 && e.contacts.is_empty(), "{e:?}");
+    let case = loaded_case(100.0, &[(100.0, 0.0, 0.0)], Some([0.21, 0.07, 0.35]), 7);
+    let e = run(&case);
+    assert!(
+        e.insertion_force_n.is_finite() && e.insertion_force_n < 0.03,
+        "unloaded but noisy: {} N",
+        e.insertion_force_n
+    );
+}

@@ -1,0 +1,43 @@
+//! Force estimators: from a fitted shape, where the catheter touches the
+//! vessel, how hard, and the force at the port (thesis Chapters 3-5).
+//!
+//! Sign conventions (DESIGN.md): `base_force_n` is the force the port exerts
+//! on the catheter, minus the sum of the contact forces; `axial_force_n` its
+//! component along the port tangent d1(0), positive when the vessel resists
+//! insertion; `insertion_force_n` its magnitude. Contact forces act on the
+//! catheter. Moments in N*mm, world frame.
+
+pub mod balance;
+
+use nalgebra::Vector3;
+
+/// One estimated contact.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Contact {
+    /// Normalised arc length of the locus.
+    pub s: f64,
+    pub position_mm: Vector3<f64>,
+    /// Force on the catheter, N.
+    pub force_n: Vector3<f64>,
+}
+
+/// What an estimator says about one frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ForceEstimate {
+    /// |base_force|, N.
+    pub insertion_force_n: f64,
+    /// base_force . d1(0), N.
+    pub axial_force_n: f64,
+    pub base_force_n: Vector3<f64>,
+    /// Moment the port exerts on the catheter about the port, N*mm.
+    pub base_moment_nmm: Vector3<f64>,
+    pub contacts: Vec<Contact>,
+    /// Force on the catheter at the tip, N (also listed as a contact at s = 1).
+    pub tip_force_n: Vector3<f64>,
+    /// Total friction (tangential contact force), N.
+    pub friction_n: Vector3<f64>,
+    /// RMS misfit of the moment balance, N*mm.
+    pub residual_nmm: f64,
+    /// 1-sigma uncertainty of the insertion force, N (fit and stiffness).
+    pub uncertainty_n: Option<f64>,
+}
