@@ -108,6 +108,12 @@ async fn console_goes_live_and_updates_without_errors() {
         devices,
         serde_json::json!(["replay:connected", "reference-replay:connected"])
     );
+    let series = page.eval("[...document.querySelectorAll('#force-plot path.insertion')].map(p => p.dataset.series)").await.unwrap();
+    assert_eq!(
+        series,
+        serde_json::json!(["reference", "balance"]),
+        "plotted series"
+    );
     let fit_text = page
         .eval("document.querySelector('#readout-fit').textContent")
         .await

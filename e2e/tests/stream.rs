@@ -124,6 +124,33 @@ async fn snapshots_follow_the_schema_at_25_hz_or_more() {
             );
             assert!(sample.axial_force_n.abs() <= sample.insertion_force_n + 1e-12);
         }
+        // The balance estimate runs on every fitted frame, at the same times.
+        let estimate = snapshot
+            .forces
+            .iter()
+            .find(|s| s.id == "balance")
+            .expect("balance estimate series");
+        assert_eq!(estimate.source, protocol::ForceSource::Estimate);
+        let matched: Vec<f64> = estimate
+            .samples
+            .iter()
+            .filter_map(|e| {
+                reference
+                    .samples
+                    .iter()
+                    .find(|r| r.t_s == e.t_s)
+                    .map(|r| (e.insertion_force_n - r.insertion_force_n).abs())
+            })
+            .collect();
+        assert!(
+            matched.len() + 2 >= estimate.samples.len(),
+            "estimate and reference samples do not pair"
+        );
+        let mae = matched.iter().sum::<f64>() / matched.len().max(1) as f64;
+        assert!(
+            mae < 0.04,
+            "balance estimate MAE {mae} N against the replayed reference"
+        );
         let replay = snapshot
             .devices
             .iter()
@@ -137,6 +164,7 @@ async fn snapshots_follow_the_schema_at_25_hz_or_more() {
         .flat_map(|m| {
             m.1.forces
                 .iter()
+                .filter(|s| s.id == "reference")
                 .flat_map(|s| s.samples.iter().map(|x| x.insertion_force_n))
         })
         .fold(0.0, f64::max);

@@ -101,10 +101,11 @@ fn CatheterBadge(snapshot: RwSignal<Option<Snapshot>>) -> impl IntoView {
 
 #[component]
 fn Readouts(snapshot: RwSignal<Option<Snapshot>>) -> impl IntoView {
-    let latest_force = move || {
+    // Latest sample of the series with this id.
+    let latest = move |id: &'static str| {
         snapshot.with(|s| {
             s.as_ref()
-                .and_then(|s| s.forces.first())
+                .and_then(|s| s.forces.iter().find(|series| series.id == id))
                 .and_then(|series| series.samples.last().copied())
         })
     };
@@ -118,10 +119,12 @@ fn Readouts(snapshot: RwSignal<Option<Snapshot>>) -> impl IntoView {
     };
     view! {
         <dl class="readouts">
-            <dt>"insertion force"</dt>
-            <dd id="readout-force">{move || latest_force().map_or("—".into(), |f| format::newtons(f.insertion_force_n))}</dd>
-            <dt>"axial force"</dt>
-            <dd>{move || latest_force().map_or("—".into(), |f| format::newtons(f.axial_force_n))}</dd>
+            <dt>"insertion force (estimate)"</dt>
+            <dd id="readout-force">{move || latest("balance").map_or("—".into(), |f| format::newtons(f.insertion_force_n))}</dd>
+            <dt>"axial force (estimate)"</dt>
+            <dd>{move || latest("balance").map_or("—".into(), |f| format::newtons(f.axial_force_n))}</dd>
+            <dt>"insertion force (reference)"</dt>
+            <dd id="readout-reference">{move || latest("reference").map_or("—".into(), |f| format::newtons(f.insertion_force_n))}</dd>
             <dt>"inserted length"</dt>
             <dd>{move || shape(|s| s.inserted_length_mm.map_or("—".into(), |l| format!("{l:.1} mm")))}</dd>
             <dt>"frame time"</dt>

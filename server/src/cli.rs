@@ -39,6 +39,16 @@ pub enum Command {
     /// fitted gives {"t", "valid": false, "reason"}; malformed input stops
     /// with an error naming the line and field.
     Fit(FitArgs),
+    /// Estimate contact and insertion forces of every frame (JSON Lines).
+    ///
+    /// Fits each frame's centerline, then runs the force estimator. One line
+    /// per frame: t, method, insertion_force (N, |base_force|), axial_force
+    /// (N, signed, positive when the vessel resists insertion), base_force
+    /// (N, force of the port on the catheter), base_moment (N*mm), contacts
+    /// [{s, position mm, force N on the catheter}], tip_force (N), friction
+    /// (N), residual (N*mm), uncertainty (N, 1 sigma), elapsed_ms. A frame
+    /// that cannot be estimated gives {"t", "valid": false, "reason"}.
+    Estimate(EstimateArgs),
     /// Calibrate a stereo camera pair from checkerboard image pairs.
     ///
     /// Finds the board's inner corners in each pair (sub-pixel), calibrates
@@ -122,6 +132,25 @@ pub struct TriangulateArgs {
     /// Write an overlay image (segmentation and centerline of both views).
     #[arg(long, value_name = "PNG")]
     pub overlay: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+pub struct EstimateArgs {
+    /// Estimator: balance (the moment balance along the rod, the default);
+    /// icord, icord-published, ifem, ifem-published and steerable are planned.
+    #[arg(long, default_value = "balance", value_name = "METHOD")]
+    pub method: String,
+    /// Catheter: a built-in id (runway-6fr) or a catheter JSON file; its EI
+    /// scales every force.
+    #[arg(
+        long,
+        default_value = "data/sample-insertion.catheter.json",
+        value_name = "ID|FILE"
+    )]
+    pub catheter: String,
+    /// Frames JSON Lines file, or - for standard input.
+    #[arg(long, default_value = "-", value_name = "FILE|-")]
+    pub input: String,
 }
 
 /// Centerline model of `fit`.
@@ -226,6 +255,7 @@ pub fn main() -> ExitCode {
     let result = match cli.command {
         Command::Serve(args) => crate::serve::run(args),
         Command::Fit(args) => crate::fit::run(args),
+        Command::Estimate(args) => crate::estimate::run(args),
         Command::Calibrate(args) => crate::stereo_cli::run_calibrate(args),
         Command::Triangulate(args) => crate::stereo_cli::run_triangulate(args),
     };

@@ -7,11 +7,13 @@
 //!   `/api/v1/stream`.
 //! - [`serve`]: `cathsense serve`: loads inputs, starts plugins, runs the app.
 //! - [`fit`]: `cathsense fit`: frames to fitted centerlines (JSON Lines).
+//! - [`estimate`]: `cathsense estimate`: frames to force estimates.
 //! - [`inputs`]: catheters and input streams shared by the subcommands.
 //! - [`stereo_cli`]: `cathsense calibrate` and `cathsense triangulate`.
 
 pub mod app;
 pub mod cli;
+pub mod estimate;
 pub mod fit;
 pub mod inputs;
 pub mod pipeline;

@@ -1,5 +1,5 @@
-//! The live pipeline: shape-sensor readings in, fitted shapes and snapshots
-//! out. The fit runs on the pipeline task (about 1-2 ms per frame at 30 Hz,
+//! The live pipeline: shape-sensor readings in, fitted shapes, `balance`
+//! force estimates and snapshots out. The fit runs on the pipeline task (about 1-2 ms per frame at 30 Hz,
 //! see the shape_fit bench); heavier estimators will get a thread of their own.
 //!
 //! Readings arrive latest-only (a `watch` channel): when a step is slow the
@@ -12,7 +12,8 @@ use axum::extract::ws::Utf8Bytes;
 use devices::health::DeviceHealth;
 use devices::input::Frame;
 use devices::replay::Reading;
-use estimators::shape::{self, FitOptions, ShapeError};
+use estimators::estimate::balance::{self, BalanceOptions};
+use estimators::shape::{self, FitOptions, Shape, ShapeError};
 use protocol::{
     CatheterInfo, DeviceState, FittedShape, ForceSample, ForceSeries, ForceSource, ShapeSnapshot,
     Snapshot, FITTED_SAMPLES, FORCE_WINDOW_S, STREAM_SCHEMA_VERSION,
@@ -93,10 +94,17 @@ pub struct Pipeline {
     reference: WindowedSeries,
     /// Bezier degree of the last fitted frame (warm start).
     previous_degree: Option<usize>,
+    /// Insertion force estimated by `balance` from each fitted frame.
+    estimate: WindowedSeries,
+    balance: BalanceOptions,
 }
 
 impl Pipeline {
     pub fn new(started: Instant, catheter: CatheterInfo, devices: DeviceRegistry) -> Pipeline {
+        let balance = BalanceOptions::new(
+            catheter.bending_stiffness_nmm2,
+            catheter.stiffness_rel_uncertainty,
+        );
         Pipeline {
             started,
             seq: 0,
@@ -110,6 +118,13 @@ impl Pipeline {
                 source: ForceSource::Reference,
                 samples: VecDeque::new(),
             },
+            estimate: WindowedSeries {
+                id: "balance",
+                label: "balance estimate (from the image shape)",
+                source: ForceSource::Estimate,
+                samples: VecDeque::new(),
+            },
+            balance,
         }
     }
 
@@ -121,7 +136,15 @@ impl Pipeline {
             .as_secs_f64();
         let frame = &reading.frame;
         let (fit, fit_error) = match self.fit(frame) {
-            Ok(fit) => (Some(fit), None),
+            Ok((shape, fit)) => {
+                let estimate = balance::estimate(&shape, &self.balance);
+                self.estimate.push(ForceSample {
+                    t_s,
+                    insertion_force_n: estimate.insertion_force_n,
+                    axial_force_n: estimate.axial_force_n,
+                });
+                (Some(fit), None)
+            }
             Err(e) => (None, Some(e.to_string())),
         };
         self.shape = Some(ShapeSnapshot {
@@ -144,7 +167,7 @@ impl Pipeline {
     }
 
     /// Fits the frame's centerline, warm-started from the previous degree.
-    fn fit(&mut self, frame: &Frame) -> Result<FittedShape, ShapeError> {
+    fn fit(&mut self, frame: &Frame) -> Result<(Shape, FittedShape), ShapeError> {
         let started = Instant::now();
         let options = FitOptions {
             inserted_length_mm: frame.inserted_length_mm,
@@ -155,7 +178,7 @@ impl Pipeline {
         self.previous_degree = shape.bezier_degree().or(self.previous_degree);
         let samples = shape.samples(FITTED_SAMPLES);
         let length_mm = shape.length_mm();
-        Ok(FittedShape {
+        let fitted = FittedShape {
             model: if shape.bezier_degree().is_some() {
                 "bezier"
             } else {
@@ -172,17 +195,18 @@ impl Pipeline {
             centerline_mm: samples.iter().map(|x| x.position_mm.into()).collect(),
             curvature_per_mm: samples.iter().map(|x| x.curvature_per_mm).collect(),
             fit_ms: started.elapsed().as_secs_f64() * 1e3,
-        })
+        };
+        Ok((shape, fitted))
     }
 
     /// The next snapshot at `now`.
     pub fn snapshot(&mut self, now: Instant) -> Snapshot {
         self.seq += 1;
-        let forces = if self.reference.samples.is_empty() {
-            vec![]
-        } else {
-            vec![self.reference.to_wire()]
-        };
+        let forces = [&self.reference, &self.estimate]
+            .into_iter()
+            .filter(|series| !series.samples.is_empty())
+            .map(WindowedSeries::to_wire)
+            .collect();
         Snapshot {
             schema: STREAM_SCHEMA_VERSION,
             seq: self.seq,

@@ -1,0 +1,162 @@
+//! `cathsense estimate`: frames in, force estimates out, one JSON line per
+//! frame (sign conventions in DESIGN.md and `estimators::estimate`).
+
+use crate::cli::EstimateArgs;
+use crate::inputs;
+use estimators::estimate::balance::{self, BalanceOptions};
+use estimators::estimate::ForceEstimate;
+use estimators::shape::{self, FitOptions};
+use serde::Serialize;
+use std::io::{BufRead, Write};
+use std::time::Instant;
+
+/// Methods this build implements.
+pub const METHODS: &[&str] = &["balance"];
+/// Methods the thesis and the product define that are not built yet.
+const PLANNED: &[&str] = &[
+    "icord",
+    "icord-published",
+    "ifem",
+    "ifem-published",
+    "steerable",
+];
+
+#[derive(Debug, Serialize)]
+struct ContactLine {
+    s: f64,
+    position: [f64; 3],
+    force: [f64; 3],
+}
+
+#[derive(Debug, Serialize)]
+struct EstimateLine {
+    t: f64,
+    valid: bool,
+    method: &'static str,
+    /// N
+    insertion_force: f64,
+    /// N, signed
+    axial_force: f64,
+    /// N
+    base_force: [f64; 3],
+    /// N*mm
+    base_moment: [f64; 3],
+    contacts: Vec<ContactLine>,
+    /// N
+    tip_force: [f64; 3],
+    /// N
+    friction: [f64; 3],
+    /// RMS moment-balance misfit, N*mm
+    residual: f64,
+    /// N, 1 sigma
+    uncertainty: Option<f64>,
+    elapsed_ms: f64,
+}
+
+#[derive(Debug, Serialize)]
+struct InvalidLine {
+    t: f64,
+    valid: bool,
+    method: &'static str,
+    reason: String,
+}
+
+fn v3(v: &nalgebra::Vector3<f64>) -> [f64; 3] {
+    [0, 1, 2].map(|k| (v[k] * 1e6).round() / 1e6)
+}
+
+fn line(t: f64, method: &'static str, e: &ForceEstimate, elapsed_ms: f64) -> EstimateLine {
+    EstimateLine {
+        t,
+        valid: true,
+        method,
+        insertion_force: e.insertion_force_n,
+        axial_force: e.axial_force_n,
+        base_force: v3(&e.base_force_n),
+        base_moment: v3(&e.base_moment_nmm),
+        contacts: e
+            .contacts
+            .iter()
+            .map(|c| ContactLine {
+                s: c.s,
+                position: v3(&c.position_mm),
+                force: v3(&c.force_n),
+            })
+            .collect(),
+        tip_force: v3(&e.tip_force_n),
+        friction: v3(&e.friction_n),
+        residual: e.residual_nmm,
+        uncertainty: e.uncertainty_n,
+        elapsed_ms,
+    }
+}
+
+/// Checks a method name against the built ones, naming the valid choices.
+pub fn check_method(method: &str) -> Result<&'static str, String> {
+    if let Some(m) = METHODS.iter().find(|m| **m == method) {
+        return Ok(m);
+    }
+    if PLANNED.contains(&method) {
+        return Err(format!(
+            "method `{method}` is not built yet (available: {})",
+            METHODS.join(", ")
+        ));
+    }
+    Err(format!(
+        "unknown method `{method}` (available: {}; planned: {})",
+        METHODS.join(", "),
+        PLANNED.join(", ")
+    ))
+}
+
+pub fn run(args: EstimateArgs) -> Result<(), String> {
+    let method = check_method(&args.method)?;
+    let catheter = inputs::load_catheter(&args.catheter)?;
+    let options = BalanceOptions::new(
+        catheter.bending_stiffness_nmm2(),
+        catheter.stiffness_rel_uncertainty,
+    );
+    let (name, reader) = inputs::open_input(&args.input)?;
+    let mut out = std::io::BufWriter::new(std::io::stdout().lock());
+    let (mut previous_t, mut previous_degree) = (None, None);
+    for (i, text) in BufRead::lines(reader).enumerate() {
+        let text = text.map_err(|e| format!("{name}:{}: cannot read: {e}", i + 1))?;
+        let Some(frame) = devices::input::parse_frame_line(&name, i + 1, &text, previous_t)
+            .map_err(|e| e.to_string())?
+        else {
+            continue;
+        };
+        previous_t = Some(frame.t_s);
+        let started = Instant::now();
+        let fit_options = FitOptions {
+            inserted_length_mm: frame.inserted_length_mm,
+            previous_degree,
+            ..FitOptions::default()
+        };
+        let json = match shape::fit(&frame.points_mm, &fit_options) {
+            Ok(shape) => {
+                previous_degree = shape.bezier_degree().or(previous_degree);
+                let estimate = balance::estimate(&shape, &options);
+                serde_json::to_string(&line(
+                    frame.t_s,
+                    method,
+                    &estimate,
+                    started.elapsed().as_secs_f64() * 1e3,
+                ))
+            }
+            Err(e) => serde_json::to_string(&InvalidLine {
+                t: frame.t_s,
+                valid: false,
+                method,
+                reason: format!("shape: {e}"),
+            }),
+        }
+        .map_err(|e| format!("cannot encode the result of {name}:{}: {e}", i + 1))?;
+        match writeln!(out, "{json}").and_then(|_| out.flush()) {
+            Ok(()) => {}
+            Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => return Ok(()),
+            Err(e) => return Err(format!("cannot write the output: {e}")),
+        }
+    }
+    Ok(())
+}
