@@ -1,5 +1,5 @@
 //! Latency of the force estimators per frame (budget on one core: balance
-//! 2 ms), on 400-point frames of a loaded 60 mm RunWay 6Fr from the forward
+//! 2 ms, steerable 50 us), on 400-point frames of a loaded 60 mm RunWay 6Fr from the forward
 //! rod with stereo noise, and on the sample insertion's frames.
 
 use criterion::{criterion_group, criterion_main, Criterion};
@@ -12,11 +12,21 @@ use rand_distr::{Distribution, Normal};
 use std::hint::black_box;
 
 fn loaded_frame() -> Vec<[f64; 3]> {
-    let props = RodProperties { length_mm: 60.0, ei_nmm2: 715.7, gj_nmm2: 715.7 / 1.395 };
+    let props = RodProperties {
+        length_mm: 60.0,
+        ei_nmm2: 715.7,
+        gj_nmm2: 715.7 / 1.395,
+    };
     let loads = RodLoads {
         points: vec![
-            PointLoad { s_mm: 35.0, force_n: Vector3::new(0.0, 0.2, 0.05) },
-            PointLoad { s_mm: 60.0, force_n: Vector3::new(0.0, -0.05, 0.1) },
+            PointLoad {
+                s_mm: 35.0,
+                force_n: Vector3::new(0.0, 0.2, 0.05),
+            },
+            PointLoad {
+                s_mm: 60.0,
+                force_n: Vector3::new(0.0, -0.05, 0.1),
+            },
         ],
         ..RodLoads::default()
     };
@@ -35,12 +45,16 @@ fn loaded_frame() -> Vec<[f64; 3]> {
 fn bench(c: &mut Criterion) {
     let options = BalanceOptions::new(715.7, 0.034);
     let shape = fit(&loaded_frame(), &FitOptions::default()).unwrap();
-    c.bench_function("balance/loaded_400pts", |b| b.iter(|| estimate(black_box(&shape), &options)));
+    c.bench_function("balance/loaded_400pts", |b| {
+        b.iter(|| estimate(black_box(&shape), &options))
+    });
     let text = include_str!("../../data/sample-insertion.frames.jsonl");
     let v: serde_json::Value = serde_json::from_str(text.lines().nth(45).unwrap()).unwrap();
     let points: Vec<[f64; 3]> = serde_json::from_value(v["points"].clone()).unwrap();
     let shape = fit(&points, &FitOptions::default()).unwrap();
-    c.bench_function("balance/sample_200pts", |b| b.iter(|| estimate(black_box(&shape), &options)));
+    c.bench_function("balance/sample_200pts", |b| {
+        b.iter(|| estimate(black_box(&shape), &options))
+    });
 }
 
 criterion_group!(benches, bench);

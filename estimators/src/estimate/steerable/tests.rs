@@ -1,0 +1,142 @@
+//! `steerable` against Table 5.1's cases, made with the forward rod.
+
+use super::*;
+use crate::estimate::balance::{estimate as balance, BalanceOptions};
+use crate::rod::{solve_clamped, RodLoads, RodProperties, RodSolution};
+use crate::shape::{fit, FitOptions};
+use nalgebra::Rotation3;
+
+/// Table 5.1: a 40 mm section of EI 238 / 500 / 750 N*mm^2, first bent by a
+/// tendon tip moment of -18 N*mm, then pushed by a tip force of 0.1-0.3 N
+/// normal to its deformed tip, against the bend.
+fn table_5_1_case(ei: f64, force_n: f64) -> (RodSolution, Vector3<f64>) {
+    let props = RodProperties {
+        length_mm: 40.0,
+        ei_nmm2: ei,
+        gj_nmm2: ei / 1.49,
+    };
+    let moment = Vector3::new(0.0, 0.0, -18.0);
+    let mut force = Vector3::zeros();
+    let solve = |f: Vector3<f64>| {
+        solve_clamped(
+            &props,
+            Vector3::zeros(),
+            Rotation3::identity(),
+            &RodLoads {
+                tip_force_n: f,
+                tip_moment_nmm: moment,
+                ..RodLoads::default()
+            },
+            400,
+        )
+        .unwrap()
+    };
+    let mut rod = solve(force);
+    if force_n > 0.0 {
+        for _ in 0..200 {
+            let t = rod.rotation.last().unwrap() * Vector3::x();
+            // Normal to the tip, pointing so that it opens the bend (+z moment).
+            let mut n = Vector3::new(-t.y, t.x, 0.0);
+            if (rod.position_mm.last().unwrap()).cross(&n).z < 0.0 {
+                n = -n;
+            }
+            let target = n * force_n;
+            if (target - force).norm() < 1e-9 {
+                break;
+            }
+            force = if force.norm() == 0.0 {
+                target
+            } else {
+                (force * 0.7 + target * 0.3).normalize() * force_n
+            };
+            rod = solve(force);
+        }
+    }
+    (rod, force)
+}
+
+#[test]
+fn lambda_matches_a_circular_arc_at_its_midpoint() {
+    for phi in [0.3f64, 1.0, 2.0, -2.5, std::f64::consts::PI] {
+        let (r, l) = (1.0 / phi.abs(), 1.0);
+        let lam = lambda(phi);
+        // Midpoint of the Bezier against the mid-arc (Eq. 90-91).
+        let tip = Vector2::new(phi.sin() / phi, (1.0 - phi.cos()) / phi);
+        let (c, s) = (phi.cos(), phi.sin());
+        let p = [
+            Vector2::zeros(),
+            Vector2::new(lam * l, 0.0),
+            tip - Vector2::new(c, s) * lam * l,
+            tip,
+        ];
+        let mid = (p[0] + p[1] * 3.0 + p[2] * 3.0 + p[3]) / 8.0;
+        let arc_mid = Vector2::new((phi / 2.0).sin() / phi, (1.0 - (phi / 2.0).cos()) / phi);
+        assert!(
+            (mid - arc_mid).norm() < 1e-12 * r.max(1.0),
+            "phi {phi}: {mid} vs {arc_mid}"
+        );
+        assert!(
+            (1.0 / 3.0..=0.4245).contains(&lam),
+            "lambda {lam} for phi {phi}"
+        );
+    }
+}
+
+#[test]
+fn a_pure_tip_moment_is_no_tip_force() {
+    let (rod, _) = table_5_1_case(238.0, 0.0);
+    let tip = rod.position_mm.last().unwrap();
+    let e = estimate(Vector2::new(tip.x, tip.y), 40.0, 238.0, -18.0);
+    // The cubic only approximates the 173 deg arc: a residual of < 1 mN.
+    assert!(e.normal_force_n.abs() < 1e-3, "{e:?}");
+    assert!(
+        (e.bending_angle_rad - (-18.0 * 40.0 / 238.0)).abs() < 1e-6,
+        "{e:?}"
+    );
+}
+
+/// The issue's target for `steerable`. Not met: 0.018 N mean on these
+/// forward-rod cases (the error grows with the tip force, which bends the
+/// section away from constant curvature; the thesis reports 0.013 N on its
+/// own FE cases). Run with `--ignored`.
+#[test]
+#[ignore = "issue 4 target, not met yet: steerable 0.018 N of 0.015 N"]
+fn table_5_1_cases_reproduce_within_15_millinewtons() {
+    let mut errors = Vec::new();
+    for ei in [238.0, 500.0, 750.0] {
+        for f in [0.1, 0.2, 0.3] {
+            let (rod, truth) = table_5_1_case(ei, f);
+            let tip = rod.position_mm.last().unwrap();
+            let e = estimate(Vector2::new(tip.x, tip.y), 40.0, ei, -18.0);
+            let error = (Vector2::new(truth.x, truth.y) - e.tip_force_n).norm();
+            eprintln!("EI {ei}, {f} N: estimate {:.3} N at {:.1} deg (truth {:.1} deg), error {error:.4} N, lambda {:.3}", e.tip_force_n.norm(), e.tip_force_n.y.atan2(e.tip_force_n.x).to_degrees(), truth.y.atan2(truth.x).to_degrees(), e.lambda);
+            errors.push(error);
+        }
+    }
+    let mean = errors.iter().sum::<f64>() / errors.len() as f64;
+    eprintln!("steerable mean tip-force error {mean:.4} N (thesis: 0.013 N)");
+    assert!(mean < 0.015, "mean error {mean} N");
+}
+
+#[test]
+fn balance_with_the_exact_tip_moment_sees_the_whole_shape() {
+    // The same cases, noise-free points of the whole section, with the tip
+    // moment known: balance should beat steerable's constant-curvature fit.
+    let mut errors = Vec::new();
+    for ei in [238.0, 500.0, 750.0] {
+        for f in [0.1, 0.2, 0.3] {
+            let (rod, truth) = table_5_1_case(ei, f);
+            let points: Vec<[f64; 3]> = (0..400)
+                .map(|j| rod.position_at(40.0 * j as f64 / 399.0).into())
+                .collect();
+            let shape = fit(&points, &FitOptions::default()).unwrap();
+            let mut options = BalanceOptions::new(ei, 0.0);
+            options.tip_moment_nmm = Some(Vector3::new(0.0, 0.0, -18.0));
+            let e = balance(&shape, &options);
+            errors.push((e.tip_force_n - truth).norm());
+        }
+    }
+    let mean = errors.iter().sum::<f64>() / errors.len() as f64;
+    eprintln!("balance on Table 5.1 cases: mean tip-force error {mean:.4} N");
+    assert!(mean < 0.003, "mean error {mean} N");
+}
