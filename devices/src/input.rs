@@ -46,7 +46,8 @@ pub struct Frame {
     pub points_mm: Vec<[f64; 3]>,
     /// Robot-inserted length, mm.
     pub inserted_length_mm: Option<f64>,
-    /// Tendon tip moment of a steerable catheter, N*mm.
+    /// Tendon tip moment of a steerable catheter, N*mm, about the bending
+    /// plane's normal d1(0) x (tip - port) (positive bends it the way it is bent).
     pub tip_moment_nmm: Option<f64>,
 }
 

@@ -111,3 +111,106 @@ fn unknown_and_unbuilt_methods_list_the_valid_ones() {
     ]);
     assert!(String::from_utf8_lossy(&out.stderr).contains("runway-6fr"));
 }
+
+/// A 40 mm steerable section (Table 5.1: EI 238 N*mm^2, tendon moment
+/// 18 N*mm bending it down, a 0.1 N tip force normal to its tip opening the
+/// bend), solved by the forward rod; returns the frame line and the true
+/// tip force.
+fn steerable_frame(t: f64, with_moment: bool) -> (String, nalgebra::Vector3<f64>) {
+    use estimators::rod::{solve_clamped, RodLoads, RodProperties};
+    use nalgebra::{Rotation3, Vector3};
+    let props = RodProperties {
+        length_mm: 40.0,
+        ei_nmm2: 238.0,
+        gj_nmm2: 238.0 / 1.49,
+    };
+    let moment = Vector3::new(0.0, 0.0, -18.0);
+    let solve = |f: Vector3<f64>| {
+        solve_clamped(
+            &props,
+            Vector3::zeros(),
+            Rotation3::identity(),
+            &RodLoads {
+                tip_force_n: f,
+                tip_moment_nmm: moment,
+                ..RodLoads::default()
+            },
+            400,
+        )
+        .unwrap()
+    };
+    let mut force = Vector3::zeros();
+    let mut rod = solve(force);
+    for _ in 0..200 {
+        let tangent = rod.rotation.last().unwrap() * Vector3::x();
+        let mut n = Vector3::new(-tangent.y, tangent.x, 0.0);
+        if rod.position_mm.last().unwrap().cross(&n).z < 0.0 {
+            n = -n;
+        }
+        let target = n * 0.1;
+        if (target - force).norm() < 1e-10 {
+            break;
+        }
+        force = if force.norm() == 0.0 {
+            target
+        } else {
+            (force * 0.7 + target * 0.3).normalize() * 0.1
+        };
+        rod = solve(force);
+    }
+    let points: Vec<[f64; 3]> = (0..400)
+        .map(|j| rod.position_at(40.0 * j as f64 / 399.0).into())
+        .collect();
+    // The section bends towards -y: its bending-plane normal is -z, about
+    // which the tendons' -18 N*mm about +z is +18 N*mm.
+    let mut frame = serde_json::json!({"t": t, "points": points});
+    if with_moment {
+        frame["tip_moment"] = serde_json::json!(18.0);
+    }
+    (frame.to_string(), force)
+}
+
+#[test]
+fn steerable_and_balance_read_the_tip_moment_of_a_steerable_section() {
+    let dir = tempfile::tempdir().unwrap();
+    // An 18 Fr hyperelastic prototype: OD 6 mm, E chosen for EI = 238 N*mm^2.
+    let i = std::f64::consts::PI / 64.0 * 6f64.powi(4);
+    let catheter = dir.path().join("steerable.json");
+    std::fs::write(&catheter, serde_json::json!({"length": 40.0, "outer_diameter": 6.0, "inner_diameter": 0.0, "youngs_modulus": 238.0 / i, "poisson": 0.49, "density": 1.1e-6}).to_string()).unwrap();
+    let (with, truth) = steerable_frame(0.0, true);
+    let (without, _) = steerable_frame(0.1, false);
+    let frames = dir.path().join("frames.jsonl");
+    std::fs::write(&frames, format!("{with}\n{without}\n")).unwrap();
+    let tip_error = |line: &serde_json::Value| {
+        let f: Vec<f64> = serde_json::from_value(line["tip_force"].clone()).unwrap();
+        (nalgebra::Vector3::new(f[0], f[1], f[2]) - truth).norm()
+    };
+    for (method, bound) in [("steerable", 0.01), ("balance", 0.003)] {
+        let out = run_cathsense(&[
+            "estimate",
+            "--method",
+            method,
+            "--catheter",
+            catheter.to_str().unwrap(),
+            "--input",
+            frames.to_str().unwrap(),
+        ]);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&out.stdout)
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect();
+        assert_eq!(lines[0]["valid"], true, "{}", lines[0]);
+        let error = tip_error(&lines[0]);
+        eprintln!("{method}: tip force error {error:.5} N");
+        assert!(error < bound, "{method}: tip force error {error} N");
+        if method == "steerable" {
+            assert_eq!(lines[1]["valid"], false);
+            assert!(lines[1]["reason"].as_str().unwrap().contains("tip_moment"));
+        }
+    }
+}

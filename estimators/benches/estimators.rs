@@ -55,6 +55,11 @@ fn bench(c: &mut Criterion) {
     c.bench_function("balance/sample_200pts", |b| {
         b.iter(|| estimate(black_box(&shape), &options))
     });
+    // Steerable: tip position only (Table 5.1's 40 mm section, EI 238).
+    let tip = nalgebra::Vector2::new(12.0, -20.0);
+    c.bench_function("steerable/tip_position", |b| {
+        b.iter(|| estimators::estimate::steerable::estimate(black_box(tip), 40.0, 238.0, -18.0))
+    });
 }
 
 criterion_group!(benches, bench);

@@ -136,8 +136,12 @@ pub struct TriangulateArgs {
 
 #[derive(Debug, Args)]
 pub struct EstimateArgs {
-    /// Estimator: balance (the moment balance along the rod, the default);
-    /// icord, icord-published, ifem, ifem-published and steerable are planned.
+    /// Estimator: balance (the moment balance along the rod, the default) or
+    /// steerable (tip force of a tendon-driven section from its tip position,
+    /// thesis Ch. 5; needs each frame's tip_moment); icord, icord-published,
+    /// ifem and ifem-published are planned. A frame's tip_moment (N*mm) acts
+    /// about the bending-plane normal d1(0) x (tip - port): positive bends
+    /// the catheter the way it is bent.
     #[arg(long, default_value = "balance", value_name = "METHOD")]
     pub method: String,
     /// Catheter: a built-in id (runway-6fr) or a catheter JSON file; its EI

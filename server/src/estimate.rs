@@ -4,22 +4,17 @@
 use crate::cli::EstimateArgs;
 use crate::inputs;
 use estimators::estimate::balance::{self, BalanceOptions};
-use estimators::estimate::ForceEstimate;
+use estimators::estimate::{steerable, Contact, ForceEstimate};
 use estimators::shape::{self, FitOptions};
+use nalgebra::{Vector2, Vector3};
 use serde::Serialize;
 use std::io::{BufRead, Write};
 use std::time::Instant;
 
 /// Methods this build implements.
-pub const METHODS: &[&str] = &["balance"];
+pub const METHODS: &[&str] = &["balance", "steerable"];
 /// Methods the thesis and the product define that are not built yet.
-const PLANNED: &[&str] = &[
-    "icord",
-    "icord-published",
-    "ifem",
-    "ifem-published",
-    "steerable",
-];
+const PLANNED: &[&str] = &["icord", "icord-published", "ifem", "ifem-published"];
 
 #[derive(Debug, Serialize)]
 struct ContactLine {
@@ -91,6 +86,65 @@ fn line(t: f64, method: &'static str, e: &ForceEstimate, elapsed_ms: f64) -> Est
     }
 }
 
+/// The bending plane of a frame: port, unit axes e_x = d1(0) and e_y (in
+/// the plane of the port tangent and the tip), and the plane normal
+/// n = e_x x e_y, about which a frame's `tip_moment` acts.
+struct BendingPlane {
+    port: Vector3<f64>,
+    e_x: Vector3<f64>,
+    e_y: Vector3<f64>,
+    normal: Vector3<f64>,
+}
+
+fn bending_plane(shape: &shape::Shape) -> BendingPlane {
+    let port = shape.sample(0.0);
+    let tip = shape.sample(1.0).position_mm;
+    let e_x = port.frame.d1;
+    let chord = tip - port.position_mm;
+    let lateral = chord - e_x * e_x.dot(&chord);
+    let e_y = if lateral.norm() > 1e-9 {
+        lateral.normalize()
+    } else {
+        port.frame.d2
+    };
+    BendingPlane {
+        port: port.position_mm,
+        e_x,
+        e_y,
+        normal: e_x.cross(&e_y),
+    }
+}
+
+/// `steerable` on a fitted frame: tip position in the bending plane, the
+/// fitted length as the bending section, the frame's tip moment.
+fn estimate_steerable(shape: &shape::Shape, ei_nmm2: f64, tip_moment_nmm: f64) -> ForceEstimate {
+    let plane = bending_plane(shape);
+    let tip = shape.sample(1.0).position_mm;
+    let local = Vector2::new(
+        (tip - plane.port).dot(&plane.e_x),
+        (tip - plane.port).dot(&plane.e_y),
+    );
+    let e = steerable::estimate(local, shape.length_mm(), ei_nmm2, tip_moment_nmm);
+    let tip_force = plane.e_x * e.tip_force_n.x + plane.e_y * e.tip_force_n.y;
+    let base_force = -tip_force;
+    let moment = plane.normal * tip_moment_nmm;
+    ForceEstimate {
+        insertion_force_n: base_force.norm(),
+        axial_force_n: base_force.dot(&plane.e_x),
+        base_force_n: base_force,
+        base_moment_nmm: -((tip - plane.port).cross(&tip_force) + moment),
+        contacts: vec![Contact {
+            s: 1.0,
+            position_mm: tip,
+            force_n: tip_force,
+        }],
+        tip_force_n: tip_force,
+        friction_n: Vector3::zeros(),
+        residual_nmm: 0.0,
+        uncertainty_n: None,
+    }
+}
+
 /// Checks a method name against the built ones, naming the valid choices.
 pub fn check_method(method: &str) -> Result<&'static str, String> {
     if let Some(m) = METHODS.iter().find(|m| **m == method) {
@@ -136,13 +190,32 @@ pub fn run(args: EstimateArgs) -> Result<(), String> {
         let json = match shape::fit(&frame.points_mm, &fit_options) {
             Ok(shape) => {
                 previous_degree = shape.bezier_degree().or(previous_degree);
-                let estimate = balance::estimate(&shape, &options);
-                serde_json::to_string(&line(
-                    frame.t_s,
-                    method,
-                    &estimate,
-                    started.elapsed().as_secs_f64() * 1e3,
-                ))
+                let estimate = match (method, frame.tip_moment_nmm) {
+                    ("steerable", None) => {
+                        Err("steerable needs the frame's tip_moment (N*mm)".to_string())
+                    }
+                    ("steerable", Some(m)) => Ok(estimate_steerable(&shape, options.ei_nmm2, m)),
+                    (_, tip_moment) => {
+                        let mut options = options.clone();
+                        options.tip_moment_nmm =
+                            tip_moment.map(|m| bending_plane(&shape).normal * m);
+                        Ok(balance::estimate(&shape, &options))
+                    }
+                };
+                match estimate {
+                    Ok(e) => serde_json::to_string(&line(
+                        frame.t_s,
+                        method,
+                        &e,
+                        started.elapsed().as_secs_f64() * 1e3,
+                    )),
+                    Err(reason) => serde_json::to_string(&InvalidLine {
+                        t: frame.t_s,
+                        valid: false,
+                        method,
+                        reason,
+                    }),
+                }
             }
             Err(e) => serde_json::to_string(&InvalidLine {
                 t: frame.t_s,
