@@ -117,47 +117,43 @@ fn unknown_and_unbuilt_methods_list_the_valid_ones() {
 /// bend), solved by the forward rod; returns the frame line and the true
 /// tip force.
 fn steerable_frame(t: f64, with_moment: bool) -> (String, nalgebra::Vector3<f64>) {
-    use estimators::rod::{solve_clamped, RodLoads, RodProperties};
+    use estimators::rod::{
+        solve_clamped, solve_with_normal_loads, NormalLoad, RodLoads, RodProperties,
+    };
     use nalgebra::{Rotation3, Vector3};
     let props = RodProperties {
         length_mm: 40.0,
         ei_nmm2: 238.0,
         gj_nmm2: 238.0 / 1.49,
     };
-    let moment = Vector3::new(0.0, 0.0, -18.0);
-    let solve = |f: Vector3<f64>| {
-        solve_clamped(
-            &props,
-            Vector3::zeros(),
-            Rotation3::identity(),
-            &RodLoads {
-                tip_force_n: f,
-                tip_moment_nmm: moment,
-                ..RodLoads::default()
-            },
-            400,
-        )
-        .unwrap()
+    let moment = RodLoads {
+        tip_moment_nmm: Vector3::new(0.0, 0.0, -18.0),
+        ..RodLoads::default()
     };
-    let mut force = Vector3::zeros();
-    let mut rod = solve(force);
-    for _ in 0..200 {
-        let tangent = rod.rotation.last().unwrap() * Vector3::x();
-        let mut n = Vector3::new(-tangent.y, tangent.x, 0.0);
-        if rod.position_mm.last().unwrap().cross(&n).z < 0.0 {
-            n = -n;
-        }
-        let target = n * 0.1;
-        if (target - force).norm() < 1e-10 {
-            break;
-        }
-        force = if force.norm() == 0.0 {
-            target
-        } else {
-            (force * 0.7 + target * 0.3).normalize() * 0.1
-        };
-        rod = solve(force);
-    }
+    // Start the force on the side that opens the bend the moment made.
+    let bent = solve_clamped(
+        &props,
+        Vector3::zeros(),
+        Rotation3::identity(),
+        &moment,
+        400,
+    )
+    .unwrap();
+    let tip = [NormalLoad {
+        s_mm: 40.0,
+        magnitude_n: 0.1,
+        initial_direction: bent.opening_normal_at_tip(),
+    }];
+    let (rod, acting) = solve_with_normal_loads(
+        &props,
+        Vector3::zeros(),
+        Rotation3::identity(),
+        &tip,
+        &moment,
+        400,
+    )
+    .unwrap();
+    let force = acting[0].force_n;
     let points: Vec<[f64; 3]> = (0..400)
         .map(|j| rod.position_at(40.0 * j as f64 / 399.0).into())
         .collect();

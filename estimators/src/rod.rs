@@ -117,6 +117,21 @@ impl RodSolution {
         -self.force_n[0]
     }
 
+    /// The unit normal to the tip tangent, in the plane of the bending moment
+    /// at the base, on the side whose moment about the base opposes that
+    /// bending: the direction of a tip force that opens the bend.
+    pub fn opening_normal_at_tip(&self) -> Vector3<f64> {
+        let t = self.rotation.last().expect("nodes") * Vector3::x();
+        let m0 = self.moment_nmm[0];
+        let n = m0.cross(&t).normalize();
+        let arm = self.position_mm.last().expect("nodes") - self.position_mm[0];
+        if arm.cross(&n).dot(&m0) > 0.0 {
+            -n
+        } else {
+            n
+        }
+    }
+
     /// Position at arc length s by cubic Hermite interpolation (tangent d1).
     pub fn position_at(&self, s: f64) -> Vector3<f64> {
         let k = self
@@ -333,6 +348,72 @@ pub fn solve_clamped(
         moment_nmm: out.moment,
         force_n,
         shooting_residual_nmm,
+    })
+}
+
+/// A contact load of fixed magnitude kept normal to the deformed rod at its
+/// locus (frictionless contact), starting from `initial_direction`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NormalLoad {
+    pub s_mm: f64,
+    pub magnitude_n: f64,
+    pub initial_direction: Vector3<f64>,
+}
+
+/// Solves the clamped rod under `normal` loads that stay normal to the rod
+/// where they act, plus the fixed `other` loads: an under-relaxed fixed point
+/// (each load turned 30 % of the way to the normal plane per pass; a load
+/// kept normal is a follower load, and the plain iteration oscillates at
+/// large deflections), until every load is normal to within 1e-4 (cosine).
+/// Returns the solution and the loads as they finally act.
+pub fn solve_with_normal_loads(
+    props: &RodProperties,
+    base_mm: Vector3<f64>,
+    base_rotation: Rotation3<f64>,
+    normal: &[NormalLoad],
+    other: &RodLoads,
+    steps: usize,
+) -> Result<(RodSolution, Vec<PointLoad>), RodError> {
+    let mut directions: Vec<Vector3<f64>> = normal
+        .iter()
+        .map(|l| l.initial_direction.normalize())
+        .collect();
+    let loads_with = |directions: &[Vector3<f64>]| {
+        let mut loads = other.clone();
+        loads
+            .points
+            .extend(normal.iter().zip(directions).map(|(l, d)| PointLoad {
+                s_mm: l.s_mm,
+                force_n: d * l.magnitude_n,
+            }));
+        loads
+    };
+    for _ in 0..300 {
+        let loads = loads_with(&directions);
+        let rod = solve_clamped(props, base_mm, base_rotation, &loads, steps)?;
+        let tangent = |s_mm: f64| {
+            let k = rod
+                .s_mm
+                .partition_point(|&x| x < s_mm - 1e-9)
+                .min(rod.s_mm.len() - 1);
+            rod.rotation[k] * Vector3::x()
+        };
+        let mut worst: f64 = 0.0;
+        for (load, d) in normal.iter().zip(directions.iter_mut()) {
+            let t = tangent(load.s_mm);
+            worst = worst.max(t.dot(d).abs());
+            let in_plane = *d - t * t.dot(d);
+            if in_plane.norm() > 0.0 {
+                *d = (*d * 0.7 + in_plane.normalize() * 0.3).normalize();
+            }
+        }
+        if worst < 1e-4 {
+            let acting = loads.points[other.points.len()..].to_vec();
+            return Ok((rod, acting));
+        }
+    }
+    Err(RodError::NoConvergence {
+        residual_nmm: f64::NAN,
     })
 }
 

@@ -8,7 +8,6 @@ use estimators::estimate::{steerable, Contact, ForceEstimate};
 use estimators::shape::{self, FitOptions};
 use nalgebra::{Vector2, Vector3};
 use serde::Serialize;
-use std::io::{BufRead, Write};
 use std::time::Instant;
 
 /// Methods this build implements.
@@ -163,6 +162,14 @@ pub fn check_method(method: &str) -> Result<&'static str, String> {
     ))
 }
 
+/// One output line: an estimate or the reason there is none.
+#[derive(Debug, Serialize)]
+#[serde(untagged)]
+enum OutputLine {
+    Estimated(Box<EstimateLine>),
+    Invalid(InvalidLine),
+}
+
 pub fn run(args: EstimateArgs) -> Result<(), String> {
     let method = check_method(&args.method)?;
     let catheter = inputs::load_catheter(&args.catheter)?;
@@ -170,66 +177,43 @@ pub fn run(args: EstimateArgs) -> Result<(), String> {
         catheter.bending_stiffness_nmm2(),
         catheter.stiffness_rel_uncertainty,
     );
-    let (name, reader) = inputs::open_input(&args.input)?;
-    let mut out = std::io::BufWriter::new(std::io::stdout().lock());
-    let (mut previous_t, mut previous_degree) = (None, None);
-    for (i, text) in BufRead::lines(reader).enumerate() {
-        let text = text.map_err(|e| format!("{name}:{}: cannot read: {e}", i + 1))?;
-        let Some(frame) = devices::input::parse_frame_line(&name, i + 1, &text, previous_t)
-            .map_err(|e| e.to_string())?
-        else {
-            continue;
-        };
-        previous_t = Some(frame.t_s);
+    let mut previous_degree = None;
+    inputs::stream_frames(&args.input, |frame| {
         let started = Instant::now();
+        let invalid = |reason: String| {
+            OutputLine::Invalid(InvalidLine {
+                t: frame.t_s,
+                valid: false,
+                method,
+                reason,
+            })
+        };
         let fit_options = FitOptions {
             inserted_length_mm: frame.inserted_length_mm,
             previous_degree,
             ..FitOptions::default()
         };
-        let json = match shape::fit(&frame.points_mm, &fit_options) {
-            Ok(shape) => {
-                previous_degree = shape.bezier_degree().or(previous_degree);
-                let estimate = match (method, frame.tip_moment_nmm) {
-                    ("steerable", None) => {
-                        Err("steerable needs the frame's tip_moment (N*mm)".to_string())
-                    }
-                    ("steerable", Some(m)) => Ok(estimate_steerable(&shape, options.ei_nmm2, m)),
-                    (_, tip_moment) => {
-                        let mut options = options.clone();
-                        options.tip_moment_nmm =
-                            tip_moment.map(|m| bending_plane(&shape).normal * m);
-                        Ok(balance::estimate(&shape, &options))
-                    }
-                };
-                match estimate {
-                    Ok(e) => serde_json::to_string(&line(
-                        frame.t_s,
-                        method,
-                        &e,
-                        started.elapsed().as_secs_f64() * 1e3,
-                    )),
-                    Err(reason) => serde_json::to_string(&InvalidLine {
-                        t: frame.t_s,
-                        valid: false,
-                        method,
-                        reason,
-                    }),
-                }
+        let shape = match shape::fit(&frame.points_mm, &fit_options) {
+            Ok(shape) => shape,
+            Err(e) => return invalid(format!("shape: {e}")),
+        };
+        previous_degree = shape.bezier_degree().or(previous_degree);
+        let estimate = match (method, frame.tip_moment_nmm) {
+            ("steerable", None) => {
+                return invalid("steerable needs the frame's tip_moment (N*mm)".into())
             }
-            Err(e) => serde_json::to_string(&InvalidLine {
-                t: frame.t_s,
-                valid: false,
-                method,
-                reason: format!("shape: {e}"),
-            }),
-        }
-        .map_err(|e| format!("cannot encode the result of {name}:{}: {e}", i + 1))?;
-        match writeln!(out, "{json}").and_then(|_| out.flush()) {
-            Ok(()) => {}
-            Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => return Ok(()),
-            Err(e) => return Err(format!("cannot write the output: {e}")),
-        }
-    }
-    Ok(())
+            ("steerable", Some(m)) => estimate_steerable(&shape, options.ei_nmm2, m),
+            (_, tip_moment) => {
+                let mut options = options.clone();
+                options.tip_moment_nmm = tip_moment.map(|m| bending_plane(&shape).normal * m);
+                balance::estimate(&shape, &options)
+            }
+        };
+        OutputLine::Estimated(Box::new(line(
+            frame.t_s,
+            method,
+            &estimate,
+            started.elapsed().as_secs_f64() * 1e3,
+        )))
+    })
 }

@@ -5,7 +5,6 @@ use crate::cli::{CurveModelArg, FitArgs};
 use crate::inputs;
 use estimators::shape::{self, CurveModel, FitOptions, FittedModel, Shape};
 use serde::Serialize;
-use std::io::{BufRead, Write};
 
 /// One output line for a frame that was fitted.
 #[derive(Debug, Serialize)]
@@ -108,68 +107,54 @@ fn fit_line(t: f64, shape: &Shape, inserted_length_mm: Option<f64>, samples: usi
 }
 
 /// Runs `cathsense fit`.
+/// One output line: a fitted frame or the reason it could not be fitted.
+#[derive(Debug, Serialize)]
+#[serde(untagged)]
+enum OutputLine {
+    Fitted(Box<FitLine>),
+    Invalid(InvalidLine),
+}
+
 pub fn run(args: FitArgs) -> Result<(), String> {
     let catheter = inputs::load_catheter(&args.catheter)?;
-    let (name, reader) = inputs::open_input(&args.input)?;
     let model = match args.model {
         CurveModelArg::Auto => CurveModel::Auto,
         CurveModelArg::Bezier => CurveModel::Bezier,
         CurveModelArg::Composite => CurveModel::Composite,
     };
-    let stdout = std::io::stdout();
-    let mut out = std::io::BufWriter::new(stdout.lock());
-    let mut previous_t = None;
     let mut previous_degree = None;
-    for (i, line) in BufRead::lines(reader).enumerate() {
-        let line = line.map_err(|e| format!("{name}:{}: cannot read: {e}", i + 1))?;
-        let Some(frame) = devices::input::parse_frame_line(&name, i + 1, &line, previous_t)
-            .map_err(|e| e.to_string())?
-        else {
-            continue;
-        };
-        previous_t = Some(frame.t_s);
-        let too_long = frame.inserted_length_mm.filter(|l| *l > catheter.length_mm);
-        let json = if let Some(length) = too_long {
-            serde_json::to_string(&InvalidLine {
+    inputs::stream_frames(&args.input, |frame| {
+        let invalid = |reason: String| {
+            OutputLine::Invalid(InvalidLine {
                 t: frame.t_s,
                 valid: false,
-                reason: format!(
-                    "inserted length {length} mm exceeds the catheter's {} mm ({})",
-                    catheter.length_mm, catheter.id
-                ),
+                reason,
             })
-        } else {
-            let options = FitOptions {
-                model,
-                inserted_length_mm: frame.inserted_length_mm,
-                previous_degree,
-                noise_mm: args.noise_mm,
-                ..FitOptions::default()
-            };
-            match shape::fit(&frame.points_mm, &options) {
-                Ok(shape) => {
-                    previous_degree = shape.bezier_degree().or(previous_degree);
-                    serde_json::to_string(&fit_line(
-                        frame.t_s,
-                        &shape,
-                        frame.inserted_length_mm,
-                        args.samples as usize,
-                    ))
-                }
-                Err(e) => serde_json::to_string(&InvalidLine {
-                    t: frame.t_s,
-                    valid: false,
-                    reason: e.to_string(),
-                }),
+        };
+        if let Some(length) = frame.inserted_length_mm.filter(|l| *l > catheter.length_mm) {
+            return invalid(format!(
+                "inserted length {length} mm exceeds the catheter's {} mm ({})",
+                catheter.length_mm, catheter.id
+            ));
+        }
+        let options = FitOptions {
+            model,
+            inserted_length_mm: frame.inserted_length_mm,
+            previous_degree,
+            noise_mm: args.noise_mm,
+            ..FitOptions::default()
+        };
+        match shape::fit(&frame.points_mm, &options) {
+            Ok(shape) => {
+                previous_degree = shape.bezier_degree().or(previous_degree);
+                OutputLine::Fitted(Box::new(fit_line(
+                    frame.t_s,
+                    &shape,
+                    frame.inserted_length_mm,
+                    args.samples as usize,
+                )))
             }
+            Err(e) => invalid(e.to_string()),
         }
-        .map_err(|e| format!("cannot encode the result of {name}:{}: {e}", i + 1))?;
-        match writeln!(out, "{json}").and_then(|_| out.flush()) {
-            Ok(()) => {}
-            // The reader went away (`cathsense fit | head`): stop quietly.
-            Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => return Ok(()),
-            Err(e) => return Err(format!("cannot write the output: {e}")),
-        }
-    }
-    Ok(())
+    })
 }

@@ -26,3 +26,35 @@ pub fn open_input(path: &str) -> Result<(String, Box<dyn BufRead>), String> {
     let file = std::fs::File::open(path).map_err(|e| format!("{path}: cannot read: {e}"))?;
     Ok((path.to_string(), Box::new(std::io::BufReader::new(file))))
 }
+
+/// Streams a frames JSON Lines input (file or `-`) to standard output: each
+/// frame, checked against the contract line by line, goes through
+/// `per_frame`, whose JSON result is written and flushed at once (so the
+/// subcommand works in a live pipe). Malformed input stops with an error
+/// naming the line and field; a closed output (`| head`) stops quietly.
+pub fn stream_frames<T: serde::Serialize>(
+    input: &str,
+    mut per_frame: impl FnMut(&devices::input::Frame) -> T,
+) -> Result<(), String> {
+    use std::io::Write;
+    let (name, reader) = open_input(input)?;
+    let mut out = std::io::BufWriter::new(std::io::stdout().lock());
+    let mut previous_t = None;
+    for (i, line) in BufRead::lines(reader).enumerate() {
+        let line = line.map_err(|e| format!("{name}:{}: cannot read: {e}", i + 1))?;
+        let Some(frame) = devices::input::parse_frame_line(&name, i + 1, &line, previous_t)
+            .map_err(|e| e.to_string())?
+        else {
+            continue;
+        };
+        previous_t = Some(frame.t_s);
+        let json = serde_json::to_string(&per_frame(&frame))
+            .map_err(|e| format!("cannot encode the result of {name}:{}: {e}", i + 1))?;
+        match writeln!(out, "{json}").and_then(|_| out.flush()) {
+            Ok(()) => {}
+            Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => return Ok(()),
+            Err(e) => return Err(format!("cannot write the output: {e}")),
+        }
+    }
+    Ok(())
+}

@@ -2,7 +2,9 @@
 
 use super::*;
 use crate::estimate::balance::{estimate as balance, BalanceOptions};
-use crate::rod::{solve_clamped, RodLoads, RodProperties, RodSolution};
+use crate::rod::{
+    solve_clamped, solve_with_normal_loads, NormalLoad, RodLoads, RodProperties, RodSolution,
+};
 use crate::shape::{fit, FitOptions};
 use nalgebra::Rotation3;
 
@@ -15,44 +17,34 @@ fn table_5_1_case(ei: f64, force_n: f64) -> (RodSolution, Vector3<f64>) {
         ei_nmm2: ei,
         gj_nmm2: ei / 1.49,
     };
-    let moment = Vector3::new(0.0, 0.0, -18.0);
-    let mut force = Vector3::zeros();
-    let solve = |f: Vector3<f64>| {
-        solve_clamped(
-            &props,
-            Vector3::zeros(),
-            Rotation3::identity(),
-            &RodLoads {
-                tip_force_n: f,
-                tip_moment_nmm: moment,
-                ..RodLoads::default()
-            },
-            400,
-        )
-        .unwrap()
+    let moment = RodLoads {
+        tip_moment_nmm: Vector3::new(0.0, 0.0, -18.0),
+        ..RodLoads::default()
     };
-    let mut rod = solve(force);
-    if force_n > 0.0 {
-        for _ in 0..200 {
-            let t = rod.rotation.last().unwrap() * Vector3::x();
-            // Normal to the tip, pointing so that it opens the bend (+z moment).
-            let mut n = Vector3::new(-t.y, t.x, 0.0);
-            if (rod.position_mm.last().unwrap()).cross(&n).z < 0.0 {
-                n = -n;
-            }
-            let target = n * force_n;
-            if (target - force).norm() < 1e-9 {
-                break;
-            }
-            force = if force.norm() == 0.0 {
-                target
-            } else {
-                (force * 0.7 + target * 0.3).normalize() * force_n
-            };
-            rod = solve(force);
-        }
-    }
-    (rod, force)
+    // Start the force on the side that opens the bend the moment made.
+    let bent = solve_clamped(
+        &props,
+        Vector3::zeros(),
+        Rotation3::identity(),
+        &moment,
+        400,
+    )
+    .unwrap();
+    let tip = [NormalLoad {
+        s_mm: 40.0,
+        magnitude_n: force_n,
+        initial_direction: bent.opening_normal_at_tip(),
+    }];
+    let (rod, acting) = solve_with_normal_loads(
+        &props,
+        Vector3::zeros(),
+        Rotation3::identity(),
+        &tip,
+        &moment,
+        400,
+    )
+    .unwrap();
+    (rod, acting[0].force_n)
 }
 
 #[test]
