@@ -117,43 +117,7 @@ fn unknown_and_unbuilt_methods_list_the_valid_ones() {
 /// bend), solved by the forward rod; returns the frame line and the true
 /// tip force.
 fn steerable_frame(t: f64, with_moment: bool) -> (String, nalgebra::Vector3<f64>) {
-    use estimators::rod::{
-        solve_clamped, solve_with_normal_loads, NormalLoad, RodLoads, RodProperties,
-    };
-    use nalgebra::{Rotation3, Vector3};
-    let props = RodProperties {
-        length_mm: 40.0,
-        ei_nmm2: 238.0,
-        gj_nmm2: 238.0 / 1.49,
-    };
-    let moment = RodLoads {
-        tip_moment_nmm: Vector3::new(0.0, 0.0, -18.0),
-        ..RodLoads::default()
-    };
-    // Start the force on the side that opens the bend the moment made.
-    let bent = solve_clamped(
-        &props,
-        Vector3::zeros(),
-        Rotation3::identity(),
-        &moment,
-        400,
-    )
-    .unwrap();
-    let tip = [NormalLoad {
-        s_mm: 40.0,
-        magnitude_n: 0.1,
-        initial_direction: bent.opening_normal_at_tip(),
-    }];
-    let (rod, acting) = solve_with_normal_loads(
-        &props,
-        Vector3::zeros(),
-        Rotation3::identity(),
-        &tip,
-        &moment,
-        400,
-    )
-    .unwrap();
-    let force = acting[0].force_n;
+    let (rod, force) = estimators::synthetic::steerable_section(238.0, 0.1).unwrap();
     let points: Vec<[f64; 3]> = (0..400)
         .map(|j| rod.position_at(40.0 * j as f64 / 399.0).into())
         .collect();

@@ -4,42 +4,21 @@
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use estimators::estimate::balance::{estimate, BalanceOptions};
-use estimators::rod::{solve_clamped, PointLoad, RodLoads, RodProperties};
 use estimators::shape::{fit, FitOptions};
-use nalgebra::{Rotation3, Vector3};
-use rand::SeedableRng;
-use rand_distr::{Distribution, Normal};
 use std::hint::black_box;
 
 fn loaded_frame() -> Vec<[f64; 3]> {
-    let props = RodProperties {
-        length_mm: 60.0,
-        ei_nmm2: 715.7,
-        gj_nmm2: 715.7 / 1.395,
-    };
-    let loads = RodLoads {
-        points: vec![
-            PointLoad {
-                s_mm: 35.0,
-                force_n: Vector3::new(0.0, 0.2, 0.05),
-            },
-            PointLoad {
-                s_mm: 60.0,
-                force_n: Vector3::new(0.0, -0.05, 0.1),
-            },
-        ],
-        ..RodLoads::default()
-    };
-    let rod = solve_clamped(&props, Vector3::zeros(), Rotation3::identity(), &loads, 400).unwrap();
-    let mut rng = rand::rngs::StdRng::seed_from_u64(3);
-    let normal = Normal::new(0.0, 1.0).unwrap();
-    let sigma = [0.21, 0.07, 0.35];
-    (0..400)
-        .map(|j| {
-            let p = rod.position_at(60.0 * j as f64 / 399.0);
-            [0, 1, 2].map(|k| p[k] + sigma[k] * normal.sample(&mut rng))
-        })
-        .collect()
+    let spec = [(35.0, 0.2, 0.3), (60.0, 0.1, -2.0)];
+    estimators::synthetic::loaded_catheter(
+        60.0,
+        715.7,
+        &spec,
+        Some(estimators::synthetic::STEREO_NOISE_MM),
+        400,
+        3,
+    )
+    .unwrap()
+    .points_mm
 }
 
 fn bench(c: &mut Criterion) {

@@ -7,8 +7,11 @@
 //!   single Bezier, or composite quintic B-spline), its arc length,
 //!   rotation-minimising frame, curvature and bending vector.
 //!
-//! Rod statics and the force estimators arrive with their issues; see
-//! ARCHITECTURE.md for the data flow they slot into.
+//! - [`rod`]: the forward static Kirchhoff rod (ground truth).
+//! - [`estimate`]: force estimators (`balance`, `steerable`).
+//! - [`synthetic`]: loaded catheters from the forward rod for tests and benches.
+//!
+//! See ARCHITECTURE.md for the data flow they slot into.
 
 // Numerical kernels index arrays the way the published algorithms are written
 // (de Casteljau, The NURBS Book A2.3); iterator rewrites would obscure them.
@@ -18,3 +21,4 @@ pub mod catheter;
 pub mod estimate;
 pub mod rod;
 pub mod shape;
+pub mod synthetic;

@@ -1,109 +1,25 @@
 //! `balance` on shapes made by the independent forward rod.
 
 use super::*;
-use crate::rod::{solve_clamped, PointLoad, RodLoads, RodProperties};
 use crate::shape::{fit, FitOptions};
-use nalgebra::Rotation3;
-use rand::{Rng, SeedableRng};
-use rand_distr::{Distribution, Normal};
+use crate::synthetic::{loaded_catheter, random_spec, LoadSpec, STEREO_NOISE_MM};
+use rand::SeedableRng;
 
 const EI: f64 = 715.7;
 
-/// A loaded catheter: its points (400, evenly in arc length, port first)
-/// and the true loads (normal to the deformed catheter at their loci).
+/// A loaded catheter and its true loads (the forward rod's).
 struct Case {
     points: Vec<[f64; 3]>,
-    loads: Vec<PointLoad>,
+    loads: Vec<crate::rod::PointLoad>,
     length_mm: f64,
 }
 
-/// Loads given as (s_mm, magnitude N, angle of the normal direction rad),
-/// re-oriented normal to the deformed rod until they stay normal.
-fn loaded_case(
-    length_mm: f64,
-    spec: &[(f64, f64, f64)],
-    noise_mm: Option<[f64; 3]>,
-    seed: u64,
-) -> Case {
-    let props = RodProperties {
-        length_mm,
-        ei_nmm2: EI,
-        gj_nmm2: EI / 1.395,
-    };
-    let mut loads: Vec<PointLoad> = spec
-        .iter()
-        .map(|&(s_mm, f, phi)| PointLoad {
-            s_mm,
-            force_n: Vector3::new(0.0, phi.cos(), phi.sin()) * f,
-        })
-        .collect();
-    // Fixed point: solve, turn each load normal to the deformed tangent at
-    // its locus, until the loads are normal to the rod that is returned.
-    let solve = |loads: &Vec<PointLoad>| {
-        solve_clamped(
-            &props,
-            Vector3::zeros(),
-            Rotation3::identity(),
-            &RodLoads {
-                points: loads.clone(),
-                ..RodLoads::default()
-            },
-            400,
-        )
-        .unwrap()
-    };
-    let tangent_at = |rod: &crate::rod::RodSolution, s_mm: f64| {
-        let k = rod
-            .s_mm
-            .partition_point(|&x| x < s_mm - 1e-9)
-            .min(rod.s_mm.len() - 1);
-        rod.rotation[k] * Vector3::x()
-    };
-    let mut rod = solve(&loads);
-    for iteration in 0.. {
-        let worst = loads
-            .iter()
-            .map(|l| {
-                if l.force_n.norm() > 0.0 {
-                    tangent_at(&rod, l.s_mm).dot(&l.force_n.normalize()).abs()
-                } else {
-                    0.0
-                }
-            })
-            .fold(0.0, f64::max);
-        if worst < 1e-4 {
-            break;
-        }
-        assert!(
-            iteration < 300,
-            "loads {spec:?} do not settle normal to the rod (cos {worst})"
-        );
-        // Under-relaxed: a load kept normal is a follower load, and the
-        // plain fixed point oscillates at large deflections.
-        for (load, &(s_mm, f, _)) in loads.iter_mut().zip(spec) {
-            let t = tangent_at(&rod, s_mm);
-            let normal = load.force_n - t * t.dot(&load.force_n);
-            if f > 0.0 {
-                load.force_n =
-                    (load.force_n.normalize() * 0.7 + normal.normalize() * 0.3).normalize() * f;
-            }
-        }
-        rod = solve(&loads);
-    }
-    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
-    let normal = Normal::new(0.0, 1.0).unwrap();
-    let points = (0..400)
-        .map(|j| {
-            let p = rod.position_at(length_mm * j as f64 / 399.0);
-            let n = noise_mm.map_or([0.0; 3], |s| {
-                [0, 1, 2].map(|k| s[k] * normal.sample(&mut rng))
-            });
-            [p.x + n[0], p.y + n[1], p.z + n[2]]
-        })
-        .collect();
+fn loaded_case(length_mm: f64, spec: &[LoadSpec], noise_mm: Option<[f64; 3]>, seed: u64) -> Case {
+    let c = loaded_catheter(length_mm, EI, spec, noise_mm, 400, seed)
+        .unwrap_or_else(|e| panic!("loads {spec:?}: {e}"));
     Case {
-        points,
-        loads,
+        points: c.points_mm,
+        loads: c.loads,
         length_mm,
     }
 }
@@ -175,28 +91,8 @@ fn stereo_noise_with_one_to_three_contacts_stays_within_30_millinewtons() {
     let mut locus_misses = 0;
     let mut loci_checked = 0;
     for case_index in 0..12 {
-        let count = 1 + case_index % 3;
-        let mut spec: Vec<(f64, f64, f64)> = Vec::new();
-        while spec.len() < count {
-            let s = if spec.is_empty() && rng.random_bool(0.5) {
-                60.0
-            } else {
-                rng.random_range(18.0..60.0)
-            };
-            if spec.iter().all(|(t, _, _)| (t - s).abs() >= 9.0) {
-                spec.push((
-                    s,
-                    rng.random_range(0.05..0.5),
-                    rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
-                ));
-            }
-        }
-        let case = loaded_case(
-            60.0,
-            &spec,
-            Some([0.21, 0.07, 0.35]),
-            100 + case_index as u64,
-        );
+        let spec = random_spec(&mut rng, 60.0, 1 + case_index % 3);
+        let case = loaded_case(60.0, &spec, Some(STEREO_NOISE_MM), 100 + case_index as u64);
         let estimate = run(&case);
         let truth = true_base_force(&case);
         errors.push((estimate.insertion_force_n - truth.norm()).abs());
@@ -232,7 +128,7 @@ fn straight_and_noisy_unloaded_shapes_give_forces_near_zero() {
     let shape = fit(&straight, &FitOptions::default()).unwrap();
     let e = estimate(&shape, &BalanceOptions::new(EI, 0.034));
     assert!(e.insertion_force_n < 1e-9 && e.contacts.is_empty(), "{e:?}");
-    let case = loaded_case(100.0, &[(100.0, 0.0, 0.0)], Some([0.21, 0.07, 0.35]), 7);
+    let case = loaded_case(100.0, &[(100.0, 0.0, 0.0)], Some(STEREO_NOISE_MM), 7);
     let e = run(&case);
     assert!(
         e.insertion_force_n.is_finite() && e.insertion_force_n < 0.03,

@@ -2,49 +2,11 @@
 
 use super::*;
 use crate::estimate::balance::{estimate as balance, BalanceOptions};
-use crate::rod::{
-    solve_clamped, solve_with_normal_loads, NormalLoad, RodLoads, RodProperties, RodSolution,
-};
+use crate::rod::RodSolution;
 use crate::shape::{fit, FitOptions};
-use nalgebra::Rotation3;
 
-/// Table 5.1: a 40 mm section of EI 238 / 500 / 750 N*mm^2, first bent by a
-/// tendon tip moment of -18 N*mm, then pushed by a tip force of 0.1-0.3 N
-/// normal to its deformed tip, against the bend.
 fn table_5_1_case(ei: f64, force_n: f64) -> (RodSolution, Vector3<f64>) {
-    let props = RodProperties {
-        length_mm: 40.0,
-        ei_nmm2: ei,
-        gj_nmm2: ei / 1.49,
-    };
-    let moment = RodLoads {
-        tip_moment_nmm: Vector3::new(0.0, 0.0, -18.0),
-        ..RodLoads::default()
-    };
-    // Start the force on the side that opens the bend the moment made.
-    let bent = solve_clamped(
-        &props,
-        Vector3::zeros(),
-        Rotation3::identity(),
-        &moment,
-        400,
-    )
-    .unwrap();
-    let tip = [NormalLoad {
-        s_mm: 40.0,
-        magnitude_n: force_n,
-        initial_direction: bent.opening_normal_at_tip(),
-    }];
-    let (rod, acting) = solve_with_normal_loads(
-        &props,
-        Vector3::zeros(),
-        Rotation3::identity(),
-        &tip,
-        &moment,
-        400,
-    )
-    .unwrap();
-    (rod, acting[0].force_n)
+    crate::synthetic::steerable_section(ei, force_n).unwrap()
 }
 
 #[test]

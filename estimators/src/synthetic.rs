@@ -1,0 +1,152 @@
+//! Synthetic loaded catheters from the forward rod: the ground truth of the
+//! estimator tests, the benches and `cathsense bench estimators`. The loads
+//! come from `rod`, never from an estimator, so no method is tested on itself.
+
+use crate::rod::{
+    solve_clamped, solve_with_normal_loads, NormalLoad, PointLoad, RodError, RodLoads,
+    RodProperties, RodSolution,
+};
+use nalgebra::{Rotation3, Vector3};
+use rand::Rng;
+use rand::SeedableRng;
+use rand_distr::{Distribution, Normal};
+
+/// Per-axis RMS of the thesis's stereo calibration (Sec. 4.2.1), mm.
+pub const STEREO_NOISE_MM: [f64; 3] = [0.21, 0.07, 0.35];
+
+/// A catheter segment clamped at the origin with tangent +x under normal
+/// contact loads, seen as points.
+#[derive(Debug, Clone)]
+pub struct LoadedCatheter {
+    /// Evenly spaced in arc length from the port (first) to the tip.
+    pub points_mm: Vec<[f64; 3]>,
+    /// The loads as they act (normal to the deformed rod).
+    pub loads: Vec<PointLoad>,
+    pub length_mm: f64,
+    pub rod: RodSolution,
+}
+
+impl LoadedCatheter {
+    /// The force the port exerts on the catheter, N.
+    pub fn base_force_n(&self) -> Vector3<f64> {
+        -self.loads.iter().map(|l| l.force_n).sum::<Vector3<f64>>()
+    }
+}
+
+/// One load: (arc length mm, magnitude N, angle of its initial normal
+/// direction about the x axis, rad).
+pub type LoadSpec = (f64, f64, f64);
+
+/// Solves the segment under `spec` kept normal, samples `points` points and
+/// adds Gaussian noise of `noise_mm` per axis (seeded).
+pub fn loaded_catheter(
+    length_mm: f64,
+    ei_nmm2: f64,
+    spec: &[LoadSpec],
+    noise_mm: Option<[f64; 3]>,
+    points: usize,
+    seed: u64,
+) -> Result<LoadedCatheter, RodError> {
+    let props = RodProperties {
+        length_mm,
+        ei_nmm2,
+        gj_nmm2: ei_nmm2 / 1.395,
+    };
+    let normal: Vec<NormalLoad> = spec
+        .iter()
+        .map(|&(s_mm, magnitude_n, phi)| NormalLoad {
+            s_mm,
+            magnitude_n,
+            initial_direction: Vector3::new(0.0, phi.cos(), phi.sin()),
+        })
+        .collect();
+    let (rod, loads) = solve_with_normal_loads(
+        &props,
+        Vector3::zeros(),
+        Rotation3::identity(),
+        &normal,
+        &RodLoads::default(),
+        400,
+    )?;
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    let gauss = Normal::new(0.0, 1.0).expect("unit normal");
+    let points_mm = (0..points)
+        .map(|j| {
+            let p = rod.position_at(length_mm * j as f64 / (points - 1) as f64);
+            let n = noise_mm.map_or([0.0; 3], |s| {
+                [0, 1, 2].map(|k| s[k] * gauss.sample(&mut rng))
+            });
+            [p.x + n[0], p.y + n[1], p.z + n[2]]
+        })
+        .collect();
+    Ok(LoadedCatheter {
+        points_mm,
+        loads,
+        length_mm,
+        rod,
+    })
+}
+
+/// 1 to `max_contacts` loads of 0.05-0.5 N at least 15 % of the length
+/// apart in the distal 70 % (the tip in half the cases), random directions.
+pub fn random_spec(rng: &mut impl Rng, length_mm: f64, contacts: usize) -> Vec<LoadSpec> {
+    let mut spec: Vec<LoadSpec> = Vec::new();
+    while spec.len() < contacts {
+        let s = if spec.is_empty() && rng.random_bool(0.5) {
+            length_mm
+        } else {
+            rng.random_range(0.3 * length_mm..length_mm)
+        };
+        if spec
+            .iter()
+            .all(|(t, _, _)| (t - s).abs() >= 0.15 * length_mm)
+        {
+            spec.push((
+                s,
+                rng.random_range(0.05..0.5),
+                rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
+            ));
+        }
+    }
+    spec
+}
+
+/// Table 5.1's steerable section: 40 mm of EI `ei_nmm2`, bent by a tendon
+/// moment of -18 N*mm about z, then pushed by a tip force of `force_n`
+/// normal to its deformed tip, opening the bend. Returns the rod and the
+/// true tip force.
+pub fn steerable_section(
+    ei_nmm2: f64,
+    force_n: f64,
+) -> Result<(RodSolution, Vector3<f64>), RodError> {
+    let props = RodProperties {
+        length_mm: 40.0,
+        ei_nmm2,
+        gj_nmm2: ei_nmm2 / 1.49,
+    };
+    let moment = RodLoads {
+        tip_moment_nmm: Vector3::new(0.0, 0.0, -18.0),
+        ..RodLoads::default()
+    };
+    let bent = solve_clamped(
+        &props,
+        Vector3::zeros(),
+        Rotation3::identity(),
+        &moment,
+        400,
+    )?;
+    let tip = [NormalLoad {
+        s_mm: 40.0,
+        magnitude_n: force_n,
+        initial_direction: bent.opening_normal_at_tip(),
+    }];
+    let (rod, acting) = solve_with_normal_loads(
+        &props,
+        Vector3::zeros(),
+        Rotation3::identity(),
+        &tip,
+        &moment,
+        400,
+    )?;
+    Ok((rod, acting[0].force_n))
+}
