@@ -174,3 +174,33 @@ fn steerable_and_balance_read_the_tip_moment_of_a_steerable_section() {
         }
     }
 }
+
+#[test]
+fn bench_estimators_reports_accuracy_and_latency_per_method() {
+    let out = run_cathsense(&["bench", "estimators", "--cases", "3", "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let reports: Vec<serde_json::Value> = serde_json::from_slice(&out.stdout).unwrap();
+    let methods: Vec<&str> = reports
+        .iter()
+        .map(|r| r["method"].as_str().unwrap())
+        .collect();
+    assert_eq!(methods, ["balance", "balance", "steerable"]);
+    for r in &reports {
+        for key in ["mae_n", "max_error_n", "median_ms", "p95_ms"] {
+            let v = r[key].as_f64().unwrap_or(f64::NAN);
+            assert!(v.is_finite() && v >= 0.0, "{key} = {v} in {r}");
+        }
+        assert!(r["mae_n"].as_f64().unwrap() <= r["max_error_n"].as_f64().unwrap());
+    }
+    // The sample insertion, against its recorded truth, as `estimate` gets it.
+    assert!(
+        reports[1]["mae_n"].as_f64().unwrap() < 0.03,
+        "{}",
+        reports[1]
+    );
+    assert_eq!(reports[2]["count"], 9);
+}

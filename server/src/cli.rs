@@ -49,6 +49,14 @@ pub enum Command {
     /// (N), residual (N*mm), uncertainty (N, 1 sigma), elapsed_ms. A frame
     /// that cannot be estimated gives {"t", "valid": false, "reason"}.
     Estimate(EstimateArgs),
+    /// Benchmark a stage: accuracy against ground truth and latency per frame.
+    ///
+    /// `bench estimators`: every built estimator on frames made by the forward
+    /// rod (1-3 contacts, stereo noise), on the sample insertion's recorded
+    /// truth and on Table 5.1's steerable sections; prints MAE and max error
+    /// (N), loci found within 5 % of the length, median and p95 latency (ms).
+    /// Run the release build for meaningful times.
+    Bench(BenchArgs),
     /// Calibrate a stereo camera pair from checkerboard image pairs.
     ///
     /// Finds the board's inner corners in each pair (sub-pixel), calibrates
@@ -132,6 +140,41 @@ pub struct TriangulateArgs {
     /// Write an overlay image (segmentation and centerline of both views).
     #[arg(long, value_name = "PNG")]
     pub overlay: Option<PathBuf>,
+}
+
+/// What `bench` measures.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum BenchTarget {
+    /// The force estimators.
+    Estimators,
+}
+
+#[derive(Debug, Args)]
+pub struct BenchArgs {
+    #[arg(value_enum)]
+    pub target: BenchTarget,
+    /// Forward-rod frames for `balance`.
+    #[arg(long, default_value_t = 24)]
+    pub cases: usize,
+    /// Seed of the load cases and the noise.
+    #[arg(long, default_value_t = 42)]
+    pub seed: u64,
+    /// Recorded frames to estimate against `--sample-truth` (skipped if absent).
+    #[arg(
+        long,
+        default_value = "data/sample-insertion.frames.jsonl",
+        value_name = "FILE"
+    )]
+    pub sample_frames: PathBuf,
+    #[arg(
+        long,
+        default_value = "data/sample-insertion.truth.jsonl",
+        value_name = "FILE"
+    )]
+    pub sample_truth: PathBuf,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Debug, Args)]
@@ -260,6 +303,7 @@ pub fn main() -> ExitCode {
         Command::Serve(args) => crate::serve::run(args),
         Command::Fit(args) => crate::fit::run(args),
         Command::Estimate(args) => crate::estimate::run(args),
+        Command::Bench(args) => crate::bench::run(args),
         Command::Calibrate(args) => crate::stereo_cli::run_calibrate(args),
         Command::Triangulate(args) => crate::stereo_cli::run_triangulate(args),
     };

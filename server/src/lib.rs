@@ -8,10 +8,12 @@
 //! - [`serve`]: `cathsense serve`: loads inputs, starts plugins, runs the app.
 //! - [`fit`]: `cathsense fit`: frames to fitted centerlines (JSON Lines).
 //! - [`estimate`]: `cathsense estimate`: frames to force estimates.
+//! - [`bench`]: `cathsense bench estimators`: accuracy and latency per method.
 //! - [`inputs`]: catheters and input streams shared by the subcommands.
 //! - [`stereo_cli`]: `cathsense calibrate` and `cathsense triangulate`.
 
 pub mod app;
+pub mod bench;
 pub mod cli;
 pub mod estimate;
 pub mod fit;

@@ -1,0 +1,203 @@
+//! `cathsense bench estimators`: accuracy against ground truth and latency
+//! per frame of every built estimator, on cases from the forward rod (never
+//! from an estimator) and on the sample insertion's recorded truth.
+//! Criterion benches (`cargo bench -p estimators`) back the latencies.
+
+use crate::cli::BenchArgs;
+use estimators::catheter::Catheter;
+use estimators::estimate::balance::{self, BalanceOptions};
+use estimators::estimate::steerable;
+use estimators::shape::{fit, FitOptions};
+use estimators::synthetic::{loaded_catheter, random_spec, steerable_section, STEREO_NOISE_MM};
+use nalgebra::Vector2;
+use rand::SeedableRng;
+use serde::Serialize;
+use std::time::Instant;
+
+/// Accuracy and latency of one method on one case set.
+#[derive(Debug, Serialize)]
+pub struct MethodReport {
+    pub method: &'static str,
+    pub cases: String,
+    pub count: usize,
+    /// Mean absolute error of the reported force, N.
+    pub mae_n: f64,
+    pub max_error_n: f64,
+    /// Fraction of true loci with an estimated contact within 5 % of the length.
+    pub loci_within_5_percent: Option<f64>,
+    /// Latency of the estimator alone per frame, ms.
+    pub median_ms: f64,
+    pub p95_ms: f64,
+    /// Latency of shape fit plus estimator per frame, ms.
+    pub with_fit_median_ms: Option<f64>,
+}
+
+fn percentile(values: &mut [f64], q: f64) -> f64 {
+    values.sort_by(f64::total_cmp);
+    values[((values.len() - 1) as f64 * q).round() as usize]
+}
+
+fn report(
+    method: &'static str,
+    cases: String,
+    errors: &[f64],
+    mut times: Vec<f64>,
+    mut with_fit: Vec<f64>,
+    loci: Option<f64>,
+) -> MethodReport {
+    MethodReport {
+        method,
+        cases,
+        count: errors.len(),
+        mae_n: errors.iter().sum::<f64>() / errors.len().max(1) as f64,
+        max_error_n: errors.iter().copied().fold(0.0, f64::max),
+        loci_within_5_percent: loci,
+        median_ms: percentile(&mut times, 0.5),
+        p95_ms: percentile(&mut times, 0.95),
+        with_fit_median_ms: (!with_fit.is_empty()).then(|| percentile(&mut with_fit, 0.5)),
+    }
+}
+
+fn ms(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}
+
+pub fn run(args: BenchArgs) -> Result<(), String> {
+    let runway = Catheter::builtin(estimators::catheter::RUNWAY_6FR).map_err(|e| e.to_string())?;
+    let ei = runway.bending_stiffness_nmm2();
+    let options = BalanceOptions::new(ei, runway.stiffness_rel_uncertainty);
+    let mut reports = Vec::new();
+
+    // balance: 1-3 normal loads of 0.05-0.5 N on a 60 mm RunWay 6Fr segment,
+    // 400 points with stereo noise.
+    let mut rng = rand::rngs::StdRng::seed_from_u64(args.seed);
+    let (mut errors, mut times, mut with_fit) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut hits, mut loci) = (0usize, 0usize);
+    for k in 0..args.cases {
+        eprint!("\rcathsense: balance case {}/{}", k + 1, args.cases);
+        let spec = random_spec(&mut rng, 60.0, 1 + k % 3);
+        let case = loaded_catheter(
+            60.0,
+            ei,
+            &spec,
+            Some(STEREO_NOISE_MM),
+            400,
+            args.seed + k as u64,
+        )
+        .map_err(|e| e.to_string())?;
+        let started = Instant::now();
+        let shape = fit(&case.points_mm, &FitOptions::default()).map_err(|e| e.to_string())?;
+        let estimating = Instant::now();
+        let e = balance::estimate(&shape, &options);
+        times.push(ms(estimating));
+        with_fit.push(ms(started));
+        errors.push((e.insertion_force_n - case.base_force_n().norm()).abs());
+        for load in &case.loads {
+            loci += 1;
+            hits += usize::from(
+                e.contacts
+                    .iter()
+                    .any(|c| (c.s * case.length_mm - load.s_mm).abs() <= 0.05 * case.length_mm),
+            );
+        }
+    }
+    eprintln!();
+    reports.push(report(
+        "balance",
+        format!(
+            "{} forward-rod frames, 1-3 contacts, stereo noise",
+            args.cases
+        ),
+        &errors,
+        times,
+        with_fit,
+        Some(hits as f64 / loci.max(1) as f64),
+    ));
+
+    // balance on the sample insertion against its recorded truth.
+    if let (Ok(frames), Ok(truth)) = (
+        std::fs::read_to_string(&args.sample_frames),
+        std::fs::read_to_string(&args.sample_truth),
+    ) {
+        let frames =
+            devices::input::parse_frames(&args.sample_frames.display().to_string(), &frames)
+                .map_err(|e| e.to_string())?;
+        let truth = devices::input::parse_truth(&args.sample_truth.display().to_string(), &truth)
+            .map_err(|e| e.to_string())?;
+        let (mut errors, mut times, mut with_fit) = (Vec::new(), Vec::new(), Vec::new());
+        let mut previous_degree = None;
+        for (frame, truth) in frames.iter().zip(&truth) {
+            let started = Instant::now();
+            let options_fit = FitOptions {
+                inserted_length_mm: frame.inserted_length_mm,
+                previous_degree,
+                ..FitOptions::default()
+            };
+            let shape = fit(&frame.points_mm, &options_fit).map_err(|e| e.to_string())?;
+            previous_degree = shape.bezier_degree();
+            let estimating = Instant::now();
+            let e = balance::estimate(&shape, &options);
+            times.push(ms(estimating));
+            with_fit.push(ms(started));
+            errors.push((e.insertion_force_n - truth.insertion_force_n).abs());
+        }
+        reports.push(report(
+            "balance",
+            format!("sample insertion ({} frames, recorded truth)", frames.len()),
+            &errors,
+            times,
+            with_fit,
+            None,
+        ));
+    }
+
+    // steerable: Table 5.1's sections.
+    let (mut errors, mut times) = (Vec::new(), Vec::new());
+    for ei in [238.0, 500.0, 750.0] {
+        for force in [0.1, 0.2, 0.3] {
+            let (rod, truth) = steerable_section(ei, force).map_err(|e| e.to_string())?;
+            let tip = rod.position_mm.last().copied().unwrap_or_default();
+            let started = Instant::now();
+            let e = steerable::estimate(Vector2::new(tip.x, tip.y), 40.0, ei, -18.0);
+            times.push(ms(started));
+            errors.push((e.tip_force_n - Vector2::new(truth.x, truth.y)).norm());
+        }
+    }
+    reports.push(report(
+        "steerable",
+        "Table 5.1 sections (tip force)".into(),
+        &errors,
+        times,
+        Vec::new(),
+        None,
+    ));
+
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string(&reports).map_err(|e| e.to_string())?
+        );
+    } else {
+        println!(
+            "{:<10} {:>5}  {:>9} {:>9} {:>7}  {:>10} {:>10} {:>12}  cases",
+            "method", "n", "MAE (N)", "max (N)", "loci5%", "med (ms)", "p95 (ms)", "+fit (ms)"
+        );
+        for r in &reports {
+            println!(
+                "{:<10} {:>5}  {:>9.4} {:>9.4} {:>7}  {:>10.4} {:>10.4} {:>12}  {}",
+                r.method,
+                r.count,
+                r.mae_n,
+                r.max_error_n,
+                r.loci_within_5_percent
+                    .map_or("-".into(), |f| format!("{:.0}%", 100.0 * f)),
+                r.median_ms,
+                r.p95_ms,
+                r.with_fit_median_ms
+                    .map_or("-".into(), |t| format!("{t:.3}")),
+                r.cases
+            );
+        }
+    }
+    Ok(())
+}
