@@ -18,3 +18,4 @@ pub mod input;
 pub mod replay;
 pub mod shape_sensor;
 pub mod stereo;
+pub mod tormag;

@@ -57,6 +57,14 @@ pub enum Command {
     /// (N), loci found within 5 % of the length, median and p95 latency (ms).
     /// Run the release build for meaningful times.
     Bench(BenchArgs),
+    /// TorMag haptic brake tools (thesis Ch. 7).
+    ///
+    /// `tormag plan --force N`: the roller torque (mNm) for a desired force on
+    /// the catheter, the magnet separation (mm) that renders it on the MRE's
+    /// calibration curve (Eq. 204), and whether the device can render it;
+    /// printed as one JSON object {force_n, torque_mNm, separation_mm,
+    /// feasible, rendered_force_n, reason?}.
+    Tormag(TormagArgs),
     /// Calibrate a stereo camera pair from checkerboard image pairs.
     ///
     /// Finds the board's inner corners in each pair (sub-pixel), calibrates
@@ -140,6 +148,27 @@ pub struct TriangulateArgs {
     /// Write an overlay image (segmentation and centerline of both views).
     #[arg(long, value_name = "PNG")]
     pub overlay: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+pub struct TormagArgs {
+    #[command(subcommand)]
+    pub command: TormagCommand,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum TormagCommand {
+    /// Torque and magnet separation for a desired feedback force.
+    Plan {
+        /// Desired force on the catheter, N.
+        #[arg(long, value_name = "N", allow_negative_numbers = true)]
+        force: f64,
+        /// Calibration curve JSON (fields of Eq. 204: a1_mnm, a2, a3, a4,
+        /// exponent, separation_min_mm, separation_max_mm,
+        /// roller_diameter_mm); default: the published MRE-40 curve.
+        #[arg(long, value_name = "FILE")]
+        curve: Option<PathBuf>,
+    },
 }
 
 /// What `bench` measures.
@@ -304,6 +333,7 @@ pub fn main() -> ExitCode {
         Command::Fit(args) => crate::fit::run(args),
         Command::Estimate(args) => crate::estimate::run(args),
         Command::Bench(args) => crate::bench::run(args),
+        Command::Tormag(args) => crate::tormag::run(args),
         Command::Calibrate(args) => crate::stereo_cli::run_calibrate(args),
         Command::Triangulate(args) => crate::stereo_cli::run_triangulate(args),
     };

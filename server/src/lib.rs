@@ -11,6 +11,7 @@
 //! - [`bench`]: `cathsense bench estimators`: accuracy and latency per method.
 //! - [`inputs`]: catheters and input streams shared by the subcommands.
 //! - [`stereo_cli`]: `cathsense calibrate` and `cathsense triangulate`.
+//! - [`tormag`]: `cathsense tormag plan`.
 
 pub mod app;
 pub mod bench;
@@ -21,3 +22,4 @@ pub mod inputs;
 pub mod pipeline;
 pub mod serve;
 pub mod stereo_cli;
+pub mod tormag;

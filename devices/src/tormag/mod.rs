@@ -1,0 +1,8 @@
+//! TorMag, the magnetorheological haptic brake (thesis Chapter 7): the
+//! desired feedback force becomes a torque on the roller, the torque a
+//! magnet separation on the MRE's calibration curve.
+//!
+//! - [`curve`]: the torque-separation calibration (Eq. 204), its inversion
+//!   and refit, and the force plan of `cathsense tormag plan`.
+
+pub mod curve;
