@@ -63,6 +63,66 @@ pub struct TruthRecord {
     pub axial_force_n: f64,
 }
 
+/// One sample of the MiCarp wristband: both boards' accelerations (g, each
+/// board's own frame), optional gyro rates (rad/s) and the grasp pressure
+/// sensor's voltage.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ImuSample {
+    pub t_s: f64,
+    pub a1_g: [f64; 3],
+    pub a2_g: [f64; 3],
+    pub w1_rad_s: Option<[f64; 3]>,
+    pub w2_rad_s: Option<[f64; 3]>,
+    pub pressure_v: f64,
+}
+
+/// Parses an IMU JSON Lines text: `{"t", "a1": [g], "a2": [g], "w1":
+/// [rad/s]?, "w2": [rad/s]?, "pressure_v": V}`, timestamps increasing.
+pub fn parse_imu(file: &str, text: &str) -> Result<Vec<ImuSample>, InputError> {
+    let mut samples: Vec<ImuSample> = Vec::new();
+    for (line_no, object) in json_lines(file, text) {
+        let object = object?;
+        let at = Cursor {
+            file,
+            line: line_no,
+            object: &object,
+        };
+        let t_s = at.number("t")?;
+        if let Some(previous) = samples.last() {
+            if t_s <= previous.t_s {
+                return Err(at.error(
+                    "t",
+                    format!(
+                        "timestamps must increase: {t_s} s follows {} s",
+                        previous.t_s
+                    ),
+                ));
+            }
+        }
+        let optional_vec3 = |field: &str| match object.get(field) {
+            None | Some(Value::Null) => Ok(None),
+            Some(v) => at.triple(field, v).map(Some),
+        };
+        samples.push(ImuSample {
+            t_s,
+            a1_g: at.vec3("a1")?,
+            a2_g: at.vec3("a2")?,
+            w1_rad_s: optional_vec3("w1")?,
+            w2_rad_s: optional_vec3("w2")?,
+            pressure_v: at.number("pressure_v")?,
+        });
+    }
+    if samples.is_empty() {
+        return Err(InputError {
+            file: file.to_string(),
+            line: None,
+            field: None,
+            problem: "no samples in file".into(),
+        });
+    }
+    Ok(samples)
+}
+
 /// Reads a whole file, turning I/O failures into an [`InputError`] naming it.
 pub fn read_file(path: &Path) -> Result<String, InputError> {
     std::fs::read_to_string(path).map_err(|e| InputError {

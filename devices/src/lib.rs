@@ -15,6 +15,7 @@
 
 pub mod health;
 pub mod input;
+pub mod micarp;
 pub mod replay;
 pub mod shape_sensor;
 pub mod stereo;

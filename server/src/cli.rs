@@ -65,6 +65,15 @@ pub enum Command {
     /// printed as one JSON object {force_n, torque_mNm, separation_mm,
     /// feasible, rendered_force_n, reason?}.
     Tormag(TormagArgs),
+    /// MiCarp wrist rotation sensor tools (thesis Ch. 6).
+    ///
+    /// `micarp calibrate`: relative rotation of the two IMU boards (Kabsch,
+    /// orthonormal by construction), accelerometer offsets, gyro biases, the
+    /// catheter axis and the grasp threshold from a recording. `micarp
+    /// angles`: per sample {t, angle_deg, grasp, increment_deg, valid}, the
+    /// signed, unwrapped rotation about the catheter axis. Input lines:
+    /// {"t" s, "a1" [g], "a2" [g], "w1" [rad/s]?, "w2" [rad/s]?, "pressure_v" V}.
+    Micarp(MicarpArgs),
     /// Calibrate a stereo camera pair from checkerboard image pairs.
     ///
     /// Finds the board's inner corners in each pair (sub-pixel), calibrates
@@ -148,6 +157,31 @@ pub struct TriangulateArgs {
     /// Write an overlay image (segmentation and centerline of both views).
     #[arg(long, value_name = "PNG")]
     pub overlay: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+pub struct MicarpArgs {
+    #[command(subcommand)]
+    pub command: MicarpCommand,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum MicarpCommand {
+    /// Calibrate from a recording (move the wristband through its range,
+    /// include a few seconds at rest and some catheter rolls).
+    Calibrate {
+        #[arg(long, value_name = "FILE")]
+        input: PathBuf,
+        #[arg(long, value_name = "FILE")]
+        out: PathBuf,
+    },
+    /// Rotation angles and robot increments of a recording.
+    Angles {
+        #[arg(long, value_name = "FILE")]
+        calibration: PathBuf,
+        #[arg(long, value_name = "FILE")]
+        input: PathBuf,
+    },
 }
 
 #[derive(Debug, Args)]
@@ -334,6 +368,7 @@ pub fn main() -> ExitCode {
         Command::Estimate(args) => crate::estimate::run(args),
         Command::Bench(args) => crate::bench::run(args),
         Command::Tormag(args) => crate::tormag::run(args),
+        Command::Micarp(args) => crate::micarp::run(args),
         Command::Calibrate(args) => crate::stereo_cli::run_calibrate(args),
         Command::Triangulate(args) => crate::stereo_cli::run_triangulate(args),
     };

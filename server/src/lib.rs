@@ -12,6 +12,7 @@
 //! - [`inputs`]: catheters and input streams shared by the subcommands.
 //! - [`stereo_cli`]: `cathsense calibrate` and `cathsense triangulate`.
 //! - [`tormag`]: `cathsense tormag plan`.
+//! - [`micarp`]: `cathsense micarp calibrate` and `cathsense micarp angles`.
 
 pub mod app;
 pub mod bench;
@@ -19,6 +20,7 @@ pub mod cli;
 pub mod estimate;
 pub mod fit;
 pub mod inputs;
+pub mod micarp;
 pub mod pipeline;
 pub mod serve;
 pub mod stereo_cli;

@@ -1,0 +1,64 @@
+//! `cathsense micarp`: the MiCarp wrist sensor's tools.
+
+use crate::cli::{MicarpArgs, MicarpCommand};
+use devices::input::{parse_imu, read_file};
+use devices::micarp::calibration::{calibrate, MicarpCalibration};
+use devices::micarp::rotation::RotationTracker;
+use std::io::Write;
+use std::path::Path;
+
+fn samples(path: &Path) -> Result<Vec<devices::input::ImuSample>, String> {
+    parse_imu(
+        &path.display().to_string(),
+        &read_file(path).map_err(|e| e.to_string())?,
+    )
+    .map_err(|e| e.to_string())
+}
+
+pub fn run(args: MicarpArgs) -> Result<(), String> {
+    match args.command {
+        MicarpCommand::Calibrate { input, out } => {
+            let calibration =
+                calibrate(&samples(&input)?).map_err(|e| format!("{}: {e}", input.display()))?;
+            let text = serde_json::to_string_pretty(&calibration).map_err(|e| e.to_string())?;
+            std::fs::write(&out, text)
+                .map_err(|e| format!("{}: cannot write: {e}", out.display()))?;
+            eprintln!(
+                "cathsense: {} quasi-static samples, boards aligned to {:.2} deg RMS, grasp below {:.2} V; saved {}",
+                calibration.samples_used,
+                calibration.alignment_rms_deg,
+                calibration.grasp_threshold_v,
+                out.display()
+            );
+            println!(
+                "{}",
+                serde_json::to_string(&calibration).map_err(|e| e.to_string())?
+            );
+            Ok(())
+        }
+        MicarpCommand::Angles { calibration, input } => {
+            let text = std::fs::read_to_string(&calibration)
+                .map_err(|e| format!("{}: cannot read: {e}", calibration.display()))?;
+            let calibration: MicarpCalibration = serde_json::from_str(&text).map_err(|e| {
+                format!(
+                    "{}:{}: not a MiCarp calibration: {e}",
+                    calibration.display(),
+                    e.line()
+                )
+            })?;
+            let mut tracker = RotationTracker::new(&calibration);
+            let mut out = std::io::BufWriter::new(std::io::stdout().lock());
+            for sample in samples(&input)? {
+                let line =
+                    serde_json::to_string(&tracker.update(&sample)).map_err(|e| e.to_string())?;
+                match writeln!(out, "{line}") {
+                    Ok(()) => {}
+                    Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => return Ok(()),
+                    Err(e) => return Err(format!("cannot write the output: {e}")),
+                }
+            }
+            out.flush()
+                .map_err(|e| format!("cannot write the output: {e}"))
+        }
+    }
+}
