@@ -4,31 +4,10 @@
 use devices::input::ImuSample;
 use devices::micarp::calibration::{calibrate, MicarpCalibration};
 use devices::micarp::rotation::RotationTracker;
-use devices::micarp::simulation::{board2_to_board1, simulate, smooth_step, wobble, Wristband};
-use nalgebra::{Matrix3, Rotation3, Unit, Vector3};
-
-/// Calibration recording: 2 s at rest, 16 s of free motion of the whole
-/// wristband through its range, then 8 s of rolling the catheter.
-fn calibration_recording(band: &Wristband, seed: u64) -> Vec<ImuSample> {
-    let motion = |t: f64| {
-        if t < 2.0 {
-            (0.0, Rotation3::identity())
-        } else if t < 18.0 {
-            let u = t - 2.0;
-            let free = Rotation3::from_axis_angle(
-                &Unit::new_normalize(Vector3::new(0.3, 1.0, 0.2)),
-                0.9 * (0.5 * u).sin(),
-            ) * Rotation3::from_axis_angle(
-                &Unit::new_normalize(Vector3::new(1.0, -0.2, 0.4)),
-                1.2 * (0.31 * u).sin(),
-            );
-            (0.0, free)
-        } else {
-            ((0.5 * (t - 18.0) * 2.0).sin() * 1.5, Rotation3::identity())
-        }
-    };
-    simulate(band, &motion, &|_| false, 26.0, seed)
-}
+use devices::micarp::simulation::{
+    board2_to_board1, calibration_recording, simulate, smooth_step, wobble, Wristband,
+};
+use nalgebra::{Matrix3, Rotation3, Vector3};
 
 fn angle_between(a: &Matrix3<f64>, b: &Matrix3<f64>) -> f64 {
     (((a * b.transpose()).trace() - 1.0) / 2.0)

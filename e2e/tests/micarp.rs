@@ -1,9 +1,10 @@
 //! `cathsense micarp calibrate` and `angles` on simulated wristband recordings.
 
 use devices::input::ImuSample;
-use devices::micarp::simulation::{simulate, smooth_step, wobble, Wristband};
+use devices::micarp::simulation::{
+    calibration_recording, simulate, smooth_step, wobble, Wristband,
+};
 use e2e::run_cathsense;
-use nalgebra::{Rotation3, Unit, Vector3};
 
 fn write_jsonl(path: &std::path::Path, samples: &[ImuSample]) {
     let lines: Vec<String> = samples
@@ -17,24 +18,7 @@ fn write_jsonl(path: &std::path::Path, samples: &[ImuSample]) {
 fn calibrate_then_angles_tracks_a_grasped_roll() {
     let dir = tempfile::tempdir().unwrap();
     let band = Wristband::default();
-    let free = |t: f64| {
-        if t < 2.0 {
-            (0.0, Rotation3::identity())
-        } else {
-            let u = t - 2.0;
-            (
-                0.6 * u.sin(),
-                Rotation3::from_axis_angle(
-                    &Unit::new_normalize(Vector3::new(0.3, 1.0, 0.2)),
-                    0.9 * (0.5 * u).sin(),
-                ) * Rotation3::from_axis_angle(
-                    &Unit::new_normalize(Vector3::new(1.0, -0.2, 0.4)),
-                    1.2 * (0.31 * u).sin(),
-                ),
-            )
-        }
-    };
-    let recording = simulate(&band, &free, &|_| false, 20.0, 11);
+    let recording = calibration_recording(&band, 11);
     let (rec_path, calib) = (
         dir.path().join("calibration.jsonl"),
         dir.path().join("micarp.json"),

@@ -17,5 +17,7 @@
 //! through them where present).
 
 pub mod calibration;
+pub mod plugin;
 pub mod rotation;
 pub mod simulation;
+pub mod wire;

@@ -152,3 +152,26 @@ pub fn wobble(t: f64, amplitude_deg: f64) -> Rotation3<f64> {
             a * (0.9 * t + 1.0).sin(),
         )
 }
+
+/// A calibration recording: 2 s at rest, 16 s of free motion of the whole
+/// wristband through its range, then 8 s of rolling the catheter.
+pub fn calibration_recording(band: &Wristband, seed: u64) -> Vec<ImuSample> {
+    let motion = |t: f64| {
+        if t < 2.0 {
+            (0.0, Rotation3::identity())
+        } else if t < 18.0 {
+            let u = t - 2.0;
+            let free = Rotation3::from_axis_angle(
+                &Unit::new_normalize(Vector3::new(0.3, 1.0, 0.2)),
+                0.9 * (0.5 * u).sin(),
+            ) * Rotation3::from_axis_angle(
+                &Unit::new_normalize(Vector3::new(1.0, -0.2, 0.4)),
+                1.2 * (0.31 * u).sin(),
+            );
+            (0.0, free)
+        } else {
+            ((t - 18.0).sin() * 1.5, Rotation3::identity())
+        }
+    };
+    simulate(band, &motion, &|_| false, 26.0, seed)
+}
