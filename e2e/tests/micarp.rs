@@ -91,3 +91,91 @@ fn calibrate_then_angles_tracks_a_grasped_roll() {
         String::from_utf8_lossy(&out.stderr)
     );
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn serve_streams_the_wrist_state_from_udp_datagrams() {
+    use devices::micarp::wire::BoardSample;
+    use futures_util::StreamExt;
+    let dir = tempfile::tempdir().unwrap();
+    let band = Wristband::default();
+    let calibration =
+        devices::micarp::calibration::calibrate(&calibration_recording(&band, 31)).unwrap();
+    let calib = dir.path().join("micarp.json");
+    std::fs::write(&calib, serde_json::to_string(&calibration).unwrap()).unwrap();
+    let port = std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let udp = format!("127.0.0.1:{port}");
+    let server = e2e::Server::start(
+        "serve_micarp",
+        &[
+            "--micarp-udp",
+            &udp,
+            "--micarp-calibration",
+            calib.to_str().unwrap(),
+        ],
+    );
+
+    // The wristband rolls 60 deg while grasped, streamed at its own rate.
+    let roll = |t: f64| smooth_step(t, 0.3, 1.0, 60f64.to_radians());
+    let motion = move |t: f64| (roll(t), wobble(t, 2.0));
+    let session = simulate(
+        &Wristband {
+            false_zero_rate: 0.0,
+            ..band
+        },
+        &motion,
+        &|_| true,
+        2.0,
+        32,
+    );
+    let sender = std::thread::spawn(move || {
+        let socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        let f = |v: [f64; 3]| v.map(|x| x as f32);
+        for (i, s) in session.iter().enumerate() {
+            let time_us = (s.t_s * 1e6) as u32;
+            let b1 = BoardSample {
+                board: 1,
+                seq: i as u32,
+                time_us,
+                accel_g: f(s.a1_g),
+                gyro_rad_s: s.w1_rad_s.map(f),
+                pressure_mv: (s.pressure_v * 1e3) as u16,
+            };
+            let b2 = BoardSample {
+                board: 2,
+                seq: i as u32,
+                time_us,
+                accel_g: f(s.a2_g),
+                gyro_rad_s: s.w2_rad_s.map(f),
+                pressure_mv: 0,
+            };
+            socket.send_to(&b1.encode(), &udp).unwrap();
+            socket.send_to(&b2.encode(), &udp).unwrap();
+            std::thread::sleep(std::time::Duration::from_secs_f64(1.0 / 150.0));
+        }
+    });
+    sender.join().unwrap();
+    let (mut socket, _) = tokio_tungstenite::connect_async(server.ws_url(protocol::STREAM_PATH))
+        .await
+        .unwrap();
+    let Some(Ok(tokio_tungstenite::tungstenite::Message::Text(text))) = socket.next().await else {
+        panic!("no snapshot")
+    };
+    let snapshot: protocol::Snapshot = serde_json::from_str(&text).unwrap();
+    let wrist = snapshot.wrist.expect("wrist state in the snapshot");
+    assert!(
+        wrist.grasp && (wrist.angle_deg - 60.0).abs() < 3.0,
+        "{wrist:?}"
+    );
+    assert!((wrist.increment_deg - 60.0).abs() < 3.0, "{wrist:?}");
+    let micarp = snapshot
+        .devices
+        .iter()
+        .find(|d| d.id == "micarp")
+        .expect("micarp listed");
+    assert_eq!(micarp.error_count, 0, "{micarp:?}");
+    assert!(micarp.sample_count >= 250, "{micarp:?}");
+}

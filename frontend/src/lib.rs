@@ -149,6 +149,13 @@ fn Readouts(snapshot: RwSignal<Option<Snapshot>>) -> impl IntoView {
                 let k = f.curvature_per_mm.iter().copied().fold(0.0, f64::max);
                 if k > 0.0 { format!("{k:.4} 1/mm (R {:.0} mm)", 1.0 / k) } else { "0 1/mm".into() }
             }))}</dd>
+            <dt>"wrist rotation"</dt>
+            <dd id="readout-wrist">{move || snapshot.with(|s| s.as_ref().and_then(|s| s.wrist).map_or("—".into(), |w| {
+                let state = if !w.valid { " (unobservable)" } else if w.grasp { " · grasped" } else { " · released" };
+                format!("{:.1} deg{state}", w.angle_deg)
+            }))}</dd>
+            <dt>"robot rotation"</dt>
+            <dd>{move || snapshot.with(|s| s.as_ref().and_then(|s| s.wrist).map_or("—".into(), |w| format!("{:+.1} deg", w.increment_deg)))}</dd>
             <dt>"server time"</dt>
             <dd>{move || snapshot.with(|s| s.as_ref().map_or("—".into(), |s| format!("{:.1} s", s.server_time_s)))}</dd>
         </dl>

@@ -37,6 +37,23 @@ pub struct Snapshot {
     pub devices: Vec<DeviceState>,
     /// The catheter the estimators assume.
     pub catheter: CatheterInfo,
+    /// The MiCarp wrist sensor's newest state, when one runs.
+    pub wrist: Option<WristState>,
+}
+
+/// The surgeon's catheter rotation as MiCarp measures it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct WristState {
+    /// Board time of the sample, s.
+    pub t_s: f64,
+    /// Rotation about the catheter axis, deg.
+    pub angle_deg: f64,
+    /// Whether the catheter is grasped.
+    pub grasp: bool,
+    /// Rotation since the last grasp-ON (what the robot replicates), deg.
+    pub increment_deg: f64,
+    /// False for a rejected or unobservable sample.
+    pub valid: bool,
 }
 
 /// The catheter in use, as the console shows it.
@@ -256,6 +273,13 @@ mod tests {
                 bending_stiffness_nmm2: 715.7,
                 stiffness_rel_uncertainty: 0.034,
             },
+            wrist: Some(WristState {
+                t_s: 1.2,
+                angle_deg: 35.0,
+                grasp: true,
+                increment_deg: 20.0,
+                valid: true,
+            }),
         };
         let json = serde_json::to_string(&snapshot).unwrap();
         assert!(json.contains("\"kind\":\"shape_sensor\""), "{json}");

@@ -348,6 +348,15 @@ pub struct ServeArgs {
     #[arg(long, value_name = "FILE", conflicts_with_all = ["truth", "no_truth"])]
     pub stereo: Option<PathBuf>,
 
+    /// Receive the MiCarp wrist sensor's datagrams on this UDP address (needs
+    /// --micarp-calibration).
+    #[arg(long, value_name = "IP:PORT", requires = "micarp_calibration")]
+    pub micarp_udp: Option<SocketAddr>,
+
+    /// MiCarp calibration written by `cathsense micarp calibrate`.
+    #[arg(long, value_name = "FILE", requires = "micarp_udp")]
+    pub micarp_calibration: Option<PathBuf>,
+
     /// Folder with index.html and the built console bundle (pkg/).
     #[arg(long, default_value = "static", value_name = "DIR")]
     pub static_dir: PathBuf,

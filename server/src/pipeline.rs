@@ -11,12 +11,13 @@
 use axum::extract::ws::Utf8Bytes;
 use devices::health::DeviceHealth;
 use devices::input::Frame;
+use devices::micarp::rotation::AngleSample;
 use devices::replay::Reading;
 use estimators::estimate::balance::{self, BalanceOptions};
 use estimators::shape::{self, FitOptions, Shape, ShapeError};
 use protocol::{
     CatheterInfo, DeviceState, FittedShape, ForceSample, ForceSeries, ForceSource, ShapeSnapshot,
-    Snapshot, FITTED_SAMPLES, FORCE_WINDOW_S, STREAM_SCHEMA_VERSION,
+    Snapshot, WristState, FITTED_SAMPLES, FORCE_WINDOW_S, STREAM_SCHEMA_VERSION,
 };
 use std::collections::VecDeque;
 use std::sync::Arc;
@@ -97,6 +98,8 @@ pub struct Pipeline {
     /// Insertion force estimated by `balance` from each fitted frame.
     estimate: WindowedSeries,
     balance: BalanceOptions,
+    /// The wrist sensor's newest sample, when a MiCarp plugin runs.
+    wrist: Option<watch::Receiver<Option<AngleSample>>>,
 }
 
 impl Pipeline {
@@ -125,7 +128,14 @@ impl Pipeline {
                 samples: VecDeque::new(),
             },
             balance,
+            wrist: None,
         }
+    }
+
+    /// Streams the wrist sensor's newest sample with every snapshot.
+    pub fn with_wrist(mut self, wrist: watch::Receiver<Option<AngleSample>>) -> Pipeline {
+        self.wrist = Some(wrist);
+        self
     }
 
     /// Takes in one reading (the newest the sensor had).
@@ -215,6 +225,17 @@ impl Pipeline {
             forces,
             devices: self.devices.states(now),
             catheter: self.catheter.clone(),
+            wrist: self
+                .wrist
+                .as_ref()
+                .and_then(|rx| *rx.borrow())
+                .map(|a| WristState {
+                    t_s: a.t,
+                    angle_deg: a.angle_deg,
+                    grasp: a.grasp,
+                    increment_deg: a.increment_deg,
+                    valid: a.valid,
+                }),
         }
     }
 

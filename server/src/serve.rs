@@ -5,6 +5,8 @@ use crate::app::{self, AppState};
 use crate::cli::ServeArgs;
 use crate::pipeline::{DeviceRegistry, Pipeline};
 use axum::serve::ListenerExt;
+use devices::micarp::calibration::MicarpCalibration;
+use devices::micarp::plugin::MicarpPlugin;
 use devices::replay::FrameReplay;
 use devices::shape_sensor::ShapeSensor;
 use devices::stereo::plugin::StereoPlugin;
@@ -102,9 +104,36 @@ async fn serve(
         .local_addr()
         .map_err(|e| format!("cannot read the bound address: {e}"))?;
 
-    let devices = DeviceRegistry::new(sensor.health());
+    let mut health = sensor.health();
+    let mut wrist = None;
+    if let (Some(addr), Some(path)) = (args.micarp_udp, &args.micarp_calibration) {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
+        let calibration: MicarpCalibration = serde_json::from_str(&text).map_err(|e| {
+            format!(
+                "{}:{}: not a MiCarp calibration: {e}",
+                path.display(),
+                e.line()
+            )
+        })?;
+        let plugin = MicarpPlugin::bind(addr, &calibration)
+            .await
+            .map_err(|e| format!("cannot bind MiCarp on udp {addr}: {e}"))?;
+        tracing::info!(
+            "MiCarp on udp {}",
+            plugin.local_addr().map_err(|e| e.to_string())?
+        );
+        health.push(plugin.health());
+        let (tx, rx) = watch::channel(None);
+        tokio::spawn(plugin.run(tx));
+        wrist = Some(rx);
+    }
+    let devices = DeviceRegistry::new(health);
     let info = catheter_info(&catheter);
     let mut pipeline = Pipeline::new(started, info.clone(), devices.clone());
+    if let Some(rx) = wrist {
+        pipeline = pipeline.with_wrist(rx);
+    }
     let (snapshot_tx, snapshot_rx) = watch::channel(Arc::new(pipeline.publish(started)));
     let (reading_tx, reading_rx) = watch::channel(None);
     sensor.spawn(reading_tx);
