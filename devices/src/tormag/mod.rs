@@ -4,5 +4,7 @@
 //!
 //! - [`curve`]: the torque-separation calibration (Eq. 204), its inversion
 //!   and refit, and the force plan of `cathsense tormag plan`.
+//! - [`control`]: the magnet-separation PID on the identified drive (Eq. 206).
 
+pub mod control;
 pub mod curve;
