@@ -6,7 +6,7 @@ use devices::micarp::plugin::MicarpPlugin;
 use devices::micarp::simulation::{
     calibration_recording, simulate, smooth_step, wobble, Wristband,
 };
-use devices::micarp::wire::BoardSample;
+use devices::micarp::wire::encode_pair;
 use std::time::{Duration, Instant};
 use tokio::sync::watch;
 
@@ -31,29 +31,10 @@ async fn datagrams_become_angles_and_bad_ones_are_refused() {
     let task = tokio::spawn(plugin.run(tx));
 
     let sender = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
-    let f = |v: [f64; 3]| v.map(|x| x as f32);
     let (mut duplicates, mut corrupted, mut out_of_order) = (0, 0, 0);
     let mut old_board2: Option<[u8; 44]> = None;
     for (i, s) in session.iter().enumerate() {
-        let time_us = (s.t_s * 1e6) as u32;
-        let b1 = BoardSample {
-            board: 1,
-            seq: i as u32,
-            time_us,
-            accel_g: f(s.a1_g),
-            gyro_rad_s: s.w1_rad_s.map(f),
-            pressure_mv: (s.pressure_v * 1e3) as u16,
-        }
-        .encode();
-        let b2 = BoardSample {
-            board: 2,
-            seq: i as u32,
-            time_us: time_us + 700,
-            accel_g: f(s.a2_g),
-            gyro_rad_s: s.w2_rad_s.map(f),
-            pressure_mv: 0,
-        }
-        .encode();
+        let [b1, b2] = encode_pair(s, i as u32, 700);
         sender.send_to(&b1, addr).unwrap();
         if i % 50 == 7 {
             sender.send_to(&b1, addr).unwrap();

@@ -94,7 +94,7 @@ fn calibrate_then_angles_tracks_a_grasped_roll() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn serve_streams_the_wrist_state_from_udp_datagrams() {
-    use devices::micarp::wire::BoardSample;
+    use devices::micarp::wire::encode_pair;
     use futures_util::StreamExt;
     let dir = tempfile::tempdir().unwrap();
     let band = Wristband::default();
@@ -133,27 +133,10 @@ async fn serve_streams_the_wrist_state_from_udp_datagrams() {
     );
     let sender = std::thread::spawn(move || {
         let socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
-        let f = |v: [f64; 3]| v.map(|x| x as f32);
         for (i, s) in session.iter().enumerate() {
-            let time_us = (s.t_s * 1e6) as u32;
-            let b1 = BoardSample {
-                board: 1,
-                seq: i as u32,
-                time_us,
-                accel_g: f(s.a1_g),
-                gyro_rad_s: s.w1_rad_s.map(f),
-                pressure_mv: (s.pressure_v * 1e3) as u16,
-            };
-            let b2 = BoardSample {
-                board: 2,
-                seq: i as u32,
-                time_us,
-                accel_g: f(s.a2_g),
-                gyro_rad_s: s.w2_rad_s.map(f),
-                pressure_mv: 0,
-            };
-            socket.send_to(&b1.encode(), &udp).unwrap();
-            socket.send_to(&b2.encode(), &udp).unwrap();
+            for datagram in encode_pair(s, i as u32, 0) {
+                socket.send_to(&datagram, &udp).unwrap();
+            }
             std::thread::sleep(std::time::Duration::from_secs_f64(1.0 / 150.0));
         }
     });

@@ -112,6 +112,37 @@ impl BoardSample {
     }
 }
 
+/// The two boards' datagrams of one wristband sample, as the firmware sends
+/// them: sequence number `seq` on both, board 2 stamped `board2_lag_us`
+/// after board 1 (the boards sample independently).
+pub fn encode_pair(
+    sample: &crate::input::ImuSample,
+    seq: u32,
+    board2_lag_us: u32,
+) -> [[u8; DATAGRAM_LEN]; 2] {
+    let f = |v: [f64; 3]| v.map(|x| x as f32);
+    let time_us = (sample.t_s * 1e6) as u32;
+    let board1 = BoardSample {
+        board: 1,
+        seq,
+        time_us,
+        accel_g: f(sample.a1_g),
+        gyro_rad_s: sample.w1_rad_s.map(f),
+        pressure_mv: (sample.pressure_v * 1e3)
+            .round()
+            .clamp(0.0, u16::MAX as f64) as u16,
+    };
+    let board2 = BoardSample {
+        board: 2,
+        seq,
+        time_us: time_us.wrapping_add(board2_lag_us),
+        accel_g: f(sample.a2_g),
+        gyro_rad_s: sample.w2_rad_s.map(f),
+        pressure_mv: 0,
+    };
+    [board1.encode(), board2.encode()]
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
