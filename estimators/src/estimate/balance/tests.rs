@@ -136,3 +136,24 @@ fn straight_and_noisy_unloaded_shapes_give_forces_near_zero() {
         e.insertion_force_n
     );
 }
+
+#[test]
+fn a_stiffness_off_by_ten_percent_scales_the_forces_and_keeps_the_loci() {
+    // Every force balance() reports is EI times a function of the shape, so
+    // an EI error of +-10 % scales the estimate by the same factor; the
+    // selection is scale-free, so the loci stay.
+    let case = loaded_case(60.0, &[(35.0, 0.25, 0.5), (60.0, 0.12, -2.0)], None, 0);
+    let shape = fit(&case.points, &FitOptions::default()).unwrap();
+    let nominal = estimate(&shape, &BalanceOptions::new(EI, 0.034));
+    for factor in [0.9, 1.1] {
+        let off = estimate(&shape, &BalanceOptions::new(EI * factor, 0.034));
+        assert!(
+            (off.base_force_n - nominal.base_force_n * factor).norm() < 1e-9,
+            "EI x {factor}"
+        );
+        assert_eq!(off.contacts.len(), nominal.contacts.len());
+        for (a, b) in off.contacts.iter().zip(&nominal.contacts) {
+            assert!((a.s - b.s).abs() < 1e-9);
+        }
+    }
+}
