@@ -58,6 +58,14 @@ pub fn run_cathsense(args: &[&str]) -> std::process::Output {
         .expect("run cathsense")
 }
 
+/// Standard output of a subcommand as JSON Lines, one value per line.
+pub fn json_lines(stdout: &[u8]) -> Vec<serde_json::Value> {
+    String::from_utf8_lossy(stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("not a JSON line ({e}): {l}")))
+        .collect()
+}
+
 /// A running `cathsense serve`, killed on drop.
 pub struct Server {
     child: Child,

@@ -16,10 +16,7 @@ fn balance_on_the_sample_meets_30_millinewtons_against_the_recorded_truth() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&out.stdout)
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
+    let lines: Vec<serde_json::Value> = e2e::json_lines(&out.stdout);
     let truth = std::fs::read_to_string(workspace_root().join("data/sample-insertion.truth.jsonl"))
         .unwrap();
     assert_eq!(lines.len(), 90);
@@ -160,10 +157,7 @@ fn steerable_and_balance_read_the_tip_moment_of_a_steerable_section() {
             "{}",
             String::from_utf8_lossy(&out.stderr)
         );
-        let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&out.stdout)
-            .lines()
-            .map(|l| serde_json::from_str(l).unwrap())
-            .collect();
+        let lines: Vec<serde_json::Value> = e2e::json_lines(&out.stdout);
         assert_eq!(lines[0]["valid"], true, "{}", lines[0]);
         let error = tip_error(&lines[0]);
         eprintln!("{method}: tip force error {error:.5} N");

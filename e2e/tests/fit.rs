@@ -1,15 +1,8 @@
 //! `cathsense fit` on files and on a pipe.
 
-use e2e::{run_cathsense, workspace_root};
+use e2e::{json_lines as lines, run_cathsense, workspace_root};
 use std::io::Write;
 use std::process::{Command, Stdio};
-
-fn lines(stdout: &[u8]) -> Vec<serde_json::Value> {
-    String::from_utf8_lossy(stdout)
-        .lines()
-        .map(|l| serde_json::from_str(l).expect("each line is JSON"))
-        .collect()
-}
 
 #[test]
 fn fits_every_sample_frame_to_its_inserted_length() {

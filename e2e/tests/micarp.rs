@@ -56,10 +56,7 @@ fn calibrate_then_angles_tracks_a_grasped_roll() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&out.stdout)
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
+    let lines: Vec<serde_json::Value> = e2e::json_lines(&out.stdout);
     assert_eq!(lines.len(), session.len());
     for key in ["t", "angle_deg", "grasp", "increment_deg", "valid"] {
         assert!(lines[0].get(key).is_some(), "angles lacks `{key}`");

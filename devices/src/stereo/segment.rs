@@ -223,14 +223,7 @@ pub fn segment(
             min_px: params.min_area_px,
         });
     }
-    let mut rough = Vec::new();
-    let mut at = tip;
-    while at != u32::MAX {
-        let (pixel, parent) = queue[at as usize];
-        rough.push(((pixel % width as u32) as f64, (pixel / width as u32) as f64));
-        at = parent;
-    }
-    rough.reverse();
+    let rough = path_to(&queue, tip, width);
     let path_px = recentre(&rough, smooth.data_bytes()?, foreground, width, height);
     Ok(Segmentation {
         mask: closed,
@@ -352,6 +345,20 @@ fn flood_from(foreground: &[u8], width: i32, height: i32, seed: u32) -> (Vec<(u3
     }
     let tip = queue.len() as u32 - 1;
     (queue, tip)
+}
+
+/// The pixels from the flood's seed to queue entry `end`, following parents
+/// (x, y px).
+fn path_to(queue: &[(u32, u32)], end: u32, width: i32) -> Vec<(f64, f64)> {
+    let mut path = Vec::new();
+    let mut at = end;
+    while at != u32::MAX {
+        let (pixel, parent) = queue[at as usize];
+        path.push(((pixel % width as u32) as f64, (pixel / width as u32) as f64));
+        at = parent;
+    }
+    path.reverse();
+    path
 }
 
 /// Moves every second point of the rough path (which hugs the inside of
@@ -573,14 +580,7 @@ mod tests {
         assert_eq!(queue.len(), fg.iter().filter(|&&v| v != 0).count());
         let tip_pixel = queue[tip as usize].0 as usize;
         assert!(tip_pixel / w == 80, "tip at row {}", tip_pixel / w);
-        let mut rough = Vec::new();
-        let mut at = tip;
-        while at != u32::MAX {
-            let (p, parent) = queue[at as usize];
-            rough.push(((p % w as u32) as f64, (p / w as u32) as f64));
-            at = parent;
-        }
-        rough.reverse();
+        let rough = path_to(&queue, tip, w as i32);
         let path = recentre(&rough, &diff, &fg, w as i32, h as i32);
         // Away from the corner and the ends, points sit on the band's axis.
         for p in &path {
