@@ -56,7 +56,12 @@ async fn datagrams_become_angles_and_bad_ones_are_refused() {
         if i % 120 == 30 {
             old_board2 = Some(b2);
         }
-        std::thread::sleep(Duration::from_micros(150));
+        // The wristband's own rate (150 samples/s per board): a burst far above
+        // it can overflow the kernel's receive buffer while the receiver is
+        // descheduled, which no real device does.
+        std::thread::sleep(Duration::from_secs_f64(
+            1.0 / devices::micarp::simulation::RATE_HZ,
+        ));
     }
     let deadline = Instant::now() + Duration::from_secs(3);
     while stats.lock().unwrap().paired < session.len() as u64 && Instant::now() < deadline {
