@@ -17,6 +17,7 @@ pub mod health;
 pub mod input;
 pub mod micarp;
 pub mod replay;
+pub mod rig;
 pub mod shape_sensor;
 pub mod stereo;
 pub mod tormag;

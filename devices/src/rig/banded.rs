@@ -1,0 +1,133 @@
+//! Symmetric banded matrices and their Cholesky factorisation: the Newton
+//! systems of the discrete rod couple each node only with its neighbours
+//! two away, so a 360-unknown system solves in microseconds instead of the
+//! milliseconds of a dense factorisation.
+
+/// A symmetric matrix of order `n` with half-bandwidth `b`, lower band stored
+/// row by row: `band[i * (b + 1) + (b - (i - j))]` holds A(i, j), j in i-b..=i.
+#[derive(Debug, Clone)]
+pub struct BandedSymmetric {
+    pub n: usize,
+    pub b: usize,
+    band: Vec<f64>,
+}
+
+impl BandedSymmetric {
+    pub fn zeros(n: usize, b: usize) -> BandedSymmetric {
+        BandedSymmetric {
+            n,
+            b,
+            band: vec![0.0; n * (b + 1)],
+        }
+    }
+
+    fn index(&self, i: usize, j: usize) -> usize {
+        debug_assert!(j <= i && i - j <= self.b && i < self.n);
+        i * (self.b + 1) + (self.b - (i - j))
+    }
+
+    /// A(i, j) for |i - j| <= b.
+    pub fn get(&self, i: usize, j: usize) -> f64 {
+        let (i, j) = if i >= j { (i, j) } else { (j, i) };
+        self.band[self.index(i, j)]
+    }
+
+    pub fn set(&mut self, i: usize, j: usize, value: f64) {
+        let (i, j) = if i >= j { (i, j) } else { (j, i) };
+        let k = self.index(i, j);
+        self.band[k] = value;
+    }
+
+    pub fn add_diagonal(&mut self, shift: f64) {
+        for i in 0..self.n {
+            let k = self.index(i, i);
+            self.band[k] += shift;
+        }
+    }
+
+    /// Cholesky factor L (A = L L^T) in the same band layout, or None when A
+    /// is not positive definite.
+    pub fn cholesky(&self) -> Option<BandedSymmetric> {
+        let (n, b) = (self.n, self.b);
+        let mut l = self.clone();
+        for j in 0..n {
+            let lo = j.saturating_sub(b);
+            let mut d = l.band[l.index(j, j)];
+            for k in lo..j {
+                let v = l.band[l.index(j, k)];
+                d -= v * v;
+            }
+            if d <= 0.0 || !d.is_finite() {
+                return None;
+            }
+            let d = d.sqrt();
+            let jj = l.index(j, j);
+            l.band[jj] = d;
+            for i in j + 1..(j + b + 1).min(n) {
+                let lo_i = i.saturating_sub(b).max(lo);
+                let mut v = l.band[l.index(i, j)];
+                for k in lo_i..j {
+                    v -= l.band[l.index(i, k)] * l.band[l.index(j, k)];
+                }
+                let ij = l.index(i, j);
+                l.band[ij] = v / d;
+            }
+        }
+        Some(l)
+    }
+
+    /// Solves L L^T x = rhs with `self` = L from [`BandedSymmetric::cholesky`].
+    pub fn cholesky_solve(&self, rhs: &[f64]) -> Vec<f64> {
+        let (n, b) = (self.n, self.b);
+        let mut y = rhs.to_vec();
+        for i in 0..n {
+            let mut v = y[i];
+            for k in i.saturating_sub(b)..i {
+                v -= self.band[self.index(i, k)] * y[k];
+            }
+            y[i] = v / self.band[self.index(i, i)];
+        }
+        for i in (0..n).rev() {
+            let mut v = y[i];
+            for k in i + 1..(i + b + 1).min(n) {
+                v -= self.band[self.index(k, i)] * y[k];
+            }
+            y[i] = v / self.band[self.index(i, i)];
+        }
+        y
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{DMatrix, DVector};
+
+    #[test]
+    fn banded_cholesky_matches_the_dense_solve() {
+        let (n, b) = (40, 5);
+        let mut a = BandedSymmetric::zeros(n, b);
+        let mut dense = DMatrix::zeros(n, n);
+        for i in 0..n {
+            for j in i.saturating_sub(b)..=i {
+                let v = if i == j {
+                    10.0 + i as f64 * 0.1
+                } else {
+                    ((i * 7 + j * 3) % 11) as f64 / 11.0 - 0.5
+                };
+                a.set(i, j, v);
+                dense[(i, j)] = v;
+                dense[(j, i)] = v;
+            }
+        }
+        let rhs: Vec<f64> = (0..n).map(|i| (i as f64).sin()).collect();
+        let x = a.cholesky().unwrap().cholesky_solve(&rhs);
+        let expected = dense.cholesky().unwrap().solve(&DVector::from_vec(rhs));
+        for i in 0..n {
+            assert!((x[i] - expected[i]).abs() < 1e-12, "{i}");
+        }
+        let mut indefinite = a.clone();
+        indefinite.add_diagonal(-100.0);
+        assert!(indefinite.cholesky().is_none());
+    }
+}

@@ -1,0 +1,17 @@
+//! The simulated rig: a physical digital twin of the cath-lab bench.
+//!
+//! - [`phantom`]: the vascular phantom (tube network, JSON, built-in anatomy).
+//! - [`bending`]: discrete elastic rod energies on node positions.
+//! - [`catheter_sim`]: the catheter fed through the port into the phantom,
+//!   wall contact and stick-slip friction, solved quasi-statically per frame.
+//! - [`banded`]: the banded Cholesky its Newton steps use.
+
+#![allow(clippy::needless_range_loop)]
+
+pub mod banded;
+pub mod bending;
+pub mod catheter_sim;
+pub mod phantom;
+
+#[cfg(test)]
+mod tests;
