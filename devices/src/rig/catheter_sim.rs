@@ -4,12 +4,16 @@
 //! potential (rod bending and stretching, wall penalty, friction) is
 //! minimised by Newton's method on the free node positions.
 //!
-//! - **Rod** ([`super::bending`]): nodes every `node_spacing_mm` of material,
-//!   tip first. The port is a guide: material proximal to it lies on the
-//!   port axis. The edge that crosses the port has a variable rest length in
-//!   [h/2, 3h/2): as the robot inserts, material flows through the port and a
-//!   node is added there (removed on retraction), so the constraint sits at
-//!   the port exactly at every insertion depth.
+//! - **Rod** ([`super::bending`]): nodes every `node_spacing_mm`, tip
+//!   first. The port is a guide: material proximal to it lies on the port
+//!   axis. The nodes sit at fixed distances from the port (an Eulerian mesh
+//!   there, so the clamp is discretised the same way at every insertion
+//!   depth) and the material flows through them, carrying its friction
+//!   state; the tip node is material and the edge behind it has a variable
+//!   rest length in [h/2, 3h/2), where nodes are added on insertion and
+//!   removed on retraction. (A material mesh with the variable edge at the
+//!   port made the clamp's curvature cell breathe with the insertion depth:
+//!   a 0.13 N axial ripple at the node period, independent of the spacing.)
 //! - **Rotation**: the catheter is torsionally rigid (a braided guide
 //!   catheter's torque transmission is close to 1:1). Its material frame is
 //!   the port frame rotated by the robot's rotation and parallel-transported
@@ -41,7 +45,7 @@ use super::banded::BandedSymmetric;
 use super::bending::{bending_energy, stretching_energy};
 use super::phantom::Phantom;
 use estimators::catheter::Catheter;
-use nalgebra::{Rotation3, Unit, Vector3};
+use nalgebra::{Matrix3, Rotation3, Unit, Vector3};
 use serde::Serialize;
 use std::sync::Arc;
 
@@ -57,8 +61,8 @@ impl Friction {
     /// Polymer on silicone is typically 0.2-0.5; chosen so that the force
     /// traces match the published ones (Table 4.4).
     pub const DRY: Friction = Friction {
-        mu_static: 0.30,
-        mu_kinetic: 0.22,
+        mu_static: 0.45,
+        mu_kinetic: 0.35,
     };
     /// Lubricated (hydrophilic-coated catheter, wet phantom): mu_k = 0.04, the
     /// value the thesis takes from its source (Sec. 4.2.3).
@@ -82,13 +86,10 @@ pub struct TipCurve {
 }
 
 impl TipCurve {
-    /// Curvature at material distance `from_tip_mm` from the tip, 1/mm.
-    fn curvature_per_mm(&self, from_tip_mm: f64) -> f64 {
-        if from_tip_mm < self.length_mm {
-            self.angle_deg.to_radians() / self.length_mm
-        } else {
-            0.0
-        }
+    /// Rest turning angle between material distances `a` and `b` from the tip, rad.
+    fn turning_rad(&self, a: f64, b: f64) -> f64 {
+        let overlap = (b.min(self.length_mm) - a.max(0.0)).max(0.0);
+        self.angle_deg.to_radians() / self.length_mm * overlap
     }
 }
 
@@ -119,8 +120,8 @@ impl Default for SimConfig {
             friction: Friction::DRY,
             tip_curve: None,
             tip_load_n: Vector3::zeros(),
-            tolerance_n: 1e-6,
-            max_newton_iterations: 60,
+            tolerance_n: 1e-4,
+            max_newton_iterations: 40,
         }
     }
 }
@@ -190,7 +191,8 @@ struct NodeState {
 struct Frozen {
     port: Vector3<f64>,
     dir: Vector3<f64>,
-    port_edge_rest_mm: f64,
+    /// Rest length of the edge behind the tip, mm (the others are one spacing).
+    tip_edge_rest_mm: f64,
     /// Rest curvature binormal at chain nodes 1..=m (index 0 unused).
     rest_binormal: Vec<Vector3<f64>>,
 }
@@ -259,8 +261,12 @@ impl CatheterInPhantom {
         };
         let m = sim.free_count_for(inserted_mm);
         for i in 0..m {
-            let sigma = i as f64 * h;
-            let x = sim.phantom.port_mm + dir * (inserted_mm - sigma);
+            let from_port = if i == 0 {
+                inserted_mm
+            } else {
+                (m - i) as f64 * h
+            };
+            let x = sim.phantom.port_mm + dir * from_port;
             sim.x.push(x);
             sim.nodes.push(sim.fresh_node(x));
         }
@@ -343,31 +349,86 @@ impl CatheterInPhantom {
         Ok(state.expect("at least one sub-step"))
     }
 
-    /// Feeds material through the port: the predictor slides every node
-    /// along the current centerline by the insertion increment, then nodes
-    /// are added or removed at the port.
+    /// Feeds material through the port. The nodes stay at fixed distances
+    /// from the port (an Eulerian mesh near the port, so the clamp's
+    /// discretisation never changes); the material moves through them. Its
+    /// friction state (anchor, stick/slip, lagged normal force) is carried
+    /// with it: each node takes the state of the material point that now
+    /// sits there, i.e. the one `delta` mm nearer the port before, which is
+    /// how friction sees the material velocity (insertion rate plus shape
+    /// change), not the velocity at a fixed node. The tip node is material;
+    /// the edge behind it takes up the length, and a node is added or
+    /// removed there.
     fn advance(&mut self, inserted_mm: f64) {
         let h = self.config.node_spacing_mm;
         let delta = inserted_mm - self.inserted_mm;
+        let m = self.x.len();
         let chain = self.chain(&self.x);
-        let moved: Vec<Vector3<f64>> = (0..self.x.len())
-            .map(|i| walk_towards_tip(&chain, i, delta))
-            .collect();
-        self.x = moved;
+        // Arc distance of each chain node from the port (tip first).
+        let mut from_port = vec![0.0; m + 1];
+        for i in (0..m).rev() {
+            from_port[i] = from_port[i + 1] + (chain[i + 1] - chain[i]).norm();
+        }
+        let old_nodes = self.nodes.clone();
+        let sample = |arc: f64| -> (Vector3<f64>, NodeState) {
+            // State of the material at `arc` from the port (interpolated
+            // between the nodes around it; the port side has no state).
+            let k = (1..=m).find(|&k| from_port[k] <= arc).unwrap_or(m);
+            let (near, far) = (k, k - 1); // near the port, towards the tip
+            let span = (from_port[far] - from_port[near]).max(1e-12);
+            let w = ((arc - from_port[near]) / span).clamp(0.0, 1.0);
+            let position = chain[near] + (chain[far] - chain[near]) * w;
+            let far_state = &old_nodes[far];
+            if near == m {
+                // Between the port and the first node: fresh material.
+                let mut fresh = far_state.clone();
+                fresh.anchor = position;
+                fresh.slipping = false;
+                fresh.normal_force_n *= w;
+                return (position, fresh);
+            }
+            let near_state = &old_nodes[near];
+            let mut state = if w > 0.5 {
+                far_state.clone()
+            } else {
+                near_state.clone()
+            };
+            state.anchor = near_state.anchor + (far_state.anchor - near_state.anchor) * w;
+            state.normal_force_n = near_state.normal_force_n
+                + (far_state.normal_force_n - near_state.normal_force_n) * w;
+            let normal = near_state.normal + (far_state.normal - near_state.normal) * w;
+            state.normal = if normal.norm() > 1e-12 {
+                normal.normalize()
+            } else {
+                normal
+            };
+            (position, state)
+        };
+        for i in 1..m {
+            let (_, state) = sample(from_port[i] - delta);
+            let candidates = std::mem::take(&mut self.nodes[i].candidates);
+            let at = self.nodes[i].candidates_at;
+            self.nodes[i] = NodeState {
+                candidates,
+                candidates_at: at,
+                ..state
+            };
+        }
+        // The material tip advances along its tangent (the predictor).
+        self.x[0] = walk_towards_tip(&chain, 0, delta);
         self.inserted_mm = inserted_mm;
         loop {
             let m = self.x.len();
-            let port_edge = inserted_mm - (m - 1) as f64 * h;
-            if port_edge >= 1.5 * h {
-                let from_port = inserted_mm - m as f64 * h;
-                let towards = (self.x[m - 1] - self.phantom.port_mm).normalize();
-                let x = self.phantom.port_mm + towards * from_port;
-                self.x.push(x);
+            let tip_edge = inserted_mm - (m - 1) as f64 * h;
+            if tip_edge >= 1.5 * h {
+                let towards_tip = (self.x[0] - self.x[1]).normalize();
+                let x = self.x[1] + towards_tip * h;
+                self.x.insert(1, x);
                 let node = self.fresh_node(x);
-                self.nodes.push(node);
-            } else if port_edge < 0.5 * h && m > 2 {
-                self.x.pop();
-                self.nodes.pop();
+                self.nodes.insert(1, node);
+            } else if tip_edge < 0.5 * h && m > 2 {
+                self.x.remove(1);
+                self.nodes.remove(1);
             } else {
                 break;
             }
@@ -397,45 +458,39 @@ impl CatheterInPhantom {
         let h = self.config.node_spacing_mm;
         let m = self.x.len();
         let chain = self.chain(&self.x);
-        let port_edge_rest_mm = self.inserted_mm - (m - 1) as f64 * h;
+        let tip_edge_rest_mm = self.inserted_mm - (m - 1) as f64 * h;
         let mut rest_binormal = vec![Vector3::zeros(); m + 1];
         if let Some(curve) = self.config.tip_curve {
             let directors = self.directors();
             for i in 1..=m {
-                let sigma = if i == m {
-                    self.inserted_mm
-                } else {
-                    i as f64 * h
-                };
-                let kappa = curve.curvature_per_mm(sigma);
-                if kappa == 0.0 {
+                // Turning angle = the rest curvature integrated over the node's
+                // cell (the first interior node also takes the tip's half edge).
+                let sigma = tip_edge_rest_mm + (i - 1) as f64 * h;
+                let cell_start = if i == 1 { 0.0 } else { sigma - 0.5 * h };
+                let cell_end = if i == m { sigma } else { sigma + 0.5 * h };
+                let theta = curve.turning_rad(cell_start, cell_end);
+                if theta == 0.0 {
                     continue;
                 }
-                let rest_len = match i {
-                    _ if i == m => 0.5 * port_edge_rest_mm,
-                    _ if i == m - 1 => 0.5 * (h + port_edge_rest_mm),
-                    _ => h,
-                };
                 let t = ((chain[i] - chain[i - 1]).normalize()
                     + (chain[i + 1] - chain[i]).normalize())
                 .normalize();
                 let d = directors[i - 1] + directors[i];
                 let n = (d - t * t.dot(&d)).normalize();
-                let theta = kappa * rest_len;
                 rest_binormal[i] = t.cross(&n) * (2.0 * (0.5 * theta).tan());
             }
         }
         Frozen {
             port: self.phantom.port_mm,
             dir: self.phantom.port_direction,
-            port_edge_rest_mm,
+            tip_edge_rest_mm,
             rest_binormal,
         }
     }
 
-    fn edge_rest(&self, f: &Frozen, j: usize, m: usize) -> f64 {
-        if j == m - 1 {
-            f.port_edge_rest_mm
+    fn edge_rest(&self, f: &Frozen, j: usize, _m: usize) -> f64 {
+        if j == 0 {
+            f.tip_edge_rest_mm
         } else {
             self.config.node_spacing_mm
         }
@@ -491,35 +546,30 @@ impl CatheterInPhantom {
         x: &[Vector3<f64>],
         grad: Option<&mut Vec<Vector3<f64>>>,
     ) -> f64 {
+        self.potential_parts(f, x, grad, true)
+    }
+
+    /// The potential with or without the per-node wall and friction terms
+    /// (the Newton matrix takes those exactly, the smooth rod part by
+    /// finite differences).
+    fn potential_parts(
+        &self,
+        f: &Frozen,
+        x: &[Vector3<f64>],
+        grad: Option<&mut Vec<Vector3<f64>>>,
+        with_wall: bool,
+    ) -> f64 {
         let m = x.len();
         let chain = self.chain(x);
         let mut chain_grad = vec![Vector3::zeros(); m + 2];
         let mut energy = self.elastic(f, &chain, &mut chain_grad);
-        let kn = self.config.wall_stiffness_n_per_mm;
-        let kt = self.config.stick_stiffness_n_per_mm;
         energy -= self.config.tip_load_n.dot(&x[0]);
         chain_grad[0] -= self.config.tip_load_n;
-        for i in 0..m {
-            let (gap, normal) = self.wall(i, &x[i]);
-            if gap > 0.0 {
-                energy += 0.5 * kn * gap * gap;
-                chain_grad[i] += normal * (kn * gap);
-            }
-            let node = &self.nodes[i];
-            if node.normal_force_n > 0.0 && node.mu > 0.0 {
-                let n = node.normal;
-                let d = x[i] - node.anchor;
-                let u = d - n * n.dot(&d);
-                let cap = node.mu * node.normal_force_n;
-                let r = cap / kt;
-                let len = u.norm();
-                if len <= r {
-                    energy += 0.5 * kt * len * len;
-                    chain_grad[i] += u * kt;
-                } else {
-                    energy += cap * (len - 0.5 * r);
-                    chain_grad[i] += u * (cap / len);
-                }
+        if with_wall {
+            for i in 0..m {
+                let (e, g, _) = self.wall_terms(i, &x[i]);
+                energy += e;
+                chain_grad[i] += g;
             }
         }
         if let Some(g) = grad {
@@ -527,6 +577,45 @@ impl CatheterInPhantom {
             g.extend_from_slice(&chain_grad[..m]);
         }
         energy
+    }
+
+    /// Wall penalty and friction of one node: energy, gradient and Hessian
+    /// block (Gauss-Newton for the penalty, exact for the Huber friction).
+    fn wall_terms(&self, i: usize, x: &Vector3<f64>) -> (f64, Vector3<f64>, Matrix3<f64>) {
+        let kn = self.config.wall_stiffness_n_per_mm;
+        let kt = self.config.stick_stiffness_n_per_mm;
+        let mut energy = 0.0;
+        let mut grad = Vector3::zeros();
+        let mut hess = Matrix3::zeros();
+        let q =
+            self.phantom
+                .query_among(x, self.radius_mm, self.nodes[i].candidates.iter().copied());
+        if q.gap_mm > 0.0 {
+            let (gap, normal) = (q.gap_mm, q.normal);
+            energy += 0.5 * kn * gap * gap;
+            grad += normal * (kn * gap);
+            hess += (normal * normal.transpose() + q.hessian * gap) * kn;
+        }
+        let node = &self.nodes[i];
+        if node.normal_force_n > 0.0 && node.mu > 0.0 {
+            let n = node.normal;
+            let tangent_projector = Matrix3::identity() - n * n.transpose();
+            let u = tangent_projector * (x - node.anchor);
+            let cap = node.mu * node.normal_force_n;
+            let r = cap / kt;
+            let len = u.norm();
+            if len <= r {
+                energy += 0.5 * kt * len * len;
+                grad += u * kt;
+                hess += tangent_projector * kt;
+            } else {
+                let dir = u / len;
+                energy += cap * (len - 0.5 * r);
+                grad += dir * cap;
+                hess += (tangent_projector - dir * dir.transpose()) * (cap / len);
+            }
+        }
+        (energy, grad, hess)
     }
 
     /// Newton on the free nodes with a finite-difference banded Hessian, a
@@ -539,25 +628,28 @@ impl CatheterInPhantom {
         let mut energy = self.potential(f, &self.x, Some(&mut grad));
         let mut iterations = 0;
         let mut residual = max_norm(&grad);
+        let mut stalled = 0;
         while residual > self.config.tolerance_n && iterations < self.config.max_newton_iterations {
             iterations += 1;
             self.refresh_candidates();
             // Finite-difference Hessian, one colour and coordinate at a time.
             let mut general = vec![0.0; n * (2 * HALF_BAND + 1)];
             let mut perturbed = self.x.clone();
+            let mut smooth_grad = Vec::new();
+            self.potential_parts(f, &self.x, Some(&mut smooth_grad), false);
             for colour in 0..COLOURS {
                 for c in 0..3 {
                     for j in (colour..m).step_by(COLOURS) {
                         perturbed[j][c] += FD_STEP_MM;
                     }
-                    self.potential(f, &perturbed, Some(&mut trial_grad));
+                    self.potential_parts(f, &perturbed, Some(&mut trial_grad), false);
                     for j in (colour..m).step_by(COLOURS) {
                         perturbed[j][c] = self.x[j][c];
                         let col = 3 * j + c;
                         for i in j.saturating_sub(2)..(j + 3).min(m) {
                             for r in 0..3 {
                                 let row = 3 * i + r;
-                                let value = (trial_grad[i][r] - grad[i][r]) / FD_STEP_MM;
+                                let value = (trial_grad[i][r] - smooth_grad[i][r]) / FD_STEP_MM;
                                 general[row * (2 * HALF_BAND + 1) + (col + HALF_BAND - row)] =
                                     value;
                             }
@@ -573,6 +665,17 @@ impl CatheterInPhantom {
                     let b = general[col * (2 * HALF_BAND + 1) + (row + HALF_BAND - col)];
                     hessian.set(row, col, 0.5 * (a + b));
                 }
+            }
+            for i in 0..m {
+                let (_, _, block) = self.wall_terms(i, &self.x[i]);
+                for r in 0..3 {
+                    for c in 0..=r {
+                        let v = hessian.get(3 * i + r, 3 * i + c) + block[(r, c)];
+                        hessian.set(3 * i + r, 3 * i + c, v);
+                    }
+                }
+            }
+            for row in 0..n {
                 max_diag = max_diag.max(hessian.get(row, row));
             }
             let mut shift = 0.0;
@@ -622,8 +725,44 @@ impl CatheterInPhantom {
                 alpha *= 0.5;
             }
             residual = max_norm(&grad);
+            if std::env::var_os("RIG_DEBUG").is_some()
+                && iterations + 1 >= self.config.max_newton_iterations
+            {
+                let worst = (0..m)
+                    .max_by(|&a, &b| grad[a].norm().total_cmp(&grad[b].norm()))
+                    .unwrap();
+                let (gap, _) = self.wall(worst, &self.x[worst]);
+                let node = &self.nodes[worst];
+                let d = self.x[worst] - node.anchor;
+                let u = d - node.normal * node.normal.dot(&d);
+                let q = self.phantom.query_among(
+                    &self.x[worst],
+                    self.radius_mm,
+                    node.candidates.iter().copied(),
+                );
+                let second = self.phantom.query_among(
+                    &self.x[worst],
+                    self.radius_mm,
+                    node.candidates
+                        .iter()
+                        .copied()
+                        .filter(|&k| self.phantom.capsules[k].vessel != q.vessel),
+                );
+                eprintln!("  it {iterations} alpha {alpha:.3e} shift {shift:.1e} res {residual:.2e} worst node {worst}/{m} gap {gap:.3e} other-vessel gap {:.3e} lam {:.3e} mu {} |u| {:.3e} r {:.3e} grad {:?}", second.gap_mm, node.normal_force_n, node.mu, u.norm(), node.mu * node.normal_force_n / self.config.stick_stiffness_n_per_mm, grad[worst].as_slice());
+            }
             if !accepted {
                 break;
+            }
+            // Semi-smooth stagnation (a node on a wall-junction crease or at
+            // the stick/slip kink): short steps that barely move. Stop once
+            // the residual is far below the reference sensor's resolution.
+            if alpha < 0.05 {
+                stalled += 1;
+                if stalled >= 3 && residual < 10.0 * self.config.tolerance_n {
+                    break;
+                }
+            } else {
+                stalled = 0;
             }
         }
         (iterations, residual)
@@ -671,10 +810,25 @@ impl CatheterInPhantom {
             };
         }
         self.refresh_candidates();
-        let frozen = self.frozen();
+        let mut frozen = self.frozen();
         let mut iterations = 0;
         let mut residual = f64::INFINITY;
-        for _round in 0..6 {
+        for round in 0..8 {
+            if round > 0 {
+                // The material frame follows the new shape (lagged frame
+                // iteration): re-solve while the rest curvature moves.
+                let refreshed = self.frozen();
+                let moved = refreshed
+                    .rest_binormal
+                    .iter()
+                    .zip(&frozen.rest_binormal)
+                    .map(|(a, b)| (a - b).norm())
+                    .fold(0.0, f64::max);
+                frozen = refreshed;
+                if moved < 1e-4 && round > 1 {
+                    break;
+                }
+            }
             let (it, res) = self.newton(&frozen);
             iterations += it;
             residual = res;
@@ -692,7 +846,7 @@ impl CatheterInPhantom {
                     broke = true;
                 }
             }
-            if !broke && normal_change < 1e-3 {
+            if !broke && normal_change < 1e-3 && self.config.tip_curve.is_none() {
                 break;
             }
         }
@@ -789,7 +943,12 @@ impl CatheterInPhantom {
                 fric += ff;
                 weight += w;
                 centroid += self.x[i] * w;
-                sigma += i as f64 * h * w;
+                let from_tip = if i == 0 {
+                    0.0
+                } else {
+                    f.tip_edge_rest_mm + (i - 1) as f64 * h
+                };
+                sigma += from_tip * w;
                 slipping |= sl;
                 i += 1;
             }

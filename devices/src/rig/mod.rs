@@ -9,9 +9,11 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod banded;
+pub mod cameras;
 pub mod bending;
 pub mod catheter_sim;
 pub mod phantom;
+pub mod scenario;
 
 #[cfg(test)]
 mod tests;

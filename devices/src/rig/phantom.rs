@@ -8,7 +8,7 @@
 //! (centripetal Catmull-Rom) and are resampled into short tapered capsules;
 //! a branch starts on its parent's centerline so the lumens join.
 
-use nalgebra::Vector3;
+use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -59,6 +59,8 @@ pub struct TargetSpec {
     /// How far past the vessel's first centerline point the tip must be, mm.
     pub depth_mm: f64,
     pub label: String,
+    /// Vessels from the port to the target, in order.
+    pub path: Vec<String>,
 }
 
 /// The file as written.
@@ -102,8 +104,13 @@ pub struct WallQuery {
     /// Distance from the centerline minus the allowed radius, mm: negative
     /// inside, positive = penetration of the wall.
     pub gap_mm: f64,
-    /// Outward wall normal (from the centerline towards the point).
+    /// Gradient of `gap_mm` with respect to the point: the outward wall
+    /// normal (from the centerline towards the point), tilted where the
+    /// tube tapers; not exactly unit.
     pub normal: Vector3<f64>,
+    /// Hessian of `gap_mm` (the curvature of the distance to the
+    /// centerline segment), 1/mm.
+    pub hessian: Matrix3<f64>,
     pub vessel: usize,
 }
 
@@ -200,10 +207,26 @@ impl Phantom {
             centerlines.push(samples.iter().map(|s| s.0).collect());
         }
         for (id, target) in &spec.targets {
-            if !spec.vessels.iter().any(|v| v.name == target.vessel) {
+            for (k, name) in std::iter::once(&target.vessel)
+                .chain(&target.path)
+                .enumerate()
+            {
+                if !spec.vessels.iter().any(|v| &v.name == name) {
+                    let at = if k == 0 {
+                        "vessel".to_string()
+                    } else {
+                        format!("path[{}]", k - 1)
+                    };
+                    return Err(field(
+                        format!("targets.{id}.{at}"),
+                        format!("no vessel named `{name}`"),
+                    ));
+                }
+            }
+            if target.path.last() != Some(&target.vessel) {
                 return Err(field(
-                    format!("targets.{id}.vessel"),
-                    format!("no vessel named `{}`", target.vessel),
+                    format!("targets.{id}.path"),
+                    "must end at the target's vessel".into(),
                 ));
             }
         }
@@ -243,6 +266,7 @@ impl Phantom {
         let mut best = WallQuery {
             gap_mm: f64::INFINITY,
             normal: Vector3::zeros(),
+            hessian: Matrix3::zeros(),
             vessel: 0,
         };
         for k in capsules {
@@ -254,13 +278,24 @@ impl Phantom {
             let distance = offset.norm();
             let gap = distance - radius;
             if gap < best.gap_mm {
+                let unit = if distance > 1e-12 {
+                    offset / distance
+                } else {
+                    Vector3::zeros()
+                };
+                let mut normal = unit;
+                let mut hessian = Matrix3::identity() - unit * unit.transpose();
+                if t > 0.0 && t < 1.0 {
+                    // The radius tapers with the projection parameter.
+                    let ab = c.b - c.a;
+                    normal -= ab * ((c.rb_mm - c.ra_mm) / ab.norm_squared());
+                    let axis = ab / ab.norm();
+                    hessian -= axis * axis.transpose();
+                }
                 best = WallQuery {
                     gap_mm: gap,
-                    normal: if distance > 1e-12 {
-                        offset / distance
-                    } else {
-                        Vector3::zeros()
-                    },
+                    normal,
+                    hessian: hessian / distance.max(1e-9),
                     vessel: c.vessel,
                 };
             }
@@ -279,6 +314,29 @@ impl Phantom {
                 out.push(k);
             }
         }
+    }
+
+    /// The centerline from the port to a target: each vessel of the path up
+    /// to where the next one branches off, mm.
+    pub fn path_polyline(&self, target: &TargetSpec) -> Vec<Vector3<f64>> {
+        let mut out: Vec<Vector3<f64>> = vec![self.port_mm];
+        let indices: Vec<usize> = target
+            .path
+            .iter()
+            .filter_map(|name| self.vessel_index(name))
+            .collect();
+        for (k, &v) in indices.iter().enumerate() {
+            let line = &self.centerlines[v];
+            let start = out.last().map(|p| nearest_index(line, p)).unwrap_or(0);
+            let end = match indices.get(k + 1) {
+                Some(&next) => nearest_index(line, &self.centerlines[next][0]),
+                None => line.len() - 1,
+            };
+            if end > start {
+                out.extend_from_slice(&line[start + 1..=end]);
+            }
+        }
+        out
     }
 
     /// Axis-aligned bounds of every capsule, mm (min, max).
@@ -321,6 +379,12 @@ impl Phantom {
             });
         (inside && distance.is_finite()).then_some(depth)
     }
+}
+
+fn nearest_index(line: &[Vector3<f64>], p: &Vector3<f64>) -> usize {
+    (0..line.len())
+        .min_by(|&a, &b| (line[a] - p).norm().total_cmp(&(line[b] - p).norm()))
+        .unwrap_or(0)
 }
 
 /// Centripetal Catmull-Rom through the points (radius interpolated along),

@@ -227,3 +227,43 @@ fn pulled_through_a_bend_with_friction_follows_the_capstan_law() {
     let balance = state.base_force_n - state.phantom_force_n + Vector3::new(load, 0.0, 0.0);
     assert!(balance.norm() < 1e-3, "{balance:?}");
 }
+
+#[test]
+fn a_pre_curved_tip_bends_towards_its_director_and_turns_with_the_robot() {
+    use super::catheter_sim::TipCurve;
+    let wide = phantom(vec![[0.0, 0.0, -20.0, 2000.0], [0.0, 0.0, 400.0, 2000.0]]);
+    let config = SimConfig {
+        tip_curve: Some(TipCurve {
+            length_mm: 30.0,
+            angle_deg: 60.0,
+        }),
+        ..SimConfig::default()
+    };
+    let mut sim = CatheterInPhantom::new(wide, &runway(), config, 100.0).unwrap();
+    for rotation in [0.0, 90.0, 200.0] {
+        sim.step(100.0, rotation).unwrap();
+        let bend = sim.tip_bend_direction();
+        let tip = sim.tip_direction();
+        // The free tip turns by the curve's 60 degrees, towards its director.
+        let turned = tip.dot(&Vector3::z()).acos().to_degrees();
+        assert!((turned - 60.0).abs() < 2.0, "turned {turned}");
+        let sideways = (tip - Vector3::z() * tip.z).normalize();
+        let port_bend = (bend - tip * tip.dot(&bend)).normalize();
+        let _ = port_bend;
+        let lateral = (sim.tip_mm() - Vector3::new(0.0, 0.0, sim.tip_mm().z)).normalize();
+        assert!(
+            lateral.dot(&sideways) > 0.99,
+            "rotation {rotation}: tip at {:?} going {sideways:?}, director {bend:?}",
+            sim.tip_mm()
+        );
+        // The director at the tip is the curvature direction there: it points
+        // the way the tip has turned, after the robot's rotation.
+        let expected =
+            nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), rotation.to_radians())
+                * Vector3::x();
+        assert!(
+            sideways.dot(&expected) > 0.99,
+            "rotation {rotation}: tip goes {sideways:?}, director {bend:?}"
+        );
+    }
+}
