@@ -57,6 +57,21 @@ pub enum Command {
     /// (N), loci found within 5 % of the length, median and p95 latency (ms).
     /// Run the release build for meaningful times.
     Bench(BenchArgs),
+    /// Run a scenario on the simulated rig and record it.
+    ///
+    /// A scripted operator cannulates the target (lsa: left subclavian, bca:
+    /// brachiocephalic, aa: ascending aorta) from the femoral access of the
+    /// built-in phantom with a pre-curved RunWay 6Fr; the catheter is a
+    /// quasi-static discrete rod with wall contact and stick-slip friction.
+    /// Writes to --out: frames.jsonl (points from the real stereo pipeline
+    /// on the rendered images), truth.jsonl (per frame: insertion_force N,
+    /// base_force N, axial_force N, base_moment N*mm, phantom_force N,
+    /// contacts [{s, position mm, force N, friction N, length_mm,
+    /// slipping}], robot {insertion_mm, rotation_deg}), reference.jsonl (the
+    /// simulated ATI Mini40 under the phantom, N), images/ with --images,
+    /// run.json (phantom with sources, catheter, cameras, seed, timings) and
+    /// force_trace.png. Deterministic for a given seed.
+    Simulate(SimulateArgs),
     /// TorMag haptic brake tools (thesis Ch. 7).
     ///
     /// `tormag plan --force N`: the roller torque (mNm) for a desired force on
@@ -203,6 +218,43 @@ pub enum TormagCommand {
         #[arg(long, value_name = "FILE")]
         curve: Option<PathBuf>,
     },
+}
+
+#[derive(Debug, Args)]
+pub struct SimulateArgs {
+    /// Target: lsa, bca or aa.
+    #[arg(long, value_name = "ID")]
+    pub scenario: String,
+    /// Seed of the operator's variability, the sensor noise and the images.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Longest run, s (the run ends one second after the target is reached).
+    #[arg(long, default_value_t = 150.0, value_name = "S")]
+    pub duration: f64,
+    /// Camera (and simulation) rate, Hz.
+    #[arg(long, default_value_t = 30.0, value_name = "HZ")]
+    pub rate: f64,
+    /// Also write the rendered stereo images (PNG) to OUT/images.
+    #[arg(long)]
+    pub images: bool,
+    /// Image size of both cameras, pixels.
+    #[arg(long, default_value = "1920x1080", value_name = "WxH")]
+    pub size: String,
+    /// Capture skew of the right camera (unsynchronised USB cameras), ms.
+    #[arg(long, default_value_t = 0.0, value_name = "MS")]
+    pub skew_ms: f64,
+    /// Phantom friction: dry (the thesis's phantom) or wet.
+    #[arg(long, default_value = "dry")]
+    pub friction: String,
+    /// Catheter: a built-in id or a catheter JSON file.
+    #[arg(long, default_value = "runway-6fr", value_name = "ID|FILE")]
+    pub catheter: String,
+    /// Phantom: the built-in thesis-aorta or a phantom JSON file.
+    #[arg(long, default_value = "thesis-aorta", value_name = "ID|FILE")]
+    pub phantom: String,
+    /// Output directory (created).
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
 }
 
 /// What `bench` measures.
@@ -376,6 +428,7 @@ pub fn main() -> ExitCode {
         Command::Fit(args) => crate::fit::run(args),
         Command::Estimate(args) => crate::estimate::run(args),
         Command::Bench(args) => crate::bench::run(args),
+        Command::Simulate(args) => crate::simulate::run(args),
         Command::Tormag(args) => crate::tormag::run(args),
         Command::Micarp(args) => crate::micarp::run(args),
         Command::Calibrate(args) => crate::stereo_cli::run_calibrate(args),

@@ -11,6 +11,7 @@
 //! - [`bench`]: `cathsense bench estimators`: accuracy and latency per method.
 //! - [`inputs`]: catheters and input streams shared by the subcommands.
 //! - [`stereo_cli`]: `cathsense calibrate` and `cathsense triangulate`.
+//! - [`simulate`]: `cathsense simulate`: a scenario on the simulated rig, recorded.
 //! - [`tormag`]: `cathsense tormag plan`.
 //! - [`micarp`]: `cathsense micarp calibrate` and `cathsense micarp angles`.
 
@@ -23,5 +24,6 @@ pub mod inputs;
 pub mod micarp;
 pub mod pipeline;
 pub mod serve;
+pub mod simulate;
 pub mod stereo_cli;
 pub mod tormag;

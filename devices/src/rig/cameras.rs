@@ -33,7 +33,12 @@ pub struct RigCameras {
 impl RigCameras {
     /// Cameras of `width_px` x `height_px` framing the whole phantom, its
     /// long (cranio-caudal) axis along the image rows.
-    pub fn new(phantom: &Phantom, width_px: u32, height_px: u32, seed: u64) -> opencv::Result<RigCameras> {
+    pub fn new(
+        phantom: &Phantom,
+        width_px: u32,
+        height_px: u32,
+        seed: u64,
+    ) -> opencv::Result<RigCameras> {
         let (lo, hi) = phantom.bounds_mm();
         let centre = (lo + hi) * 0.5;
         let extent = (hi - lo).max();
@@ -65,9 +70,9 @@ impl RigCameras {
         ];
         let port = phantom.port_mm;
         let project = |c: &PinholeCamera| {
-            c.project(&port)
-                .map(|(p, _)| [p.x, p.y])
-                .ok_or_else(|| opencv::Error::new(opencv::core::StsError, "the port is behind a camera"))
+            c.project(&port).map(|(p, _)| [p.x, p.y]).ok_or_else(|| {
+                opencv::Error::new(opencv::core::StsError, "the port is behind a camera")
+            })
         };
         let ports_px = [project(&left)?, project(&right)?];
         // Psi from a grid filling the phantom's bounds.
@@ -135,7 +140,13 @@ impl RigCameras {
         )?;
         for (image, k) in [(&mut left, 1u64), (&mut right, 2u64)] {
             let mut shifted = Mat::default();
-            opencv::core::add(&*image, &Scalar::all(flicker(k)), &mut shifted, &opencv::core::no_array(), -1)?;
+            opencv::core::add(
+                &*image,
+                &Scalar::all(flicker(k)),
+                &mut shifted,
+                &opencv::core::no_array(),
+                -1,
+            )?;
             *image = shifted;
         }
         Ok(StereoPair { t_s, left, right })
@@ -147,7 +158,10 @@ impl RigCameras {
             self.left.clone(),
             self.right.clone(),
             self.psi.clone(),
-            [self.references[0].try_clone()?, self.references[1].try_clone()?],
+            [
+                self.references[0].try_clone()?,
+                self.references[1].try_clone()?,
+            ],
             self.ports_px,
             StereoModel::Pinhole,
         ))

@@ -725,30 +725,14 @@ impl CatheterInPhantom {
                 alpha *= 0.5;
             }
             residual = max_norm(&grad);
-            if std::env::var_os("RIG_DEBUG").is_some()
-                && iterations + 1 >= self.config.max_newton_iterations
-            {
-                let worst = (0..m)
-                    .max_by(|&a, &b| grad[a].norm().total_cmp(&grad[b].norm()))
-                    .unwrap();
-                let (gap, _) = self.wall(worst, &self.x[worst]);
-                let node = &self.nodes[worst];
-                let d = self.x[worst] - node.anchor;
-                let u = d - node.normal * node.normal.dot(&d);
-                let q = self.phantom.query_among(
-                    &self.x[worst],
-                    self.radius_mm,
-                    node.candidates.iter().copied(),
+            if iterations + 1 >= self.config.max_newton_iterations {
+                tracing::debug!(
+                    iterations,
+                    alpha,
+                    shift,
+                    residual,
+                    "rig Newton at its iteration cap"
                 );
-                let second = self.phantom.query_among(
-                    &self.x[worst],
-                    self.radius_mm,
-                    node.candidates
-                        .iter()
-                        .copied()
-                        .filter(|&k| self.phantom.capsules[k].vessel != q.vessel),
-                );
-                eprintln!("  it {iterations} alpha {alpha:.3e} shift {shift:.1e} res {residual:.2e} worst node {worst}/{m} gap {gap:.3e} other-vessel gap {:.3e} lam {:.3e} mu {} |u| {:.3e} r {:.3e} grad {:?}", second.gap_mm, node.normal_force_n, node.mu, u.norm(), node.mu * node.normal_force_n / self.config.stick_stiffness_n_per_mm, grad[worst].as_slice());
             }
             if !accepted {
                 break;
@@ -813,6 +797,9 @@ impl CatheterInPhantom {
         let mut frozen = self.frozen();
         let mut iterations = 0;
         let mut residual = f64::INFINITY;
+        // The lagged normal forces of the last solve: the reported friction
+        // must be the one the equilibrium was found with.
+        let mut solved_with: Vec<(f64, Vector3<f64>, f64)> = Vec::new();
         for round in 0..8 {
             if round > 0 {
                 // The material frame follows the new shape (lagged frame
@@ -832,6 +819,11 @@ impl CatheterInPhantom {
             let (it, res) = self.newton(&frozen);
             iterations += it;
             residual = res;
+            solved_with = self
+                .nodes
+                .iter()
+                .map(|n| (n.normal_force_n, n.normal, n.mu))
+                .collect();
             let normal_change = self.update_normals();
             let mut broke = false;
             let kt = self.config.stick_stiffness_n_per_mm;
@@ -859,7 +851,18 @@ impl CatheterInPhantom {
                 });
             }
         }
+        let updated: Vec<(f64, Vector3<f64>, f64)> = self
+            .nodes
+            .iter()
+            .map(|n| (n.normal_force_n, n.normal, n.mu))
+            .collect();
+        for (node, &(force, normal, mu)) in self.nodes.iter_mut().zip(&solved_with) {
+            (node.normal_force_n, node.normal, node.mu) = (force, normal, mu);
+        }
         let state = self.state(&frozen, iterations, residual);
+        for (node, &(force, normal, mu)) in self.nodes.iter_mut().zip(&updated) {
+            (node.normal_force_n, node.normal, node.mu) = (force, normal, mu);
+        }
         self.commit_friction();
         Ok(state)
     }
@@ -976,7 +979,7 @@ impl CatheterInPhantom {
             phantom_force_n,
             newton_iterations: iterations,
             residual_n: residual,
-            converged: residual <= self.config.tolerance_n * 10.0,
+            converged: residual <= self.config.tolerance_n * 2.0,
         }
     }
 }

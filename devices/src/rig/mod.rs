@@ -9,8 +9,8 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod banded;
-pub mod cameras;
 pub mod bending;
+pub mod cameras;
 pub mod catheter_sim;
 pub mod phantom;
 pub mod scenario;

@@ -267,3 +267,101 @@ fn a_pre_curved_tip_bends_towards_its_director_and_turns_with_the_robot() {
         );
     }
 }
+
+/// The scenarios' catheter: RunWay 6Fr with a 60 deg distal curve over 30 mm.
+fn scenario_sim(friction: Friction) -> CatheterInPhantom {
+    use super::catheter_sim::TipCurve;
+    let config = SimConfig {
+        friction,
+        tip_curve: Some(TipCurve {
+            length_mm: 30.0,
+            angle_deg: 60.0,
+        }),
+        ..SimConfig::default()
+    };
+    CatheterInPhantom::new(Arc::new(Phantom::thesis()), &runway(), config, 40.0).unwrap()
+}
+
+#[test]
+fn ascending_aorta_scenario_reaches_its_target_with_plausible_stick_slip_forces() {
+    use super::scenario::{OperatorConfig, ScenarioRun};
+    let mut run = ScenarioRun::new(
+        scenario_sim(Friction::DRY),
+        "aa",
+        OperatorConfig::default(),
+        30.0,
+        1,
+    )
+    .unwrap();
+    let mut forces = Vec::new();
+    let mut worst_balance: f64 = 0.0;
+    let mut unconverged = 0;
+    while !run.operator.arrived() && run.t_s < 120.0 {
+        let frame = run.next_frame().unwrap();
+        // A frame whose Newton solve stalls on a wall crease is flagged in
+        // the truth (`converged: false`); it stays far below the reference
+        // sensor's 0.01 N resolution and is rare.
+        assert!(
+            frame.state.residual_n < 0.01,
+            "t {}: residual {} N",
+            frame.t_s,
+            frame.state.residual_n
+        );
+        unconverged += usize::from(!frame.state.converged);
+        // The port and the wall balance (no other load on the catheter).
+        if frame.state.converged {
+            let balance = (frame.state.base_force_n - frame.state.phantom_force_n).norm();
+            worst_balance = worst_balance.max(balance);
+        }
+        forces.push(frame.state.base_force_n.norm());
+    }
+    assert!(
+        unconverged * 100 <= forces.len(),
+        "{unconverged} of {} frames unconverged",
+        forces.len()
+    );
+    assert!(
+        run.operator.arrived(),
+        "the operator did not reach the ascending aorta in 120 s"
+    );
+    let inserted = run.sim.inserted_mm();
+    // Thesis Sec. 4.3.4: 573 +- 9 mm to the ascending aorta on its phantom;
+    // this phantom's path is about 600 mm to 30 mm into the ascending aorta,
+    // plus the slack of a catheter bowing in the arch.
+    assert!((520.0..700.0).contains(&inserted), "inserted {inserted} mm");
+    assert!(
+        worst_balance < 2e-3,
+        "port and wall forces differ by {worst_balance} N"
+    );
+    let peak = forces.iter().cloned().fold(0.0, f64::max);
+    let mean = forces.iter().sum::<f64>() / forces.len() as f64;
+    // Plausibility bands around Table 4.4 (peaks 1.3-1.8 N, means 0.45-0.75 N
+    // on the thesis's phantom): same order, not the same phantom.
+    assert!((0.8..4.0).contains(&peak), "peak {peak} N");
+    assert!((0.1..1.0).contains(&mean), "mean {mean} N");
+    // Stick-slip: sudden drops of the force while the robot pushes on.
+    let drops = forces.windows(2).filter(|w| w[0] - w[1] > 0.03).count();
+    assert!(drops >= 3, "{drops} slip drops");
+}
+
+#[test]
+fn a_wet_phantom_needs_less_force_than_a_dry_one() {
+    use super::scenario::{OperatorConfig, ScenarioRun};
+    let mean_force = |friction| {
+        let mut run = ScenarioRun::new(
+            scenario_sim(friction),
+            "aa",
+            OperatorConfig::default(),
+            30.0,
+            1,
+        )
+        .unwrap();
+        let mut sum = 0.0;
+        for _ in 0..600 {
+            sum += run.next_frame().unwrap().state.base_force_n.norm();
+        }
+        sum / 600.0
+    };
+    let (dry, wet) = (mean_force(Friction::DRY), mean_force(Friction::WET));
+    assert!(wet < 0.6 * dry, "wet {wet} N vs dry {dry} N");
+}

@@ -1,0 +1,71 @@
+//! The simulated rig: one camera frame of the catheter-in-phantom solve
+//! (a scenario run part-way, then one more frame each iteration) and the
+//! rendering of one 1080p stereo pair.
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use devices::rig::cameras::RigCameras;
+use devices::rig::catheter_sim::{CatheterInPhantom, Friction, SimConfig, TipCurve};
+use devices::rig::phantom::Phantom;
+use devices::rig::scenario::{OperatorConfig, ScenarioRun};
+use estimators::catheter::Catheter;
+use std::sync::Arc;
+
+fn run_to(seconds: f64) -> ScenarioRun {
+    let phantom = Arc::new(Phantom::thesis());
+    let catheter = Catheter::builtin("runway-6fr").unwrap();
+    let config = SimConfig {
+        friction: Friction::DRY,
+        tip_curve: Some(TipCurve {
+            length_mm: 30.0,
+            angle_deg: 60.0,
+        }),
+        ..SimConfig::default()
+    };
+    let sim = CatheterInPhantom::new(phantom, &catheter, config, 40.0).unwrap();
+    let mut run = ScenarioRun::new(sim, "aa", OperatorConfig::default(), 30.0, 1).unwrap();
+    while run.t_s < seconds {
+        run.next_frame().unwrap();
+    }
+    run
+}
+
+fn bench(c: &mut Criterion) {
+    let mut group = c.benchmark_group("rig");
+    group.sample_size(20);
+    // Frames of the ascending-aorta scenario from 35 s (about 450 mm
+    // inserted) to its arrival; the run restarts (untimed) when it arrives.
+    let mut run = run_to(35.0);
+    group.bench_function("simulation frame (aa scenario, 450-650 mm inserted)", |b| {
+        b.iter_custom(|iters| {
+            let mut total = std::time::Duration::ZERO;
+            for _ in 0..iters {
+                if run.operator.arrived() {
+                    run = run_to(35.0);
+                }
+                let start = std::time::Instant::now();
+                std::hint::black_box(run.next_frame().unwrap());
+                total += start.elapsed();
+            }
+            total
+        })
+    });
+    let phantom = Phantom::thesis();
+    let cameras = RigCameras::new(&phantom, 1920, 1080, 1).unwrap();
+    let centerline = run.next_frame().unwrap().state.centerline_mm;
+    let mut seed = 0;
+    group.bench_function("render stereo pair 1920x1080", |b| {
+        b.iter(|| {
+            seed += 1;
+            cameras.render(0.0, &centerline, None, 2.14, seed).unwrap()
+        })
+    });
+    let mut sensor = cameras.sensor().unwrap();
+    let pair = cameras.render(0.0, &centerline, None, 2.14, 1).unwrap();
+    group.bench_function("stereo pipeline on the rendered pair", |b| {
+        b.iter(|| sensor.frame(&pair).unwrap())
+    });
+    group.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

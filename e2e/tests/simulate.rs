@@ -1,0 +1,155 @@
+//! `cathsense simulate`: a scenario on the simulated rig, recorded through
+//! the real rendering and stereo pipeline.
+
+use e2e::{json_lines, run_cathsense};
+use std::fs;
+
+#[test]
+fn records_frames_truth_reference_images_and_a_plot_that_agree() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let out_s = out.to_str().unwrap();
+    let run = run_cathsense(&[
+        "simulate",
+        "--scenario",
+        "aa",
+        "--seed",
+        "3",
+        "--duration",
+        "3",
+        "--size",
+        "960x540",
+        "--images",
+        "--out",
+        out_s,
+    ]);
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let read = |name: &str| fs::read(out.join(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
+    let frames = json_lines(&read("frames.jsonl"));
+    let truth = json_lines(&read("truth.jsonl"));
+    let reference = json_lines(&read("reference.jsonl"));
+    assert_eq!(truth.len(), 90, "3 s at 30 Hz");
+    assert_eq!(reference.len(), truth.len());
+    assert_eq!(frames.len(), truth.len(), "the stereo pipeline lost frames");
+    assert!(
+        out.join("images/left_00000.png").exists() && out.join("images/right_00089.png").exists()
+    );
+    assert!(out.join("force_trace.png").exists());
+    let description: serde_json::Value = serde_json::from_slice(&read("run.json")).unwrap();
+    assert_eq!(description["scenario"], "aa");
+    assert_eq!(description["seed"], 3);
+    assert!(description["phantom"]["sources"].as_array().unwrap().len() >= 3);
+    let mut tip_errors = Vec::new();
+    for (f, t) in frames.iter().zip(&truth) {
+        assert_eq!(f["t"], t["t"]);
+        // The reference sensor reads the force on the phantom to its 0.01 N resolution.
+        let phantom: Vec<f64> = t["phantom_force"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        let reference_t = &reference[tip_errors.len()];
+        for k in 0..3 {
+            let r = reference_t["force"][k].as_f64().unwrap();
+            assert!((r - phantom[k]).abs() < 0.03, "{reference_t} vs {t}");
+        }
+        // Points came through rendering, segmentation and triangulation:
+        // the sensed tip is near the rig's true tip.
+        let points = f["points"].as_array().unwrap();
+        let sensed: Vec<f64> = points
+            .last()
+            .unwrap()
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        let tip: Vec<f64> = t["tip"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        let d = ((sensed[0] - tip[0]).powi(2)
+            + (sensed[1] - tip[1]).powi(2)
+            + (sensed[2] - tip[2]).powi(2))
+        .sqrt();
+        tip_errors.push(d);
+        assert!(t["insertion_force"].as_f64().unwrap() >= 0.0);
+        assert!(t["robot"]["insertion_mm"].as_f64().unwrap() >= 40.0);
+    }
+    tip_errors.sort_by(f64::total_cmp);
+    let median = tip_errors[tip_errors.len() / 2];
+    assert!(median < 3.0, "median sensed-tip error {median} mm");
+    // The frames satisfy the file contract: the estimator takes them.
+    let frames_path = out.join("frames.jsonl");
+    let est = run_cathsense(&["estimate", "--input", frames_path.to_str().unwrap()]);
+    assert!(
+        est.status.success(),
+        "{}",
+        String::from_utf8_lossy(&est.stderr)
+    );
+    assert_eq!(json_lines(&est.stdout).len(), frames.len());
+    // Same seed, same run.
+    let again = dir.path().join("again");
+    let run = run_cathsense(&[
+        "simulate",
+        "--scenario",
+        "aa",
+        "--seed",
+        "3",
+        "--duration",
+        "3",
+        "--size",
+        "960x540",
+        "--out",
+        again.to_str().unwrap(),
+    ]);
+    assert!(run.status.success());
+    assert_eq!(
+        fs::read(again.join("truth.jsonl")).unwrap(),
+        read("truth.jsonl")
+    );
+    assert_eq!(
+        fs::read(again.join("frames.jsonl")).unwrap(),
+        read("frames.jsonl")
+    );
+}
+
+#[test]
+fn bad_arguments_name_the_option_and_the_valid_values() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_str().unwrap();
+    let run = run_cathsense(&["simulate", "--scenario", "lad", "--out", out]);
+    assert_eq!(run.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert!(
+        err.contains("--scenario") && err.contains("lsa, bca, aa"),
+        "{err}"
+    );
+    let run = run_cathsense(&[
+        "simulate",
+        "--scenario",
+        "aa",
+        "--size",
+        "big",
+        "--out",
+        out,
+    ]);
+    assert!(String::from_utf8_lossy(&run.stderr).contains("--size"));
+    let run = run_cathsense(&[
+        "simulate",
+        "--scenario",
+        "aa",
+        "--phantom",
+        "nope",
+        "--out",
+        out,
+    ]);
+    assert!(String::from_utf8_lossy(&run.stderr).contains("thesis-aorta"));
+}

@@ -1,0 +1,419 @@
+//! `cathsense simulate`: run a scenario on the simulated rig and write what
+//! the bench would have recorded: frames through the real stereo pipeline
+//! (rendered images -> segmentation -> triangulation), the rig's ground
+//! truth, the reference sensor, optionally the images, a run description
+//! and a plot of the force trace.
+
+use crate::cli::SimulateArgs;
+use crate::inputs::load_catheter;
+use devices::rig::cameras::RigCameras;
+use devices::rig::catheter_sim::{CatheterInPhantom, Friction, SimConfig, SimState, TipCurve};
+use devices::rig::phantom::Phantom;
+use devices::rig::scenario::{OperatorConfig, RunFrame, ScenarioRun, SCENARIOS};
+use nalgebra::Vector3;
+use opencv::core::{Mat, Point, Scalar, Vector, CV_8UC3};
+use opencv::imgproc;
+use serde_json::json;
+use std::fs::{self, File};
+use std::io::{BufWriter, IsTerminal, Write};
+use std::path::Path;
+use std::time::Instant;
+
+/// The scenarios' catheter shape: a 60 deg curve over the distal 30 mm (a
+/// vertebral/multipurpose-like guide catheter tip).
+pub const SCENARIO_TIP: TipCurve = TipCurve {
+    length_mm: 30.0,
+    angle_deg: 60.0,
+};
+/// Insertion at the start, mm (the catheter through the introducer).
+pub const START_INSERTION_MM: f64 = 40.0;
+
+pub fn run(args: SimulateArgs) -> Result<(), String> {
+    if !SCENARIOS.contains(&args.scenario.as_str()) {
+        return Err(format!(
+            "--scenario: unknown `{}` (valid: {})",
+            args.scenario,
+            SCENARIOS.join(", ")
+        ));
+    }
+    if !(args.rate > 0.0 && args.rate <= 240.0) {
+        return Err(format!("--rate: {} Hz is outside (0, 240] Hz", args.rate));
+    }
+    if args.duration.is_nan() || args.duration <= 0.0 {
+        return Err(format!("--duration: {} s must be positive", args.duration));
+    }
+    let (width, height) = parse_size(&args.size)?;
+    let friction = match args.friction.as_str() {
+        "dry" => Friction::DRY,
+        "wet" => Friction::WET,
+        other => return Err(format!("--friction: unknown `{other}` (valid: dry, wet)")),
+    };
+    let catheter = load_catheter(&args.catheter)?;
+    let phantom = std::sync::Arc::new(Phantom::load(&args.phantom).map_err(|e| e.to_string())?);
+    let config = SimConfig {
+        friction,
+        tip_curve: Some(SCENARIO_TIP),
+        ..SimConfig::default()
+    };
+    let out = &args.out;
+    fs::create_dir_all(out).map_err(|e| format!("--out {}: {e}", out.display()))?;
+    if args.images {
+        fs::create_dir_all(out.join("images")).map_err(|e| format!("--out: {e}"))?;
+    }
+    let sim = CatheterInPhantom::new(
+        phantom.clone(),
+        &catheter,
+        config.clone(),
+        START_INSERTION_MM,
+    )
+    .map_err(|e| e.to_string())?;
+    let mut scenario = ScenarioRun::new(
+        sim,
+        &args.scenario,
+        OperatorConfig::default(),
+        args.rate,
+        args.seed,
+    )
+    .map_err(|e| e.to_string())?;
+    let cameras = RigCameras::new(&phantom, width, height, args.seed).map_err(|e| e.to_string())?;
+    let mut sensor = cameras.sensor().map_err(|e| e.to_string())?;
+
+    let create = |name: &str| -> Result<BufWriter<File>, String> {
+        File::create(out.join(name))
+            .map(BufWriter::new)
+            .map_err(|e| format!("{}: {e}", out.join(name).display()))
+    };
+    let mut frames_out = create("frames.jsonl")?;
+    let mut truth_out = create("truth.jsonl")?;
+    let mut reference_out = create("reference.jsonl")?;
+    let total_frames = (args.duration * args.rate).ceil() as usize;
+    let progress = std::io::stderr().is_terminal();
+    let mut trace = Vec::new();
+    let mut failures: Vec<String> = Vec::new();
+    let mut sim_ms = Vec::new();
+    let mut pipeline_ms = Vec::new();
+    let mut previous: Option<Vec<Vector3<f64>>> = None;
+    let mut written = 0usize;
+    let mut hold_frames = 0usize;
+    for k in 0..total_frames {
+        let started = Instant::now();
+        let frame = scenario
+            .next_frame()
+            .map_err(|e| format!("frame {k}: {e}"))?;
+        sim_ms.push(started.elapsed().as_secs_f64() * 1e3);
+        let started = Instant::now();
+        let right_view = skewed(
+            previous.as_deref(),
+            &frame.state.centerline_mm,
+            args.skew_ms * 1e-3 * args.rate,
+        );
+        let pair = cameras
+            .render(
+                frame.t_s,
+                &frame.state.centerline_mm,
+                right_view.as_deref(),
+                catheter.outer_diameter_mm,
+                args.seed.wrapping_mul(1_000_003).wrapping_add(k as u64),
+            )
+            .map_err(|e| e.to_string())?;
+        if args.images {
+            for (name, image) in [("left", &pair.left), ("right", &pair.right)] {
+                let path = out.join("images").join(format!("{name}_{k:05}.png"));
+                opencv::imgcodecs::imwrite(path.as_path(), image, &Vector::new())
+                    .map_err(|e| format!("{}: {e}", path.display()))?;
+            }
+        }
+        match sensor.frame(&pair) {
+            Ok(mut sensed) => {
+                sensed.inserted_length_mm = Some(frame.state.inserted_mm);
+                let line = json!({
+                    "t": round6(frame.t_s),
+                    "points": sensed.points_mm.iter().map(|p| p.map(round4)).collect::<Vec<_>>(),
+                    "inserted_length": round4(frame.state.inserted_mm),
+                });
+                writeln!(frames_out, "{line}").map_err(|e| e.to_string())?;
+                written += 1;
+            }
+            Err(e) => failures.push(format!("t {:.3} s: {e}", frame.t_s)),
+        }
+        pipeline_ms.push(started.elapsed().as_secs_f64() * 1e3);
+        writeln!(truth_out, "{}", truth_line(&frame)).map_err(|e| e.to_string())?;
+        writeln!(
+            reference_out,
+            "{}",
+            json!({
+                "t": round6(frame.t_s),
+                "force": frame.reference_n.map(round4).as_slice(),
+                "force_magnitude": round4(frame.reference_n.norm()),
+                "sensor": "ATI Mini40 (simulated: 0.005 N noise, 0.01 N resolution)",
+            })
+        )
+        .map_err(|e| e.to_string())?;
+        trace.push((
+            frame.t_s,
+            frame.state.base_force_n.norm(),
+            frame.reference_n.norm(),
+        ));
+        previous = Some(frame.state.centerline_mm.clone());
+        if progress && (k % 10 == 0 || k + 1 == total_frames) {
+            let done = (k + 1) as f64 / total_frames as f64;
+            let bar = (done * 30.0) as usize;
+            eprint!(
+                "\r[{}{}] {:3.0}%  t {:6.1}/{:.0} s  inserted {:5.1} mm  force {:5.2} N ",
+                "#".repeat(bar),
+                " ".repeat(30 - bar),
+                done * 100.0,
+                frame.t_s,
+                args.duration,
+                frame.state.inserted_mm,
+                frame.state.base_force_n.norm()
+            );
+        }
+        if scenario.operator.arrived() {
+            hold_frames += 1;
+            // Hold at the target for one second, then stop.
+            if hold_frames as f64 >= args.rate {
+                break;
+            }
+        }
+    }
+    if progress {
+        eprintln!();
+    }
+    for w in [&mut frames_out, &mut truth_out, &mut reference_out] {
+        w.flush().map_err(|e| e.to_string())?;
+    }
+    let plot_name = "force_trace.png";
+    plot_trace(&out.join(plot_name), &trace, &args.scenario).map_err(|e| e.to_string())?;
+    let stats = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        json!({"median": round4(percentile(v, 0.5)), "p95": round4(percentile(v, 0.95))})
+    };
+    let forces: Vec<f64> = trace.iter().map(|t| t.1).collect();
+    let run = json!({
+        "scenario": args.scenario,
+        "target": scenario.operator.target.label,
+        "seed": args.seed,
+        "rate_hz": args.rate,
+        "duration_s": round4(trace.last().map(|t| t.0).unwrap_or(0.0)),
+        "arrived": scenario.operator.arrived(),
+        "retries": scenario.operator.retries,
+        "frames": trace.len(),
+        "frames_written": written,
+        "frames_failed": failures.len(),
+        "failures": failures.iter().take(20).collect::<Vec<_>>(),
+        "phantom": {"name": phantom.spec.name, "description": phantom.spec.description, "frame": phantom.spec.frame, "sources": phantom.spec.sources},
+        "catheter": catheter,
+        "simulation": config,
+        "cameras": {
+            "left": cameras.left, "right": cameras.right,
+            "psi": cameras.psi,
+            "ports_px": cameras.ports_px,
+            "skew_ms": args.skew_ms,
+            "images": args.images,
+        },
+        "insertion_force_n": {"mean": round4(mean(&forces)), "max": round4(forces.iter().cloned().fold(0.0, f64::max))},
+        "sim_ms_per_frame": stats(&mut sim_ms),
+        "render_and_stereo_ms_per_frame": stats(&mut pipeline_ms),
+        "files": {"frames": "frames.jsonl", "truth": "truth.jsonl", "reference": "reference.jsonl", "plot": plot_name},
+    });
+    fs::write(
+        out.join("run.json"),
+        serde_json::to_string_pretty(&run).map_err(|e| e.to_string())?,
+    )
+    .map_err(|e| e.to_string())?;
+    if !failures.is_empty() {
+        eprintln!(
+            "warning: the stereo pipeline failed on {} of {} frames (see run.json)",
+            failures.len(),
+            trace.len()
+        );
+    }
+    println!(
+        "{}",
+        serde_json::to_string(&run["insertion_force_n"]).unwrap_or_default()
+    );
+    Ok(())
+}
+
+fn truth_line(frame: &RunFrame) -> serde_json::Value {
+    let s: &SimState = &frame.state;
+    json!({
+        "t": round6(frame.t_s),
+        "insertion_force": round6(s.base_force_n.norm()),
+        "base_force": s.base_force_n.map(round6).as_slice(),
+        "axial_force": round6(s.axial_force_n),
+        "base_moment": s.base_moment_nmm.map(round6).as_slice(),
+        "phantom_force": s.phantom_force_n.map(round6).as_slice(),
+        "contacts": s.contacts.iter().map(|c| json!({
+            "s": round6(c.s),
+            "position": c.position_mm.map(round4),
+            "force": c.force_n.map(round6),
+            "friction": c.friction_n.map(round6),
+            "length_mm": c.length_mm,
+            "slipping": c.slipping,
+        })).collect::<Vec<_>>(),
+        "robot": {"insertion_mm": round4(frame.command.insertion_mm), "rotation_deg": round4(frame.command.rotation_deg)},
+        "tip": s.centerline_mm.last().map(|p| p.map(round4)).map(|p| vec![p.x, p.y, p.z]),
+        "converged": s.converged,
+        "residual_n": s.residual_n,
+    })
+}
+
+/// The right camera's view under capture skew: the centerline `fraction` of
+/// a frame earlier (when the node counts match; else the current one).
+fn skewed(
+    previous: Option<&[Vector3<f64>]>,
+    current: &[Vector3<f64>],
+    fraction: f64,
+) -> Option<Vec<Vector3<f64>>> {
+    let previous = previous?;
+    if fraction <= 0.0 || previous.len() != current.len() {
+        return None;
+    }
+    let f = fraction.min(1.0);
+    Some(
+        current
+            .iter()
+            .zip(previous)
+            .map(|(c, p)| c + (p - c) * f)
+            .collect(),
+    )
+}
+
+fn parse_size(text: &str) -> Result<(u32, u32), String> {
+    let bad = || format!("--size: expected WIDTHxHEIGHT in pixels (e.g. 1920x1080), got `{text}`");
+    let (w, h) = text.split_once('x').ok_or_else(bad)?;
+    let (w, h): (u32, u32) = (w.parse().map_err(|_| bad())?, h.parse().map_err(|_| bad())?);
+    if !(160..=7680).contains(&w) || !(120..=4320).contains(&h) {
+        return Err(bad());
+    }
+    Ok((w, h))
+}
+
+fn round4(v: f64) -> f64 {
+    (v * 1e4).round() / 1e4
+}
+
+fn round6(v: f64) -> f64 {
+    (v * 1e6).round() / 1e6
+}
+
+fn mean(v: &[f64]) -> f64 {
+    if v.is_empty() {
+        0.0
+    } else {
+        v.iter().sum::<f64>() / v.len() as f64
+    }
+}
+
+fn percentile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return 0.0;
+    }
+    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
+}
+
+/// Insertion force (truth) and the reference sensor over time, N vs s.
+fn plot_trace(path: &Path, trace: &[(f64, f64, f64)], scenario: &str) -> opencv::Result<()> {
+    let (w, h) = (1200, 500);
+    let (left, right, top, bottom) = (80, 30, 40, 60);
+    let mut image = Mat::new_rows_cols_with_default(h, w, CV_8UC3, Scalar::all(255.0))?;
+    let t_max = trace.last().map(|t| t.0).unwrap_or(1.0).max(1e-3);
+    let f_max = trace
+        .iter()
+        .map(|t| t.1.max(t.2))
+        .fold(0.5f64, f64::max)
+        .ceil()
+        .max(1.0);
+    let x = |t: f64| left + ((w - left - right) as f64 * t / t_max) as i32;
+    let y = |f: f64| h - bottom - ((h - top - bottom) as f64 * f / f_max) as i32;
+    let black = Scalar::all(0.0);
+    let grey = Scalar::all(200.0);
+    let font = imgproc::FONT_HERSHEY_SIMPLEX;
+    for k in 0..=(f_max * 2.0) as i32 {
+        let f = k as f64 * 0.5;
+        imgproc::line(
+            &mut image,
+            Point::new(left, y(f)),
+            Point::new(w - right, y(f)),
+            grey,
+            1,
+            imgproc::LINE_8,
+            0,
+        )?;
+        imgproc::put_text(
+            &mut image,
+            &format!("{f:.1}"),
+            Point::new(20, y(f) + 5),
+            font,
+            0.45,
+            black,
+            1,
+            imgproc::LINE_AA,
+            false,
+        )?;
+    }
+    let step = if t_max > 60.0 { 10.0 } else { 5.0 };
+    let mut t = 0.0;
+    while t <= t_max {
+        imgproc::put_text(
+            &mut image,
+            &format!("{t:.0}"),
+            Point::new(x(t) - 8, h - bottom + 20),
+            font,
+            0.45,
+            black,
+            1,
+            imgproc::LINE_AA,
+            false,
+        )?;
+        t += step;
+    }
+    imgproc::rectangle_points(
+        &mut image,
+        Point::new(left, top),
+        Point::new(w - right, h - bottom),
+        black,
+        1,
+        imgproc::LINE_8,
+        0,
+    )?;
+    for (series, colour) in [
+        (2usize, Scalar::new(40.0, 160.0, 40.0, 0.0)),
+        (1, Scalar::new(200.0, 60.0, 20.0, 0.0)),
+    ] {
+        let points: Vector<Point> = trace
+            .iter()
+            .map(|p| Point::new(x(p.0), y(if series == 1 { p.1 } else { p.2 })))
+            .collect();
+        let mut curves = Vector::<Vector<Point>>::new();
+        curves.push(points);
+        imgproc::polylines(&mut image, &curves, false, colour, 1, imgproc::LINE_AA, 0)?;
+    }
+    let title = format!("simulated rig, scenario {scenario}: insertion force (blue: rig truth |base force|, green: Mini40 reference), N vs s");
+    imgproc::put_text(
+        &mut image,
+        &title,
+        Point::new(left, 25),
+        font,
+        0.5,
+        black,
+        1,
+        imgproc::LINE_AA,
+        false,
+    )?;
+    imgproc::put_text(
+        &mut image,
+        "time (s)",
+        Point::new(w / 2 - 30, h - 15),
+        font,
+        0.5,
+        black,
+        1,
+        imgproc::LINE_AA,
+        false,
+    )?;
+    opencv::imgcodecs::imwrite(path, &image, &Vector::new())?;
+    Ok(())
+}
