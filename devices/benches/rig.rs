@@ -50,20 +50,23 @@ fn bench(c: &mut Criterion) {
         })
     });
     let phantom = Phantom::thesis();
-    let cameras = RigCameras::new(&phantom, 1920, 1080, 1).unwrap();
     let centerline = run.next_frame().unwrap().state.centerline_mm;
-    let mut seed = 0;
-    group.bench_function("render stereo pair 1920x1080", |b| {
-        b.iter(|| {
-            seed += 1;
-            cameras.render(0.0, &centerline, None, 2.14, seed).unwrap()
-        })
-    });
-    let mut sensor = cameras.sensor().unwrap();
-    let pair = cameras.render(0.0, &centerline, None, 2.14, 1).unwrap();
-    group.bench_function("stereo pipeline on the rendered pair", |b| {
-        b.iter(|| sensor.frame(&pair).unwrap())
-    });
+    // 1080p as `simulate` renders; 960x540 as the rig inside `serve`.
+    for (width, height) in [(1920, 1080), (960, 540)] {
+        let cameras = RigCameras::new(&phantom, width, height, 1).unwrap();
+        let mut seed = 0;
+        group.bench_function(format!("render stereo pair {width}x{height}"), |b| {
+            b.iter(|| {
+                seed += 1;
+                cameras.render(0.0, &centerline, None, 2.14, seed).unwrap()
+            })
+        });
+        let mut sensor = cameras.sensor().unwrap();
+        let pair = cameras.render(0.0, &centerline, None, 2.14, 1).unwrap();
+        group.bench_function(format!("stereo pipeline {width}x{height}"), |b| {
+            b.iter(|| sensor.frame(&pair).unwrap())
+        });
+    }
     group.finish();
 }
 

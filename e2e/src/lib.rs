@@ -74,14 +74,26 @@ pub struct Server {
 
 impl Server {
     /// Starts `cathsense serve --addr 127.0.0.1:0 EXTRA...` from the
-    /// repository root (so the default sample data and static/ are used) and
+    /// repository root (static/ and, unless EXTRA names a shape source, the
+    /// sample insertion: `--frames data/sample-insertion.frames.jsonl`) and
     /// waits for its "listening" line. Its stderr goes to
     /// `e2e/artifacts/NAME.server.log`.
     pub fn start(name: &str, extra: &[&str]) -> Server {
         let log = std::fs::File::create(artifacts_dir().join(format!("{name}.server.log")))
             .expect("server log");
+        // The sample insertion unless the test picks a source (the rig is
+        // serve's own default).
+        let source: &[&str] = if extra
+            .iter()
+            .any(|a| ["--frames", "--stereo", "--rig"].contains(a))
+        {
+            &[]
+        } else {
+            &["--frames", "data/sample-insertion.frames.jsonl"]
+        };
         let mut child = Command::new(cathsense_bin())
             .args(["serve", "--addr", "127.0.0.1:0"])
+            .args(source)
             .args(extra)
             .current_dir(workspace_root())
             .env("CATHSENSE_LOG", "info")

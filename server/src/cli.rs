@@ -363,14 +363,19 @@ pub struct ServeArgs {
     #[arg(long, default_value = "127.0.0.1:8080", value_name = "IP:PORT")]
     pub addr: SocketAddr,
 
-    /// Frames file to replay: one JSON object per line, {"t": s, "points":
-    /// [[x,y,z] mm, port first], "inserted_length": mm?, "tip_moment": N*mm?}.
-    #[arg(
-        long,
-        default_value = "data/sample-insertion.frames.jsonl",
-        value_name = "FILE"
-    )]
-    pub frames: PathBuf,
+    /// Frames file to replay instead of the simulated rig: one JSON object
+    /// per line, {"t": s, "points": [[x,y,z] mm, port first],
+    /// "inserted_length": mm?, "tip_moment": N*mm?} (e.g.
+    /// data/sample-insertion.frames.jsonl).
+    #[arg(long, value_name = "FILE", conflicts_with = "rig")]
+    pub frames: Option<PathBuf>,
+
+    /// Scenario of the simulated rig, the default shape source: lsa, bca or
+    /// aa, repeated with a new seed after each arrival. Its cameras render
+    /// 960x540 (decimated from simulate's 1080p) and go through the real
+    /// stereo pipeline; its Mini40 is the reference force sensor.
+    #[arg(long, value_name = "SCENARIO", conflicts_with_all = ["truth", "no_truth"])]
+    pub rig: Option<String>,
 
     /// Ground truth replayed as the reference force sensor, one record per
     /// frame ({"t", "insertion_force" N, "base_force" [N;3], "axial_force" N}).
@@ -385,19 +390,17 @@ pub struct ServeArgs {
     /// Catheter: a built-in id (runway-6fr) or a catheter JSON file
     /// ({"length" mm, "outer_diameter" mm, "inner_diameter" mm,
     /// "youngs_modulus" MPa, "poisson", "density" kg/mm^3}).
-    #[arg(
-        long,
-        default_value = "data/sample-insertion.catheter.json",
-        value_name = "ID|FILE"
-    )]
-    pub catheter: String,
+    /// Default: runway-6fr on the rig; with --frames, NAME.catheter.json
+    /// beside a NAME.frames.jsonl if it exists.
+    #[arg(long, value_name = "ID|FILE")]
+    pub catheter: Option<String>,
 
     /// Shape source: stereo cameras (or their recordings) configured by a
     /// JSON file {"calibration", "source": {"cameras": [0, 1]} |
     /// {"videos": [L, R]} | {"images": [LDIR, RDIR], "fps"}, "references":
     /// [L, R], "ports_px": [[x, y], [x, y]], "model": "pinhole"|"psi"}
-    /// instead of --frames.
-    #[arg(long, value_name = "FILE", conflicts_with_all = ["truth", "no_truth"])]
+    /// instead of the rig.
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["truth", "no_truth", "frames", "rig"])]
     pub stereo: Option<PathBuf>,
 
     /// Receive the MiCarp wrist sensor's datagrams on this UDP address (needs
@@ -491,17 +494,18 @@ mod tests {
     }
 
     #[test]
-    fn serve_defaults_point_at_the_sample_insertion() {
+    fn serve_defaults_to_the_simulated_rig() {
         let cli = Cli::try_parse_from(["cathsense", "serve"]).unwrap();
         let Command::Serve(args) = cli.command else {
             panic!("parsed as serve")
         };
         assert_eq!(args.addr.to_string(), "127.0.0.1:8080");
-        assert_eq!(
-            args.frames,
-            PathBuf::from("data/sample-insertion.frames.jsonl")
-        );
+        assert!(args.frames.is_none() && args.stereo.is_none() && args.rig.is_none());
         assert!(args.truth.is_none() && !args.no_truth);
+        // One shape source at a time.
+        assert!(
+            Cli::try_parse_from(["cathsense", "serve", "--rig", "aa", "--frames", "f"]).is_err()
+        );
     }
 
     #[test]

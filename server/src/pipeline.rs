@@ -168,6 +168,11 @@ impl Pipeline {
             fit_error,
         });
         if let Some(truth) = &reading.reference {
+            self.reference.label = if reading.source_id == devices::rig::plugin::RIG_CAMERAS_ID {
+                "reference sensor (simulated Mini40 under the phantom)"
+            } else {
+                "reference sensor (recorded ground truth)"
+            };
             self.reference.push(ForceSample {
                 t_s,
                 insertion_force_n: truth.insertion_force_n,

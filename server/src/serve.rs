@@ -8,12 +8,13 @@ use axum::serve::ListenerExt;
 use devices::micarp::calibration::MicarpCalibration;
 use devices::micarp::plugin::MicarpPlugin;
 use devices::replay::FrameReplay;
+use devices::rig::plugin::{RigPlugin, RigSettings};
 use devices::shape_sensor::ShapeSensor;
 use devices::stereo::plugin::StereoPlugin;
 use estimators::catheter::Catheter;
 use protocol::CatheterInfo;
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 use tokio::sync::watch;
@@ -26,8 +27,8 @@ const SEND_BUFFER_BYTES: usize = 64 * 1024;
 
 /// Runs `cathsense serve`; errors are one-line messages for the operator.
 pub fn run(args: ServeArgs) -> Result<(), String> {
-    let catheter = crate::inputs::load_catheter(&args.catheter)?;
-    let sensor = shape_sensor(&args)?;
+    let catheter = crate::inputs::load_catheter(&catheter_spec(&args))?;
+    let sensor = shape_sensor(&args, &catheter)?;
     if !args.static_dir.join("index.html").is_file() {
         return Err(format!(
             "{}: no index.html: is --static-dir the repository's static/ folder?",
@@ -47,37 +48,68 @@ pub fn run(args: ServeArgs) -> Result<(), String> {
     runtime.block_on(serve(args, catheter, sensor))
 }
 
-/// The shape source: the stereo plugin with `--stereo`, else the frames
-/// replay (with its ground truth as the reference force sensor).
-fn shape_sensor(args: &ServeArgs) -> Result<Box<dyn ShapeSensor>, String> {
+/// `--catheter`, else the catheter file beside a replayed frames file, else
+/// the rig's RunWay 6Fr.
+fn catheter_spec(args: &ServeArgs) -> String {
+    if let Some(spec) = &args.catheter {
+        return spec.clone();
+    }
+    if let Some(frames) = &args.frames {
+        if let Some(stem) = frames
+            .file_name()
+            .and_then(|n| n.to_str())
+            .and_then(|n| n.strip_suffix(".frames.jsonl"))
+        {
+            let beside = frames.with_file_name(format!("{stem}.catheter.json"));
+            if beside.is_file() {
+                return beside.display().to_string();
+            }
+        }
+    }
+    estimators::catheter::RUNWAY_6FR.to_string()
+}
+
+/// The default scenario of the rig.
+const DEFAULT_RIG_SCENARIO: &str = "aa";
+
+/// The shape source: the stereo plugin with `--stereo`, the frames replay
+/// with `--frames` (its ground truth as the reference force sensor), else
+/// the simulated rig.
+fn shape_sensor(args: &ServeArgs, catheter: &Catheter) -> Result<Box<dyn ShapeSensor>, String> {
     if let Some(config) = &args.stereo {
         let plugin = StereoPlugin::load(config)?;
         tracing::info!("stereo shape sensor from {}", config.display());
         return Ok(Box::new(plugin));
     }
-    let truth = truth_path(args);
-    let replay = FrameReplay::load(&args.frames, truth.as_deref()).map_err(|e| e.to_string())?;
+    let Some(frames) = &args.frames else {
+        let scenario = args.rig.as_deref().unwrap_or(DEFAULT_RIG_SCENARIO);
+        let settings = RigSettings::new(scenario, catheter.clone())?;
+        tracing::info!(scenario, "simulated rig");
+        return Ok(Box::new(RigPlugin::new(settings)));
+    };
+    let truth = truth_path(args, frames);
+    let replay = FrameReplay::load(frames, truth.as_deref()).map_err(|e| e.to_string())?;
     tracing::info!(
         frames = replay.frame_count(),
         loop_s = replay.loop_period_s(),
         truth = ?truth,
         "replaying {}",
-        args.frames.display()
+        frames.display()
     );
     Ok(Box::new(replay))
 }
 
 /// `--truth`, or NAME.truth.jsonl beside NAME.frames.jsonl unless `--no-truth`.
-fn truth_path(args: &ServeArgs) -> Option<PathBuf> {
+fn truth_path(args: &ServeArgs, frames: &Path) -> Option<PathBuf> {
     if args.no_truth {
         return None;
     }
     if let Some(path) = &args.truth {
         return Some(path.clone());
     }
-    let name = args.frames.file_name()?.to_str()?;
+    let name = frames.file_name()?.to_str()?;
     let stem = name.strip_suffix(".frames.jsonl")?;
-    let beside = args.frames.with_file_name(format!("{stem}.truth.jsonl"));
+    let beside = frames.with_file_name(format!("{stem}.truth.jsonl"));
     beside.is_file().then_some(beside)
 }
 

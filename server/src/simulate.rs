@@ -7,9 +7,10 @@
 use crate::cli::SimulateArgs;
 use crate::inputs::load_catheter;
 use devices::rig::cameras::RigCameras;
-use devices::rig::catheter_sim::{CatheterInPhantom, Friction, SimConfig, SimState, TipCurve};
+use devices::rig::catheter_sim::{Friction, SimState};
 use devices::rig::phantom::Phantom;
-use devices::rig::scenario::{OperatorConfig, RunFrame, ScenarioRun, SCENARIOS};
+use devices::rig::plugin::RigSettings;
+use devices::rig::scenario::{RunFrame, SCENARIOS};
 use nalgebra::Vector3;
 use opencv::core::{Mat, Point, Scalar, Vector, CV_8UC3};
 use opencv::imgproc;
@@ -18,15 +19,6 @@ use std::fs::{self, File};
 use std::io::{BufWriter, IsTerminal, Write};
 use std::path::Path;
 use std::time::Instant;
-
-/// The scenarios' catheter shape: a 60 deg curve over the distal 30 mm (a
-/// vertebral/multipurpose-like guide catheter tip).
-pub const SCENARIO_TIP: TipCurve = TipCurve {
-    length_mm: 30.0,
-    angle_deg: 60.0,
-};
-/// Insertion at the start, mm (the catheter through the introducer).
-pub const START_INSERTION_MM: f64 = 40.0;
 
 pub fn run(args: SimulateArgs) -> Result<(), String> {
     if !SCENARIOS.contains(&args.scenario.as_str()) {
@@ -50,31 +42,16 @@ pub fn run(args: SimulateArgs) -> Result<(), String> {
     };
     let catheter = load_catheter(&args.catheter)?;
     let phantom = std::sync::Arc::new(Phantom::load(&args.phantom).map_err(|e| e.to_string())?);
-    let config = SimConfig {
-        friction,
-        tip_curve: Some(SCENARIO_TIP),
-        ..SimConfig::default()
-    };
+    let mut settings = RigSettings::new(&args.scenario, catheter.clone())?;
+    settings.friction = friction;
+    settings.rate_hz = args.rate;
+    let config = settings.sim_config();
     let out = &args.out;
     fs::create_dir_all(out).map_err(|e| format!("--out {}: {e}", out.display()))?;
     if args.images {
         fs::create_dir_all(out.join("images")).map_err(|e| format!("--out: {e}"))?;
     }
-    let sim = CatheterInPhantom::new(
-        phantom.clone(),
-        &catheter,
-        config.clone(),
-        START_INSERTION_MM,
-    )
-    .map_err(|e| e.to_string())?;
-    let mut scenario = ScenarioRun::new(
-        sim,
-        &args.scenario,
-        OperatorConfig::default(),
-        args.rate,
-        args.seed,
-    )
-    .map_err(|e| e.to_string())?;
+    let mut scenario = settings.scenario_run(&phantom, args.seed)?;
     let cameras = RigCameras::new(&phantom, width, height, args.seed).map_err(|e| e.to_string())?;
     let mut sensor = cameras.sensor().map_err(|e| e.to_string())?;
 

@@ -61,8 +61,8 @@ impl Friction {
     /// Polymer on silicone is typically 0.2-0.5; chosen so that the force
     /// traces match the published ones (Table 4.4).
     pub const DRY: Friction = Friction {
-        mu_static: 0.45,
-        mu_kinetic: 0.35,
+        mu_static: 0.38,
+        mu_kinetic: 0.28,
     };
     /// Lubricated (hydrophilic-coated catheter, wet phantom): mu_k = 0.04, the
     /// value the thesis takes from its source (Sec. 4.2.3).

@@ -13,6 +13,7 @@ pub mod bending;
 pub mod cameras;
 pub mod catheter_sim;
 pub mod phantom;
+pub mod plugin;
 pub mod scenario;
 
 #[cfg(test)]

@@ -263,12 +263,9 @@ impl Phantom {
         r_mm: f64,
         capsules: impl IntoIterator<Item = usize>,
     ) -> WallQuery {
-        let mut best = WallQuery {
-            gap_mm: f64::INFINITY,
-            normal: Vector3::zeros(),
-            hessian: Matrix3::zeros(),
-            vessel: 0,
-        };
+        // The nearest wall of each vessel (a hard minimum along one tube is
+        // smooth enough: its capsules share their ends)...
+        let mut per_vessel: Vec<WallQuery> = Vec::with_capacity(4);
         for k in capsules {
             let c = &self.capsules[k];
             let t = c.parameter(x);
@@ -277,30 +274,47 @@ impl Phantom {
             let offset = x - centre;
             let distance = offset.norm();
             let gap = distance - radius;
-            if gap < best.gap_mm {
-                let unit = if distance > 1e-12 {
-                    offset / distance
-                } else {
-                    Vector3::zeros()
-                };
-                let mut normal = unit;
-                let mut hessian = Matrix3::identity() - unit * unit.transpose();
-                if t > 0.0 && t < 1.0 {
-                    // The radius tapers with the projection parameter.
-                    let ab = c.b - c.a;
-                    normal -= ab * ((c.rb_mm - c.ra_mm) / ab.norm_squared());
-                    let axis = ab / ab.norm();
-                    hessian -= axis * axis.transpose();
-                }
-                best = WallQuery {
-                    gap_mm: gap,
-                    normal,
-                    hessian: hessian / distance.max(1e-9),
-                    vessel: c.vessel,
-                };
+            let slot = per_vessel.iter().position(|q| q.vessel == c.vessel);
+            if slot.is_some_and(|i| per_vessel[i].gap_mm <= gap) {
+                continue;
+            }
+            let unit = if distance > 1e-12 {
+                offset / distance
+            } else {
+                Vector3::zeros()
+            };
+            let mut normal = unit;
+            let mut hessian = Matrix3::identity() - unit * unit.transpose();
+            if t > 0.0 && t < 1.0 {
+                // The radius tapers with the projection parameter.
+                let ab = c.b - c.a;
+                normal -= ab * ((c.rb_mm - c.ra_mm) / ab.norm_squared());
+                let axis = ab / ab.norm();
+                hessian -= axis * axis.transpose();
+            }
+            let query = WallQuery {
+                gap_mm: gap,
+                normal,
+                hessian: hessian / distance.max(1e-9),
+                vessel: c.vessel,
+            };
+            match slot {
+                Some(i) => per_vessel[i] = query,
+                None => per_vessel.push(query),
             }
         }
-        best
+        // ... and the lumen is their union: the nearest wall wins. (A smooth
+        // minimum across vessels, rounding ostia and carinas by 0.5 mm, made
+        // more Newton solves stall, not fewer.)
+        per_vessel
+            .into_iter()
+            .min_by(|a, b| a.gap_mm.total_cmp(&b.gap_mm))
+            .unwrap_or(WallQuery {
+                gap_mm: f64::INFINITY,
+                normal: Vector3::zeros(),
+                hessian: Matrix3::zeros(),
+                vessel: 0,
+            })
     }
 
     /// Capsules whose wall is within `margin_mm` of `x` (contact candidates).

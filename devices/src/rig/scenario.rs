@@ -255,12 +255,15 @@ impl Operator {
         if want.norm() > 1e-6 {
             let bend = sim.tip_bend_direction();
             let want = want.normalize();
+            // After a failed attempt the operator tries another angle.
+            const SWEEP_DEG: [f64; 5] = [0.0, 40.0, -40.0, 80.0, -80.0];
             let error_deg = bend
                 .cross(&want)
                 .dot(&t)
                 .atan2(bend.dot(&want))
                 .to_degrees()
-                + self.aim_bias_deg;
+                + self.aim_bias_deg
+                + SWEEP_DEG[self.retries % SWEEP_DEG.len()];
             if error_deg.abs() > self.config.tolerance_deg {
                 let max = self.config.rotation_rate_deg_s * dt_s;
                 self.command.rotation_deg += error_deg.clamp(-max, max);

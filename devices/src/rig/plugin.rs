@@ -1,0 +1,251 @@
+//! The simulated rig as a live shape sensor for `cathsense serve`: the
+//! scenario runs in real time on a thread of its own, its cameras render
+//! each frame, the real stereo pipeline turns the images into the frame the
+//! pipeline receives, and the simulated Mini40 under the phantom is the
+//! reference force sensor. When the operator has reached the target (and
+//! held two seconds) the run starts again with the next seed.
+//!
+//! Decimated against `cathsense simulate`: the cameras render 960x540 by
+//! default (a 1080p pair costs about 24 ms to render, 5 ms to segment and
+//! triangulate, against 66 ms of CPU per frame for everything on two cores).
+
+use super::cameras::RigCameras;
+use super::catheter_sim::{CatheterInPhantom, Friction, SimConfig, TipCurve};
+use super::phantom::Phantom;
+use super::scenario::{OperatorConfig, ScenarioRun, SCENARIOS};
+use crate::health::DeviceHealth;
+use crate::input::TruthRecord;
+use crate::replay::Reading;
+use crate::shape_sensor::ShapeSensor;
+use estimators::catheter::Catheter;
+use protocol::{DeviceKind, DeviceStatus};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use tokio::sync::watch;
+
+/// Device id of the rig's cameras (the shape sensor).
+pub const RIG_CAMERAS_ID: &str = "rig-cameras";
+/// Device id of the rig's reference force sensor.
+pub const RIG_REFERENCE_ID: &str = "rig-reference";
+
+/// The scenarios' catheter shape: a 60 deg curve over the distal 30 mm (a
+/// vertebral/multipurpose-like guide catheter tip).
+pub const SCENARIO_TIP: TipCurve = TipCurve {
+    length_mm: 30.0,
+    angle_deg: 60.0,
+};
+/// Insertion at the start of a run, mm (the catheter through the introducer).
+pub const START_INSERTION_MM: f64 = 40.0;
+
+/// If the rig falls this far behind real time, it restarts its clock.
+const MAX_LAG: Duration = Duration::from_millis(500);
+
+#[derive(Debug, Clone)]
+pub struct RigSettings {
+    pub scenario: String,
+    pub seed: u64,
+    pub rate_hz: f64,
+    pub width_px: u32,
+    pub height_px: u32,
+    pub friction: Friction,
+    pub catheter: Catheter,
+}
+
+impl RigSettings {
+    pub fn new(scenario: &str, catheter: Catheter) -> Result<RigSettings, String> {
+        if !SCENARIOS.contains(&scenario) {
+            return Err(format!(
+                "--rig: unknown scenario `{scenario}` (valid: {})",
+                SCENARIOS.join(", ")
+            ));
+        }
+        Ok(RigSettings {
+            scenario: scenario.into(),
+            seed: 1,
+            rate_hz: 30.0,
+            width_px: 960,
+            height_px: 540,
+            friction: Friction::DRY,
+            catheter,
+        })
+    }
+
+    /// The rig's simulation settings for its scenarios.
+    pub fn sim_config(&self) -> SimConfig {
+        SimConfig {
+            friction: self.friction,
+            tip_curve: Some(SCENARIO_TIP),
+            ..SimConfig::default()
+        }
+    }
+
+    /// A fresh scenario run with `seed`.
+    pub fn scenario_run(&self, phantom: &Arc<Phantom>, seed: u64) -> Result<ScenarioRun, String> {
+        let sim = CatheterInPhantom::new(
+            phantom.clone(),
+            &self.catheter,
+            self.sim_config(),
+            START_INSERTION_MM,
+        )
+        .map_err(|e| e.to_string())?;
+        ScenarioRun::new(
+            sim,
+            &self.scenario,
+            OperatorConfig::default(),
+            self.rate_hz,
+            seed,
+        )
+        .map_err(|e| e.to_string())
+    }
+}
+
+/// The live simulated rig.
+pub struct RigPlugin {
+    settings: RigSettings,
+    phantom: Arc<Phantom>,
+    cameras_health: Arc<DeviceHealth>,
+    reference_health: Arc<DeviceHealth>,
+}
+
+impl RigPlugin {
+    pub fn new(settings: RigSettings) -> RigPlugin {
+        let cameras_health = DeviceHealth::new(
+            RIG_CAMERAS_ID,
+            DeviceKind::ShapeSensor,
+            &format!(
+                "simulated rig: scenario {}, cameras {}x{} -> stereo pipeline",
+                settings.scenario, settings.width_px, settings.height_px
+            ),
+            Duration::from_secs(1),
+        );
+        let reference_health = DeviceHealth::new(
+            RIG_REFERENCE_ID,
+            DeviceKind::ForceSensor,
+            "simulated rig: ATI Mini40 under the phantom",
+            Duration::from_secs(1),
+        );
+        RigPlugin {
+            settings,
+            phantom: Arc::new(Phantom::thesis()),
+            cameras_health,
+            reference_health,
+        }
+    }
+
+    fn run_blocking(self, out: watch::Sender<Option<Reading>>) {
+        for health in [&self.cameras_health, &self.reference_health] {
+            health.set_status(DeviceStatus::Connecting, "");
+        }
+        let dt = 1.0 / self.settings.rate_hz;
+        let port_direction = self.phantom.port_direction;
+        let mut clock_start = Instant::now();
+        let mut frame_count = 0u64;
+        let mut t_offset = 0.0;
+        let mut seed = self.settings.seed;
+        let cameras = match RigCameras::new(
+            &self.phantom,
+            self.settings.width_px,
+            self.settings.height_px,
+            seed,
+        ) {
+            Ok(c) => c,
+            Err(e) => {
+                self.cameras_health
+                    .set_status(DeviceStatus::Fault, e.to_string());
+                return;
+            }
+        };
+        loop {
+            let mut run = match self.settings.scenario_run(&self.phantom, seed) {
+                Ok(run) => run,
+                Err(e) => {
+                    self.cameras_health.set_status(DeviceStatus::Fault, e);
+                    return;
+                }
+            };
+            let mut sensor = match cameras.sensor() {
+                Ok(s) => s,
+                Err(e) => {
+                    self.cameras_health
+                        .set_status(DeviceStatus::Fault, e.to_string());
+                    return;
+                }
+            };
+            let mut held = 0.0;
+            loop {
+                let frame = match run.next_frame() {
+                    Ok(f) => f,
+                    Err(e) => {
+                        self.cameras_health
+                            .record_error(format!("simulation: {e}; restarting"));
+                        break;
+                    }
+                };
+                let t_s = t_offset + frame.t_s;
+                let rendered = cameras.render(
+                    t_s,
+                    &frame.state.centerline_mm,
+                    None,
+                    self.settings.catheter.outer_diameter_mm,
+                    seed.wrapping_mul(1_000_003).wrapping_add(frame_count),
+                );
+                let sensed = rendered
+                    .map_err(|e| e.to_string())
+                    .and_then(|pair| sensor.frame(&pair).map_err(|e| e.to_string()));
+                // Real time: the frame is due `t_s` after the clock started.
+                let mut deadline = clock_start + Duration::from_secs_f64(t_s);
+                let now = Instant::now();
+                if now > deadline + MAX_LAG {
+                    clock_start += now - deadline;
+                    deadline = now;
+                }
+                std::thread::sleep(deadline.saturating_duration_since(Instant::now()));
+                let delivered_at = Instant::now();
+                match sensed {
+                    Ok(mut sensed) => {
+                        sensed.t_s = t_s;
+                        sensed.inserted_length_mm = Some(frame.state.inserted_mm);
+                        frame_count += 1;
+                        let reading = frame.reference_n;
+                        out.send_replace(Some(Reading {
+                            source_id: RIG_CAMERAS_ID,
+                            frame: Arc::new(sensed),
+                            reference: Some(TruthRecord {
+                                t_s,
+                                insertion_force_n: reading.norm(),
+                                base_force_n: reading.into(),
+                                axial_force_n: reading.dot(&port_direction),
+                            }),
+                            frame_count,
+                            delivered_at,
+                        }));
+                        self.cameras_health.record_sample(delivered_at);
+                        self.reference_health.record_sample(delivered_at);
+                    }
+                    Err(e) => self.cameras_health.record_error(format!("stereo: {e}")),
+                }
+                if out.is_closed() {
+                    return;
+                }
+                if run.operator.arrived() {
+                    held += dt;
+                    if held >= 2.0 {
+                        break;
+                    }
+                }
+            }
+            t_offset += run.t_s;
+            seed += 1;
+        }
+    }
+}
+
+impl ShapeSensor for RigPlugin {
+    fn health(&self) -> Vec<Arc<DeviceHealth>> {
+        vec![self.cameras_health.clone(), self.reference_health.clone()]
+    }
+
+    fn spawn(self: Box<Self>, out: watch::Sender<Option<Reading>>) -> tokio::task::JoinHandle<()> {
+        tokio::task::spawn_blocking(move || self.run_blocking(out))
+    }
+}

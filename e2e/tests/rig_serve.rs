@@ -1,0 +1,61 @@
+//! `cathsense serve` on its default shape source, the simulated rig: frames
+//! come from the rig's rendered images through the stereo pipeline, and its
+//! Mini40 is the reference force sensor beside the estimate.
+
+use e2e::Server;
+use futures_util::StreamExt;
+use protocol::{DeviceStatus, Snapshot, STREAM_PATH};
+use std::time::{Duration, Instant};
+use tokio_tungstenite::tungstenite::Message;
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn serve_runs_the_simulated_rig_by_default_with_its_reference_force() {
+    // The harness replays the sample unless a source is named; `serve`
+    // alone runs this default scenario (cli.rs checks the default).
+    let server = Server::start("rig_serve", &["--rig", "aa"]);
+    let (mut socket, _) = tokio_tungstenite::connect_async(server.ws_url(STREAM_PATH))
+        .await
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(8);
+    let mut last: Option<Snapshot> = None;
+    let mut shapes = 0;
+    while let Ok(Some(message)) = tokio::time::timeout_at(deadline.into(), socket.next()).await {
+        let Message::Text(text) = message.expect("websocket read") else {
+            continue;
+        };
+        let snapshot: Snapshot = serde_json::from_str(&text).expect("schema");
+        if snapshot.shape.is_some() {
+            shapes += 1;
+        }
+        last = Some(snapshot);
+    }
+    let snapshot = last.expect("snapshots arrive");
+    assert!(shapes > 60, "only {shapes} shapes in 8 s");
+    let ids: Vec<&str> = snapshot.devices.iter().map(|d| d.id.as_str()).collect();
+    assert!(
+        ids.contains(&"rig-cameras") && ids.contains(&"rig-reference"),
+        "{ids:?}"
+    );
+    for device in &snapshot.devices {
+        assert_eq!(device.status, DeviceStatus::Connected, "{device:?}");
+    }
+    let shape = snapshot.shape.as_ref().expect("a shape");
+    // The catheter was inserted 40 mm and more, and the stereo pipeline saw it.
+    let fit = shape.fit.as_ref().expect("fitted");
+    assert!(fit.length_mm > 40.0, "{}", fit.length_mm);
+    let reference = snapshot
+        .forces
+        .iter()
+        .find(|s| s.id == "reference")
+        .expect("reference series");
+    assert!(reference.samples.len() > 30);
+    assert!(reference
+        .samples
+        .iter()
+        .all(|s| s.insertion_force_n.is_finite() && s.insertion_force_n < 10.0));
+    assert!(reference.label.contains("Mini40"), "{}", reference.label);
+    assert!(
+        snapshot.forces.iter().any(|s| s.id == "balance"),
+        "estimate beside the reference"
+    );
+}
