@@ -3,13 +3,12 @@
 
 use e2e::{json_lines, run_cathsense};
 use std::fs;
+use std::path::Path;
 
-#[test]
-fn records_frames_truth_reference_images_and_a_plot_that_agree() {
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("run");
-    let out_s = out.to_str().unwrap();
-    let run = run_cathsense(&[
+/// Three seconds of the ascending-aorta scenario, small images, motion blur
+/// and capture skew on.
+fn simulate(out: &Path, images: bool) {
+    let mut args = vec![
         "simulate",
         "--scenario",
         "aa",
@@ -19,15 +18,29 @@ fn records_frames_truth_reference_images_and_a_plot_that_agree() {
         "3",
         "--size",
         "960x540",
-        "--images",
+        "--exposure",
+        "0.5",
+        "--skew-ms",
+        "5",
         "--out",
-        out_s,
-    ]);
+        out.to_str().unwrap(),
+    ];
+    if images {
+        args.push("--images");
+    }
+    let run = run_cathsense(&args);
     assert!(
         run.status.success(),
         "{}",
         String::from_utf8_lossy(&run.stderr)
     );
+}
+
+#[test]
+fn records_frames_truth_reference_images_and_a_plot_that_agree() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    simulate(&out, true);
     let read = |name: &str| fs::read(out.join(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
     let frames = json_lines(&read("frames.jsonl"));
     let truth = json_lines(&read("truth.jsonl"));
@@ -97,20 +110,7 @@ fn records_frames_truth_reference_images_and_a_plot_that_agree() {
     assert_eq!(json_lines(&est.stdout).len(), frames.len());
     // Same seed, same run.
     let again = dir.path().join("again");
-    let run = run_cathsense(&[
-        "simulate",
-        "--scenario",
-        "aa",
-        "--seed",
-        "3",
-        "--duration",
-        "3",
-        "--size",
-        "960x540",
-        "--out",
-        again.to_str().unwrap(),
-    ]);
-    assert!(run.status.success());
+    simulate(&again, false);
     assert_eq!(
         fs::read(again.join("truth.jsonl")).unwrap(),
         read("truth.jsonl")
@@ -152,4 +152,14 @@ fn bad_arguments_name_the_option_and_the_valid_values() {
         out,
     ]);
     assert!(String::from_utf8_lossy(&run.stderr).contains("thesis-aorta"));
+    let run = run_cathsense(&[
+        "simulate",
+        "--scenario",
+        "aa",
+        "--exposure",
+        "2",
+        "--out",
+        out,
+    ]);
+    assert!(String::from_utf8_lossy(&run.stderr).contains("--exposure"));
 }

@@ -243,6 +243,10 @@ pub struct SimulateArgs {
     /// Capture skew of the right camera (unsynchronised USB cameras), ms.
     #[arg(long, default_value_t = 0.0, value_name = "MS")]
     pub skew_ms: f64,
+    /// Shutter time as a fraction of the frame interval: the catheter's
+    /// motion during it blurs the images (0: none).
+    #[arg(long, default_value_t = 0.0, value_name = "FRACTION")]
+    pub exposure: f64,
     /// Phantom friction: dry (the thesis's phantom) or wet.
     #[arg(long, default_value = "dry")]
     pub friction: String,

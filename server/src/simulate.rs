@@ -28,6 +28,18 @@ pub fn run(args: SimulateArgs) -> Result<(), String> {
             SCENARIOS.join(", ")
         ));
     }
+    if !(0.0..=1.0).contains(&args.exposure) {
+        return Err(format!(
+            "--exposure: {} is outside [0, 1] frame intervals",
+            args.exposure
+        ));
+    }
+    if !(0.0..=1e3).contains(&(args.skew_ms * args.rate)) {
+        return Err(format!(
+            "--skew-ms: {} ms must be between 0 and one frame interval",
+            args.skew_ms
+        ));
+    }
     if !(args.rate > 0.0 && args.rate <= 240.0) {
         return Err(format!("--rate: {} Hz is outside (0, 240] Hz", args.rate));
     }
@@ -79,16 +91,25 @@ pub fn run(args: SimulateArgs) -> Result<(), String> {
             .map_err(|e| format!("frame {k}: {e}"))?;
         sim_ms.push(started.elapsed().as_secs_f64() * 1e3);
         let started = Instant::now();
-        let right_view = skewed(
-            previous.as_deref(),
-            &frame.state.centerline_mm,
-            args.skew_ms * 1e-3 * args.rate,
-        );
+        // Each camera integrates its shutter time (motion blur) and the right
+        // one captures `skew_ms` early (unsynchronised cameras).
+        let current = &frame.state.centerline_mm;
+        let at = |frames_back: f64| between(previous.as_deref(), current, frames_back);
+        let samples = |offset: f64| -> Vec<Vec<Vector3<f64>>> {
+            let n = if args.exposure > 0.0 { 4 } else { 1 };
+            (0..n)
+                .map(|j| at(offset + args.exposure * j as f64 / (n.max(2) - 1) as f64))
+                .collect()
+        };
+        let left_samples = samples(0.0);
+        let right_samples = samples(args.skew_ms * 1e-3 * args.rate);
+        let left_refs: Vec<&[Vector3<f64>]> = left_samples.iter().map(|c| c.as_slice()).collect();
+        let right_refs: Vec<&[Vector3<f64>]> = right_samples.iter().map(|c| c.as_slice()).collect();
         let pair = cameras
-            .render(
+            .render_exposure(
                 frame.t_s,
-                &frame.state.centerline_mm,
-                right_view.as_deref(),
+                &left_refs,
+                &right_refs,
                 catheter.outer_diameter_mm,
                 args.seed.wrapping_mul(1_000_003).wrapping_add(k as u64),
             )
@@ -187,6 +208,7 @@ pub fn run(args: SimulateArgs) -> Result<(), String> {
             "psi": cameras.psi,
             "ports_px": cameras.ports_px,
             "skew_ms": args.skew_ms,
+            "exposure_frames": args.exposure,
             "images": args.images,
         },
         "insertion_force_n": {"mean": round4(mean(&forces)), "max": round4(forces.iter().cloned().fold(0.0, f64::max))},
@@ -237,25 +259,25 @@ fn truth_line(frame: &RunFrame) -> serde_json::Value {
     })
 }
 
-/// The right camera's view under capture skew: the centerline `fraction` of
-/// a frame earlier (when the node counts match; else the current one).
-fn skewed(
+/// The centerline `frames_back` frames before the current one (linear
+/// between the previous and the current frame when their node counts match;
+/// else the current one).
+fn between(
     previous: Option<&[Vector3<f64>]>,
     current: &[Vector3<f64>],
-    fraction: f64,
-) -> Option<Vec<Vector3<f64>>> {
-    let previous = previous?;
-    if fraction <= 0.0 || previous.len() != current.len() {
-        return None;
+    frames_back: f64,
+) -> Vec<Vector3<f64>> {
+    match previous {
+        Some(previous) if frames_back > 0.0 && previous.len() == current.len() => {
+            let f = frames_back.min(1.0);
+            current
+                .iter()
+                .zip(previous)
+                .map(|(c, p)| c + (p - c) * f)
+                .collect()
+        }
+        _ => current.to_vec(),
     }
-    let f = fraction.min(1.0);
-    Some(
-        current
-            .iter()
-            .zip(previous)
-            .map(|(c, p)| c + (p - c) * f)
-            .collect(),
-    )
 }
 
 fn parse_size(text: &str) -> Result<(u32, u32), String> {

@@ -14,7 +14,7 @@ use crate::stereo::render::{self, SceneStyle};
 use crate::stereo::sensor::{StereoModel, StereoShapeSensor};
 use crate::stereo::source::StereoPair;
 use nalgebra::Vector3;
-use opencv::core::{Mat, Scalar};
+use opencv::core::Mat;
 use opencv::prelude::*;
 
 /// The camera pair and its scene.
@@ -107,8 +107,8 @@ impl RigCameras {
     }
 
     /// Renders the catheter centerline (port first, mm) in both cameras.
-    /// `skew_mm` shifts the right camera's view of the catheter by an
-    /// unsynchronised capture (its centerline from slightly earlier).
+    /// `right_centerline_mm` is what the right camera saw instead, under an
+    /// unsynchronised capture (the centerline from slightly earlier).
     pub fn render(
         &self,
         t_s: f64,
@@ -117,39 +117,60 @@ impl RigCameras {
         diameter_mm: f64,
         seed: u64,
     ) -> opencv::Result<StereoPair> {
+        let right = right_centerline_mm.unwrap_or(centerline_mm);
+        self.render_exposure(t_s, &[centerline_mm], &[right], diameter_mm, seed)
+    }
+
+    /// Renders each camera's exposure: the average of the catheter drawn at
+    /// every centerline of `left` / `right` (positions during the shutter
+    /// time; one centerline = no motion blur).
+    pub fn render_exposure(
+        &self,
+        t_s: f64,
+        left: &[&[Vector3<f64>]],
+        right: &[&[Vector3<f64>]],
+        diameter_mm: f64,
+        seed: u64,
+    ) -> opencv::Result<StereoPair> {
         let flicker = |k: u64| {
             // Deterministic, zero-mean brightness change per frame and camera.
             let h = (seed ^ k).wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 11;
             (h as f64 / (1u64 << 53) as f64 - 0.5) * 2.0 * 1.7 * self.flicker_gray
         };
-        let mut left = render::catheter_image(
-            &self.left,
-            &self.references[0],
-            centerline_mm,
-            diameter_mm,
-            &self.style,
-            seed,
-        )?;
-        let mut right = render::catheter_image(
-            &self.right,
-            &self.references[1],
-            right_centerline_mm.unwrap_or(centerline_mm),
-            diameter_mm,
-            &self.style,
-            seed.wrapping_add(7),
-        )?;
-        for (image, k) in [(&mut left, 1u64), (&mut right, 2u64)] {
-            let mut shifted = Mat::default();
-            opencv::core::add(
-                &*image,
-                &Scalar::all(flicker(k)),
-                &mut shifted,
-                &opencv::core::no_array(),
-                -1,
-            )?;
-            *image = shifted;
-        }
-        Ok(StereoPair { t_s, left, right })
+        let expose = |camera: &PinholeCamera,
+                      reference: &Mat,
+                      samples: &[&[Vector3<f64>]],
+                      k: u64| {
+            let mut sum = Mat::default();
+            for (j, centerline) in samples.iter().enumerate() {
+                let image = render::catheter_image(
+                    camera,
+                    reference,
+                    centerline,
+                    diameter_mm,
+                    &self.style,
+                    seed.wrapping_add(7 * k + 101 * j as u64),
+                )?;
+                let mut as_float = Mat::default();
+                image.convert_to(&mut as_float, opencv::core::CV_32F, 1.0, 0.0)?;
+                if j == 0 {
+                    sum = as_float;
+                } else {
+                    let mut next = Mat::default();
+                    opencv::core::add(&sum, &as_float, &mut next, &opencv::core::no_array(), -1)?;
+                    sum = next;
+                }
+            }
+            let mut image = Mat::default();
+            let n = samples.len().max(1) as f64;
+            sum.convert_to(&mut image, opencv::core::CV_8U, 1.0 / n, flicker(k))?;
+            Ok::<Mat, opencv::Error>(image)
+        };
+        Ok(StereoPair {
+            t_s,
+            left: expose(&self.left, &self.references[0], left, 1)?,
+            right: expose(&self.right, &self.references[1], right, 2)?,
+        })
     }
 
     /// The real stereo pipeline on these cameras (pinhole model).
