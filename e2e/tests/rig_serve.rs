@@ -36,6 +36,13 @@ async fn serve_runs_the_simulated_rig_by_default_with_its_reference_force() {
         ids.contains(&"rig-cameras") && ids.contains(&"rig-reference"),
         "{ids:?}"
     );
+    // The surgeon's simulated wristband reaches the real MiCarp plugin over UDP.
+    assert!(ids.contains(&"micarp"), "{ids:?}");
+    let wrist = snapshot.wrist.as_ref().expect("wrist state in the stream");
+    assert!(
+        wrist.angle_deg.is_finite() && wrist.angle_deg.abs() < 100.0,
+        "{wrist:?}"
+    );
     for device in &snapshot.devices {
         assert_eq!(device.status, DeviceStatus::Connected, "{device:?}");
     }

@@ -9,6 +9,7 @@ use devices::micarp::calibration::MicarpCalibration;
 use devices::micarp::plugin::MicarpPlugin;
 use devices::replay::FrameReplay;
 use devices::rig::plugin::{RigPlugin, RigSettings};
+use devices::rig::wrist::SharedRotation;
 use devices::shape_sensor::ShapeSensor;
 use devices::stereo::plugin::StereoPlugin;
 use estimators::catheter::Catheter;
@@ -28,7 +29,7 @@ const SEND_BUFFER_BYTES: usize = 64 * 1024;
 /// Runs `cathsense serve`; errors are one-line messages for the operator.
 pub fn run(args: ServeArgs) -> Result<(), String> {
     let catheter = crate::inputs::load_catheter(&catheter_spec(&args))?;
-    let sensor = shape_sensor(&args, &catheter)?;
+    let (sensor, rig_rotation) = shape_sensor(&args, &catheter)?;
     if !args.static_dir.join("index.html").is_file() {
         return Err(format!(
             "{}: no index.html: is --static-dir the repository's static/ folder?",
@@ -45,7 +46,7 @@ pub fn run(args: ServeArgs) -> Result<(), String> {
         .enable_all()
         .build()
         .map_err(|e| format!("cannot start the async runtime: {e}"))?;
-    runtime.block_on(serve(args, catheter, sensor))
+    runtime.block_on(serve(args, catheter, sensor, rig_rotation))
 }
 
 /// `--catheter`, else the catheter file beside a replayed frames file, else
@@ -75,17 +76,22 @@ const DEFAULT_RIG_SCENARIO: &str = "aa";
 /// The shape source: the stereo plugin with `--stereo`, the frames replay
 /// with `--frames` (its ground truth as the reference force sensor), else
 /// the simulated rig.
-fn shape_sensor(args: &ServeArgs, catheter: &Catheter) -> Result<Box<dyn ShapeSensor>, String> {
+/// The shape sensor, and the rig's catheter rotation when it is the rig.
+type ShapeSource = (Box<dyn ShapeSensor>, Option<SharedRotation>);
+
+fn shape_sensor(args: &ServeArgs, catheter: &Catheter) -> Result<ShapeSource, String> {
     if let Some(config) = &args.stereo {
         let plugin = StereoPlugin::load(config)?;
         tracing::info!("stereo shape sensor from {}", config.display());
-        return Ok(Box::new(plugin));
+        return Ok((Box::new(plugin), None));
     }
     let Some(frames) = &args.frames else {
         let scenario = args.rig.as_deref().unwrap_or(DEFAULT_RIG_SCENARIO);
         let settings = RigSettings::new(scenario, catheter.clone())?;
         tracing::info!(scenario, "simulated rig");
-        return Ok(Box::new(RigPlugin::new(settings)));
+        let plugin = RigPlugin::new(settings);
+        let rotation = plugin.rotation();
+        return Ok((Box::new(plugin), Some(rotation)));
     };
     let truth = truth_path(args, frames);
     let replay = FrameReplay::load(frames, truth.as_deref()).map_err(|e| e.to_string())?;
@@ -96,8 +102,12 @@ fn shape_sensor(args: &ServeArgs, catheter: &Catheter) -> Result<Box<dyn ShapeSe
         "replaying {}",
         frames.display()
     );
-    Ok(Box::new(replay))
+    Ok((Box::new(replay), None))
 }
+
+/// Seed of the rig's simulated wristband (its offsets and biases; the
+/// calibration is made from a recording with the same seed).
+const WRISTBAND_SEED: u64 = 7;
 
 /// `--truth`, or NAME.truth.jsonl beside NAME.frames.jsonl unless `--no-truth`.
 fn truth_path(args: &ServeArgs, frames: &Path) -> Option<PathBuf> {
@@ -127,6 +137,7 @@ async fn serve(
     args: ServeArgs,
     catheter: Catheter,
     sensor: Box<dyn ShapeSensor>,
+    rig_rotation: Option<SharedRotation>,
 ) -> Result<(), String> {
     let started = Instant::now();
     let listener = tokio::net::TcpListener::bind(args.addr)
@@ -138,6 +149,34 @@ async fn serve(
 
     let mut health = sensor.health();
     let mut wrist = None;
+    if let Some(rotation) = rig_rotation {
+        if args.micarp_udp.is_none() {
+            // The rig's surgeon wears a simulated wristband: its datagrams go
+            // over loopback UDP to the real MiCarp plugin.
+            let band = devices::micarp::simulation::Wristband::default();
+            let calibration = devices::micarp::calibration::calibrate(
+                &devices::micarp::simulation::calibration_recording(&band, WRISTBAND_SEED),
+            )
+            .map_err(|e| format!("simulated wristband calibration: {e}"))?;
+            let plugin = MicarpPlugin::bind("127.0.0.1:0".parse().expect("address"), &calibration)
+                .await
+                .map_err(|e| format!("cannot bind MiCarp on loopback: {e}"))?;
+            let target = plugin.local_addr().map_err(|e| e.to_string())?;
+            tracing::info!("simulated MiCarp wristband -> udp {target}");
+            let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
+            std::thread::spawn(move || {
+                if let Err(e) =
+                    devices::rig::wrist::run_wristband(target, rotation, WRISTBAND_SEED, stop)
+                {
+                    tracing::error!("simulated wristband stopped: {e}");
+                }
+            });
+            health.push(plugin.health());
+            let (tx, rx) = watch::channel(None);
+            tokio::spawn(plugin.run(tx));
+            wrist = Some(rx);
+        }
+    }
     if let (Some(addr), Some(path)) = (args.micarp_udp, &args.micarp_calibration) {
         let text = std::fs::read_to_string(path)
             .map_err(|e| format!("{}: cannot read: {e}", path.display()))?;

@@ -68,73 +68,100 @@ pub fn simulate(
     duration_s: f64,
     seed: u64,
 ) -> Vec<ImuSample> {
-    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
-    let gauss = Normal::new(0.0, 1.0).expect("unit normal");
-    let accel_sigma = ACCEL_NOISE_G_PER_SQRT_HZ * BANDWIDTH_HZ.sqrt();
-    let gyro_sigma = (GYRO_NOISE_DPS_PER_SQRT_HZ * BANDWIDTH_HZ.sqrt()).to_radians();
-    let mut offset = || Vector3::from_fn(|_, _| rng.random_range(-0.04..0.04));
-    let (offset1, offset2) = (offset(), offset());
-    let mut bias = || Vector3::from_fn(|_, _| rng.random_range(-10f64..10.0).to_radians());
-    let (bias1, bias2) = (bias(), bias());
-    let tilt = Rotation3::from_axis_angle(&Vector3::y_axis(), band.forearm_tilt_deg.to_radians());
-    let r12 = board2_to_board1(band);
-    // World from device.
-    let orientation = |t: f64| {
-        let (roll, extra) = motion(t);
-        extra * tilt * Rotation3::from_axis_angle(&Vector3::x_axis(), roll)
-    };
-    let board_offset = |k: usize| {
-        let angle = if k == 0 {
-            0.0
-        } else {
-            band.board2_offset_deg.to_radians()
-        };
-        Vector3::new(0.0, angle.cos(), angle.sin()) * BOARD_RADIUS_MM
-    };
-    let h = 1e-3;
-    let position = |t: f64, k: usize| orientation(t) * board_offset(k);
+    let mut sim = WristbandSim::new(band, seed);
     let n = (duration_s * RATE_HZ) as usize;
     (0..n)
         .map(|i| {
             let t = i as f64 / RATE_HZ;
-            let rot = orientation(t);
-            let angular = {
-                // Body angular velocity from R^T dR/dt (central difference).
-                let d: Matrix3<f64> =
-                    (orientation(t + h).matrix() - orientation(t - h).matrix()) / (2.0 * h);
-                let w = rot.matrix().transpose() * d;
-                Vector3::new(w[(2, 1)], w[(0, 2)], w[(1, 0)])
-            };
-            let specific_force = |k: usize| {
-                let accel_mm_s2 =
-                    (position(t + h, k) - position(t, k) * 2.0 + position(t - h, k)) / (h * h);
-                let world = accel_mm_s2 / GRAVITY_MM_S2 + Vector3::z();
-                rot.inverse() * world
-            };
-            let noise3 = |rng: &mut rand::rngs::StdRng, sigma: f64| {
-                Vector3::from_fn(|_, _| sigma * gauss.sample(rng))
-            };
-            let a1 = specific_force(0) + offset1 + noise3(&mut rng, accel_sigma);
-            let a2 = r12.inverse() * specific_force(1) + offset2 + noise3(&mut rng, accel_sigma);
-            let w1 = angular + bias1 + noise3(&mut rng, gyro_sigma);
-            let w2 = r12.inverse() * angular + bias2 + noise3(&mut rng, gyro_sigma);
-            let pressure = if grasped(t) {
-                band.grasped_v
-            } else {
-                band.released_v
-            } + 0.02 * gauss.sample(&mut rng);
-            let zero = rng.random_bool(band.false_zero_rate);
-            let arr = |v: Vector3<f64>| if zero { [0.0; 3] } else { [v.x, v.y, v.z] };
-            ImuSample {
-                t_s: t,
-                a1_g: arr(a1),
-                a2_g: arr(a2),
-                w1_rad_s: band.with_gyros.then(|| arr(w1)),
-                w2_rad_s: band.with_gyros.then(|| arr(w2)),
-                pressure_v: pressure,
-            }
+            sim.sample(t, motion, grasped(t))
         })
         .collect()
+}
+
+/// The wristband sampled one instant at a time (for live simulation): its
+/// offsets and biases are drawn once, from `seed`, as in [`simulate`].
+pub struct WristbandSim {
+    band: Wristband,
+    rng: rand::rngs::StdRng,
+    gauss: Normal<f64>,
+    offsets: [Vector3<f64>; 2],
+    biases: [Vector3<f64>; 2],
+}
+
+impl WristbandSim {
+    pub fn new(band: &Wristband, seed: u64) -> WristbandSim {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+        let gauss = Normal::new(0.0, 1.0).expect("unit normal");
+        let mut offset = || Vector3::from_fn(|_, _| rng.random_range(-0.04..0.04));
+        let offsets = [offset(), offset()];
+        let mut bias = || Vector3::from_fn(|_, _| rng.random_range(-10f64..10.0).to_radians());
+        let biases = [bias(), bias()];
+        WristbandSim {
+            band: band.clone(),
+            rng,
+            gauss,
+            offsets,
+            biases,
+        }
+    }
+
+    /// Both boards' readings at time `t_s` of the motion.
+    pub fn sample(&mut self, t: f64, motion: Motion, grasped: bool) -> ImuSample {
+        let band = &self.band;
+        let accel_sigma = ACCEL_NOISE_G_PER_SQRT_HZ * BANDWIDTH_HZ.sqrt();
+        let gyro_sigma = (GYRO_NOISE_DPS_PER_SQRT_HZ * BANDWIDTH_HZ.sqrt()).to_radians();
+        let tilt =
+            Rotation3::from_axis_angle(&Vector3::y_axis(), band.forearm_tilt_deg.to_radians());
+        let r12 = board2_to_board1(band);
+        let orientation = |t: f64| {
+            let (roll, extra) = motion(t);
+            extra * tilt * Rotation3::from_axis_angle(&Vector3::x_axis(), roll)
+        };
+        let board_offset = |k: usize| {
+            let angle = if k == 0 {
+                0.0
+            } else {
+                band.board2_offset_deg.to_radians()
+            };
+            Vector3::new(0.0, angle.cos(), angle.sin()) * BOARD_RADIUS_MM
+        };
+        let h = 1e-3;
+        let position = |t: f64, k: usize| orientation(t) * board_offset(k);
+        let rot = orientation(t);
+        let angular = {
+            let d: Matrix3<f64> =
+                (orientation(t + h).matrix() - orientation(t - h).matrix()) / (2.0 * h);
+            let w = rot.matrix().transpose() * d;
+            Vector3::new(w[(2, 1)], w[(0, 2)], w[(1, 0)])
+        };
+        let specific_force = |k: usize| {
+            let accel_mm_s2 =
+                (position(t + h, k) - position(t, k) * 2.0 + position(t - h, k)) / (h * h);
+            let world = accel_mm_s2 / GRAVITY_MM_S2 + Vector3::z();
+            rot.inverse() * world
+        };
+        let (rng, gauss) = (&mut self.rng, &self.gauss);
+        let mut noise3 = |sigma: f64| Vector3::from_fn(|_, _| sigma * gauss.sample(rng));
+        let a1 = specific_force(0) + self.offsets[0] + noise3(accel_sigma);
+        let a2 = r12.inverse() * specific_force(1) + self.offsets[1] + noise3(accel_sigma);
+        let w1 = angular + self.biases[0] + noise3(gyro_sigma);
+        let w2 = r12.inverse() * angular + self.biases[1] + noise3(gyro_sigma);
+        let pressure = if grasped {
+            band.grasped_v
+        } else {
+            band.released_v
+        } + 0.02 * gauss.sample(rng);
+        let zero = rng.random_bool(band.false_zero_rate);
+        let arr = |v: Vector3<f64>| if zero { [0.0; 3] } else { [v.x, v.y, v.z] };
+        ImuSample {
+            t_s: t,
+            a1_g: arr(a1),
+            a2_g: arr(a2),
+            w1_rad_s: band.with_gyros.then(|| arr(w1)),
+            w2_rad_s: band.with_gyros.then(|| arr(w2)),
+            pressure_v: pressure,
+        }
+    }
 }
 
 /// A smooth move of `amount` rad over `duration` s starting at `start`.

@@ -13,6 +13,7 @@ use super::cameras::RigCameras;
 use super::catheter_sim::{CatheterInPhantom, Friction, SimConfig, TipCurve};
 use super::phantom::Phantom;
 use super::scenario::{OperatorConfig, ScenarioRun, SCENARIOS};
+use super::wrist::SharedRotation;
 use crate::health::DeviceHealth;
 use crate::input::TruthRecord;
 use crate::replay::Reading;
@@ -105,9 +106,15 @@ pub struct RigPlugin {
     phantom: Arc<Phantom>,
     cameras_health: Arc<DeviceHealth>,
     reference_health: Arc<DeviceHealth>,
+    rotation: SharedRotation,
 }
 
 impl RigPlugin {
+    /// The robot's catheter rotation, for the simulated surgeon's wrist.
+    pub fn rotation(&self) -> SharedRotation {
+        self.rotation.clone()
+    }
+
     pub fn new(settings: RigSettings) -> RigPlugin {
         let cameras_health = DeviceHealth::new(
             RIG_CAMERAS_ID,
@@ -129,6 +136,7 @@ impl RigPlugin {
             phantom: Arc::new(Phantom::thesis()),
             cameras_health,
             reference_health,
+            rotation: SharedRotation::default(),
         }
     }
 
@@ -182,6 +190,7 @@ impl RigPlugin {
                     }
                 };
                 let t_s = t_offset + frame.t_s;
+                self.rotation.set_deg(frame.command.rotation_deg);
                 let rendered = cameras.render(
                     t_s,
                     &frame.state.centerline_mm,
