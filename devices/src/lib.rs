@@ -18,6 +18,8 @@ pub mod input;
 pub mod micarp;
 pub mod replay;
 pub mod rig;
+pub mod robot;
+pub mod serial;
 pub mod shape_sensor;
 pub mod stereo;
 pub mod tormag;

@@ -1,0 +1,14 @@
+//! The patient robot: insertion and rotation axes behind a serial line.
+//!
+//! - [`wire`]: the versioned line protocol (`CSR1`), both directions.
+//! - [`plugin`]: the serial plugin (encoder positions in, commands out,
+//!   reconnect with backoff).
+//! - [`interlock`]: insertion holds on high, stale or invalid force estimates
+//!   until the operator resumes.
+//! - [`simulated`]: a robot with PID-controlled axes and encoders on the
+//!   device side of a tty (pseudo-terminal in the tests and the rig).
+
+pub mod interlock;
+pub mod plugin;
+pub mod simulated;
+pub mod wire;
