@@ -38,6 +38,9 @@ async fn serve_runs_the_simulated_rig_by_default_with_its_reference_force() {
     );
     // The surgeon's simulated wristband reaches the real MiCarp plugin over UDP.
     assert!(ids.contains(&"micarp"), "{ids:?}");
+    // The robot between the operator and the catheter: the real serial
+    // plugin on a pseudo-terminal with the simulated robot behind it.
+    assert!(ids.contains(&"robot"), "{ids:?}");
     let wrist = snapshot.wrist.as_ref().expect("wrist state in the stream");
     assert!(
         wrist.angle_deg.is_finite() && wrist.angle_deg.abs() < 100.0,

@@ -123,11 +123,11 @@ pub fn run(args: SimulateArgs) -> Result<(), String> {
         }
         match sensor.frame(&pair) {
             Ok(mut sensed) => {
-                sensed.inserted_length_mm = Some(frame.state.inserted_mm);
+                sensed.inserted_length_mm = Some(frame.robot.insertion_mm);
                 let line = json!({
                     "t": round6(frame.t_s),
                     "points": sensed.points_mm.iter().map(|p| p.map(round4)).collect::<Vec<_>>(),
-                    "inserted_length": round4(frame.state.inserted_mm),
+                    "inserted_length": round4(frame.robot.insertion_mm),
                 });
                 writeln!(frames_out, "{line}").map_err(|e| e.to_string())?;
                 written += 1;
@@ -252,7 +252,12 @@ fn truth_line(frame: &RunFrame) -> serde_json::Value {
             "length_mm": c.length_mm,
             "slipping": c.slipping,
         })).collect::<Vec<_>>(),
-        "robot": {"insertion_mm": round4(frame.command.insertion_mm), "rotation_deg": round4(frame.command.rotation_deg)},
+        "robot": {
+            "insertion_mm": round4(frame.robot.insertion_mm),
+            "rotation_deg": round4(frame.robot.rotation_deg),
+            "commanded_insertion_mm": round4(frame.command.insertion_mm),
+            "commanded_rotation_deg": round4(frame.command.rotation_deg),
+        },
         "tip": s.centerline_mm.last().map(|p| p.map(round4)).map(|p| vec![p.x, p.y, p.z]),
         "converged": s.converged,
         "residual_n": s.residual_n,

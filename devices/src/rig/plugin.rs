@@ -12,14 +12,18 @@
 use super::cameras::RigCameras;
 use super::catheter_sim::{CatheterInPhantom, Friction, SimConfig, TipCurve};
 use super::phantom::Phantom;
-use super::scenario::{OperatorConfig, ScenarioRun, SCENARIOS};
+use super::scenario::{OperatorConfig, RobotAxes, RobotCommand, ScenarioRun, SCENARIOS};
 use super::wrist::SharedRotation;
 use crate::health::DeviceHealth;
 use crate::input::TruthRecord;
 use crate::replay::Reading;
+use crate::robot::plugin::{self as robot_plugin, RobotHandle};
+use crate::robot::simulated::{serve_on, Robot};
+use crate::serial::PseudoTerminal;
 use crate::shape_sensor::ShapeSensor;
 use estimators::catheter::Catheter;
 use protocol::{DeviceKind, DeviceStatus};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use tokio::sync::watch;
@@ -100,12 +104,67 @@ impl RigSettings {
     }
 }
 
+/// The serial patient robot as the rig's actuator: commands go out over the
+/// tty, the catheter gets the encoder positions that come back.
+struct SerialRobot {
+    handle: RobotHandle,
+    last_sent: Option<RobotCommand>,
+    last_seen: RobotCommand,
+    _device: std::thread::JoinHandle<()>,
+    stop: Arc<AtomicBool>,
+}
+
+impl SerialRobot {
+    /// A simulated robot at `at` on a fresh pseudo-terminal, and the real
+    /// serial plugin on it.
+    fn start(at: RobotCommand, health: Arc<DeviceHealth>) -> std::io::Result<SerialRobot> {
+        let pty = PseudoTerminal::open()?;
+        let stop = Arc::new(AtomicBool::new(false));
+        let device = pty.master.try_clone()?;
+        let device_stop = stop.clone();
+        let robot = Robot::new(at.insertion_mm, at.rotation_deg);
+        let thread = std::thread::spawn(move || serve_on(device, robot, device_stop));
+        let handle = robot_plugin::spawn_with_health(pty.path.clone(), health);
+        Ok(SerialRobot {
+            handle,
+            last_sent: None,
+            last_seen: at,
+            _device: thread,
+            stop,
+        })
+    }
+}
+
+impl Drop for SerialRobot {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+    }
+}
+
+impl RobotAxes for SerialRobot {
+    fn drive(&mut self, command: RobotCommand, _dt_s: f64) -> RobotCommand {
+        if self.last_sent != Some(command) {
+            self.handle
+                .move_to(command.insertion_mm, command.rotation_deg);
+            self.last_sent = Some(command);
+        }
+        if let Some(state) = *self.handle.state.borrow() {
+            self.last_seen = RobotCommand {
+                insertion_mm: state.insertion_mm,
+                rotation_deg: state.rotation_deg,
+            };
+        }
+        self.last_seen
+    }
+}
+
 /// The live simulated rig.
 pub struct RigPlugin {
     settings: RigSettings,
     phantom: Arc<Phantom>,
     cameras_health: Arc<DeviceHealth>,
     reference_health: Arc<DeviceHealth>,
+    robot_health: Arc<DeviceHealth>,
     rotation: SharedRotation,
 }
 
@@ -136,6 +195,9 @@ impl RigPlugin {
             phantom: Arc::new(Phantom::thesis()),
             cameras_health,
             reference_health,
+            robot_health: robot_plugin::robot_health(
+                "pseudo-terminal (simulated robot, re-homed each run)",
+            ),
             rotation: SharedRotation::default(),
         }
     }
@@ -164,13 +226,26 @@ impl RigPlugin {
             }
         };
         loop {
-            let mut run = match self.settings.scenario_run(&self.phantom, seed) {
+            let run = match self.settings.scenario_run(&self.phantom, seed) {
                 Ok(run) => run,
                 Err(e) => {
                     self.cameras_health.set_status(DeviceStatus::Fault, e);
                     return;
                 }
             };
+            let start = RobotCommand {
+                insertion_mm: START_INSERTION_MM,
+                rotation_deg: 0.0,
+            };
+            let robot = match SerialRobot::start(start, self.robot_health.clone()) {
+                Ok(robot) => robot,
+                Err(e) => {
+                    self.robot_health
+                        .set_status(DeviceStatus::Fault, format!("pseudo-terminal: {e}"));
+                    return;
+                }
+            };
+            let mut run = run.with_robot(Box::new(robot));
             let mut sensor = match cameras.sensor() {
                 Ok(s) => s,
                 Err(e) => {
@@ -213,7 +288,8 @@ impl RigPlugin {
                 match sensed {
                     Ok(mut sensed) => {
                         sensed.t_s = t_s;
-                        sensed.inserted_length_mm = Some(frame.state.inserted_mm);
+                        // The inserted length the robot's encoder reports.
+                        sensed.inserted_length_mm = Some(frame.robot.insertion_mm);
                         frame_count += 1;
                         let reading = frame.reference_n;
                         out.send_replace(Some(Reading {
@@ -251,7 +327,11 @@ impl RigPlugin {
 
 impl ShapeSensor for RigPlugin {
     fn health(&self) -> Vec<Arc<DeviceHealth>> {
-        vec![self.cameras_health.clone(), self.reference_health.clone()]
+        vec![
+            self.cameras_health.clone(),
+            self.reference_health.clone(),
+            self.robot_health.clone(),
+        ]
     }
 
     fn spawn(self: Box<Self>, out: watch::Sender<Option<Reading>>) -> tokio::task::JoinHandle<()> {

@@ -9,6 +9,8 @@
 
 use super::catheter_sim::{CatheterInPhantom, SimError, SimState};
 use super::phantom::{Phantom, TargetSpec};
+use crate::robot::simulated::Robot;
+use crate::robot::wire::Command;
 use nalgebra::Vector3;
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
@@ -319,15 +321,61 @@ pub struct ScenarioRun {
     pub sim: CatheterInPhantom,
     pub operator: Operator,
     pub reference: ReferenceSensor,
+    /// The patient robot between the operator's commands and the catheter.
+    pub robot: Box<dyn RobotAxes>,
     pub t_s: f64,
     pub dt_s: f64,
+}
+
+/// The patient robot as the rig drives it: position commands in, encoder
+/// positions out.
+pub trait RobotAxes: Send {
+    /// Sends `command` and advances `dt_s`; returns the encoder positions.
+    fn drive(&mut self, command: RobotCommand, dt_s: f64) -> RobotCommand;
+}
+
+/// The simulated robot stepped in process (for `simulate`, which runs
+/// faster than real time): its PID axes at 1 kHz.
+pub struct InProcessRobot {
+    robot: Robot,
+    seq: u32,
+}
+
+impl InProcessRobot {
+    pub fn new(at: RobotCommand) -> InProcessRobot {
+        InProcessRobot {
+            robot: Robot::new(at.insertion_mm, at.rotation_deg),
+            seq: 0,
+        }
+    }
+}
+
+impl RobotAxes for InProcessRobot {
+    fn drive(&mut self, command: RobotCommand, dt_s: f64) -> RobotCommand {
+        self.seq += 1;
+        self.robot.handle(Command::Move {
+            seq: self.seq,
+            insertion_mm: command.insertion_mm,
+            rotation_deg: command.rotation_deg,
+        });
+        for _ in 0..(dt_s * 1e3).round().max(1.0) as usize {
+            self.robot.step(1e-3);
+        }
+        RobotCommand {
+            insertion_mm: self.robot.insertion.encoder(),
+            rotation_deg: self.robot.rotation.encoder(),
+        }
+    }
 }
 
 /// One frame of a run.
 #[derive(Debug, Clone)]
 pub struct RunFrame {
     pub t_s: f64,
+    /// What the operator asked for.
     pub command: RobotCommand,
+    /// Where the robot's encoders say it is (what the catheter got).
+    pub robot: RobotCommand,
     pub state: SimState,
     /// The reference sensor's reading of the force on the phantom, N.
     pub reference_n: Vector3<f64>,
@@ -350,9 +398,16 @@ impl ScenarioRun {
             sim,
             operator,
             reference: ReferenceSensor::mini40(seed),
+            robot: Box::new(InProcessRobot::new(start)),
             t_s: 0.0,
             dt_s: 1.0 / rate_hz,
         })
+    }
+
+    /// The same run with another robot (the serial one in `serve`).
+    pub fn with_robot(mut self, robot: Box<dyn RobotAxes>) -> ScenarioRun {
+        self.robot = robot;
+        self
     }
 
     /// Advances one frame.
@@ -360,11 +415,13 @@ impl ScenarioRun {
         self.t_s += self.dt_s;
         let phantom = self.sim.phantom.clone();
         let command = self.operator.command(self.dt_s, &self.sim, &phantom);
-        let state = self.sim.step(command.insertion_mm, command.rotation_deg)?;
+        let robot = self.robot.drive(command, self.dt_s);
+        let state = self.sim.step(robot.insertion_mm, robot.rotation_deg)?;
         let reference_n = self.reference.read(&state.phantom_force_n);
         Ok(RunFrame {
             t_s: self.t_s,
             command,
+            robot,
             state,
             reference_n,
         })

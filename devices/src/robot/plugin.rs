@@ -66,14 +66,25 @@ impl Drop for RobotHandle {
     }
 }
 
-/// Starts the plugin on the serial port at `path` (its own thread).
-pub fn spawn(path: PathBuf) -> RobotHandle {
-    let health = DeviceHealth::new(
+/// The plugin's health entry for a robot on `port`.
+pub fn robot_health(port: &str) -> Arc<DeviceHealth> {
+    DeviceHealth::new(
         ROBOT_ID,
         DeviceKind::PatientRobot,
-        &format!("patient robot, serial {}", path.display()),
+        &format!("patient robot, serial {port}"),
         Duration::from_millis(300),
-    );
+    )
+}
+
+/// Starts the plugin on the serial port at `path` (its own thread).
+pub fn spawn(path: PathBuf) -> RobotHandle {
+    let health = robot_health(&path.display().to_string());
+    spawn_with_health(path, health)
+}
+
+/// [`spawn`] reporting into an existing health entry (a device that is
+/// replaced keeps its place in the devices panel).
+pub fn spawn_with_health(path: PathBuf, health: Arc<DeviceHealth>) -> RobotHandle {
     let (state_tx, state) = watch::channel(None);
     let (commands, rx) = mpsc::channel();
     let stop = Arc::new(AtomicBool::new(false));
