@@ -1,6 +1,8 @@
 //! Serial lines: raw-mode termios on a tty (a USB serial adapter or a
-//! pseudo-terminal), and pseudo-terminal pairs for simulated devices, so the
-//! real serial plugins are tested on real ttys.
+//! pseudo-terminal), pseudo-terminal pairs for simulated devices (so the
+//! real serial plugins are tested on real ttys), and the line framing the
+//! devices' protocols share: `$<PROTOCOL>,<fields...>*HH\n`, NMEA-style,
+//! `HH` the XOR of every byte between `$` and `*` in hex.
 
 use std::fs::{File, OpenOptions};
 use std::io;
@@ -72,5 +74,114 @@ impl PseudoTerminal {
         // The plugin opens the path itself; the slave fd is closed here.
         drop(slave);
         Ok(PseudoTerminal { master, path })
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FrameError {
+    Framing,
+    Checksum { stated: u8, actual: u8 },
+}
+
+fn checksum(body: &str) -> u8 {
+    body.bytes().fold(0, |acc, b| acc ^ b)
+}
+
+/// A full line (with `\n`): `$PROTOCOL,fields...*HH`.
+pub fn frame(protocol: &str, fields: &[String]) -> String {
+    let body = format!("{protocol},{}", fields.join(","));
+    format!("${body}*{:02X}\n", checksum(&body))
+}
+
+/// The fields after the protocol name of a checked line.
+pub fn unframe<'a>(protocol: &str, text: &'a str) -> Result<Vec<&'a str>, FrameError> {
+    let text = text.trim_end_matches(['\r', '\n']);
+    let inner = text.strip_prefix('$').ok_or(FrameError::Framing)?;
+    let (body, hex) = inner.rsplit_once('*').ok_or(FrameError::Framing)?;
+    let stated = u8::from_str_radix(hex, 16).map_err(|_| FrameError::Framing)?;
+    let actual = checksum(body);
+    if stated != actual || hex.len() != 2 {
+        return Err(FrameError::Checksum { stated, actual });
+    }
+    let mut parts = body.split(',');
+    if parts.next() != Some(protocol) {
+        return Err(FrameError::Framing);
+    }
+    Ok(parts.collect())
+}
+
+/// Runs a line-oriented device link until `stop`: opens `path` (retrying
+/// with backoff, 0.1 s doubling to 1.6 s, while it cannot be opened or after
+/// it fails), writes what `outgoing` returns, and hands every received line
+/// to `on_line`. Status changes go to `health`.
+pub fn run_line_link(
+    path: &Path,
+    health: &crate::health::DeviceHealth,
+    stop: &std::sync::atomic::AtomicBool,
+    mut outgoing: impl FnMut() -> Vec<String>,
+    mut on_line: impl FnMut(&str),
+) {
+    use protocol::DeviceStatus;
+    use std::io::{ErrorKind, Read, Write};
+    use std::sync::atomic::Ordering;
+    use std::time::Duration;
+    health.set_status(DeviceStatus::Connecting, "");
+    let mut backoff = Duration::from_millis(100);
+    while !stop.load(Ordering::Relaxed) {
+        let mut port = match open_port(path) {
+            Ok(port) => port,
+            Err(e) => {
+                health.set_status(
+                    DeviceStatus::Disconnected,
+                    format!(
+                        "cannot open {}: {e}; retrying in {:.1} s",
+                        path.display(),
+                        backoff.as_secs_f64()
+                    ),
+                );
+                std::thread::sleep(backoff);
+                backoff = (backoff * 2).min(Duration::from_millis(1600));
+                continue;
+            }
+        };
+        health.set_status(
+            DeviceStatus::Connecting,
+            format!("opened {}", path.display()),
+        );
+        let mut pending = Vec::new();
+        let mut buffer = [0u8; 512];
+        let result: io::Result<()> = (|| loop {
+            if stop.load(Ordering::Relaxed) {
+                return Ok(());
+            }
+            for line in outgoing() {
+                port.write_all(line.as_bytes())?;
+            }
+            // Blocks at most 100 ms (VTIME).
+            let n = match port.read(&mut buffer) {
+                Ok(n) => n,
+                Err(e) if e.kind() == ErrorKind::Interrupted => 0,
+                Err(e) => return Err(e),
+            };
+            pending.extend_from_slice(&buffer[..n]);
+            while let Some(end) = pending.iter().position(|&b| b == b'\n') {
+                let line: Vec<u8> = pending.drain(..=end).collect();
+                on_line(&String::from_utf8_lossy(&line));
+            }
+            if pending.len() > 4096 {
+                health.record_error("no line end in 4 KiB; discarded");
+                pending.clear();
+            }
+        })();
+        if let Err(e) = result {
+            health.set_status(
+                DeviceStatus::Disconnected,
+                format!("{}: {e}; reconnecting", path.display()),
+            );
+            std::thread::sleep(backoff);
+            backoff = (backoff * 2).min(Duration::from_millis(1600));
+        } else {
+            backoff = Duration::from_millis(100);
+        }
     }
 }

@@ -2,14 +2,13 @@
 //! positions it reports (the inserted length feeds the shape fit), sends
 //! position commands, and counts malformed lines and refused commands as
 //! health errors. A port that cannot be opened, or goes away (unplugged),
-//! is retried with exponential backoff (0.1 s doubling to 1.6 s); a robot
+//! is retried with exponential backoff (`serial::run_line_link`); a robot
 //! that stops reporting shows as disconnected after 300 ms.
 
 use super::wire::{Command, Report};
 use crate::health::DeviceHealth;
-use crate::serial::open_port;
-use protocol::{DeviceKind, DeviceStatus};
-use std::io::{ErrorKind, Read, Write};
+use crate::serial::run_line_link;
+use protocol::DeviceKind;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
 use std::sync::{mpsc, Arc};
@@ -106,85 +105,29 @@ fn run(
     commands: mpsc::Receiver<Command>,
     stop: Arc<AtomicBool>,
 ) {
-    health.set_status(DeviceStatus::Connecting, "");
-    let mut backoff = Duration::from_millis(100);
-    while !stop.load(Ordering::Relaxed) {
-        let mut port = match open_port(&path) {
-            Ok(port) => port,
-            Err(e) => {
-                health.set_status(
-                    DeviceStatus::Disconnected,
-                    format!(
-                        "cannot open {}: {e}; retrying in {:.1} s",
-                        path.display(),
-                        backoff.as_secs_f64()
-                    ),
-                );
-                std::thread::sleep(backoff);
-                backoff = (backoff * 2).min(Duration::from_millis(1600));
-                continue;
-            }
-        };
-        health.set_status(
-            DeviceStatus::Connecting,
-            format!("opened {}", path.display()),
-        );
-        let mut pending = Vec::new();
-        let mut buffer = [0u8; 512];
-        let result: std::io::Result<()> = (|| loop {
-            if stop.load(Ordering::Relaxed) {
-                return Ok(());
-            }
-            while let Ok(command) = commands.try_recv() {
-                port.write_all(command.encode().as_bytes())?;
-            }
-            // Blocks at most 100 ms (VTIME).
-            let n = match port.read(&mut buffer) {
-                Ok(n) => n,
-                Err(e) if e.kind() == ErrorKind::Interrupted => 0,
-                Err(e) => return Err(e),
-            };
-            pending.extend_from_slice(&buffer[..n]);
-            while let Some(end) = pending.iter().position(|&b| b == b'\n') {
-                let line: Vec<u8> = pending.drain(..=end).collect();
-                match Report::decode(&String::from_utf8_lossy(&line)) {
-                    Ok(Report::Position {
-                        time_ms,
-                        insertion_mm,
-                        rotation_deg,
-                        flags,
-                    }) => {
-                        let now = Instant::now();
-                        state.send_replace(Some(RobotState {
-                            time_ms,
-                            insertion_mm,
-                            rotation_deg,
-                            flags,
-                            received_at: now,
-                        }));
-                        health.record_sample(now);
-                    }
-                    Ok(Report::Ack { .. }) => {}
-                    Ok(Report::Nak { seq, reason }) => {
-                        health.record_error(format!("robot refused command {seq}: {reason}"))
-                    }
-                    Err(e) => health.record_error(format!("malformed line from the robot: {e}")),
-                }
-            }
-            if pending.len() > 4096 {
-                health.record_error("no line end in 4 KiB from the robot; discarded");
-                pending.clear();
-            }
-        })();
-        if let Err(e) = result {
-            health.set_status(
-                DeviceStatus::Disconnected,
-                format!("{}: {e}; reconnecting", path.display()),
-            );
-            std::thread::sleep(backoff);
-            backoff = (backoff * 2).min(Duration::from_millis(1600));
-        } else {
-            backoff = Duration::from_millis(100);
+    let outgoing = || commands.try_iter().map(|c| c.encode()).collect();
+    let on_line = |line: &str| match Report::decode(line) {
+        Ok(Report::Position {
+            time_ms,
+            insertion_mm,
+            rotation_deg,
+            flags,
+        }) => {
+            let now = Instant::now();
+            state.send_replace(Some(RobotState {
+                time_ms,
+                insertion_mm,
+                rotation_deg,
+                flags,
+                received_at: now,
+            }));
+            health.record_sample(now);
         }
-    }
+        Ok(Report::Ack { .. }) => {}
+        Ok(Report::Nak { seq, reason }) => {
+            health.record_error(format!("robot refused command {seq}: {reason}"))
+        }
+        Err(e) => health.record_error(format!("malformed line from the robot: {e}")),
+    };
+    run_line_link(&path, &health, &stop, outgoing, on_line);
 }

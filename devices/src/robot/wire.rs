@@ -74,31 +74,19 @@ pub enum WireError {
     },
 }
 
-fn checksum(body: &str) -> u8 {
-    body.bytes().fold(0, |acc, b| acc ^ b)
-}
-
 /// A full line (with `\n`) for the comma-separated fields after the version.
 pub fn line(fields: &[String]) -> String {
-    let body = format!("{PROTOCOL},{}", fields.join(","));
-    format!("${body}*{:02X}\n", checksum(&body))
+    crate::serial::frame(PROTOCOL, fields)
 }
 
 /// The fields after the version of a checked line.
 fn fields(text: &str) -> Result<Vec<&str>, WireError> {
-    let text = text.trim_end_matches(['\r', '\n']);
-    let inner = text.strip_prefix('$').ok_or(WireError::Framing)?;
-    let (body, hex) = inner.rsplit_once('*').ok_or(WireError::Framing)?;
-    let stated = u8::from_str_radix(hex, 16).map_err(|_| WireError::Framing)?;
-    let actual = checksum(body);
-    if stated != actual || hex.len() != 2 {
-        return Err(WireError::Checksum { stated, actual });
-    }
-    let mut parts = body.split(',');
-    if parts.next() != Some(PROTOCOL) {
-        return Err(WireError::Framing);
-    }
-    Ok(parts.collect())
+    crate::serial::unframe(PROTOCOL, text).map_err(|e| match e {
+        crate::serial::FrameError::Framing => WireError::Framing,
+        crate::serial::FrameError::Checksum { stated, actual } => {
+            WireError::Checksum { stated, actual }
+        }
+    })
 }
 
 fn number<T: std::str::FromStr>(fields: &[&str], index: usize) -> Result<T, WireError> {

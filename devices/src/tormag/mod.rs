@@ -5,6 +5,13 @@
 //! - [`curve`]: the torque-separation calibration (Eq. 204), its inversion
 //!   and refit, and the force plan of `cathsense tormag plan`.
 //! - [`control`]: the magnet-separation PID on the identified drive (Eq. 206).
+//! - [`wire`]: the serial protocol (`TMG1`).
+//! - [`plugin`]: the serial plugin that renders the force estimate, with
+//!   its ramps and its fall-back to the lowest renderable force.
+//! - [`simulated`]: the drive, firmware PID and torque sensor behind a tty.
 
 pub mod control;
 pub mod curve;
+pub mod plugin;
+pub mod simulated;
+pub mod wire;

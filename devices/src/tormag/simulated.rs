@@ -1,0 +1,147 @@
+//! A simulated TorMag behind a serial line: the magnet-separation drive
+//! identified in the thesis (Eq. 206, [`super::control::Drive`]) under the
+//! firmware's PID ([`super::control::design`]) at 173 Hz between hard stops,
+//! and a roller torque sensor reading the MRE's torque-separation curve
+//! (Eq. 204) with 0.1 mNm noise. It speaks [`super::wire`].
+
+use super::control::{Drive, Gains, PERIOD_S, V_MAX};
+use super::curve::TorqueCurve;
+use super::wire::{Command, Report, FLAG_LIMIT, FLAG_MOVING};
+use rand::SeedableRng;
+use rand_distr::{Distribution, Normal};
+use std::io::{ErrorKind, Read, Write};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+/// The device's mechanics and firmware.
+pub struct TorMagDevice {
+    pub curve: TorqueCurve,
+    gains: Gains,
+    drive: Drive,
+    start_mm: f64,
+    pub separation_mm: f64,
+    pub setpoint_mm: f64,
+    integral: f64,
+    previous_error: Option<f64>,
+    rng: rand::rngs::StdRng,
+    noise: Normal<f64>,
+}
+
+impl TorMagDevice {
+    /// Parked at the widest separation.
+    pub fn new(curve: TorqueCurve, gains: Gains, seed: u64) -> TorMagDevice {
+        let start = curve.separation_max_mm;
+        TorMagDevice {
+            curve,
+            gains,
+            drive: Drive::default(),
+            start_mm: start,
+            separation_mm: start,
+            setpoint_mm: start,
+            integral: 0.0,
+            previous_error: None,
+            rng: rand::rngs::StdRng::seed_from_u64(seed),
+            noise: Normal::new(0.0, 0.1).expect("sigma"),
+        }
+    }
+
+    pub fn handle(&mut self, command: Command) -> Report {
+        match command {
+            Command::Separation { seq, separation_mm } => {
+                let (lo, hi) = (self.curve.separation_min_mm, self.curve.separation_max_mm);
+                if !(lo..=hi).contains(&separation_mm) {
+                    return Report::Nak {
+                        seq,
+                        reason: format!("{separation_mm} mm outside {lo}-{hi} mm"),
+                    };
+                }
+                self.setpoint_mm = separation_mm;
+                Report::Ack { seq }
+            }
+            Command::Park { seq } => {
+                self.setpoint_mm = self.curve.separation_max_mm;
+                Report::Ack { seq }
+            }
+        }
+    }
+
+    /// One 173 Hz control period (the PID of `control`, on absolute mm).
+    pub fn step(&mut self) {
+        let error = self.separation_mm - self.setpoint_mm;
+        let derivative = self.previous_error.map_or(0.0, |p| error - p);
+        self.previous_error = Some(error);
+        let g = self.gains;
+        let unsaturated =
+            g.kp * error + g.ki * PERIOD_S * (self.integral + error) + g.kd / PERIOD_S * derivative;
+        let v = unsaturated.clamp(-V_MAX, V_MAX);
+        if v == unsaturated {
+            self.integral += error;
+        }
+        let relative = self.drive.step(v);
+        let (lo, hi) = (self.curve.separation_min_mm, self.curve.separation_max_mm);
+        self.separation_mm = (self.start_mm + relative).clamp(lo, hi);
+    }
+
+    /// The torque sensor, mNm.
+    pub fn torque_mnm(&mut self) -> f64 {
+        self.curve.torque_mnm(self.separation_mm) + self.noise.sample(&mut self.rng)
+    }
+
+    pub fn report(&mut self, time_ms: u64) -> Report {
+        let mut flags = 0;
+        if (self.separation_mm - self.setpoint_mm).abs() > 0.05 {
+            flags |= FLAG_MOVING;
+        }
+        let (lo, hi) = (self.curve.separation_min_mm, self.curve.separation_max_mm);
+        if self.separation_mm <= lo || self.separation_mm >= hi {
+            flags |= FLAG_LIMIT;
+        }
+        Report::Status {
+            time_ms,
+            separation_mm: self.separation_mm,
+            torque_mnm: self.torque_mnm(),
+            flags,
+        }
+    }
+}
+
+/// Runs the device on the device side of a tty until `stop`.
+pub fn serve_on(mut port: std::fs::File, mut device: TorMagDevice, stop: Arc<AtomicBool>) {
+    use std::os::fd::AsRawFd;
+    // SAFETY: fcntl on an owned, open fd: reads must not block the loop.
+    unsafe {
+        let fd = port.as_raw_fd();
+        let flags = libc::fcntl(fd, libc::F_GETFL);
+        libc::fcntl(fd, libc::F_SETFL, flags | libc::O_NONBLOCK);
+    }
+    let start = Instant::now();
+    let mut pending = Vec::new();
+    let mut buffer = [0u8; 256];
+    for k in 0u64.. {
+        if stop.load(Ordering::Relaxed) {
+            return;
+        }
+        match port.read(&mut buffer) {
+            Ok(n) => pending.extend_from_slice(&buffer[..n]),
+            Err(e) if e.kind() == ErrorKind::WouldBlock => {}
+            Err(_) => {} // no one on the other side
+        }
+        while let Some(end) = pending.iter().position(|&b| b == b'\n') {
+            let line: Vec<u8> = pending.drain(..=end).collect();
+            let reply = match Command::decode(&String::from_utf8_lossy(&line)) {
+                Ok(command) => device.handle(command),
+                Err(e) => Report::Nak {
+                    seq: 0,
+                    reason: e.to_string(),
+                },
+            };
+            let _ = port.write_all(reply.encode().as_bytes());
+        }
+        device.step();
+        let time_ms = (k as f64 * PERIOD_S * 1e3) as u64;
+        let _ = port.write_all(device.report(time_ms).encode().as_bytes());
+        let due = start + Duration::from_secs_f64((k + 1) as f64 * PERIOD_S);
+        std::thread::sleep(due.saturating_duration_since(Instant::now()));
+    }
+}
