@@ -16,6 +16,7 @@
 pub mod health;
 pub mod input;
 pub mod micarp;
+pub mod reference;
 pub mod replay;
 pub mod rig;
 pub mod robot;
