@@ -41,6 +41,8 @@ async fn serve_runs_the_simulated_rig_by_default_with_its_reference_force() {
     // The robot between the operator and the catheter: the real serial
     // plugin on a pseudo-terminal with the simulated robot behind it.
     assert!(ids.contains(&"robot"), "{ids:?}");
+    // TorMag renders the estimate: the real plugin, the simulated brake.
+    assert!(ids.contains(&"tormag"), "{ids:?}");
     let wrist = snapshot.wrist.as_ref().expect("wrist state in the stream");
     assert!(
         wrist.angle_deg.is_finite() && wrist.angle_deg.abs() < 100.0,

@@ -100,6 +100,8 @@ pub struct Pipeline {
     balance: BalanceOptions,
     /// The wrist sensor's newest sample, when a MiCarp plugin runs.
     wrist: Option<watch::Receiver<Option<AngleSample>>>,
+    /// TorMag, rendering each estimate's axial force in the surgeon's hand.
+    haptics: Option<devices::tormag::plugin::TorMagHandle>,
 }
 
 impl Pipeline {
@@ -129,12 +131,20 @@ impl Pipeline {
             },
             balance,
             wrist: None,
+            haptics: None,
         }
     }
 
     /// Streams the wrist sensor's newest sample with every snapshot.
     pub fn with_wrist(mut self, wrist: watch::Receiver<Option<AngleSample>>) -> Pipeline {
         self.wrist = Some(wrist);
+        self
+    }
+
+    /// Renders every estimate on TorMag (invalid frames let it fall back to
+    /// its lowest force).
+    pub fn with_haptics(mut self, haptics: devices::tormag::plugin::TorMagHandle) -> Pipeline {
+        self.haptics = Some(haptics);
         self
     }
 
@@ -153,9 +163,21 @@ impl Pipeline {
                     insertion_force_n: estimate.insertion_force_n,
                     axial_force_n: estimate.axial_force_n,
                 });
+                if let Some(haptics) = &self.haptics {
+                    // A one-axis brake renders the resisting axial force.
+                    haptics.render(
+                        estimate.axial_force_n.max(0.0),
+                        estimate.axial_force_n.is_finite(),
+                    );
+                }
                 (Some(fit), None)
             }
-            Err(e) => (None, Some(e.to_string())),
+            Err(e) => {
+                if let Some(haptics) = &self.haptics {
+                    haptics.render(0.0, false);
+                }
+                (None, Some(e.to_string()))
+            }
         };
         self.shape = Some(ShapeSnapshot {
             source: reading.source_id.to_string(),

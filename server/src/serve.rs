@@ -149,6 +149,7 @@ async fn serve(
 
     let mut health = sensor.health();
     let mut wrist = None;
+    let rig_present = rig_rotation.is_some();
     if let Some(rotation) = rig_rotation {
         if args.micarp_udp.is_none() {
             // The rig's surgeon wears a simulated wristband: its datagrams go
@@ -199,11 +200,36 @@ async fn serve(
         tokio::spawn(plugin.run(tx));
         wrist = Some(rx);
     }
+    // The rig's surgeon console has TorMag: a simulated device on a
+    // pseudo-terminal behind the real serial plugin renders the estimate.
+    let haptics = if rig_present {
+        let pty = devices::serial::PseudoTerminal::open()
+            .map_err(|e| format!("cannot open a pseudo-terminal for the simulated TorMag: {e}"))?;
+        let port = pty.master.try_clone().map_err(|e| e.to_string())?;
+        let device = devices::tormag::simulated::TorMagDevice::new(
+            devices::tormag::curve::TorqueCurve::mre40_published(),
+            devices::tormag::control::design(),
+            WRISTBAND_SEED,
+        );
+        let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
+        std::thread::spawn(move || devices::tormag::simulated::serve_on(port, device, stop));
+        let handle = devices::tormag::plugin::spawn(
+            pty.path.clone(),
+            devices::tormag::plugin::HapticSettings::default(),
+        );
+        health.push(handle.health.clone());
+        Some(handle)
+    } else {
+        None
+    };
     let devices = DeviceRegistry::new(health);
     let info = catheter_info(&catheter);
     let mut pipeline = Pipeline::new(started, info.clone(), devices.clone());
     if let Some(rx) = wrist {
         pipeline = pipeline.with_wrist(rx);
+    }
+    if let Some(handle) = haptics {
+        pipeline = pipeline.with_haptics(handle);
     }
     let (snapshot_tx, snapshot_rx) = watch::channel(Arc::new(pipeline.publish(started)));
     let (reading_tx, reading_rx) = watch::channel(None);

@@ -102,6 +102,7 @@ impl Renderer {
     }
 }
 
+#[derive(Debug)]
 pub struct TorMagHandle {
     pub setpoint: watch::Sender<Option<ForceSetpoint>>,
     pub state: watch::Receiver<Option<TorMagState>>,
