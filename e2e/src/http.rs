@@ -1,5 +1,5 @@
-//! A minimal HTTP/1.1 GET over a real TCP connection (enough for JSON
-//! endpoints and static files on loopback).
+//! A minimal HTTP/1.1 client (GET, and POST of JSON) over a real TCP
+//! connection: enough for the JSON endpoints and static files on loopback.
 
 use std::net::SocketAddr;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
@@ -25,8 +25,21 @@ impl Response {
 
 /// GETs `path` with `Connection: close` and reads the whole response.
 pub async fn get(addr: SocketAddr, path: &str) -> std::io::Result<Response> {
-    let mut stream = tokio::net::TcpStream::connect(addr).await?;
     let request = format!("GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n");
+    exchange(addr, request).await
+}
+
+/// POSTs a JSON `body` to `path` and reads the whole response.
+pub async fn post_json(addr: SocketAddr, path: &str, body: &str) -> std::io::Result<Response> {
+    let request = format!(
+        "POST {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\nContent-Type: application/json\r\nContent-Length: {}\r\n\r\n{body}",
+        body.len()
+    );
+    exchange(addr, request).await
+}
+
+async fn exchange(addr: SocketAddr, request: String) -> std::io::Result<Response> {
+    let mut stream = tokio::net::TcpStream::connect(addr).await?;
     stream.write_all(request.as_bytes()).await?;
     let mut raw = Vec::new();
     stream.read_to_end(&mut raw).await?;

@@ -159,3 +159,40 @@ async fn camera(page: &e2e::cdp::Page) -> Vec<f64> {
         .map(|x| x.parse().unwrap())
         .collect()
 }
+
+/// In interactive mode the console's robot buttons drive the rig through
+/// the REST API: a click moves the robot's target and then its encoder.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn console_buttons_drive_the_rig_in_interactive_mode() {
+    let server = Server::start("console_interactive", &["--rig", "interactive"]);
+    let browser = Browser::launch("console_interactive").await;
+    let page = browser.new_page().await;
+    page.navigate(&server.http_url("/")).await;
+    page.wait_for(
+        "document.querySelector('#robot-insert') !== null",
+        Duration::from_secs(30),
+    )
+    .await;
+    let insertion = "document.querySelector('#robot-insertion')?.textContent || ''";
+    page.wait_for(
+        &format!("{insertion}.startsWith('40.')"),
+        Duration::from_secs(10),
+    )
+    .await;
+    page.eval("document.querySelector('#robot-insert').click()")
+        .await
+        .unwrap();
+    // The target goes to 45 mm and the encoder follows (5 mm at 20 mm/s).
+    page.wait_for(
+        &format!("{insertion}.includes('→ 45.0 mm')"),
+        Duration::from_secs(5),
+    )
+    .await;
+    page.wait_for(
+        &format!("{insertion}.startsWith('45.0')"),
+        Duration::from_secs(5),
+    )
+    .await;
+    let problems = page.console_problems();
+    assert!(problems.is_empty(), "browser console: {problems:?}");
+}

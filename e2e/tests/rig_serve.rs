@@ -71,3 +71,78 @@ async fn serve_runs_the_simulated_rig_by_default_with_its_reference_force() {
         "estimate beside the reference"
     );
 }
+
+/// The newest snapshot with a robot state after `wait`.
+async fn robot_after(server: &Server, wait: Duration) -> protocol::RobotSnapshot {
+    let (mut socket, _) = tokio_tungstenite::connect_async(server.ws_url(STREAM_PATH))
+        .await
+        .unwrap();
+    let deadline = Instant::now() + wait;
+    let mut last = None;
+    while let Ok(Some(message)) = tokio::time::timeout_at(deadline.into(), socket.next()).await {
+        if let Message::Text(text) = message.unwrap() {
+            let snapshot: Snapshot = serde_json::from_str(&text).unwrap();
+            last = snapshot.robot.or(last);
+        }
+    }
+    last.expect("robot state in the stream")
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn in_interactive_mode_the_rest_api_drives_the_robot() {
+    use e2e::http::post_json;
+    use protocol::ROBOT_TARGET_PATH;
+    let server = Server::start("rig_interactive", &["--rig", "interactive"]);
+    let start = robot_after(&server, Duration::from_secs(2)).await;
+    assert!(start.interactive);
+    assert!((start.insertion_mm - 40.0).abs() < 0.5, "{start:?}");
+    let reply = post_json(
+        server.addr,
+        ROBOT_TARGET_PATH,
+        r#"{"insertion_mm": 70, "rotation_deg": 45}"#,
+    )
+    .await
+    .unwrap();
+    assert_eq!(reply.status, 200, "{}", reply.text());
+    // 30 mm at the robot's 20 mm/s: there within 3 s, and the catheter with it.
+    let moved = robot_after(&server, Duration::from_secs(3)).await;
+    assert!(
+        (moved.insertion_mm - 70.0).abs() < 0.5 && (moved.rotation_deg - 45.0).abs() < 1.0,
+        "{moved:?}"
+    );
+    assert_eq!(moved.target_insertion_mm, 70.0);
+    // Bad requests say what is wrong.
+    let reply = post_json(
+        server.addr,
+        ROBOT_TARGET_PATH,
+        r#"{"insertion_mm": 5000, "rotation_deg": 0}"#,
+    )
+    .await
+    .unwrap();
+    assert_eq!(reply.status, 422);
+    assert!(reply.text().contains("insertion_mm"), "{}", reply.text());
+    let reply = post_json(server.addr, ROBOT_TARGET_PATH, r#"{"insertion": 50}"#)
+        .await
+        .unwrap();
+    assert_eq!(reply.status, 400);
+    assert!(reply.text().contains("insertion_mm"), "{}", reply.text());
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_scripted_rig_refuses_console_commands() {
+    use e2e::http::post_json;
+    let server = Server::start("rig_scripted_rest", &["--rig", "bca"]);
+    let reply = post_json(
+        server.addr,
+        protocol::ROBOT_TARGET_PATH,
+        r#"{"insertion_mm": 70, "rotation_deg": 0}"#,
+    )
+    .await
+    .unwrap();
+    assert_eq!(reply.status, 409);
+    assert!(
+        reply.text().contains("--rig interactive"),
+        "{}",
+        reply.text()
+    );
+}

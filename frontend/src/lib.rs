@@ -12,6 +12,7 @@ mod connection;
 mod devices_panel;
 mod force_plot;
 mod format;
+mod robot_panel;
 mod shape_view;
 
 use connection::{Connection, LinkState};
@@ -44,6 +45,8 @@ fn App() -> impl IntoView {
             <section class="panel side">
                 <h2>"Live values"</h2>
                 <Readouts snapshot/>
+                <h2>"Patient robot"</h2>
+                <robot_panel::RobotPanel snapshot/>
                 <h2>"Devices"</h2>
                 <devices_panel::DevicesPanel snapshot/>
             </section>

@@ -14,6 +14,9 @@ pub const STREAM_SCHEMA_VERSION: u32 = 1;
 pub const STREAM_PATH: &str = "/api/v1/stream";
 /// Path of the health endpoint.
 pub const HEALTH_PATH: &str = "/api/v1/health";
+/// REST: `POST` a [`RobotTarget`] to move the rig's robot (interactive
+/// mode); answers with the accepted target.
+pub const ROBOT_TARGET_PATH: &str = "/api/v1/robot/target";
 
 /// One message on `/api/v1/stream`: the pipeline's latest state.
 ///
@@ -39,6 +42,33 @@ pub struct Snapshot {
     pub catheter: CatheterInfo,
     /// The MiCarp wrist sensor's newest state, when one runs.
     pub wrist: Option<WristState>,
+    /// The patient robot, when the rig drives one.
+    #[serde(default)]
+    pub robot: Option<RobotSnapshot>,
+}
+
+/// The patient robot: where its encoders are and where it is going.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RobotSnapshot {
+    /// Encoder insertion, mm.
+    pub insertion_mm: f64,
+    /// Encoder rotation, deg.
+    pub rotation_deg: f64,
+    /// The target it moves to, mm / deg.
+    pub target_insertion_mm: f64,
+    pub target_rotation_deg: f64,
+    /// Whether the console drives it (`serve --rig interactive`); else a
+    /// scripted operator does.
+    pub interactive: bool,
+}
+
+/// A position target for the robot (REST body of [`ROBOT_TARGET_PATH`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RobotTarget {
+    /// Insertion, mm (0 to the catheter's length).
+    pub insertion_mm: f64,
+    /// Rotation, deg.
+    pub rotation_deg: f64,
 }
 
 /// The surgeon's catheter rotation as MiCarp measures it.

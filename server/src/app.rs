@@ -5,10 +5,13 @@ use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
 use axum::extract::State;
 use axum::http::{header, HeaderValue, StatusCode};
 use axum::response::{IntoResponse, Response};
-use axum::routing::{any, get};
+use axum::routing::{any, get, post};
 use axum::{Json, Router};
 use futures_util::{SinkExt, StreamExt};
-use protocol::{ApiError, CatheterInfo, DeviceStatus, Health, HEALTH_PATH, STREAM_PATH};
+use protocol::{
+    ApiError, CatheterInfo, DeviceStatus, Health, RobotTarget, HEALTH_PATH, ROBOT_TARGET_PATH,
+    STREAM_PATH,
+};
 use std::path::Path;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -28,6 +31,8 @@ pub struct AppState {
     pub devices: DeviceRegistry,
     pub catheter: CatheterInfo,
     pub snapshots: watch::Receiver<Arc<Published>>,
+    /// The simulated rig, when it is the shape source.
+    pub rig: Option<devices::rig::plugin::RigControls>,
 }
 
 pub fn router(state: AppState, static_dir: &Path) -> Router {
@@ -35,6 +40,7 @@ pub fn router(state: AppState, static_dir: &Path) -> Router {
     Router::new()
         .route(HEALTH_PATH, get(health))
         .route(STREAM_PATH, get(stream))
+        .route(ROBOT_TARGET_PATH, post(robot_target))
         .route("/api/{*rest}", any(api_not_found))
         .fallback_service(console)
         // The console bundle is rebuilt in place; never serve a stale one.
@@ -58,6 +64,58 @@ async fn health(State(state): State<AppState>) -> Json<Health> {
         connected_devices,
         catheter: state.catheter.clone(),
     })
+}
+
+fn api_error(status: StatusCode, error: String) -> Response {
+    (status, Json(ApiError { error })).into_response()
+}
+
+/// `POST /api/v1/robot/target {"insertion_mm", "rotation_deg"}`: the rig's
+/// robot moves there (within its velocity limits), in interactive mode.
+async fn robot_target(State(state): State<AppState>, body: axum::body::Bytes) -> Response {
+    let Some(rig) = &state.rig else {
+        return api_error(
+            StatusCode::CONFLICT,
+            "no robot: the shape source is not the simulated rig".into(),
+        );
+    };
+    if !rig.interactive {
+        return api_error(
+            StatusCode::CONFLICT,
+            "the rig runs a scripted scenario; start `cathsense serve --rig interactive` to drive it".into(),
+        );
+    }
+    let target: RobotTarget = match serde_json::from_slice(&body) {
+        Ok(t) => t,
+        Err(e) => {
+            return api_error(
+                StatusCode::BAD_REQUEST,
+                format!("body must be {{\"insertion_mm\": mm, \"rotation_deg\": deg}}: {e}"),
+            )
+        }
+    };
+    if !(target.insertion_mm.is_finite()
+        && (10.0..=rig.max_insertion_mm).contains(&target.insertion_mm))
+    {
+        return api_error(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            format!(
+                "insertion_mm: {} mm is outside [10, {}] mm",
+                target.insertion_mm, rig.max_insertion_mm
+            ),
+        );
+    }
+    if !target.rotation_deg.is_finite() {
+        return api_error(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "rotation_deg: must be finite".into(),
+        );
+    }
+    rig.target.set(devices::rig::scenario::RobotCommand {
+        insertion_mm: target.insertion_mm,
+        rotation_deg: target.rotation_deg,
+    });
+    Json(target).into_response()
 }
 
 async fn api_not_found(uri: axum::http::Uri) -> Response {

@@ -375,7 +375,8 @@ pub struct ServeArgs {
     pub frames: Option<PathBuf>,
 
     /// Scenario of the simulated rig, the default shape source: lsa, bca or
-    /// aa, repeated with a new seed after each arrival. Its cameras render
+    /// aa, repeated with a new seed after each arrival; or interactive, where
+    /// the console's robot controls (POST /api/v1/robot/target) drive it. Its cameras render
     /// 960x540 (decimated from simulate's 1080p) and go through the real
     /// stereo pipeline; its Mini40 is the reference force sensor.
     #[arg(long, value_name = "SCENARIO", conflicts_with_all = ["truth", "no_truth"])]

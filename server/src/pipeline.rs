@@ -16,8 +16,8 @@ use devices::replay::Reading;
 use estimators::estimate::balance::{self, BalanceOptions};
 use estimators::shape::{self, FitOptions, Shape, ShapeError};
 use protocol::{
-    CatheterInfo, DeviceState, FittedShape, ForceSample, ForceSeries, ForceSource, ShapeSnapshot,
-    Snapshot, WristState, FITTED_SAMPLES, FORCE_WINDOW_S, STREAM_SCHEMA_VERSION,
+    CatheterInfo, DeviceState, FittedShape, ForceSample, ForceSeries, ForceSource, RobotSnapshot,
+    ShapeSnapshot, Snapshot, WristState, FITTED_SAMPLES, FORCE_WINDOW_S, STREAM_SCHEMA_VERSION,
 };
 use std::collections::VecDeque;
 use std::sync::Arc;
@@ -100,6 +100,8 @@ pub struct Pipeline {
     balance: BalanceOptions,
     /// The wrist sensor's newest sample, when a MiCarp plugin runs.
     wrist: Option<watch::Receiver<Option<AngleSample>>>,
+    /// The rig's robot, shown in every snapshot.
+    robot: Option<devices::rig::plugin::RigControls>,
     /// TorMag, rendering each estimate's axial force in the surgeon's hand.
     haptics: Option<devices::tormag::plugin::TorMagHandle>,
 }
@@ -132,12 +134,18 @@ impl Pipeline {
             balance,
             wrist: None,
             haptics: None,
+            robot: None,
         }
     }
 
     /// Streams the wrist sensor's newest sample with every snapshot.
     pub fn with_wrist(mut self, wrist: watch::Receiver<Option<AngleSample>>) -> Pipeline {
         self.wrist = Some(wrist);
+        self
+    }
+
+    pub fn with_robot(mut self, controls: devices::rig::plugin::RigControls) -> Pipeline {
+        self.robot = Some(controls);
         self
     }
 
@@ -263,6 +271,16 @@ impl Pipeline {
                     increment_deg: a.increment_deg,
                     valid: a.valid,
                 }),
+            robot: self.robot.as_ref().and_then(|controls| {
+                let (at, target) = (*controls.robot.lock().expect("robot lock"))?;
+                Some(RobotSnapshot {
+                    insertion_mm: at.insertion_mm,
+                    rotation_deg: at.rotation_deg,
+                    target_insertion_mm: target.insertion_mm,
+                    target_rotation_deg: target.rotation_deg,
+                    interactive: controls.interactive,
+                })
+            }),
         }
     }
 

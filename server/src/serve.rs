@@ -8,7 +8,7 @@ use axum::serve::ListenerExt;
 use devices::micarp::calibration::MicarpCalibration;
 use devices::micarp::plugin::MicarpPlugin;
 use devices::replay::FrameReplay;
-use devices::rig::plugin::{RigPlugin, RigSettings};
+use devices::rig::plugin::{RigControls, RigPlugin, RigSettings};
 use devices::rig::wrist::SharedRotation;
 use devices::shape_sensor::ShapeSensor;
 use devices::stereo::plugin::StereoPlugin;
@@ -29,7 +29,7 @@ const SEND_BUFFER_BYTES: usize = 64 * 1024;
 /// Runs `cathsense serve`; errors are one-line messages for the operator.
 pub fn run(args: ServeArgs) -> Result<(), String> {
     let catheter = crate::inputs::load_catheter(&catheter_spec(&args))?;
-    let (sensor, rig_rotation) = shape_sensor(&args, &catheter)?;
+    let (sensor, rig) = shape_sensor(&args, &catheter)?;
     if !args.static_dir.join("index.html").is_file() {
         return Err(format!(
             "{}: no index.html: is --static-dir the repository's static/ folder?",
@@ -46,7 +46,7 @@ pub fn run(args: ServeArgs) -> Result<(), String> {
         .enable_all()
         .build()
         .map_err(|e| format!("cannot start the async runtime: {e}"))?;
-    runtime.block_on(serve(args, catheter, sensor, rig_rotation))
+    runtime.block_on(serve(args, catheter, sensor, rig))
 }
 
 /// `--catheter`, else the catheter file beside a replayed frames file, else
@@ -77,7 +77,7 @@ const DEFAULT_RIG_SCENARIO: &str = "aa";
 /// with `--frames` (its ground truth as the reference force sensor), else
 /// the simulated rig.
 /// The shape sensor, and the rig's catheter rotation when it is the rig.
-type ShapeSource = (Box<dyn ShapeSensor>, Option<SharedRotation>);
+type ShapeSource = (Box<dyn ShapeSensor>, Option<(SharedRotation, RigControls)>);
 
 fn shape_sensor(args: &ServeArgs, catheter: &Catheter) -> Result<ShapeSource, String> {
     if let Some(config) = &args.stereo {
@@ -90,8 +90,8 @@ fn shape_sensor(args: &ServeArgs, catheter: &Catheter) -> Result<ShapeSource, St
         let settings = RigSettings::new(scenario, catheter.clone())?;
         tracing::info!(scenario, "simulated rig");
         let plugin = RigPlugin::new(settings);
-        let rotation = plugin.rotation();
-        return Ok((Box::new(plugin), Some(rotation)));
+        let handles = (plugin.rotation(), plugin.controls());
+        return Ok((Box::new(plugin), Some(handles)));
     };
     let truth = truth_path(args, frames);
     let replay = FrameReplay::load(frames, truth.as_deref()).map_err(|e| e.to_string())?;
@@ -137,7 +137,7 @@ async fn serve(
     args: ServeArgs,
     catheter: Catheter,
     sensor: Box<dyn ShapeSensor>,
-    rig_rotation: Option<SharedRotation>,
+    rig: Option<(SharedRotation, RigControls)>,
 ) -> Result<(), String> {
     let started = Instant::now();
     let listener = tokio::net::TcpListener::bind(args.addr)
@@ -149,8 +149,9 @@ async fn serve(
 
     let mut health = sensor.health();
     let mut wrist = None;
-    let rig_present = rig_rotation.is_some();
-    if let Some(rotation) = rig_rotation {
+    let rig_present = rig.is_some();
+    let rig_controls = rig.as_ref().map(|r| r.1.clone());
+    if let Some((rotation, _)) = rig {
         if args.micarp_udp.is_none() {
             // The rig's surgeon wears a simulated wristband: its datagrams go
             // over loopback UDP to the real MiCarp plugin.
@@ -231,6 +232,9 @@ async fn serve(
     if let Some(handle) = haptics {
         pipeline = pipeline.with_haptics(handle);
     }
+    if let Some(controls) = &rig_controls {
+        pipeline = pipeline.with_robot(controls.clone());
+    }
     let (snapshot_tx, snapshot_rx) = watch::channel(Arc::new(pipeline.publish(started)));
     let (reading_tx, reading_rx) = watch::channel(None);
     sensor.spawn(reading_tx);
@@ -241,6 +245,7 @@ async fn serve(
         devices,
         catheter: info,
         snapshots: snapshot_rx,
+        rig: rig_controls,
     };
     let app = app::router(state, &args.static_dir);
     // The one line on stdout: tests and scripts read the chosen port here.

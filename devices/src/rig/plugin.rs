@@ -12,7 +12,9 @@
 use super::cameras::RigCameras;
 use super::catheter_sim::{CatheterInPhantom, Friction, SimConfig, TipCurve};
 use super::phantom::Phantom;
-use super::scenario::{OperatorConfig, RobotAxes, RobotCommand, ScenarioRun, SCENARIOS};
+use super::scenario::{
+    OperatorConfig, RobotAxes, RobotCommand, ScenarioRun, SharedTarget, SCENARIOS,
+};
 use super::wrist::SharedRotation;
 use crate::health::DeviceHealth;
 use crate::input::TruthRecord;
@@ -39,6 +41,22 @@ pub const SCENARIO_TIP: TipCurve = TipCurve {
     length_mm: 30.0,
     angle_deg: 60.0,
 };
+/// The rig's mode where the console drives the robot.
+pub const INTERACTIVE: &str = "interactive";
+
+/// What the server may see and set of the running rig.
+#[derive(Debug, Clone)]
+pub struct RigControls {
+    /// Whether the console drives the robot.
+    pub interactive: bool,
+    /// The robot's target (interactive mode).
+    pub target: SharedTarget,
+    /// The latest (encoder, target) positions of the robot.
+    pub robot: Arc<std::sync::Mutex<Option<(RobotCommand, RobotCommand)>>>,
+    /// Longest insertion the catheter allows, mm.
+    pub max_insertion_mm: f64,
+}
+
 /// Insertion at the start of a run, mm (the catheter through the introducer).
 pub const START_INSERTION_MM: f64 = 40.0;
 
@@ -58,9 +76,9 @@ pub struct RigSettings {
 
 impl RigSettings {
     pub fn new(scenario: &str, catheter: Catheter) -> Result<RigSettings, String> {
-        if !SCENARIOS.contains(&scenario) {
+        if !SCENARIOS.contains(&scenario) && scenario != INTERACTIVE {
             return Err(format!(
-                "--rig: unknown scenario `{scenario}` (valid: {})",
+                "--rig: unknown scenario `{scenario}` (valid: {}, {INTERACTIVE})",
                 SCENARIOS.join(", ")
             ));
         }
@@ -84,7 +102,8 @@ impl RigSettings {
         }
     }
 
-    /// A fresh scenario run with `seed`.
+    /// A fresh scenario run with `seed` (interactive: the console's target
+    /// drives the robot).
     pub fn scenario_run(&self, phantom: &Arc<Phantom>, seed: u64) -> Result<ScenarioRun, String> {
         let sim = CatheterInPhantom::new(
             phantom.clone(),
@@ -93,14 +112,13 @@ impl RigSettings {
             START_INSERTION_MM,
         )
         .map_err(|e| e.to_string())?;
-        ScenarioRun::new(
-            sim,
-            &self.scenario,
-            OperatorConfig::default(),
-            self.rate_hz,
-            seed,
-        )
-        .map_err(|e| e.to_string())
+        let script = if self.scenario == INTERACTIVE {
+            "aa"
+        } else {
+            &self.scenario
+        };
+        ScenarioRun::new(sim, script, OperatorConfig::default(), self.rate_hz, seed)
+            .map_err(|e| e.to_string())
     }
 }
 
@@ -166,9 +184,14 @@ pub struct RigPlugin {
     reference_health: Arc<DeviceHealth>,
     robot_health: Arc<DeviceHealth>,
     rotation: SharedRotation,
+    controls: RigControls,
 }
 
 impl RigPlugin {
+    pub fn controls(&self) -> RigControls {
+        self.controls.clone()
+    }
+
     /// The robot's catheter rotation, for the simulated surgeon's wrist.
     pub fn rotation(&self) -> SharedRotation {
         self.rotation.clone()
@@ -190,6 +213,8 @@ impl RigPlugin {
             "simulated rig: ATI Mini40 under the phantom",
             Duration::from_secs(1),
         );
+        let settings_interactive = settings.scenario == INTERACTIVE;
+        let max_insertion = settings.catheter.length_mm;
         RigPlugin {
             settings,
             phantom: Arc::new(Phantom::thesis()),
@@ -199,6 +224,15 @@ impl RigPlugin {
                 "pseudo-terminal (simulated robot, re-homed each run)",
             ),
             rotation: SharedRotation::default(),
+            controls: RigControls {
+                interactive: settings_interactive,
+                target: SharedTarget::new(RobotCommand {
+                    insertion_mm: START_INSERTION_MM,
+                    rotation_deg: 0.0,
+                }),
+                robot: Arc::default(),
+                max_insertion_mm: max_insertion,
+            },
         }
     }
 
@@ -246,6 +280,10 @@ impl RigPlugin {
                 }
             };
             let mut run = run.with_robot(Box::new(robot));
+            if self.controls.interactive {
+                self.controls.target.set(start);
+                run.operator = run.operator.manual(self.controls.target.clone());
+            }
             let mut sensor = match cameras.sensor() {
                 Ok(s) => s,
                 Err(e) => {
@@ -266,6 +304,8 @@ impl RigPlugin {
                 };
                 let t_s = t_offset + frame.t_s;
                 self.rotation.set_deg(frame.command.rotation_deg);
+                *self.controls.robot.lock().expect("robot lock") =
+                    Some((frame.robot, frame.command));
                 let rendered = cameras.render(
                     t_s,
                     &frame.state.centerline_mm,

@@ -15,6 +15,7 @@ use nalgebra::Vector3;
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
+use std::sync::{Arc, Mutex};
 
 /// The published targets (thesis Sec. 4.3.4).
 pub const SCENARIOS: [&str; 3] = ["lsa", "bca", "aa"];
@@ -91,6 +92,26 @@ pub struct Operator {
     pub retries: usize,
     /// Insertion and tip progress along the path when the tip last advanced, mm.
     last_progress: (f64, f64),
+    /// Interactive mode: the console's target replaces the script.
+    manual: Option<SharedTarget>,
+}
+
+/// A robot target shared with whoever sets it (the console, over REST).
+#[derive(Debug, Clone)]
+pub struct SharedTarget(Arc<Mutex<RobotCommand>>);
+
+impl SharedTarget {
+    pub fn new(at: RobotCommand) -> SharedTarget {
+        SharedTarget(Arc::new(Mutex::new(at)))
+    }
+
+    pub fn set(&self, target: RobotCommand) {
+        *self.0.lock().expect("target lock") = target;
+    }
+
+    pub fn get(&self) -> RobotCommand {
+        *self.0.lock().expect("target lock")
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -156,6 +177,7 @@ impl Operator {
             aim_bias_deg,
             retries: 0,
             last_progress: (start.insertion_mm, 0.0),
+            manual: None,
         })
     }
 
@@ -174,6 +196,17 @@ impl Operator {
         self.path[k - 1] + (self.path[k] - self.path[k - 1]) * f
     }
 
+    /// Interactive mode: the robot follows `target` (set from the console)
+    /// instead of the script; the run never ends by itself.
+    pub fn manual(mut self, target: SharedTarget) -> Operator {
+        self.manual = Some(target);
+        self
+    }
+
+    pub fn is_manual(&self) -> bool {
+        self.manual.is_some()
+    }
+
     /// Whether the tip has reached the target depth.
     pub fn arrived(&self) -> bool {
         self.phase == Phase::Arrived
@@ -187,6 +220,10 @@ impl Operator {
         phantom: &Phantom,
     ) -> RobotCommand {
         let tip = sim.tip_mm();
+        if let Some(target) = &self.manual {
+            self.command = target.get();
+            return self.command;
+        }
         if let Some(depth) = phantom.depth_in_vessel(self.target_vessel, &tip) {
             if depth >= self.target.depth_mm {
                 self.phase = Phase::Arrived;
