@@ -310,6 +310,13 @@ mod tests {
                 increment_deg: 20.0,
                 valid: true,
             }),
+            robot: Some(RobotSnapshot {
+                insertion_mm: 120.5,
+                rotation_deg: -30.0,
+                target_insertion_mm: 125.0,
+                target_rotation_deg: -30.0,
+                interactive: true,
+            }),
         };
         let json = serde_json::to_string(&snapshot).unwrap();
         assert!(json.contains("\"kind\":\"shape_sensor\""), "{json}");
@@ -317,5 +324,11 @@ mod tests {
         assert!(json.contains("\"source\":\"reference\""), "{json}");
         let back: Snapshot = serde_json::from_str(&json).unwrap();
         assert_eq!(back, snapshot);
+        // A server without a robot may leave the field out.
+        let without: serde_json::Value = serde_json::from_str(&json).unwrap();
+        let mut without = without.as_object().unwrap().clone();
+        without.remove("robot");
+        let back: Snapshot = serde_json::from_value(without.into()).unwrap();
+        assert_eq!(back.robot, None);
     }
 }
