@@ -9,9 +9,12 @@
 //! - [`plugin`]: the serial plugin that renders the force estimate, with
 //!   its ramps and its fall-back to the lowest renderable force.
 //! - [`simulated`]: the drive, firmware PID and torque sensor behind a tty.
+//! - [`dc_motor`]: the active alternative (Sec. 3.3.3): a DC motor under PI
+//!   current control rendering T = F r.
 
 pub mod control;
 pub mod curve;
+pub mod dc_motor;
 pub mod plugin;
 pub mod simulated;
 pub mod wire;

@@ -83,6 +83,15 @@ impl Renderer {
         }
     }
 
+    /// A renderer whose lowest force is `floor_n` (0 for an active motor).
+    pub fn with_floor(settings: HapticSettings, floor_n: f64) -> Renderer {
+        Renderer {
+            settings,
+            floor_n,
+            rendering_n: floor_n,
+        }
+    }
+
     /// Back to the floor (a new connection).
     pub fn reset(&mut self) {
         self.rendering_n = self.floor_n;

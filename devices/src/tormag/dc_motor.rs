@@ -1,0 +1,240 @@
+//! The active alternative to TorMag (thesis Sec. 3.3.3): a DC motor on a
+//! 40 mm roller renders the force as a torque T = F r (r = 20 mm), its
+//! current held by a PI loop at 1 kHz on a current sensor (the thesis used a
+//! Faulhaber 3242-024CR, k_T = 41.3 mNm/A, and a Phidgets 1122 sensor).
+//!
+//! The motor is modelled as L di/dt = V - R i - k_e w with k_e = k_T (SI),
+//! w the roller speed the surgeon's pushing gives (v / r). R and L are
+//! assumptions (typical of a 24 V coreless motor of that size, stated here
+//! because the thesis gives neither): 1.9 Ohm, 0.2 mH. The PI is designed by
+//! pole-zero cancellation of the electrical pole for a 150 Hz current loop,
+//! and saturates at the 24 V supply with anti-windup. Unlike TorMag it can
+//! render down to zero force, and it must keep current flowing to render any.
+
+use super::plugin::{ForceSetpoint, HapticSettings, Renderer};
+use crate::health::DeviceHealth;
+use protocol::{DeviceKind, DeviceStatus};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use tokio::sync::watch;
+
+/// Motor constants and the roller.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DcMotor {
+    /// Torque constant, N*m/A (= back-EMF constant, V*s/rad).
+    pub k_t: f64,
+    pub resistance_ohm: f64,
+    pub inductance_h: f64,
+    pub supply_v: f64,
+    pub roller_radius_mm: f64,
+}
+
+impl DcMotor {
+    /// The thesis's motor (k_T 41.3 mNm/A) on its 40 mm roller.
+    pub fn thesis() -> DcMotor {
+        DcMotor {
+            k_t: 41.3e-3,
+            resistance_ohm: 1.9,
+            inductance_h: 0.2e-3,
+            supply_v: 24.0,
+            roller_radius_mm: 20.0,
+        }
+    }
+
+    /// Current for a force on the catheter, A.
+    pub fn current_for_force(&self, force_n: f64) -> f64 {
+        force_n * self.roller_radius_mm * 1e-3 / self.k_t
+    }
+
+    /// Force on the catheter for a motor current, N.
+    pub fn force_for_current(&self, current_a: f64) -> f64 {
+        current_a * self.k_t / (self.roller_radius_mm * 1e-3)
+    }
+}
+
+/// The 1 kHz current loop and the motor it drives (simulated).
+#[derive(Debug, Clone)]
+pub struct CurrentLoop {
+    pub motor: DcMotor,
+    pub period_s: f64,
+    kp: f64,
+    ki: f64,
+    integral: f64,
+    /// Motor current, A (the plant's state).
+    pub current_a: f64,
+    /// Sensor resolution, A.
+    pub sensor_resolution_a: f64,
+}
+
+impl CurrentLoop {
+    pub fn new(motor: DcMotor) -> CurrentLoop {
+        let bandwidth = 2.0 * std::f64::consts::PI * 150.0;
+        CurrentLoop {
+            motor,
+            period_s: 1e-3,
+            // PI zero on the electrical pole R/L; crossover at `bandwidth`.
+            kp: bandwidth * motor.inductance_h,
+            ki: bandwidth * motor.resistance_ohm,
+            integral: 0.0,
+            current_a: 0.0,
+            sensor_resolution_a: 0.01,
+        }
+    }
+
+    /// One control period towards `current_ref_a` with the roller turning
+    /// at `roller_speed_rad_s`; returns the measured current.
+    pub fn step(&mut self, current_ref_a: f64, roller_speed_rad_s: f64) -> f64 {
+        let measured =
+            (self.current_a / self.sensor_resolution_a).round() * self.sensor_resolution_a;
+        let error = current_ref_a - measured;
+        let unsaturated = self.kp * error + self.ki * (self.integral + error * self.period_s);
+        let v = unsaturated.clamp(-self.motor.supply_v, self.motor.supply_v);
+        if v == unsaturated {
+            self.integral += error * self.period_s;
+        }
+        // Exact integration of the RL circuit over the period (the electrical
+        // time constant, 0.1 ms, is shorter than the period).
+        let m = &self.motor;
+        let steady = (v - m.k_t * roller_speed_rad_s) / m.resistance_ohm;
+        let decay = (-m.resistance_ohm / m.inductance_h * self.period_s).exp();
+        self.current_a = steady + (self.current_a - steady) * decay;
+        measured
+    }
+
+    /// The force the motor renders now, N.
+    pub fn force_n(&self) -> f64 {
+        self.motor.force_for_current(self.current_a)
+    }
+}
+
+/// What the DC-motor renderer last did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DcMotorState {
+    pub current_a: f64,
+    /// Force on the catheter from the motor torque, N.
+    pub force_n: f64,
+    /// The force being rendered after the ramps, N.
+    pub rendering_force_n: f64,
+}
+
+pub const DC_MOTOR_ID: &str = "dc-motor";
+
+/// The DC-motor haptic plugin: the same set-points, ramps and fall-back as
+/// TorMag's ([`super::plugin::Renderer`], floor 0 N), the PI current loop at
+/// 1 kHz on its own thread, here driving the simulated motor.
+pub struct DcMotorHandle {
+    pub setpoint: watch::Sender<Option<ForceSetpoint>>,
+    pub state: watch::Receiver<Option<DcMotorState>>,
+    pub health: Arc<DeviceHealth>,
+    stop: Arc<AtomicBool>,
+}
+
+impl DcMotorHandle {
+    pub fn render(&self, force_n: f64, valid: bool) {
+        self.setpoint.send_replace(Some(ForceSetpoint {
+            force_n,
+            valid,
+            at: Instant::now(),
+        }));
+    }
+}
+
+impl Drop for DcMotorHandle {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+    }
+}
+
+/// Starts the renderer on a simulated motor; `roller_speed_rad_s` is the
+/// surgeon's pushing seen at the roller.
+pub fn spawn(motor: DcMotor, settings: HapticSettings, roller_speed_rad_s: f64) -> DcMotorHandle {
+    let health = DeviceHealth::new(
+        DC_MOTOR_ID,
+        DeviceKind::HapticBrake,
+        "DC-motor haptic renderer (simulated Faulhaber 3242, PI current loop)",
+        Duration::from_millis(100),
+    );
+    let (setpoint, setpoint_rx) = watch::channel(None);
+    let (state_tx, state) = watch::channel(None);
+    let stop = Arc::new(AtomicBool::new(false));
+    let handle = DcMotorHandle {
+        setpoint,
+        state,
+        health: health.clone(),
+        stop: stop.clone(),
+    };
+    std::thread::spawn(move || {
+        let mut current_loop = CurrentLoop::new(motor);
+        let mut renderer = Renderer::with_floor(settings, 0.0);
+        health.set_status(DeviceStatus::Connected, "");
+        let start = Instant::now();
+        for k in 1u64.. {
+            if stop.load(Ordering::Relaxed) {
+                return;
+            }
+            let now = Instant::now();
+            let force = renderer.update(now, *setpoint_rx.borrow(), current_loop.period_s);
+            let measured = current_loop.step(motor.current_for_force(force), roller_speed_rad_s);
+            state_tx.send_replace(Some(DcMotorState {
+                current_a: measured,
+                force_n: current_loop.force_n(),
+                rendering_force_n: force,
+            }));
+            health.record_sample(now);
+            let due = start + Duration::from_secs_f64(k as f64 * current_loop.period_s);
+            std::thread::sleep(due.saturating_duration_since(Instant::now()));
+        }
+    });
+    handle
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_current_loop_renders_a_force_step_quickly_and_holds_it_while_the_catheter_slides() {
+        let mut lp = CurrentLoop::new(DcMotor::thesis());
+        // 2 N on a 20 mm roller: 40 mNm, 0.97 A.
+        let reference = lp.motor.current_for_force(2.0);
+        assert!((reference - 0.9685).abs() < 1e-3, "{reference}");
+        // The surgeon pushes at 10 mm/s: the roller turns at 0.5 rad/s.
+        let w = 10.0 / 20.0;
+        let mut within_2pct = None;
+        for k in 0..200 {
+            lp.step(reference, w);
+            if within_2pct.is_none() && (lp.force_n() - 2.0).abs() < 0.04 {
+                within_2pct = Some(k + 1);
+            }
+        }
+        let settle_ms = within_2pct.expect("settles");
+        assert!(settle_ms <= 10, "{settle_ms} ms to within 2 %");
+        // The sensor's 10 mA counts bound the steady error (0.2 N per A).
+        assert!((lp.force_n() - 2.0).abs() < 0.012, "{}", lp.force_n());
+        // Down to zero: an active motor renders what TorMag cannot.
+        for _ in 0..200 {
+            lp.step(0.0, w);
+        }
+        assert!(lp.force_n().abs() < 0.012, "{}", lp.force_n());
+    }
+
+    #[test]
+    fn the_plugin_renders_set_points_and_releases_when_they_stop() {
+        let motor = spawn(DcMotor::thesis(), HapticSettings::default(), 0.5);
+        let start = Instant::now();
+        while start.elapsed() < Duration::from_millis(900) {
+            motor.render(1.5, true);
+            std::thread::sleep(Duration::from_millis(30));
+        }
+        let s = motor.state.borrow().unwrap();
+        assert!((s.force_n - 1.5).abs() < 0.02, "{s:?}");
+        // Estimates stop: after 200 ms it ramps down at 2 N/s, to zero.
+        std::thread::sleep(Duration::from_millis(1200));
+        let s = motor.state.borrow().unwrap();
+        assert!(
+            s.rendering_force_n.abs() < 1e-9 && s.force_n.abs() < 0.02,
+            "{s:?}"
+        );
+    }
+}
