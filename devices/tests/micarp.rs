@@ -149,3 +149,43 @@ fn a_vertical_forearm_is_flagged_unobservable_without_gyros() {
         "a roll about the vertical is invisible to accelerometers"
     );
 }
+
+/// The published pipeline (roll/pitch, offline yaw targets, 4-10-2 network,
+/// spatial angle) beside the default on the same simulated session with
+/// ground truth: a labelled reproduction, worse by construction (its yaw is
+/// unobservable and its angle unsigned).
+#[test]
+fn the_published_pipeline_is_reported_beside_the_default() {
+    use devices::micarp::published::PublishedTracker;
+    let band = Wristband::default();
+    let recording = calibration_recording(&band, 2);
+    let calibration = calibrate(&recording).unwrap();
+    let (samples, truth) = session(&band, 3);
+    let default = track(&calibration, &samples);
+    let default_mae = default
+        .iter()
+        .filter(|o| o.valid)
+        .map(|o| (o.angle_deg - truth(o.t).to_degrees()).abs())
+        .sum::<f64>()
+        / default.iter().filter(|o| o.valid).count() as f64;
+    let mut published = PublishedTracker::train(&calibration, &recording, 1);
+    let errors: Vec<f64> = samples
+        .iter()
+        .filter_map(|s| {
+            published
+                .update(s)
+                .map(|a| (a - truth(s.t_s).to_degrees().abs()).abs())
+        })
+        .collect();
+    let published_mae = errors.iter().sum::<f64>() / errors.len() as f64;
+    eprintln!(
+        "MiCarp on the same session: default {default_mae:.2} deg MAE, published reproduction {published_mae:.2} deg \
+         (network vs its own yaw targets {:.2} deg; thesis 1.7 +- 2.4 deg)",
+        published.training_mae_deg
+    );
+    assert!(published_mae.is_finite() && default_mae < 1.5);
+    assert!(
+        published_mae > default_mae,
+        "the reproduction should not beat the physics"
+    );
+}

@@ -68,6 +68,47 @@ fn calibrate_then_angles_tracks_a_grasped_roll() {
         "{last}"
     );
 
+    // The published pipeline, labelled, beside it.
+    let out = run_cathsense(&[
+        "micarp",
+        "angles",
+        "--method",
+        "published",
+        "--training",
+        rec_path.to_str().unwrap(),
+        "--calibration",
+        calib.to_str().unwrap(),
+        "--input",
+        session_path.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let published = e2e::json_lines(&out.stdout);
+    assert_eq!(published.len(), session.len());
+    assert!(published[0]["method"]
+        .as_str()
+        .unwrap()
+        .contains("reproduction"));
+    let end = published.iter().rev().find(|l| l["valid"] == true).unwrap();
+    assert!(
+        (end["angle_deg"].as_f64().unwrap() - 90.0).abs() < 10.0,
+        "{end}"
+    );
+    let out = run_cathsense(&[
+        "micarp",
+        "angles",
+        "--method",
+        "published",
+        "--calibration",
+        calib.to_str().unwrap(),
+        "--input",
+        session_path.to_str().unwrap(),
+    ]);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--training"));
+
     std::fs::write(
         &session_path,
         "{\"t\": 0, \"a1\": [0, 0, 1], \"a2\": [0, 0], \"pressure_v\": 3}",

@@ -196,6 +196,15 @@ pub enum MicarpCommand {
         calibration: PathBuf,
         #[arg(long, value_name = "FILE")]
         input: PathBuf,
+        /// default (signed, unwrapped rotation about the catheter axis from
+        /// gravity and gyros) or published (the thesis's roll/pitch, offline
+        /// yaw targets and 4-10-2 network, unsigned spatial angle: a labelled
+        /// reproduction; needs --training).
+        #[arg(long, default_value = "default", value_name = "METHOD")]
+        method: String,
+        /// The calibration recording the published network is trained on.
+        #[arg(long, value_name = "FILE")]
+        training: Option<PathBuf>,
     },
 }
 

@@ -3,6 +3,7 @@
 use crate::cli::{MicarpArgs, MicarpCommand};
 use devices::input::{parse_imu, read_file};
 use devices::micarp::calibration::{calibrate, MicarpCalibration};
+use devices::micarp::published::PublishedTracker;
 use devices::micarp::rotation::RotationTracker;
 use std::io::Write;
 use std::path::Path;
@@ -36,7 +37,12 @@ pub fn run(args: MicarpArgs) -> Result<(), String> {
             );
             Ok(())
         }
-        MicarpCommand::Angles { calibration, input } => {
+        MicarpCommand::Angles {
+            calibration,
+            input,
+            method,
+            training,
+        } => {
             let text = std::fs::read_to_string(&calibration)
                 .map_err(|e| format!("{}: cannot read: {e}", calibration.display()))?;
             let calibration: MicarpCalibration = serde_json::from_str(&text).map_err(|e| {
@@ -46,11 +52,42 @@ pub fn run(args: MicarpArgs) -> Result<(), String> {
                     e.line()
                 )
             })?;
-            let mut tracker = RotationTracker::new(&calibration);
             let mut out = std::io::BufWriter::new(std::io::stdout().lock());
+            let mut tracker = RotationTracker::new(&calibration);
+            let mut published = match method.as_str() {
+                "default" => None,
+                "published" => {
+                    let training = training.ok_or(
+                        "--method published needs --training FILE (the calibration recording its network learns from)",
+                    )?;
+                    let tracker = PublishedTracker::train(&calibration, &samples(&training)?, 1);
+                    eprintln!(
+                        "cathsense: published MiCarp reproduction trained; network vs its yaw targets {:.2} deg MAE",
+                        tracker.training_mae_deg
+                    );
+                    Some(tracker)
+                }
+                other => {
+                    return Err(format!(
+                        "--method: unknown `{other}` (valid: default, published)"
+                    ))
+                }
+            };
             for sample in samples(&input)? {
-                let line =
-                    serde_json::to_string(&tracker.update(&sample)).map_err(|e| e.to_string())?;
+                let line = match &mut published {
+                    None => serde_json::to_string(&tracker.update(&sample))
+                        .map_err(|e| e.to_string())?,
+                    Some(p) => {
+                        let angle = p.update(&sample);
+                        serde_json::json!({
+                            "t": sample.t_s,
+                            "method": "published (reproduction)",
+                            "angle_deg": angle,
+                            "valid": angle.is_some(),
+                        })
+                        .to_string()
+                    }
+                };
                 match writeln!(out, "{line}") {
                     Ok(()) => {}
                     Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => return Ok(()),

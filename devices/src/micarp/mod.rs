@@ -18,6 +18,7 @@
 
 pub mod calibration;
 pub mod plugin;
+pub mod published;
 pub mod rotation;
 pub mod simulation;
 pub mod wire;
