@@ -84,3 +84,48 @@ async fn datagrams_become_angles_and_bad_ones_are_refused() {
     drop(rx);
     task.await.unwrap();
 }
+
+/// A wristband that stops sending (unplugged, out of radio range) is
+/// reported within 500 ms and picked up again when it sends again, even with
+/// its sequence numbers restarted (it rebooted).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_silent_wristband_is_reported_and_picked_up_again() {
+    use protocol::DeviceStatus;
+    let band = Wristband::default();
+    let calibration = calibrate(&calibration_recording(&band, 41)).unwrap();
+    let motion = |t: f64| (0.3 * t, wobble(t, 2.0));
+    let session = simulate(&band, &motion, &|_| true, 2.0, 42);
+    let plugin = MicarpPlugin::bind("127.0.0.1:0".parse().unwrap(), &calibration)
+        .await
+        .unwrap();
+    let addr = plugin.local_addr().unwrap();
+    let health = plugin.health();
+    let (tx, rx) = watch::channel(None);
+    tokio::spawn(plugin.run(tx));
+    let sender = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let send = |range: std::ops::Range<usize>, seq0: u32| {
+        for (k, i) in range.enumerate() {
+            for datagram in encode_pair(&session[i], seq0 + k as u32, 700) {
+                sender.send_to(&datagram, addr).unwrap();
+            }
+            std::thread::sleep(Duration::from_secs_f64(
+                1.0 / devices::micarp::simulation::RATE_HZ,
+            ));
+        }
+    };
+    send(0..60, 0);
+    assert_eq!(health.state(Instant::now()).status, DeviceStatus::Connected);
+    let quiet = Instant::now();
+    while health.state(Instant::now()).status != DeviceStatus::Disconnected {
+        assert!(
+            quiet.elapsed() < Duration::from_millis(500),
+            "not reported within 500 ms"
+        );
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    // Back, its sequence restarted from 0 after a reboot.
+    send(60..150, 0);
+    let s = health.state(Instant::now());
+    assert_eq!(s.status, DeviceStatus::Connected, "{s:?}");
+    assert!(rx.borrow().is_some());
+}
