@@ -179,6 +179,20 @@ async fn console_buttons_drive_the_rig_in_interactive_mode() {
         Duration::from_secs(10),
     )
     .await;
+    // Insertion starts held by the interlock: resume, then insert.
+    page.wait_for(
+        "(document.querySelector('#robot-held')?.textContent || '').startsWith('held')",
+        Duration::from_secs(5),
+    )
+    .await;
+    page.eval("document.querySelector('#robot-resume').click()")
+        .await
+        .unwrap();
+    page.wait_for(
+        "document.querySelector('#robot-held')?.textContent === 'free'",
+        Duration::from_secs(5),
+    )
+    .await;
     page.eval("document.querySelector('#robot-insert').click()")
         .await
         .unwrap();

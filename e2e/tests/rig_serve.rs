@@ -96,6 +96,12 @@ async fn in_interactive_mode_the_rest_api_drives_the_robot() {
     let start = robot_after(&server, Duration::from_secs(2)).await;
     assert!(start.interactive);
     assert!((start.insertion_mm - 40.0).abs() < 0.5, "{start:?}");
+    // The interlock starts held; an explicit resume releases it.
+    assert!(start.held.is_some(), "{start:?}");
+    let reply = post_json(server.addr, protocol::ROBOT_RESUME_PATH, "")
+        .await
+        .unwrap();
+    assert_eq!(reply.status, 200, "{}", reply.text());
     let reply = post_json(
         server.addr,
         ROBOT_TARGET_PATH,
@@ -111,6 +117,7 @@ async fn in_interactive_mode_the_rest_api_drives_the_robot() {
         "{moved:?}"
     );
     assert_eq!(moved.target_insertion_mm, 70.0);
+    assert_eq!(moved.held, None);
     // Bad requests say what is wrong.
     let reply = post_json(
         server.addr,

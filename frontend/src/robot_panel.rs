@@ -2,34 +2,38 @@
 //! (`serve --rig interactive`) buttons jog it through the REST API.
 
 use leptos::prelude::*;
-use protocol::{RobotTarget, Snapshot, ROBOT_TARGET_PATH};
+use protocol::{RobotTarget, Snapshot, ROBOT_RESUME_PATH, ROBOT_TARGET_PATH};
 use wasm_bindgen::JsValue;
 
 /// Insertion and rotation steps of one button press.
 const STEP_MM: f64 = 5.0;
 const STEP_DEG: f64 = 30.0;
 
-/// POSTs a new target; the stream shows the result (and the devices panel
-/// any refusal), so the reply is not awaited.
+/// POSTs a new target; the stream shows the result, so the reply is not
+/// awaited.
 fn send(target: RobotTarget) {
+    if let Ok(body) = serde_json::to_string(&target) {
+        post(ROBOT_TARGET_PATH, &body);
+    }
+}
+
+/// A JSON POST to the server, fire and forget.
+fn post(path: &str, body: &str) {
     let Some(window) = web_sys::window() else {
-        return;
-    };
-    let Ok(body) = serde_json::to_string(&target) else {
         return;
     };
     let init = web_sys::RequestInit::new();
     init.set_method("POST");
-    init.set_body(&JsValue::from_str(&body));
+    init.set_body(&JsValue::from_str(body));
     let headers = js_sys::Object::new();
     let _ = js_sys::Reflect::set(&headers, &"Content-Type".into(), &"application/json".into());
     init.set_headers(&headers);
-    let _ = window.fetch_with_str_and_init(ROBOT_TARGET_PATH, &init);
+    let _ = window.fetch_with_str_and_init(path, &init);
 }
 
 #[component]
 pub fn RobotPanel(snapshot: RwSignal<Option<Snapshot>>) -> impl IntoView {
-    let robot = move || snapshot.with(|s| s.as_ref().and_then(|s| s.robot));
+    let robot = move || snapshot.with(|s| s.as_ref().and_then(|s| s.robot.clone()));
     let jog = move |d_mm: f64, d_deg: f64| {
         if let Some(r) = robot() {
             send(RobotTarget {
@@ -47,6 +51,8 @@ pub fn RobotPanel(snapshot: RwSignal<Option<Snapshot>>) -> impl IntoView {
                 <dd>{move || robot().map_or("—".into(), |r| format!("{:.1} deg → {:.1} deg", r.rotation_deg, r.target_rotation_deg))}</dd>
                 <dt>"driven by"</dt>
                 <dd>{move || robot().map_or("—", |r| if r.interactive { "this console" } else { "the scripted operator" })}</dd>
+                <dt>"insertion interlock"</dt>
+                <dd id="robot-held" class:alarm=move || robot().is_some_and(|r| r.held.is_some())>{move || robot().map_or("—".into(), |r| r.held.map_or("free".into(), |h| format!("held: {h}")))}</dd>
             </dl>
             <Show when=move || robot().is_some_and(|r| r.interactive)>
                 <div class="robot-controls">
@@ -54,6 +60,7 @@ pub fn RobotPanel(snapshot: RwSignal<Option<Snapshot>>) -> impl IntoView {
                     <button id="robot-insert" on:click=move |_| jog(STEP_MM, 0.0)>"insert 5 mm ▶"</button>
                     <button id="robot-ccw" on:click=move |_| jog(0.0, -STEP_DEG)>"⟲ 30°"</button>
                     <button id="robot-cw" on:click=move |_| jog(0.0, STEP_DEG)>"⟳ 30°"</button>
+                    <button id="robot-resume" on:click=move |_| post(ROBOT_RESUME_PATH, "")>"resume insertion"</button>
                 </div>
             </Show>
         </Show>

@@ -17,6 +17,9 @@ pub const HEALTH_PATH: &str = "/api/v1/health";
 /// REST: `POST` a [`RobotTarget`] to move the rig's robot (interactive
 /// mode); answers with the accepted target.
 pub const ROBOT_TARGET_PATH: &str = "/api/v1/robot/target";
+/// REST: `POST` (no body) to release the insertion interlock, the
+/// operator's explicit action; refused (409) while its cause persists.
+pub const ROBOT_RESUME_PATH: &str = "/api/v1/robot/resume";
 
 /// One message on `/api/v1/stream`: the pipeline's latest state.
 ///
@@ -48,7 +51,7 @@ pub struct Snapshot {
 }
 
 /// The patient robot: where its encoders are and where it is going.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RobotSnapshot {
     /// Encoder insertion, mm.
     pub insertion_mm: f64,
@@ -60,6 +63,10 @@ pub struct RobotSnapshot {
     /// Whether the console drives it (`serve --rig interactive`); else a
     /// scripted operator does.
     pub interactive: bool,
+    /// Why insertion is held by the force interlock, if it is (retraction
+    /// and rotation stay allowed; resume with [`ROBOT_RESUME_PATH`]).
+    #[serde(default)]
+    pub held: Option<String>,
 }
 
 /// A position target for the robot (REST body of [`ROBOT_TARGET_PATH`]).
@@ -316,6 +323,7 @@ mod tests {
                 target_insertion_mm: 125.0,
                 target_rotation_deg: -30.0,
                 interactive: true,
+                held: Some("estimated force 2.60 N above the 2.50 N limit".into()),
             }),
         };
         let json = serde_json::to_string(&snapshot).unwrap();

@@ -9,8 +9,8 @@ use axum::routing::{any, get, post};
 use axum::{Json, Router};
 use futures_util::{SinkExt, StreamExt};
 use protocol::{
-    ApiError, CatheterInfo, DeviceStatus, Health, RobotTarget, HEALTH_PATH, ROBOT_TARGET_PATH,
-    STREAM_PATH,
+    ApiError, CatheterInfo, DeviceStatus, Health, RobotTarget, HEALTH_PATH, ROBOT_RESUME_PATH,
+    ROBOT_TARGET_PATH, STREAM_PATH,
 };
 use std::path::Path;
 use std::sync::Arc;
@@ -41,6 +41,7 @@ pub fn router(state: AppState, static_dir: &Path) -> Router {
         .route(HEALTH_PATH, get(health))
         .route(STREAM_PATH, get(stream))
         .route(ROBOT_TARGET_PATH, post(robot_target))
+        .route(ROBOT_RESUME_PATH, post(robot_resume))
         .route("/api/{*rest}", any(api_not_found))
         .fallback_service(console)
         // The console bundle is rebuilt in place; never serve a stale one.
@@ -116,6 +117,25 @@ async fn robot_target(State(state): State<AppState>, body: axum::body::Bytes) ->
         rotation_deg: target.rotation_deg,
     });
     Json(target).into_response()
+}
+
+/// `POST /api/v1/robot/resume`: the operator releases the insertion
+/// interlock; refused while its cause persists.
+async fn robot_resume(State(state): State<AppState>) -> Response {
+    let Some(rig) = &state.rig else {
+        return api_error(
+            StatusCode::CONFLICT,
+            "no robot: the shape source is not the simulated rig".into(),
+        );
+    };
+    let result = rig.safety.lock().expect("safety lock").resume();
+    match result {
+        Ok(()) => Json(serde_json::json!({"held": null})).into_response(),
+        Err(cause) => api_error(
+            StatusCode::CONFLICT,
+            format!("insertion stays held: {cause}"),
+        ),
+    }
 }
 
 async fn api_not_found(uri: axum::http::Uri) -> Response {

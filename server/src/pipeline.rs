@@ -171,6 +171,14 @@ impl Pipeline {
                     insertion_force_n: estimate.insertion_force_n,
                     axial_force_n: estimate.axial_force_n,
                 });
+                if let Some(controls) = &self.robot {
+                    let valid = estimate.insertion_force_n.is_finite();
+                    controls
+                        .safety
+                        .lock()
+                        .expect("safety lock")
+                        .report(estimate.insertion_force_n, valid);
+                }
                 if let Some(haptics) = &self.haptics {
                     // A one-axis brake renders the resisting axial force.
                     haptics.render(
@@ -183,6 +191,13 @@ impl Pipeline {
             Err(e) => {
                 if let Some(haptics) = &self.haptics {
                     haptics.render(0.0, false);
+                }
+                if let Some(controls) = &self.robot {
+                    controls
+                        .safety
+                        .lock()
+                        .expect("safety lock")
+                        .report(0.0, false);
                 }
                 (None, Some(e.to_string()))
             }
@@ -279,6 +294,13 @@ impl Pipeline {
                     target_insertion_mm: target.insertion_mm,
                     target_rotation_deg: target.rotation_deg,
                     interactive: controls.interactive,
+                    held: controls
+                        .safety
+                        .lock()
+                        .expect("safety lock")
+                        .interlock
+                        .held()
+                        .map(|h| h.to_string()),
                 })
             }),
         }

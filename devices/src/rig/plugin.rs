@@ -19,6 +19,7 @@ use super::wrist::SharedRotation;
 use crate::health::DeviceHealth;
 use crate::input::TruthRecord;
 use crate::replay::Reading;
+use crate::robot::interlock::{EstimateSample, Hold, Interlock};
 use crate::robot::plugin::{self as robot_plugin, RobotHandle};
 use crate::robot::simulated::{serve_on, Robot};
 use crate::serial::PseudoTerminal;
@@ -44,9 +45,56 @@ pub const SCENARIO_TIP: TipCurve = TipCurve {
 /// The rig's mode where the console drives the robot.
 pub const INTERACTIVE: &str = "interactive";
 
+/// The insertion interlock between the operator and the robot, fed with
+/// the pipeline's estimates.
+#[derive(Debug)]
+pub struct Safety {
+    pub interlock: Interlock,
+    pub estimate: Option<EstimateSample>,
+    /// The clock of `EstimateSample::t_s`.
+    pub epoch: Instant,
+    /// Resumes the scripted operator has made (it resumes a second after
+    /// the cause clears, as a surgeon pressing resume would).
+    pub resumes: u32,
+    held_since: Option<f64>,
+}
+
+impl Safety {
+    pub fn new(force_limit_n: f64) -> Safety {
+        Safety {
+            interlock: Interlock::new(force_limit_n, 0.5),
+            estimate: None,
+            epoch: Instant::now(),
+            resumes: 0,
+            held_since: None,
+        }
+    }
+
+    pub fn now_s(&self) -> f64 {
+        self.epoch.elapsed().as_secs_f64()
+    }
+
+    /// A new estimate from the pipeline.
+    pub fn report(&mut self, insertion_force_n: f64, valid: bool) {
+        self.estimate = Some(EstimateSample {
+            t_s: self.now_s(),
+            insertion_force_n,
+            valid,
+        });
+    }
+
+    /// The operator's explicit resume.
+    pub fn resume(&mut self) -> Result<(), Hold> {
+        let now = self.now_s();
+        self.interlock.resume(now, self.estimate)
+    }
+}
+
 /// What the server may see and set of the running rig.
 #[derive(Debug, Clone)]
 pub struct RigControls {
+    /// The insertion interlock and the estimates it watches.
+    pub safety: Arc<std::sync::Mutex<Safety>>,
     /// Whether the console drives the robot.
     pub interactive: bool,
     /// The robot's target (interactive mode).
@@ -72,6 +120,8 @@ pub struct RigSettings {
     pub height_px: u32,
     pub friction: Friction,
     pub catheter: Catheter,
+    /// The interlock's insertion-force limit, N.
+    pub force_limit_n: f64,
 }
 
 impl RigSettings {
@@ -90,6 +140,7 @@ impl RigSettings {
             height_px: 540,
             friction: Friction::DRY,
             catheter,
+            force_limit_n: 2.5,
         })
     }
 
@@ -126,6 +177,9 @@ impl RigSettings {
 /// tty, the catheter gets the encoder positions that come back.
 struct SerialRobot {
     handle: RobotHandle,
+    safety: Arc<std::sync::Mutex<Safety>>,
+    /// The scripted operator resumes by itself; the console must.
+    auto_resume: bool,
     last_sent: Option<RobotCommand>,
     last_seen: RobotCommand,
     _device: std::thread::JoinHandle<()>,
@@ -135,7 +189,12 @@ struct SerialRobot {
 impl SerialRobot {
     /// A simulated robot at `at` on a fresh pseudo-terminal, and the real
     /// serial plugin on it.
-    fn start(at: RobotCommand, health: Arc<DeviceHealth>) -> std::io::Result<SerialRobot> {
+    fn start(
+        at: RobotCommand,
+        health: Arc<DeviceHealth>,
+        safety: Arc<std::sync::Mutex<Safety>>,
+        auto_resume: bool,
+    ) -> std::io::Result<SerialRobot> {
         let pty = PseudoTerminal::open()?;
         let stop = Arc::new(AtomicBool::new(false));
         let device = pty.master.try_clone()?;
@@ -145,6 +204,8 @@ impl SerialRobot {
         let handle = robot_plugin::spawn_with_health(pty.path.clone(), health);
         Ok(SerialRobot {
             handle,
+            safety,
+            auto_resume,
             last_sent: None,
             last_seen: at,
             _device: thread,
@@ -161,6 +222,30 @@ impl Drop for SerialRobot {
 
 impl RobotAxes for SerialRobot {
     fn drive(&mut self, command: RobotCommand, _dt_s: f64) -> RobotCommand {
+        let command = {
+            let mut safety = self.safety.lock().expect("safety lock");
+            let now = safety.now_s();
+            let estimate = safety.estimate;
+            let insertion_mm = safety.interlock.filter(
+                now,
+                estimate,
+                command.insertion_mm,
+                self.last_seen.insertion_mm,
+            );
+            if safety.interlock.held().is_some() {
+                let since = *safety.held_since.get_or_insert(now);
+                if self.auto_resume && now - since > 1.0 && safety.resume().is_ok() {
+                    safety.resumes += 1;
+                    safety.held_since = None;
+                }
+            } else {
+                safety.held_since = None;
+            }
+            RobotCommand {
+                insertion_mm,
+                rotation_deg: command.rotation_deg,
+            }
+        };
         if self.last_sent != Some(command) {
             self.handle
                 .move_to(command.insertion_mm, command.rotation_deg);
@@ -214,6 +299,7 @@ impl RigPlugin {
             Duration::from_secs(1),
         );
         let settings_interactive = settings.scenario == INTERACTIVE;
+        let settings_force_limit = settings.force_limit_n;
         let max_insertion = settings.catheter.length_mm;
         RigPlugin {
             settings,
@@ -225,6 +311,7 @@ impl RigPlugin {
             ),
             rotation: SharedRotation::default(),
             controls: RigControls {
+                safety: Arc::new(std::sync::Mutex::new(Safety::new(settings_force_limit))),
                 interactive: settings_interactive,
                 target: SharedTarget::new(RobotCommand {
                     insertion_mm: START_INSERTION_MM,
@@ -271,7 +358,12 @@ impl RigPlugin {
                 insertion_mm: START_INSERTION_MM,
                 rotation_deg: 0.0,
             };
-            let robot = match SerialRobot::start(start, self.robot_health.clone()) {
+            let robot = match SerialRobot::start(
+                start,
+                self.robot_health.clone(),
+                self.controls.safety.clone(),
+                !self.controls.interactive,
+            ) {
                 Ok(robot) => robot,
                 Err(e) => {
                     self.robot_health
