@@ -401,6 +401,16 @@ pub struct ServeArgs {
     #[arg(long)]
     pub no_truth: bool,
 
+    /// Reference force sensor: an ATI Net F/T at this address (RDT over UDP,
+    /// port 49152), its latest reading time-aligned with each frame.
+    #[arg(long, value_name = "IP:PORT", conflicts_with_all = ["truth", "reference_csv"])]
+    pub reference_netft: Option<SocketAddr>,
+
+    /// Reference force sensor: a CSV recording (t s, fx fy fz N, optional
+    /// tx ty tz N*mm) replayed at its timestamps.
+    #[arg(long, value_name = "FILE", conflicts_with = "truth")]
+    pub reference_csv: Option<PathBuf>,
+
     /// Catheter: a built-in id (runway-6fr) or a catheter JSON file
     /// ({"length" mm, "outer_diameter" mm, "inner_diameter" mm,
     /// "youngs_modulus" MPa, "poisson", "density" kg/mm^3}).

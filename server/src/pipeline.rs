@@ -24,6 +24,9 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 use tokio::sync::watch;
 
+/// A reference reading older than this is not paired with a frame.
+const EXTERNAL_REFERENCE_MAX_AGE: Duration = Duration::from_millis(200);
+
 /// Without new frames, device states are still republished this often.
 const IDLE_PUBLISH_INTERVAL: Duration = Duration::from_millis(500);
 
@@ -100,6 +103,11 @@ pub struct Pipeline {
     balance: BalanceOptions,
     /// The wrist sensor's newest sample, when a MiCarp plugin runs.
     wrist: Option<watch::Receiver<Option<AngleSample>>>,
+    /// A reference force sensor of its own (Net F/T, CSV), with its label.
+    external_reference: Option<(
+        &'static str,
+        watch::Receiver<Option<devices::reference::netft::ForceReading>>,
+    )>,
     /// The rig's robot, shown in every snapshot.
     robot: Option<devices::rig::plugin::RigControls>,
     /// TorMag, rendering each estimate's axial force in the surgeon's hand.
@@ -135,12 +143,24 @@ impl Pipeline {
             wrist: None,
             haptics: None,
             robot: None,
+            external_reference: None,
         }
     }
 
     /// Streams the wrist sensor's newest sample with every snapshot.
     pub fn with_wrist(mut self, wrist: watch::Receiver<Option<AngleSample>>) -> Pipeline {
         self.wrist = Some(wrist);
+        self
+    }
+
+    /// The reference series from a force sensor instead of the shape
+    /// source's recorded truth.
+    pub fn with_reference(
+        mut self,
+        label: &'static str,
+        readings: watch::Receiver<Option<devices::reference::netft::ForceReading>>,
+    ) -> Pipeline {
+        self.external_reference = Some((label, readings));
         self
     }
 
@@ -212,7 +232,22 @@ impl Pipeline {
             fit,
             fit_error,
         });
-        if let Some(truth) = &reading.reference {
+        if let Some((label, rx)) = &self.external_reference {
+            // The sensor's newest reading, if it is fresh: time-aligned with
+            // this frame to within the sensor's sample interval.
+            let reading = *rx.borrow();
+            if let Some(r) =
+                reading.filter(|r| r.received_at.elapsed() < EXTERNAL_REFERENCE_MAX_AGE)
+            {
+                self.reference.label = label;
+                self.reference.push(ForceSample {
+                    t_s,
+                    insertion_force_n: r.force_n.norm(),
+                    // The sensor's own z axis (vertical, under the phantom).
+                    axial_force_n: r.force_n.z,
+                });
+            }
+        } else if let Some(truth) = &reading.reference {
             self.reference.label = if reading.source_id == devices::rig::plugin::RIG_CAMERAS_ID {
                 "reference sensor (simulated Mini40 under the phantom)"
             } else {

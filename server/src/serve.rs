@@ -223,6 +223,31 @@ async fn serve(
     } else {
         None
     };
+    let mut reference = None;
+    if let Some(addr) = args.reference_netft {
+        let plugin = devices::reference::netft::NetFtPlugin::connect(addr, Default::default())
+            .await
+            .map_err(|e| format!("--reference-netft {addr}: {e}"))?;
+        health.push(plugin.health.clone());
+        let (tx, rx) = watch::channel(None);
+        tokio::spawn(plugin.run(tx));
+        reference = Some(("reference sensor (ATI Net F/T)", rx));
+    } else if let Some(path) = &args.reference_csv {
+        let name = path.display().to_string();
+        let text =
+            std::fs::read_to_string(path).map_err(|e| format!("{name}: cannot read: {e}"))?;
+        let samples = devices::reference::csv::parse(&name, &text).map_err(|e| e.to_string())?;
+        let sensor_health = devices::health::DeviceHealth::new(
+            devices::reference::netft::NETFT_ID,
+            protocol::DeviceKind::ForceSensor,
+            &format!("reference force (CSV recording): {name}"),
+            std::time::Duration::from_secs(1),
+        );
+        health.push(sensor_health.clone());
+        let (tx, rx) = watch::channel(None);
+        tokio::spawn(devices::reference::csv::replay(samples, sensor_health, tx));
+        reference = Some(("reference sensor (CSV recording)", rx));
+    }
     let devices = DeviceRegistry::new(health);
     let info = catheter_info(&catheter);
     let mut pipeline = Pipeline::new(started, info.clone(), devices.clone());
@@ -234,6 +259,9 @@ async fn serve(
     }
     if let Some(controls) = &rig_controls {
         pipeline = pipeline.with_robot(controls.clone());
+    }
+    if let Some((label, rx)) = reference {
+        pipeline = pipeline.with_reference(label, rx);
     }
     let (snapshot_tx, snapshot_rx) = watch::channel(Arc::new(pipeline.publish(started)));
     let (reading_tx, reading_rx) = watch::channel(None);

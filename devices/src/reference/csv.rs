@@ -91,6 +91,38 @@ pub fn parse(file: &str, text: &str) -> Result<Vec<CsvSample>, CsvError> {
     Ok(out)
 }
 
+/// Replays the samples at their own timestamps (looping) as readings of a
+/// reference sensor, until every receiver is gone.
+pub async fn replay(
+    samples: Vec<CsvSample>,
+    health: std::sync::Arc<crate::health::DeviceHealth>,
+    out: tokio::sync::watch::Sender<Option<super::netft::ForceReading>>,
+) {
+    use std::time::{Duration, Instant};
+    let (Some(first), Some(last)) = (samples.first(), samples.last()) else {
+        return;
+    };
+    let period = (last.t_s - first.t_s).max(1e-3) + 1e-3;
+    let start = Instant::now();
+    for pass in 0u32.. {
+        for s in &samples {
+            let due = start + Duration::from_secs_f64(pass as f64 * period + s.t_s - first.t_s);
+            tokio::time::sleep_until(due.into()).await;
+            let now = Instant::now();
+            out.send_replace(Some(super::netft::ForceReading {
+                force_n: s.force_n,
+                torque_nmm: s.torque_nmm.unwrap_or_default(),
+                received_at: now,
+                status: 0,
+            }));
+            health.record_sample(now);
+            if out.is_closed() {
+                return;
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
