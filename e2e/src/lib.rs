@@ -135,3 +135,27 @@ impl Drop for Server {
         let _ = self.child.wait();
     }
 }
+
+/// Reads the server's stream for `wait` and returns the newest value `pick`
+/// finds in a snapshot (e.g. the robot state or one force series).
+pub async fn newest_in_stream<T>(
+    server: &Server,
+    wait: Duration,
+    pick: impl Fn(protocol::Snapshot) -> Option<T>,
+) -> Option<T> {
+    use futures_util::StreamExt;
+    use tokio_tungstenite::tungstenite::Message;
+    let (mut socket, _) = tokio_tungstenite::connect_async(server.ws_url(protocol::STREAM_PATH))
+        .await
+        .expect("websocket");
+    let deadline = std::time::Instant::now() + wait;
+    let mut last = None;
+    while let Ok(Some(message)) = tokio::time::timeout_at(deadline.into(), socket.next()).await {
+        if let Ok(Message::Text(text)) = message {
+            let snapshot: protocol::Snapshot =
+                serde_json::from_str(&text).expect("snapshot schema");
+            last = pick(snapshot).or(last);
+        }
+    }
+    last
+}

@@ -4,29 +4,15 @@
 
 use devices::reference::netft::{simulate_netft, Calibration};
 use e2e::Server;
-use futures_util::StreamExt;
 use nalgebra::Vector3;
-use protocol::{Snapshot, STREAM_PATH};
-use std::time::{Duration, Instant};
-use tokio_tungstenite::tungstenite::Message;
+use std::time::Duration;
 
 async fn reference_after(server: &Server, wait: Duration) -> protocol::ForceSeries {
-    let (mut socket, _) = tokio_tungstenite::connect_async(server.ws_url(STREAM_PATH))
-        .await
-        .unwrap();
-    let deadline = Instant::now() + wait;
-    let mut last = None;
-    while let Ok(Some(message)) = tokio::time::timeout_at(deadline.into(), socket.next()).await {
-        if let Message::Text(text) = message.unwrap() {
-            let snapshot: Snapshot = serde_json::from_str(&text).unwrap();
-            last = snapshot
-                .forces
-                .into_iter()
-                .find(|s| s.id == "reference")
-                .or(last);
-        }
-    }
-    last.expect("a reference series")
+    e2e::newest_in_stream(server, wait, |s| {
+        s.forces.into_iter().find(|f| f.id == "reference")
+    })
+    .await
+    .expect("a reference series")
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

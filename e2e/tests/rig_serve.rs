@@ -72,20 +72,11 @@ async fn serve_runs_the_simulated_rig_by_default_with_its_reference_force() {
     );
 }
 
-/// The newest snapshot with a robot state after `wait`.
+/// The newest robot state in the stream after `wait`.
 async fn robot_after(server: &Server, wait: Duration) -> protocol::RobotSnapshot {
-    let (mut socket, _) = tokio_tungstenite::connect_async(server.ws_url(STREAM_PATH))
+    e2e::newest_in_stream(server, wait, |s| s.robot)
         .await
-        .unwrap();
-    let deadline = Instant::now() + wait;
-    let mut last = None;
-    while let Ok(Some(message)) = tokio::time::timeout_at(deadline.into(), socket.next()).await {
-        if let Message::Text(text) = message.unwrap() {
-            let snapshot: Snapshot = serde_json::from_str(&text).unwrap();
-            last = snapshot.robot.or(last);
-        }
-    }
-    last.expect("robot state in the stream")
+        .expect("robot state in the stream")
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
