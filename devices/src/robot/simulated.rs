@@ -6,10 +6,8 @@
 //! 0.1 deg). It speaks [`super::wire`] on the device side of a tty.
 
 use super::wire::{Command, Report, FLAG_ESTOP, FLAG_FAULT, FLAG_LIMIT, FLAG_MOVING};
-use std::io::{ErrorKind, Read, Write};
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
-use std::time::{Duration, Instant};
 
 /// One axis's mechanics and controller.
 #[derive(Debug, Clone)]
@@ -209,57 +207,26 @@ impl Robot {
 }
 
 /// Runs the robot on the device side of a tty until `stop`: 1 kHz control,
-/// 100 Hz position reports, replies to every command, a NAK for lines it
-/// cannot read. While nobody holds the other side open (unplugged) it keeps
-/// its state and waits.
-pub fn serve_on(mut device: std::fs::File, mut robot: Robot, stop: Arc<AtomicBool>) {
-    let start = Instant::now();
-    let mut pending = Vec::new();
-    let mut buffer = [0u8; 256];
-    let dt = 1e-3;
-    for k in 0u64.. {
-        if stop.load(Ordering::Relaxed) {
-            return;
+/// 100 Hz position reports, a reply to every command and a NAK for lines it
+/// cannot read (`serial::serve_device`).
+pub fn serve_on(device: std::fs::File, robot: Robot, stop: Arc<AtomicBool>) {
+    let robot = std::cell::RefCell::new(robot);
+    let on_line = |line: &str| {
+        match Command::decode(line) {
+            Ok(command) => robot.borrow_mut().handle(command),
+            Err(e) => Report::Nak {
+                seq: 0,
+                reason: e.to_string(),
+            },
         }
-        // Nonblocking read of what arrived (the tty was opened with VMIN 0,
-        // VTIME 1, so set O_NONBLOCK to keep the loop at 1 kHz).
-        match read_available(&mut device, &mut buffer) {
-            Ok(n) => pending.extend_from_slice(&buffer[..n]),
-            Err(e) if e.kind() == ErrorKind::WouldBlock => {}
-            Err(_) => {} // EIO: no one on the other side
-        }
-        while let Some(end) = pending.iter().position(|&b| b == b'\n') {
-            let line: Vec<u8> = pending.drain(..=end).collect();
-            let text = String::from_utf8_lossy(&line);
-            let reply = match Command::decode(&text) {
-                Ok(command) => robot.handle(command),
-                Err(e) => Report::Nak {
-                    seq: 0,
-                    reason: e.to_string(),
-                },
-            };
-            let _ = device.write_all(reply.encode().as_bytes());
-        }
-        robot.step(dt);
-        if k % 10 == 0 {
-            let _ = device.write_all(robot.report(k).encode().as_bytes());
-        }
-        let due = start + Duration::from_secs_f64((k + 1) as f64 * dt);
-        std::thread::sleep(due.saturating_duration_since(Instant::now()));
-    }
-}
-
-fn read_available(device: &mut std::fs::File, buffer: &mut [u8]) -> std::io::Result<usize> {
-    use std::os::fd::AsRawFd;
-    // SAFETY: fcntl on an owned, open fd.
-    unsafe {
-        let fd = device.as_raw_fd();
-        let flags = libc::fcntl(fd, libc::F_GETFL);
-        if flags & libc::O_NONBLOCK == 0 {
-            libc::fcntl(fd, libc::F_SETFL, flags | libc::O_NONBLOCK);
-        }
-    }
-    device.read(buffer)
+        .encode()
+    };
+    let on_tick = |k: u64| {
+        let mut robot = robot.borrow_mut();
+        robot.step(1e-3);
+        k.is_multiple_of(10).then(|| robot.report(k).encode())
+    };
+    crate::serial::serve_device(device, 1e-3, &stop, on_line, on_tick);
 }
 
 #[cfg(test)]

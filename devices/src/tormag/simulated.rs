@@ -9,10 +9,8 @@ use super::curve::TorqueCurve;
 use super::wire::{Command, Report, FLAG_LIMIT, FLAG_MOVING};
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
-use std::io::{ErrorKind, Read, Write};
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
-use std::time::{Duration, Instant};
 
 /// The device's mechanics and firmware.
 pub struct TorMagDevice {
@@ -106,42 +104,24 @@ impl TorMagDevice {
     }
 }
 
-/// Runs the device on the device side of a tty until `stop`.
-pub fn serve_on(mut port: std::fs::File, mut device: TorMagDevice, stop: Arc<AtomicBool>) {
-    use std::os::fd::AsRawFd;
-    // SAFETY: fcntl on an owned, open fd: reads must not block the loop.
-    unsafe {
-        let fd = port.as_raw_fd();
-        let flags = libc::fcntl(fd, libc::F_GETFL);
-        libc::fcntl(fd, libc::F_SETFL, flags | libc::O_NONBLOCK);
-    }
-    let start = Instant::now();
-    let mut pending = Vec::new();
-    let mut buffer = [0u8; 256];
-    for k in 0u64.. {
-        if stop.load(Ordering::Relaxed) {
-            return;
+/// Runs the device on the device side of a tty until `stop`: control and a
+/// status report every 173 Hz period (`serial::serve_device`).
+pub fn serve_on(port: std::fs::File, device: TorMagDevice, stop: Arc<AtomicBool>) {
+    let device = std::cell::RefCell::new(device);
+    let on_line = |line: &str| {
+        match Command::decode(line) {
+            Ok(command) => device.borrow_mut().handle(command),
+            Err(e) => Report::Nak {
+                seq: 0,
+                reason: e.to_string(),
+            },
         }
-        match port.read(&mut buffer) {
-            Ok(n) => pending.extend_from_slice(&buffer[..n]),
-            Err(e) if e.kind() == ErrorKind::WouldBlock => {}
-            Err(_) => {} // no one on the other side
-        }
-        while let Some(end) = pending.iter().position(|&b| b == b'\n') {
-            let line: Vec<u8> = pending.drain(..=end).collect();
-            let reply = match Command::decode(&String::from_utf8_lossy(&line)) {
-                Ok(command) => device.handle(command),
-                Err(e) => Report::Nak {
-                    seq: 0,
-                    reason: e.to_string(),
-                },
-            };
-            let _ = port.write_all(reply.encode().as_bytes());
-        }
+        .encode()
+    };
+    let on_tick = |k: u64| {
+        let mut device = device.borrow_mut();
         device.step();
-        let time_ms = (k as f64 * PERIOD_S * 1e3) as u64;
-        let _ = port.write_all(device.report(time_ms).encode().as_bytes());
-        let due = start + Duration::from_secs_f64((k + 1) as f64 * PERIOD_S);
-        std::thread::sleep(due.saturating_duration_since(Instant::now()));
-    }
+        Some(device.report((k as f64 * PERIOD_S * 1e3) as u64).encode())
+    };
+    crate::serial::serve_device(port, PERIOD_S, &stop, on_line, on_tick);
 }
