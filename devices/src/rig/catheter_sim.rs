@@ -187,6 +187,44 @@ struct NodeState {
     candidates_at: Vector3<f64>,
 }
 
+impl NodeState {
+    /// Displacement from the anchor in the (lagged) wall's tangent plane, mm.
+    fn slip_mm(&self, x: &Vector3<f64>) -> Vector3<f64> {
+        let d = x - self.anchor;
+        d - self.normal * self.normal.dot(&d)
+    }
+
+    /// Largest friction force, N: mu times the lagged normal force.
+    fn friction_cap_n(&self) -> f64 {
+        self.mu * self.normal_force_n
+    }
+
+    /// The elasto-plastic friction potential (a Huber function of the slip:
+    /// a stuck spring of stiffness `kt` inside the cone, a constant drag
+    /// outside): energy, gradient (minus the friction force on the node) and
+    /// Hessian block.
+    fn friction_terms(&self, x: &Vector3<f64>, kt: f64) -> (f64, Vector3<f64>, Matrix3<f64>) {
+        if self.normal_force_n <= 0.0 || self.mu <= 0.0 {
+            return (0.0, Vector3::zeros(), Matrix3::zeros());
+        }
+        let tangent_projector = Matrix3::identity() - self.normal * self.normal.transpose();
+        let u = self.slip_mm(x);
+        let cap = self.friction_cap_n();
+        let r = cap / kt;
+        let len = u.norm();
+        if len <= r {
+            (0.5 * kt * len * len, u * kt, tangent_projector * kt)
+        } else {
+            let dir = u / len;
+            (
+                cap * (len - 0.5 * r),
+                dir * cap,
+                (tangent_projector - dir * dir.transpose()) * (cap / len),
+            )
+        }
+    }
+}
+
 /// Everything held fixed during one Newton solve.
 struct Frozen {
     port: Vector3<f64>,
@@ -596,26 +634,8 @@ impl CatheterInPhantom {
             grad += normal * (kn * gap);
             hess += (normal * normal.transpose() + q.hessian * gap) * kn;
         }
-        let node = &self.nodes[i];
-        if node.normal_force_n > 0.0 && node.mu > 0.0 {
-            let n = node.normal;
-            let tangent_projector = Matrix3::identity() - n * n.transpose();
-            let u = tangent_projector * (x - node.anchor);
-            let cap = node.mu * node.normal_force_n;
-            let r = cap / kt;
-            let len = u.norm();
-            if len <= r {
-                energy += 0.5 * kt * len * len;
-                grad += u * kt;
-                hess += tangent_projector * kt;
-            } else {
-                let dir = u / len;
-                energy += cap * (len - 0.5 * r);
-                grad += dir * cap;
-                hess += (tangent_projector - dir * dir.transpose()) * (cap / len);
-            }
-        }
-        (energy, grad, hess)
+        let (e, g, h) = self.nodes[i].friction_terms(x, kt);
+        (energy + e, grad + g, hess + h)
     }
 
     /// Newton on the free nodes with a finite-difference banded Hessian, a
@@ -831,9 +851,7 @@ impl CatheterInPhantom {
                 if node.normal_force_n <= 0.0 || node.mu != friction.mu_static {
                     continue;
                 }
-                let d = self.x[i] - node.anchor;
-                let u = d - node.normal * node.normal.dot(&d);
-                if kt * u.norm() > friction.mu_static * node.normal_force_n * (1.0 + 1e-9) {
+                if kt * node.slip_mm(&self.x[i]).norm() > node.friction_cap_n() * (1.0 + 1e-9) {
                     node.mu = friction.mu_kinetic;
                     broke = true;
                 }
@@ -876,9 +894,8 @@ impl CatheterInPhantom {
                 node.slipping = false;
                 continue;
             }
-            let d = self.x[i] - node.anchor;
-            let u = d - node.normal * node.normal.dot(&d);
-            let r = node.mu * node.normal_force_n / kt;
+            let u = node.slip_mm(&self.x[i]);
+            let r = node.friction_cap_n() / kt;
             let len = u.norm();
             if len > r * (1.0 + 1e-9) {
                 node.anchor += u * (1.0 - r / len);
@@ -908,16 +925,10 @@ impl CatheterInPhantom {
                 normal_force = -normal * (kn * gap);
             }
             let node = &self.nodes[i];
-            let mut friction = Vector3::zeros();
-            let mut slipping = false;
-            if node.normal_force_n > 0.0 && node.mu > 0.0 {
-                let d = self.x[i] - node.anchor;
-                let u = d - node.normal * node.normal.dot(&d);
-                let cap = node.mu * node.normal_force_n;
-                let len = u.norm();
-                slipping = kt * len > cap * (1.0 + 1e-9);
-                friction = if slipping { -u * (cap / len) } else { -u * kt };
-            }
+            let friction = -node.friction_terms(&self.x[i], kt).1;
+            let slipping = node.normal_force_n > 0.0
+                && node.mu > 0.0
+                && kt * node.slip_mm(&self.x[i]).norm() > node.friction_cap_n() * (1.0 + 1e-9);
             phantom_force_n -= normal_force + friction;
             wall_forces[i] = (normal_force, friction, slipping);
         }
