@@ -4,25 +4,17 @@
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use devices::rig::cameras::RigCameras;
-use devices::rig::catheter_sim::{CatheterInPhantom, Friction, SimConfig, TipCurve};
 use devices::rig::phantom::Phantom;
-use devices::rig::scenario::{OperatorConfig, ScenarioRun};
+use devices::rig::plugin::RigSettings;
+use devices::rig::scenario::ScenarioRun;
 use estimators::catheter::Catheter;
 use std::sync::Arc;
 
 fn run_to(seconds: f64) -> ScenarioRun {
-    let phantom = Arc::new(Phantom::thesis());
-    let catheter = Catheter::builtin("runway-6fr").unwrap();
-    let config = SimConfig {
-        friction: Friction::DRY,
-        tip_curve: Some(TipCurve {
-            length_mm: 30.0,
-            angle_deg: 60.0,
-        }),
-        ..SimConfig::default()
-    };
-    let sim = CatheterInPhantom::new(phantom, &catheter, config, 40.0).unwrap();
-    let mut run = ScenarioRun::new(sim, "aa", OperatorConfig::default(), 30.0, 1).unwrap();
+    let settings = RigSettings::new("aa", Catheter::builtin("runway-6fr").unwrap()).unwrap();
+    let mut run = settings
+        .scenario_run(&Arc::new(Phantom::thesis()), 1)
+        .unwrap();
     while run.t_s < seconds {
         run.next_frame().unwrap();
     }

@@ -395,7 +395,8 @@ impl Phantom {
     }
 }
 
-fn nearest_index(line: &[Vector3<f64>], p: &Vector3<f64>) -> usize {
+/// The index of the point of `line` nearest to `p`.
+pub fn nearest_index(line: &[Vector3<f64>], p: &Vector3<f64>) -> usize {
     (0..line.len())
         .min_by(|&a, &b| (line[a] - p).norm().total_cmp(&(line[b] - p).norm()))
         .unwrap_or(0)

@@ -8,7 +8,7 @@
 //! reaction and aim).
 
 use super::catheter_sim::{CatheterInPhantom, SimError, SimState};
-use super::phantom::{Phantom, TargetSpec};
+use super::phantom::{nearest_index, Phantom, TargetSpec};
 use crate::robot::simulated::Robot;
 use crate::robot::wire::Command;
 use nalgebra::Vector3;
@@ -148,7 +148,7 @@ impl Operator {
         }
         let target_vessel = phantom.vessel_index(&target.vessel).expect("validated");
         let ostium = phantom.centerlines[target_vessel][0];
-        let ostium_arc_mm = path_arc[nearest(&path, &ostium)];
+        let ostium_arc_mm = path_arc[nearest_index(&path, &ostium)];
         let entry_point = path[path_arc
             .partition_point(|&a| a < ostium_arc_mm + 15.0)
             .min(path.len() - 1)];
@@ -183,7 +183,7 @@ impl Operator {
 
     /// Where the tip is along the planned path, mm from the port.
     fn arc_of(&self, p: &Vector3<f64>) -> f64 {
-        self.path_arc[nearest(&self.path, p)]
+        self.path_arc[nearest_index(&self.path, p)]
     }
 
     fn point_at(&self, arc: f64) -> Vector3<f64> {
@@ -316,12 +316,6 @@ impl Operator {
         self.command.insertion_mm += rate * dt_s;
         self.command
     }
-}
-
-fn nearest(line: &[Vector3<f64>], p: &Vector3<f64>) -> usize {
-    (0..line.len())
-        .min_by(|&a, &b| (line[a] - p).norm().total_cmp(&(line[b] - p).norm()))
-        .unwrap_or(0)
 }
 
 /// The ATI Mini40 under the phantom: total force on the phantom with its

@@ -268,32 +268,19 @@ fn a_pre_curved_tip_bends_towards_its_director_and_turns_with_the_robot() {
     }
 }
 
-/// The scenarios' catheter: RunWay 6Fr with a 60 deg distal curve over 30 mm.
-fn scenario_sim(friction: Friction) -> CatheterInPhantom {
-    use super::catheter_sim::TipCurve;
-    let config = SimConfig {
-        friction,
-        tip_curve: Some(TipCurve {
-            length_mm: 30.0,
-            angle_deg: 60.0,
-        }),
-        ..SimConfig::default()
-    };
-    CatheterInPhantom::new(Arc::new(Phantom::thesis()), &runway(), config, 40.0).unwrap()
+/// A scenario run as `serve` and `simulate` make it (RigSettings), seed 1.
+fn scenario_run(id: &str, friction: Friction) -> super::scenario::ScenarioRun {
+    let mut settings = super::plugin::RigSettings::new(id, runway()).unwrap();
+    settings.friction = friction;
+    settings
+        .scenario_run(&Arc::new(Phantom::thesis()), 1)
+        .unwrap()
 }
 
 /// One scenario run to its target: (insertion at arrival mm, peak N, mean N,
 /// slip drops), checking convergence and the force balance on the way.
 fn run_scenario(id: &str) -> (f64, f64, f64, usize) {
-    use super::scenario::{OperatorConfig, ScenarioRun};
-    let mut run = ScenarioRun::new(
-        scenario_sim(Friction::DRY),
-        id,
-        OperatorConfig::default(),
-        30.0,
-        1,
-    )
-    .unwrap();
+    let mut run = scenario_run(id, Friction::DRY);
     let mut forces = Vec::new();
     let mut worst_balance: f64 = 0.0;
     let mut worst_residual: f64 = 0.0;
@@ -360,16 +347,8 @@ fn the_three_cannulations_reach_their_targets_with_plausible_stick_slip_forces()
 
 #[test]
 fn a_wet_phantom_needs_less_force_than_a_dry_one() {
-    use super::scenario::{OperatorConfig, ScenarioRun};
     let mean_force = |friction| {
-        let mut run = ScenarioRun::new(
-            scenario_sim(friction),
-            "aa",
-            OperatorConfig::default(),
-            30.0,
-            1,
-        )
-        .unwrap();
+        let mut run = scenario_run("aa", friction);
         let mut sum = 0.0;
         for _ in 0..600 {
             sum += run.next_frame().unwrap().state.base_force_n.norm();
