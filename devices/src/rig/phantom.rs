@@ -317,6 +317,28 @@ impl Phantom {
             })
     }
 
+    /// One tube through `points` ([x, y, z, radius] mm) with the port at the
+    /// origin looking up z: the set-up of the mechanics' checks.
+    #[cfg(test)]
+    pub(crate) fn tube(points: Vec<[f64; 4]>) -> Phantom {
+        let spec = PhantomSpec {
+            name: "tube".into(),
+            description: String::new(),
+            frame: String::new(),
+            sources: vec![],
+            port: PortSpec {
+                position: [0.0, 0.0, 0.0],
+                direction: [0.0, 0.0, 1.0],
+            },
+            vessels: vec![VesselSpec {
+                name: "tube".into(),
+                points,
+            }],
+            targets: BTreeMap::new(),
+        };
+        Phantom::from_spec("tube", spec).expect("a valid test tube")
+    }
+
     /// Capsules whose wall is within `margin_mm` of `x` (contact candidates).
     pub fn candidates(&self, x: &Vector3<f64>, margin_mm: f64, out: &mut Vec<usize>) {
         out.clear();
@@ -480,22 +502,7 @@ mod tests {
 
     #[test]
     fn clearance_is_the_distance_to_the_wall() {
-        let spec = PhantomSpec {
-            name: "tube".into(),
-            description: String::new(),
-            frame: String::new(),
-            sources: vec![],
-            port: PortSpec {
-                position: [0.0, 0.0, 0.0],
-                direction: [0.0, 0.0, 1.0],
-            },
-            vessels: vec![VesselSpec {
-                name: "straight".into(),
-                points: vec![[0.0, 0.0, -10.0, 5.0], [0.0, 0.0, 100.0, 5.0]],
-            }],
-            targets: BTreeMap::new(),
-        };
-        let phantom = Phantom::from_spec("tube", spec).unwrap();
+        let phantom = Phantom::tube(vec![[0.0, 0.0, -10.0, 5.0], [0.0, 0.0, 100.0, 5.0]]);
         let q = phantom.query(&Vector3::new(3.0, 4.0, 50.0), 1.0);
         assert!((q.gap_mm - 1.0).abs() < 1e-9);
         assert!((q.normal - Vector3::new(0.6, 0.8, 0.0)).norm() < 1e-9);

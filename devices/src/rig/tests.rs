@@ -2,11 +2,10 @@
 //! the estimators' independent shooting solver.
 
 use super::catheter_sim::{CatheterInPhantom, Friction, SimConfig};
-use super::phantom::{Phantom, PhantomSpec, PortSpec, VesselSpec};
+use super::phantom::Phantom;
 use estimators::catheter::Catheter;
 use estimators::rod::{solve_clamped, RodLoads, RodProperties};
 use nalgebra::{Rotation3, Vector3};
-use std::collections::BTreeMap;
 use std::f64::consts::FRAC_PI_2;
 use std::sync::Arc;
 
@@ -15,27 +14,7 @@ fn runway() -> Catheter {
 }
 
 fn phantom(vessel: Vec<[f64; 4]>) -> Arc<Phantom> {
-    Arc::new(
-        Phantom::from_spec(
-            "test",
-            PhantomSpec {
-                name: "test".into(),
-                description: String::new(),
-                frame: String::new(),
-                sources: vec![],
-                port: PortSpec {
-                    position: [0.0, 0.0, 0.0],
-                    direction: [0.0, 0.0, 1.0],
-                },
-                vessels: vec![VesselSpec {
-                    name: "tube".into(),
-                    points: vessel,
-                }],
-                targets: BTreeMap::new(),
-            },
-        )
-        .unwrap(),
-    )
+    Arc::new(Phantom::tube(vessel))
 }
 
 /// A tube up the z axis for `straight_mm`, a 90 degree arc of radius
