@@ -77,10 +77,54 @@ impl PseudoTerminal {
     }
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum FrameError {
+/// What is wrong with a received line, for every line protocol.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum LineError {
+    #[error("not a line of this protocol (expected `$NAME,...*HH`)")]
     Framing,
+    #[error("checksum mismatch: line says {stated:02X}, bytes give {actual:02X}")]
     Checksum { stated: u8, actual: u8 },
+    #[error("unknown message type `{0}`")]
+    Type(String),
+    #[error("field {index} (`{text}`): {problem}")]
+    Field {
+        index: usize,
+        text: String,
+        problem: &'static str,
+    },
+}
+
+/// Field `index` of a line, parsed.
+pub fn field<T: std::str::FromStr>(fields: &[&str], index: usize) -> Result<T, LineError> {
+    let text = fields.get(index).ok_or(LineError::Field {
+        index,
+        text: String::new(),
+        problem: "missing",
+    })?;
+    text.parse().map_err(|_| LineError::Field {
+        index,
+        text: text.to_string(),
+        problem: "not a number",
+    })
+}
+
+/// Field `index` as a finite number.
+pub fn finite_field(fields: &[&str], index: usize) -> Result<f64, LineError> {
+    let v: f64 = field(fields, index)?;
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err(LineError::Field {
+            index,
+            text: fields[index].to_string(),
+            problem: "not finite",
+        })
+    }
+}
+
+/// A NAK's reason, with the framing characters it must not contain removed.
+pub fn reason_text(reason: &str) -> String {
+    reason.replace([',', '*', '$'], " ")
 }
 
 fn checksum(body: &str) -> u8 {
@@ -94,18 +138,18 @@ pub fn frame(protocol: &str, fields: &[String]) -> String {
 }
 
 /// The fields after the protocol name of a checked line.
-pub fn unframe<'a>(protocol: &str, text: &'a str) -> Result<Vec<&'a str>, FrameError> {
+pub fn unframe<'a>(protocol: &str, text: &'a str) -> Result<Vec<&'a str>, LineError> {
     let text = text.trim_end_matches(['\r', '\n']);
-    let inner = text.strip_prefix('$').ok_or(FrameError::Framing)?;
-    let (body, hex) = inner.rsplit_once('*').ok_or(FrameError::Framing)?;
-    let stated = u8::from_str_radix(hex, 16).map_err(|_| FrameError::Framing)?;
+    let inner = text.strip_prefix('$').ok_or(LineError::Framing)?;
+    let (body, hex) = inner.rsplit_once('*').ok_or(LineError::Framing)?;
+    let stated = u8::from_str_radix(hex, 16).map_err(|_| LineError::Framing)?;
     let actual = checksum(body);
     if stated != actual || hex.len() != 2 {
-        return Err(FrameError::Checksum { stated, actual });
+        return Err(LineError::Checksum { stated, actual });
     }
     let mut parts = body.split(',');
     if parts.next() != Some(protocol) {
-        return Err(FrameError::Framing);
+        return Err(LineError::Framing);
     }
     Ok(parts.collect())
 }

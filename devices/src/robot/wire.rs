@@ -58,21 +58,8 @@ pub enum Report {
     },
 }
 
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum WireError {
-    #[error("not a {PROTOCOL} line (expected `$CSR1,...*HH`)")]
-    Framing,
-    #[error("checksum mismatch: line says {stated:02X}, bytes give {actual:02X}")]
-    Checksum { stated: u8, actual: u8 },
-    #[error("unknown message type `{0}`")]
-    Type(String),
-    #[error("field {index} (`{text}`): {problem}")]
-    Field {
-        index: usize,
-        text: String,
-        problem: &'static str,
-    },
-}
+pub use crate::serial::LineError as WireError;
+use crate::serial::{field as number, finite_field as finite, reason_text};
 
 /// A full line (with `\n`) for the comma-separated fields after the version.
 pub fn line(fields: &[String]) -> String {
@@ -81,38 +68,7 @@ pub fn line(fields: &[String]) -> String {
 
 /// The fields after the version of a checked line.
 fn fields(text: &str) -> Result<Vec<&str>, WireError> {
-    crate::serial::unframe(PROTOCOL, text).map_err(|e| match e {
-        crate::serial::FrameError::Framing => WireError::Framing,
-        crate::serial::FrameError::Checksum { stated, actual } => {
-            WireError::Checksum { stated, actual }
-        }
-    })
-}
-
-fn number<T: std::str::FromStr>(fields: &[&str], index: usize) -> Result<T, WireError> {
-    let text = fields.get(index).ok_or(WireError::Field {
-        index,
-        text: String::new(),
-        problem: "missing",
-    })?;
-    text.parse().map_err(|_| WireError::Field {
-        index,
-        text: text.to_string(),
-        problem: "not a number",
-    })
-}
-
-fn finite(fields: &[&str], index: usize) -> Result<f64, WireError> {
-    let v: f64 = number(fields, index)?;
-    if v.is_finite() {
-        Ok(v)
-    } else {
-        Err(WireError::Field {
-            index,
-            text: fields[index].to_string(),
-            problem: "not finite",
-        })
-    }
+    crate::serial::unframe(PROTOCOL, text)
 }
 
 impl Command {
@@ -168,11 +124,9 @@ impl Report {
                 flags.to_string(),
             ]),
             Report::Ack { seq } => line(&["ACK".into(), seq.to_string()]),
-            Report::Nak { seq, reason } => line(&[
-                "NAK".into(),
-                seq.to_string(),
-                reason.replace([',', '*', '$'], " "),
-            ]),
+            Report::Nak { seq, reason } => {
+                line(&["NAK".into(), seq.to_string(), reason_text(reason)])
+            }
         }
     }
 

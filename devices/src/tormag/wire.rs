@@ -11,7 +11,7 @@
 //!   and roller torque; flags: 1 moving, 2 fault, 4 at a travel limit;
 //! - `ACK,<seq>` or `NAK,<seq>,<reason>`.
 
-use crate::serial::{frame, unframe, FrameError};
+use crate::serial::{frame, unframe};
 
 pub const PROTOCOL: &str = "TMG1";
 pub const FLAG_MOVING: u32 = 1;
@@ -41,39 +41,11 @@ pub enum Report {
     },
 }
 
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum WireError {
-    #[error("not a {PROTOCOL} line")]
-    Framing,
-    #[error("checksum mismatch")]
-    Checksum,
-    #[error("unknown message type `{0}`")]
-    Type(String),
-    #[error("field {0}: not a finite number")]
-    Field(usize),
-}
+pub use crate::serial::LineError as WireError;
+use crate::serial::{field as value, finite_field as finite, reason_text};
 
 fn fields(text: &str) -> Result<Vec<&str>, WireError> {
-    unframe(PROTOCOL, text).map_err(|e| match e {
-        FrameError::Framing => WireError::Framing,
-        FrameError::Checksum { .. } => WireError::Checksum,
-    })
-}
-
-fn value<T: std::str::FromStr>(f: &[&str], i: usize) -> Result<T, WireError> {
-    f.get(i)
-        .and_then(|t| t.parse().ok())
-        .ok_or(WireError::Field(i))
-}
-
-fn finite(f: &[&str], i: usize) -> Result<f64, WireError> {
-    value::<f64>(f, i).and_then(|v| {
-        if v.is_finite() {
-            Ok(v)
-        } else {
-            Err(WireError::Field(i))
-        }
-    })
+    unframe(PROTOCOL, text)
 }
 
 impl Command {
@@ -121,11 +93,7 @@ impl Report {
             Report::Ack { seq } => frame(PROTOCOL, &["ACK".into(), seq.to_string()]),
             Report::Nak { seq, reason } => frame(
                 PROTOCOL,
-                &[
-                    "NAK".into(),
-                    seq.to_string(),
-                    reason.replace([',', '*', '$'], " "),
-                ],
+                &["NAK".into(), seq.to_string(), reason_text(reason)],
             ),
         }
     }
@@ -168,10 +136,10 @@ mod tests {
             flags: FLAG_MOVING,
         };
         assert_eq!(Report::decode(&r.encode()).unwrap(), r);
-        assert_eq!(
+        assert!(matches!(
             Report::decode(&r.encode().replace("40.50", "40.51")),
-            Err(WireError::Checksum)
-        );
+            Err(WireError::Checksum { .. })
+        ));
         let robot_line = crate::robot::wire::Command::Stop { seq: 1 }.encode();
         assert_eq!(
             Command::decode(&robot_line),
