@@ -334,7 +334,19 @@ fn plot_trace(path: &Path, trace: &[(f64, f64, f64)], scenario: &str) -> opencv:
     let y = |f: f64| h - bottom - ((h - top - bottom) as f64 * f / f_max) as i32;
     let black = Scalar::all(0.0);
     let grey = Scalar::all(200.0);
-    let font = imgproc::FONT_HERSHEY_SIMPLEX;
+    let text = |image: &mut Mat, label: &str, at: Point, scale: f64| {
+        imgproc::put_text(
+            image,
+            label,
+            at,
+            imgproc::FONT_HERSHEY_SIMPLEX,
+            scale,
+            Scalar::all(0.0),
+            1,
+            imgproc::LINE_AA,
+            false,
+        )
+    };
     for k in 0..=(f_max * 2.0) as i32 {
         let f = k as f64 * 0.5;
         imgproc::line(
@@ -346,31 +358,21 @@ fn plot_trace(path: &Path, trace: &[(f64, f64, f64)], scenario: &str) -> opencv:
             imgproc::LINE_8,
             0,
         )?;
-        imgproc::put_text(
+        text(
             &mut image,
             &format!("{f:.1}"),
             Point::new(20, y(f) + 5),
-            font,
             0.45,
-            black,
-            1,
-            imgproc::LINE_AA,
-            false,
         )?;
     }
     let step = if t_max > 60.0 { 10.0 } else { 5.0 };
     let mut t = 0.0;
     while t <= t_max {
-        imgproc::put_text(
+        text(
             &mut image,
             &format!("{t:.0}"),
             Point::new(x(t) - 8, h - bottom + 20),
-            font,
             0.45,
-            black,
-            1,
-            imgproc::LINE_AA,
-            false,
         )?;
         t += step;
     }
@@ -396,28 +398,8 @@ fn plot_trace(path: &Path, trace: &[(f64, f64, f64)], scenario: &str) -> opencv:
         imgproc::polylines(&mut image, &curves, false, colour, 1, imgproc::LINE_AA, 0)?;
     }
     let title = format!("simulated rig, scenario {scenario}: insertion force (blue: rig truth |base force|, green: Mini40 reference), N vs s");
-    imgproc::put_text(
-        &mut image,
-        &title,
-        Point::new(left, 25),
-        font,
-        0.5,
-        black,
-        1,
-        imgproc::LINE_AA,
-        false,
-    )?;
-    imgproc::put_text(
-        &mut image,
-        "time (s)",
-        Point::new(w / 2 - 30, h - 15),
-        font,
-        0.5,
-        black,
-        1,
-        imgproc::LINE_AA,
-        false,
-    )?;
+    text(&mut image, &title, Point::new(left, 25), 0.5)?;
+    text(&mut image, "time (s)", Point::new(w / 2 - 30, h - 15), 0.5)?;
     opencv::imgcodecs::imwrite(path, &image, &Vector::new())?;
     Ok(())
 }
