@@ -108,6 +108,8 @@ fn shape_sensor(args: &ServeArgs, catheter: &Catheter) -> Result<ShapeSource, St
 /// Seed of the rig's simulated wristband (its offsets and biases; the
 /// calibration is made from a recording with the same seed).
 const WRISTBAND_SEED: u64 = 7;
+/// Seed of the rig's simulated TorMag (its torque sensor's noise).
+const TORMAG_SEED: u64 = 7;
 
 /// `--truth`, or NAME.truth.jsonl beside NAME.frames.jsonl unless `--no-truth`.
 fn truth_path(args: &ServeArgs, frames: &Path) -> Option<PathBuf> {
@@ -210,7 +212,7 @@ async fn serve(
         let device = devices::tormag::simulated::TorMagDevice::new(
             devices::tormag::curve::TorqueCurve::mre40_published(),
             devices::tormag::control::design(),
-            WRISTBAND_SEED,
+            TORMAG_SEED,
         );
         let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
         std::thread::spawn(move || devices::tormag::simulated::serve_on(port, device, stop));
