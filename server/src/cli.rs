@@ -227,6 +227,26 @@ pub enum TormagCommand {
         #[arg(long, value_name = "FILE")]
         curve: Option<PathBuf>,
     },
+    /// The MRE ring's magnetoelastic model (Sec. 7.2.4-7.2.8, re-derived:
+    /// radial equilibrium in plane stress under the field b_R = a(s)/R), a
+    /// design tool: field, contact stress, displacements, resistant torque
+    /// and rendered force, one JSON line per separation. mu_d and mu_r are
+    /// fitted to Table 7.6 unless given.
+    Model {
+        /// mre10, mre20 or mre40.
+        #[arg(long, default_value = "mre40", value_name = "MRE")]
+        mre: String,
+        /// Magnet separation, mm (45-95); default: the six separations of
+        /// Table 7.6, each beside its measured torque.
+        #[arg(long, value_name = "MM", allow_negative_numbers = true)]
+        separation: Option<f64>,
+        /// Dynamic friction coefficient MRE-iron (default: fitted).
+        #[arg(long, value_name = "MU", allow_negative_numbers = true)]
+        mu_d: Option<f64>,
+        /// Relative permeability of the MRE (default: 1 + c phi, c fitted).
+        #[arg(long, value_name = "MU", allow_negative_numbers = true)]
+        mu_r: Option<f64>,
+    },
 }
 
 #[derive(Debug, Args)]

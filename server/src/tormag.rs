@@ -2,6 +2,7 @@
 
 use crate::cli::{TormagArgs, TormagCommand};
 use devices::tormag::curve::TorqueCurve;
+use devices::tormag::magnetoelastic::{self as model, Mre, Parameters};
 
 pub fn run(args: TormagArgs) -> Result<(), String> {
     match args.command {
@@ -27,5 +28,76 @@ pub fn run(args: TormagArgs) -> Result<(), String> {
             );
             Ok(())
         }
+        TormagCommand::Model {
+            mre,
+            separation,
+            mu_d,
+            mu_r,
+        } => run_model(&mre, separation, mu_d, mu_r),
     }
+}
+
+/// `cathsense tormag model`: the ring at one separation, or beside Table 7.6
+/// at its six.
+fn run_model(
+    mre: &str,
+    separation: Option<f64>,
+    mu_d: Option<f64>,
+    mu_r: Option<f64>,
+) -> Result<(), String> {
+    let mre = Mre::parse(mre).map_err(|e| format!("--mre: {e}"))?;
+    let fit = model::fit_table_7_6();
+    let mut params = fit.parameters;
+    if let Some(mu) = mu_d {
+        if !mu.is_finite() || mu <= 0.0 {
+            return Err(format!(
+                "--mu-d must be a friction coefficient > 0, got {mu}"
+            ));
+        }
+        params.mu_d = mu;
+    }
+    if let Some(mu) = mu_r {
+        if !mu.is_finite() || mu <= 1.0 {
+            return Err(format!(
+                "--mu-r must be a relative permeability > 1 (a magnetisable MRE), got {mu}"
+            ));
+        }
+        params = Parameters {
+            permeability_slope: (mu - 1.0) / mre.cip_fraction(),
+            ..params
+        };
+    }
+    eprintln!(
+        "model: plane-stress radial equilibrium of the {} ring (re-derived, not Eq. 199/203); \
+         mu_d {:.3}{}, mu_r {:.3}{}; fit to Table 7.6: rms {:.1} mNm over 18 torques",
+        mre.name(),
+        params.mu_d,
+        if mu_d.is_some() {
+            " (given)"
+        } else {
+            " (fitted)"
+        },
+        params.relative_permeability(mre),
+        if mu_r.is_some() {
+            " (given)"
+        } else {
+            " (fitted, 1 + c phi)"
+        },
+        fit.rms_mnm,
+    );
+    let separations = match separation {
+        Some(s) => vec![s],
+        None => model::TABLE_SEPARATIONS_MM.to_vec(),
+    };
+    for s in separations {
+        let state = model::ring_state(mre, s, &params)?;
+        let mut line = serde_json::to_value(&state).map_err(|e| e.to_string())?;
+        if let Some(i) = model::TABLE_SEPARATIONS_MM.iter().position(|t| *t == s) {
+            let (mean, sd) = mre.table_7_6_mnm()[i];
+            line["measured_torque_mNm"] = serde_json::json!(mean);
+            line["measured_torque_sd_mNm"] = serde_json::json!(sd);
+        }
+        println!("{line}");
+    }
+    Ok(())
 }

@@ -9,12 +9,16 @@
 //! - [`plugin`]: the serial plugin that renders the force estimate, with
 //!   its ramps and its fall-back to the lowest renderable force.
 //! - [`simulated`]: the drive, firmware PID and torque sensor behind a tty.
+//! - [`magnetoelastic`]: the MRE ring's radial equilibrium under the
+//!   magnets' field (Sec. 7.2.4-7.2.8, re-derived), fitted to Table 7.6:
+//!   the design tool of `cathsense tormag model`.
 //! - [`dc_motor`]: the active alternative (Sec. 3.3.3): a DC motor under PI
 //!   current control rendering T = F r.
 
 pub mod control;
 pub mod curve;
 pub mod dc_motor;
+pub mod magnetoelastic;
 pub mod plugin;
 pub mod simulated;
 pub mod wire;
