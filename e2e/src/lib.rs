@@ -136,6 +136,53 @@ impl Drop for Server {
     }
 }
 
+/// A running `cathsense simulate-device KIND`, killed on drop.
+pub struct SimulatedDevice {
+    child: Child,
+    /// The pseudo-terminal it serves on.
+    pub port: String,
+}
+
+impl SimulatedDevice {
+    /// Starts `cathsense simulate-device KIND EXTRA...` and waits for its
+    /// `simulated KIND on PATH` line.
+    pub fn start(kind: &str, extra: &[&str]) -> SimulatedDevice {
+        let mut child = Command::new(cathsense_bin())
+            .args(["simulate-device", kind])
+            .args(extra)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("spawn cathsense simulate-device");
+        let stdout = child.stdout.take().expect("piped stdout");
+        let prefix = format!("simulated {kind} on ");
+        let (tx, rx) = mpsc::channel();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+                if let Some(path) = line.strip_prefix(&prefix) {
+                    let _ = tx.send(path.trim().to_string());
+                }
+            }
+        });
+        let port = rx
+            .recv_timeout(Duration::from_secs(10))
+            .unwrap_or_else(|_| panic!("simulate-device {kind} did not report its port"));
+        SimulatedDevice { child, port }
+    }
+
+    /// Unplugs it: the process ends and its pseudo-terminal goes away.
+    pub fn stop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+impl Drop for SimulatedDevice {
+    fn drop(&mut self) {
+        self.stop();
+    }
+}
+
 /// Reads the server's stream for `wait` and returns the newest value `pick`
 /// finds in a snapshot (e.g. the robot state or one force series).
 pub async fn newest_in_stream<T>(

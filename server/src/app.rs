@@ -31,8 +31,8 @@ pub struct AppState {
     pub devices: DeviceRegistry,
     pub catheter: CatheterInfo,
     pub snapshots: watch::Receiver<Arc<Published>>,
-    /// The simulated rig, when it is the shape source.
-    pub rig: Option<devices::rig::plugin::RigControls>,
+    /// The patient robot: the rig's, or one on a serial port (`--robot`).
+    pub robot: Option<devices::robot::controls::RobotControls>,
 }
 
 pub fn router(state: AppState, static_dir: &Path) -> Router {
@@ -71,13 +71,14 @@ fn api_error(status: StatusCode, error: String) -> Response {
     (status, Json(ApiError { error })).into_response()
 }
 
-/// `POST /api/v1/robot/target {"insertion_mm", "rotation_deg"}`: the rig's
-/// robot moves there (within its velocity limits), in interactive mode.
+/// `POST /api/v1/robot/target {"insertion_mm", "rotation_deg"}`: the robot
+/// moves there (within its velocity limits), through the interlock; on the
+/// rig in interactive mode only.
 async fn robot_target(State(state): State<AppState>, body: axum::body::Bytes) -> Response {
-    let Some(rig) = &state.rig else {
+    let Some(rig) = &state.robot else {
         return api_error(
             StatusCode::CONFLICT,
-            "no robot: the shape source is not the simulated rig".into(),
+            "no robot: serve on the simulated rig, or with --robot PORT".into(),
         );
     };
     if !rig.interactive {
@@ -112,7 +113,7 @@ async fn robot_target(State(state): State<AppState>, body: axum::body::Bytes) ->
             "rotation_deg: must be finite".into(),
         );
     }
-    rig.target.set(devices::rig::scenario::RobotCommand {
+    rig.target.set(devices::robot::controls::RobotCommand {
         insertion_mm: target.insertion_mm,
         rotation_deg: target.rotation_deg,
     });
@@ -122,10 +123,10 @@ async fn robot_target(State(state): State<AppState>, body: axum::body::Bytes) ->
 /// `POST /api/v1/robot/resume`: the operator releases the insertion
 /// interlock; refused while its cause persists.
 async fn robot_resume(State(state): State<AppState>) -> Response {
-    let Some(rig) = &state.rig else {
+    let Some(rig) = &state.robot else {
         return api_error(
             StatusCode::CONFLICT,
-            "no robot: the shape source is not the simulated rig".into(),
+            "no robot: serve on the simulated rig, or with --robot PORT".into(),
         );
     };
     let result = rig.safety.lock().expect("safety lock").resume();

@@ -80,6 +80,15 @@ pub enum Command {
     /// printed as one JSON object {force_n, torque_mNm, separation_mm,
     /// feasible, rendered_force_n, reason?}.
     Tormag(TormagArgs),
+    /// Run a simulated device on a fresh pseudo-terminal, for bench tests of
+    /// `serve --robot/--tormag/--dc-motor` without hardware.
+    ///
+    /// Prints `simulated DEVICE on /dev/pts/N` on stdout, then serves the
+    /// device's protocol until Ctrl-C: robot (CSR1: PID axes, encoders,
+    /// limits, e-stop), tormag (TMG1: the identified drive under the
+    /// separation PID, torque sensor on the Eq. 204 curve), dc-motor (DCM1:
+    /// the 1 kHz current loop on the simulated motor, 300 ms watchdog).
+    SimulateDevice(SimulateDeviceArgs),
     /// MiCarp wrist rotation sensor tools (thesis Ch. 6).
     ///
     /// `micarp calibrate`: relative rotation of the two IMU boards (Kabsch,
@@ -206,6 +215,26 @@ pub enum MicarpCommand {
         #[arg(long, value_name = "FILE")]
         training: Option<PathBuf>,
     },
+}
+
+#[derive(Debug, Args)]
+pub struct SimulateDeviceArgs {
+    /// robot, tormag or dc-motor.
+    pub device: String,
+    /// Robot: starting insertion, mm.
+    #[arg(long, default_value_t = 40.0, value_name = "MM")]
+    pub insertion: f64,
+    /// DC motor: roller speed from the surgeon's pushing, rad/s.
+    #[arg(
+        long,
+        default_value_t = 0.0,
+        value_name = "RAD_S",
+        allow_negative_numbers = true
+    )]
+    pub roller_speed: f64,
+    /// TorMag: seed of the torque sensor's noise.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
 }
 
 #[derive(Debug, Args)]
@@ -456,6 +485,30 @@ pub struct ServeArgs {
     #[arg(long, value_name = "FILE", requires = "micarp_udp")]
     pub micarp_calibration: Option<PathBuf>,
 
+    /// TorMag haptic brake on this serial port (protocol TMG1): renders each
+    /// estimate's axial force in the surgeon's hand. On the rig, replaces
+    /// its simulated TorMag.
+    #[arg(long, value_name = "PORT")]
+    pub tormag: Option<PathBuf>,
+
+    /// DC-motor haptic renderer's driver on this serial port (protocol
+    /// DCM1), rendering the same force as TorMag (down to 0 N).
+    #[arg(long, value_name = "PORT")]
+    pub dc_motor: Option<PathBuf>,
+
+    /// Patient robot on this serial port (protocol CSR1), with --frames or
+    /// --stereo (the rig has its own): the console's robot controls
+    /// (POST /api/v1/robot/target) and, with MiCarp, the surgeon's wrist
+    /// drive it through the insertion interlock; its encoder's insertion is
+    /// the inserted length of frames that carry none.
+    #[arg(long, value_name = "PORT")]
+    pub robot: Option<PathBuf>,
+
+    /// The interlock's insertion-force limit, N: insertion holds above it,
+    /// or when estimates are stale or invalid, until the operator resumes.
+    #[arg(long, default_value_t = 2.5, value_name = "N")]
+    pub force_limit: f64,
+
     /// Folder with index.html and the built console bundle (pkg/).
     #[arg(long, default_value = "static", value_name = "DIR")]
     pub static_dir: PathBuf,
@@ -477,6 +530,7 @@ pub fn main() -> ExitCode {
         Command::Bench(args) => crate::bench::run(args),
         Command::Simulate(args) => crate::simulate::run(args),
         Command::Tormag(args) => crate::tormag::run(args),
+        Command::SimulateDevice(args) => crate::simulate_device::run(args),
         Command::Micarp(args) => crate::micarp::run(args),
         Command::Calibrate(args) => crate::stereo_cli::run_calibrate(args),
         Command::Triangulate(args) => crate::stereo_cli::run_triangulate(args),

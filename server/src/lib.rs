@@ -25,5 +25,6 @@ pub mod micarp;
 pub mod pipeline;
 pub mod serve;
 pub mod simulate;
+pub mod simulate_device;
 pub mod stereo_cli;
 pub mod tormag;

@@ -108,10 +108,12 @@ pub struct Pipeline {
         &'static str,
         watch::Receiver<Option<devices::reference::netft::ForceReading>>,
     )>,
-    /// The rig's robot, shown in every snapshot.
-    robot: Option<devices::rig::plugin::RigControls>,
-    /// TorMag, rendering each estimate's axial force in the surgeon's hand.
-    haptics: Option<devices::tormag::plugin::TorMagHandle>,
+    /// The patient robot (the rig's or `--robot`), shown in every snapshot;
+    /// its interlock sees every estimate.
+    robot: Option<devices::robot::controls::RobotControls>,
+    /// TorMag and the DC motor, rendering each estimate's axial force in the
+    /// surgeon's hand.
+    haptics: Vec<Box<dyn devices::tormag::plugin::Haptic>>,
 }
 
 impl Pipeline {
@@ -141,7 +143,7 @@ impl Pipeline {
             },
             balance,
             wrist: None,
-            haptics: None,
+            haptics: Vec::new(),
             robot: None,
             external_reference: None,
         }
@@ -164,15 +166,15 @@ impl Pipeline {
         self
     }
 
-    pub fn with_robot(mut self, controls: devices::rig::plugin::RigControls) -> Pipeline {
+    pub fn with_robot(mut self, controls: devices::robot::controls::RobotControls) -> Pipeline {
         self.robot = Some(controls);
         self
     }
 
-    /// Renders every estimate on TorMag (invalid frames let it fall back to
-    /// its lowest force).
-    pub fn with_haptics(mut self, haptics: devices::tormag::plugin::TorMagHandle) -> Pipeline {
-        self.haptics = Some(haptics);
+    /// Renders every estimate on a haptic device (invalid frames let it fall
+    /// back to its lowest force).
+    pub fn with_haptics(mut self, haptics: Box<dyn devices::tormag::plugin::Haptic>) -> Pipeline {
+        self.haptics.push(haptics);
         self
     }
 
@@ -199,8 +201,8 @@ impl Pipeline {
                         .expect("safety lock")
                         .report(estimate.insertion_force_n, valid);
                 }
-                if let Some(haptics) = &self.haptics {
-                    // A one-axis brake renders the resisting axial force.
+                for haptics in &self.haptics {
+                    // A one-axis renderer renders the resisting axial force.
                     haptics.render(
                         estimate.axial_force_n.max(0.0),
                         estimate.axial_force_n.is_finite(),
@@ -209,7 +211,7 @@ impl Pipeline {
                 (Some(fit), None)
             }
             Err(e) => {
-                if let Some(haptics) = &self.haptics {
+                for haptics in &self.haptics {
                     haptics.render(0.0, false);
                 }
                 if let Some(controls) = &self.robot {
@@ -227,7 +229,7 @@ impl Pipeline {
             frame_time_s: frame.t_s,
             frame_count: reading.frame_count,
             centerline_mm: frame.points_mm.clone(),
-            inserted_length_mm: frame.inserted_length_mm,
+            inserted_length_mm: self.inserted_length_mm(frame),
             tip_moment_nmm: frame.tip_moment_nmm,
             fit,
             fit_error,
@@ -261,11 +263,19 @@ impl Pipeline {
         }
     }
 
+    /// The frame's inserted length, or the robot encoder's insertion for a
+    /// frame without one (the robot is homed with the tip at the port), mm.
+    fn inserted_length_mm(&self, frame: &Frame) -> Option<f64> {
+        frame
+            .inserted_length_mm
+            .or_else(|| self.robot.as_ref()?.encoder_insertion_mm())
+    }
+
     /// Fits the frame's centerline, warm-started from the previous degree.
     fn fit(&mut self, frame: &Frame) -> Result<(Shape, FittedShape), ShapeError> {
         let started = Instant::now();
         let options = FitOptions {
-            inserted_length_mm: frame.inserted_length_mm,
+            inserted_length_mm: self.inserted_length_mm(frame),
             previous_degree: self.previous_degree,
             ..FitOptions::default()
         };
@@ -282,8 +292,8 @@ impl Pipeline {
             .into(),
             degree: shape.bezier_degree().map(|d| d as u32),
             length_mm,
-            length_error: frame
-                .inserted_length_mm
+            length_error: self
+                .inserted_length_mm(frame)
                 .filter(|l| *l > 0.0)
                 .map(|l| (length_mm - l) / l),
             residual_rms_mm: shape.report.residual_rms_mm,

@@ -8,8 +8,9 @@ use axum::serve::ListenerExt;
 use devices::micarp::calibration::MicarpCalibration;
 use devices::micarp::plugin::MicarpPlugin;
 use devices::replay::FrameReplay;
-use devices::rig::plugin::{RigControls, RigPlugin, RigSettings};
+use devices::rig::plugin::{RigPlugin, RigSettings};
 use devices::rig::wrist::SharedRotation;
+use devices::robot::controls::RobotControls;
 use devices::shape_sensor::ShapeSensor;
 use devices::stereo::plugin::StereoPlugin;
 use estimators::catheter::Catheter;
@@ -29,6 +30,19 @@ const SEND_BUFFER_BYTES: usize = 64 * 1024;
 /// Runs `cathsense serve`; errors are one-line messages for the operator.
 pub fn run(args: ServeArgs) -> Result<(), String> {
     let catheter = crate::inputs::load_catheter(&catheter_spec(&args))?;
+    let on_rig = args.frames.is_none() && args.stereo.is_none();
+    if args.robot.is_some() && on_rig {
+        return Err(
+            "--robot drives a robot of its own, with --frames or --stereo; the simulated rig has its own robot"
+                .into(),
+        );
+    }
+    if !(args.force_limit.is_finite() && args.force_limit > 0.0) {
+        return Err(format!(
+            "--force-limit must be a force in N (> 0), got {}",
+            args.force_limit
+        ));
+    }
     let (sensor, rig) = shape_sensor(&args, &catheter)?;
     if !args.static_dir.join("index.html").is_file() {
         return Err(format!(
@@ -77,7 +91,10 @@ const DEFAULT_RIG_SCENARIO: &str = "aa";
 /// with `--frames` (its ground truth as the reference force sensor), else
 /// the simulated rig.
 /// The shape sensor, and the rig's catheter rotation when it is the rig.
-type ShapeSource = (Box<dyn ShapeSensor>, Option<(SharedRotation, RigControls)>);
+type ShapeSource = (
+    Box<dyn ShapeSensor>,
+    Option<(SharedRotation, RobotControls)>,
+);
 
 fn shape_sensor(args: &ServeArgs, catheter: &Catheter) -> Result<ShapeSource, String> {
     if let Some(config) = &args.stereo {
@@ -87,7 +104,10 @@ fn shape_sensor(args: &ServeArgs, catheter: &Catheter) -> Result<ShapeSource, St
     }
     let Some(frames) = &args.frames else {
         let scenario = args.rig.as_deref().unwrap_or(DEFAULT_RIG_SCENARIO);
-        let settings = RigSettings::new(scenario, catheter.clone())?;
+        let settings = RigSettings {
+            force_limit_n: args.force_limit,
+            ..RigSettings::new(scenario, catheter.clone())?
+        };
         tracing::info!(scenario, "simulated rig");
         let plugin = RigPlugin::new(settings);
         let handles = (plugin.rotation(), plugin.controls());
@@ -139,7 +159,7 @@ async fn serve(
     args: ServeArgs,
     catheter: Catheter,
     sensor: Box<dyn ShapeSensor>,
-    rig: Option<(SharedRotation, RigControls)>,
+    rig: Option<(SharedRotation, RobotControls)>,
 ) -> Result<(), String> {
     let started = Instant::now();
     let listener = tokio::net::TcpListener::bind(args.addr)
@@ -203,9 +223,18 @@ async fn serve(
         tokio::spawn(plugin.run(tx));
         wrist = Some(rx);
     }
-    // The rig's surgeon console has TorMag: a simulated device on a
-    // pseudo-terminal behind the real serial plugin renders the estimate.
-    let haptics = if rig_present {
+    let mut haptics: Vec<Box<dyn devices::tormag::plugin::Haptic>> = Vec::new();
+    if let Some(port) = &args.tormag {
+        let handle = devices::tormag::plugin::spawn(
+            port.clone(),
+            devices::tormag::plugin::HapticSettings::default(),
+        );
+        tracing::info!("TorMag on {}", port.display());
+        health.push(handle.health.clone());
+        haptics.push(Box::new(handle));
+    } else if rig_present {
+        // The rig's surgeon console has TorMag: a simulated device on a
+        // pseudo-terminal behind the real serial plugin renders the estimate.
         let pty = devices::serial::PseudoTerminal::open()
             .map_err(|e| format!("cannot open a pseudo-terminal for the simulated TorMag: {e}"))?;
         let port = pty.master.try_clone().map_err(|e| e.to_string())?;
@@ -221,10 +250,43 @@ async fn serve(
             devices::tormag::plugin::HapticSettings::default(),
         );
         health.push(handle.health.clone());
-        Some(handle)
-    } else {
-        None
-    };
+        haptics.push(Box::new(handle));
+    }
+    if let Some(port) = &args.dc_motor {
+        let handle = devices::tormag::dc_motor::spawn(
+            port.clone(),
+            devices::tormag::dc_motor::DcMotor::thesis(),
+            devices::tormag::plugin::HapticSettings::default(),
+        );
+        tracing::info!("DC-motor renderer on {}", port.display());
+        health.push(handle.health.clone());
+        haptics.push(Box::new(handle));
+    }
+    // A robot of its own (not the rig's): the console and the wrist drive
+    // it through the interlock. Kept alive until the server stops.
+    let mut robot_controls = rig_controls;
+    let mut _operated = None;
+    if let Some(port) = &args.robot {
+        let controls = RobotControls::new(
+            args.force_limit,
+            true,
+            devices::robot::controls::RobotCommand {
+                insertion_mm: 0.0,
+                rotation_deg: 0.0,
+            },
+            catheter.length_mm,
+        );
+        let operated =
+            devices::robot::controls::spawn_operated(port.clone(), controls.clone(), wrist.clone());
+        tracing::info!(
+            "patient robot on {} (interlock at {} N)",
+            port.display(),
+            args.force_limit
+        );
+        health.push(operated.health.clone());
+        robot_controls = Some(controls);
+        _operated = Some(operated);
+    }
     let mut reference = None;
     if let Some(addr) = args.reference_netft {
         let plugin = devices::reference::netft::NetFtPlugin::connect(addr, Default::default())
@@ -256,10 +318,10 @@ async fn serve(
     if let Some(rx) = wrist {
         pipeline = pipeline.with_wrist(rx);
     }
-    if let Some(handle) = haptics {
+    for handle in haptics {
         pipeline = pipeline.with_haptics(handle);
     }
-    if let Some(controls) = &rig_controls {
+    if let Some(controls) = &robot_controls {
         pipeline = pipeline.with_robot(controls.clone());
     }
     if let Some((label, rx)) = reference {
@@ -275,7 +337,7 @@ async fn serve(
         devices,
         catheter: info,
         snapshots: snapshot_rx,
-        rig: rig_controls,
+        robot: robot_controls,
     };
     let app = app::router(state, &args.static_dir);
     // The one line on stdout: tests and scripts read the chosen port here.
@@ -297,7 +359,7 @@ async fn serve(
         .map_err(|e| format!("server failed: {e}"))
 }
 
-async fn shutdown_signal() {
+pub async fn shutdown_signal() {
     let ctrl_c = async {
         let _ = tokio::signal::ctrl_c().await;
     };

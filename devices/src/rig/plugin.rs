@@ -12,14 +12,11 @@
 use super::cameras::RigCameras;
 use super::catheter_sim::{CatheterInPhantom, Friction, SimConfig, TipCurve};
 use super::phantom::Phantom;
-use super::scenario::{
-    OperatorConfig, RobotAxes, RobotCommand, ScenarioRun, SharedTarget, SCENARIOS,
-};
+use super::scenario::{OperatorConfig, RobotAxes, RobotCommand, ScenarioRun, SCENARIOS};
 use super::wrist::SharedRotation;
 use crate::health::DeviceHealth;
 use crate::input::TruthRecord;
 use crate::replay::Reading;
-use crate::robot::interlock::{EstimateSample, Hold, Interlock};
 use crate::robot::plugin::{self as robot_plugin, RobotHandle};
 use crate::robot::simulated::{serve_on, Robot};
 use crate::serial::PseudoTerminal;
@@ -45,65 +42,7 @@ pub const SCENARIO_TIP: TipCurve = TipCurve {
 /// The rig's mode where the console drives the robot.
 pub const INTERACTIVE: &str = "interactive";
 
-/// The insertion interlock between the operator and the robot, fed with
-/// the pipeline's estimates.
-#[derive(Debug)]
-pub struct Safety {
-    pub interlock: Interlock,
-    pub estimate: Option<EstimateSample>,
-    /// The clock of `EstimateSample::t_s`.
-    pub epoch: Instant,
-    /// Resumes the scripted operator has made (it resumes a second after
-    /// the cause clears, as a surgeon pressing resume would).
-    pub resumes: u32,
-    held_since: Option<f64>,
-}
-
-impl Safety {
-    pub fn new(force_limit_n: f64) -> Safety {
-        Safety {
-            interlock: Interlock::new(force_limit_n, 0.5),
-            estimate: None,
-            epoch: Instant::now(),
-            resumes: 0,
-            held_since: None,
-        }
-    }
-
-    pub fn now_s(&self) -> f64 {
-        self.epoch.elapsed().as_secs_f64()
-    }
-
-    /// A new estimate from the pipeline.
-    pub fn report(&mut self, insertion_force_n: f64, valid: bool) {
-        self.estimate = Some(EstimateSample {
-            t_s: self.now_s(),
-            insertion_force_n,
-            valid,
-        });
-    }
-
-    /// The operator's explicit resume.
-    pub fn resume(&mut self) -> Result<(), Hold> {
-        let now = self.now_s();
-        self.interlock.resume(now, self.estimate)
-    }
-}
-
-/// What the server may see and set of the running rig.
-#[derive(Debug, Clone)]
-pub struct RigControls {
-    /// The insertion interlock and the estimates it watches.
-    pub safety: Arc<std::sync::Mutex<Safety>>,
-    /// Whether the console drives the robot.
-    pub interactive: bool,
-    /// The robot's target (interactive mode).
-    pub target: SharedTarget,
-    /// The latest (encoder, target) positions of the robot.
-    pub robot: Arc<std::sync::Mutex<Option<(RobotCommand, RobotCommand)>>>,
-    /// Longest insertion the catheter allows, mm.
-    pub max_insertion_mm: f64,
-}
+pub use crate::robot::controls::{RobotControls, Safety};
 
 /// Insertion at the start of a run, mm (the catheter through the introducer).
 pub const START_INSERTION_MM: f64 = 40.0;
@@ -222,30 +161,11 @@ impl Drop for SerialRobot {
 
 impl RobotAxes for SerialRobot {
     fn drive(&mut self, command: RobotCommand, _dt_s: f64) -> RobotCommand {
-        let command = {
-            let mut safety = self.safety.lock().expect("safety lock");
-            let now = safety.now_s();
-            let estimate = safety.estimate;
-            let insertion_mm = safety.interlock.filter(
-                now,
-                estimate,
-                command.insertion_mm,
-                self.last_seen.insertion_mm,
-            );
-            if safety.interlock.held().is_some() {
-                let since = *safety.held_since.get_or_insert(now);
-                if self.auto_resume && now - since > 1.0 && safety.resume().is_ok() {
-                    safety.resumes += 1;
-                    safety.held_since = None;
-                }
-            } else {
-                safety.held_since = None;
-            }
-            RobotCommand {
-                insertion_mm,
-                rotation_deg: command.rotation_deg,
-            }
-        };
+        let command = self.safety.lock().expect("safety lock").gate(
+            command,
+            self.last_seen,
+            self.auto_resume,
+        );
         if self.last_sent != Some(command) {
             self.handle
                 .move_to(command.insertion_mm, command.rotation_deg);
@@ -269,11 +189,11 @@ pub struct RigPlugin {
     reference_health: Arc<DeviceHealth>,
     robot_health: Arc<DeviceHealth>,
     rotation: SharedRotation,
-    controls: RigControls,
+    controls: RobotControls,
 }
 
 impl RigPlugin {
-    pub fn controls(&self) -> RigControls {
+    pub fn controls(&self) -> RobotControls {
         self.controls.clone()
     }
 
@@ -310,16 +230,15 @@ impl RigPlugin {
                 "pseudo-terminal (simulated robot, re-homed each run)",
             ),
             rotation: SharedRotation::default(),
-            controls: RigControls {
-                safety: Arc::new(std::sync::Mutex::new(Safety::new(settings_force_limit))),
-                interactive: settings_interactive,
-                target: SharedTarget::new(RobotCommand {
+            controls: RobotControls::new(
+                settings_force_limit,
+                settings_interactive,
+                RobotCommand {
                     insertion_mm: START_INSERTION_MM,
                     rotation_deg: 0.0,
-                }),
-                robot: Arc::default(),
-                max_insertion_mm: max_insertion,
-            },
+                },
+                max_insertion,
+            ),
         }
     }
 

@@ -15,17 +15,11 @@ use nalgebra::Vector3;
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
-use std::sync::{Arc, Mutex};
 
 /// The published targets (thesis Sec. 4.3.4).
 pub const SCENARIOS: [&str; 3] = ["lsa", "bca", "aa"];
 
-/// What the operator asks of the robot.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct RobotCommand {
-    pub insertion_mm: f64,
-    pub rotation_deg: f64,
-}
+pub use crate::robot::controls::{RobotCommand, SharedTarget};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Phase {
@@ -94,24 +88,6 @@ pub struct Operator {
     last_progress: (f64, f64),
     /// Interactive mode: the console's target replaces the script.
     manual: Option<SharedTarget>,
-}
-
-/// A robot target shared with whoever sets it (the console, over REST).
-#[derive(Debug, Clone)]
-pub struct SharedTarget(Arc<Mutex<RobotCommand>>);
-
-impl SharedTarget {
-    pub fn new(at: RobotCommand) -> SharedTarget {
-        SharedTarget(Arc::new(Mutex::new(at)))
-    }
-
-    pub fn set(&self, target: RobotCommand) {
-        *self.0.lock().expect("target lock") = target;
-    }
-
-    pub fn get(&self) -> RobotCommand {
-        *self.0.lock().expect("target lock")
-    }
 }
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

@@ -5,9 +5,13 @@
 //!   reconnect with backoff).
 //! - [`interlock`]: insertion holds on high, stale or invalid force estimates
 //!   until the operator resumes.
+//! - [`controls`]: what the server sees and sets of a robot (target,
+//!   interlock gate, positions), the wrist follower, and a robot driven on a
+//!   serial port of its own.
 //! - [`simulated`]: a robot with PID-controlled axes and encoders on the
 //!   device side of a tty (pseudo-terminal in the tests and the rig).
 
+pub mod controls;
 pub mod interlock;
 pub mod plugin;
 pub mod simulated;

@@ -111,15 +111,111 @@ impl Renderer {
     }
 }
 
+/// The host side of a haptic link, shared by TorMag and the DC motor: the
+/// [`Renderer`] stepped at each link cycle, back to the floor when the
+/// device has not reported within `stale_after` (a new or silent
+/// connection), and the set-point re-sent when it changes by more than a
+/// tolerance or every 100 ms (the devices' watchdogs expect it).
 #[derive(Debug)]
-pub struct TorMagHandle {
+pub struct RenderPacer {
+    pub renderer: Renderer,
+    last_tick: Instant,
+    last_report: Option<Instant>,
+    last_sent: Option<(f64, Instant)>,
+}
+
+/// Longest interval between two set-points sent to a haptic device.
+pub const KEEPALIVE: Duration = Duration::from_millis(100);
+
+impl RenderPacer {
+    pub fn new(renderer: Renderer) -> RenderPacer {
+        RenderPacer {
+            renderer,
+            last_tick: Instant::now(),
+            last_report: None,
+            last_sent: None,
+        }
+    }
+
+    /// The force to render now.
+    pub fn force_n(&mut self, now: Instant, setpoint: Option<ForceSetpoint>) -> f64 {
+        let stale_after = self.renderer.settings.stale_after;
+        if self
+            .last_report
+            .is_none_or(|t| now.duration_since(t) > stale_after)
+        {
+            self.renderer.reset();
+        }
+        let dt = now.duration_since(self.last_tick).as_secs_f64().min(0.1);
+        self.last_tick = now;
+        self.renderer.update(now, setpoint, dt)
+    }
+
+    /// Whether `command` (separation, current...) should go out now.
+    pub fn should_send(&mut self, command: f64, tolerance: f64, now: Instant) -> bool {
+        let due = self.last_sent.is_none_or(|(sent, when)| {
+            (command - sent).abs() > tolerance || now.duration_since(when) > KEEPALIVE
+        });
+        if due {
+            self.last_sent = Some((command, now));
+        }
+        due
+    }
+
+    /// The device reported at `now`.
+    pub fn reported(&mut self, now: Instant) {
+        self.last_report = Some(now);
+    }
+}
+
+/// Anything that renders a force in the surgeon's hand (TorMag, the DC
+/// motor): the pipeline hands it each estimate.
+pub trait Haptic: Send + Sync + std::fmt::Debug {
+    /// The force to render (N) and whether the frame was valid.
+    fn render(&self, force_n: f64, valid: bool);
+}
+
+/// A running haptic plugin: the set-point it renders, what its device last
+/// said, its health. Dropping it stops the plugin.
+#[derive(Debug)]
+pub struct HapticHandle<S> {
     pub setpoint: watch::Sender<Option<ForceSetpoint>>,
-    pub state: watch::Receiver<Option<TorMagState>>,
+    pub state: watch::Receiver<Option<S>>,
     pub health: Arc<DeviceHealth>,
     stop: Arc<AtomicBool>,
 }
 
-impl TorMagHandle {
+/// The plugin side of a [`HapticHandle`]: where its set-points arrive, where
+/// it publishes the device's state, and when to stop.
+pub struct HapticChannels<S> {
+    pub setpoint: watch::Receiver<Option<ForceSetpoint>>,
+    pub state: watch::Sender<Option<S>>,
+    pub stop: Arc<AtomicBool>,
+}
+
+impl<S> HapticHandle<S> {
+    pub fn new(health: Arc<DeviceHealth>) -> (HapticHandle<S>, HapticChannels<S>) {
+        let (setpoint, setpoint_rx) = watch::channel(None);
+        let (state_tx, state) = watch::channel(None);
+        let stop = Arc::new(AtomicBool::new(false));
+        (
+            HapticHandle {
+                setpoint,
+                state,
+                health,
+                stop: stop.clone(),
+            },
+            HapticChannels {
+                setpoint: setpoint_rx,
+                state: state_tx,
+                stop,
+            },
+        )
+    }
+}
+
+impl<S> HapticHandle<S> {
+    /// The force to render (N) and whether the frame was valid.
     pub fn render(&self, force_n: f64, valid: bool) {
         self.setpoint.send_replace(Some(ForceSetpoint {
             force_n,
@@ -129,11 +225,19 @@ impl TorMagHandle {
     }
 }
 
-impl Drop for TorMagHandle {
+impl<S: Send + Sync + std::fmt::Debug> Haptic for HapticHandle<S> {
+    fn render(&self, force_n: f64, valid: bool) {
+        HapticHandle::render(self, force_n, valid);
+    }
+}
+
+impl<S> Drop for HapticHandle<S> {
     fn drop(&mut self) {
         self.stop.store(true, Ordering::Relaxed);
     }
 }
+
+pub type TorMagHandle = HapticHandle<TorMagState>;
 
 /// Starts the plugin on the serial port at `path`.
 pub fn spawn(path: PathBuf, settings: HapticSettings) -> TorMagHandle {
@@ -143,40 +247,21 @@ pub fn spawn(path: PathBuf, settings: HapticSettings) -> TorMagHandle {
         &format!("TorMag haptic brake, serial {}", path.display()),
         Duration::from_millis(300),
     );
-    let (setpoint, setpoint_rx) = watch::channel(None);
-    let (state_tx, state) = watch::channel(None);
-    let stop = Arc::new(AtomicBool::new(false));
-    let handle = TorMagHandle {
-        setpoint,
-        state,
-        health: health.clone(),
-        stop: stop.clone(),
-    };
+    let (handle, channels) = TorMagHandle::new(health.clone());
+    let HapticChannels {
+        setpoint: setpoint_rx,
+        state: state_tx,
+        stop,
+    } = channels;
     std::thread::spawn(move || {
-        let renderer = std::cell::RefCell::new(Renderer::new(settings.clone()));
-        let last = std::cell::Cell::new(Instant::now());
-        let last_report = std::cell::Cell::new(None::<Instant>);
-        let last_sent = std::cell::Cell::new((f64::NAN, Instant::now()));
+        let pacer = std::cell::RefCell::new(RenderPacer::new(Renderer::new(settings.clone())));
         let seq = std::cell::Cell::new(0u32);
         let outgoing = || {
             let now = Instant::now();
-            // A link that has not reported lately starts again from the floor.
-            if last_report
-                .get()
-                .is_none_or(|t| now.duration_since(t) > settings.stale_after)
-            {
-                renderer.borrow_mut().reset();
-            }
-            let dt = now.duration_since(last.get()).as_secs_f64().min(0.1);
-            last.set(now);
-            let force = renderer.borrow_mut().update(now, *setpoint_rx.borrow(), dt);
+            let mut pacer = pacer.borrow_mut();
+            let force = pacer.force_n(now, *setpoint_rx.borrow());
             let plan = settings.curve.plan(force);
-            let (sent, when) = last_sent.get();
-            if (plan.separation_mm - sent).abs() > 0.02
-                || sent.is_nan()
-                || now.duration_since(when) > Duration::from_millis(100)
-            {
-                last_sent.set((plan.separation_mm, now));
+            if pacer.should_send(plan.separation_mm, 0.02, now) {
                 seq.set(seq.get().wrapping_add(1));
                 vec![Command::Separation {
                     seq: seq.get(),
@@ -195,12 +280,12 @@ pub fn spawn(path: PathBuf, settings: HapticSettings) -> TorMagHandle {
                 ..
             }) => {
                 let now = Instant::now();
-                last_report.set(Some(now));
+                pacer.borrow_mut().reported(now);
                 state_tx.send_replace(Some(TorMagState {
                     separation_mm,
                     torque_mnm,
                     measured_force_n: 2.0 * torque_mnm / settings.curve.roller_diameter_mm,
-                    rendering_force_n: renderer.borrow().rendering_n,
+                    rendering_force_n: pacer.borrow().renderer.rendering_n,
                     flags,
                     received_at: now,
                 }));

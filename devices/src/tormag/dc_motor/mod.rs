@@ -10,14 +10,24 @@
 //! pole-zero cancellation of the electrical pole for a 150 Hz current loop,
 //! and saturates at the 24 V supply with anti-windup. Unlike TorMag it can
 //! render down to zero force, and it must keep current flowing to render any.
+//!
+//! - [`wire`]: the driver's serial protocol (`DCM1`): current set-points
+//!   out, measured current and roller speed back, a 300 ms watchdog.
+//! - [`simulated`]: the driver (this current loop on the simulated motor)
+//!   behind a tty.
+//! - [`spawn`]: the serial plugin, with TorMag's ramps and fall-back
+//!   ([`super::plugin::RenderPacer`]) down to 0 N.
 
-use super::plugin::{ForceSetpoint, HapticSettings, Renderer};
+pub mod simulated;
+pub mod wire;
+
+use super::plugin::{HapticChannels, HapticHandle, HapticSettings, RenderPacer, Renderer};
 use crate::health::DeviceHealth;
-use protocol::{DeviceKind, DeviceStatus};
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
+use crate::serial::run_line_link;
+use protocol::DeviceKind;
+use std::path::PathBuf;
 use std::time::{Duration, Instant};
-use tokio::sync::watch;
+use wire::{Command, Report, FLAG_FAULT};
 
 /// Motor constants and the roller.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -65,6 +75,8 @@ pub struct CurrentLoop {
     pub current_a: f64,
     /// Sensor resolution, A.
     pub sensor_resolution_a: f64,
+    /// The voltage applied in the last period, V.
+    pub voltage_v: f64,
 }
 
 impl CurrentLoop {
@@ -79,6 +91,7 @@ impl CurrentLoop {
             integral: 0.0,
             current_a: 0.0,
             sensor_resolution_a: 0.01,
+            voltage_v: 0.0,
         }
     }
 
@@ -93,6 +106,7 @@ impl CurrentLoop {
         if v == unsaturated {
             self.integral += error * self.period_s;
         }
+        self.voltage_v = v;
         // Exact integration of the RL circuit over the period (the electrical
         // time constant, 0.1 ms, is shorter than the period).
         let m = &self.motor;
@@ -108,83 +122,90 @@ impl CurrentLoop {
     }
 }
 
-/// What the DC-motor renderer last did.
+/// What the DC-motor driver last reported, and what the plugin asked.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DcMotorState {
     pub current_a: f64,
-    /// Force on the catheter from the motor torque, N.
+    /// Force on the catheter from the measured current, N.
     pub force_n: f64,
     /// The force being rendered after the ramps, N.
     pub rendering_force_n: f64,
+    /// The roller's speed (the surgeon's pushing), rad/s.
+    pub roller_speed_rad_s: f64,
+    pub flags: u32,
+    pub received_at: Instant,
 }
 
 pub const DC_MOTOR_ID: &str = "dc-motor";
 
-/// The DC-motor haptic plugin: the same set-points, ramps and fall-back as
-/// TorMag's ([`super::plugin::Renderer`], floor 0 N), the PI current loop at
-/// 1 kHz on its own thread, here driving the simulated motor.
-pub struct DcMotorHandle {
-    pub setpoint: watch::Sender<Option<ForceSetpoint>>,
-    pub state: watch::Receiver<Option<DcMotorState>>,
-    pub health: Arc<DeviceHealth>,
-    stop: Arc<AtomicBool>,
-}
+pub type DcMotorHandle = HapticHandle<DcMotorState>;
 
-impl DcMotorHandle {
-    pub fn render(&self, force_n: f64, valid: bool) {
-        self.setpoint.send_replace(Some(ForceSetpoint {
-            force_n,
-            valid,
-            at: Instant::now(),
-        }));
-    }
-}
-
-impl Drop for DcMotorHandle {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-    }
-}
-
-/// Starts the renderer on a simulated motor; `roller_speed_rad_s` is the
-/// surgeon's pushing seen at the roller.
-pub fn spawn(motor: DcMotor, settings: HapticSettings, roller_speed_rad_s: f64) -> DcMotorHandle {
+/// Starts the DC-motor plugin on the driver's serial port at `path`: each
+/// link cycle the force to render (ramps and fall-back as TorMag's, floor
+/// 0 N) becomes a current set-point I = F r / k_T.
+pub fn spawn(path: PathBuf, motor: DcMotor, settings: HapticSettings) -> DcMotorHandle {
     let health = DeviceHealth::new(
         DC_MOTOR_ID,
         DeviceKind::HapticBrake,
-        "DC-motor haptic renderer (simulated Faulhaber 3242, PI current loop)",
-        Duration::from_millis(100),
+        &format!("DC-motor haptic renderer, serial {}", path.display()),
+        Duration::from_millis(300),
     );
-    let (setpoint, setpoint_rx) = watch::channel(None);
-    let (state_tx, state) = watch::channel(None);
-    let stop = Arc::new(AtomicBool::new(false));
-    let handle = DcMotorHandle {
+    let (handle, channels) = DcMotorHandle::new(health.clone());
+    let HapticChannels {
         setpoint,
         state,
-        health: health.clone(),
-        stop: stop.clone(),
-    };
+        stop,
+    } = channels;
     std::thread::spawn(move || {
-        let mut current_loop = CurrentLoop::new(motor);
-        let mut renderer = Renderer::with_floor(settings, 0.0);
-        health.set_status(DeviceStatus::Connected, "");
-        let start = Instant::now();
-        for k in 1u64.. {
-            if stop.load(Ordering::Relaxed) {
-                return;
-            }
+        let pacer = std::cell::RefCell::new(RenderPacer::new(Renderer::with_floor(settings, 0.0)));
+        let seq = std::cell::Cell::new(0u32);
+        let outgoing = || {
             let now = Instant::now();
-            let force = renderer.update(now, *setpoint_rx.borrow(), current_loop.period_s);
-            let measured = current_loop.step(motor.current_for_force(force), roller_speed_rad_s);
-            state_tx.send_replace(Some(DcMotorState {
-                current_a: measured,
-                force_n: current_loop.force_n(),
-                rendering_force_n: force,
-            }));
-            health.record_sample(now);
-            let due = start + Duration::from_secs_f64(k as f64 * current_loop.period_s);
-            std::thread::sleep(due.saturating_duration_since(Instant::now()));
-        }
+            let mut pacer = pacer.borrow_mut();
+            let force = pacer.force_n(now, *setpoint.borrow());
+            let current_ma = motor.current_for_force(force) * 1e3;
+            if pacer.should_send(current_ma, 1.0, now) {
+                seq.set(seq.get().wrapping_add(1));
+                vec![Command::Current {
+                    seq: seq.get(),
+                    current_ma,
+                }
+                .encode()]
+            } else {
+                Vec::new()
+            }
+        };
+        let on_line = |line: &str| match Report::decode(line) {
+            Ok(Report::Status {
+                current_ma,
+                roller_speed_rad_s,
+                flags,
+                ..
+            }) => {
+                let now = Instant::now();
+                pacer.borrow_mut().reported(now);
+                let current_a = current_ma * 1e-3;
+                state.send_replace(Some(DcMotorState {
+                    current_a,
+                    force_n: motor.force_for_current(current_a),
+                    rendering_force_n: pacer.borrow().renderer.rendering_n,
+                    roller_speed_rad_s,
+                    flags,
+                    received_at: now,
+                }));
+                if flags & FLAG_FAULT != 0 {
+                    health.record_error("the motor driver reports a fault");
+                } else {
+                    health.record_sample(now);
+                }
+            }
+            Ok(Report::Ack { .. }) => {}
+            Ok(Report::Nak { seq, reason }) => {
+                health.record_error(format!("the motor driver refused {seq}: {reason}"))
+            }
+            Err(e) => health.record_error(format!("malformed line from the motor driver: {e}")),
+        };
+        run_line_link(&path, &health, &stop, outgoing, on_line);
     });
     handle
 }
@@ -219,22 +240,36 @@ mod tests {
         assert!(lp.force_n().abs() < 0.012, "{}", lp.force_n());
     }
 
+    /// The plugin and the simulated driver over a real pseudo-terminal.
     #[test]
     fn the_plugin_renders_set_points_and_releases_when_they_stop() {
-        let motor = spawn(DcMotor::thesis(), HapticSettings::default(), 0.5);
+        let pty = crate::serial::PseudoTerminal::open().unwrap();
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let port = pty.master.try_clone().unwrap();
+        let device_stop = stop.clone();
+        // The surgeon pushes at 10 mm/s: the roller turns at 0.5 rad/s.
+        let driver = simulated::DcMotorDriver::new(DcMotor::thesis(), 0.5);
+        std::thread::spawn(move || simulated::serve_on(port, driver, device_stop));
+        let motor = spawn(
+            pty.path.clone(),
+            DcMotor::thesis(),
+            HapticSettings::default(),
+        );
         let start = Instant::now();
-        while start.elapsed() < Duration::from_millis(900) {
+        while start.elapsed() < Duration::from_millis(1200) {
             motor.render(1.5, true);
             std::thread::sleep(Duration::from_millis(30));
         }
         let s = motor.state.borrow().unwrap();
-        assert!((s.force_n - 1.5).abs() < 0.02, "{s:?}");
+        assert!((s.force_n - 1.5).abs() < 0.03, "{s:?}");
+        assert!((s.roller_speed_rad_s - 0.5).abs() < 1e-3, "{s:?}");
         // Estimates stop: after 200 ms it ramps down at 2 N/s, to zero.
         std::thread::sleep(Duration::from_millis(1200));
         let s = motor.state.borrow().unwrap();
         assert!(
-            s.rendering_force_n.abs() < 1e-9 && s.force_n.abs() < 0.02,
+            s.rendering_force_n.abs() < 1e-9 && s.force_n.abs() < 0.03,
             "{s:?}"
         );
+        stop.store(true, std::sync::atomic::Ordering::Relaxed);
     }
 }
