@@ -22,8 +22,12 @@
 //! material velocity needs the frame history and comes with the estimate
 //! command's sequence handling.
 
+use super::moment_balance::{
+    bic, effective_samples, summarize, Balance, FittedLoads, Station, CURVATURE_RESOLUTION_PER_MM,
+    MIN_CONTACT_FORCE_N,
+};
 use super::{Contact, ForceEstimate};
-use crate::shape::{FittedModel, Shape};
+use crate::shape::Shape;
 use nalgebra::{DMatrix, DVector, Vector3};
 
 /// Settings of [`estimate`].
@@ -65,22 +69,6 @@ impl BalanceOptions {
             tip_moment_nmm: None,
         }
     }
-}
-
-/// A point on the fitted centerline with its normal-plane axes.
-#[derive(Debug, Clone, Copy)]
-struct Station {
-    s: f64,
-    position: Vector3<f64>,
-    d2: Vector3<f64>,
-    d3: Vector3<f64>,
-}
-
-/// The evaluation points and the measured moment's components there.
-struct Balance {
-    stations: Vec<Station>,
-    /// Measured moment minus the known tip moment, as 2 J components.
-    rhs: DVector<f64>,
 }
 
 /// The 2 J x 2 block of one locus: normal components (n1, n2) of its force
@@ -125,19 +113,6 @@ fn solve(blocks: &[&DMatrix<f64>], rhs: &DVector<f64>) -> Option<(DVector<f64>, 
     Some((x, rss))
 }
 
-/// Curvature a fitted centerline cannot resolve, 1/mm.
-const CURVATURE_RESOLUTION_PER_MM: f64 = 1e-4;
-
-/// Effective number of independent observations: two bending components
-/// per effective parameter of the shape fit.
-fn effective_samples(shape: &Shape) -> f64 {
-    let dof = match &shape.report.model {
-        FittedModel::Bezier { degree, .. } => (*degree + 1) as f64,
-        FittedModel::Composite { effective_dof, .. } => *effective_dof,
-    };
-    2.0 * dof.max(2.0)
-}
-
 /// Whether every contact of a solution is significant: force above the
 /// resolution and above `SIGNIFICANCE` standard deviations of its estimate
 /// (a pair of large opposite forces that only fits noise is not).
@@ -161,56 +136,17 @@ fn all_significant(
     })
 }
 
-/// Smallest contact force reported, N (a tenth of the thesis's 0.1 N peak
-/// threshold).
-const MIN_CONTACT_FORCE_N: f64 = 0.01;
 /// Standard deviations a contact force must exceed.
 const SIGNIFICANCE: f64 = 3.0;
-
-fn bic(rss: f64, n: f64, parameters: usize) -> f64 {
-    n * (rss.max(1e-300) / n).ln() + parameters as f64 * n.ln()
-}
 
 /// Estimates the contact forces of one fitted frame.
 pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
     let ei = options.ei_nmm2;
     let tip_moment = options.tip_moment_nmm.unwrap_or_else(Vector3::zeros);
     let j = options.evaluations.max(4);
-    let stations: Vec<_> = (0..j)
-        .map(|k| {
-            let s = options.s_min + (options.s_max - options.s_min) * k as f64 / (j - 1) as f64;
-            let x = shape.sample(s);
-            (s, x.position_mm, x.frame.d2, x.frame.d3, x.bending_u_per_mm)
-        })
-        .collect();
-    let mut rhs = DVector::zeros(2 * j);
-    for (row, (_, _, d2, d3, u)) in stations.iter().enumerate() {
-        // m = EI (u2 d2 + u3 d3); components along d2 and d3, less the tip moment.
-        rhs[2 * row] = ei * u.y - tip_moment.dot(d2);
-        rhs[2 * row + 1] = ei * u.z - tip_moment.dot(d3);
-    }
-    let balance = Balance {
-        stations: stations
-            .iter()
-            .map(|(s, c, d2, d3, _)| Station {
-                s: *s,
-                position: *c,
-                d2: *d2,
-                d3: *d3,
-            })
-            .collect(),
-        rhs,
-    };
+    let balance = Balance::measure(shape, ei, &tip_moment, options.s_min, options.s_max, j);
 
-    let locus_at = |sigma: f64| {
-        let x = shape.sample(sigma);
-        Station {
-            s: sigma,
-            position: x.position_mm,
-            d2: x.frame.d2,
-            d3: x.frame.d3,
-        }
-    };
+    let locus_at = |sigma: f64| Station::at(shape, sigma);
     let candidates: Vec<_> = (1..=options.candidates)
         .map(|k| options.s_min + (1.0 - options.s_min) * k as f64 / options.candidates as f64)
         .map(locus_at)
@@ -328,7 +264,7 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
             None => break (x, rss),
         }
     };
-    let set: Vec<&DMatrix<f64>> = loci_blocks.iter().collect();
+    let mut unit_forces = Vec::with_capacity(2 * loci.len());
     let contacts: Vec<Contact> = loci
         .iter()
         .enumerate()
@@ -339,6 +275,7 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
                 d3: n2,
                 ..
             } = locus_at(sigma);
+            unit_forces.extend([n1, n2]);
             Contact {
                 s: sigma,
                 position_mm: c,
@@ -346,57 +283,28 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
             }
         })
         .collect();
-    let total: Vector3<f64> = contacts.iter().map(|c| c.force_n).sum();
-    let base_force_n = -total;
-    let port = shape.sample(0.0);
-    let base_moment_nmm = -(contacts
+    let port = shape.sample(0.0).position_mm;
+    let moment_about_port_nmm = contacts
         .iter()
-        .map(|c| (c.position_mm - port.position_mm).cross(&c.force_n))
-        .sum::<Vector3<f64>>()
-        + tip_moment);
-    let insertion_force_n = base_force_n.norm();
-    let tip_force_n = contacts
-        .iter()
-        .filter(|c| c.s > 1.0 - spacing)
-        .map(|c| c.force_n)
+        .map(|c| (c.position_mm - port).cross(&c.force_n))
         .sum();
-
-    // Uncertainty: residual variance through the normal equations, with the
-    // correlated-sample inflation, then the stiffness in quadrature.
-    let uncertainty_n = (!contacts.is_empty()).then(|| {
-        let p = 2 * contacts.len();
-        let dof = (n_eff - p as f64).max(1.0);
-        let sigma2 = rss / scale / dof;
-        let a = DMatrix::from_fn(balance.rhs.len(), p, |r, c| set[c / 2][(r, c % 2)]);
-        let covariance = (a.transpose() * &a)
-            .try_inverse()
-            .map(|inv| inv * sigma2 * scale)
-            .unwrap_or_else(|| DMatrix::zeros(p, p));
-        // d|base| / d x: base = -sum(n1 x1 + n2 x2).
-        let direction = if insertion_force_n > 0.0 {
-            base_force_n / insertion_force_n
-        } else {
-            Vector3::zeros()
-        };
-        let gradient = DVector::from_fn(p, |c, _| {
-            let Station { d2: n1, d3: n2, .. } = locus_at(contacts[c / 2].s);
-            -direction.dot(if c % 2 == 0 { &n1 } else { &n2 })
-        });
-        let fit_var = (gradient.transpose() * covariance * &gradient)[(0, 0)].max(0.0);
-        (fit_var + (options.ei_rel_uncertainty * insertion_force_n).powi(2)).sqrt()
+    let design = DMatrix::from_fn(balance.rows(), 2 * loci.len(), |r, c| {
+        loci_blocks[c / 2][(r, c % 2)]
     });
-
-    ForceEstimate {
-        insertion_force_n,
-        axial_force_n: base_force_n.dot(&port.frame.d1),
-        base_force_n,
-        base_moment_nmm,
-        contacts,
-        tip_force_n,
-        friction_n: Vector3::zeros(),
-        residual_nmm: (rss / (2 * j) as f64).sqrt(),
-        uncertainty_n,
-    }
+    summarize(
+        shape,
+        FittedLoads {
+            contacts,
+            moment_about_port_nmm,
+            design,
+            unit_forces,
+            rss,
+            tip_from_s: 1.0 - spacing,
+        },
+        n_eff,
+        options.ei_rel_uncertainty,
+        &tip_moment,
+    )
 }
 
 #[cfg(test)]

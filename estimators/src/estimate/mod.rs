@@ -8,6 +8,7 @@
 //! catheter. Moments in N*mm, world frame.
 
 pub mod balance;
+mod moment_balance;
 pub mod steerable;
 
 use nalgebra::Vector3;

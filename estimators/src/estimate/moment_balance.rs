@@ -1,0 +1,165 @@
+//! The measured side of the moment balance along the rod, shared by
+//! `balance` and `icord` (NOTES.md: the well-posed form of iCORD's Eq.
+//! 73-76): stations along the fitted centerline with their normal-plane
+//! axes, the bending moment EI u there (less a known tip moment), the
+//! effective sample size of the fit, and the assembly of the port's force,
+//! moment and uncertainty from fitted loads.
+
+use super::{Contact, ForceEstimate};
+use crate::shape::{FittedModel, Shape};
+use nalgebra::{DMatrix, DVector, Vector3};
+
+/// A point on the fitted centerline with its normal-plane axes.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Station {
+    pub s: f64,
+    pub position: Vector3<f64>,
+    pub d2: Vector3<f64>,
+    pub d3: Vector3<f64>,
+}
+
+impl Station {
+    pub fn at(shape: &Shape, s: f64) -> Station {
+        let x = shape.sample(s);
+        Station {
+            s,
+            position: x.position_mm,
+            d2: x.frame.d2,
+            d3: x.frame.d3,
+        }
+    }
+}
+
+/// The evaluation stations and the measured moment's components there.
+pub(crate) struct Balance {
+    pub stations: Vec<Station>,
+    /// Measured moment minus the known tip moment, as 2 J components
+    /// (along d2, d3 of each station), N*mm.
+    pub rhs: DVector<f64>,
+}
+
+impl Balance {
+    /// J stations evenly over [s_min, s_max]: m = EI (u2 d2 + u3 d3) less
+    /// the tip moment's components.
+    pub fn measure(
+        shape: &Shape,
+        ei_nmm2: f64,
+        tip_moment_nmm: &Vector3<f64>,
+        s_min: f64,
+        s_max: f64,
+        j: usize,
+    ) -> Balance {
+        let mut stations = Vec::with_capacity(j);
+        let mut rhs = DVector::zeros(2 * j);
+        for k in 0..j {
+            let s = s_min + (s_max - s_min) * k as f64 / (j - 1) as f64;
+            let x = shape.sample(s);
+            let (d2, d3, u) = (x.frame.d2, x.frame.d3, x.bending_u_per_mm);
+            rhs[2 * k] = ei_nmm2 * u.y - tip_moment_nmm.dot(&d2);
+            rhs[2 * k + 1] = ei_nmm2 * u.z - tip_moment_nmm.dot(&d3);
+            stations.push(Station {
+                s,
+                position: x.position_mm,
+                d2,
+                d3,
+            });
+        }
+        Balance { stations, rhs }
+    }
+
+    pub fn rows(&self) -> usize {
+        self.rhs.len()
+    }
+}
+
+/// Curvature a fitted centerline cannot resolve, 1/mm.
+pub(crate) const CURVATURE_RESOLUTION_PER_MM: f64 = 1e-4;
+
+/// Smallest contact force reported, N (a tenth of the thesis's 0.1 N peak
+/// threshold).
+pub(crate) const MIN_CONTACT_FORCE_N: f64 = 0.01;
+
+/// Effective number of independent observations: two bending components
+/// per effective parameter of the shape fit.
+pub(crate) fn effective_samples(shape: &Shape) -> f64 {
+    let dof = match &shape.report.model {
+        FittedModel::Bezier { degree, .. } => (*degree + 1) as f64,
+        FittedModel::Composite { effective_dof, .. } => *effective_dof,
+    };
+    2.0 * dof.max(2.0)
+}
+
+/// Bayesian information criterion of a least-squares fit.
+pub(crate) fn bic(rss: f64, n: f64, parameters: usize) -> f64 {
+    n * (rss.max(1e-300) / n).ln() + parameters as f64 * n.ln()
+}
+
+/// Fitted loads, ready to be summed at the port.
+pub(crate) struct FittedLoads {
+    pub contacts: Vec<Contact>,
+    /// Sum over the loads of their moment about the port, N*mm.
+    pub moment_about_port_nmm: Vector3<f64>,
+    /// The design matrix (2 J x p) the coefficients were solved with.
+    pub design: DMatrix<f64>,
+    /// Force on the catheter per unit of each coefficient (p vectors).
+    pub unit_forces: Vec<Vector3<f64>>,
+    /// Residual sum of squares, N^2*mm^2.
+    pub rss: f64,
+    /// Contacts at or beyond this s are the tip load.
+    pub tip_from_s: f64,
+}
+
+/// The estimate from fitted loads: port force and moment by equilibrium,
+/// the fit's uncertainty through the normal equations (inflated for the
+/// correlated stations, `n_eff`) and the stiffness's in quadrature.
+pub(crate) fn summarize(
+    shape: &Shape,
+    loads: FittedLoads,
+    n_eff: f64,
+    ei_rel_uncertainty: f64,
+    tip_moment_nmm: &Vector3<f64>,
+) -> ForceEstimate {
+    let rows = loads.design.nrows().max(1);
+    let scale = rows as f64 / n_eff;
+    let total: Vector3<f64> = loads.contacts.iter().map(|c| c.force_n).sum();
+    let base_force_n = -total;
+    let port = shape.sample(0.0);
+    let base_moment_nmm = -(loads.moment_about_port_nmm + tip_moment_nmm);
+    let insertion_force_n = base_force_n.norm();
+    let tip_force_n = loads
+        .contacts
+        .iter()
+        .filter(|c| c.s >= loads.tip_from_s)
+        .map(|c| c.force_n)
+        .sum();
+    let p = loads.design.ncols();
+    let uncertainty_n = (p > 0).then(|| {
+        let dof = (n_eff - p as f64).max(1.0);
+        let sigma2 = loads.rss / scale / dof;
+        let a = &loads.design;
+        let covariance = (a.transpose() * a)
+            .try_inverse()
+            .map(|inv| inv * sigma2 * scale)
+            .unwrap_or_else(|| DMatrix::zeros(p, p));
+        let direction = if insertion_force_n > 0.0 {
+            base_force_n / insertion_force_n
+        } else {
+            Vector3::zeros()
+        };
+        // base = -sum(coefficient * unit force).
+        let gradient = DVector::from_fn(p, |c, _| -direction.dot(&loads.unit_forces[c]));
+        let fit_var = (gradient.transpose() * covariance * &gradient)[(0, 0)].max(0.0);
+        (fit_var + (ei_rel_uncertainty * insertion_force_n).powi(2)).sqrt()
+    });
+    ForceEstimate {
+        insertion_force_n,
+        axial_force_n: base_force_n.dot(&port.frame.d1),
+        base_force_n,
+        base_moment_nmm,
+        contacts: loads.contacts,
+        tip_force_n,
+        friction_n: Vector3::zeros(),
+        residual_nmm: (loads.rss / rows as f64).sqrt(),
+        uncertainty_n,
+    }
+}
