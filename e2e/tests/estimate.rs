@@ -182,7 +182,10 @@ fn bench_estimators_reports_accuracy_and_latency_per_method() {
         .iter()
         .map(|r| r["method"].as_str().unwrap())
         .collect();
-    assert_eq!(methods, ["balance", "balance", "steerable"]);
+    assert_eq!(
+        methods,
+        ["balance", "balance", "icord", "icord", "steerable"]
+    );
     for r in &reports {
         for key in ["mae_n", "max_error_n", "median_ms", "p95_ms"] {
             let v = r[key].as_f64().unwrap_or(f64::NAN);
@@ -196,5 +199,11 @@ fn bench_estimators_reports_accuracy_and_latency_per_method() {
         "{}",
         reports[1]
     );
-    assert_eq!(reports[2]["count"], 9);
+    // icord within the clinical requirement (0.2 N) on the same sample.
+    assert!(
+        reports[3]["mae_n"].as_f64().unwrap() < 0.2,
+        "{}",
+        reports[3]
+    );
+    assert_eq!(reports[4]["count"], 9);
 }

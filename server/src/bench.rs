@@ -6,7 +6,8 @@
 use crate::cli::BenchArgs;
 use estimators::catheter::Catheter;
 use estimators::estimate::balance::{self, BalanceOptions};
-use estimators::estimate::steerable;
+use estimators::estimate::icord::{self, IcordOptions};
+use estimators::estimate::{steerable, ForceEstimate};
 use estimators::shape::{fit, FitOptions};
 use estimators::synthetic::{loaded_catheter, random_spec, steerable_section, STEREO_NOISE_MM};
 use nalgebra::Vector2;
@@ -62,19 +63,22 @@ fn ms(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3
 }
 
-pub fn run(args: BenchArgs) -> Result<(), String> {
-    let runway = Catheter::builtin(estimators::catheter::RUNWAY_6FR).map_err(|e| e.to_string())?;
-    let ei = runway.bending_stiffness_nmm2();
-    let options = BalanceOptions::new(ei, runway.stiffness_rel_uncertainty);
-    let mut reports = Vec::new();
+/// A frame-by-frame force estimator on fitted shapes.
+type Estimator<'a> = &'a dyn Fn(&estimators::shape::Shape) -> ForceEstimate;
 
-    // balance: 1-3 normal loads of 0.05-0.5 N on a 60 mm RunWay 6Fr segment,
-    // 400 points with stereo noise.
+/// `method` on 1-3 normal loads of 0.05-0.5 N on a 60 mm RunWay 6Fr
+/// segment, 400 points with stereo noise (the same cases for every method).
+fn forward_rod_cases(
+    method: &'static str,
+    estimate: Estimator,
+    ei: f64,
+    args: &BenchArgs,
+) -> Result<MethodReport, String> {
     let mut rng = rand::rngs::StdRng::seed_from_u64(args.seed);
     let (mut errors, mut times, mut with_fit) = (Vec::new(), Vec::new(), Vec::new());
     let (mut hits, mut loci) = (0usize, 0usize);
     for k in 0..args.cases {
-        eprint!("\rcathsense: balance case {}/{}", k + 1, args.cases);
+        eprint!("\rcathsense: {method} case {}/{}", k + 1, args.cases);
         let spec = random_spec(&mut rng, 60.0, 1 + k % 3);
         let case = loaded_catheter(
             60.0,
@@ -88,7 +92,7 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
         let started = Instant::now();
         let shape = fit(&case.points_mm, &FitOptions::default()).map_err(|e| e.to_string())?;
         let estimating = Instant::now();
-        let e = balance::estimate(&shape, &options);
+        let e = estimate(&shape);
         times.push(ms(estimating));
         with_fit.push(ms(started));
         errors.push((e.insertion_force_n - case.base_force_n().norm()).abs());
@@ -102,8 +106,8 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
         }
     }
     eprintln!();
-    reports.push(report(
-        "balance",
+    Ok(report(
+        method,
         format!(
             "{} forward-rod frames, 1-3 contacts, stereo noise",
             args.cases
@@ -112,43 +116,64 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
         times,
         with_fit,
         Some(hits as f64 / loci.max(1) as f64),
-    ));
+    ))
+}
 
-    // balance on the sample insertion against its recorded truth.
-    if let (Ok(frames), Ok(truth)) = (
+/// `method` on the sample insertion against its recorded truth, if the
+/// files are there.
+fn sample_cases(
+    method: &'static str,
+    estimate: Estimator,
+    args: &BenchArgs,
+) -> Result<Option<MethodReport>, String> {
+    let (Ok(frames), Ok(truth)) = (
         std::fs::read_to_string(&args.sample_frames),
         std::fs::read_to_string(&args.sample_truth),
-    ) {
-        let frames =
-            devices::input::parse_frames(&args.sample_frames.display().to_string(), &frames)
-                .map_err(|e| e.to_string())?;
-        let truth = devices::input::parse_truth(&args.sample_truth.display().to_string(), &truth)
-            .map_err(|e| e.to_string())?;
-        let (mut errors, mut times, mut with_fit) = (Vec::new(), Vec::new(), Vec::new());
-        let mut previous_degree = None;
-        for (frame, truth) in frames.iter().zip(&truth) {
-            let started = Instant::now();
-            let options_fit = FitOptions {
-                inserted_length_mm: frame.inserted_length_mm,
-                previous_degree,
-                ..FitOptions::default()
-            };
-            let shape = fit(&frame.points_mm, &options_fit).map_err(|e| e.to_string())?;
-            previous_degree = shape.bezier_degree();
-            let estimating = Instant::now();
-            let e = balance::estimate(&shape, &options);
-            times.push(ms(estimating));
-            with_fit.push(ms(started));
-            errors.push((e.insertion_force_n - truth.insertion_force_n).abs());
-        }
-        reports.push(report(
-            "balance",
-            format!("sample insertion ({} frames, recorded truth)", frames.len()),
-            &errors,
-            times,
-            with_fit,
-            None,
-        ));
+    ) else {
+        return Ok(None);
+    };
+    let frames = devices::input::parse_frames(&args.sample_frames.display().to_string(), &frames)
+        .map_err(|e| e.to_string())?;
+    let truth = devices::input::parse_truth(&args.sample_truth.display().to_string(), &truth)
+        .map_err(|e| e.to_string())?;
+    let (mut errors, mut times, mut with_fit) = (Vec::new(), Vec::new(), Vec::new());
+    let mut previous_degree = None;
+    for (frame, truth) in frames.iter().zip(&truth) {
+        let started = Instant::now();
+        let options_fit = FitOptions {
+            inserted_length_mm: frame.inserted_length_mm,
+            previous_degree,
+            ..FitOptions::default()
+        };
+        let shape = fit(&frame.points_mm, &options_fit).map_err(|e| e.to_string())?;
+        previous_degree = shape.bezier_degree();
+        let estimating = Instant::now();
+        let e = estimate(&shape);
+        times.push(ms(estimating));
+        with_fit.push(ms(started));
+        errors.push((e.insertion_force_n - truth.insertion_force_n).abs());
+    }
+    Ok(Some(report(
+        method,
+        format!("sample insertion ({} frames, recorded truth)", frames.len()),
+        &errors,
+        times,
+        with_fit,
+        None,
+    )))
+}
+
+pub fn run(args: BenchArgs) -> Result<(), String> {
+    let runway = Catheter::builtin(estimators::catheter::RUNWAY_6FR).map_err(|e| e.to_string())?;
+    let ei = runway.bending_stiffness_nmm2();
+    let balance_options = BalanceOptions::new(ei, runway.stiffness_rel_uncertainty);
+    let icord_options = IcordOptions::new(ei, runway.stiffness_rel_uncertainty);
+    let balance: Estimator = &|shape| balance::estimate(shape, &balance_options);
+    let icord: Estimator = &|shape| icord::estimate(shape, &icord_options);
+    let mut reports = Vec::new();
+    for (method, estimate) in [("balance", balance), ("icord", icord)] {
+        reports.push(forward_rod_cases(method, estimate, ei, &args)?);
+        reports.extend(sample_cases(method, estimate, &args)?);
     }
 
     // steerable: Table 5.1's sections.

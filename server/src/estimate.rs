@@ -4,6 +4,7 @@
 use crate::cli::EstimateArgs;
 use crate::inputs;
 use estimators::estimate::balance::{self, BalanceOptions};
+use estimators::estimate::icord::{self, IcordOptions};
 use estimators::estimate::{steerable, Contact, ForceEstimate};
 use estimators::shape::{self, FitOptions};
 use nalgebra::{Vector2, Vector3};
@@ -11,9 +12,9 @@ use serde::Serialize;
 use std::time::Instant;
 
 /// Methods this build implements.
-pub const METHODS: &[&str] = &["balance", "steerable"];
+pub const METHODS: &[&str] = &["balance", "icord", "steerable"];
 /// Methods the thesis and the product define that are not built yet.
-const PLANNED: &[&str] = &["icord", "icord-published", "ifem", "ifem-published"];
+const PLANNED: &[&str] = &["icord-published", "ifem", "ifem-published"];
 
 #[derive(Debug, Serialize)]
 struct ContactLine {
@@ -203,6 +204,11 @@ pub fn run(args: EstimateArgs) -> Result<(), String> {
                 return invalid("steerable needs the frame's tip_moment (N*mm)".into())
             }
             ("steerable", Some(m)) => estimate_steerable(&shape, options.ei_nmm2, m),
+            ("icord", tip_moment) => {
+                let mut options = IcordOptions::new(options.ei_nmm2, options.ei_rel_uncertainty);
+                options.tip_moment_nmm = tip_moment.map(|m| bending_plane(&shape).normal * m);
+                icord::estimate(&shape, &options)
+            }
             (_, tip_moment) => {
                 let mut options = options.clone();
                 options.tip_moment_nmm = tip_moment.map(|m| bending_plane(&shape).normal * m);

@@ -8,6 +8,7 @@
 //! catheter. Moments in N*mm, world frame.
 
 pub mod balance;
+pub mod icord;
 mod moment_balance;
 pub mod steerable;
 

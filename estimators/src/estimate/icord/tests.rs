@@ -1,0 +1,92 @@
+//! `icord` on shapes made by the independent forward rod, beside `balance`.
+
+use super::*;
+use crate::estimate::balance::{self, BalanceOptions};
+use crate::shape::{fit, FitOptions};
+use crate::synthetic::{loaded_catheter, random_spec, LoadSpec, STEREO_NOISE_MM};
+use rand::SeedableRng;
+
+const EI: f64 = 715.7;
+
+struct Case {
+    points: Vec<[f64; 3]>,
+    truth_n: Vector3<f64>,
+}
+
+fn loaded_case(length_mm: f64, spec: &[LoadSpec], noise_mm: Option<[f64; 3]>, seed: u64) -> Case {
+    let c = loaded_catheter(length_mm, EI, spec, noise_mm, 400, seed)
+        .unwrap_or_else(|e| panic!("loads {spec:?}: {e}"));
+    Case {
+        points: c.points_mm,
+        truth_n: -c.loads.iter().map(|l| l.force_n).sum::<Vector3<f64>>(),
+    }
+}
+
+#[test]
+fn noise_free_loads_are_recovered_within_a_few_percent() {
+    for spec in [
+        vec![(100.0, 0.2, 0.3)],
+        vec![(60.0, 0.3, 1.0), (100.0, 0.1, -2.0)],
+    ] {
+        let case = loaded_case(100.0, &spec, None, 0);
+        let shape = fit(&case.points, &FitOptions::default()).unwrap();
+        let e = estimate(&shape, &IcordOptions::new(EI, 0.034));
+        let error = (e.base_force_n - case.truth_n).norm();
+        assert!(
+            error < 0.03 * case.truth_n.norm().max(0.1),
+            "{spec:?}: {error} N of {} N ({:?})",
+            case.truth_n.norm(),
+            e.contacts
+        );
+        assert!(e.residual_nmm.is_finite());
+    }
+}
+
+/// Issue 4: `icord` within the clinical requirement (0.2 N) on the stereo-
+/// noise cases `balance` is tested on, and `balance` better on the same
+/// inputs.
+#[test]
+fn stereo_noise_cases_stay_within_the_clinical_requirement_and_balance_does_better() {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(42);
+    let (mut icord_errors, mut balance_errors) = (Vec::new(), Vec::new());
+    for case_index in 0..12 {
+        let spec = random_spec(&mut rng, 60.0, 1 + case_index % 3);
+        let case = loaded_case(60.0, &spec, Some(STEREO_NOISE_MM), 100 + case_index as u64);
+        let shape = fit(&case.points, &FitOptions::default()).unwrap();
+        let i = estimate(&shape, &IcordOptions::new(EI, 0.034));
+        let b = balance::estimate(&shape, &BalanceOptions::new(EI, 0.034));
+        icord_errors.push((i.insertion_force_n - case.truth_n.norm()).abs());
+        balance_errors.push((b.insertion_force_n - case.truth_n.norm()).abs());
+    }
+    let mae = |e: &[f64]| e.iter().sum::<f64>() / e.len() as f64;
+    let (i, b) = (mae(&icord_errors), mae(&balance_errors));
+    eprintln!("insertion force MAE: icord {i:.4} N, balance {b:.4} N");
+    assert!(i < 0.2, "icord MAE {i} N");
+    assert!(b < i, "balance {b} N should beat icord {i} N");
+}
+
+#[test]
+fn the_same_seed_gives_the_same_estimate_and_unloaded_shapes_give_near_zero() {
+    let case = loaded_case(
+        60.0,
+        &[(35.0, 0.2, 0.5), (60.0, 0.1, 2.0)],
+        Some(STEREO_NOISE_MM),
+        3,
+    );
+    let shape = fit(&case.points, &FitOptions::default()).unwrap();
+    let options = IcordOptions::new(EI, 0.034);
+    assert_eq!(estimate(&shape, &options), estimate(&shape, &options));
+
+    let straight: Vec<[f64; 3]> = (0..400).map(|j| [j as f64 * 0.25, 0.0, 0.0]).collect();
+    let shape = fit(&straight, &FitOptions::default()).unwrap();
+    let e = estimate(&shape, &options);
+    assert!(e.insertion_force_n < 1e-9 && e.contacts.is_empty(), "{e:?}");
+    let case = loaded_case(100.0, &[(100.0, 0.0, 0.0)], Some(STEREO_NOISE_MM), 7);
+    let shape = fit(&case.points, &FitOptions::default()).unwrap();
+    let e = estimate(&shape, &options);
+    assert!(
+        e.insertion_force_n.is_finite() && e.insertion_force_n < 0.05,
+        "unloaded but noisy: {} N",
+        e.insertion_force_n
+    );
+}
