@@ -94,7 +94,7 @@ fn unknown_and_unbuilt_methods_list_the_valid_ones() {
     let out = run_cathsense(&[
         "estimate",
         "--method",
-        "icord",
+        "ifem",
         "--input",
         "data/sample-insertion.frames.jsonl",
     ]);
@@ -206,4 +206,33 @@ fn bench_estimators_reports_accuracy_and_latency_per_method() {
         reports[3]
     );
     assert_eq!(reports[4]["count"], 9);
+}
+
+#[test]
+fn icord_on_the_sample_stays_within_the_clinical_requirement() {
+    let out = run_cathsense(&[
+        "estimate",
+        "--method",
+        "icord",
+        "--input",
+        "data/sample-insertion.frames.jsonl",
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let lines = e2e::json_lines(&out.stdout);
+    let truth = std::fs::read_to_string(workspace_root().join("data/sample-insertion.truth.jsonl"))
+        .unwrap();
+    assert_eq!(lines.len(), 90);
+    let errors: Vec<f64> = lines
+        .iter()
+        .zip(truth.lines())
+        .map(|(line, truth)| {
+            assert_eq!(line["method"], "icord");
+            let truth: serde_json::Value = serde_json::from_str(truth).unwrap();
+            (line["insertion_force"].as_f64().unwrap()
+                - truth["insertion_force"].as_f64().unwrap())
+            .abs()
+        })
+        .collect();
+    let mae = errors.iter().sum::<f64>() / errors.len() as f64;
+    assert!(mae < 0.2, "icord MAE {mae} N on the sample");
 }
