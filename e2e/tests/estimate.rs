@@ -217,7 +217,11 @@ fn icord_on_the_sample_stays_within_the_clinical_requirement() {
         "--input",
         "data/sample-insertion.frames.jsonl",
     ]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let lines = e2e::json_lines(&out.stdout);
     let truth = std::fs::read_to_string(workspace_root().join("data/sample-insertion.truth.jsonl"))
         .unwrap();
@@ -228,9 +232,8 @@ fn icord_on_the_sample_stays_within_the_clinical_requirement() {
         .map(|(line, truth)| {
             assert_eq!(line["method"], "icord");
             let truth: serde_json::Value = serde_json::from_str(truth).unwrap();
-            (line["insertion_force"].as_f64().unwrap()
-                - truth["insertion_force"].as_f64().unwrap())
-            .abs()
+            (line["insertion_force"].as_f64().unwrap() - truth["insertion_force"].as_f64().unwrap())
+                .abs()
         })
         .collect();
     let mae = errors.iter().sum::<f64>() / errors.len() as f64;

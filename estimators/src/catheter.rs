@@ -44,7 +44,7 @@ pub enum CatheterError {
 }
 
 /// The file contract of DESIGN.md, field names as written there.
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 struct CatheterFile {
     length: f64,
@@ -106,6 +106,36 @@ impl Catheter {
             poisson: file.poisson,
             density_kg_per_mm3: file.density,
             stiffness_rel_uncertainty: file.stiffness_rel_uncertainty,
+        }
+        .validated()
+    }
+
+    /// The catheter as a file of the DESIGN.md contract (pretty JSON).
+    pub fn to_file_json(&self) -> String {
+        let file = CatheterFile {
+            length: self.length_mm,
+            outer_diameter: self.outer_diameter_mm,
+            inner_diameter: self.inner_diameter_mm,
+            youngs_modulus: self.youngs_modulus_mpa,
+            poisson: self.poisson,
+            density: self.density_kg_per_mm3,
+            stiffness_rel_uncertainty: self.stiffness_rel_uncertainty,
+        };
+        serde_json::to_string_pretty(&file).expect("finite numbers") + "\n"
+    }
+
+    /// This catheter with a measured bending stiffness: E = EI / I.
+    pub fn with_measured_stiffness(
+        &self,
+        id: &str,
+        ei_nmm2: f64,
+        rel_uncertainty: f64,
+    ) -> Result<Catheter, CatheterError> {
+        Catheter {
+            id: id.to_string(),
+            youngs_modulus_mpa: ei_nmm2 / self.second_moment_mm4(),
+            stiffness_rel_uncertainty: rel_uncertainty,
+            ..self.clone()
         }
         .validated()
     }
@@ -215,6 +245,21 @@ mod tests {
             c.bending_stiffness_nmm2()
         );
         assert_eq!(c.length_mm, 80.0);
+    }
+
+    #[test]
+    fn a_measured_stiffness_round_trips_through_the_file_contract() {
+        let c = Catheter::builtin(RUNWAY_6FR)
+            .unwrap()
+            .with_measured_stiffness("bench", 690.0, 0.02)
+            .unwrap();
+        assert!(rel(c.bending_stiffness_nmm2(), 690.0) < 1e-12);
+        let back = Catheter::from_json("bench", &c.to_file_json()).unwrap();
+        assert_eq!(back, c);
+        assert!(Catheter::builtin(RUNWAY_6FR)
+            .unwrap()
+            .with_measured_stiffness("bad", 690.0, 1.5)
+            .is_err());
     }
 
     #[test]

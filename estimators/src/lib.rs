@@ -21,4 +21,5 @@ pub mod catheter;
 pub mod estimate;
 pub mod rod;
 pub mod shape;
+pub mod stiffness;
 pub mod synthetic;

@@ -80,6 +80,11 @@ pub enum Command {
     /// printed as one JSON object {force_n, torque_mNm, separation_mm,
     /// feasible, rendered_force_n, reason?}.
     Tormag(TormagArgs),
+    /// Catheter library tools: `catheter identify` measures EI from a bench
+    /// test (three-point bending or cantilever force-displacement CSV) with
+    /// its uncertainty and can save the catheter into the library;
+    /// `catheter list` shows the library.
+    Catheter(CatheterArgs),
     /// Run a simulated device on a fresh pseudo-terminal, for bench tests of
     /// `serve --robot/--tormag/--dc-motor` without hardware.
     ///
@@ -214,6 +219,54 @@ pub enum MicarpCommand {
         /// The calibration recording the published network is trained on.
         #[arg(long, value_name = "FILE")]
         training: Option<PathBuf>,
+    },
+}
+
+#[derive(Debug, Args)]
+pub struct CatheterArgs {
+    #[command(subcommand)]
+    pub command: CatheterCommand,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum CatheterCommand {
+    /// EI from force-displacement records (CSV with a header naming
+    /// `displacement_mm` and `force_n`; `#` comments), one file per sample:
+    /// the slope by least squares within small-deflection theory, EI =
+    /// k L^3 / 48 (three-point) or k L^3 / 3 (cantilever), its relative
+    /// uncertainty from the slope (or the samples' scatter) and the span.
+    /// Prints one JSON object; `--save ID` writes the catheter (geometry of
+    /// `--geometry`, E = EI / I) into the library as ID.json.
+    Identify {
+        /// three-point or cantilever.
+        #[arg(long, default_value = "three-point", value_name = "TEST")]
+        test: String,
+        /// Support span (three-point) or free length (cantilever), mm.
+        #[arg(long, value_name = "MM", allow_negative_numbers = true)]
+        span: f64,
+        /// 1-sigma uncertainty of the span, mm.
+        #[arg(long, default_value_t = 0.5, value_name = "MM")]
+        span_sigma: f64,
+        /// Force-displacement CSV of one sample; repeat for several.
+        #[arg(long, value_name = "FILE", required = true)]
+        input: Vec<PathBuf>,
+        /// The catheter whose geometry the measured EI completes.
+        #[arg(long, default_value = "runway-6fr", value_name = "ID|FILE")]
+        geometry: String,
+        /// Save the identified catheter into the library under this id.
+        #[arg(long, value_name = "ID")]
+        save: Option<String>,
+        /// The library folder (default: $CATHSENSE_CATHETERS, else
+        /// $XDG_DATA_HOME/cathsense/catheters, else
+        /// ~/.local/share/cathsense/catheters).
+        #[arg(long, value_name = "DIR")]
+        library: Option<PathBuf>,
+    },
+    /// The built-in catheters and the library's, one JSON line each (id,
+    /// EI, its uncertainty, where it comes from).
+    List {
+        #[arg(long, value_name = "DIR")]
+        library: Option<PathBuf>,
     },
 }
 
@@ -533,6 +586,7 @@ pub fn main() -> ExitCode {
         Command::Simulate(args) => crate::simulate::run(args),
         Command::Tormag(args) => crate::tormag::run(args),
         Command::SimulateDevice(args) => crate::simulate_device::run(args),
+        Command::Catheter(args) => crate::catheter_cli::run(args),
         Command::Micarp(args) => crate::micarp::run(args),
         Command::Calibrate(args) => crate::stereo_cli::run_calibrate(args),
         Command::Triangulate(args) => crate::stereo_cli::run_triangulate(args),

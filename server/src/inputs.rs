@@ -9,13 +9,68 @@ pub fn load_catheter(spec: &str) -> Result<Catheter, String> {
     if catheter::builtin_ids().contains(&spec) {
         return Catheter::builtin(spec).map_err(|e| e.to_string());
     }
+    let library = catheter_library_dir();
+    let in_library = library.as_ref().map(|dir| dir.join(format!("{spec}.json")));
+    if let Some(path) = in_library.filter(|p| is_library_id(spec) && p.is_file()) {
+        let text = std::fs::read_to_string(&path)
+            .map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
+        return Catheter::from_json(spec, &text).map_err(|e| format!("{}: {e}", path.display()));
+    }
     let text = std::fs::read_to_string(Path::new(spec)).map_err(|e| {
+        let mut ids: Vec<String> = catheter::builtin_ids()
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        ids.extend(library_ids(library.as_deref()));
         format!(
-            "{spec}: cannot read catheter file ({e}); built-in ids: {}",
-            catheter::builtin_ids().join(", ")
+            "{spec}: not a catheter id and cannot read it as a file ({e}); catheters: {}",
+            ids.join(", ")
         )
     })?;
     Catheter::from_json(spec, &text).map_err(|e| format!("{spec}: {e}"))
+}
+
+/// The catheter library, where `cathsense catheter identify --save ID`
+/// writes ID.json: `$CATHSENSE_CATHETERS`, else
+/// `$XDG_DATA_HOME/cathsense/catheters`, else
+/// `~/.local/share/cathsense/catheters`.
+pub fn catheter_library_dir() -> Option<std::path::PathBuf> {
+    let env = |name: &str| std::env::var_os(name).filter(|v| !v.is_empty());
+    if let Some(dir) = env("CATHSENSE_CATHETERS") {
+        return Some(dir.into());
+    }
+    let data = env("XDG_DATA_HOME")
+        .map(std::path::PathBuf::from)
+        .or_else(|| env("HOME").map(|h| Path::new(&h).join(".local/share")))?;
+    Some(data.join("cathsense/catheters"))
+}
+
+/// Whether `id` can name a library entry (letters, digits, `-`, `_`, `.`,
+/// not a path).
+pub fn is_library_id(id: &str) -> bool {
+    !id.is_empty()
+        && !id.starts_with('.')
+        && id
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'))
+}
+
+/// The ids in the library, sorted.
+pub fn library_ids(dir: Option<&Path>) -> Vec<String> {
+    let Some(entries) = dir.and_then(|d| std::fs::read_dir(d).ok()) else {
+        return Vec::new();
+    };
+    let mut ids: Vec<String> = entries
+        .filter_map(|e| e.ok())
+        .filter_map(|e| {
+            e.file_name()
+                .to_str()
+                .and_then(|n| n.strip_suffix(".json"))
+                .map(str::to_string)
+        })
+        .collect();
+    ids.sort();
+    ids
 }
 
 /// A file, or standard input for `-`, with the name to use in messages.

@@ -17,6 +17,7 @@
 
 pub mod app;
 pub mod bench;
+pub mod catheter_cli;
 pub mod cli;
 pub mod estimate;
 pub mod fit;
