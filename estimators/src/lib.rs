@@ -17,6 +17,8 @@
 // (de Casteljau, The NURBS Book A2.3); iterator rewrites would obscure them.
 #![allow(clippy::needless_range_loop)]
 
+pub mod banded;
+pub mod beam_fem;
 pub mod catheter;
 pub mod estimate;
 pub mod rod;

@@ -41,9 +41,9 @@
 //! catheter exerts on the phantom (what a force plate under the phantom
 //! measures). They balance at equilibrium, which the tests check.
 
-use super::banded::BandedSymmetric;
 use super::bending::{bending_energy, stretching_energy};
 use super::phantom::Phantom;
+use estimators::banded::BandedSymmetric;
 use estimators::catheter::Catheter;
 use nalgebra::{Matrix3, Rotation3, Unit, Vector3};
 use serde::Serialize;

@@ -8,11 +8,10 @@
 //! - [`cameras`]: the two rendering cameras and their stereo pipeline.
 //! - [`plugin`]: the rig as `serve`'s live shape sensor.
 //! - [`wrist`]: the simulated surgeon's wrist on the MiCarp wristband (UDP).
-//! - [`banded`]: the banded Cholesky its Newton steps use.
+//! - the banded Cholesky its Newton steps use is `estimators::banded`.
 
 #![allow(clippy::needless_range_loop)]
 
-pub mod banded;
 pub mod bending;
 pub mod cameras;
 pub mod catheter_sim;

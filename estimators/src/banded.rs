@@ -1,7 +1,7 @@
 //! Symmetric banded matrices and their Cholesky factorisation: the Newton
-//! systems of the discrete rod couple each node only with its neighbours
-//! two away, so a 360-unknown system solves in microseconds instead of the
-//! milliseconds of a dense factorisation.
+//! systems of rods (the rig's discrete rod, the beam FEM of iFEM) couple
+//! each node only with its neighbours, so a few-hundred-unknown system
+//! solves in microseconds instead of the milliseconds of a dense one.
 
 /// A symmetric matrix of order `n` with half-bandwidth `b`, lower band stored
 /// row by row: `band[i * (b + 1) + (b - (i - j))]` holds A(i, j), j in i-b..=i.
