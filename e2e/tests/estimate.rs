@@ -94,7 +94,7 @@ fn unknown_and_unbuilt_methods_list_the_valid_ones() {
     let out = run_cathsense(&[
         "estimate",
         "--method",
-        "ifem",
+        "ifem-published",
         "--input",
         "data/sample-insertion.frames.jsonl",
     ]);
@@ -184,7 +184,15 @@ fn bench_estimators_reports_accuracy_and_latency_per_method() {
         .collect();
     assert_eq!(
         methods,
-        ["balance", "balance", "icord", "icord", "steerable"]
+        [
+            "balance",
+            "balance",
+            "icord",
+            "icord",
+            "ifem",
+            "ifem",
+            "steerable"
+        ]
     );
     for r in &reports {
         for key in ["mae_n", "max_error_n", "median_ms", "p95_ms"] {
@@ -199,13 +207,15 @@ fn bench_estimators_reports_accuracy_and_latency_per_method() {
         "{}",
         reports[1]
     );
-    // icord within the clinical requirement (0.2 N) on the same sample.
-    assert!(
-        reports[3]["mae_n"].as_f64().unwrap() < 0.2,
-        "{}",
-        reports[3]
-    );
-    assert_eq!(reports[4]["count"], 9);
+    // icord and ifem within the clinical requirement (0.2 N) on the sample.
+    for k in [3, 5] {
+        assert!(
+            reports[k]["mae_n"].as_f64().unwrap() < 0.2,
+            "{}",
+            reports[k]
+        );
+    }
+    assert_eq!(reports[6]["count"], 9);
 }
 
 #[test]

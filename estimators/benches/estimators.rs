@@ -1,5 +1,5 @@
 //! Latency of the force estimators per frame (budget on one core: balance
-//! 2 ms, steerable 50 us; icord on two cores 20 ms), on 400-point frames of a loaded 60 mm RunWay 6Fr from the forward
+//! 2 ms, steerable 50 us; icord on two cores 20 ms, ifem 33 ms), on 400-point frames of a loaded 60 mm RunWay 6Fr from the forward
 //! rod with stereo noise, and on the sample insertion's frames.
 
 use criterion::{criterion_group, criterion_main, Criterion};
@@ -30,6 +30,10 @@ fn bench(c: &mut Criterion) {
     let icord_options = estimators::estimate::icord::IcordOptions::new(715.7, 0.034);
     c.bench_function("icord/loaded_400pts", |b| {
         b.iter(|| estimators::estimate::icord::estimate(black_box(&shape), &icord_options))
+    });
+    let ifem_options = estimators::estimate::ifem::IfemOptions::new(715.7, 0.034);
+    c.bench_function("ifem/loaded_400pts", |b| {
+        b.iter(|| estimators::estimate::ifem::estimate(black_box(&shape), &ifem_options))
     });
     let text = include_str!("../../data/sample-insertion.frames.jsonl");
     let v: serde_json::Value = serde_json::from_str(text.lines().nth(45).unwrap()).unwrap();

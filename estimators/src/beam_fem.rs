@@ -263,20 +263,30 @@ impl Beam<'_> {
         r
     }
 
-    /// The tangent by central differences of each element's gradient.
+    /// The tangent by central differences of each element's analytic
+    /// gradient (forward differences, half the cost, stall Newton near
+    /// 1e-5 N on strongly bent beams).
     fn tangent(&self) -> BandedSymmetric {
         let n = self.x.len();
         let mut k = BandedSymmetric::zeros(self.free(), 2 * DOF - 1);
         let l0 = self.model.element_length();
         let hx = 1e-6 * l0;
         let hr = 1e-6;
+        let flat = |g: [Vector3<f64>; 4]| {
+            let mut out = [0.0; 12];
+            for (q, v) in g.iter().enumerate() {
+                for c in 0..3 {
+                    out[3 * q + c] = v[c];
+                }
+            }
+            out
+        };
         for e in 0..n - 1 {
             let mut column = [[0.0; 12]; 12];
             for j in 0..12 {
                 let (node, kind, c) = (j / 6, (j / 3) % 2, j % 3);
                 let h = if kind == 0 { hx } else { hr };
-                let mut grads = [[0.0; 12]; 2];
-                for (side, sign) in [(0, 1.0), (1, -1.0)] {
+                let perturbed = |sign: f64| {
                     let mut el = self.element(e);
                     let mut d = Vector3::zeros();
                     d[c] = sign * h;
@@ -286,15 +296,11 @@ impl Beam<'_> {
                         (_, 0) => el.xb += d,
                         _ => el.rb = exp_so3(&d) * el.rb,
                     }
-                    let g = el.gradient();
-                    for (q, v) in g.iter().enumerate() {
-                        for cc in 0..3 {
-                            grads[side][3 * q + cc] = v[cc];
-                        }
-                    }
-                }
+                    flat(el.gradient())
+                };
+                let (plus, minus) = (perturbed(1.0), perturbed(-1.0));
                 for i in 0..12 {
-                    column[j][i] = (grads[0][i] - grads[1][i]) / (2.0 * h);
+                    column[j][i] = (plus[i] - minus[i]) / (2.0 * h);
                 }
             }
             for i in 0..12 {
@@ -313,6 +319,26 @@ impl Beam<'_> {
         k
     }
 
+    /// The tangent's Cholesky factor, shifted on the diagonal as little as
+    /// makes it positive definite.
+    fn factored_tangent(&self) -> Option<BandedSymmetric> {
+        let k = self.tangent();
+        let mut shift = 0.0;
+        for _ in 0..16 {
+            let mut trial = k.clone();
+            trial.add_diagonal(shift);
+            if let Some(l) = trial.cholesky() {
+                return Some(l);
+            }
+            shift = if shift == 0.0 {
+                1e-6 * self.model.ei_nmm2
+            } else {
+                shift * 10.0
+            };
+        }
+        None
+    }
+
     fn apply(&mut self, step: &[f64], scale: f64) {
         for node in 1..self.x.len() {
             let b = (node - 1) * DOF;
@@ -325,33 +351,29 @@ impl Beam<'_> {
 
     /// Newton to equilibrium at `lambda`; returns (iterations, residual,
     /// last factor).
-    fn equilibrate(&mut self, lambda: f64, scale: f64) -> (usize, f64, Option<BandedSymmetric>) {
-        let mut factor = None;
+    /// Newton to equilibrium at `lambda`, modified: a tangent factor is
+    /// kept while it converges (the residual falls below a quarter per
+    /// iteration) and refreshed when it does not. Returns (iterations,
+    /// residual, the factor in use).
+    fn equilibrate(
+        &mut self,
+        lambda: f64,
+        scale: f64,
+        mut factor: Option<BandedSymmetric>,
+    ) -> (usize, f64, Option<BandedSymmetric>) {
         let mut norm = f64::INFINITY;
         for it in 0..40 {
             let r = self.residual(lambda);
+            let previous = norm;
             norm = r.iter().map(|v| v * v).sum::<f64>().sqrt();
             if norm < 1e-9 * scale || !norm.is_finite() {
                 return (it, norm, factor);
             }
-            let k = self.tangent();
-            let mut shift = 0.0;
-            let mut factored = None;
-            for _ in 0..16 {
-                let mut trial = k.clone();
-                trial.add_diagonal(shift);
-                if let Some(l) = trial.cholesky() {
-                    factored = Some(l);
-                    break;
-                }
-                shift = if shift == 0.0 {
-                    1e-6 * self.model.ei_nmm2
-                } else {
-                    shift * 10.0
-                };
+            if factor.is_none() || norm > 0.25 * previous {
+                factor = self.factored_tangent();
             }
-            let Some(l) = factored else {
-                return (it, f64::INFINITY, factor);
+            let Some(l) = factor.as_ref() else {
+                return (it, f64::INFINITY, None);
             };
             let minus_r: Vec<f64> = r.iter().map(|v| -v).collect();
             let step = l.cholesky_solve(&minus_r);
@@ -368,7 +390,6 @@ impl Beam<'_> {
                 .min(0.1 * self.model.length_mm / largest_x.max(1e-300))
                 .min(1.0);
             self.apply(&step, limit);
-            factor = Some(l);
         }
         (40, norm, factor)
     }
@@ -385,6 +406,48 @@ pub fn solve(
     loads: &BeamLoads,
     increments: usize,
     start: Option<&BeamSolution>,
+) -> Result<BeamSolution, FemError> {
+    solve_inner(
+        model,
+        base_mm,
+        base_rotation,
+        loads,
+        increments,
+        start,
+        false,
+    )
+}
+
+/// [`solve`], with the tangent factorised afresh at the equilibrium, so
+/// that [`BeamSolution::position_sensitivity`] is the exact linear response
+/// (after `solve` the factor may be one a modified-Newton step reused).
+pub fn solve_with_tangent(
+    model: &BeamModel,
+    base_mm: Vector3<f64>,
+    base_rotation: &Matrix3<f64>,
+    loads: &BeamLoads,
+    increments: usize,
+    start: Option<&BeamSolution>,
+) -> Result<BeamSolution, FemError> {
+    solve_inner(
+        model,
+        base_mm,
+        base_rotation,
+        loads,
+        increments,
+        start,
+        true,
+    )
+}
+
+fn solve_inner(
+    model: &BeamModel,
+    base_mm: Vector3<f64>,
+    base_rotation: &Matrix3<f64>,
+    loads: &BeamLoads,
+    increments: usize,
+    start: Option<&BeamSolution>,
+    fresh_tangent: bool,
 ) -> Result<BeamSolution, FemError> {
     if !(model.length_mm > 0.0 && model.ei_nmm2 > 0.0 && model.gj_nmm2 > 0.0 && model.elements >= 2)
     {
@@ -425,10 +488,16 @@ pub fn solve(
     let scale = (model.ei_nmm2 / model.length_mm).max(1e-12);
     let steps = increments.max(1);
     let mut iterations = 0;
-    let mut last = (0, 0.0, None);
+    let mut last = (
+        0,
+        0.0,
+        start
+            .filter(|s| s.position_mm.len() == n)
+            .and_then(|s| s.tangent.clone()),
+    );
     for k in 1..=steps {
         let lambda = k as f64 / steps as f64;
-        last = beam.equilibrate(lambda, scale);
+        last = beam.equilibrate(lambda, scale, last.2.take());
         iterations += last.0;
         if last.1.is_nan() || last.1 >= 1e-6 * scale {
             return Err(FemError::Diverged {
@@ -437,19 +506,27 @@ pub fn solve(
             });
         }
     }
+    // At equilibrium already (no Newton step was needed): factor the
+    // tangent there, for the sensitivities.
+    let tangent = if fresh_tangent {
+        beam.factored_tangent()
+    } else {
+        last.2.or_else(|| beam.factored_tangent())
+    };
     Ok(BeamSolution {
         position_mm: beam.x,
         rotation: beam.r,
         iterations,
         residual: last.1,
-        tangent: last.2,
+        tangent,
     })
 }
 
 impl BeamSolution {
     /// Sensitivity of the node positions to a unit nodal force pattern
     /// `forces` (world frame, per node): the linear response K^-1 f about
-    /// this equilibrium, mm per N. None without a factorised tangent.
+    /// this equilibrium, mm per N (exact after [`solve_with_tangent`], with
+    /// the last factor used otherwise). None without a factorised tangent.
     pub fn position_sensitivity(&self, forces: &[Vector3<f64>]) -> Option<Vec<Vector3<f64>>> {
         let l = self.tangent.as_ref()?;
         let n = self.position_mm.len();

@@ -7,6 +7,7 @@ use crate::cli::BenchArgs;
 use estimators::catheter::Catheter;
 use estimators::estimate::balance::{self, BalanceOptions};
 use estimators::estimate::icord::{self, IcordOptions};
+use estimators::estimate::ifem::{self, IfemOptions};
 use estimators::estimate::{steerable, ForceEstimate};
 use estimators::shape::{fit, FitOptions};
 use estimators::synthetic::{loaded_catheter, random_spec, steerable_section, STEREO_NOISE_MM};
@@ -170,8 +171,10 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
     let icord_options = IcordOptions::new(ei, runway.stiffness_rel_uncertainty);
     let balance: Estimator = &|shape| balance::estimate(shape, &balance_options);
     let icord: Estimator = &|shape| icord::estimate(shape, &icord_options);
+    let ifem_options = IfemOptions::new(ei, runway.stiffness_rel_uncertainty);
+    let ifem: Estimator = &|shape| ifem::estimate(shape, &ifem_options);
     let mut reports = Vec::new();
-    for (method, estimate) in [("balance", balance), ("icord", icord)] {
+    for (method, estimate) in [("balance", balance), ("icord", icord), ("ifem", ifem)] {
         reports.push(forward_rod_cases(method, estimate, ei, &args)?);
         reports.extend(sample_cases(method, estimate, &args)?);
     }

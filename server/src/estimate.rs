@@ -5,6 +5,7 @@ use crate::cli::EstimateArgs;
 use crate::inputs;
 use estimators::estimate::balance::{self, BalanceOptions};
 use estimators::estimate::icord::{self, IcordOptions};
+use estimators::estimate::ifem::{self, IfemOptions};
 use estimators::estimate::{steerable, Contact, ForceEstimate};
 use estimators::shape::{self, FitOptions};
 use nalgebra::{Vector2, Vector3};
@@ -12,9 +13,9 @@ use serde::Serialize;
 use std::time::Instant;
 
 /// Methods this build implements.
-pub const METHODS: &[&str] = &["balance", "icord", "steerable"];
+pub const METHODS: &[&str] = &["balance", "icord", "ifem", "steerable"];
 /// Methods the thesis and the product define that are not built yet.
-const PLANNED: &[&str] = &["icord-published", "ifem", "ifem-published"];
+const PLANNED: &[&str] = &["icord-published", "ifem-published"];
 
 #[derive(Debug, Serialize)]
 struct ContactLine {
@@ -208,6 +209,11 @@ pub fn run(args: EstimateArgs) -> Result<(), String> {
                 let mut options = IcordOptions::new(options.ei_nmm2, options.ei_rel_uncertainty);
                 options.tip_moment_nmm = tip_moment.map(|m| bending_plane(&shape).normal * m);
                 icord::estimate(&shape, &options)
+            }
+            ("ifem", tip_moment) => {
+                let mut options = IfemOptions::new(options.ei_nmm2, options.ei_rel_uncertainty);
+                options.tip_moment_nmm = tip_moment.map(|m| bending_plane(&shape).normal * m);
+                ifem::estimate(&shape, &options)
             }
             (_, tip_moment) => {
                 let mut options = options.clone();

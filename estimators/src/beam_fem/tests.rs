@@ -159,8 +159,16 @@ fn sensitivities_predict_a_small_load_change() {
         points: vec![(30.0, Vector3::new(0.0, 0.2, 0.0))],
         ..BeamLoads::default()
     };
-    let sol = cantilever(length, &base);
     let model = BeamModel::new(length, EI);
+    let sol = solve_with_tangent(
+        &model,
+        Vector3::zeros(),
+        &Matrix3::identity(),
+        &base,
+        20,
+        None,
+    )
+    .unwrap();
     let mut pattern = vec![Vector3::zeros(); model.elements + 1];
     pattern[50] = Vector3::new(0.0, 0.0, 1.0);
     let sens = sol.position_sensitivity(&pattern).unwrap();

@@ -23,8 +23,8 @@
 //! command's sequence handling.
 
 use super::moment_balance::{
-    bic, effective_samples, summarize, Balance, FittedLoads, Station, CURVATURE_RESOLUTION_PER_MM,
-    MIN_CONTACT_FORCE_N,
+    bic, effective_samples, point_load_columns as columns, summarize, Balance, FittedLoads,
+    Station, CURVATURE_RESOLUTION_PER_MM, MIN_CONTACT_FORCE_N,
 };
 use super::{Contact, ForceEstimate};
 use crate::shape::Shape;
@@ -69,32 +69,6 @@ impl BalanceOptions {
             tip_moment_nmm: None,
         }
     }
-}
-
-/// The 2 J x 2 block of one locus: normal components (n1, n2) of its force
-/// and the moments they make about each station distal-ward.
-fn columns(balance: &Balance, locus: &Station) -> DMatrix<f64> {
-    let Station {
-        s: sigma,
-        position: c_i,
-        d2: n1,
-        d3: n2,
-    } = *locus;
-    let j = balance.stations.len();
-    let mut block = DMatrix::zeros(2 * j, 2);
-    for (row, station) in balance.stations.iter().enumerate() {
-        let (s, c_j, d2, d3) = (station.s, station.position, station.d2, station.d3);
-        if sigma <= s {
-            continue;
-        }
-        let arm = c_i - c_j;
-        for (col, n) in [n1, n2].iter().enumerate() {
-            let moment = arm.cross(n);
-            block[(2 * row, col)] = moment.dot(&d2);
-            block[(2 * row + 1, col)] = moment.dot(&d3);
-        }
-    }
-    block
 }
 
 /// Least squares of the stacked blocks; returns (coefficients, RSS).
@@ -300,6 +274,7 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
             unit_forces,
             rss,
             tip_from_s: 1.0 - spacing,
+            residual_nmm: None,
         },
         n_eff,
         options.ei_rel_uncertainty,

@@ -421,6 +421,7 @@ pub fn estimate(shape: &Shape, options: &IcordOptions) -> ForceEstimate {
             unit_forces,
             rss,
             tip_from_s: 1.0 - options.spread,
+            residual_nmm: None,
         },
         n_eff,
         options.ei_rel_uncertainty,

@@ -72,6 +72,32 @@ impl Balance {
     }
 }
 
+/// The 2 J x 2 block of one locus: normal components (n1, n2) of its force
+/// and the moments they make about each station distal-ward.
+pub(crate) fn point_load_columns(balance: &Balance, locus: &Station) -> DMatrix<f64> {
+    let Station {
+        s: sigma,
+        position: c_i,
+        d2: n1,
+        d3: n2,
+    } = *locus;
+    let j = balance.stations.len();
+    let mut block = DMatrix::zeros(2 * j, 2);
+    for (row, station) in balance.stations.iter().enumerate() {
+        let (s, c_j, d2, d3) = (station.s, station.position, station.d2, station.d3);
+        if sigma <= s {
+            continue;
+        }
+        let arm = c_i - c_j;
+        for (col, n) in [n1, n2].iter().enumerate() {
+            let moment = arm.cross(n);
+            block[(2 * row, col)] = moment.dot(&d2);
+            block[(2 * row + 1, col)] = moment.dot(&d3);
+        }
+    }
+    block
+}
+
 /// Curvature a fitted centerline cannot resolve, 1/mm.
 pub(crate) const CURVATURE_RESOLUTION_PER_MM: f64 = 1e-4;
 
@@ -107,6 +133,9 @@ pub(crate) struct FittedLoads {
     pub rss: f64,
     /// Contacts at or beyond this s are the tip load.
     pub tip_from_s: f64,
+    /// The moment-balance misfit to report, N*mm, when `rss` is not one
+    /// (a method that fits positions); default sqrt(rss / rows).
+    pub residual_nmm: Option<f64>,
 }
 
 /// The estimate from fitted loads: port force and moment by equilibrium,
@@ -159,7 +188,9 @@ pub(crate) fn summarize(
         contacts: loads.contacts,
         tip_force_n,
         friction_n: Vector3::zeros(),
-        residual_nmm: (loads.rss / rows as f64).sqrt(),
+        residual_nmm: loads
+            .residual_nmm
+            .unwrap_or_else(|| (loads.rss / rows as f64).sqrt()),
         uncertainty_n,
     }
 }
