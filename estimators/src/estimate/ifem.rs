@@ -217,7 +217,7 @@ impl Inverse<'_> {
     ) -> Option<(DVector<f64>, BeamSolution, DMatrix<f64>, f64)> {
         let m = 2 * self.loci.len();
         let mut p = self.balance_start(balance);
-        let mut sol = self.solve(&p, None, 10).or_else(|| {
+        let mut sol = self.solve(&p, None, 3).or_else(|| {
             p = DVector::zeros(m);
             self.solve(&p, None, 1)
         })?;
