@@ -411,10 +411,11 @@ pub struct BenchArgs {
 pub struct EstimateArgs {
     /// Estimator: balance (the moment balance along the rod, the default),
     /// icord (thesis Ch. 4 made well posed: Gaussian loads, the balance
-    /// along the whole rod, parallel particle swarms over the loci) or
+    /// along the whole rod, parallel particle swarms over the loci), ifem
+    /// (thesis Ch. 3: the nonlinear beam FEM inverted by Gauss-Newton) or
     /// steerable (tip force of a tendon-driven section from its tip position,
-    /// thesis Ch. 5; needs each frame's tip_moment); icord-published, ifem
-    /// and ifem-published are planned. A frame's tip_moment (N*mm) acts
+    /// thesis Ch. 5; needs each frame's tip_moment); icord-published and
+    /// ifem-published are planned. A frame's tip_moment (N*mm) acts
     /// about the bending-plane normal d1(0) x (tip - port): positive bends
     /// the catheter the way it is bent.
     #[arg(long, default_value = "balance", value_name = "METHOD")]
