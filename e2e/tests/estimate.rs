@@ -189,11 +189,19 @@ fn bench_estimators_reports_accuracy_and_latency_per_method() {
             "balance",
             "icord",
             "icord",
+            "icord-published",
+            "icord-published",
             "ifem",
             "ifem",
             "steerable"
         ]
     );
+    // The reproduction says so.
+    assert!(reports[4]["reproduction"]
+        .as_str()
+        .unwrap()
+        .contains("NOTES.md"));
+    assert!(reports[0].get("reproduction").is_none());
     for r in &reports {
         for key in ["mae_n", "max_error_n", "median_ms", "p95_ms"] {
             let v = r[key].as_f64().unwrap_or(f64::NAN);
@@ -208,14 +216,14 @@ fn bench_estimators_reports_accuracy_and_latency_per_method() {
         reports[1]
     );
     // icord and ifem within the clinical requirement (0.2 N) on the sample.
-    for k in [3, 5] {
+    for k in [3, 7] {
         assert!(
             reports[k]["mae_n"].as_f64().unwrap() < 0.2,
             "{}",
             reports[k]
         );
     }
-    assert_eq!(reports[6]["count"], 9);
+    assert_eq!(reports[8]["count"], 9);
 }
 
 #[test]
@@ -248,4 +256,23 @@ fn icord_on_the_sample_stays_within_the_clinical_requirement() {
         .collect();
     let mae = errors.iter().sum::<f64>() / errors.len() as f64;
     assert!(mae < 0.2, "icord MAE {mae} N on the sample");
+}
+
+#[test]
+fn the_published_icord_is_labelled_a_reproduction_on_every_line() {
+    let out = run_cathsense(&[
+        "estimate",
+        "--method",
+        "icord-published",
+        "--input",
+        "data/sample-insertion.frames.jsonl",
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("reproduction"));
+    let lines = e2e::json_lines(&out.stdout);
+    assert_eq!(lines.len(), 90);
+    for line in &lines {
+        assert_eq!(line["method"], "icord-published");
+        assert!(line["reproduction"].as_str().unwrap().contains("degenerate"));
+    }
 }

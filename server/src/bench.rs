@@ -7,6 +7,7 @@ use crate::cli::BenchArgs;
 use estimators::catheter::Catheter;
 use estimators::estimate::balance::{self, BalanceOptions};
 use estimators::estimate::icord::{self, IcordOptions};
+use estimators::estimate::icord_published::{self, PublishedIcordOptions};
 use estimators::estimate::ifem::{self, IfemOptions};
 use estimators::estimate::{steerable, ForceEstimate};
 use estimators::shape::{fit, FitOptions};
@@ -32,6 +33,9 @@ pub struct MethodReport {
     pub p95_ms: f64,
     /// Latency of shape fit plus estimator per frame, ms.
     pub with_fit_median_ms: Option<f64>,
+    /// Set for labelled reproductions of the thesis.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reproduction: Option<&'static str>,
 }
 
 fn percentile(values: &mut [f64], q: f64) -> f64 {
@@ -57,6 +61,7 @@ fn report(
         median_ms: percentile(&mut times, 0.5),
         p95_ms: percentile(&mut times, 0.95),
         with_fit_median_ms: (!with_fit.is_empty()).then(|| percentile(&mut with_fit, 0.5)),
+        reproduction: crate::estimate::reproduction_note(method),
     }
 }
 
@@ -173,8 +178,16 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
     let icord: Estimator = &|shape| icord::estimate(shape, &icord_options);
     let ifem_options = IfemOptions::new(ei, runway.stiffness_rel_uncertainty);
     let ifem: Estimator = &|shape| ifem::estimate(shape, &ifem_options);
+    let published_icord_options = PublishedIcordOptions::new(ei);
+    let published_icord: Estimator =
+        &|shape| icord_published::estimate(shape, &published_icord_options);
     let mut reports = Vec::new();
-    for (method, estimate) in [("balance", balance), ("icord", icord), ("ifem", ifem)] {
+    for (method, estimate) in [
+        ("balance", balance),
+        ("icord", icord),
+        ("icord-published", published_icord),
+        ("ifem", ifem),
+    ] {
         reports.push(forward_rod_cases(method, estimate, ei, &args)?);
         reports.extend(sample_cases(method, estimate, &args)?);
     }
@@ -207,12 +220,12 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
         );
     } else {
         println!(
-            "{:<10} {:>5}  {:>9} {:>9} {:>7}  {:>10} {:>10} {:>12}  cases",
+            "{:<16} {:>5}  {:>9} {:>9} {:>7}  {:>10} {:>10} {:>12}  cases",
             "method", "n", "MAE (N)", "max (N)", "loci5%", "med (ms)", "p95 (ms)", "+fit (ms)"
         );
         for r in &reports {
             println!(
-                "{:<10} {:>5}  {:>9.4} {:>9.4} {:>7}  {:>10.4} {:>10.4} {:>12}  {}",
+                "{:<16} {:>5}  {:>9.4} {:>9.4} {:>7}  {:>10.4} {:>10.4} {:>12}  {}{}",
                 r.method,
                 r.count,
                 r.mae_n,
@@ -223,7 +236,12 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
                 r.p95_ms,
                 r.with_fit_median_ms
                     .map_or("-".into(), |t| format!("{t:.3}")),
-                r.cases
+                r.cases,
+                if r.reproduction.is_some() {
+                    " [reproduction as printed: degenerate, NOTES.md]"
+                } else {
+                    ""
+                }
             );
         }
     }

@@ -5,6 +5,7 @@ use crate::cli::EstimateArgs;
 use crate::inputs;
 use estimators::estimate::balance::{self, BalanceOptions};
 use estimators::estimate::icord::{self, IcordOptions};
+use estimators::estimate::icord_published::{self, PublishedIcordOptions};
 use estimators::estimate::ifem::{self, IfemOptions};
 use estimators::estimate::{steerable, Contact, ForceEstimate};
 use estimators::shape::{self, FitOptions};
@@ -13,9 +14,19 @@ use serde::Serialize;
 use std::time::Instant;
 
 /// Methods this build implements.
-pub const METHODS: &[&str] = &["balance", "icord", "ifem", "steerable"];
+pub const METHODS: &[&str] = &["balance", "icord", "icord-published", "ifem", "steerable"];
 /// Methods the thesis and the product define that are not built yet.
-const PLANNED: &[&str] = &["icord-published", "ifem-published"];
+const PLANNED: &[&str] = &["ifem-published"];
+
+/// The label a labelled reproduction carries on every line it writes.
+pub fn reproduction_note(method: &str) -> Option<&'static str> {
+    match method {
+        "icord-published" => Some(
+            "reproduction of thesis Ch. 4 as printed: degenerate (NOTES.md), its force depends on the seed; not an estimate",
+        ),
+        _ => None,
+    }
+}
 
 #[derive(Debug, Serialize)]
 struct ContactLine {
@@ -47,6 +58,9 @@ struct EstimateLine {
     /// N, 1 sigma
     uncertainty: Option<f64>,
     elapsed_ms: f64,
+    /// Set for labelled reproductions of the thesis (the -published methods).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    reproduction: Option<&'static str>,
 }
 
 #[derive(Debug, Serialize)]
@@ -84,6 +98,7 @@ fn line(t: f64, method: &'static str, e: &ForceEstimate, elapsed_ms: f64) -> Est
         residual: e.residual_nmm,
         uncertainty: e.uncertainty_n,
         elapsed_ms,
+        reproduction: reproduction_note(method),
     }
 }
 
@@ -174,6 +189,9 @@ enum OutputLine {
 
 pub fn run(args: EstimateArgs) -> Result<(), String> {
     let method = check_method(&args.method)?;
+    if let Some(note) = reproduction_note(method) {
+        eprintln!("cathsense: {method}: {note}");
+    }
     let catheter = inputs::load_catheter(&args.catheter)?;
     let options = BalanceOptions::new(
         catheter.bending_stiffness_nmm2(),
@@ -209,6 +227,9 @@ pub fn run(args: EstimateArgs) -> Result<(), String> {
                 let mut options = IcordOptions::new(options.ei_nmm2, options.ei_rel_uncertainty);
                 options.tip_moment_nmm = tip_moment.map(|m| bending_plane(&shape).normal * m);
                 icord::estimate(&shape, &options)
+            }
+            ("icord-published", _) => {
+                icord_published::estimate(&shape, &PublishedIcordOptions::new(options.ei_nmm2))
             }
             ("ifem", tip_moment) => {
                 let mut options = IfemOptions::new(options.ei_nmm2, options.ei_rel_uncertainty);

@@ -9,6 +9,7 @@
 
 pub mod balance;
 pub mod icord;
+pub mod icord_published;
 pub mod ifem;
 mod moment_balance;
 pub mod steerable;
