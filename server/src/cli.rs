@@ -414,8 +414,9 @@ pub struct EstimateArgs {
     /// along the whole rod, parallel particle swarms over the loci), ifem
     /// (thesis Ch. 3: the nonlinear beam FEM inverted by Gauss-Newton) or
     /// steerable (tip force of a tendon-driven section from its tip position,
-    /// thesis Ch. 5; needs each frame's tip_moment); icord-published and
-    /// ifem-published are planned. A frame's tip_moment (N*mm) acts
+    /// thesis Ch. 5; needs each frame's tip_moment); icord-published (Ch. 4
+    /// as printed: a labelled reproduction, degenerate, NOTES.md);
+    /// ifem-published is planned. A frame's tip_moment (N*mm) acts
     /// about the bending-plane normal d1(0) x (tip - port): positive bends
     /// the catheter the way it is bent.
     #[arg(long, default_value = "balance", value_name = "METHOD")]
