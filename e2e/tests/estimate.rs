@@ -267,12 +267,19 @@ fn the_published_icord_is_labelled_a_reproduction_on_every_line() {
         "--input",
         "data/sample-insertion.frames.jsonl",
     ]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert!(String::from_utf8_lossy(&out.stderr).contains("reproduction"));
     let lines = e2e::json_lines(&out.stdout);
     assert_eq!(lines.len(), 90);
     for line in &lines {
         assert_eq!(line["method"], "icord-published");
-        assert!(line["reproduction"].as_str().unwrap().contains("degenerate"));
+        assert!(line["reproduction"]
+            .as_str()
+            .unwrap()
+            .contains("degenerate"));
     }
 }

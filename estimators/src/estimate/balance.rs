@@ -23,8 +23,8 @@
 //! command's sequence handling.
 
 use super::moment_balance::{
-    bic, effective_samples, point_load_columns as columns, summarize, Balance, FittedLoads,
-    Station, CURVATURE_RESOLUTION_PER_MM, MIN_CONTACT_FORCE_N,
+    bic, curvature_resolution_per_mm, effective_samples, point_load_columns as columns, summarize,
+    Balance, FittedLoads, Station, MIN_CONTACT_FORCE_N,
 };
 use super::{Contact, ForceEstimate};
 use crate::shape::Shape;
@@ -132,7 +132,7 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
     let scale = (2 * j) as f64 / n_eff;
     // Below the curvature resolution of a fitted centerline (1e-5 / mm) no
     // contact explains anything: floor the residual there.
-    let rss_floor = (2 * j) as f64 * (ei * CURVATURE_RESOLUTION_PER_MM).powi(2);
+    let rss_floor = (2 * j) as f64 * (ei * curvature_resolution_per_mm(shape)).powi(2);
     let criterion = |rss: f64, k: usize| bic(rss.max(rss_floor) / scale, n_eff, 2 * k);
     let min_gap = options.min_separation;
     let mut chosen: Vec<usize> = Vec::new();

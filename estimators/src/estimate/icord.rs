@@ -25,7 +25,7 @@
 //! linearly in beta, so one evaluation costs O(n^3), not O(J Q n).
 
 use super::moment_balance::{
-    bic, effective_samples, summarize, Balance, FittedLoads, CURVATURE_RESOLUTION_PER_MM,
+    bic, curvature_resolution_per_mm, effective_samples, summarize, Balance, FittedLoads,
     MIN_CONTACT_FORCE_N,
 };
 use super::{Contact, ForceEstimate};
@@ -369,7 +369,7 @@ pub fn estimate(shape: &Shape, options: &IcordOptions) -> ForceEstimate {
     let n_eff = effective_samples(shape);
     let rows = balance.rows() as f64;
     let scale = rows / n_eff;
-    let rss_floor = rows * (options.ei_nmm2 * CURVATURE_RESOLUTION_PER_MM).powi(2);
+    let rss_floor = rows * (options.ei_nmm2 * curvature_resolution_per_mm(shape)).powi(2);
     let criterion = |rss: f64, k: usize| bic(rss.max(rss_floor) / scale, n_eff, 3 * k);
     let mut best: (Vec<f64>, f64, f64) = (
         Vec::new(),

@@ -13,6 +13,8 @@ pub mod icord_published;
 pub mod ifem;
 mod moment_balance;
 pub mod steerable;
+#[cfg(test)]
+mod table_3_3_tests;
 
 use nalgebra::Vector3;
 

@@ -98,8 +98,20 @@ pub(crate) fn point_load_columns(balance: &Balance, locus: &Station) -> DMatrix<
     block
 }
 
-/// Curvature a fitted centerline cannot resolve, 1/mm.
+/// Curvature a fitted centerline of stereo-noise points cannot resolve,
+/// 1/mm: the ceiling of [`curvature_resolution_per_mm`].
 pub(crate) const CURVATURE_RESOLUTION_PER_MM: f64 = 1e-4;
+
+/// Curvature below which a fitted centerline says nothing, 1/mm: its
+/// residual over the square of its resolved length scale,
+/// r_rms (n_eff / L)^2, at most [`CURVATURE_RESOLUTION_PER_MM`] (stereo
+/// noise reaches it) and at least 1e-8 / mm. A clean frame of a stiff
+/// catheter bends by 1e-4 / mm under tens of mN: a fixed floor there would
+/// hide every load.
+pub(crate) fn curvature_resolution_per_mm(shape: &Shape) -> f64 {
+    let scale = effective_samples(shape) / shape.length_mm();
+    (shape.report.residual_rms_mm * scale * scale).clamp(1e-8, CURVATURE_RESOLUTION_PER_MM)
+}
 
 /// Smallest contact force reported, N (a tenth of the thesis's 0.1 N peak
 /// threshold).
