@@ -19,9 +19,12 @@ use nalgebra::{Rotation3, Vector3};
 
 const SECOND_MOMENT_MM4: f64 = 0.455;
 
-/// (L mm, E MPa, loads as (s / L, f2 mN, f3 mN)).
-fn cases() -> Vec<(f64, f64, Vec<(f64, f64, f64)>)> {
-    let patterns: [Vec<(f64, f64, f64)>; 4] = [
+/// A load as (s / L, f2 mN, f3 mN).
+type TableLoad = (f64, f64, f64);
+
+/// (L mm, E MPa, loads).
+fn cases() -> Vec<(f64, f64, Vec<TableLoad>)> {
+    let patterns: [Vec<TableLoad>; 4] = [
         vec![(1.0, -15.0, 0.0)],
         vec![(1.0, -15.0, 0.0), (0.5, 30.0, 0.0)],
         vec![(1.0, -15.0, 20.0)],
