@@ -23,8 +23,8 @@
 //! command's sequence handling.
 
 use super::moment_balance::{
-    bic, curvature_resolution_per_mm, effective_samples, point_load_columns as columns, summarize,
-    Balance, FittedLoads, Station, MIN_CONTACT_FORCE_N,
+    bic, curvature_resolution_per_mm, effective_samples, pairs_significant,
+    point_load_columns as columns, summarize, Balance, FittedLoads, Station, MIN_CONTACT_FORCE_N,
 };
 use super::{Contact, ForceEstimate};
 use crate::shape::Shape;
@@ -99,19 +99,9 @@ fn all_significant(
 ) -> bool {
     let p = x.len();
     let a = DMatrix::from_fn(blocks[0].nrows(), p, |r, c| blocks[c / 2][(r, c % 2)]);
-    let Some(inverse) = (a.transpose() * &a).try_inverse() else {
-        return false;
-    };
-    let sigma2 = rss / scale / (n_eff - p as f64).max(1.0) * scale;
-    (0..p / 2).all(|k| {
-        let f = (x[2 * k].powi(2) + x[2 * k + 1].powi(2)).sqrt();
-        let var = (inverse[(2 * k, 2 * k)] + inverse[(2 * k + 1, 2 * k + 1)]) * sigma2;
-        f >= MIN_CONTACT_FORCE_N && f >= SIGNIFICANCE * var.max(0.0).sqrt()
-    })
+    (0..p / 2).all(|k| x[2 * k].hypot(x[2 * k + 1]) >= MIN_CONTACT_FORCE_N)
+        && pairs_significant(&a, x, rss, n_eff, scale)
 }
-
-/// Standard deviations a contact force must exceed.
-const SIGNIFICANCE: f64 = 3.0;
 
 /// Estimates the contact forces of one fitted frame.
 pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {

@@ -25,8 +25,8 @@
 //! linearly in beta, so one evaluation costs O(n^3), not O(J Q n).
 
 use super::moment_balance::{
-    bic, curvature_resolution_per_mm, effective_samples, summarize, Balance, FittedLoads,
-    MIN_CONTACT_FORCE_N,
+    bic, curvature_resolution_per_mm, effective_samples, pairs_significant, summarize, Balance,
+    FittedLoads, MIN_CONTACT_FORCE_N,
 };
 use super::{Contact, ForceEstimate};
 use crate::shape::Shape;
@@ -53,6 +53,8 @@ pub struct IcordOptions {
     pub grid: usize,
     pub s_min: f64,
     pub s_max: f64,
+    /// Smallest distance between two loci, in s (the Gaussians' spread).
+    pub min_separation: f64,
     /// Particles per swarm (the thesis does not give it).
     pub particles: usize,
     /// Most iterations per swarm (the thesis: 100).
@@ -74,6 +76,7 @@ impl IcordOptions {
             grid: 90,
             s_min: 0.1,
             s_max: 0.95,
+            min_separation: 0.1,
             particles: 24,
             iterations: 100,
             seed: 1,
@@ -154,6 +157,7 @@ impl Model<'_> {
 /// The grid's Gram matrix and right-hand side, interpolated in beta.
 struct Interpolated {
     beta: Vec<f64>,
+    min_separation: f64,
     /// (2G x 2G) Gram of the grid columns.
     gram: DMatrix<f64>,
     /// Columns' products with the measured moments (2G).
@@ -171,9 +175,19 @@ impl Interpolated {
         (i, x - i as f64)
     }
 
-    /// Residual sum of squares of the best magnitudes for loci `betas`.
+    /// Residual sum of squares of the best magnitudes for loci `betas`
+    /// (infinite for loci closer than `min_separation`: two Gaussians that
+    /// close are one patch, and as a pair they fit noise with large opposite
+    /// forces).
     fn rss(&self, betas: &[f64]) -> f64 {
         let n = betas.len();
+        for i in 0..n {
+            for j in i + 1..n {
+                if (betas[i] - betas[j]).abs() < self.min_separation {
+                    return f64::INFINITY;
+                }
+            }
+        }
         let at: Vec<(usize, f64)> = betas.iter().map(|b| self.locate(*b)).collect();
         let p = 2 * n;
         let weights = |k: usize| {
@@ -315,7 +329,9 @@ pub fn estimate(shape: &Shape, options: &IcordOptions) -> ForceEstimate {
         spread: options.spread,
         port: shape.sample(0.0).position_mm,
     };
-    let (lo, hi) = (options.s_min, 1.0);
+    // Loci at least one spread above s_min: a Gaussian lower than that lies
+    // mostly where no station sees it, and its magnitude is unbounded.
+    let (lo, hi) = (options.s_min + options.spread, 1.0);
     let g = options.grid.max(4);
     let grid_beta: Vec<f64> = (0..g)
         .map(|k| lo + (hi - lo) * k as f64 / (g - 1) as f64)
@@ -328,6 +344,7 @@ pub fn estimate(shape: &Shape, options: &IcordOptions) -> ForceEstimate {
     }
     let interpolated = Interpolated {
         beta: grid_beta,
+        min_separation: options.min_separation,
         gram: all.transpose() * &all,
         rhs: all.transpose() * &balance.rhs,
         rhs_norm2: balance.rhs.norm_squared(),
@@ -378,7 +395,15 @@ pub fn estimate(shape: &Shape, options: &IcordOptions) -> ForceEstimate {
     );
     for (n, loci, _) in results {
         let exact = exact_fit(&model, &loci, &balance);
-        let Some((_, x, rss)) = exact else { continue };
+        let Some((columns, x, rss)) = exact else {
+            continue;
+        };
+        let design = DMatrix::from_fn(balance.rows(), 2 * n, |r, c| {
+            columns[c / 2].columns[(r, c % 2)]
+        });
+        if !pairs_significant(&design, &x, rss.max(rss_floor), n_eff, scale) {
+            continue;
+        }
         let negligible = (0..n).any(|k| {
             let cols = model.gaussian(loci[k]);
             (cols.force[0] * x[2 * k] + cols.force[1] * x[2 * k + 1]).norm() < MIN_CONTACT_FORCE_N

@@ -12,6 +12,8 @@ pub mod icord;
 pub mod icord_published;
 pub mod ifem;
 mod moment_balance;
+#[cfg(test)]
+mod robustness_tests;
 pub mod steerable;
 #[cfg(test)]
 mod table_3_3_tests;

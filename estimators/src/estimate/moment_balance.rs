@@ -127,6 +127,33 @@ pub(crate) fn effective_samples(shape: &Shape) -> f64 {
     2.0 * dof.max(2.0)
 }
 
+/// Standard deviations a contact's force must exceed.
+pub(crate) const SIGNIFICANCE: f64 = 3.0;
+
+/// Whether every coefficient pair (one contact's two normal components) of
+/// the least-squares solution `x` of design `a` exceeds `SIGNIFICANCE`
+/// standard deviations, the residual variance taken over the fit's
+/// effective samples (`scale` = rows / n_eff): a pair of large opposite
+/// forces that only fits noise is not significant.
+pub(crate) fn pairs_significant(
+    a: &DMatrix<f64>,
+    x: &DVector<f64>,
+    rss: f64,
+    n_eff: f64,
+    scale: f64,
+) -> bool {
+    let p = x.len();
+    let Some(inverse) = (a.transpose() * a).try_inverse() else {
+        return false;
+    };
+    let sigma2 = rss / scale / (n_eff - p as f64).max(1.0) * scale;
+    (0..p / 2).all(|k| {
+        let f = x[2 * k].hypot(x[2 * k + 1]);
+        let var = (inverse[(2 * k, 2 * k)] + inverse[(2 * k + 1, 2 * k + 1)]) * sigma2;
+        f >= SIGNIFICANCE * var.max(0.0).sqrt()
+    })
+}
+
 /// Bayesian information criterion of a least-squares fit.
 pub(crate) fn bic(rss: f64, n: f64, parameters: usize) -> f64 {
     n * (rss.max(1e-300) / n).ln() + parameters as f64 * n.ln()
