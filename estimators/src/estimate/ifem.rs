@@ -23,8 +23,8 @@
 //! the Gauss-Newton normal equations, plus EI's.
 
 use super::moment_balance::{
-    effective_samples, pairs_significant, point_load_columns, summarize, Balance, FittedLoads,
-    Station, MIN_CONTACT_FORCE_N,
+    effective_samples, point_load_columns, summarize, Balance, FittedLoads, Station,
+    MIN_CONTACT_FORCE_N,
 };
 use super::{Contact, ForceEstimate};
 use crate::beam_fem::{self, BeamLoads, BeamModel, BeamSolution};
@@ -355,43 +355,17 @@ pub fn estimate(shape: &Shape, options: &IfemOptions) -> ForceEstimate {
         let Some((p, sol, jac, rss)) = inverse.fit(&balance, options.iterations) else {
             break;
         };
-        // The weakest contact by force, and by significance: its force over
-        // its standard deviation from the Gauss-Newton normal equations.
         let weakest = (0..loci.len())
             .map(|k| (k, p[2 * k].hypot(p[2 * k + 1])))
             .min_by(|a, b| a.1.total_cmp(&b.1));
-        let rows = jac.nrows() as f64;
-        let scale = rows / n_eff;
-        let insignificant = || {
-            let one = |k: usize| {
-                let cols = DMatrix::from_fn(jac.nrows(), 2, |r, c| jac[(r, 2 * k + c)]);
-                let x = DVector::from_vec(vec![p[2 * k], p[2 * k + 1]]);
-                (k, pairs_significant(&cols, &x, rss, n_eff, scale))
-            };
-            if pairs_significant(&jac, &p, rss, n_eff, scale) {
-                None
-            } else {
-                // Drop the contact that is weakest alone.
-                (0..loci.len())
-                    .map(one)
-                    .find(|(_, ok)| !ok)
-                    .map(|(k, _)| k)
-                    .or(weakest.map(|w| w.0))
-            }
-        };
         match weakest {
             Some((k, f)) if f < MIN_CONTACT_FORCE_N && loci.len() > 1 => {
                 loci.remove(k);
             }
-            _ => match insignificant() {
-                Some(k) if loci.len() > 1 => {
-                    loci.remove(k);
-                }
-                _ => {
-                    fitted = Some((p, sol, jac, rss));
-                    break;
-                }
-            },
+            _ => {
+                fitted = Some((p, sol, jac, rss));
+                break;
+            }
         }
     }
 

@@ -12,7 +12,7 @@
 //!   so no fit averages it away; the expectation is an error within twice
 //!   the force its curvature can fake (2 EI sigma / (l^2 L), 0.23 N here)
 //!   beyond the white-noise error: met by `balance` (0.28 N); `icord`
-//!   (3.5 N) and `ifem` (1.2 N) fit the noise's curvature and are reported.
+//!   (3.5 N) and `ifem` (1.3 N) fit the noise's curvature and are reported.
 
 use super::balance::{self, BalanceOptions};
 use super::icord::{self, IcordOptions};
@@ -191,7 +191,7 @@ fn noise_correlated_along_the_curve_stays_within_its_curvature_equivalent_force(
     let sigma = (STEREO_NOISE_MM.iter().map(|s| s * s).sum::<f64>() / 3.0).sqrt();
     let faked = 2.0 * EI * sigma / (25.0 * length);
     eprintln!("curvature-equivalent force of the noise {faked:.3} N");
-    // balance stays within twice it; icord (3.5 N) and ifem (1.2 N) do not:
+    // balance stays within twice it; icord (3.5 N) and ifem (1.3 N) do not:
     // they fit the noise's curvature with loads their model selection keeps.
     // They are reported, and must stay finite.
     for (m, (name, _)) in methods().iter().enumerate() {
