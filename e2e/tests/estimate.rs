@@ -77,7 +77,7 @@ fn balance_on_the_sample_meets_30_millinewtons_against_the_recorded_truth() {
 }
 
 #[test]
-fn unknown_and_unbuilt_methods_list_the_valid_ones() {
+fn unknown_methods_and_catheters_list_the_valid_ones() {
     let out = run_cathsense(&[
         "estimate",
         "--method",
@@ -88,17 +88,11 @@ fn unknown_and_unbuilt_methods_list_the_valid_ones() {
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
-        err.contains("unknown method `magic`") && err.contains("available: balance"),
+        err.contains("unknown method `magic`")
+            && err.contains("available: balance")
+            && err.contains("ifem-published"),
         "{err}"
     );
-    let out = run_cathsense(&[
-        "estimate",
-        "--method",
-        "ifem-published",
-        "--input",
-        "data/sample-insertion.frames.jsonl",
-    ]);
-    assert!(String::from_utf8_lossy(&out.stderr).contains("not built yet"));
     let out = run_cathsense(&[
         "estimate",
         "--catheter",

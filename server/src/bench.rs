@@ -9,6 +9,7 @@ use estimators::estimate::balance::{self, BalanceOptions};
 use estimators::estimate::icord::{self, IcordOptions};
 use estimators::estimate::icord_published::{self, PublishedIcordOptions};
 use estimators::estimate::ifem::{self, IfemOptions};
+use estimators::estimate::ifem_published::{self, PublishedIfemOptions};
 use estimators::estimate::{steerable, ForceEstimate};
 use estimators::shape::{fit, FitOptions};
 use estimators::synthetic::{loaded_catheter, random_spec, steerable_section, STEREO_NOISE_MM};
@@ -190,6 +191,22 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
     ] {
         reports.push(forward_rod_cases(method, estimate, ei, &args)?);
         reports.extend(sample_cases(method, estimate, &args)?);
+    }
+    if args.published_ifem > 0 {
+        // The published swarm on the first frames of the same set.
+        let published_ifem_options = PublishedIfemOptions::new(ei);
+        let published_ifem: Estimator =
+            &|shape| ifem_published::estimate(shape, &published_ifem_options);
+        let few = BenchArgs {
+            cases: args.published_ifem.min(args.cases),
+            ..args.clone()
+        };
+        reports.push(forward_rod_cases(
+            "ifem-published",
+            published_ifem,
+            ei,
+            &few,
+        )?);
     }
 
     // steerable: Table 5.1's sections.

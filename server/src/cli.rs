@@ -379,7 +379,7 @@ pub enum BenchTarget {
     Estimators,
 }
 
-#[derive(Debug, Args)]
+#[derive(Debug, Clone, Args)]
 pub struct BenchArgs {
     #[arg(value_enum)]
     pub target: BenchTarget,
@@ -405,6 +405,10 @@ pub struct BenchArgs {
     /// Print JSON instead of a table.
     #[arg(long)]
     pub json: bool,
+    /// Forward-rod frames to run ifem-published on (its published swarm
+    /// costs minutes per frame; 0 leaves it out).
+    #[arg(long, default_value_t = 0, value_name = "N")]
+    pub published_ifem: usize,
 }
 
 #[derive(Debug, Args)]
@@ -415,8 +419,9 @@ pub struct EstimateArgs {
     /// (thesis Ch. 3: the nonlinear beam FEM inverted by Gauss-Newton) or
     /// steerable (tip force of a tendon-driven section from its tip position,
     /// thesis Ch. 5; needs each frame's tip_moment); icord-published (Ch. 4
-    /// as printed: a labelled reproduction, degenerate, NOTES.md);
-    /// ifem-published is planned. A frame's tip_moment (N*mm) acts
+    /// as printed: a labelled reproduction, degenerate, NOTES.md) and
+    /// ifem-published (Ch. 3's particle swarm: a labelled reproduction,
+    /// minutes per frame). A frame's tip_moment (N*mm) acts
     /// about the bending-plane normal d1(0) x (tip - port): positive bends
     /// the catheter the way it is bent.
     #[arg(long, default_value = "balance", value_name = "METHOD")]

@@ -7,6 +7,7 @@ use estimators::estimate::balance::{self, BalanceOptions};
 use estimators::estimate::icord::{self, IcordOptions};
 use estimators::estimate::icord_published::{self, PublishedIcordOptions};
 use estimators::estimate::ifem::{self, IfemOptions};
+use estimators::estimate::ifem_published::{self, PublishedIfemOptions};
 use estimators::estimate::{steerable, Contact, ForceEstimate};
 use estimators::shape::{self, FitOptions};
 use nalgebra::{Vector2, Vector3};
@@ -14,15 +15,23 @@ use serde::Serialize;
 use std::time::Instant;
 
 /// Methods this build implements.
-pub const METHODS: &[&str] = &["balance", "icord", "icord-published", "ifem", "steerable"];
-/// Methods the thesis and the product define that are not built yet.
-const PLANNED: &[&str] = &["ifem-published"];
+pub const METHODS: &[&str] = &[
+    "balance",
+    "icord",
+    "icord-published",
+    "ifem",
+    "ifem-published",
+    "steerable",
+];
 
 /// The label a labelled reproduction carries on every line it writes.
 pub fn reproduction_note(method: &str) -> Option<&'static str> {
     match method {
         "icord-published" => Some(
             "reproduction of thesis Ch. 4 as printed: degenerate (NOTES.md), its force depends on the seed; not an estimate",
+        ),
+        "ifem-published" => Some(
+            "reproduction of thesis Sec. 3.2.7: the published particle swarm (100 x 100, a 20-increment FEM per evaluation), minutes per frame on two cores; use ifem",
         ),
         _ => None,
     }
@@ -163,20 +172,16 @@ fn estimate_steerable(shape: &shape::Shape, ei_nmm2: f64, tip_moment_nmm: f64) -
 
 /// Checks a method name against the built ones, naming the valid choices.
 pub fn check_method(method: &str) -> Result<&'static str, String> {
-    if let Some(m) = METHODS.iter().find(|m| **m == method) {
-        return Ok(m);
-    }
-    if PLANNED.contains(&method) {
-        return Err(format!(
-            "method `{method}` is not built yet (available: {})",
-            METHODS.join(", ")
-        ));
-    }
-    Err(format!(
-        "unknown method `{method}` (available: {}; planned: {})",
-        METHODS.join(", "),
-        PLANNED.join(", ")
-    ))
+    METHODS
+        .iter()
+        .find(|m| **m == method)
+        .copied()
+        .ok_or_else(|| {
+            format!(
+                "unknown method `{method}` (available: {})",
+                METHODS.join(", ")
+            )
+        })
 }
 
 /// One output line: an estimate or the reason there is none.
@@ -230,6 +235,9 @@ pub fn run(args: EstimateArgs) -> Result<(), String> {
             }
             ("icord-published", _) => {
                 icord_published::estimate(&shape, &PublishedIcordOptions::new(options.ei_nmm2))
+            }
+            ("ifem-published", _) => {
+                ifem_published::estimate(&shape, &PublishedIfemOptions::new(options.ei_nmm2))
             }
             ("ifem", tip_moment) => {
                 let mut options = IfemOptions::new(options.ei_nmm2, options.ei_rel_uncertainty);

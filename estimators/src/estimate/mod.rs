@@ -11,6 +11,7 @@ pub mod balance;
 pub mod icord;
 pub mod icord_published;
 pub mod ifem;
+pub mod ifem_published;
 mod moment_balance;
 #[cfg(test)]
 mod robustness_tests;
