@@ -255,7 +255,7 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
                     .map_or("-".into(), |t| format!("{t:.3}")),
                 r.cases,
                 if r.reproduction.is_some() {
-                    " [reproduction as printed: degenerate, NOTES.md]"
+                    " [labelled reproduction of the thesis]"
                 } else {
                     ""
                 }
