@@ -101,6 +101,45 @@ fn unknown_methods_and_catheters_list_the_valid_ones() {
         "data/sample-insertion.frames.jsonl",
     ]);
     assert!(String::from_utf8_lossy(&out.stderr).contains("runway-6fr"));
+    let out = run_cathsense(&[
+        "estimate",
+        "--friction",
+        "5",
+        "--input",
+        "data/sample-insertion.frames.jsonl",
+    ]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--friction"));
+}
+
+/// With a friction coefficient, balance adds kinetic friction against the
+/// material velocity from the previous frame: the sample's catheter is
+/// inserted from 50 to 80 mm, so its contacts slide.
+#[test]
+fn friction_from_the_previous_frame_appears_in_the_estimate() {
+    let out = run_cathsense(&[
+        "estimate",
+        "--friction",
+        "0.3",
+        "--input",
+        "data/sample-insertion.frames.jsonl",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let lines = e2e::json_lines(&out.stdout);
+    let magnitude = |l: &serde_json::Value| {
+        let f: Vec<f64> = serde_json::from_value(l["friction"].clone()).unwrap();
+        f.iter().map(|x| x * x).sum::<f64>().sqrt()
+    };
+    // The first frame has no previous one.
+    assert_eq!(magnitude(&lines[0]), 0.0);
+    assert!(
+        lines.iter().skip(1).any(|l| magnitude(l) > 0.005),
+        "no friction anywhere"
+    );
 }
 
 /// A 40 mm steerable section (Table 5.1: EI 238 N*mm^2, tendon moment

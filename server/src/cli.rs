@@ -434,6 +434,12 @@ pub struct EstimateArgs {
         value_name = "ID|FILE"
     )]
     pub catheter: String,
+    /// Kinetic friction coefficient of the contacts (balance): each
+    /// contact carries mu |f_n| against the material velocity, from the
+    /// previous frame (the rig's dry contacts: 0.28; lubricated catheters on
+    /// vessel: about 0.04). 0: frictionless.
+    #[arg(long, default_value_t = 0.0, value_name = "MU")]
+    pub friction: f64,
     /// Frames JSON Lines file, or - for standard input.
     #[arg(long, default_value = "-", value_name = "FILE|-")]
     pub input: String,

@@ -4,6 +4,7 @@
 use crate::cli::EstimateArgs;
 use crate::inputs;
 use estimators::estimate::balance::{self, BalanceOptions};
+use estimators::estimate::friction::Friction;
 use estimators::estimate::icord::{self, IcordOptions};
 use estimators::estimate::icord_published::{self, PublishedIcordOptions};
 use estimators::estimate::ifem::{self, IfemOptions};
@@ -202,7 +203,14 @@ pub fn run(args: EstimateArgs) -> Result<(), String> {
         catheter.bending_stiffness_nmm2(),
         catheter.stiffness_rel_uncertainty,
     );
+    if !(args.friction.is_finite() && (0.0..2.0).contains(&args.friction)) {
+        return Err(format!(
+            "--friction must be a friction coefficient in [0, 2), got {}",
+            args.friction
+        ));
+    }
     let mut previous_degree = None;
+    let mut previous_shape: Option<(f64, estimators::shape::Shape)> = None;
     inputs::stream_frames(&args.input, |frame| {
         let started = Instant::now();
         let invalid = |reason: String| {
@@ -247,9 +255,15 @@ pub fn run(args: EstimateArgs) -> Result<(), String> {
             (_, tip_moment) => {
                 let mut options = options.clone();
                 options.tip_moment_nmm = tip_moment.map(|m| bending_plane(&shape).normal * m);
+                if args.friction > 0.0 {
+                    options.friction = previous_shape.as_ref().and_then(|(t, previous)| {
+                        Friction::from_frames(args.friction, previous, &shape, frame.t_s - t)
+                    });
+                }
                 balance::estimate(&shape, &options)
             }
         };
+        previous_shape = Some((frame.t_s, shape));
         OutputLine::Estimated(Box::new(line(
             frame.t_s,
             method,

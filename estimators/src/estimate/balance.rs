@@ -18,10 +18,12 @@
 //!    QR; propagate the residual to an uncertainty of the insertion force
 //!    and add the stiffness's relative uncertainty.
 //!
-//! Contacts are frictionless here (normal forces); friction from the
-//! material velocity needs the frame history and comes with the estimate
-//! command's sequence handling.
+//! Contacts are normal forces, plus, when the previous frame is known
+//! (`BalanceOptions::friction`), kinetic friction mu |f_n| against the
+//! material velocity (`estimate::friction`), iterated with the normal
+//! forces since its moments enter the balance.
 
+use super::friction::Friction;
 use super::moment_balance::{
     bic, curvature_resolution_per_mm, effective_samples, pairs_significant,
     point_load_columns as columns, summarize, Balance, FittedLoads, Station, MIN_CONTACT_FORCE_N,
@@ -53,6 +55,9 @@ pub struct BalanceOptions {
     pub min_separation: f64,
     /// A known tip moment (steerable catheters), N*mm, world frame.
     pub tip_moment_nmm: Option<Vector3<f64>>,
+    /// Kinetic friction along the material velocity (needs the previous
+    /// frame); None: frictionless contacts.
+    pub friction: Option<Friction>,
 }
 
 impl BalanceOptions {
@@ -67,6 +72,7 @@ impl BalanceOptions {
             s_max: 0.95,
             min_separation: 0.1,
             tip_moment_nmm: None,
+            friction: None,
         }
     }
 }
@@ -228,6 +234,63 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
             None => break (x, rss),
         }
     };
+    // Friction from the material velocity: it depends on the normal forces,
+    // and its moments enter the balance, so iterate (a few fixed-point
+    // passes; it is a small correction to the bending).
+    let mut friction = vec![Vector3::zeros(); loci.len()];
+    let (x, rss) = match &options.friction {
+        None => (x, rss),
+        Some(model) => {
+            let set: Vec<&DMatrix<f64>> = loci_blocks.iter().collect();
+            let tangents: Vec<Vector3<f64>> =
+                loci.iter().map(|s| shape.sample(*s).frame.d1).collect();
+            let frictionless = (x.clone(), rss);
+            let mut current = (x, rss);
+            let mut converged = false;
+            for _ in 0..8 {
+                let normal = |k: usize| {
+                    let st = locus_at(loci[k]);
+                    st.d2 * current.0[2 * k] + st.d3 * current.0[2 * k + 1]
+                };
+                let next: Vec<Vector3<f64>> = (0..loci.len())
+                    .map(|k| model.force_n(loci[k], &tangents[k], &normal(k)))
+                    .collect();
+                let change = next
+                    .iter()
+                    .zip(&friction)
+                    .map(|(a, b)| (a - b).norm())
+                    .fold(0.0, f64::max);
+                friction = next;
+                let mut rhs = balance.rhs.clone();
+                for (k, sigma) in loci.iter().enumerate() {
+                    let c = locus_at(*sigma).position;
+                    for (row, st) in balance.stations.iter().enumerate() {
+                        if *sigma > st.s {
+                            let m = (c - st.position).cross(&friction[k]);
+                            rhs[2 * row] -= m.dot(&st.d2);
+                            rhs[2 * row + 1] -= m.dot(&st.d3);
+                        }
+                    }
+                }
+                if let Some(solved) = solve(&set, &rhs) {
+                    current = solved;
+                }
+                if change < 1e-6 {
+                    converged = true;
+                    break;
+                }
+            }
+            // An ill-conditioned frame can feed the friction back into ever
+            // larger normal forces: then report the frictionless estimate.
+            let total = |x: &DVector<f64>| x.norm();
+            if converged && total(&current.0) < 3.0 * total(&frictionless.0) + 0.1 {
+                current
+            } else {
+                friction = vec![Vector3::zeros(); loci.len()];
+                frictionless
+            }
+        }
+    };
     let mut unit_forces = Vec::with_capacity(2 * loci.len());
     let contacts: Vec<Contact> = loci
         .iter()
@@ -243,7 +306,7 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
             Contact {
                 s: sigma,
                 position_mm: c,
-                force_n: n1 * x[2 * k] + n2 * x[2 * k + 1],
+                force_n: n1 * x[2 * k] + n2 * x[2 * k + 1] + friction[k],
             }
         })
         .collect();
@@ -255,7 +318,7 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
     let design = DMatrix::from_fn(balance.rows(), 2 * loci.len(), |r, c| {
         loci_blocks[c / 2][(r, c % 2)]
     });
-    summarize(
+    let mut estimate = summarize(
         shape,
         FittedLoads {
             contacts,
@@ -269,7 +332,9 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
         n_eff,
         options.ei_rel_uncertainty,
         &tip_moment,
-    )
+    );
+    estimate.friction_n = friction.iter().sum();
+    estimate
 }
 
 #[cfg(test)]

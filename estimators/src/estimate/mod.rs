@@ -8,6 +8,7 @@
 //! catheter. Moments in N*mm, world frame.
 
 pub mod balance;
+pub mod friction;
 pub mod icord;
 pub mod icord_published;
 pub mod ifem;
