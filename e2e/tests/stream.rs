@@ -265,3 +265,40 @@ async fn a_client_that_stops_reading_skips_snapshots_and_slows_no_one() {
         "resumed client is not at the newest snapshot"
     );
 }
+
+/// `serve --estimator icord`: the live estimate is icord's, named after it,
+/// within the clinical requirement against the replayed reference.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_live_estimator_can_be_icord() {
+    let server = e2e::Server::start("stream_icord", &["--estimator", "icord"]);
+    let forces = e2e::newest_in_stream(&server, std::time::Duration::from_secs(3), |s| {
+        (!s.forces.is_empty()).then_some(s.forces)
+    })
+    .await
+    .expect("force series");
+    assert!(forces.iter().all(|s| s.id != "balance"), "{forces:?}");
+    let estimate = forces
+        .iter()
+        .find(|s| s.id == "icord")
+        .expect("icord series");
+    assert_eq!(estimate.source, protocol::ForceSource::Estimate);
+    assert!(estimate.label.contains("icord"));
+    let reference = forces
+        .iter()
+        .find(|s| s.id == "reference")
+        .expect("reference");
+    let errors: Vec<f64> = estimate
+        .samples
+        .iter()
+        .filter_map(|e| {
+            reference
+                .samples
+                .iter()
+                .find(|r| r.t_s == e.t_s)
+                .map(|r| (e.insertion_force_n - r.insertion_force_n).abs())
+        })
+        .collect();
+    assert!(errors.len() > 20, "{} paired samples", errors.len());
+    let mae = errors.iter().sum::<f64>() / errors.len() as f64;
+    assert!(mae < 0.2, "icord MAE {mae} N live");
+}

@@ -105,10 +105,12 @@ fn CatheterBadge(snapshot: RwSignal<Option<Snapshot>>) -> impl IntoView {
 #[component]
 fn Readouts(snapshot: RwSignal<Option<Snapshot>>) -> impl IntoView {
     // Latest sample of the series with this id.
-    let latest = move |id: &'static str| {
+    // The estimate is whichever estimator the server runs (balance, icord
+    // or ifem); the reference is the sensor's series.
+    let latest = move |source: protocol::ForceSource| {
         snapshot.with(|s| {
             s.as_ref()
-                .and_then(|s| s.forces.iter().find(|series| series.id == id))
+                .and_then(|s| s.forces.iter().find(|series| series.source == source))
                 .and_then(|series| series.samples.last().copied())
         })
     };
@@ -123,11 +125,11 @@ fn Readouts(snapshot: RwSignal<Option<Snapshot>>) -> impl IntoView {
     view! {
         <dl class="readouts">
             <dt>"insertion force (estimate)"</dt>
-            <dd id="readout-force">{move || latest("balance").map_or("—".into(), |f| format::newtons(f.insertion_force_n))}</dd>
+            <dd id="readout-force">{move || latest(protocol::ForceSource::Estimate).map_or("—".into(), |f| format::newtons(f.insertion_force_n))}</dd>
             <dt>"axial force (estimate)"</dt>
-            <dd>{move || latest("balance").map_or("—".into(), |f| format::newtons(f.axial_force_n))}</dd>
+            <dd>{move || latest(protocol::ForceSource::Estimate).map_or("—".into(), |f| format::newtons(f.axial_force_n))}</dd>
             <dt>"insertion force (reference)"</dt>
-            <dd id="readout-reference">{move || latest("reference").map_or("—".into(), |f| format::newtons(f.insertion_force_n))}</dd>
+            <dd id="readout-reference">{move || latest(protocol::ForceSource::Reference).map_or("—".into(), |f| format::newtons(f.insertion_force_n))}</dd>
             <dt>"inserted length"</dt>
             <dd>{move || shape(|s| s.inserted_length_mm.map_or("—".into(), |l| format!("{l:.1} mm")))}</dd>
             <dt>"frame time"</dt>

@@ -572,6 +572,11 @@ pub struct ServeArgs {
     #[arg(long, value_name = "PORT")]
     pub robot: Option<PathBuf>,
 
+    /// The live force estimator: balance (the default), icord or ifem. Its
+    /// estimate is the console's, TorMag's and the interlock's.
+    #[arg(long, value_enum, default_value_t = crate::pipeline::LiveEstimator::Balance)]
+    pub estimator: crate::pipeline::LiveEstimator,
+
     /// The interlock's insertion-force limit, N: insertion holds above it,
     /// or when estimates are stale or invalid, until the operator resumes.
     #[arg(long, default_value_t = 2.5, value_name = "N")]

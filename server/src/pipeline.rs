@@ -57,6 +57,33 @@ impl DeviceRegistry {
 }
 
 /// A time series kept to the last [`FORCE_WINDOW_S`] seconds.
+/// The estimators `serve` can run live (the published reproductions cost
+/// too much per frame).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum LiveEstimator {
+    Balance,
+    Icord,
+    Ifem,
+}
+
+impl LiveEstimator {
+    pub fn name(self) -> &'static str {
+        match self {
+            LiveEstimator::Balance => "balance",
+            LiveEstimator::Icord => "icord",
+            LiveEstimator::Ifem => "ifem",
+        }
+    }
+
+    fn label(self) -> &'static str {
+        match self {
+            LiveEstimator::Balance => "balance estimate (from the image shape)",
+            LiveEstimator::Icord => "icord estimate (from the image shape)",
+            LiveEstimator::Ifem => "ifem estimate (from the image shape)",
+        }
+    }
+}
+
 #[derive(Debug)]
 struct WindowedSeries {
     id: &'static str,
@@ -98,9 +125,11 @@ pub struct Pipeline {
     reference: WindowedSeries,
     /// Bezier degree of the last fitted frame (warm start).
     previous_degree: Option<usize>,
-    /// Insertion force estimated by `balance` from each fitted frame.
+    /// Insertion force estimated from each fitted frame (by `estimator`).
     estimate: WindowedSeries,
     balance: BalanceOptions,
+    /// The live estimator: balance (default), icord or ifem.
+    estimator: LiveEstimator,
     /// The wrist sensor's newest sample, when a MiCarp plugin runs.
     wrist: Option<watch::Receiver<Option<AngleSample>>>,
     /// A reference force sensor of its own (Net F/T, CSV), with its label.
@@ -142,11 +171,21 @@ impl Pipeline {
                 samples: VecDeque::new(),
             },
             balance,
+            estimator: LiveEstimator::Balance,
             wrist: None,
             haptics: Vec::new(),
             robot: None,
             external_reference: None,
         }
+    }
+
+    /// Estimates with `estimator` instead of balance (its series is named
+    /// after it).
+    pub fn with_estimator(mut self, estimator: LiveEstimator) -> Pipeline {
+        self.estimator = estimator;
+        self.estimate.id = estimator.name();
+        self.estimate.label = estimator.label();
+        self
     }
 
     /// Streams the wrist sensor's newest sample with every snapshot.
@@ -187,7 +226,23 @@ impl Pipeline {
         let frame = &reading.frame;
         let (fit, fit_error) = match self.fit(frame) {
             Ok((shape, fit)) => {
-                let estimate = balance::estimate(&shape, &self.balance);
+                let estimate = match self.estimator {
+                    LiveEstimator::Balance => balance::estimate(&shape, &self.balance),
+                    LiveEstimator::Icord => estimators::estimate::icord::estimate(
+                        &shape,
+                        &estimators::estimate::icord::IcordOptions::new(
+                            self.balance.ei_nmm2,
+                            self.balance.ei_rel_uncertainty,
+                        ),
+                    ),
+                    LiveEstimator::Ifem => estimators::estimate::ifem::estimate(
+                        &shape,
+                        &estimators::estimate::ifem::IfemOptions::new(
+                            self.balance.ei_nmm2,
+                            self.balance.ei_rel_uncertainty,
+                        ),
+                    ),
+                };
                 self.estimate.push(ForceSample {
                     t_s,
                     insertion_force_n: estimate.insertion_force_n,

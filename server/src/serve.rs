@@ -314,7 +314,8 @@ async fn serve(
     }
     let devices = DeviceRegistry::new(health);
     let info = catheter_info(&catheter);
-    let mut pipeline = Pipeline::new(started, info.clone(), devices.clone());
+    let mut pipeline =
+        Pipeline::new(started, info.clone(), devices.clone()).with_estimator(args.estimator);
     if let Some(rx) = wrist {
         pipeline = pipeline.with_wrist(rx);
     }
