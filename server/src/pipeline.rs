@@ -1,6 +1,9 @@
-//! The live pipeline: shape-sensor readings in, fitted shapes, `balance`
-//! force estimates and snapshots out. The fit runs on the pipeline task (about 1-2 ms per frame at 30 Hz,
-//! see the shape_fit bench); heavier estimators will get a thread of their own.
+//! The live pipeline: shape-sensor readings in, fitted shapes, force
+//! estimates (`balance` by default, `icord` or `ifem` with `serve
+//! --estimator`) and snapshots out. The fit and the estimate run on the
+//! pipeline task (fit 1-2 ms, balance 1.5 ms, icord about 7 ms, ifem about
+//! 22 ms per frame); readings are latest-only, so a slower estimator skips
+//! frames rather than falling behind.
 //!
 //! Readings arrive latest-only (a `watch` channel): when a step is slow the
 //! pipeline works on the newest frame and drops the ones in between. Each
