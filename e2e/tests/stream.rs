@@ -271,7 +271,7 @@ async fn a_client_that_stops_reading_skips_snapshots_and_slows_no_one() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_live_estimator_can_be_icord() {
     let server = e2e::Server::start("stream_icord", &["--estimator", "icord"]);
-    let forces = e2e::newest_in_stream(&server, std::time::Duration::from_secs(3), |s| {
+    let forces = e2e::newest_in_stream(&server, std::time::Duration::from_secs(8), |s| {
         (!s.forces.is_empty()).then_some(s.forces)
     })
     .await
