@@ -28,7 +28,7 @@ use super::moment_balance::{
     bic, curvature_resolution_per_mm, effective_samples, pairs_significant, summarize, Balance,
     FittedLoads, MIN_CONTACT_FORCE_N,
 };
-use super::{Contact, ForceEstimate};
+use super::{swarm, Contact, ForceEstimate};
 use crate::shape::Shape;
 use nalgebra::{DMatrix, DVector, Vector3};
 use rand::rngs::StdRng;
@@ -245,20 +245,22 @@ fn swarm(
         .collect();
     let mut best_x = x.clone();
     let mut best_f: Vec<f64> = x.iter().map(|p| model.rss(p)).collect();
-    let mut g = (0..particles)
-        .min_by(|a, b| best_f[*a].total_cmp(&best_f[*b]))
-        .unwrap_or(0);
+    let mut g = swarm::best(&best_f);
     let (mut global_x, mut global_f) = (best_x[g].clone(), best_f[g]);
     let iterations = options.iterations.max(1);
     let mut stalled = 0;
     for it in 0..iterations {
-        let inertia = 1.0 - 0.6 * it as f64 / (iterations - 1).max(1) as f64;
+        let inertia = swarm::inertia(it, iterations);
         for p in 0..particles {
             for d in 0..n {
-                let (r1, r2): (f64, f64) = (rng.random(), rng.random());
-                let vel = inertia * v[p][d]
-                    + 1.5 * r1 * (best_x[p][d] - x[p][d])
-                    + 1.5 * r2 * (global_x[d] - x[p][d]);
+                let vel = swarm::velocity(
+                    &mut rng,
+                    inertia,
+                    v[p][d],
+                    x[p][d],
+                    best_x[p][d],
+                    global_x[d],
+                );
                 v[p][d] = vel.clamp(-v_max, v_max);
                 let mut y = x[p][d] + v[p][d];
                 if y < lo {
@@ -276,9 +278,7 @@ fn swarm(
                 best_x[p] = x[p].clone();
             }
         }
-        g = (0..particles)
-            .min_by(|a, b| best_f[*a].total_cmp(&best_f[*b]))
-            .unwrap_or(0);
+        g = swarm::best(&best_f);
         if best_f[g] < global_f * (1.0 - 1e-9) {
             global_f = best_f[g];
             global_x = best_x[g].clone();

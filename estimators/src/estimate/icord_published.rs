@@ -27,7 +27,7 @@
 //! The reported port force is the swarm's n0 (the thesis's "insertion
 //! force" |n0|), the contacts its Gaussians.
 
-use super::{Contact, ForceEstimate};
+use super::{swarm, Contact, ForceEstimate};
 use crate::shape::Shape;
 use nalgebra::Vector3;
 use rand::rngs::StdRng;
@@ -158,25 +158,24 @@ fn swarm(integrals: &Integrals, n: usize, options: &PublishedIcordOptions) -> (V
         .collect();
     let mut best_x = x.clone();
     let mut best_f: Vec<f64> = x.iter().map(|p| integrals.epsilon(p, n)).collect();
-    let pick = |f: &[f64]| {
-        (0..f.len())
-            .min_by(|a, b| f[*a].total_cmp(&f[*b]))
-            .unwrap_or(0)
-    };
-    let g = pick(&best_f);
+    let g = swarm::best(&best_f);
     let (mut global_x, mut global_f) = (best_x[g].clone(), best_f[g]);
     let iterations = options.iterations.max(1);
     for it in 0..iterations {
         if global_f < options.tolerance {
             break;
         }
-        let inertia = 1.0 - 0.6 * it as f64 / (iterations - 1).max(1) as f64;
+        let inertia = swarm::inertia(it, iterations);
         for p in 0..particles {
             for d in 0..dims {
-                let (r1, r2): (f64, f64) = (rng.random(), rng.random());
-                v[p][d] = inertia * v[p][d]
-                    + 1.5 * r1 * (best_x[p][d] - x[p][d])
-                    + 1.5 * r2 * (global_x[d] - x[p][d]);
+                v[p][d] = swarm::velocity(
+                    &mut rng,
+                    inertia,
+                    v[p][d],
+                    x[p][d],
+                    best_x[p][d],
+                    global_x[d],
+                );
                 let (lo, hi) = bounds[d];
                 x[p][d] = (x[p][d] + v[p][d]).clamp(lo, hi);
             }
@@ -186,7 +185,7 @@ fn swarm(integrals: &Integrals, n: usize, options: &PublishedIcordOptions) -> (V
                 best_x[p] = x[p].clone();
             }
         }
-        let g = pick(&best_f);
+        let g = swarm::best(&best_f);
         if best_f[g] < global_f {
             global_f = best_f[g];
             global_x = best_x[g].clone();

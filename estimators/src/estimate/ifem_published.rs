@@ -19,7 +19,7 @@
 
 use super::ifem::force_indicator;
 use super::moment_balance::{point_load_columns, Balance, Station};
-use super::{Contact, ForceEstimate};
+use super::{swarm, Contact, ForceEstimate};
 use crate::beam_fem::{self, BeamLoads, BeamModel};
 use crate::shape::Shape;
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
@@ -163,25 +163,24 @@ pub fn estimate(shape: &Shape, options: &PublishedIfemOptions) -> ForceEstimate 
         .collect();
     let mut best_x = x.clone();
     let mut best_f = evaluate_all(&x);
-    let pick = |f: &[f64]| {
-        (0..f.len())
-            .min_by(|a, b| f[*a].total_cmp(&f[*b]))
-            .unwrap_or(0)
-    };
-    let g = pick(&best_f);
+    let g = swarm::best(&best_f);
     let (mut global_x, mut global_f) = (best_x[g].clone(), best_f[g]);
     let iterations = options.iterations.max(1);
     for it in 0..iterations {
         if global_f <= options.tolerance_mm {
             break;
         }
-        let inertia = 1.0 - 0.6 * it as f64 / (iterations - 1).max(1) as f64;
+        let inertia = swarm::inertia(it, iterations);
         for p in 0..particles {
             for d in 0..dims {
-                let (r1, r2): (f64, f64) = (rng.random(), rng.random());
-                v[p][d] = inertia * v[p][d]
-                    + 1.5 * r1 * (best_x[p][d] - x[p][d])
-                    + 1.5 * r2 * (global_x[d] - x[p][d]);
+                v[p][d] = swarm::velocity(
+                    &mut rng,
+                    inertia,
+                    v[p][d],
+                    x[p][d],
+                    best_x[p][d],
+                    global_x[d],
+                );
                 x[p][d] = (x[p][d] + v[p][d]).clamp(-bound, bound);
             }
         }
@@ -192,7 +191,7 @@ pub fn estimate(shape: &Shape, options: &PublishedIfemOptions) -> ForceEstimate 
                 best_x[p] = x[p].clone();
             }
         }
-        let g = pick(&best_f);
+        let g = swarm::best(&best_f);
         if best_f[g] < global_f {
             global_f = best_f[g];
             global_x = best_x[g].clone();

@@ -17,6 +17,7 @@ mod moment_balance;
 #[cfg(test)]
 mod robustness_tests;
 pub mod steerable;
+mod swarm;
 #[cfg(test)]
 mod table_3_3_tests;
 
