@@ -7,16 +7,24 @@
 //! catheter applies one). For given contact loci the forces enter linearly,
 //! so the search is over loci only:
 //! 1. evaluate the measured moment's two normal-plane components at J
-//!    arc lengths;
-//! 2. precompute, for every candidate locus, the two columns of its normal
-//!    force components (moment arms);
-//! 3. add loci greedily (the candidate that lowers the residual most) while
-//!    the Bayesian information criterion improves; the sample size is the
-//!    shape fit's effective degrees of freedom (the J evaluations are
-//!    correlated through the fit), so noise does not buy contacts;
-//! 4. refine each locus by golden-section search; solve the final forces by
-//!    QR; propagate the residual to an uncertainty of the insertion force
-//!    and add the stiffness's relative uncertainty.
+//!    arc lengths over [s_min, s_max];
+//! 2. measure the balance's misfit in positions (`PositionMetric`): a
+//!    moment misfit is a curvature misfit, integrated twice along the
+//!    fitted centerline it is the position misfit of the loaded rod
+//!    against the fitted one, the port's position and tangent free. Stereo
+//!    noise is white in the points, not in their second derivative, so this
+//!    is the norm in which the fit's evidence is weighed (it took the MAE
+//!    on the 24 forward-rod frames of `bench` from 0.074 to 0.060 N);
+//! 3. precompute, for every candidate locus, the two columns of its normal
+//!    force components (moment arms, in that norm);
+//! 4. add loci greedily (the candidate that lowers the misfit most), refine
+//!    every locus by golden-section search after each addition, and keep
+//!    the addition while it pays its BIC price, the variance the points'
+//!    noise (or, when larger, the misfit over the fit's effective samples:
+//!    correlated noise), and every force stays significant;
+//! 5. solve the final forces by least squares; propagate the noise to an
+//!    uncertainty of the insertion force and add the stiffness's relative
+//!    uncertainty.
 //!
 //! Contacts are normal forces, plus, when the previous frame is known
 //! (`BalanceOptions::friction`), kinetic friction mu |f_n| against the
@@ -25,8 +33,8 @@
 
 use super::friction::Friction;
 use super::moment_balance::{
-    bic, curvature_resolution_per_mm, effective_samples, pairs_significant,
-    point_load_columns as columns, summarize, Balance, FittedLoads, Station, MIN_CONTACT_FORCE_N,
+    effective_samples, point_load_columns as columns, summarize, Balance, FittedLoads,
+    PositionMetric, Station, MIN_CONTACT_FORCE_N, SIGNIFICANCE,
 };
 use super::{Contact, ForceEstimate};
 use crate::shape::Shape;
@@ -43,11 +51,12 @@ pub struct BalanceOptions {
     pub max_contacts: usize,
     /// Candidate loci (evenly spaced in s, the tip included).
     pub candidates: usize,
-    /// Arc lengths where the balance is evaluated.
+    /// Arc lengths where the balance is evaluated (evenly over [s_min, s_max]).
     pub evaluations: usize,
     /// The balance is evaluated over [s_min, s_max] and contacts are sought
-    /// above s_min: a fitted centerline's curvature is least certain at its
-    /// ends (the shape tests verify it over [0.1, 0.95]).
+    /// above s_min: a fitted centerline is least certain at its ends (the
+    /// shape tests verify its curvature over [0.1, 0.95]), and in the
+    /// position norm a wild end would pass for a large load near the port.
     pub s_min: f64,
     pub s_max: f64,
     /// Smallest distance between two contacts, in s (two loads closer than
@@ -67,9 +76,9 @@ impl BalanceOptions {
             ei_rel_uncertainty,
             max_contacts: 4,
             candidates: 60,
-            evaluations: 120,
+            evaluations: 60,
             s_min: 0.1,
-            s_max: 0.95,
+            s_max: 1.0,
             min_separation: 0.1,
             tip_moment_nmm: None,
             friction: None,
@@ -78,13 +87,26 @@ impl BalanceOptions {
 }
 
 /// Least squares of the stacked blocks; returns (coefficients, RSS).
+/// The normal equations by Cholesky (at most eight unknowns over a few
+/// hundred rows, columns of one scale), QR when they are not positive.
 fn solve(blocks: &[&DMatrix<f64>], rhs: &DVector<f64>) -> Option<(DVector<f64>, f64)> {
     if blocks.is_empty() {
         return Some((DVector::zeros(0), rhs.norm_squared()));
     }
-    let a = DMatrix::from_fn(rhs.len(), 2 * blocks.len(), |r, c| {
-        blocks[c / 2][(r, c % 2)]
-    });
+    let p = 2 * blocks.len();
+    let column = |c: usize| blocks[c / 2].column(c % 2);
+    let gram = DMatrix::from_fn(p, p, |r, c| column(r).dot(&column(c)));
+    let projections = DVector::from_fn(p, |r, _| column(r).dot(rhs));
+    if let Some(cholesky) = gram.clone().cholesky() {
+        let x = cholesky.solve(&projections);
+        let rss = (rhs.norm_squared() - projections.dot(&x)).max(0.0);
+        // Cancellation leaves rss meaningless below ~1e-12 of |rhs|^2: then
+        // evaluate it directly.
+        if rss > 1e-9 * rhs.norm_squared() {
+            return Some((x, rss));
+        }
+    }
+    let a = DMatrix::from_fn(rhs.len(), p, |r, c| blocks[c / 2][(r, c % 2)]);
     let b = DMatrix::from_column_slice(rhs.len(), 1, rhs.as_slice());
     let x = crate::shape::lstsq::solve_qr(a.clone(), b)?
         .column(0)
@@ -96,101 +118,75 @@ fn solve(blocks: &[&DMatrix<f64>], rhs: &DVector<f64>) -> Option<(DVector<f64>, 
 /// Whether every contact of a solution is significant: force above the
 /// resolution and above `SIGNIFICANCE` standard deviations of its estimate
 /// (a pair of large opposite forces that only fits noise is not).
-fn all_significant(
-    blocks: &[&DMatrix<f64>],
-    x: &DVector<f64>,
-    rss: f64,
-    n_eff: f64,
-    scale: f64,
-) -> bool {
+fn all_significant(blocks: &[&DMatrix<f64>], x: &DVector<f64>, variance_mm2: f64) -> bool {
+    // The magnitude of each force against its standard deviation along its
+    // own direction (its direction may be less certain than its size).
     let p = x.len();
     let a = DMatrix::from_fn(blocks[0].nrows(), p, |r, c| blocks[c / 2][(r, c % 2)]);
-    (0..p / 2).all(|k| x[2 * k].hypot(x[2 * k + 1]) >= MIN_CONTACT_FORCE_N)
-        && pairs_significant(&a, x, rss, n_eff, scale)
+    let Some(inverse) = (a.transpose() * a).try_inverse() else {
+        return false;
+    };
+    (0..p / 2).all(|k| {
+        let f = x[2 * k].hypot(x[2 * k + 1]);
+        let (u, v) = (x[2 * k] / f.max(1e-300), x[2 * k + 1] / f.max(1e-300));
+        let var = (u * u * inverse[(2 * k, 2 * k)]
+            + 2.0 * u * v * inverse[(2 * k, 2 * k + 1)]
+            + v * v * inverse[(2 * k + 1, 2 * k + 1)])
+            * variance_mm2;
+        f >= MIN_CONTACT_FORCE_N && f >= SIGNIFICANCE * var.max(0.0).sqrt()
+    })
 }
 
-/// Estimates the contact forces of one fitted frame.
-pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
-    let ei = options.ei_nmm2;
-    let tip_moment = options.tip_moment_nmm.unwrap_or_else(Vector3::zeros);
-    let j = options.evaluations.max(4);
-    let balance = Balance::measure(shape, ei, &tip_moment, options.s_min, options.s_max, j);
+/// Independent observations in the position misfit: three coordinates per
+/// effective parameter of the shape fit, less the five free rigid motions.
+fn position_samples(shape: &Shape) -> f64 {
+    1.5 * effective_samples(shape) - 5.0
+}
 
-    let locus_at = |sigma: f64| Station::at(shape, sigma);
-    let candidates: Vec<_> = (1..=options.candidates)
-        .map(|k| options.s_min + (1.0 - options.s_min) * k as f64 / options.candidates as f64)
-        .map(locus_at)
-        .collect();
-    let blocks: Vec<DMatrix<f64>> = candidates.iter().map(|c| columns(&balance, c)).collect();
+/// The variance to give each row of the position misfit, mm^2: the points'
+/// per-axis noise (the fit's estimate, or its residual when that is larger:
+/// a noise-free frame is limited by how well the curve model follows the
+/// rod), times stations / points, since the misfit samples at `stations`
+/// arc lengths a curve fitted to `points` points (the least-squares
+/// covariance of a load is then the one the points themselves would give).
+fn row_variance_mm2(shape: &Shape, stations: usize) -> f64 {
+    let noise = shape
+        .report
+        .noise_estimate_mm
+        .max(shape.report.residual_rms_mm / 3f64.sqrt())
+        .max(1e-5);
+    let points = shape.report.points_used.max(1) as f64;
+    noise * noise * stations as f64 / points
+}
 
-    // Greedy selection under BIC.
-    let n_eff = effective_samples(shape);
-    let scale = (2 * j) as f64 / n_eff;
-    // Below the curvature resolution of a fitted centerline (1e-5 / mm) no
-    // contact explains anything: floor the residual there.
-    let rss_floor = (2 * j) as f64 * (ei * curvature_resolution_per_mm(shape)).powi(2);
-    let criterion = |rss: f64, k: usize| bic(rss.max(rss_floor) / scale, n_eff, 2 * k);
-    let min_gap = options.min_separation;
-    let mut chosen: Vec<usize> = Vec::new();
-    let mut best_rss = balance.rhs.norm_squared();
-    let mut best_bic = criterion(best_rss, 0);
-    while chosen.len() < options.max_contacts {
-        let mut step: Option<(usize, f64)> = None;
-        for c in 0..candidates.len() {
-            if chosen
-                .iter()
-                .any(|&k| (candidates[k].s - candidates[c].s).abs() < min_gap)
-            {
-                continue;
-            }
-            let set: Vec<&DMatrix<f64>> = chosen
-                .iter()
-                .chain(std::iter::once(&c))
-                .map(|&i| &blocks[i])
-                .collect();
-            if let Some((x, rss)) = solve(&set, &balance.rhs) {
-                if step.is_none_or(|(_, r)| rss < r)
-                    && all_significant(&set, &x, rss.max(rss_floor), n_eff, scale)
-                {
-                    step = Some((c, rss));
-                }
-            }
-        }
-        let Some((c, rss)) = step else { break };
-        let b = criterion(rss, chosen.len() + 1);
-        if b >= best_bic {
-            break;
-        }
-        chosen.push(c);
-        best_rss = rss;
-        best_bic = b;
-    }
-
-    // Refine each locus (golden section within one candidate spacing).
-    let spacing = (1.0 - options.s_min) / options.candidates as f64;
-    let mut loci: Vec<f64> = chosen.iter().map(|&c| candidates[c].s).collect();
-    let mut loci_blocks: Vec<DMatrix<f64>> = chosen.iter().map(|&c| blocks[c].clone()).collect();
+/// Refines each locus in turn (two passes of golden-section search within
+/// one candidate `spacing`, at least `min_gap` from the others), keeping a
+/// move only when it lowers the residual.
+fn refine_loci(
+    loci: &mut [f64],
+    loci_blocks: &mut [DMatrix<f64>],
+    column: &dyn Fn(f64) -> DMatrix<f64>,
+    rhs: &DVector<f64>,
+    spacing: f64,
+    s_min: f64,
+    min_gap: f64,
+) {
     for _pass in 0..2 {
         for i in 0..loci.len() {
-            let rss_at = |sigma: f64, loci_blocks: &Vec<DMatrix<f64>>| {
-                let trial = columns(&balance, &locus_at(sigma));
+            let rss_at = |trial: &DMatrix<f64>, loci_blocks: &[DMatrix<f64>]| {
                 let set: Vec<&DMatrix<f64>> = loci_blocks
                     .iter()
                     .enumerate()
-                    .map(|(k, b)| if k == i { &trial } else { b })
+                    .map(|(k, b)| if k == i { trial } else { b })
                     .collect();
-                solve(&set, &balance.rhs).map_or(f64::INFINITY, |(_, r)| r)
+                solve(&set, rhs).map_or(f64::INFINITY, |(_, r)| r)
             };
-            // Stay a minimum gap away from the other loci.
-            let others: Vec<f64> = loci
-                .iter()
-                .enumerate()
-                .filter(|(k, _)| *k != i)
-                .map(|(_, &s)| s)
-                .collect();
-            let mut lo = (loci[i] - spacing).max(options.s_min + 1e-6);
+            let mut lo = (loci[i] - spacing).max(s_min + 1e-6);
             let mut hi = (loci[i] + spacing).min(1.0);
-            for &o in &others {
+            for (k, &o) in loci.iter().enumerate() {
+                if k == i {
+                    continue;
+                }
                 if o < loci[i] {
                     lo = lo.max(o + min_gap);
                 } else {
@@ -200,28 +196,132 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
             if hi <= lo {
                 continue;
             }
-            for _ in 0..20 {
-                let a = lo + 0.382 * (hi - lo);
-                let b = lo + 0.618 * (hi - lo);
-                if rss_at(a, &loci_blocks) < rss_at(b, &loci_blocks) {
+            let current = rss_at(&loci_blocks[i].clone(), loci_blocks);
+            let (mut a, mut b) = (lo + 0.382 * (hi - lo), lo + 0.618 * (hi - lo));
+            let (mut fa, mut fb) = (
+                rss_at(&column(a), loci_blocks),
+                rss_at(&column(b), loci_blocks),
+            );
+            for _ in 0..16 {
+                if fa < fb {
                     hi = b;
+                    (b, fb) = (a, fa);
+                    a = lo + 0.382 * (hi - lo);
+                    fa = rss_at(&column(a), loci_blocks);
                 } else {
                     lo = a;
+                    (a, fa) = (b, fb);
+                    b = lo + 0.618 * (hi - lo);
+                    fb = rss_at(&column(b), loci_blocks);
                 }
             }
-            let sigma = 0.5 * (lo + hi);
-            if rss_at(sigma, &loci_blocks) < rss_at(loci[i], &loci_blocks) {
-                loci[i] = sigma;
-                loci_blocks[i] = columns(&balance, &locus_at(sigma));
+            // The bracket's ends too: the tip (s = 1) is a common locus.
+            let mut best = if fa < fb { (a, fa) } else { (b, fb) };
+            for end in [lo, hi] {
+                if end == 1.0 {
+                    let f = rss_at(&column(end), loci_blocks);
+                    if f < best.1 {
+                        best = (end, f);
+                    }
+                }
+            }
+            if best.1 < current {
+                loci[i] = best.0;
+                loci_blocks[i] = column(best.0);
             }
         }
     }
+}
 
-    // Drop contacts that refinement left below the resolution, weakest first.
+/// Estimates the contact forces of one fitted frame.
+pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
+    let ei = options.ei_nmm2;
+    let tip_moment = options.tip_moment_nmm.unwrap_or_else(Vector3::zeros);
+    let j = options.evaluations.max(4);
+    let s_max = options.s_max.clamp(options.s_min + 0.1, 1.0);
+    let balance = Balance::measure(shape, ei, &tip_moment, options.s_min, s_max, j);
+    let metric = PositionMetric::new(&balance, shape.length_mm() * (s_max - options.s_min), ei);
+    let rhs = metric.positions_of(&balance.rhs);
+    let weighed = |sigma: f64| metric.positions(&columns(&balance, &Station::at(shape, sigma)));
+
+    let locus_at = |sigma: f64| Station::at(shape, sigma);
+    let candidates: Vec<_> = (1..=options.candidates)
+        .map(|k| options.s_min + (1.0 - options.s_min) * k as f64 / options.candidates as f64)
+        .map(locus_at)
+        .collect();
+    let blocks: Vec<DMatrix<f64>> = candidates.iter().map(|c| weighed(c.s)).collect();
+
+    // Greedy selection under BIC, every locus refined after each addition.
+    // BIC with the noise known: chi-square plus ln(observations) per
+    // parameter (three coordinates per point).
+    let rows = metric.rows();
+    let variance = row_variance_mm2(shape, j);
+    let observations = 3.0 * shape.report.points_used.max(2) as f64;
+    // The variance a model's residual implies over the fit's effective
+    // samples, when larger than the noise's (noise correlated along the
+    // curve, or a shape no load pattern explains): then a contact has to
+    // explain more than that residual to be kept.
+    let n_eff = position_samples(shape);
+    let variance_given = |rss: f64, k: usize| variance.max(rss / (n_eff - (2 * k) as f64).max(1.0));
+    let min_gap = options.min_separation;
+    let spacing = (1.0 - options.s_min) / options.candidates as f64;
+    let refine = |loci: &mut Vec<f64>, loci_blocks: &mut Vec<DMatrix<f64>>| {
+        refine_loci(
+            loci,
+            loci_blocks,
+            &weighed,
+            &rhs,
+            spacing,
+            options.s_min,
+            min_gap,
+        )
+    };
+    let mut loci: Vec<f64> = Vec::new();
+    let mut loci_blocks: Vec<DMatrix<f64>> = Vec::new();
+    let mut best_rss = rhs.norm_squared();
+    while loci.len() < options.max_contacts {
+        let mut step: Option<(usize, f64)> = None;
+        for c in 0..candidates.len() {
+            if loci.iter().any(|&s| (s - candidates[c].s).abs() < min_gap) {
+                continue;
+            }
+            let set: Vec<&DMatrix<f64>> = loci_blocks
+                .iter()
+                .chain(std::iter::once(&blocks[c]))
+                .collect();
+            if let Some((_, rss)) = solve(&set, &rhs) {
+                if step.is_none_or(|(_, r)| rss < r) {
+                    step = Some((c, rss));
+                }
+            }
+        }
+        let Some((c, _)) = step else { break };
+        let mut trial = loci.clone();
+        let mut trial_blocks = loci_blocks.clone();
+        trial.push(candidates[c].s);
+        trial_blocks.push(blocks[c].clone());
+        refine(&mut trial, &mut trial_blocks);
+        let set: Vec<&DMatrix<f64>> = trial_blocks.iter().collect();
+        let Some((x, rss)) = solve(&set, &rhs) else {
+            break;
+        };
+        // BIC with the variance known: chi-square plus ln(observations)
+        // per parameter.
+        let sigma2 = variance_given(rss, trial.len());
+        if (best_rss - rss) / sigma2 <= 2.0 * observations.ln()
+            || !all_significant(&set, &x, sigma2)
+        {
+            break;
+        }
+        loci = trial;
+        loci_blocks = trial_blocks;
+        best_rss = rss;
+    }
+
+    // Drop contacts below the resolution, weakest first, refining the rest.
     let (x, rss) = loop {
         let set: Vec<&DMatrix<f64>> = loci_blocks.iter().collect();
-        let (x, rss) =
-            solve(&set, &balance.rhs).unwrap_or((DVector::zeros(2 * loci.len()), best_rss));
+        let (x, rss) = solve(&set, &rhs).unwrap_or((DVector::zeros(2 * loci.len()), best_rss));
         let weakest = (0..loci.len())
             .map(|k| (k, x[2 * k].hypot(x[2 * k + 1])))
             .filter(|(_, f)| *f < MIN_CONTACT_FORCE_N)
@@ -230,6 +330,7 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
             Some((k, _)) => {
                 loci.remove(k);
                 loci_blocks.remove(k);
+                refine(&mut loci, &mut loci_blocks);
             }
             None => break (x, rss),
         }
@@ -261,18 +362,18 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
                     .map(|(a, b)| (a - b).norm())
                     .fold(0.0, f64::max);
                 friction = next;
-                let mut rhs = balance.rhs.clone();
+                let mut moments = balance.rhs.clone();
                 for (k, sigma) in loci.iter().enumerate() {
                     let c = locus_at(*sigma).position;
                     for (row, st) in balance.stations.iter().enumerate() {
                         if *sigma > st.s {
                             let m = (c - st.position).cross(&friction[k]);
-                            rhs[2 * row] -= m.dot(&st.d2);
-                            rhs[2 * row + 1] -= m.dot(&st.d3);
+                            moments[2 * row] -= m.dot(&st.d2);
+                            moments[2 * row + 1] -= m.dot(&st.d3);
                         }
                     }
                 }
-                if let Some(solved) = solve(&set, &rhs) {
+                if let Some(solved) = solve(&set, &metric.positions_of(&moments)) {
                     current = solved;
                 }
                 if change < 1e-6 {
@@ -315,9 +416,13 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
         .iter()
         .map(|c| (c.position_mm - port).cross(&c.force_n))
         .sum();
-    let design = DMatrix::from_fn(balance.rows(), 2 * loci.len(), |r, c| {
-        loci_blocks[c / 2][(r, c % 2)]
-    });
+    let design = DMatrix::from_fn(rows, 2 * loci.len(), |r, c| loci_blocks[c / 2][(r, c % 2)]);
+    // The misfit reported is the balance's own, in moments.
+    let mut moment_misfit = -balance.rhs.clone();
+    for (k, sigma) in loci.iter().enumerate() {
+        let block = columns(&balance, &locus_at(*sigma));
+        moment_misfit += block.column(0) * x[2 * k] + block.column(1) * x[2 * k + 1];
+    }
     let mut estimate = summarize(
         shape,
         FittedLoads {
@@ -327,9 +432,10 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
             unit_forces,
             rss,
             tip_from_s: 1.0 - spacing,
-            residual_nmm: None,
+            residual_nmm: Some((moment_misfit.norm_squared() / balance.rows() as f64).sqrt()),
+            row_variance: Some(variance),
         },
-        n_eff,
+        effective_samples(shape),
         options.ei_rel_uncertainty,
         &tip_moment,
     );

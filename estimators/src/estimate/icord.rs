@@ -447,6 +447,7 @@ pub fn estimate(shape: &Shape, options: &IcordOptions) -> ForceEstimate {
             rss,
             tip_from_s: 1.0 - options.spread,
             residual_nmm: None,
+            row_variance: None,
         },
         n_eff,
         options.ei_rel_uncertainty,

@@ -175,6 +175,10 @@ pub(crate) struct FittedLoads {
     /// The moment-balance misfit to report, N*mm, when `rss` is not one
     /// (a method that fits positions); default sqrt(rss / rows).
     pub residual_nmm: Option<f64>,
+    /// The variance of each design row, when the method knows it (in the
+    /// design's units squared); None: estimated from `rss` over the fit's
+    /// effective samples.
+    pub row_variance: Option<f64>,
 }
 
 /// The estimate from fitted loads: port force and moment by equilibrium,
@@ -207,7 +211,7 @@ pub(crate) fn summarize(
         let a = &loads.design;
         let covariance = (a.transpose() * a)
             .try_inverse()
-            .map(|inv| inv * sigma2 * scale)
+            .map(|inv| inv * loads.row_variance.unwrap_or(sigma2 * scale))
             .unwrap_or_else(|| DMatrix::zeros(p, p));
         let direction = if insertion_force_n > 0.0 {
             base_force_n / insertion_force_n
@@ -231,5 +235,107 @@ pub(crate) fn summarize(
             .residual_nmm
             .unwrap_or_else(|| (loads.rss / rows as f64).sqrt()),
         uncertainty_n,
+    }
+}
+
+/// The balance's misfit measured where the noise is: in positions.
+///
+/// A moment misfit e(s) (model minus measured, N*mm, the 2 J rows of a
+/// [`Balance`]) is a curvature misfit e / EI; integrated along the fitted
+/// centerline it moves the centerline by, to first order,
+///   dtheta(s) = int_0^s (e_2 d2 + e_3 d3) / EI ds',
+///   dc(s)     = int_0^s dtheta x d1 ds',
+/// plus the rigid motions a fitted centerline does not pin down: its port
+/// position and its port tangent (three translations, two rotations about
+/// the port's normal axes; a rotation about the port tangent is not free:
+/// it would turn the bending plane and with it every force's direction).
+/// Stereo noise is white in the points, not in their second derivative: a
+/// fitted curvature is least certain exactly where a position is best
+/// determined, so the balance is solved in this norm (the position misfit of
+/// the loaded rod against the fitted centerline, linearised about the
+/// latter), not in the curvature norm. The stations must span [0, 1].
+pub(crate) struct PositionMetric {
+    /// Rows of the metric: 3 per station (x, y, z).
+    rows: usize,
+    /// Station spacing, mm.
+    step_mm: f64,
+    ei_nmm2: f64,
+    tangents: Vec<Vector3<f64>>,
+    normals: Vec<(Vector3<f64>, Vector3<f64>)>,
+    /// Orthonormal basis of the free rigid motions (3 J x 5).
+    rigid: DMatrix<f64>,
+}
+
+impl PositionMetric {
+    pub fn new(balance: &Balance, length_mm: f64, ei_nmm2: f64) -> PositionMetric {
+        let j = balance.stations.len();
+        let h = length_mm / (j - 1).max(1) as f64;
+        let tangents = balance
+            .stations
+            .iter()
+            .map(|st| st.d2.cross(&st.d3))
+            .collect();
+        let normals = balance.stations.iter().map(|st| (st.d2, st.d3)).collect();
+        let base = balance.stations[0];
+        let rigid = DMatrix::from_fn(3 * j, 5, |r, c| {
+            let (k, axis) = (r / 3, r % 3);
+            let arm = balance.stations[k].position - base.position;
+            match c {
+                0..=2 => f64::from(axis == c),
+                3 => base.d2.cross(&arm)[axis],
+                _ => base.d3.cross(&arm)[axis],
+            }
+        });
+        let rigid = rigid.qr().q();
+        PositionMetric {
+            rows: 3 * j,
+            step_mm: h,
+            ei_nmm2,
+            tangents,
+            normals,
+            rigid,
+        }
+    }
+
+    pub fn rows(&self) -> usize {
+        self.rows
+    }
+
+    /// Position change (3 J rows, mm) of each moment column (2 J rows,
+    /// N*mm), rigid motions projected out.
+    pub fn positions(&self, moments: &DMatrix<f64>) -> DMatrix<f64> {
+        let j = self.tangents.len();
+        let h = self.step_mm;
+        let mut out = DMatrix::zeros(3 * j, moments.ncols());
+        for col in 0..moments.ncols() {
+            let mut theta = Vector3::zeros();
+            let mut c = Vector3::zeros();
+            let mut previous_rate = Vector3::zeros();
+            let mut previous_slope = Vector3::zeros();
+            for k in 0..j {
+                let (d2, d3) = self.normals[k];
+                let rate =
+                    (d2 * moments[(2 * k, col)] + d3 * moments[(2 * k + 1, col)]) / self.ei_nmm2;
+                if k > 0 {
+                    theta += 0.5 * (previous_rate + rate) * h;
+                }
+                let slope = theta.cross(&self.tangents[k]);
+                if k > 0 {
+                    c += 0.5 * (previous_slope + slope) * h;
+                }
+                previous_rate = rate;
+                previous_slope = slope;
+                out.fixed_view_mut::<3, 1>(3 * k, col).copy_from(&c);
+            }
+        }
+        let projection = self.rigid.transpose() * &out;
+        out -= &self.rigid * projection;
+        out
+    }
+
+    /// The same for one vector of moments.
+    pub fn positions_of(&self, moments: &DVector<f64>) -> DVector<f64> {
+        let m = DMatrix::from_column_slice(moments.len(), 1, moments.as_slice());
+        self.positions(&m).column(0).into_owned()
     }
 }

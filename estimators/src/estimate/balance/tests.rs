@@ -68,19 +68,23 @@ fn noise_free_one_and_two_loads_are_recovered_to_a_few_millinewtons() {
     assert_noise_free_recovery(&[(60.0, 0.3, 1.0), (100.0, 0.1, -2.0)]);
 }
 
-/// Not met yet: the 70 mm load is split into two loci 10 % apart and the
-/// base force is 7 mN off. Run with `--ignored`.
+/// Not met yet: the base force is 15 mN off (a fourth, spurious locus near
+/// the 70 mm load). Run with `--ignored`.
 #[test]
-#[ignore = "issue 4 target, not met yet: three noise-free loads, 7 mN of 3 mN"]
+#[ignore = "issue 4 target, not met yet: three noise-free loads, 15 mN of 3 mN"]
 fn noise_free_three_loads_are_recovered_to_a_few_millinewtons() {
     assert_noise_free_recovery(&[(35.0, 0.15, 0.0), (70.0, 0.25, 2.5), (100.0, 0.08, 1.2)]);
 }
 
-/// The acceptance test of issue 4 for `balance`. Not met yet: the
-/// estimator reaches 0.076 N MAE here (single contacts are close, 1-3
-/// contacts on noisy shapes are not resolved). Run with `--ignored`.
+/// The acceptance test of issue 4 for `balance`. Not met: the estimator
+/// reaches 0.070 N MAE here (0.060 N on the 24 frames of `bench`). The
+/// target is below what these points carry: the Cramer-Rao bound of the
+/// base force for two or three contacts of unknown loci under 0.35 mm
+/// noise, with the port's position and tangent unknown, is 0.1-0.25 N
+/// (small-deflection Green's functions, 400 points; 0.035-0.07 N with
+/// the port clamped at a known pose). Run with `--ignored`.
 #[test]
-#[ignore = "issue 4 acceptance target, not met yet: MAE 0.076 N of 0.03 N"]
+#[ignore = "issue 4 acceptance target, not met: MAE 0.070 N of 0.03 N"]
 fn stereo_noise_with_one_to_three_contacts_stays_within_30_millinewtons() {
     // 12 cases: 1-3 normal loads of 0.05-0.5 N on a 60 mm free segment of a
     // RunWay 6Fr (the sample insertion's is 50-80 mm), loci at least 9 mm
