@@ -164,7 +164,12 @@ async fn camera(page: &e2e::cdp::Page) -> Vec<f64> {
 /// the REST API: a click moves the robot's target and then its encoder.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn console_buttons_drive_the_rig_in_interactive_mode() {
-    let server = Server::start("console_interactive", &["--rig", "interactive"]);
+    // The buttons are under test, not the interlock (its own tests hold and
+    // resume it): a limit above the rig's estimates.
+    let server = Server::start(
+        "console_interactive",
+        &["--rig", "interactive", "--force-limit", "20"],
+    );
     let browser = Browser::launch("console_interactive").await;
     let page = browser.new_page().await;
     page.navigate(&server.http_url("/")).await;

@@ -220,6 +220,8 @@ fn bench_estimators_reports_accuracy_and_latency_per_method() {
         [
             "balance",
             "balance",
+            "balance",
+            "balance",
             "icord",
             "icord",
             "icord-published",
@@ -229,8 +231,21 @@ fn bench_estimators_reports_accuracy_and_latency_per_method() {
             "steerable"
         ]
     );
+    // balance with --pool-port, then as by default (the port free).
+    for (k, port) in [
+        (0, "port pooled"),
+        (1, "port pooled"),
+        (2, "port free"),
+        (3, "port free"),
+    ] {
+        assert!(
+            reports[k]["cases"].as_str().unwrap().ends_with(port),
+            "{}",
+            reports[k]
+        );
+    }
     // The reproduction says so.
-    assert!(reports[4]["reproduction"]
+    assert!(reports[6]["reproduction"]
         .as_str()
         .unwrap()
         .contains("NOTES.md"));
@@ -243,20 +258,22 @@ fn bench_estimators_reports_accuracy_and_latency_per_method() {
         assert!(r["mae_n"].as_f64().unwrap() <= r["max_error_n"].as_f64().unwrap());
     }
     // The sample insertion, against its recorded truth, as `estimate` gets it.
-    assert!(
-        reports[1]["mae_n"].as_f64().unwrap() < 0.03,
-        "{}",
-        reports[1]
-    );
+    for k in [1, 3] {
+        assert!(
+            reports[k]["mae_n"].as_f64().unwrap() < 0.03,
+            "{}",
+            reports[k]
+        );
+    }
     // icord and ifem within the clinical requirement (0.2 N) on the sample.
-    for k in [3, 7] {
+    for k in [5, 9] {
         assert!(
             reports[k]["mae_n"].as_f64().unwrap() < 0.2,
             "{}",
             reports[k]
         );
     }
-    assert_eq!(reports[8]["count"], 9);
+    assert_eq!(reports[10]["count"], 9);
 }
 
 #[test]

@@ -29,6 +29,31 @@ pub struct Catheter {
     pub stiffness_rel_uncertainty: f64,
 }
 
+/// A pre-shaped distal curve of uniform rest curvature (a guide catheter's
+/// tip): its bending plane turns with the catheter, so an estimator knows
+/// its size, not its direction.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct TipCurve {
+    /// Length of the curved distal part, mm.
+    pub length_mm: f64,
+    /// Total bend angle of that part, deg.
+    pub angle_deg: f64,
+}
+
+impl TipCurve {
+    /// Rest turning angle between material distances `a` and `b` from the
+    /// tip, rad.
+    pub fn turning_rad(&self, a: f64, b: f64) -> f64 {
+        let overlap = (b.min(self.length_mm) - a.max(0.0)).max(0.0);
+        self.angle_deg.to_radians() / self.length_mm * overlap
+    }
+
+    /// Rest curvature of the curved part, 1/mm.
+    pub fn curvature_per_mm(&self) -> f64 {
+        self.angle_deg.to_radians() / self.length_mm
+    }
+}
+
 /// A catheter file or built-in definition that does not make sense.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum CatheterError {

@@ -10,12 +10,14 @@ use estimators::estimate::icord::{self, IcordOptions};
 use estimators::estimate::icord_published::{self, PublishedIcordOptions};
 use estimators::estimate::ifem::{self, IfemOptions};
 use estimators::estimate::ifem_published::{self, PublishedIfemOptions};
+use estimators::estimate::session::BalanceSession;
 use estimators::estimate::{steerable, ForceEstimate};
 use estimators::shape::{fit, FitOptions};
 use estimators::synthetic::{loaded_catheter, random_spec, steerable_section, STEREO_NOISE_MM};
 use nalgebra::Vector2;
 use rand::SeedableRng;
 use serde::Serialize;
+use std::cell::RefCell;
 use std::time::Instant;
 
 /// Accuracy and latency of one method on one case set.
@@ -183,14 +185,38 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
     let published_icord: Estimator =
         &|shape| icord_published::estimate(shape, &published_icord_options);
     let mut reports = Vec::new();
+    // balance with `--pool-port`: each set one session through a fixed
+    // port, the port's pose pooled over the frames before (the first
+    // `port::MIN_FRAMES` frames go without); then as default, port free.
+    let pooled_session = || {
+        let mut session = BalanceSession::new(balance_options.clone());
+        session.pool_port = true;
+        session
+    };
+    let session = RefCell::new(pooled_session());
+    let pooled: Estimator = &|shape| session.borrow_mut().estimate(shape, 0.0, None);
+    let mut rod = forward_rod_cases("balance", pooled, ei, &args)?;
+    rod.cases += ", port pooled";
+    reports.push(rod);
+    *session.borrow_mut() = pooled_session();
+    if let Some(mut sample) = sample_cases("balance", pooled, &args)? {
+        sample.cases += ", port pooled";
+        reports.push(sample);
+    }
     for (method, estimate) in [
         ("balance", balance),
         ("icord", icord),
         ("icord-published", published_icord),
         ("ifem", ifem),
     ] {
-        reports.push(forward_rod_cases(method, estimate, ei, &args)?);
-        reports.extend(sample_cases(method, estimate, &args)?);
+        let free = |mut r: MethodReport| {
+            if method == "balance" {
+                r.cases += ", port free";
+            }
+            r
+        };
+        reports.push(free(forward_rod_cases(method, estimate, ei, &args)?));
+        reports.extend(sample_cases(method, estimate, &args)?.map(free));
     }
     if args.published_ifem > 0 {
         // The published swarm on the first frames of the same set.

@@ -440,6 +440,19 @@ pub struct EstimateArgs {
     /// vessel: about 0.04). 0: frictionless.
     #[arg(long, default_value_t = 0.0, value_name = "MU")]
     pub friction: f64,
+    /// Take the port as fixed (balance): its position and tangent are
+    /// pooled over the frames so far and weigh in as a prior (a port that
+    /// jumps restarts the pool). On forward-rod frames through one clamp
+    /// the error falls by 5-25 %; on the simulated rig's image points the
+    /// pooled tangent is biased and it hurts: off by default.
+    #[arg(long)]
+    pub pool_port: bool,
+    /// A pre-curved tip, "LENGTH_MM,ANGLE_DEG" (balance): the distal
+    /// LENGTH_MM bent by ANGLE_DEG at rest, in a plane the estimator finds;
+    /// its rest curvature is not a load. The simulated rig's catheter:
+    /// 30,60.
+    #[arg(long, value_name = "LENGTH_MM,ANGLE_DEG", value_parser = parse_tip_curve)]
+    pub tip_curve: Option<estimators::catheter::TipCurve>,
     /// Frames JSON Lines file, or - for standard input.
     #[arg(long, default_value = "-", value_name = "FILE|-")]
     pub input: String,
@@ -655,6 +668,34 @@ fn init_tracing() {
         .init();
 }
 
+/// `--tip-curve LENGTH_MM,ANGLE_DEG`.
+fn parse_tip_curve(text: &str) -> Result<estimators::catheter::TipCurve, String> {
+    let parts: Vec<&str> = text.split(',').map(str::trim).collect();
+    let [length, angle] = parts.as_slice() else {
+        return Err(format!(
+            "expected LENGTH_MM,ANGLE_DEG (e.g. 30,60), got `{text}`"
+        ));
+    };
+    let length_mm: f64 = length
+        .parse()
+        .map_err(|_| format!("LENGTH_MM `{length}` is not a number"))?;
+    let angle_deg: f64 = angle
+        .parse()
+        .map_err(|_| format!("ANGLE_DEG `{angle}` is not a number"))?;
+    if !(length_mm > 0.0 && length_mm.is_finite()) {
+        return Err(format!("LENGTH_MM must be positive (mm), got {length_mm}"));
+    }
+    if !(angle_deg.is_finite() && angle_deg.abs() <= 360.0) {
+        return Err(format!(
+            "ANGLE_DEG must be within +-360 (deg), got {angle_deg}"
+        ));
+    }
+    Ok(estimators::catheter::TipCurve {
+        length_mm,
+        angle_deg,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -678,6 +719,35 @@ mod tests {
         assert!(
             Cli::try_parse_from(["cathsense", "serve", "--rig", "aa", "--frames", "f"]).is_err()
         );
+    }
+
+    #[test]
+    fn estimate_reads_a_tip_curve_and_names_what_is_wrong() {
+        let cli = Cli::try_parse_from([
+            "cathsense",
+            "estimate",
+            "--tip-curve",
+            "30, 60",
+            "--pool-port",
+        ])
+        .unwrap();
+        let Command::Estimate(args) = cli.command else {
+            panic!("parsed as estimate")
+        };
+        assert!(args.pool_port);
+        let curve = args.tip_curve.unwrap();
+        assert_eq!((curve.length_mm, curve.angle_deg), (30.0, 60.0));
+        for (bad, says) in [
+            ("30", "LENGTH_MM,ANGLE_DEG"),
+            ("x,60", "LENGTH_MM"),
+            ("0,60", "positive"),
+            ("30,999", "ANGLE_DEG"),
+        ] {
+            let error = Cli::try_parse_from(["cathsense", "estimate", "--tip-curve", bad])
+                .unwrap_err()
+                .to_string();
+            assert!(error.contains(says), "{bad}: {error}");
+        }
     }
 
     #[test]

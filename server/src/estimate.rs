@@ -3,12 +3,12 @@
 
 use crate::cli::EstimateArgs;
 use crate::inputs;
-use estimators::estimate::balance::{self, BalanceOptions};
-use estimators::estimate::friction::Friction;
+use estimators::estimate::balance::BalanceOptions;
 use estimators::estimate::icord::{self, IcordOptions};
 use estimators::estimate::icord_published::{self, PublishedIcordOptions};
 use estimators::estimate::ifem::{self, IfemOptions};
 use estimators::estimate::ifem_published::{self, PublishedIfemOptions};
+use estimators::estimate::session::BalanceSession;
 use estimators::estimate::{steerable, Contact, ForceEstimate};
 use estimators::shape::{self, FitOptions};
 use nalgebra::{Vector2, Vector3};
@@ -210,7 +210,10 @@ pub fn run(args: EstimateArgs) -> Result<(), String> {
         ));
     }
     let mut previous_degree = None;
-    let mut previous_shape: Option<(f64, estimators::shape::Shape)> = None;
+    let mut session = BalanceSession::new(options.clone());
+    session.friction_mu = (args.friction > 0.0).then_some(args.friction);
+    session.pool_port = args.pool_port;
+    session.options.tip_curve = args.tip_curve;
     inputs::stream_frames(&args.input, |frame| {
         let started = Instant::now();
         let invalid = |reason: String| {
@@ -252,18 +255,12 @@ pub fn run(args: EstimateArgs) -> Result<(), String> {
                 options.tip_moment_nmm = tip_moment.map(|m| bending_plane(&shape).normal * m);
                 ifem::estimate(&shape, &options)
             }
-            (_, tip_moment) => {
-                let mut options = options.clone();
-                options.tip_moment_nmm = tip_moment.map(|m| bending_plane(&shape).normal * m);
-                if args.friction > 0.0 {
-                    options.friction = previous_shape.as_ref().and_then(|(t, previous)| {
-                        Friction::from_frames(args.friction, previous, &shape, frame.t_s - t)
-                    });
-                }
-                balance::estimate(&shape, &options)
-            }
+            (_, tip_moment) => session.estimate(
+                &shape,
+                frame.t_s,
+                tip_moment.map(|m| bending_plane(&shape).normal * m),
+            ),
         };
-        previous_shape = Some((frame.t_s, shape));
         OutputLine::Estimated(Box::new(line(
             frame.t_s,
             method,

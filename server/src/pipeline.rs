@@ -16,7 +16,8 @@ use devices::health::DeviceHealth;
 use devices::input::Frame;
 use devices::micarp::rotation::AngleSample;
 use devices::replay::Reading;
-use estimators::estimate::balance::{self, BalanceOptions};
+use estimators::estimate::balance::BalanceOptions;
+use estimators::estimate::session::BalanceSession;
 use estimators::shape::{self, FitOptions, Shape, ShapeError};
 use protocol::{
     CatheterInfo, DeviceState, FittedShape, ForceSample, ForceSeries, ForceSource, RobotSnapshot,
@@ -130,7 +131,8 @@ pub struct Pipeline {
     previous_degree: Option<usize>,
     /// Insertion force estimated from each fitted frame (by `estimator`).
     estimate: WindowedSeries,
-    balance: BalanceOptions,
+    /// balance with its history (the port pooled over the frames).
+    balance: BalanceSession,
     /// The live estimator: balance (default), icord or ifem.
     estimator: LiveEstimator,
     /// The wrist sensor's newest sample, when a MiCarp plugin runs.
@@ -150,10 +152,10 @@ pub struct Pipeline {
 
 impl Pipeline {
     pub fn new(started: Instant, catheter: CatheterInfo, devices: DeviceRegistry) -> Pipeline {
-        let balance = BalanceOptions::new(
+        let balance = BalanceSession::new(BalanceOptions::new(
             catheter.bending_stiffness_nmm2,
             catheter.stiffness_rel_uncertainty,
-        );
+        ));
         Pipeline {
             started,
             seq: 0,
@@ -188,6 +190,13 @@ impl Pipeline {
         self.estimator = estimator;
         self.estimate.id = estimator.name();
         self.estimate.label = estimator.label();
+        self
+    }
+
+    /// The catheter's pre-curved tip, for the balance (its rest curvature
+    /// is not a load).
+    pub fn with_tip_curve(mut self, curve: estimators::catheter::TipCurve) -> Pipeline {
+        self.balance.options.tip_curve = Some(curve);
         self
     }
 
@@ -230,19 +239,19 @@ impl Pipeline {
         let (fit, fit_error) = match self.fit(frame) {
             Ok((shape, fit)) => {
                 let estimate = match self.estimator {
-                    LiveEstimator::Balance => balance::estimate(&shape, &self.balance),
+                    LiveEstimator::Balance => self.balance.estimate(&shape, t_s, None),
                     LiveEstimator::Icord => estimators::estimate::icord::estimate(
                         &shape,
                         &estimators::estimate::icord::IcordOptions::new(
-                            self.balance.ei_nmm2,
-                            self.balance.ei_rel_uncertainty,
+                            self.balance.options.ei_nmm2,
+                            self.balance.options.ei_rel_uncertainty,
                         ),
                     ),
                     LiveEstimator::Ifem => estimators::estimate::ifem::estimate(
                         &shape,
                         &estimators::estimate::ifem::IfemOptions::new(
-                            self.balance.ei_nmm2,
-                            self.balance.ei_rel_uncertainty,
+                            self.balance.options.ei_nmm2,
+                            self.balance.options.ei_rel_uncertainty,
                         ),
                     ),
                 };

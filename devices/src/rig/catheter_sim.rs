@@ -76,22 +76,7 @@ impl Friction {
     };
 }
 
-/// A pre-shaped distal curve of uniform curvature.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct TipCurve {
-    /// Length of the curved distal part, mm.
-    pub length_mm: f64,
-    /// Total bend angle of that part, deg.
-    pub angle_deg: f64,
-}
-
-impl TipCurve {
-    /// Rest turning angle between material distances `a` and `b` from the tip, rad.
-    fn turning_rad(&self, a: f64, b: f64) -> f64 {
-        let overlap = (b.min(self.length_mm) - a.max(0.0)).max(0.0);
-        self.angle_deg.to_radians() / self.length_mm * overlap
-    }
-}
+pub use estimators::catheter::TipCurve;
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct SimConfig {

@@ -13,15 +13,18 @@
 //!    fitted centerline it is the position misfit of the loaded rod
 //!    against the fitted one, the port's position and tangent free. Stereo
 //!    noise is white in the points, not in their second derivative, so this
-//!    is the norm in which the fit's evidence is weighed (it took the MAE
-//!    on the 24 forward-rod frames of `bench` from 0.074 to 0.060 N);
+//!    is the norm in which the fit's evidence is weighed (with the
+//!    rest it took the MAE on the 24 forward-rod frames of `bench` from
+//!    0.074 to 0.063 N);
 //! 3. precompute, for every candidate locus, the two columns of its normal
 //!    force components (moment arms, in that norm);
 //! 4. add loci greedily (the candidate that lowers the misfit most), refine
 //!    every locus by golden-section search after each addition, and keep
 //!    the addition while it pays its BIC price, the variance the points'
 //!    noise (or, when larger, the misfit over the fit's effective samples:
-//!    correlated noise), and every force stays significant;
+//!    correlated noise), and every force stays significant; report the
+//!    last set that explained more of the measured moment than the one
+//!    before and at least 3/4 of it (`MIN_EXPLAINED`);
 //! 5. solve the final forces by least squares; propagate the noise to an
 //!    uncertainty of the insertion force and add the stiffness's relative
 //!    uncertainty.
@@ -33,10 +36,11 @@
 
 use super::friction::Friction;
 use super::moment_balance::{
-    effective_samples, point_load_columns as columns, summarize, Balance, FittedLoads,
+    effective_samples, point_load_columns as columns, summarize, Balance, FittedLoads, PortPrior,
     PositionMetric, Station, MIN_CONTACT_FORCE_N, SIGNIFICANCE,
 };
 use super::{Contact, ForceEstimate};
+use crate::catheter::TipCurve;
 use crate::shape::Shape;
 use nalgebra::{DMatrix, DVector, Vector3};
 
@@ -67,6 +71,11 @@ pub struct BalanceOptions {
     /// Kinetic friction along the material velocity (needs the previous
     /// frame); None: frictionless contacts.
     pub friction: Option<Friction>,
+    /// What is known of the port's pose (a fixed introducer: from its
+    /// calibration, or pooled over the frames so far); None: free.
+    pub port: Option<PortPrior>,
+    /// A pre-curved tip (its rest curvature is not a load).
+    pub tip_curve: Option<TipCurve>,
 }
 
 impl BalanceOptions {
@@ -82,6 +91,8 @@ impl BalanceOptions {
             min_separation: 0.1,
             tip_moment_nmm: None,
             friction: None,
+            port: None,
+            tip_curve: None,
         }
     }
 }
@@ -158,6 +169,14 @@ fn row_variance_mm2(shape: &Shape, stations: usize) -> f64 {
     let points = shape.report.points_used.max(1) as f64;
     noise * noise * stations as f64 / points
 }
+
+/// Fraction of the measured bending moment's sum of squares the contacts
+/// must explain (a coefficient of determination) to be reported.
+const MIN_EXPLAINED: f64 = 0.75;
+
+/// A set of loci the greedy search accepted: loci, their columns, the
+/// position RSS and the moment RSS.
+type Accepted = (Vec<f64>, Vec<DMatrix<f64>>, f64, f64);
 
 /// Refines each locus in turn (two passes of golden-section search within
 /// one candidate `spacing`, at least `min_gap` from the others), keeping a
@@ -239,8 +258,32 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
     let tip_moment = options.tip_moment_nmm.unwrap_or_else(Vector3::zeros);
     let j = options.evaluations.max(4);
     let s_max = options.s_max.clamp(options.s_min + 0.1, 1.0);
-    let balance = Balance::measure(shape, ei, &tip_moment, options.s_min, s_max, j);
-    let metric = PositionMetric::new(&balance, shape.length_mm() * (s_max - options.s_min), ei);
+    // With the port's pose known the balance runs from the port: the prior
+    // pins what the fit's proximal end cannot.
+    let s_from = if options.port.is_some() {
+        0.0
+    } else {
+        options.s_min
+    };
+    let balance = Balance::measure(shape, ei, &tip_moment, s_from, s_max, j);
+    let variance = row_variance_mm2(shape, j);
+    // A pre-curved tip's rest moment EI u0 over its distal length, in an
+    // unknown plane: two free components (the fitted frame turns little
+    // along a planar curve).
+    let rest = options.tip_curve.map(|curve| {
+        let from_s = 1.0 - curve.length_mm / shape.length_mm();
+        DMatrix::from_fn(balance.rows(), 2, |r, c| {
+            let station = &balance.stations[r / 2];
+            f64::from(station.s >= from_s && r % 2 == c)
+        })
+    });
+    let metric = PositionMetric::new(
+        &balance,
+        shape.length_mm() * (s_max - s_from),
+        ei,
+        options.port.as_ref().map(|p| (p, variance)),
+        rest.as_ref(),
+    );
     let rhs = metric.positions_of(&balance.rhs);
     let weighed = |sigma: f64| metric.positions(&columns(&balance, &Station::at(shape, sigma)));
 
@@ -255,7 +298,6 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
     // BIC with the noise known: chi-square plus ln(observations) per
     // parameter (three coordinates per point).
     let rows = metric.rows();
-    let variance = row_variance_mm2(shape, j);
     let observations = 3.0 * shape.report.points_used.max(2) as f64;
     // The variance a model's residual implies over the fit's effective
     // samples, when larger than the noise's (noise correlated along the
@@ -279,6 +321,30 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
     let mut loci: Vec<f64> = Vec::new();
     let mut loci_blocks: Vec<DMatrix<f64>> = Vec::new();
     let mut best_rss = rhs.norm_squared();
+    // The moment balance's own misfit (N^2 mm^2) of a solution: a contact
+    // must explain the measured curvature too, not only positions (a shape
+    // artefact the position norm would buy with large opposite forces).
+    let moment_rss = |loci: &[f64], x: &DVector<f64>| {
+        let mut misfit = -balance.rhs.clone();
+        for (k, sigma) in loci.iter().enumerate() {
+            let block = columns(&balance, &locus_at(*sigma));
+            misfit += block.column(0) * x[2 * k] + block.column(1) * x[2 * k + 1];
+        }
+        if let Some(rest) = &rest {
+            // Less its best rest-curvature part, which is free.
+            if let Some(r) = crate::shape::lstsq::solve_qr(
+                rest.clone(),
+                DMatrix::from_column_slice(misfit.len(), 1, misfit.as_slice()),
+            ) {
+                misfit -= rest * r.column(0);
+            }
+        }
+        misfit.norm_squared()
+    };
+    let unloaded_moment_rss = moment_rss(&[], &DVector::zeros(0));
+    // Every accepted set, to fall back on.
+    let mut accepted: Vec<Accepted> = vec![(Vec::new(), Vec::new(), best_rss, unloaded_moment_rss)];
+    let mut last_good = 0;
     while loci.len() < options.max_contacts {
         let mut step: Option<(usize, f64)> = None;
         for c in 0..candidates.len() {
@@ -313,9 +379,33 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
         {
             break;
         }
+        let trial_moment_rss = moment_rss(&trial, &x);
+        accepted.push((trial.clone(), trial_blocks.clone(), rss, trial_moment_rss));
+        if trial_moment_rss < accepted[last_good].3 {
+            last_good = accepted.len() - 1;
+        } else if accepted.len() - 1 > last_good + 1 {
+            // Two additions without explaining more of the curvature.
+            break;
+        }
         loci = trial;
         loci_blocks = trial_blocks;
         best_rss = rss;
+    }
+    // The last set that explained more of the measured curvature than the
+    // one before it (an addition may not and the next make up for it: a
+    // single load's best fit to a two-load shape; two that do not are a
+    // shape artefact bought with large opposite forces), and at least
+    // `MIN_EXPLAINED` of it: else the shape is not a rod under point
+    // contacts (the simulated rig's image points: curvature the contacts
+    // cannot account for) and the fewer contacts that are kept.
+    {
+        while last_good > 0 && accepted[last_good].3 > (1.0 - MIN_EXPLAINED) * unloaded_moment_rss {
+            last_good -= 1;
+        }
+        let (l, b, r, _) = accepted.swap_remove(last_good);
+        loci = l;
+        loci_blocks = b;
+        best_rss = r;
     }
 
     // Drop contacts below the resolution, weakest first, refining the rest.

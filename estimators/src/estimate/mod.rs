@@ -14,8 +14,11 @@ pub mod icord_published;
 pub mod ifem;
 pub mod ifem_published;
 mod moment_balance;
+pub use moment_balance::PortPrior;
+pub mod port;
 #[cfg(test)]
 mod robustness_tests;
+pub mod session;
 pub mod steerable;
 mod swarm;
 #[cfg(test)]

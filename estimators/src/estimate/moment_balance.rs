@@ -255,19 +255,44 @@ pub(crate) fn summarize(
 /// the loaded rod against the fitted centerline, linearised about the
 /// latter), not in the curvature norm. The stations must span [0, 1].
 pub(crate) struct PositionMetric {
-    /// Rows of the metric: 3 per station (x, y, z).
+    /// Rows of the metric: 3 per station (x, y, z), and 5 of a port prior.
     rows: usize,
     /// Station spacing, mm.
     step_mm: f64,
     ei_nmm2: f64,
     tangents: Vec<Vector3<f64>>,
     normals: Vec<(Vector3<f64>, Vector3<f64>)>,
-    /// Orthonormal basis of the free rigid motions (3 J x 5).
+    /// Orthonormal basis of the free rigid motions (3 J x 5, or with the
+    /// port's prior rows 3 J + 5 x 5).
     rigid: DMatrix<f64>,
+    /// The port prior's rows of the right-hand side: L rho_port.
+    prior_rhs: Option<DVector<f64>>,
+}
+
+/// What is known of the port, where the catheter leaves its introducer: a
+/// Gaussian prior on the fitted segment's pose at s = 0.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PortPrior {
+    pub position_mm: Vector3<f64>,
+    /// Unit tangent of the catheter at the port.
+    pub tangent: Vector3<f64>,
+    /// 1-sigma per axis, mm.
+    pub position_sd_mm: f64,
+    /// 1-sigma of each tilt of the tangent, rad.
+    pub tangent_sd_rad: f64,
 }
 
 impl PositionMetric {
-    pub fn new(balance: &Balance, length_mm: f64, ei_nmm2: f64) -> PositionMetric {
+    /// `port`: a prior on the segment's pose at the first station (which
+    /// must then be s = 0) and the variance of a misfit row, mm^2, that
+    /// weighs it; None: the pose is free.
+    pub fn new(
+        balance: &Balance,
+        length_mm: f64,
+        ei_nmm2: f64,
+        port: Option<(&PortPrior, f64)>,
+        nuisance_moments: Option<&DMatrix<f64>>,
+    ) -> PositionMetric {
         let j = balance.stations.len();
         let h = length_mm / (j - 1).max(1) as f64;
         let tangents = balance
@@ -277,7 +302,11 @@ impl PositionMetric {
             .collect();
         let normals = balance.stations.iter().map(|st| (st.d2, st.d3)).collect();
         let base = balance.stations[0];
-        let rigid = DMatrix::from_fn(3 * j, 5, |r, c| {
+        let prior_rows = if port.is_some() { 5 } else { 0 };
+        let mut rigid = DMatrix::from_fn(3 * j + prior_rows, 5, |r, c| {
+            if r >= 3 * j {
+                return 0.0;
+            }
             let (k, axis) = (r / 3, r % 3);
             let arm = balance.stations[k].position - base.position;
             match c {
@@ -286,15 +315,48 @@ impl PositionMetric {
                 _ => base.d3.cross(&arm)[axis],
             }
         });
-        let rigid = rigid.qr().q();
-        PositionMetric {
-            rows: 3 * j,
+        // The prior: rows L (rho - rho_port), L = sigma_row / sd, rho the
+        // model's pose less the fitted one's (translation, tilts about the
+        // port's d2 and d3).
+        let prior_rhs = port.map(|(prior, row_variance)| {
+            let sigma = row_variance.sqrt();
+            let tangent = base.d2.cross(&base.d3);
+            let tilt = tangent.cross(&prior.tangent.normalize());
+            let offset = prior.position_mm - base.position;
+            let weights = [
+                sigma / prior.position_sd_mm.max(1e-9),
+                sigma / prior.tangent_sd_rad.max(1e-12),
+            ];
+            for c in 0..5 {
+                rigid[(3 * j + c, c)] = weights[usize::from(c >= 3)];
+            }
+            DVector::from_fn(5, |c, _| {
+                let rho = match c {
+                    0..=2 => offset[c],
+                    3 => tilt.dot(&base.d2),
+                    _ => tilt.dot(&base.d3),
+                };
+                weights[usize::from(c >= 3)] * rho
+            })
+        });
+        let mut metric = PositionMetric {
+            rows: 3 * j + prior_rows,
             step_mm: h,
             ei_nmm2,
+            prior_rhs,
             tangents,
             normals,
-            rigid,
+            rigid: DMatrix::zeros(0, 0),
+        };
+        // Unknown moments of the rod itself (a pre-curved tip's rest
+        // curvature in an unknown plane) are free like the rigid motions.
+        if let Some(extra) = nuisance_moments {
+            let columns = metric.integrate(extra);
+            rigid = rigid.resize_horizontally(5 + columns.ncols(), 0.0);
+            rigid.columns_mut(5, columns.ncols()).copy_from(&columns);
         }
+        metric.rigid = rigid.qr().q();
+        metric
     }
 
     pub fn rows(&self) -> usize {
@@ -304,9 +366,18 @@ impl PositionMetric {
     /// Position change (3 J rows, mm) of each moment column (2 J rows,
     /// N*mm), rigid motions projected out.
     pub fn positions(&self, moments: &DMatrix<f64>) -> DMatrix<f64> {
+        let mut out = self.integrate(moments);
+        let projection = self.rigid.transpose() * &out;
+        out -= &self.rigid * projection;
+        out
+    }
+
+    /// dc of each moment column (3 J rows and the prior's zero rows), not
+    /// projected.
+    fn integrate(&self, moments: &DMatrix<f64>) -> DMatrix<f64> {
         let j = self.tangents.len();
         let h = self.step_mm;
-        let mut out = DMatrix::zeros(3 * j, moments.ncols());
+        let mut out = DMatrix::zeros(self.rows, moments.ncols());
         for col in 0..moments.ncols() {
             let mut theta = Vector3::zeros();
             let mut c = Vector3::zeros();
@@ -328,14 +399,23 @@ impl PositionMetric {
                 out.fixed_view_mut::<3, 1>(3 * k, col).copy_from(&c);
             }
         }
-        let projection = self.rigid.transpose() * &out;
-        out -= &self.rigid * projection;
         out
     }
 
-    /// The same for one vector of moments.
+    /// The right-hand side of the misfit from the measured moments (less
+    /// any known loads' moments): their positions, with the port prior's
+    /// rows when there is one, rigid motions projected out.
     pub fn positions_of(&self, moments: &DVector<f64>) -> DVector<f64> {
         let m = DMatrix::from_column_slice(moments.len(), 1, moments.as_slice());
-        self.positions(&m).column(0).into_owned()
+        let mut out = self.positions(&m).column(0).into_owned();
+        if let Some(prior) = &self.prior_rhs {
+            // The misfit is W (A x - m) + R rho with rows L (rho - rho_port):
+            // [W A; 0] x + [R; L] rho - [W m; L rho_port].
+            let mut extra = DVector::zeros(self.rows);
+            extra.rows_mut(self.rows - 5, 5).copy_from(prior);
+            let projection = self.rigid.transpose() * &extra;
+            out += extra - &self.rigid * projection;
+        }
+        out
     }
 }

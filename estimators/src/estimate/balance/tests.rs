@@ -77,7 +77,7 @@ fn noise_free_three_loads_are_recovered_to_a_few_millinewtons() {
 }
 
 /// The acceptance test of issue 4 for `balance`. Not met: the estimator
-/// reaches 0.070 N MAE here (0.060 N on the 24 frames of `bench`). The
+/// reaches 0.070 N MAE here (0.063 N on the 24 frames of `bench`). The
 /// target is below what these points carry: the Cramer-Rao bound of the
 /// base force for two or three contacts of unknown loci under 0.35 mm
 /// noise, with the port's position and tangent unknown, is 0.1-0.25 N
@@ -159,5 +159,87 @@ fn a_stiffness_off_by_ten_percent_scales_the_forces_and_keeps_the_loci() {
         for (a, b) in off.contacts.iter().zip(&nominal.contacts) {
             assert!((a.s - b.s).abs() < 1e-9);
         }
+    }
+}
+
+/// The acceptance cases as one session through a fixed port: each frame's
+/// port prior pooled from the frames before it (`estimate::port`) lowers the
+/// error against treating every frame's port as unknown, on two noise sets
+/// (0.068 -> 0.053 N and 0.063 -> 0.058 N).
+#[test]
+fn pooling_the_port_over_a_session_lowers_the_error() {
+    for noise_seed in [100u64, 42] {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(42);
+        let mut pool = crate::estimate::port::PortPool::new();
+        let (mut pooled, mut free) = (0.0, 0.0);
+        for case_index in 0..24 {
+            let spec = random_spec(&mut rng, 60.0, 1 + case_index % 3);
+            let case = loaded_case(
+                60.0,
+                &spec,
+                Some(STEREO_NOISE_MM),
+                noise_seed + case_index as u64,
+            );
+            let shape = fit(&case.points, &FitOptions::default()).unwrap();
+            let truth = true_base_force(&case).norm();
+            let mut options = BalanceOptions::new(EI, 0.034);
+            free += (estimate(&shape, &options).insertion_force_n - truth).abs() / 24.0;
+            options.port = pool.prior();
+            pooled += (estimate(&shape, &options).insertion_force_n - truth).abs() / 24.0;
+            pool.observe(&shape);
+        }
+        eprintln!("noise seed {noise_seed}: MAE port free {free:.4} N, pooled {pooled:.4} N");
+        assert!(
+            pooled < free,
+            "noise seed {noise_seed}: {pooled} N against {free} N"
+        );
+    }
+}
+
+/// An unloaded catheter with a pre-curved tip lies in its rest shape: 30 mm
+/// straight, then 30 mm bent 60 deg (a circular arc). Told the tip curve,
+/// balance reads no load from it, whatever plane it bends in; not told, it
+/// takes the rest curvature for loads.
+#[test]
+fn a_pre_curved_tip_at_rest_is_not_a_load() {
+    let curve = crate::catheter::TipCurve {
+        length_mm: 30.0,
+        angle_deg: 60.0,
+    };
+    let kappa = curve.curvature_per_mm();
+    for plane_deg in [0.0f64, 70.0, 200.0] {
+        let normal = Vector3::new(
+            0.0,
+            plane_deg.to_radians().cos(),
+            plane_deg.to_radians().sin(),
+        );
+        let points: Vec<[f64; 3]> = (0..400)
+            .map(|j| {
+                let s = 60.0 * j as f64 / 399.0;
+                let p = if s <= 30.0 {
+                    Vector3::x() * s
+                } else {
+                    let phi = kappa * (s - 30.0);
+                    Vector3::x() * (30.0 + phi.sin() / kappa) + normal * ((1.0 - phi.cos()) / kappa)
+                };
+                [p.x, p.y, p.z]
+            })
+            .collect();
+        let shape = fit(&points, &FitOptions::default()).unwrap();
+        let mut options = BalanceOptions::new(EI, 0.034);
+        let naive = estimate(&shape, &options);
+        options.tip_curve = Some(curve);
+        let told = estimate(&shape, &options);
+        assert!(
+            told.insertion_force_n < 0.02,
+            "plane {plane_deg} deg: {} N from the rest shape ({:?})",
+            told.insertion_force_n,
+            told.contacts
+        );
+        assert!(
+            naive.insertion_force_n > 0.1,
+            "plane {plane_deg} deg: the rest curvature alone should pass for a load ({} N)",
+            naive.insertion_force_n
+        );
     }
 }
