@@ -108,6 +108,41 @@ fn records_frames_truth_reference_images_and_a_plot_that_agree() {
         String::from_utf8_lossy(&est.stderr)
     );
     assert_eq!(json_lines(&est.stdout).len(), frames.len());
+    // Robustness on points that came through the images, not from the
+    // solver that made the loads (issue 4). What balance does there today,
+    // told the rig catheter's pre-curved tip: it does not invent force. No
+    // frame exceeds its truth by more than 0.5 N, and the error is no worse
+    // than reporting none (ARCHITECTURE.md: these frames are not yet read).
+    let est = run_cathsense(&[
+        "estimate",
+        "--catheter",
+        "runway-6fr",
+        "--tip-curve",
+        "30,60",
+        "--input",
+        frames_path.to_str().unwrap(),
+    ]);
+    assert!(
+        est.status.success(),
+        "{}",
+        String::from_utf8_lossy(&est.stderr)
+    );
+    let estimates = json_lines(&est.stdout);
+    let (mut error, mut truth_mean) = (0.0, 0.0);
+    for (e, t) in estimates.iter().zip(&truth) {
+        let (e, t) = (
+            e["insertion_force"].as_f64().unwrap(),
+            t["insertion_force"].as_f64().unwrap(),
+        );
+        assert!(e.is_finite() && e <= t + 0.5, "estimate {e} N, truth {t} N");
+        error += (e - t).abs() / truth.len() as f64;
+        truth_mean += t / truth.len() as f64;
+    }
+    eprintln!("balance on the rig's image points: MAE {error:.3} N, truth mean {truth_mean:.3} N");
+    assert!(
+        error <= truth_mean + 0.02,
+        "MAE {error} N, truth mean {truth_mean} N"
+    );
     // Same seed, same run.
     let again = dir.path().join("again");
     simulate(&again, false);

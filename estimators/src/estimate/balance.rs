@@ -34,7 +34,7 @@
 //! material velocity (`estimate::friction`), iterated with the normal
 //! forces since its moments enter the balance.
 
-use super::friction::Friction;
+use super::friction::{self, Friction, FrictionPoint};
 use super::moment_balance::{
     effective_samples, point_load_columns as columns, summarize, Balance, FittedLoads, PortPrior,
     PositionMetric, Station, MIN_CONTACT_FORCE_N, SIGNIFICANCE,
@@ -428,58 +428,27 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
     // Friction from the material velocity: it depends on the normal forces,
     // and its moments enter the balance, so iterate (a few fixed-point
     // passes; it is a small correction to the bending).
-    let mut friction = vec![Vector3::zeros(); loci.len()];
-    let (x, rss) = match &options.friction {
-        None => (x, rss),
+    let (x, rss, friction) = match &options.friction {
+        None => (x, rss, vec![Vector3::zeros(); loci.len()]),
         Some(model) => {
             let set: Vec<&DMatrix<f64>> = loci_blocks.iter().collect();
-            let tangents: Vec<Vector3<f64>> =
-                loci.iter().map(|s| shape.sample(*s).frame.d1).collect();
-            let frictionless = (x.clone(), rss);
-            let mut current = (x, rss);
-            let mut converged = false;
-            for _ in 0..8 {
-                let normal = |k: usize| {
-                    let st = locus_at(loci[k]);
-                    st.d2 * current.0[2 * k] + st.d3 * current.0[2 * k + 1]
-                };
-                let next: Vec<Vector3<f64>> = (0..loci.len())
-                    .map(|k| model.force_n(loci[k], &tangents[k], &normal(k)))
-                    .collect();
-                let change = next
-                    .iter()
-                    .zip(&friction)
-                    .map(|(a, b)| (a - b).norm())
-                    .fold(0.0, f64::max);
-                friction = next;
-                let mut moments = balance.rhs.clone();
-                for (k, sigma) in loci.iter().enumerate() {
-                    let c = locus_at(*sigma).position;
-                    for (row, st) in balance.stations.iter().enumerate() {
-                        if *sigma > st.s {
-                            let m = (c - st.position).cross(&friction[k]);
-                            moments[2 * row] -= m.dot(&st.d2);
-                            moments[2 * row + 1] -= m.dot(&st.d3);
-                        }
+            let points: Vec<FrictionPoint> = loci
+                .iter()
+                .map(|&s| {
+                    let st = locus_at(s);
+                    FrictionPoint {
+                        s,
+                        position: st.position,
+                        tangent: st.d2.cross(&st.d3),
+                        normal_axes: [st.d2, st.d3],
                     }
-                }
-                if let Some(solved) = solve(&set, &metric.positions_of(&moments)) {
-                    current = solved;
-                }
-                if change < 1e-6 {
-                    converged = true;
-                    break;
-                }
-            }
-            // An ill-conditioned frame can feed the friction back into ever
-            // larger normal forces: then report the frictionless estimate.
-            let total = |x: &DVector<f64>| x.norm();
-            if converged && total(&current.0) < 3.0 * total(&frictionless.0) + 0.1 {
-                current
-            } else {
-                friction = vec![Vector3::zeros(); loci.len()];
-                frictionless
-            }
+                })
+                .collect();
+            let ((x, rss), friction) =
+                friction::iterate(model, &balance, &points, (x, rss), |moments| {
+                    solve(&set, &metric.positions_of(moments))
+                });
+            (x, rss, friction)
         }
     };
     let mut unit_forces = Vec::with_capacity(2 * loci.len());

@@ -12,8 +12,9 @@
 //! [`STATIC_SPEED_MM_S`] the contact is taken as sticking and its friction
 //! left out (static friction is indeterminate from one frame).
 
+use super::moment_balance::Balance;
 use crate::shape::Shape;
-use nalgebra::Vector3;
+use nalgebra::{DVector, Vector3};
 
 /// Sliding speed below which a contact is taken as sticking, mm/s.
 pub const STATIC_SPEED_MM_S: f64 = 0.5;
@@ -73,6 +74,73 @@ impl Friction {
     }
 }
 
+/// A contact's point of application for friction: its locus, position and
+/// tangent, and the normal-plane axes its two coefficients act along.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct FrictionPoint {
+    pub s: f64,
+    pub position: Vector3<f64>,
+    pub tangent: Vector3<f64>,
+    pub normal_axes: [Vector3<f64>; 2],
+}
+
+/// Kinetic friction iterated with the normal forces it depends on: its
+/// moments enter the balance, so re-solve the normal coefficients with the
+/// measured moments less the friction's, a few fixed-point passes (a small
+/// correction to the bending). `solve` maps measured moments (2 J, the
+/// balance's rows) to (coefficients, RSS). Returns the solution and the
+/// friction forces, or the frictionless solution with zero friction when
+/// the iteration does not settle or feeds the friction back into ever
+/// larger normal forces (an ill-conditioned frame).
+pub(crate) fn iterate(
+    model: &Friction,
+    balance: &Balance,
+    points: &[FrictionPoint],
+    frictionless: (DVector<f64>, f64),
+    solve: impl Fn(&DVector<f64>) -> Option<(DVector<f64>, f64)>,
+) -> ((DVector<f64>, f64), Vec<Vector3<f64>>) {
+    let mut friction = vec![Vector3::zeros(); points.len()];
+    let mut current = frictionless.clone();
+    for _ in 0..8 {
+        let next: Vec<Vector3<f64>> = points
+            .iter()
+            .enumerate()
+            .map(|(k, p)| {
+                let normal =
+                    p.normal_axes[0] * current.0[2 * k] + p.normal_axes[1] * current.0[2 * k + 1];
+                model.force_n(p.s, &p.tangent, &normal)
+            })
+            .collect();
+        let change = next
+            .iter()
+            .zip(&friction)
+            .map(|(a, b)| (a - b).norm())
+            .fold(0.0, f64::max);
+        friction = next;
+        let mut moments = balance.rhs.clone();
+        for (p, f) in points.iter().zip(&friction) {
+            for (row, st) in balance.stations.iter().enumerate() {
+                if p.s > st.s {
+                    let m = (p.position - st.position).cross(f);
+                    moments[2 * row] -= m.dot(&st.d2);
+                    moments[2 * row + 1] -= m.dot(&st.d3);
+                }
+            }
+        }
+        if let Some(solved) = solve(&moments) {
+            current = solved;
+        }
+        if change < 1e-6 {
+            let total = |x: &DVector<f64>| x.norm();
+            if total(&current.0) < 3.0 * total(&frictionless.0) + 0.1 {
+                return (current, friction);
+            }
+            break;
+        }
+    }
+    (frictionless, vec![Vector3::zeros(); points.len()])
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -84,21 +152,17 @@ mod tests {
 
     const EI: f64 = 715.7;
 
-    /// A catheter pushed 1 mm along its own path in 50 ms with two wall
-    /// contacts carrying kinetic friction mu |f_n| against the motion: the
+    /// A catheter pushed 1 mm along its own path in 50 ms with wall contacts
+    /// `spec` carrying kinetic friction mu |f_n| against the motion: the
     /// shapes from the forward rod, the loads dead at their solved values.
-    #[test]
-    fn friction_along_the_material_velocity_recovers_the_port_force() {
-        let (length, mu, step_mm, dt) = (60.0, 0.3, 1.0, 0.05);
-        let normal = loaded_catheter(
-            length,
-            EI,
-            &[(35.0, 0.3, 0.5), (60.0, 0.15, 2.0)],
-            None,
-            400,
-            0,
-        )
-        .unwrap();
+    /// Returns (current shape, friction model, true port force, true total
+    /// friction).
+    fn pushed(
+        spec: &[crate::synthetic::LoadSpec],
+        mu: f64,
+    ) -> (Shape, Friction, Vector3<f64>, Vector3<f64>) {
+        let (length, step_mm, dt) = (60.0, 1.0, 0.05);
+        let normal = loaded_catheter(length, EI, spec, None, 400, 0).unwrap();
         let props = RodProperties {
             length_mm: length,
             ei_nmm2: EI,
@@ -124,7 +188,6 @@ mod tests {
         }
         let rod =
             solve_clamped(&props, Vector3::zeros(), Rotation3::identity(), &loads, 600).unwrap();
-        let truth = rod.base_force_n();
         let sample = |upto: f64| -> Vec<[f64; 3]> {
             (0..400)
                 .map(|j| {
@@ -142,7 +205,13 @@ mod tests {
             (v.norm() - step_mm / dt).abs() < 0.1 * step_mm / dt,
             "{v:?}"
         );
+        (current, model, rod.base_force_n(), friction_truth)
+    }
 
+    #[test]
+    fn friction_along_the_material_velocity_recovers_the_port_force() {
+        let (current, model, truth, friction_truth) =
+            pushed(&[(35.0, 0.3, 0.5), (60.0, 0.15, 2.0)], 0.3);
         let frictionless = balance::estimate(&current, &BalanceOptions::new(EI, 0.0));
         let with = balance::estimate(
             &current,
