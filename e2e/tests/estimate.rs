@@ -273,7 +273,7 @@ fn bench_estimators_reports_accuracy_and_latency_per_method() {
             reports[k]
         );
     }
-    assert_eq!(reports[10]["count"], 9);
+    assert_eq!(reports[10]["count"], 12);
 }
 
 #[test]

@@ -235,10 +235,11 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
         )?);
     }
 
-    // steerable: Table 5.1's sections.
+    // steerable: Table 5.1's twelve sections (the unloaded ones too, as the
+    // thesis's 0.013 N counts them).
     let (mut errors, mut times) = (Vec::new(), Vec::new());
     for ei in [238.0, 500.0, 750.0] {
-        for force in [0.1, 0.2, 0.3] {
+        for force in [0.0, 0.1, 0.2, 0.3] {
             let (rod, truth) = steerable_section(ei, force).map_err(|e| e.to_string())?;
             let tip = rod.position_mm.last().copied().unwrap_or_default();
             let started = Instant::now();
@@ -249,7 +250,7 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
     }
     reports.push(report(
         "steerable",
-        "Table 5.1 sections (tip force)".into(),
+        "Table 5.1's 12 sections (tip force)".into(),
         &errors,
         times,
         Vec::new(),

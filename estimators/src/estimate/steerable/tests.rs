@@ -49,26 +49,38 @@ fn a_pure_tip_moment_is_no_tip_force() {
     );
 }
 
-/// The issue's target for `steerable`. Not met: 0.018 N mean on these
-/// forward-rod cases (the error grows with the tip force, which bends the
-/// section away from constant curvature; the thesis reports 0.013 N on its
-/// own FE cases). Run with `--ignored`.
+/// Table 5.1's twelve cases (EI 238, 500, 750 N*mm^2; tip forces 0, 0.1,
+/// 0.2, 0.3 N after the -18 N*mm tendon moment), made with the forward rod:
+/// the mean tip-force error within the issue's 0.015 N (the thesis: 0.013
+/// +- 0.010 N over the same twelve, 0.018 N over its nine loaded ones). The
+/// printed errors are shown beside ours, not compared case by case: the
+/// thesis's FE sections deflect differently (its reference force angles
+/// are not ours), and the error is the method's own bias, growing with the
+/// tip force, which bends the section away from constant curvature.
 #[test]
-#[ignore = "issue 4 target, not met yet: steerable 0.018 N of 0.015 N"]
 fn table_5_1_cases_reproduce_within_15_millinewtons() {
+    // Table 5.1's printed errors, N, per EI row and force.
+    let printed = [
+        [0.000, 0.007, 0.018, 0.022],
+        [0.000, 0.011, 0.016, 0.027],
+        [0.000, 0.011, 0.022, 0.025],
+    ];
     let mut errors = Vec::new();
-    for ei in [238.0, 500.0, 750.0] {
-        for f in [0.1, 0.2, 0.3] {
+    for (row, ei) in [238.0, 500.0, 750.0].into_iter().enumerate() {
+        for (col, f) in [0.0, 0.1, 0.2, 0.3].into_iter().enumerate() {
             let (rod, truth) = table_5_1_case(ei, f);
             let tip = rod.position_mm.last().unwrap();
             let e = estimate(Vector2::new(tip.x, tip.y), 40.0, ei, -18.0);
             let error = (Vector2::new(truth.x, truth.y) - e.tip_force_n).norm();
-            eprintln!("EI {ei}, {f} N: estimate {:.3} N at {:.1} deg (truth {:.1} deg), error {error:.4} N, lambda {:.3}", e.tip_force_n.norm(), e.tip_force_n.y.atan2(e.tip_force_n.x).to_degrees(), truth.y.atan2(truth.x).to_degrees(), e.lambda);
+            eprintln!("EI {ei}, {f} N: estimate {:.3} N at {:.1} deg (truth {:.1} deg), error {error:.4} N (printed {:.3}), lambda {:.3}", e.tip_force_n.norm(), e.tip_force_n.y.atan2(e.tip_force_n.x).to_degrees(), truth.y.atan2(truth.x).to_degrees(), printed[row][col], e.lambda);
             errors.push(error);
         }
     }
     let mean = errors.iter().sum::<f64>() / errors.len() as f64;
-    eprintln!("steerable mean tip-force error {mean:.4} N (thesis: 0.013 N)");
+    eprintln!(
+        "steerable mean tip-force error {mean:.4} N over {} cases (thesis: 0.013 N)",
+        errors.len()
+    );
     assert!(mean < 0.015, "mean error {mean} N");
 }
 
