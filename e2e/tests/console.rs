@@ -118,8 +118,11 @@ async fn console_goes_live_and_updates_without_errors() {
         .eval("document.querySelector('#readout-fit').textContent")
         .await
         .unwrap();
+    // The model the frame was fitted with (a few of the sample's frames
+    // need the composite curve).
     assert!(
-        fit_text.as_str().unwrap().starts_with("Bezier n="),
+        fit_text.as_str().unwrap().starts_with("Bezier n=")
+            || fit_text.as_str().unwrap().starts_with("composite"),
         "{fit_text}"
     );
     assert!(fit_text.as_str().unwrap().ends_with(" ms"), "{fit_text}");

@@ -25,6 +25,8 @@
 //!    correlated noise), and every force stays significant; report the
 //!    last set that explained more of the measured moment than the one
 //!    before and at least 3/4 of it (`MIN_EXPLAINED`);
+//!    then drop, one at a time, a contact whose removal (the others
+//!    refined) costs less than its BIC price;
 //! 5. solve the final forces by least squares; propagate the noise to an
 //!    uncertainty of the insertion force and add the stiffness's relative
 //!    uncertainty.
@@ -403,6 +405,33 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
             last_good -= 1;
         }
         let (l, b, r, _) = accepted.swap_remove(last_good);
+        loci = l;
+        loci_blocks = b;
+        best_rss = r;
+    }
+
+    // Backward elimination: a contact whose removal (the rest refined)
+    // costs less than its BIC price goes (a greedy addition can become
+    // redundant once later loci settle).
+    while loci.len() > 1 {
+        let sigma2 = variance_given(best_rss, loci.len());
+        let mut removal: Option<(Vec<f64>, Vec<DMatrix<f64>>, f64)> = None;
+        for k in 0..loci.len() {
+            let (mut l, mut b) = (loci.clone(), loci_blocks.clone());
+            l.remove(k);
+            b.remove(k);
+            refine(&mut l, &mut b);
+            let set: Vec<&DMatrix<f64>> = b.iter().collect();
+            let Some((_, r)) = solve(&set, &rhs) else {
+                continue;
+            };
+            if (r - best_rss) / sigma2 <= 2.0 * observations.ln()
+                && removal.as_ref().is_none_or(|(_, _, rr)| r < *rr)
+            {
+                removal = Some((l, b, r));
+            }
+        }
+        let Some((l, b, r)) = removal else { break };
         loci = l;
         loci_blocks = b;
         best_rss = r;

@@ -68,10 +68,9 @@ fn noise_free_one_and_two_loads_are_recovered_to_a_few_millinewtons() {
     assert_noise_free_recovery(&[(60.0, 0.3, 1.0), (100.0, 0.1, -2.0)]);
 }
 
-/// Not met yet: the base force is 15 mN off (a fourth, spurious locus near
-/// the 70 mm load). Run with `--ignored`.
+/// Three loads: the greedy search adds a fourth locus that compensates for
+/// the others before they settle; backward elimination takes it out.
 #[test]
-#[ignore = "issue 4 target, not met yet: three noise-free loads, 15 mN of 3 mN"]
 fn noise_free_three_loads_are_recovered_to_a_few_millinewtons() {
     assert_noise_free_recovery(&[(35.0, 0.15, 0.0), (70.0, 0.25, 2.5), (100.0, 0.08, 1.2)]);
 }
