@@ -63,6 +63,7 @@ pub struct BalanceOptions {
     /// above s_min: a fitted centerline is least certain at its ends (the
     /// shape tests verify its curvature over [0.1, 0.95]), and in the
     /// position norm a wild end would pass for a large load near the port.
+    /// With a port prior the balance runs from the port (s = 0).
     pub s_min: f64,
     pub s_max: f64,
     /// Smallest distance between two contacts, in s (two loads closer than
