@@ -316,7 +316,7 @@ async fn serve(
     let info = catheter_info(&catheter);
     let mut pipeline =
         Pipeline::new(started, info.clone(), devices.clone()).with_estimator(args.estimator);
-    if args.stereo.is_none() && args.frames.is_none() {
+    if rig_present {
         // The simulated rig's catheter has a pre-curved tip: the live
         // balance is told, so its rest curvature is not read as a load.
         pipeline = pipeline.with_tip_curve(devices::rig::plugin::SCENARIO_TIP);

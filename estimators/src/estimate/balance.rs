@@ -288,14 +288,17 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
         rest.as_ref(),
     );
     let rhs = metric.positions_of(&balance.rhs);
-    let weighed = |sigma: f64| metric.positions(&columns(&balance, &Station::at(shape, sigma)));
-
     let locus_at = |sigma: f64| Station::at(shape, sigma);
+    let weighed = |sigma: f64| metric.positions(&columns(&balance, &locus_at(sigma)));
+
     let candidates: Vec<_> = (1..=options.candidates)
         .map(|k| options.s_min + (1.0 - options.s_min) * k as f64 / options.candidates as f64)
         .map(locus_at)
         .collect();
-    let blocks: Vec<DMatrix<f64>> = candidates.iter().map(|c| weighed(c.s)).collect();
+    let blocks: Vec<DMatrix<f64>> = candidates
+        .iter()
+        .map(|c| metric.positions(&columns(&balance, c)))
+        .collect();
 
     // Greedy selection under BIC, every locus refined after each addition.
     // BIC with the noise known: chi-square plus ln(observations) per
@@ -321,18 +324,20 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
             min_gap,
         )
     };
-    let mut loci: Vec<f64> = Vec::new();
-    let mut loci_blocks: Vec<DMatrix<f64>> = Vec::new();
-    let mut best_rss = rhs.norm_squared();
-    // The moment balance's own misfit (N^2 mm^2) of a solution: a contact
-    // must explain the measured curvature too, not only positions (a shape
-    // artefact the position norm would buy with large opposite forces).
-    let moment_rss = |loci: &[f64], x: &DVector<f64>| {
+    // The moment balance's own misfit (N*mm, 2 J rows) of a solution.
+    let moment_misfit = |loci: &[f64], x: &DVector<f64>| {
         let mut misfit = -balance.rhs.clone();
         for (k, sigma) in loci.iter().enumerate() {
             let block = columns(&balance, &locus_at(*sigma));
             misfit += block.column(0) * x[2 * k] + block.column(1) * x[2 * k + 1];
         }
+        misfit
+    };
+    // Its sum of squares (N^2 mm^2): a contact must explain the measured
+    // curvature too, not only positions (a shape artefact the position norm
+    // would buy with large opposite forces).
+    let moment_rss = |loci: &[f64], x: &DVector<f64>| {
+        let mut misfit = moment_misfit(loci, x);
         if let Some(rest) = &rest {
             // Less its best rest-curvature part, which is free.
             if let Some(r) = crate::shape::lstsq::solve_qr(
@@ -345,10 +350,20 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
         misfit.norm_squared()
     };
     let unloaded_moment_rss = moment_rss(&[], &DVector::zeros(0));
-    // Every accepted set, to fall back on.
-    let mut accepted: Vec<Accepted> = vec![(Vec::new(), Vec::new(), best_rss, unloaded_moment_rss)];
+    // Every accepted set, the newest the current one, to fall back on.
+    let mut accepted: Vec<Accepted> = vec![(
+        Vec::new(),
+        Vec::new(),
+        rhs.norm_squared(),
+        unloaded_moment_rss,
+    )];
     let mut last_good = 0;
-    while loci.len() < options.max_contacts {
+    loop {
+        let (loci, loci_blocks, best_rss, _) = accepted.last().expect("the unloaded set");
+        let best_rss = *best_rss;
+        if loci.len() >= options.max_contacts {
+            break;
+        }
         let mut step: Option<(usize, f64)> = None;
         for c in 0..candidates.len() {
             if loci.iter().any(|&s| (s - candidates[c].s).abs() < min_gap) {
@@ -383,16 +398,13 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
             break;
         }
         let trial_moment_rss = moment_rss(&trial, &x);
-        accepted.push((trial.clone(), trial_blocks.clone(), rss, trial_moment_rss));
+        accepted.push((trial, trial_blocks, rss, trial_moment_rss));
         if trial_moment_rss < accepted[last_good].3 {
             last_good = accepted.len() - 1;
         } else if accepted.len() - 1 > last_good + 1 {
             // Two additions without explaining more of the curvature.
             break;
         }
-        loci = trial;
-        loci_blocks = trial_blocks;
-        best_rss = rss;
     }
     // The last set that explained more of the measured curvature than the
     // one before it (an addition may not and the next make up for it: a
@@ -401,15 +413,10 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
     // `MIN_EXPLAINED` of it: else the shape is not a rod under point
     // contacts (the simulated rig's image points: curvature the contacts
     // cannot account for) and the fewer contacts that are kept.
-    {
-        while last_good > 0 && accepted[last_good].3 > (1.0 - MIN_EXPLAINED) * unloaded_moment_rss {
-            last_good -= 1;
-        }
-        let (l, b, r, _) = accepted.swap_remove(last_good);
-        loci = l;
-        loci_blocks = b;
-        best_rss = r;
+    while last_good > 0 && accepted[last_good].3 > (1.0 - MIN_EXPLAINED) * unloaded_moment_rss {
+        last_good -= 1;
     }
+    let (mut loci, mut loci_blocks, mut best_rss, _) = accepted.swap_remove(last_good);
 
     // Backward elimination: a contact whose removal (the rest refined)
     // costs less than its BIC price goes (a greedy addition can become
@@ -507,11 +514,7 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
         .sum();
     let design = DMatrix::from_fn(rows, 2 * loci.len(), |r, c| loci_blocks[c / 2][(r, c % 2)]);
     // The misfit reported is the balance's own, in moments.
-    let mut moment_misfit = -balance.rhs.clone();
-    for (k, sigma) in loci.iter().enumerate() {
-        let block = columns(&balance, &locus_at(*sigma));
-        moment_misfit += block.column(0) * x[2 * k] + block.column(1) * x[2 * k + 1];
-    }
+    let reported_misfit = moment_misfit(&loci, &x);
     let mut estimate = summarize(
         shape,
         FittedLoads {
@@ -521,7 +524,7 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
             unit_forces,
             rss,
             tip_from_s: 1.0 - spacing,
-            residual_nmm: Some((moment_misfit.norm_squared() / balance.rows() as f64).sqrt()),
+            residual_nmm: Some((reported_misfit.norm_squared() / balance.rows() as f64).sqrt()),
             row_variance: Some(variance),
         },
         effective_samples(shape),
