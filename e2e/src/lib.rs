@@ -58,6 +58,18 @@ pub fn run_cathsense(args: &[&str]) -> std::process::Output {
         .expect("run cathsense")
 }
 
+/// Asserts a subcommand exited successfully, showing its standard error
+/// when it did not.
+#[track_caller]
+pub fn assert_success(out: &std::process::Output) {
+    assert!(
+        out.status.success(),
+        "{}: {}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
 /// Standard output of a subcommand as JSON Lines, one value per line.
 pub fn json_lines(stdout: &[u8]) -> Vec<serde_json::Value> {
     String::from_utf8_lossy(stdout)

@@ -66,11 +66,7 @@ fn identify_saves_a_measured_catheter_that_estimate_and_list_use() {
     }
     args.extend(["--save", "runway-bench"]);
     let out = cathsense(&library, &args);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    e2e::assert_success(&out);
     let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let ei = report["ei_nmm2"].as_f64().unwrap();
     assert!((ei - EI).abs() / EI < 0.01, "{report}");
@@ -97,11 +93,7 @@ fn identify_saves_a_measured_catheter_that_estimate_and_list_use() {
             "data/sample-insertion.frames.jsonl",
         ],
     );
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    e2e::assert_success(&out);
     assert_eq!(e2e::json_lines(&out.stdout).len(), 90);
     let out = cathsense(
         &library,

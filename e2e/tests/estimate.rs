@@ -11,11 +11,7 @@ fn balance_on_the_sample_meets_30_millinewtons_against_the_recorded_truth() {
         "--input",
         "data/sample-insertion.frames.jsonl",
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    e2e::assert_success(&out);
     let lines: Vec<serde_json::Value> = e2e::json_lines(&out.stdout);
     let truth = std::fs::read_to_string(workspace_root().join("data/sample-insertion.truth.jsonl"))
         .unwrap();
@@ -108,38 +104,84 @@ fn unknown_methods_and_catheters_list_the_valid_ones() {
         "--input",
         "data/sample-insertion.frames.jsonl",
     ]);
-    assert_eq!(out.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("--friction"));
+    // A usage error (clap's code 2), naming the flag and the valid range.
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("--friction") && err.contains("[0, 2)"),
+        "{err}"
+    );
+    let out = run_cathsense(&["serve", "--friction=-0.1"]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("--friction") && err.contains("[0, 2)"),
+        "{err}"
+    );
 }
 
-/// With a friction coefficient, balance adds kinetic friction against the
-/// material velocity from the previous frame: the sample's catheter is
-/// inserted from 50 to 80 mm, so its contacts slide.
+/// With a friction coefficient, balance, icord and ifem add kinetic
+/// friction against the material velocity from the previous frame: the
+/// sample's catheter is inserted from 50 to 80 mm, so its contacts slide,
+/// and against the insertion.
 #[test]
 fn friction_from_the_previous_frame_appears_in_the_estimate() {
-    let out = run_cathsense(&[
-        "estimate",
-        "--friction",
-        "0.3",
-        "--input",
-        "data/sample-insertion.frames.jsonl",
-    ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let lines = e2e::json_lines(&out.stdout);
-    let magnitude = |l: &serde_json::Value| {
-        let f: Vec<f64> = serde_json::from_value(l["friction"].clone()).unwrap();
-        f.iter().map(|x| x * x).sum::<f64>().sqrt()
-    };
-    // The first frame has no previous one.
-    assert_eq!(magnitude(&lines[0]), 0.0);
-    assert!(
-        lines.iter().skip(1).any(|l| magnitude(l) > 0.005),
-        "no friction anywhere"
-    );
+    for method in ["balance", "icord", "ifem"] {
+        let out = run_cathsense(&[
+            "estimate",
+            "--method",
+            method,
+            "--friction",
+            "0.3",
+            "--input",
+            "data/sample-insertion.frames.jsonl",
+        ]);
+        e2e::assert_success(&out);
+        let lines = e2e::json_lines(&out.stdout);
+        let vector = |l: &serde_json::Value, key: &str| {
+            let f: Vec<f64> = serde_json::from_value(l[key].clone()).unwrap();
+            nalgebra::Vector3::new(f[0], f[1], f[2])
+        };
+        // The first frame has no previous one.
+        assert_eq!(vector(&lines[0], "friction").norm(), 0.0, "{method}");
+        let sliding: Vec<&serde_json::Value> = lines
+            .iter()
+            .skip(1)
+            .filter(|l| vector(l, "friction").norm() > 0.005)
+            .collect();
+        eprintln!(
+            "{method}: friction on {} of {} frames",
+            sliding.len(),
+            lines.len()
+        );
+        assert!(
+            sliding.len() > lines.len() / 4,
+            "{method}: friction on {} frames",
+            sliding.len()
+        );
+        // While the robot inserts (the first 2.1 s: 14.4 mm/s) it resists
+        // the insertion, against the port's tangent (+x in the sample); at
+        // most mu times the normal forces always.
+        for l in sliding {
+            let friction = vector(l, "friction");
+            if l["t"].as_f64().unwrap() < 2.1 {
+                assert!(
+                    friction.x < 0.0,
+                    "{method}: friction {friction:?} at t = {}",
+                    l["t"]
+                );
+            }
+            let contacts = l["contacts"].as_array().unwrap();
+            let total: f64 = contacts
+                .iter()
+                .map(|c| {
+                    let f: Vec<f64> = serde_json::from_value(c["force"].clone()).unwrap();
+                    nalgebra::Vector3::new(f[0], f[1], f[2]).norm()
+                })
+                .sum();
+            assert!(friction.norm() <= 0.3 * total + 1e-6, "{method}: {l}");
+        }
+    }
 }
 
 /// A 40 mm steerable section (Table 5.1: EI 238 N*mm^2, tendon moment
@@ -185,11 +227,7 @@ fn steerable_and_balance_read_the_tip_moment_of_a_steerable_section() {
             "--input",
             frames.to_str().unwrap(),
         ]);
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        e2e::assert_success(&out);
         let lines: Vec<serde_json::Value> = e2e::json_lines(&out.stdout);
         assert_eq!(lines[0]["valid"], true, "{}", lines[0]);
         let error = tip_error(&lines[0]);
@@ -205,11 +243,7 @@ fn steerable_and_balance_read_the_tip_moment_of_a_steerable_section() {
 #[test]
 fn bench_estimators_reports_accuracy_and_latency_per_method() {
     let out = run_cathsense(&["bench", "estimators", "--cases", "3", "--json"]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    e2e::assert_success(&out);
     let reports: Vec<serde_json::Value> = serde_json::from_slice(&out.stdout).unwrap();
     let methods: Vec<&str> = reports
         .iter()
@@ -228,9 +262,28 @@ fn bench_estimators_reports_accuracy_and_latency_per_method() {
             "icord-published",
             "ifem",
             "ifem",
+            "balance",
+            "balance",
+            "icord",
+            "icord",
+            "ifem",
+            "ifem",
             "steerable"
         ]
     );
+    // Each through a session on pushed frames, with friction and without.
+    for (k, report) in reports.iter().enumerate().skip(10).take(6) {
+        let cases = report["cases"].as_str().unwrap();
+        let expected = if k % 2 == 0 {
+            "friction modelled"
+        } else {
+            "frictionless"
+        };
+        assert!(
+            cases.contains("pushed") && cases.ends_with(expected),
+            "{report}"
+        );
+    }
     // balance with --pool-port, then as by default (the port free).
     for (k, port) in [
         (0, "port pooled"),
@@ -273,7 +326,7 @@ fn bench_estimators_reports_accuracy_and_latency_per_method() {
             reports[k]
         );
     }
-    assert_eq!(reports[10]["count"], 12);
+    assert_eq!(reports[16]["count"], 12);
 }
 
 #[test]
@@ -285,11 +338,7 @@ fn icord_on_the_sample_stays_within_the_clinical_requirement() {
         "--input",
         "data/sample-insertion.frames.jsonl",
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    e2e::assert_success(&out);
     let lines = e2e::json_lines(&out.stdout);
     let truth = std::fs::read_to_string(workspace_root().join("data/sample-insertion.truth.jsonl"))
         .unwrap();
@@ -317,11 +366,7 @@ fn the_published_icord_is_labelled_a_reproduction_on_every_line() {
         "--input",
         "data/sample-insertion.frames.jsonl",
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    e2e::assert_success(&out);
     assert!(String::from_utf8_lossy(&out.stderr).contains("reproduction"));
     let lines = e2e::json_lines(&out.stdout);
     assert_eq!(lines.len(), 90);

@@ -13,11 +13,7 @@ fn fits_every_sample_frame_to_its_inserted_length() {
         "--samples",
         "11",
     ]);
-    assert!(
-        output.status.success(),
-        "{}",
-        String::from_utf8_lossy(&output.stderr)
-    );
+    e2e::assert_success(&output);
     let fitted = lines(&output.stdout);
     assert_eq!(fitted.len(), 90);
     let frames =
@@ -88,11 +84,7 @@ fn streams_from_stdin_and_marks_unfittable_frames_invalid() {
         .write_all(input.as_bytes())
         .unwrap();
     let output = child.wait_with_output().unwrap();
-    assert!(
-        output.status.success(),
-        "{}",
-        String::from_utf8_lossy(&output.stderr)
-    );
+    e2e::assert_success(&output);
     let out = lines(&output.stdout);
     assert_eq!(out.len(), 3);
     assert_eq!(out[0]["valid"], true);

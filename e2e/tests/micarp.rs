@@ -32,11 +32,7 @@ fn calibrate_then_angles_tracks_a_grasped_roll() {
         "--out",
         calib.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    e2e::assert_success(&out);
 
     let roll = |t: f64| smooth_step(t, 1.0, 1.5, 90f64.to_radians());
     let motion = move |t: f64| (roll(t), wobble(t, 3.0));
@@ -51,11 +47,7 @@ fn calibrate_then_angles_tracks_a_grasped_roll() {
         "--input",
         session_path.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    e2e::assert_success(&out);
     let lines: Vec<serde_json::Value> = e2e::json_lines(&out.stdout);
     assert_eq!(lines.len(), session.len());
     for key in ["t", "angle_deg", "grasp", "increment_deg", "valid"] {
@@ -81,11 +73,7 @@ fn calibrate_then_angles_tracks_a_grasped_roll() {
         "--input",
         session_path.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    e2e::assert_success(&out);
     let published = e2e::json_lines(&out.stdout);
     assert_eq!(published.len(), session.len());
     assert!(published[0]["method"]

@@ -29,11 +29,7 @@ fn simulate(out: &Path, images: bool) {
         args.push("--images");
     }
     let run = run_cathsense(&args);
-    assert!(
-        run.status.success(),
-        "{}",
-        String::from_utf8_lossy(&run.stderr)
-    );
+    e2e::assert_success(&run);
 }
 
 #[test]
@@ -102,11 +98,7 @@ fn records_frames_truth_reference_images_and_a_plot_that_agree() {
     // The frames satisfy the file contract: the estimator takes them.
     let frames_path = out.join("frames.jsonl");
     let est = run_cathsense(&["estimate", "--input", frames_path.to_str().unwrap()]);
-    assert!(
-        est.status.success(),
-        "{}",
-        String::from_utf8_lossy(&est.stderr)
-    );
+    e2e::assert_success(&est);
     assert_eq!(json_lines(&est.stdout).len(), frames.len());
     // Robustness on points that came through the images, not from the
     // solver that made the loads (issue 4). What balance does there today,
@@ -122,11 +114,7 @@ fn records_frames_truth_reference_images_and_a_plot_that_agree() {
         "--input",
         frames_path.to_str().unwrap(),
     ]);
-    assert!(
-        est.status.success(),
-        "{}",
-        String::from_utf8_lossy(&est.stderr)
-    );
+    e2e::assert_success(&est);
     let estimates = json_lines(&est.stdout);
     let (mut error, mut truth_mean) = (0.0, 0.0);
     for (e, t) in estimates.iter().zip(&truth) {

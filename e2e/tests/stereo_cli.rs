@@ -48,11 +48,7 @@ fn calibrate_then_triangulate_then_fit_recovers_the_catheter() {
         "--right-port",
         &port_arg(&right),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    e2e::assert_success(&out);
     assert!(overlay.is_file());
     let frame: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let points: Vec<[f64; 3]> = serde_json::from_value(frame["points"].clone()).unwrap();
@@ -210,11 +206,7 @@ fn monoplane_triangulation_gives_a_planar_shape_in_the_board_plane() {
         "--left-port",
         &format!("{:.1},{:.1}", port.x, port.y),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    e2e::assert_success(&out);
     let frame: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let points: Vec<[f64; 3]> = serde_json::from_value(frame["points"].clone()).unwrap();
     assert!(points.len() > 100);

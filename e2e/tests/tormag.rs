@@ -4,11 +4,7 @@ use e2e::run_cathsense;
 
 fn plan(force: &str) -> serde_json::Value {
     let out = run_cathsense(&["tormag", "plan", "--force", force]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    e2e::assert_success(&out);
     serde_json::from_slice(&out.stdout).unwrap()
 }
 
@@ -35,11 +31,7 @@ fn plans_torque_and_separation_and_says_when_a_force_cannot_be_rendered() {
 #[test]
 fn models_the_ring_beside_table_7_6_and_names_bad_fields() {
     let out = run_cathsense(&["tormag", "model", "--mre", "mre40"]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    e2e::assert_success(&out);
     let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&out.stdout)
         .lines()
         .map(|l| serde_json::from_str(l).unwrap())

@@ -43,6 +43,8 @@ pub struct BeamModel {
     /// Axial stiffness EA and shear stiffness GA, N.
     pub ea_n: f64,
     pub ga_n: f64,
+    /// Newton iterations per load increment at most.
+    pub newton_iterations: usize,
 }
 
 impl BeamModel {
@@ -61,6 +63,7 @@ impl BeamModel {
             gj_nmm2: ei_nmm2 / 1.395,
             ea_n: ea,
             ga_n: ea / (2.0 * 1.395) / 2.0,
+            newton_iterations: 40,
         }
     }
 
@@ -362,7 +365,8 @@ impl Beam<'_> {
         mut factor: Option<BandedSymmetric>,
     ) -> (usize, f64, Option<BandedSymmetric>) {
         let mut norm = f64::INFINITY;
-        for it in 0..40 {
+        let most = self.model.newton_iterations.max(1);
+        for it in 0..most {
             let r = self.residual(lambda);
             let previous = norm;
             norm = r.iter().map(|v| v * v).sum::<f64>().sqrt();
@@ -391,7 +395,7 @@ impl Beam<'_> {
                 .min(1.0);
             self.apply(&step, limit);
         }
-        (40, norm, factor)
+        (most, norm, factor)
     }
 }
 

@@ -87,6 +87,87 @@ pub fn loaded_catheter(
     })
 }
 
+/// Two frames of a catheter pushed along its own path against kinetic
+/// friction (see [`pushed_catheter`]).
+#[derive(Debug, Clone)]
+pub struct PushedCatheter {
+    /// The frame before, `advance_mm` less inserted (the same path).
+    pub previous_points_mm: Vec<[f64; 3]>,
+    pub current_points_mm: Vec<[f64; 3]>,
+    /// Inserted length's change between the frames (the encoder's), mm.
+    pub advance_mm: f64,
+    /// The port's force on the catheter in the current frame, N.
+    pub base_force_n: Vector3<f64>,
+    /// The contacts' total friction on the catheter, N.
+    pub friction_n: Vector3<f64>,
+}
+
+/// A catheter under the normal loads `spec` (as [`loaded_catheter`]) being
+/// inserted: each contact also carries kinetic friction mu |f_n| against
+/// the sliding, along -d1 (the loads dead at their solved values, solved
+/// again with the friction). The frame before is the same curve
+/// `advance_mm` shorter: the material slid along a fixed path. Each frame
+/// is `points` points with independent Gaussian noise `noise_mm` per axis
+/// (seeded).
+#[allow(clippy::too_many_arguments)]
+pub fn pushed_catheter(
+    length_mm: f64,
+    ei_nmm2: f64,
+    spec: &[LoadSpec],
+    mu: f64,
+    advance_mm: f64,
+    noise_mm: Option<[f64; 3]>,
+    points: usize,
+    seed: u64,
+) -> Result<PushedCatheter, RodError> {
+    let normal = loaded_catheter(length_mm, ei_nmm2, spec, None, points, seed)?;
+    let props = RodProperties {
+        length_mm,
+        ei_nmm2,
+        gj_nmm2: ei_nmm2 / 1.395,
+    };
+    let mut loads = RodLoads::default();
+    let mut friction_n = Vector3::zeros();
+    for l in &normal.loads {
+        let k = normal
+            .rod
+            .s_mm
+            .partition_point(|x| *x < l.s_mm)
+            .min(normal.rod.s_mm.len() - 1);
+        let d1 = normal.rod.rotation[k] * Vector3::x();
+        let f = -d1 * (mu * l.force_n.norm());
+        friction_n += f;
+        loads.points.push(*l);
+        loads.points.push(PointLoad {
+            s_mm: l.s_mm,
+            force_n: f,
+        });
+    }
+    let rod = solve_clamped(&props, Vector3::zeros(), Rotation3::identity(), &loads, 600)?;
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    let gauss = Normal::new(0.0, 1.0).expect("unit normal");
+    let mut sample = |upto_mm: f64| -> Vec<[f64; 3]> {
+        (0..points)
+            .map(|j| {
+                let p = rod.position_at(upto_mm * j as f64 / (points - 1) as f64);
+                let n = noise_mm.map_or([0.0; 3], |s| {
+                    [0, 1, 2].map(|k| s[k] * gauss.sample(&mut rng))
+                });
+                [p.x + n[0], p.y + n[1], p.z + n[2]]
+            })
+            .collect()
+    };
+    let current_points_mm = sample(length_mm);
+    let previous_points_mm = sample(length_mm - advance_mm);
+    Ok(PushedCatheter {
+        previous_points_mm,
+        current_points_mm,
+        advance_mm,
+        base_force_n: rod.base_force_n(),
+        friction_n,
+    })
+}
+
 /// 1 to `max_contacts` loads of 0.05-0.5 N at least 15 % of the length
 /// apart in the distal 70 % (the tip in half the cases), random directions.
 pub fn random_spec(rng: &mut impl Rng, length_mm: f64, contacts: usize) -> Vec<LoadSpec> {

@@ -10,10 +10,12 @@ use estimators::estimate::icord::{self, IcordOptions};
 use estimators::estimate::icord_published::{self, PublishedIcordOptions};
 use estimators::estimate::ifem::{self, IfemOptions};
 use estimators::estimate::ifem_published::{self, PublishedIfemOptions};
-use estimators::estimate::session::BalanceSession;
+use estimators::estimate::session::{Session, SessionMethod};
 use estimators::estimate::{steerable, ForceEstimate};
 use estimators::shape::{fit, FitOptions};
-use estimators::synthetic::{loaded_catheter, random_spec, steerable_section, STEREO_NOISE_MM};
+use estimators::synthetic::{
+    loaded_catheter, pushed_catheter, random_spec, steerable_section, STEREO_NOISE_MM,
+};
 use nalgebra::Vector2;
 use rand::SeedableRng;
 use serde::Serialize;
@@ -128,6 +130,72 @@ fn forward_rod_cases(
     ))
 }
 
+/// Kinetic friction coefficient of the pushed frames.
+const PUSHED_MU: f64 = 0.3;
+
+/// `method` through a session on 1-3 contacts of a 60 mm RunWay 6Fr
+/// segment being inserted 1 mm per 50 ms against kinetic friction mu 0.3
+/// (`synthetic::pushed_catheter`: the forward rod with the friction as
+/// loads), each case the frame before and the frame estimated, 400 points
+/// with stereo noise, the encoder's advance given; with the friction
+/// modelled (`modelled`) or frictionless.
+fn pushed_cases(
+    method: &'static str,
+    session_method: SessionMethod,
+    modelled: bool,
+    ei: f64,
+    args: &BenchArgs,
+) -> Result<MethodReport, String> {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(args.seed);
+    let (mut errors, mut times, mut with_fit) = (Vec::new(), Vec::new(), Vec::new());
+    let (length, advance, dt) = (60.0, 1.0, 0.05);
+    for k in 0..args.cases {
+        eprint!("\rcathsense: {method} pushed case {}/{}", k + 1, args.cases);
+        let spec = random_spec(&mut rng, length, 1 + k % 3);
+        let case = pushed_catheter(
+            length,
+            ei,
+            &spec,
+            PUSHED_MU,
+            advance,
+            Some(STEREO_NOISE_MM),
+            400,
+            args.seed + k as u64,
+        )
+        .map_err(|e| e.to_string())?;
+        let mut session = Session::new(session_method, ei, 0.0);
+        session.friction_mu = modelled.then_some(PUSHED_MU);
+        let before =
+            fit(&case.previous_points_mm, &FitOptions::default()).map_err(|e| e.to_string())?;
+        session.estimate(&before, 0.0, None, Some(length - advance));
+        let started = Instant::now();
+        let shape =
+            fit(&case.current_points_mm, &FitOptions::default()).map_err(|e| e.to_string())?;
+        let estimating = Instant::now();
+        let e = session.estimate(&shape, dt, None, Some(length));
+        times.push(ms(estimating));
+        with_fit.push(ms(started));
+        errors.push((e.insertion_force_n - case.base_force_n.norm()).abs());
+    }
+    eprintln!();
+    Ok(report(
+        method,
+        format!(
+            "{} pushed forward-rod frames, 1-3 contacts, mu {PUSHED_MU}, stereo noise, {}",
+            args.cases,
+            if modelled {
+                "friction modelled"
+            } else {
+                "frictionless"
+            }
+        ),
+        &errors,
+        times,
+        with_fit,
+        None,
+    ))
+}
+
 /// `method` on the sample insertion against its recorded truth, if the
 /// files are there.
 fn sample_cases(
@@ -189,12 +257,13 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
     // port, the port's pose pooled over the frames before (the first
     // `port::MIN_FRAMES` frames go without); then as default, port free.
     let pooled_session = || {
-        let mut session = BalanceSession::new(balance_options.clone());
+        let mut session =
+            Session::new(SessionMethod::Balance, ei, runway.stiffness_rel_uncertainty);
         session.pool_port = true;
         session
     };
     let session = RefCell::new(pooled_session());
-    let pooled: Estimator = &|shape| session.borrow_mut().estimate(shape, 0.0, None);
+    let pooled: Estimator = &|shape| session.borrow_mut().estimate(shape, 0.0, None, None);
     let mut rod = forward_rod_cases("balance", pooled, ei, &args)?;
     rod.cases += ", port pooled";
     reports.push(rod);
@@ -217,6 +286,15 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
         };
         reports.push(free(forward_rod_cases(method, estimate, ei, &args)?));
         reports.extend(sample_cases(method, estimate, &args)?.map(free));
+    }
+    for (method, session_method) in [
+        ("balance", SessionMethod::Balance),
+        ("icord", SessionMethod::Icord),
+        ("ifem", SessionMethod::Ifem),
+    ] {
+        for modelled in [true, false] {
+            reports.push(pushed_cases(method, session_method, modelled, ei, &args)?);
+        }
     }
     if args.published_ifem > 0 {
         // The published swarm on the first frames of the same set.

@@ -434,11 +434,11 @@ pub struct EstimateArgs {
         value_name = "ID|FILE"
     )]
     pub catheter: String,
-    /// Kinetic friction coefficient of the contacts (balance): each
-    /// contact carries mu |f_n| against the material velocity, from the
-    /// previous frame (the rig's dry contacts: 0.28; lubricated catheters on
-    /// vessel: about 0.04). 0: frictionless.
-    #[arg(long, default_value_t = 0.0, value_name = "MU")]
+    /// Kinetic friction coefficient of the contacts (balance, icord,
+    /// ifem): each contact carries mu |f_n| against the material velocity,
+    /// from the previous frame (the rig's dry contacts: 0.28; lubricated
+    /// catheters on vessel: about 0.04). 0: frictionless.
+    #[arg(long, default_value_t = 0.0, value_name = "MU", value_parser = parse_friction)]
     pub friction: f64,
     /// Take the port as fixed (balance): its position and tangent are
     /// pooled over the frames so far and weigh in as a prior (a port that
@@ -590,6 +590,13 @@ pub struct ServeArgs {
     #[arg(long, value_enum, default_value_t = crate::pipeline::LiveEstimator::Balance)]
     pub estimator: crate::pipeline::LiveEstimator,
 
+    /// Kinetic friction coefficient of the contacts for the live
+    /// estimator: each contact carries mu |f_n| against the material
+    /// velocity from the previous frame (the simulated rig's dry phantom:
+    /// 0.28). 0: frictionless.
+    #[arg(long, default_value_t = 0.0, value_name = "MU", value_parser = parse_friction)]
+    pub friction: f64,
+
     /// The interlock's insertion-force limit, N: insertion holds above it,
     /// or when estimates are stale or invalid, until the operator resumes.
     #[arg(long, default_value_t = 2.5, value_name = "N")]
@@ -669,6 +676,18 @@ fn init_tracing() {
 }
 
 /// `--tip-curve LENGTH_MM,ANGLE_DEG`.
+/// A kinetic friction coefficient in [0, 2).
+fn parse_friction(text: &str) -> Result<f64, String> {
+    let mu: f64 = text
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{text}` is not a number"))?;
+    if !(mu.is_finite() && (0.0..2.0).contains(&mu)) {
+        return Err(format!("a friction coefficient is in [0, 2), got {mu}"));
+    }
+    Ok(mu)
+}
+
 fn parse_tip_curve(text: &str) -> Result<estimators::catheter::TipCurve, String> {
     let parts: Vec<&str> = text.split(',').map(str::trim).collect();
     let [length, angle] = parts.as_slice() else {

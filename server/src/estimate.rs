@@ -4,11 +4,9 @@
 use crate::cli::EstimateArgs;
 use crate::inputs;
 use estimators::estimate::balance::BalanceOptions;
-use estimators::estimate::icord::{self, IcordOptions};
 use estimators::estimate::icord_published::{self, PublishedIcordOptions};
-use estimators::estimate::ifem::{self, IfemOptions};
 use estimators::estimate::ifem_published::{self, PublishedIfemOptions};
-use estimators::estimate::session::BalanceSession;
+use estimators::estimate::session::{Session, SessionMethod};
 use estimators::estimate::{steerable, Contact, ForceEstimate};
 use estimators::shape::{self, FitOptions};
 use nalgebra::{Vector2, Vector3};
@@ -203,17 +201,16 @@ pub fn run(args: EstimateArgs) -> Result<(), String> {
         catheter.bending_stiffness_nmm2(),
         catheter.stiffness_rel_uncertainty,
     );
-    if !(args.friction.is_finite() && (0.0..2.0).contains(&args.friction)) {
-        return Err(format!(
-            "--friction must be a friction coefficient in [0, 2), got {}",
-            args.friction
-        ));
-    }
     let mut previous_degree = None;
-    let mut session = BalanceSession::new(options.clone());
+    let session_method = match method {
+        "icord" => SessionMethod::Icord,
+        "ifem" => SessionMethod::Ifem,
+        _ => SessionMethod::Balance,
+    };
+    let mut session = Session::new(session_method, options.ei_nmm2, options.ei_rel_uncertainty);
     session.friction_mu = (args.friction > 0.0).then_some(args.friction);
     session.pool_port = args.pool_port;
-    session.options.tip_curve = args.tip_curve;
+    session.balance.tip_curve = args.tip_curve;
     inputs::stream_frames(&args.input, |frame| {
         let started = Instant::now();
         let invalid = |reason: String| {
@@ -239,26 +236,18 @@ pub fn run(args: EstimateArgs) -> Result<(), String> {
                 return invalid("steerable needs the frame's tip_moment (N*mm)".into())
             }
             ("steerable", Some(m)) => estimate_steerable(&shape, options.ei_nmm2, m),
-            ("icord", tip_moment) => {
-                let mut options = IcordOptions::new(options.ei_nmm2, options.ei_rel_uncertainty);
-                options.tip_moment_nmm = tip_moment.map(|m| bending_plane(&shape).normal * m);
-                icord::estimate(&shape, &options)
-            }
             ("icord-published", _) => {
                 icord_published::estimate(&shape, &PublishedIcordOptions::new(options.ei_nmm2))
             }
             ("ifem-published", _) => {
                 ifem_published::estimate(&shape, &PublishedIfemOptions::new(options.ei_nmm2))
             }
-            ("ifem", tip_moment) => {
-                let mut options = IfemOptions::new(options.ei_nmm2, options.ei_rel_uncertainty);
-                options.tip_moment_nmm = tip_moment.map(|m| bending_plane(&shape).normal * m);
-                ifem::estimate(&shape, &options)
-            }
+            // balance, icord, ifem: with their history.
             (_, tip_moment) => session.estimate(
                 &shape,
                 frame.t_s,
                 tip_moment.map(|m| bending_plane(&shape).normal * m),
+                frame.inserted_length_mm,
             ),
         };
         OutputLine::Estimated(Box::new(line(

@@ -16,8 +16,7 @@ use devices::health::DeviceHealth;
 use devices::input::Frame;
 use devices::micarp::rotation::AngleSample;
 use devices::replay::Reading;
-use estimators::estimate::balance::BalanceOptions;
-use estimators::estimate::session::BalanceSession;
+use estimators::estimate::session::{Session, SessionMethod};
 use estimators::shape::{self, FitOptions, Shape, ShapeError};
 use protocol::{
     CatheterInfo, DeviceState, FittedShape, ForceSample, ForceSeries, ForceSource, RobotSnapshot,
@@ -79,6 +78,14 @@ impl LiveEstimator {
         }
     }
 
+    fn method(self) -> SessionMethod {
+        match self {
+            LiveEstimator::Balance => SessionMethod::Balance,
+            LiveEstimator::Icord => SessionMethod::Icord,
+            LiveEstimator::Ifem => SessionMethod::Ifem,
+        }
+    }
+
     fn label(self) -> &'static str {
         match self {
             LiveEstimator::Balance => "balance estimate (from the image shape)",
@@ -131,10 +138,9 @@ pub struct Pipeline {
     previous_degree: Option<usize>,
     /// Insertion force estimated from each fitted frame (by `estimator`).
     estimate: WindowedSeries,
-    /// balance with its history (the port pooled over the frames).
-    balance: BalanceSession,
-    /// The live estimator: balance (default), icord or ifem.
-    estimator: LiveEstimator,
+    /// The live estimator (balance by default, icord or ifem) with its
+    /// history (friction from the previous frame).
+    session: Session,
     /// The wrist sensor's newest sample, when a MiCarp plugin runs.
     wrist: Option<watch::Receiver<Option<AngleSample>>>,
     /// A reference force sensor of its own (Net F/T, CSV), with its label.
@@ -152,10 +158,11 @@ pub struct Pipeline {
 
 impl Pipeline {
     pub fn new(started: Instant, catheter: CatheterInfo, devices: DeviceRegistry) -> Pipeline {
-        let balance = BalanceSession::new(BalanceOptions::new(
+        let session = Session::new(
+            SessionMethod::Balance,
             catheter.bending_stiffness_nmm2,
             catheter.stiffness_rel_uncertainty,
-        ));
+        );
         Pipeline {
             started,
             seq: 0,
@@ -175,8 +182,7 @@ impl Pipeline {
                 source: ForceSource::Estimate,
                 samples: VecDeque::new(),
             },
-            balance,
-            estimator: LiveEstimator::Balance,
+            session,
             wrist: None,
             haptics: Vec::new(),
             robot: None,
@@ -187,7 +193,7 @@ impl Pipeline {
     /// Estimates with `estimator` instead of balance (its series is named
     /// after it).
     pub fn with_estimator(mut self, estimator: LiveEstimator) -> Pipeline {
-        self.estimator = estimator;
+        self.session.method = estimator.method();
         self.estimate.id = estimator.name();
         self.estimate.label = estimator.label();
         self
@@ -196,7 +202,14 @@ impl Pipeline {
     /// The catheter's pre-curved tip, for the balance (its rest curvature
     /// is not a load).
     pub fn with_tip_curve(mut self, curve: estimators::catheter::TipCurve) -> Pipeline {
-        self.balance.options.tip_curve = Some(curve);
+        self.session.balance.tip_curve = Some(curve);
+        self
+    }
+
+    /// Kinetic friction coefficient of the contacts (every live estimator;
+    /// 0: frictionless).
+    pub fn with_friction(mut self, mu: f64) -> Pipeline {
+        self.session.friction_mu = (mu > 0.0).then_some(mu);
         self
     }
 
@@ -238,23 +251,8 @@ impl Pipeline {
         let frame = &reading.frame;
         let (fit, fit_error) = match self.fit(frame) {
             Ok((shape, fit)) => {
-                let estimate = match self.estimator {
-                    LiveEstimator::Balance => self.balance.estimate(&shape, t_s, None),
-                    LiveEstimator::Icord => estimators::estimate::icord::estimate(
-                        &shape,
-                        &estimators::estimate::icord::IcordOptions::new(
-                            self.balance.options.ei_nmm2,
-                            self.balance.options.ei_rel_uncertainty,
-                        ),
-                    ),
-                    LiveEstimator::Ifem => estimators::estimate::ifem::estimate(
-                        &shape,
-                        &estimators::estimate::ifem::IfemOptions::new(
-                            self.balance.options.ei_nmm2,
-                            self.balance.options.ei_rel_uncertainty,
-                        ),
-                    ),
-                };
+                let inserted_length_mm = self.inserted_length_mm(frame);
+                let estimate = self.session.estimate(&shape, t_s, None, inserted_length_mm);
                 self.estimate.push(ForceSample {
                     t_s,
                     insertion_force_n: estimate.insertion_force_n,

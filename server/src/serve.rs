@@ -314,8 +314,9 @@ async fn serve(
     }
     let devices = DeviceRegistry::new(health);
     let info = catheter_info(&catheter);
-    let mut pipeline =
-        Pipeline::new(started, info.clone(), devices.clone()).with_estimator(args.estimator);
+    let mut pipeline = Pipeline::new(started, info.clone(), devices.clone())
+        .with_estimator(args.estimator)
+        .with_friction(args.friction);
     if rig_present {
         // The simulated rig's catheter has a pre-curved tip: the live
         // balance is told, so its rest curvature is not read as a load.

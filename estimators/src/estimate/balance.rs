@@ -481,10 +481,12 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
                     }
                 })
                 .collect();
-            let ((x, rss), friction) =
-                friction::iterate(model, &balance, &points, (x, rss), |moments| {
-                    solve(&set, &metric.positions_of(moments))
-                });
+            let ((x, rss), friction) = friction::iterate(
+                &balance.rhs,
+                (x, rss),
+                friction::point_contacts(model, &balance, &points),
+                |moments| solve(&set, &metric.positions_of(moments)),
+            );
             (x, rss, friction)
         }
     };

@@ -1,16 +1,26 @@
 //! Friction from the material velocity (NOTES.md). The thesis's Eq. 69
 //! takes the sliding direction from c_dot at a fixed curve parameter, which
 //! misses axial sliding entirely (a catheter pushed along a fixed path does
-//! not change shape at fixed s). A catheter is inextensible, so a material
-//! point keeps its distance from the tip: its velocity is
-//!   v(d) = (c_now(L_now - d) - c_prev(L_prev - d)) / dt,
-//! the insertion rate along the path plus the shape's change at that
-//! distance from the tip. A contact with normal force f_n then carries the
-//! kinetic friction -mu |f_n| sgn(v . d1) d1 on the catheter (Coulomb,
-//! along the rod: transverse sliding at a wall contact is the normal
-//! direction's business). Where the sliding speed is below
-//! [`STATIC_SPEED_MM_S`] the contact is taken as sticking and its friction
-//! left out (static friction is indeterminate from one frame).
+//! not change shape at fixed s). The material point at arc length sigma
+//! from the port, sigma0 + L(t) - L(t0) for an inextensible catheter
+//! inserted by L(t), moves at
+//!   v(sigma) = L' d1 + dc/dt|sigma,
+//! the insertion rate along the rod plus the shape's change at that arc
+//! length. The change's tangential part follows from its transverse part
+//! (d1 . dc/dt vanishes at a fixed port and d/dsigma (d1 . dc/dt) =
+//! d1' . dc/dt, since |d1| = 1), so it is integrated from the port rather
+//! than read off two fits whose ends and arc lengths carry the stereo
+//! noise (a few tenths of a mm at 30 frames/s is several mm/s along the
+//! rod: as much as the insertion itself). L' is the encoder's advance
+//! between the frames when they carry the inserted length, else the
+//! fitted lengths' difference.
+//!
+//! A contact with normal force f_n then carries the kinetic friction
+//! -mu |f_n| sgn(v . d1) d1 on the catheter (Coulomb, along the rod:
+//! transverse sliding at a wall contact is the normal direction's
+//! business). Where the sliding speed is below [`STATIC_SPEED_MM_S`] the
+//! contact is taken as sticking and its friction left out (static friction
+//! is indeterminate from one frame).
 
 use super::moment_balance::Balance;
 use crate::shape::Shape;
@@ -29,27 +39,57 @@ pub struct Friction {
 }
 
 impl Friction {
-    /// From the previous and the current frame's fitted shapes, `dt_s` apart.
-    pub fn from_frames(mu: f64, previous: &Shape, current: &Shape, dt_s: f64) -> Option<Friction> {
+    /// From the previous and the current frame's fitted shapes, `dt_s`
+    /// apart; `advance_mm`: the inserted length's change between them
+    /// (the robot's encoder), when known.
+    pub fn from_frames(
+        mu: f64,
+        previous: &Shape,
+        current: &Shape,
+        dt_s: f64,
+        advance_mm: Option<f64>,
+    ) -> Option<Friction> {
         if !(dt_s > 0.0 && dt_s.is_finite() && mu >= 0.0) {
             return None;
         }
         let (l_now, l_prev) = (current.length_mm(), previous.length_mm());
+        let insertion_mm_s = advance_mm
+            .filter(|a| a.is_finite())
+            .unwrap_or(l_now - l_prev)
+            / dt_s;
+        let tip = previous.sample(1.0);
         let n = 101;
-        let velocity_mm_s = (0..n)
-            .map(|k| {
-                let s = k as f64 / (n - 1) as f64;
-                let d = (1.0 - s) * l_now;
-                let before = if d <= l_prev {
-                    previous.position_mm(1.0 - d / l_prev)
+        let h_mm = l_now / (n - 1) as f64;
+        let samples: Vec<_> = (0..n)
+            .map(|k| current.sample(k as f64 / (n - 1) as f64))
+            .collect();
+        // The shape's change at fixed arc length from the port, transverse
+        // to the rod (beyond the previous frame's tip: its tip tangent).
+        let transverse: Vec<Vector3<f64>> = samples
+            .iter()
+            .map(|x| {
+                let sigma = x.s * l_now;
+                let before = if sigma <= l_prev {
+                    previous.position_mm(sigma / l_prev)
                 } else {
-                    // The point was outside the view (proximal of the port):
-                    // it came in along the port tangent.
-                    let port = previous.sample(0.0);
-                    port.position_mm - port.frame.d1 * (d - l_prev)
+                    tip.position_mm + tip.frame.d1 * (sigma - l_prev)
                 };
-                (current.position_mm(s) - before) / dt_s
+                let change = (x.position_mm - before) / dt_s;
+                change - x.frame.d1 * change.dot(&x.frame.d1)
             })
+            .collect();
+        // Its tangential part: the integral of d1' . (dc/dt) from the port.
+        let mut along = vec![0.0; n];
+        for k in 1..n {
+            let d1_rate = (samples[k].frame.d1 - samples[k - 1].frame.d1) / h_mm;
+            let mean = (transverse[k] + transverse[k - 1]) * 0.5;
+            along[k] = along[k - 1] + d1_rate.dot(&mean) * h_mm;
+        }
+        let velocity_mm_s = samples
+            .iter()
+            .zip(&transverse)
+            .zip(&along)
+            .map(|((x, t), a)| x.frame.d1 * (insertion_mm_s + a) + t)
             .collect();
         Some(Friction { mu, velocity_mm_s })
     }
@@ -66,11 +106,19 @@ impl Friction {
     /// The friction on the catheter at a contact of normal force `normal_n`
     /// at s with tangent `d1`, N.
     pub fn force_n(&self, s: f64, d1: &Vector3<f64>, normal_n: &Vector3<f64>) -> Vector3<f64> {
+        -d1 * (self.signed_mu(s, d1) * normal_n.norm())
+    }
+
+    /// The friction coefficient with the sign of the sliding along `d1` at
+    /// s (0 where the contact sticks): the friction there is
+    /// -signed_mu |f_n| d1.
+    pub fn signed_mu(&self, s: f64, d1: &Vector3<f64>) -> f64 {
         let sliding = self.velocity_mm_s(s).dot(d1);
         if sliding.abs() < STATIC_SPEED_MM_S {
-            return Vector3::zeros();
+            0.0
+        } else {
+            self.mu * sliding.signum()
         }
-        -d1 * (self.mu * normal_n.norm() * sliding.signum())
     }
 }
 
@@ -87,47 +135,31 @@ pub(crate) struct FrictionPoint {
 /// Kinetic friction iterated with the normal forces it depends on: its
 /// moments enter the balance, so re-solve the normal coefficients with the
 /// measured moments less the friction's, a few fixed-point passes (a small
-/// correction to the bending). `solve` maps measured moments (2 J, the
-/// balance's rows) to (coefficients, RSS). Returns the solution and the
-/// friction forces, or the frictionless solution with zero friction when
-/// the iteration does not settle or feeds the friction back into ever
-/// larger normal forces (an ill-conditioned frame).
+/// correction to the bending). `friction_of` maps the normal coefficients
+/// to the contacts' friction forces and their moments in the balance's rows
+/// (2 J); `solve` maps measured moments (2 J) to (coefficients, RSS).
+/// Returns the solution and the friction forces, or the frictionless
+/// solution with zero friction when the iteration does not settle or feeds
+/// the friction back into ever larger normal forces (an ill-conditioned
+/// frame).
 pub(crate) fn iterate(
-    model: &Friction,
-    balance: &Balance,
-    points: &[FrictionPoint],
+    measured: &DVector<f64>,
     frictionless: (DVector<f64>, f64),
+    friction_of: impl Fn(&DVector<f64>) -> (Vec<Vector3<f64>>, DVector<f64>),
     solve: impl Fn(&DVector<f64>) -> Option<(DVector<f64>, f64)>,
 ) -> ((DVector<f64>, f64), Vec<Vector3<f64>>) {
-    let mut friction = vec![Vector3::zeros(); points.len()];
+    let contacts = frictionless.0.len() / 2;
+    let mut friction = vec![Vector3::zeros(); contacts];
     let mut current = frictionless.clone();
     for _ in 0..8 {
-        let next: Vec<Vector3<f64>> = points
-            .iter()
-            .enumerate()
-            .map(|(k, p)| {
-                let normal =
-                    p.normal_axes[0] * current.0[2 * k] + p.normal_axes[1] * current.0[2 * k + 1];
-                model.force_n(p.s, &p.tangent, &normal)
-            })
-            .collect();
+        let (next, moments) = friction_of(&current.0);
         let change = next
             .iter()
             .zip(&friction)
             .map(|(a, b)| (a - b).norm())
             .fold(0.0, f64::max);
         friction = next;
-        let mut moments = balance.rhs.clone();
-        for (p, f) in points.iter().zip(&friction) {
-            for (row, st) in balance.stations.iter().enumerate() {
-                if p.s > st.s {
-                    let m = (p.position - st.position).cross(f);
-                    moments[2 * row] -= m.dot(&st.d2);
-                    moments[2 * row + 1] -= m.dot(&st.d3);
-                }
-            }
-        }
-        if let Some(solved) = solve(&moments) {
+        if let Some(solved) = solve(&(measured - moments)) {
             current = solved;
         }
         if change < 1e-6 {
@@ -138,80 +170,80 @@ pub(crate) fn iterate(
             break;
         }
     }
-    (frictionless, vec![Vector3::zeros(); points.len()])
+    (frictionless, vec![Vector3::zeros(); contacts])
+}
+
+/// [`iterate`]'s `friction_of` for point contacts: each contact's friction
+/// from its normal force, and their moments about the balance's stations.
+pub(crate) fn point_contacts<'a>(
+    model: &'a Friction,
+    balance: &'a Balance,
+    points: &'a [FrictionPoint],
+) -> impl Fn(&DVector<f64>) -> (Vec<Vector3<f64>>, DVector<f64>) + 'a {
+    move |x| {
+        let mut moments = DVector::zeros(balance.rows());
+        let forces = points
+            .iter()
+            .enumerate()
+            .map(|(k, p)| {
+                let normal = p.normal_axes[0] * x[2 * k] + p.normal_axes[1] * x[2 * k + 1];
+                let f = model.force_n(p.s, &p.tangent, &normal);
+                moments += balance.point_force_moments(p.s, &p.position, &f);
+                f
+            })
+            .collect();
+        (forces, moments)
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::estimate::balance::{self, BalanceOptions};
-    use crate::rod::{solve_clamped, PointLoad, RodLoads, RodProperties};
     use crate::shape::{fit, FitOptions};
-    use crate::synthetic::loaded_catheter;
-    use nalgebra::Rotation3;
+    use crate::synthetic::{loaded_catheter, pushed_catheter, STEREO_NOISE_MM};
 
     const EI: f64 = 715.7;
 
     /// A catheter pushed 1 mm along its own path in 50 ms with wall contacts
-    /// `spec` carrying kinetic friction mu |f_n| against the motion: the
-    /// shapes from the forward rod, the loads dead at their solved values.
+    /// `spec` carrying kinetic friction mu |f_n| against the motion
+    /// (`synthetic::pushed_catheter`), fitted, with the encoder's advance.
     /// Returns (current shape, friction model, true port force, true total
     /// friction).
     fn pushed(
         spec: &[crate::synthetic::LoadSpec],
         mu: f64,
+        noise_seed: Option<u64>,
     ) -> (Shape, Friction, Vector3<f64>, Vector3<f64>) {
         let (length, step_mm, dt) = (60.0, 1.0, 0.05);
-        let normal = loaded_catheter(length, EI, spec, None, 400, 0).unwrap();
-        let props = RodProperties {
-            length_mm: length,
-            ei_nmm2: EI,
-            gj_nmm2: EI / 1.395,
-        };
-        // Friction opposes the sliding, which is along +d1 while inserting.
-        let mut loads = RodLoads::default();
-        let mut friction_truth = Vector3::zeros();
-        for l in &normal.loads {
-            let k = normal
-                .rod
-                .s_mm
-                .partition_point(|x| *x < l.s_mm)
-                .min(normal.rod.s_mm.len() - 1);
-            let d1 = normal.rod.rotation[k] * Vector3::x();
-            let f = -d1 * (mu * l.force_n.norm());
-            friction_truth += f;
-            loads.points.push(*l);
-            loads.points.push(PointLoad {
-                s_mm: l.s_mm,
-                force_n: f,
-            });
+        let noise = noise_seed.map(|_| STEREO_NOISE_MM);
+        let case = pushed_catheter(
+            length,
+            EI,
+            spec,
+            mu,
+            step_mm,
+            noise,
+            400,
+            noise_seed.unwrap_or(0),
+        )
+        .unwrap();
+        let current = fit(&case.current_points_mm, &FitOptions::default()).unwrap();
+        let previous = fit(&case.previous_points_mm, &FitOptions::default()).unwrap();
+        let model = Friction::from_frames(mu, &previous, &current, dt, Some(step_mm)).unwrap();
+        // The material slides along the rod at the insertion rate.
+        let rate = step_mm / dt;
+        for s in [0.3, 0.6, 1.0] {
+            let v = model.velocity_mm_s(s).dot(&current.sample(s).frame.d1);
+            assert!((v - rate).abs() < 0.1 * rate, "{v} mm/s at s = {s}");
         }
-        let rod =
-            solve_clamped(&props, Vector3::zeros(), Rotation3::identity(), &loads, 600).unwrap();
-        let sample = |upto: f64| -> Vec<[f64; 3]> {
-            (0..400)
-                .map(|j| {
-                    let p = rod.position_at(upto * j as f64 / 399.0);
-                    [p.x, p.y, p.z]
-                })
-                .collect()
-        };
-        let current = fit(&sample(length), &FitOptions::default()).unwrap();
-        let previous = fit(&sample(length - step_mm), &FitOptions::default()).unwrap();
-        let model = Friction::from_frames(mu, &previous, &current, dt).unwrap();
-        // The material moves along the rod at the insertion rate.
-        let v = model.velocity_mm_s(0.6);
-        assert!(
-            (v.norm() - step_mm / dt).abs() < 0.1 * step_mm / dt,
-            "{v:?}"
-        );
-        (current, model, rod.base_force_n(), friction_truth)
+        (current, model, case.base_force_n, case.friction_n)
     }
 
     #[test]
     fn friction_along_the_material_velocity_recovers_the_port_force() {
         let (current, model, truth, friction_truth) =
-            pushed(&[(35.0, 0.3, 0.5), (60.0, 0.15, 2.0)], 0.3);
+            pushed(&[(35.0, 0.3, 0.5), (60.0, 0.15, 2.0)], 0.3, None);
         let frictionless = balance::estimate(&current, &BalanceOptions::new(EI, 0.0));
         let with = balance::estimate(
             &current,
@@ -228,6 +260,12 @@ mod tests {
             friction_truth.norm(),
             with.friction_n.norm()
         );
+        for c in &with.contacts {
+            eprintln!("  s {:.3} force {:?}", c.s, c.force_n);
+        }
+        for c in &frictionless.contacts {
+            eprintln!("  frictionless s {:.3} force {:?}", c.s, c.force_n);
+        }
         assert!(
             after < 0.25 * before,
             "{after} N against {before} N without"
@@ -235,16 +273,110 @@ mod tests {
         assert!((with.friction_n - friction_truth).norm() < 0.3 * friction_truth.norm());
     }
 
+    /// Mean port-force error of a method without and with the friction
+    /// model over pushed frames with stereo noise (four seeds each of one
+    /// and two contacts), N; and the mean error of the friction it
+    /// estimated relative to the true friction.
+    fn with_and_without(
+        method: &str,
+        estimate: impl Fn(&Shape, Option<Friction>) -> crate::estimate::ForceEstimate,
+    ) -> (f64, f64, f64) {
+        let specs = [
+            &[(60.0, 0.3, 0.0)][..],
+            &[(35.0, 0.3, 0.5), (60.0, 0.15, 2.0)][..],
+        ];
+        let (mut before, mut after, mut friction_error, mut n) = (0.0, 0.0, 0.0, 0.0);
+        for spec in specs {
+            for seed in 0..4 {
+                let (current, model, truth, friction_truth) = pushed(spec, 0.3, Some(seed));
+                let frictionless = estimate(&current, None);
+                let with = estimate(&current, Some(model));
+                let (b, a) = (
+                    (frictionless.base_force_n - truth).norm(),
+                    (with.base_force_n - truth).norm(),
+                );
+                eprintln!(
+                    "{method} {spec:?} seed {seed}: truth {:.3} N (friction {:.3} N); error frictionless {b:.4} N ({} contacts), with friction {a:.4} N ({} contacts, friction {:.3} N)",
+                    truth.norm(),
+                    friction_truth.norm(),
+                    frictionless.contacts.len(),
+                    with.contacts.len(),
+                    with.friction_n.norm()
+                );
+                before += b;
+                after += a;
+                friction_error += (with.friction_n - friction_truth).norm() / friction_truth.norm();
+                n += 1.0;
+            }
+        }
+        eprintln!(
+            "{method}: mean port-force error {:.4} N frictionless, {:.4} N with friction; friction off by {:.0} %",
+            before / n,
+            after / n,
+            100.0 * friction_error / n
+        );
+        (before / n, after / n, friction_error / n)
+    }
+
+    #[test]
+    fn ifem_with_friction_recovers_the_port_force() {
+        use crate::estimate::ifem::{self, IfemOptions};
+        let (before, after, friction_error) = with_and_without("ifem", |shape, f| {
+            ifem::estimate(
+                shape,
+                &IfemOptions {
+                    friction: f,
+                    ..IfemOptions::new(EI, 0.0)
+                },
+            )
+        });
+        assert!(after < 0.5 * before, "{after} N against {before} N without");
+        assert!(friction_error < 0.35, "{friction_error}");
+    }
+
+    // Measured: 0.162 -> 0.093 N, friction off by 28 % (the two-contact
+    // frames mostly read as one contact under the noise: the rest).
+    #[test]
+    fn icord_with_friction_recovers_the_port_force() {
+        use crate::estimate::icord::{self, IcordOptions};
+        let (before, after, friction_error) = with_and_without("icord", |shape, f| {
+            icord::estimate(
+                shape,
+                &IcordOptions {
+                    friction: f,
+                    ..IcordOptions::new(EI, 0.0)
+                },
+            )
+        });
+        assert!(after < 0.7 * before, "{after} N against {before} N without");
+        assert!(friction_error < 0.35, "{friction_error}");
+    }
+
+    #[test]
+    fn balance_with_friction_recovers_the_port_force_under_noise() {
+        let (before, after, friction_error) = with_and_without("balance", |shape, f| {
+            balance::estimate(
+                shape,
+                &BalanceOptions {
+                    friction: f,
+                    ..BalanceOptions::new(EI, 0.0)
+                },
+            )
+        });
+        assert!(after < 0.5 * before, "{after} N against {before} N without");
+        assert!(friction_error < 0.35, "{friction_error}");
+    }
+
     #[test]
     fn a_still_catheter_has_no_kinetic_friction() {
         let c = loaded_catheter(60.0, EI, &[(60.0, 0.2, 0.0)], None, 400, 0).unwrap();
         let shape = fit(&c.points_mm, &FitOptions::default()).unwrap();
-        let model = Friction::from_frames(0.3, &shape, &shape, 0.05).unwrap();
+        let model = Friction::from_frames(0.3, &shape, &shape, 0.05, None).unwrap();
         let d1 = shape.sample(1.0).frame.d1;
         assert_eq!(
             model.force_n(1.0, &d1, &Vector3::new(0.0, 0.2, 0.0)),
             Vector3::zeros()
         );
-        assert!(Friction::from_frames(0.3, &shape, &shape, 0.0).is_none());
+        assert!(Friction::from_frames(0.3, &shape, &shape, 0.0, None).is_none());
     }
 }

@@ -23,7 +23,16 @@
 //! F, T the force and moment about the origin of the loads beyond s), once on
 //! a grid of loci; a swarm's objective interpolates their Gram matrix
 //! linearly in beta, so one evaluation costs O(n^3), not O(J Q n).
+//!
+//! Friction (`IcordOptions::friction`, `estimate::friction`): a Gaussian of
+//! normal density a g(sigma) carries the kinetic friction
+//! -signed_mu(sigma) |a| g(sigma) d1(sigma), a third column per Gaussian
+//! scaled by |a|; the magnitudes are the fixed point of the least squares
+//! with the friction of the current ones on the right, in the swarms'
+//! objective (on the interpolated Gram matrix) as in the exact fit, so the
+//! selection sees the friction's part of the bending.
 
+use super::friction::{self, Friction};
 use super::moment_balance::{
     bic, curvature_resolution_per_mm, effective_samples, pairs_significant, summarize, Balance,
     FittedLoads, MIN_CONTACT_FORCE_N,
@@ -62,6 +71,9 @@ pub struct IcordOptions {
     pub seed: u64,
     /// A known tip moment (steerable catheters), N*mm, world frame.
     pub tip_moment_nmm: Option<Vector3<f64>>,
+    /// Kinetic friction along the material velocity (needs the previous
+    /// frame); None: frictionless contacts.
+    pub friction: Option<Friction>,
 }
 
 impl IcordOptions {
@@ -81,6 +93,7 @@ impl IcordOptions {
             iterations: 100,
             seed: 1,
             tip_moment_nmm: None,
+            friction: None,
         }
     }
 }
@@ -89,20 +102,24 @@ impl IcordOptions {
 struct Nodes {
     s: Vec<f64>,
     position: Vec<Vector3<f64>>,
-    d: Vec<[Vector3<f64>; 2]>,
+    /// Directions of the density's components: d2, d3 and, with friction,
+    /// the friction per unit normal density, -signed_mu d1 (zero where the
+    /// contact would stick).
+    d: Vec<[Vector3<f64>; 3]>,
     /// L ds, mm.
     weight_mm: f64,
 }
 
 /// One Gaussian's two columns (components d2, d3 of its density) and what
-/// each unit magnitude does at the port.
+/// each unit magnitude does at the port; a third for its friction, the
+/// kinetic friction of a unit normal density (zero without friction).
 struct GaussianColumns {
-    /// 2 J x 2.
+    /// 2 J x 3.
     columns: DMatrix<f64>,
     /// Total force per unit magnitude, N (per N/mm).
-    force: [Vector3<f64>; 2],
+    force: [Vector3<f64>; 3],
     /// Moment about the port per unit magnitude.
-    moment_about_port: [Vector3<f64>; 2],
+    moment_about_port: [Vector3<f64>; 3],
 }
 
 struct Model<'a> {
@@ -110,6 +127,8 @@ struct Model<'a> {
     nodes: Nodes,
     spread: f64,
     port: Vector3<f64>,
+    /// Whether the loads carry friction (the third component).
+    friction: bool,
 }
 
 impl Model<'_> {
@@ -118,8 +137,9 @@ impl Model<'_> {
         let q = n.s.len();
         let j = self.balance.stations.len();
         // Cumulative force and moment about the origin from the tip down.
-        let mut force = vec![[Vector3::zeros(); 2]; q + 1];
-        let mut moment = vec![[Vector3::zeros(); 2]; q + 1];
+        let components = if self.friction { 3 } else { 2 };
+        let mut force = vec![[Vector3::zeros(); 3]; q + 1];
+        let mut moment = vec![[Vector3::zeros(); 3]; q + 1];
         for k in (0..q).rev() {
             let x = (n.s[k] - beta) / self.spread;
             let g = if x.abs() < 4.0 {
@@ -127,19 +147,19 @@ impl Model<'_> {
             } else {
                 0.0
             };
-            for c in 0..2 {
+            for c in 0..components {
                 let f = n.d[k][c] * g;
                 force[k][c] = force[k + 1][c] + f;
                 moment[k][c] = moment[k + 1][c] + n.position[k].cross(&f);
             }
         }
-        let mut columns = DMatrix::zeros(2 * j, 2);
+        let mut columns = DMatrix::zeros(2 * j, 3);
         let mut first = 0;
         for (row, st) in self.balance.stations.iter().enumerate() {
             while first < q && n.s[first] <= st.s {
                 first += 1;
             }
-            for c in 0..2 {
+            for c in 0..components {
                 let m = moment[first][c] - st.position.cross(&force[first][c]);
                 columns[(2 * row, c)] = m.dot(&st.d2);
                 columns[(2 * row + 1, c)] = m.dot(&st.d3);
@@ -149,7 +169,7 @@ impl Model<'_> {
         GaussianColumns {
             columns,
             force: force[0],
-            moment_about_port: [about_port(0), about_port(1)],
+            moment_about_port: [about_port(0), about_port(1), about_port(2)],
         }
     }
 }
@@ -158,9 +178,11 @@ impl Model<'_> {
 struct Interpolated {
     beta: Vec<f64>,
     min_separation: f64,
-    /// (2G x 2G) Gram of the grid columns.
+    /// Columns per locus: 2 (d2, d3), or 3 with the friction's.
+    components: usize,
+    /// (cG x cG) Gram of the grid columns.
     gram: DMatrix<f64>,
-    /// Columns' products with the measured moments (2G).
+    /// Columns' products with the measured moments (cG).
     rhs: DVector<f64>,
     rhs_norm2: f64,
 }
@@ -178,7 +200,9 @@ impl Interpolated {
     /// Residual sum of squares of the best magnitudes for loci `betas`
     /// (infinite for loci closer than `min_separation`: two Gaussians that
     /// close are one patch, and as a pair they fit noise with large opposite
-    /// forces).
+    /// forces). With friction, the magnitudes are the fixed point of the
+    /// normal equations with the friction of the current magnitudes on the
+    /// right (as `friction::iterate` on the exact columns).
     fn rss(&self, betas: &[f64]) -> f64 {
         let n = betas.len();
         for i in 0..n {
@@ -188,39 +212,76 @@ impl Interpolated {
                 }
             }
         }
+        let c = self.components;
         let at: Vec<(usize, f64)> = betas.iter().map(|b| self.locate(*b)).collect();
-        let p = 2 * n;
         let weights = |k: usize| {
             let (i, t) = at[k];
             [(i, 1.0 - t), (i + 1, t)]
         };
+        // Gram and right-hand side at the loci, ordered normal components
+        // first (2n), then the friction columns (n).
+        let p = c * n;
+        let index = |r: usize| {
+            if r < 2 * n {
+                (r / 2, r % 2)
+            } else {
+                (r - 2 * n, 2)
+            }
+        };
         let mut a = DMatrix::zeros(p, p);
         let mut b = DVector::zeros(p);
         for r in 0..p {
-            let (kr, cr) = (r / 2, r % 2);
+            let (kr, cr) = index(r);
             for (gi, wi) in weights(kr) {
-                b[r] += wi * self.rhs[2 * gi + cr];
+                b[r] += wi * self.rhs[c * gi + cr];
             }
-            for c in r..p {
-                let (kc, cc) = (c / 2, c % 2);
+            for col in r..p {
+                let (kc, cc) = index(col);
                 let mut v = 0.0;
                 for (gi, wi) in weights(kr) {
                     for (gj, wj) in weights(kc) {
-                        v += wi * wj * self.gram[(2 * gi + cr, 2 * gj + cc)];
+                        v += wi * wj * self.gram[(c * gi + cr, c * gj + cc)];
                     }
                 }
-                a[(r, c)] = v;
-                a[(c, r)] = v;
+                a[(r, col)] = v;
+                a[(col, r)] = v;
             }
         }
-        let ridge = 1e-12 * (0..p).map(|i| a[(i, i)]).sum::<f64>().max(1e-300);
-        for i in 0..p {
-            a[(i, i)] += ridge;
+        let m = 2 * n;
+        let mut normal = a.view((0, 0), (m, m)).into_owned();
+        let ridge = 1e-12 * normal.trace().max(1e-300);
+        for i in 0..m {
+            normal[(i, i)] += ridge;
         }
-        match a.cholesky() {
-            Some(ch) => (self.rhs_norm2 - b.dot(&ch.solve(&b))).max(0.0),
-            None => f64::INFINITY,
+        let Some(ch) = normal.clone().cholesky() else {
+            return f64::INFINITY;
+        };
+        let b_normal = b.rows(0, m).into_owned();
+        let frictionless = || (self.rhs_norm2 - b_normal.dot(&ch.solve(&b_normal))).max(0.0);
+        if c == 2 {
+            return frictionless();
         }
+        let cross = a.view((0, m), (m, n));
+        let scales = |x: &DVector<f64>| DVector::from_fn(n, |k, _| x[2 * k].hypot(x[2 * k + 1]));
+        let first = ch.solve(&b_normal);
+        let mut x = first.clone();
+        for _ in 0..8 {
+            let next = ch.solve(&(&b_normal - cross * scales(&x)));
+            let change = (&next - &x).amax();
+            x = next;
+            if change < 1e-9 * (1.0 + x.amax()) {
+                if x.norm() > 3.0 * first.norm() + 1e-12 {
+                    break;
+                }
+                let t = scales(&x);
+                let rss = self.rhs_norm2 - 2.0 * x.dot(&b_normal) - 2.0 * t.dot(&b.rows(m, n))
+                    + x.dot(&(&normal * &x))
+                    + 2.0 * x.dot(&(cross * &t))
+                    + t.dot(&(a.view((m, m), (n, n)) * &t));
+                return rss.max(0.0);
+            }
+        }
+        frictionless()
     }
 }
 
@@ -319,15 +380,22 @@ pub fn estimate(shape: &Shape, options: &IcordOptions) -> ForceEstimate {
     for k in 0..q {
         let s = options.s_min + (k as f64 + 0.5) * h;
         let x = shape.sample(s);
+        let signed_mu = options
+            .friction
+            .as_ref()
+            .map_or(0.0, |f| f.signed_mu(s, &x.frame.d1));
         nodes.s.push(s);
         nodes.position.push(x.position_mm);
-        nodes.d.push([x.frame.d2, x.frame.d3]);
+        nodes
+            .d
+            .push([x.frame.d2, x.frame.d3, -x.frame.d1 * signed_mu]);
     }
     let model = Model {
         balance: &balance,
         nodes,
         spread: options.spread,
         port: shape.sample(0.0).position_mm,
+        friction: options.friction.is_some(),
     };
     // Loci at least one spread above s_min: a Gaussian lower than that lies
     // mostly where no station sees it, and its magnitude is unbounded.
@@ -336,21 +404,79 @@ pub fn estimate(shape: &Shape, options: &IcordOptions) -> ForceEstimate {
     let grid_beta: Vec<f64> = (0..g)
         .map(|k| lo + (hi - lo) * k as f64 / (g - 1) as f64)
         .collect();
-    let mut all = DMatrix::zeros(balance.rows(), 2 * g);
+    // Friction bends the rod as well (a selection blind to it explains its
+    // part with extra contacts): with a friction model the swarms see each
+    // Gaussian's friction column too.
+    let c = if model.friction { 3 } else { 2 };
+    let mut all = DMatrix::zeros(balance.rows(), c * g);
     for (k, beta) in grid_beta.iter().enumerate() {
         let cols = model.gaussian(*beta).columns;
-        all.column_mut(2 * k).copy_from(&cols.column(0));
-        all.column_mut(2 * k + 1).copy_from(&cols.column(1));
+        for comp in 0..c {
+            all.column_mut(c * k + comp).copy_from(&cols.column(comp));
+        }
     }
     let interpolated = Interpolated {
         beta: grid_beta,
         min_separation: options.min_separation,
+        components: c,
         gram: all.transpose() * &all,
         rhs: all.transpose() * &balance.rhs,
         rhs_norm2: balance.rhs.norm_squared(),
     };
+    let n_eff = effective_samples(shape);
+    let loci = select_loci(&model, &interpolated, shape, n_eff, (lo, hi), options);
+    let (columns, x, rss, friction_scale) = fit_with_friction(&model, &loci, options);
+    let mut contacts = Vec::with_capacity(loci.len());
+    let mut unit_forces = Vec::with_capacity(2 * loci.len());
+    let mut moment_about_port_nmm = Vector3::zeros();
+    let mut friction_n = Vector3::zeros();
+    for (k, (beta, cols)) in loci.iter().zip(&columns).enumerate() {
+        let friction = cols.force[2] * friction_scale[k];
+        let force = cols.force[0] * x[2 * k] + cols.force[1] * x[2 * k + 1] + friction;
+        moment_about_port_nmm += cols.moment_about_port[0] * x[2 * k]
+            + cols.moment_about_port[1] * x[2 * k + 1]
+            + cols.moment_about_port[2] * friction_scale[k];
+        friction_n += friction;
+        unit_forces.extend([cols.force[0], cols.force[1]]);
+        contacts.push(Contact {
+            s: *beta,
+            position_mm: shape.sample(*beta).position_mm,
+            force_n: force,
+        });
+    }
+    let design = design_of(&columns, balance.rows());
+    let mut estimate = summarize(
+        shape,
+        FittedLoads {
+            contacts,
+            moment_about_port_nmm,
+            design,
+            unit_forces,
+            rss,
+            tip_from_s: 1.0 - options.spread,
+            residual_nmm: None,
+            row_variance: None,
+        },
+        n_eff,
+        options.ei_rel_uncertainty,
+        &tip_moment,
+    );
+    estimate.friction_n = friction_n;
+    estimate
+}
 
-    // One swarm per contact count, in parallel.
+/// The loci of the moments `rhs`: one swarm per contact count, in
+/// parallel, the count by BIC, floored at the curvature resolution as in
+/// balance; a solution with a negligible or insignificant load is not that
+/// count.
+fn select_loci(
+    model: &Model,
+    interpolated: &Interpolated,
+    shape: &Shape,
+    n_eff: f64,
+    (lo, hi): (f64, f64),
+    options: &IcordOptions,
+) -> Vec<f64> {
     let counts: Vec<usize> = (1..=options.max_contacts.max(1)).collect();
     let workers = std::thread::available_parallelism()
         .map(|n| n.get())
@@ -360,7 +486,6 @@ pub fn estimate(shape: &Shape, options: &IcordOptions) -> ForceEstimate {
         let handles: Vec<_> = (0..workers)
             .map(|w| {
                 let counts = &counts;
-                let interpolated = &interpolated;
                 scope.spawn(move || {
                     counts
                         .iter()
@@ -381,99 +506,120 @@ pub fn estimate(shape: &Shape, options: &IcordOptions) -> ForceEstimate {
     });
     results.sort_by_key(|r| r.0);
 
-    // The count by BIC, floored at the curvature resolution as in balance;
-    // a solution with a negligible load is not that count.
-    let n_eff = effective_samples(shape);
-    let rows = balance.rows() as f64;
+    let rows = model.balance.rows() as f64;
     let scale = rows / n_eff;
     let rss_floor = rows * (options.ei_nmm2 * curvature_resolution_per_mm(shape)).powi(2);
     let criterion = |rss: f64, k: usize| bic(rss.max(rss_floor) / scale, n_eff, 3 * k);
-    let mut best: (Vec<f64>, f64, f64) = (
-        Vec::new(),
-        interpolated.rhs_norm2,
-        criterion(interpolated.rhs_norm2, 0),
-    );
+    let mut best: (Vec<f64>, f64) = (Vec::new(), criterion(interpolated.rhs_norm2, 0));
     for (n, loci, _) in results {
-        let exact = exact_fit(&model, &loci, &balance);
-        let Some((columns, x, rss)) = exact else {
+        let (columns, x, rss, _) = fit_with_friction(model, &loci, options);
+        if columns.is_empty() {
             continue;
-        };
-        let design = DMatrix::from_fn(balance.rows(), 2 * n, |r, c| {
-            columns[c / 2].columns[(r, c % 2)]
-        });
+        }
+        let design = design_of(&columns, model.balance.rows());
         if !pairs_significant(&design, &x, rss.max(rss_floor), n_eff, scale) {
             continue;
         }
-        let negligible = (0..n).any(|k| {
-            let cols = model.gaussian(loci[k]);
+        let negligible = columns.iter().enumerate().any(|(k, cols)| {
             (cols.force[0] * x[2 * k] + cols.force[1] * x[2 * k + 1]).norm() < MIN_CONTACT_FORCE_N
         });
         let b = criterion(rss, n);
-        if !negligible && b < best.2 {
-            best = (loci, rss, b);
+        if !negligible && b < best.1 {
+            best = (loci, b);
         }
     }
-
-    let loci = best.0;
-    let (columns, x, rss) = exact_fit(&model, &loci, &balance).unwrap_or((
-        Vec::new(),
-        DVector::zeros(0),
-        interpolated.rhs_norm2,
-    ));
-    let mut contacts = Vec::with_capacity(loci.len());
-    let mut unit_forces = Vec::with_capacity(2 * loci.len());
-    let mut moment_about_port_nmm = Vector3::zeros();
-    for (k, (beta, cols)) in loci.iter().zip(&columns).enumerate() {
-        let force = cols.force[0] * x[2 * k] + cols.force[1] * x[2 * k + 1];
-        moment_about_port_nmm +=
-            cols.moment_about_port[0] * x[2 * k] + cols.moment_about_port[1] * x[2 * k + 1];
-        unit_forces.extend(cols.force);
-        contacts.push(Contact {
-            s: *beta,
-            position_mm: shape.sample(*beta).position_mm,
-            force_n: force,
-        });
-    }
-    let design = DMatrix::from_fn(balance.rows(), 2 * loci.len(), |r, c| {
-        columns[c / 2].columns[(r, c % 2)]
-    });
-    summarize(
-        shape,
-        FittedLoads {
-            contacts,
-            moment_about_port_nmm,
-            design,
-            unit_forces,
-            rss,
-            tip_from_s: 1.0 - options.spread,
-            residual_nmm: None,
-            row_variance: None,
-        },
-        n_eff,
-        options.ei_rel_uncertainty,
-        &tip_moment,
-    )
+    best.0
 }
 
-/// Exact columns at `loci` and the least-squares magnitudes: (columns,
-/// magnitudes, RSS).
+/// The normal magnitudes at `loci` with their friction against the
+/// measured moments (frictionless without a friction model): (columns,
+/// magnitudes, RSS, each contact's friction scale |a_k|: its friction is
+/// that times its third column). No columns where the fit fails.
+fn fit_with_friction(
+    model: &Model,
+    loci: &[f64],
+    options: &IcordOptions,
+) -> (Vec<GaussianColumns>, DVector<f64>, f64, Vec<f64>) {
+    let rhs = &model.balance.rhs;
+    let none = || DVector::zeros(model.balance.rows());
+    let Some((columns, x, rss)) = exact_fit(model, loci, rhs) else {
+        return (
+            Vec::new(),
+            DVector::zeros(0),
+            rhs.norm_squared(),
+            Vec::new(),
+        );
+    };
+    if options.friction.is_none() || loci.is_empty() {
+        return (columns, x, rss, vec![0.0; loci.len()]);
+    }
+    let design = design_of(&columns, model.balance.rows());
+    let scales = |x: &DVector<f64>| -> Vec<f64> {
+        (0..loci.len())
+            .map(|k| x[2 * k].hypot(x[2 * k + 1]))
+            .collect()
+    };
+    let moments_of = |scale: &[f64]| -> DVector<f64> {
+        let mut m = none();
+        for (cols, a) in columns.iter().zip(scale) {
+            m += cols.columns.column(2) * *a;
+        }
+        m
+    };
+    let ((x, rss), forces) = friction::iterate(
+        rhs,
+        (x, rss),
+        |x| {
+            let scale = scales(x);
+            let forces = columns
+                .iter()
+                .zip(&scale)
+                .map(|(cols, a)| cols.force[2] * *a)
+                .collect();
+            (forces, moments_of(&scale))
+        },
+        |measured| {
+            let b = DMatrix::from_column_slice(measured.len(), 1, measured.as_slice());
+            let x = crate::shape::lstsq::solve_qr(design.clone(), b)?
+                .column(0)
+                .into_owned();
+            let rss = (&design * &x - measured).norm_squared();
+            Some((x, rss))
+        },
+    );
+    // iterate falls back to the frictionless solution, with zero friction,
+    // when the friction does not settle.
+    if forces.iter().all(|f| *f == Vector3::zeros()) {
+        return (columns, x, rss, vec![0.0; loci.len()]);
+    }
+    let scale = scales(&x);
+    (columns, x, rss, scale)
+}
+
+/// The 2 J x 2n normal columns of `columns`.
+fn design_of(columns: &[GaussianColumns], rows: usize) -> DMatrix<f64> {
+    DMatrix::from_fn(rows, 2 * columns.len(), |r, c| {
+        columns[c / 2].columns[(r, c % 2)]
+    })
+}
+
+/// Exact columns at `loci` and the least-squares magnitudes against the
+/// moments `rhs`: (columns, magnitudes, RSS).
 fn exact_fit(
     model: &Model,
     loci: &[f64],
-    balance: &Balance,
+    rhs: &DVector<f64>,
 ) -> Option<(Vec<GaussianColumns>, DVector<f64>, f64)> {
     let columns: Vec<GaussianColumns> = loci.iter().map(|b| model.gaussian(*b)).collect();
     if columns.is_empty() {
-        return Some((columns, DVector::zeros(0), balance.rhs.norm_squared()));
+        return Some((columns, DVector::zeros(0), rhs.norm_squared()));
     }
-    let a = DMatrix::from_fn(balance.rows(), 2 * loci.len(), |r, c| {
-        columns[c / 2].columns[(r, c % 2)]
-    });
-    let b = DMatrix::from_column_slice(balance.rows(), 1, balance.rhs.as_slice());
+    let a = design_of(&columns, model.balance.rows());
+    let b = DMatrix::from_column_slice(rhs.len(), 1, rhs.as_slice());
     let x = crate::shape::lstsq::solve_qr(a.clone(), b)?
         .column(0)
         .into_owned();
-    let rss = (a * &x - &balance.rhs).norm_squared();
+    let rss = (a * &x - rhs).norm_squared();
     Some((columns, x, rss))
 }
 

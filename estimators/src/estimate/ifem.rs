@@ -18,10 +18,18 @@
 //!    costs about one Newton solve. Candidates whose force stays below
 //!    0.01 N are dropped and the rest refitted.
 //!
+//! Friction (`IfemOptions::friction`, `estimate::friction`): each locus
+//! carries its kinetic friction -signed_mu |f_n| d1 as a dead load with its
+//! normal force, and the Jacobian its derivative; a trial step whose
+//! equilibrium takes more than [`TRIAL_NEWTON_ITERATIONS`] Newton
+//! iterations from the current one is backtracked (compressive friction
+//! brings the beam near its buckling load).
+//!
 //! The moment-balance residual of the result is reported (N*mm, as for the
 //! other methods); the uncertainty comes from the position misfit through
 //! the Gauss-Newton normal equations, plus EI's.
 
+use super::friction::Friction;
 use super::moment_balance::{
     effective_samples, point_load_columns, summarize, Balance, FittedLoads, Station,
     MIN_CONTACT_FORCE_N,
@@ -30,6 +38,10 @@ use super::{Contact, ForceEstimate};
 use crate::beam_fem::{self, BeamLoads, BeamModel, BeamSolution};
 use crate::shape::Shape;
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
+
+/// Newton iterations a Gauss-Newton trial may take from the current
+/// equilibrium.
+const TRIAL_NEWTON_ITERATIONS: usize = 10;
 
 /// Settings of [`estimate`].
 #[derive(Debug, Clone, PartialEq)]
@@ -47,6 +59,9 @@ pub struct IfemOptions {
     pub iterations: usize,
     /// A known tip moment (steerable catheters), N*mm, world frame.
     pub tip_moment_nmm: Option<Vector3<f64>>,
+    /// Kinetic friction along the material velocity (needs the previous
+    /// frame); None: frictionless contacts.
+    pub friction: Option<Friction>,
 }
 
 impl IfemOptions {
@@ -60,6 +75,7 @@ impl IfemOptions {
             min_separation: 0.1,
             iterations: 8,
             tip_moment_nmm: None,
+            friction: None,
         }
     }
 }
@@ -119,14 +135,48 @@ fn candidate_loci(shape: &Shape, options: &IfemOptions) -> Vec<f64> {
     loci
 }
 
+/// A candidate load's locus (s), the two world directions of its normal
+/// force (the fitted normal plane), and its kinetic friction: the FEM
+/// carries -signed_mu |f_n| tangent there with the normal force f_n (a
+/// dead load, friction mu |f_n| against the material velocity; signed_mu 0
+/// where the contact sticks or there is no friction).
+#[derive(Debug, Clone, Copy)]
+struct Locus {
+    s: f64,
+    normal: [Vector3<f64>; 2],
+    tangent: Vector3<f64>,
+    signed_mu: f64,
+}
+
+impl Locus {
+    fn at(shape: &Shape, s: f64, friction: Option<&Friction>) -> Locus {
+        let x = shape.sample(s);
+        Locus {
+            s,
+            normal: [x.frame.d2, x.frame.d3],
+            tangent: x.frame.d1,
+            signed_mu: friction.map_or(0.0, |f| f.signed_mu(s, &x.frame.d1)),
+        }
+    }
+
+    /// Its friction with the normal coefficients (a, b), N.
+    fn friction_n(&self, a: f64, b: f64) -> Vector3<f64> {
+        -self.tangent * (self.signed_mu * a.hypot(b))
+    }
+
+    /// Its total force with the normal coefficients (a, b), N.
+    fn force_n(&self, a: f64, b: f64) -> Vector3<f64> {
+        self.normal[0] * a + self.normal[1] * b + self.friction_n(a, b)
+    }
+}
+
 struct Inverse<'a> {
     model: BeamModel,
     base: Vector3<f64>,
     base_rotation: Matrix3<f64>,
     /// Fitted centerline at the FEM nodes' arc lengths.
     target: Vec<Vector3<f64>>,
-    /// Loci (s) and their two world directions (the fitted normal plane).
-    loci: Vec<(f64, [Vector3<f64>; 2])>,
+    loci: Vec<Locus>,
     tip_moment: Vector3<f64>,
     shape: &'a Shape,
 }
@@ -137,25 +187,34 @@ impl Inverse<'_> {
             tip_moment_nmm: self.tip_moment,
             ..BeamLoads::default()
         };
-        for (k, (s, d)) in self.loci.iter().enumerate() {
-            let f = d[0] * p[2 * k] + d[1] * p[2 * k + 1];
-            loads
-                .points
-                .push(((s * self.model.length_mm).min(self.model.length_mm), f));
+        for (k, locus) in self.loci.iter().enumerate() {
+            let f = locus.force_n(p[2 * k], p[2 * k + 1]);
+            loads.points.push((
+                (locus.s * self.model.length_mm).min(self.model.length_mm),
+                f,
+            ));
         }
         loads
     }
 
-    /// Nodal force pattern of parameter `j` at unit magnitude.
-    fn pattern(&self, j: usize) -> Vec<Vector3<f64>> {
+    /// Nodal force pattern of parameter `j`: the derivative of the loads
+    /// with respect to it at `p` (its normal direction, and the friction's
+    /// change with |f_n|).
+    fn pattern(&self, j: usize, p: &DVector<f64>) -> Vec<Vector3<f64>> {
         let n = self.model.elements + 1;
         let mut f = vec![Vector3::zeros(); n];
-        let (s, d) = &self.loci[j / 2];
-        let u = s * self.model.elements as f64;
+        let (k, c) = (j / 2, j % 2);
+        let locus = &self.loci[k];
+        let magnitude = p[2 * k].hypot(p[2 * k + 1]);
+        let mut d = locus.normal[c];
+        if magnitude > 1e-12 {
+            d -= locus.tangent * (locus.signed_mu * p[j] / magnitude);
+        }
+        let u = locus.s * self.model.elements as f64;
         let i = (u.floor() as usize).min(n - 2);
         let t = u - i as f64;
-        f[i] += d[j % 2] * (1.0 - t);
-        f[i + 1] += d[j % 2] * t;
+        f[i] += d * (1.0 - t);
+        f[i + 1] += d * t;
         f
     }
 
@@ -186,14 +245,34 @@ impl Inverse<'_> {
         .ok()
     }
 
+    /// A Gauss-Newton trial from the current equilibrium: a step whose
+    /// equilibrium takes more than a few Newton iterations from there is
+    /// too long (the beam near its buckling load under compressive
+    /// friction), and the search backtracks instead of waiting on it.
+    fn trial_solve(&self, p: &DVector<f64>, start: &BeamSolution) -> Option<BeamSolution> {
+        let model = BeamModel {
+            newton_iterations: TRIAL_NEWTON_ITERATIONS,
+            ..self.model
+        };
+        beam_fem::solve(
+            &model,
+            self.base,
+            &self.base_rotation,
+            &self.loads(p),
+            1,
+            Some(start),
+        )
+        .ok()
+    }
+
     /// The moment balance's least-squares forces at these loci (the start
     /// of Gauss-Newton: from zero force the first linearisation is the
     /// straight beam, far from a large deflection).
     fn balance_start(&self, balance: &Balance) -> DVector<f64> {
         let m = 2 * self.loci.len();
         let mut a = DMatrix::zeros(balance.rows(), m);
-        for (k, (s, _)) in self.loci.iter().enumerate() {
-            let block = point_load_columns(balance, &Station::at(self.shape, *s));
+        for (k, locus) in self.loci.iter().enumerate() {
+            let block = point_load_columns(balance, &Station::at(self.shape, locus.s));
             a.set_column(2 * k, &block.column(0));
             a.set_column(2 * k + 1, &block.column(1));
         }
@@ -226,7 +305,7 @@ impl Inverse<'_> {
         let mut jac = DMatrix::zeros(r.len(), m);
         for _ in 0..iterations {
             for j in 0..m {
-                let sens = sol.position_sensitivity(&self.pattern(j))?;
+                let sens = sol.position_sensitivity(&self.pattern(j, &p))?;
                 for (node, v) in sens.iter().enumerate() {
                     for c in 0..3 {
                         jac[(3 * node + c, j)] = v[c];
@@ -247,7 +326,7 @@ impl Inverse<'_> {
             let mut accepted = None;
             for _ in 0..6 {
                 let trial = &p + &step * scale;
-                if let Some(s) = self.solve(&trial, Some(&sol), 1) {
+                if let Some(s) = self.trial_solve(&trial, &sol) {
                     let rt = self.misfit(&s);
                     if rt.norm_squared() < rss {
                         accepted = Some((trial, s, rt));
@@ -294,16 +373,13 @@ pub fn estimate(shape: &Shape, options: &IfemOptions) -> ForceEstimate {
         tip_moment,
         shape,
     };
-    let directions = |s: f64| {
-        let x = inverse.shape.sample(s);
-        [x.frame.d2, x.frame.d3]
-    };
+    let locus = |s: f64| Locus::at(shape, s, options.friction.as_ref());
     // Fit every candidate, then drop candidates while the Bayesian
     // information criterion of the position misfit improves (in the
     // Gauss-Newton linearisation about the full fit), then refit the rest.
     let balance = Balance::measure(shape, options.ei_nmm2, &tip_moment, options.s_min, 0.95, 60);
     let mut loci = candidate_loci(shape, options);
-    inverse.loci = loci.iter().map(|s| (*s, directions(*s))).collect();
+    inverse.loci = loci.iter().map(|s| locus(*s)).collect();
     let n_eff = 1.5 * effective_samples(shape);
     if let Some((p, _, jac, rss)) = inverse.fit(&balance, options.iterations) {
         let rows = jac.nrows() as f64;
@@ -351,7 +427,7 @@ pub fn estimate(shape: &Shape, options: &IfemOptions) -> ForceEstimate {
     }
     let mut fitted = None;
     while !loci.is_empty() {
-        inverse.loci = loci.iter().map(|s| (*s, directions(*s))).collect();
+        inverse.loci = loci.iter().map(|s| locus(*s)).collect();
         let Some((p, sol, jac, rss)) = inverse.fit(&balance, options.iterations) else {
             break;
         };
@@ -391,27 +467,32 @@ pub fn estimate(shape: &Shape, options: &IfemOptions) -> ForceEstimate {
     let mut unit_forces = Vec::new();
     let mut moment_about_port_nmm = Vector3::zeros();
     let mut balance_design = DMatrix::zeros(balance.rows(), 2 * loci.len());
-    for (k, (s, d)) in inverse.loci.iter().enumerate() {
-        let force = d[0] * p[2 * k] + d[1] * p[2 * k + 1];
-        let position = shape.sample(*s).position_mm;
+    let mut friction_n = Vector3::zeros();
+    let mut friction_moments = DVector::zeros(balance.rows());
+    for (k, locus) in inverse.loci.iter().enumerate() {
+        let force = locus.force_n(p[2 * k], p[2 * k + 1]);
+        let friction = locus.friction_n(p[2 * k], p[2 * k + 1]);
+        let position = shape.sample(locus.s).position_mm;
         moment_about_port_nmm += (position - port.position_mm).cross(&force);
-        unit_forces.extend(*d);
+        friction_n += friction;
+        friction_moments += balance.point_force_moments(locus.s, &position, &friction);
+        unit_forces.extend(locus.normal);
         contacts.push(Contact {
-            s: *s,
+            s: locus.s,
             position_mm: position,
             force_n: force,
         });
         // The balance's columns of this load, to report its residual.
-        let station = Station::at(shape, *s);
+        let station = Station::at(shape, locus.s);
         let block = point_load_columns(&balance, &station);
         for c in 0..2 {
             // point_load_columns uses the locus's own d2, d3: the same axes.
             balance_design.set_column(2 * k + c, &block.column(c));
         }
     }
-    let moment_fit = &balance_design * &p - &balance.rhs;
+    let moment_fit = &balance_design * &p + friction_moments - &balance.rhs;
     let residual_nmm = (moment_fit.norm_squared() / balance.rows() as f64).sqrt();
-    summarize(
+    let mut estimate = summarize(
         shape,
         FittedLoads {
             contacts,
@@ -426,7 +507,9 @@ pub fn estimate(shape: &Shape, options: &IfemOptions) -> ForceEstimate {
         n_eff,
         options.ei_rel_uncertainty,
         &tip_moment,
-    )
+    );
+    estimate.friction_n = friction_n;
+    estimate
 }
 
 #[cfg(test)]

@@ -70,6 +70,25 @@ impl Balance {
     pub fn rows(&self) -> usize {
         self.rhs.len()
     }
+
+    /// The 2 J moment components a point force `force_n` at `s`, `position`
+    /// makes about the stations proximal of it (N*mm).
+    pub fn point_force_moments(
+        &self,
+        s: f64,
+        position: &Vector3<f64>,
+        force_n: &Vector3<f64>,
+    ) -> DVector<f64> {
+        let mut moments = DVector::zeros(self.rows());
+        for (row, st) in self.stations.iter().enumerate() {
+            if s > st.s {
+                let m = (position - st.position).cross(force_n);
+                moments[2 * row] = m.dot(&st.d2);
+                moments[2 * row + 1] = m.dot(&st.d3);
+            }
+        }
+        moments
+    }
 }
 
 /// The 2 J x 2 block of one locus: normal components (n1, n2) of its force

@@ -1,37 +1,57 @@
-//! `balance` over a sequence of frames: what it takes from the frames before
-//! the current one. The port's pose pooled over the frames (`port`), and the
-//! previous shape for kinetic friction against the material velocity
-//! (`friction`). The command line, the live pipeline and the bench all
-//! estimate through this, so they agree.
+//! An estimator over a sequence of frames: what it takes from the frames
+//! before the current one. The previous shape for kinetic friction against
+//! the material velocity (`friction`, every method), and for balance the
+//! port's pose pooled over the frames (`port`). The command line, the live
+//! pipeline and the bench all estimate through this, so they agree.
 
 use super::balance::{self, BalanceOptions};
 use super::friction::Friction;
+use super::icord::{self, IcordOptions};
+use super::ifem::{self, IfemOptions};
 use super::port::PortPool;
 use super::ForceEstimate;
 use crate::shape::Shape;
 use nalgebra::Vector3;
 
-/// A balance estimator with the history it needs.
-#[derive(Debug, Clone)]
-pub struct BalanceSession {
-    /// Per-frame settings (stiffness, candidates...); `port`, `friction`
-    /// and `tip_moment_nmm` are set per frame from the history.
-    pub options: BalanceOptions,
-    /// Kinetic friction coefficient; None: frictionless contacts.
-    pub friction_mu: Option<f64>,
-    /// Whether the port is taken as fixed and its pose pooled (off by
-    /// default: a fitted centerline's proximal end is biased by how the
-    /// catheter bends, and on the simulated rig's sparse image points the
-    /// pooled prior is wrong enough to make forces).
-    pub pool_port: bool,
-    port: PortPool,
-    previous: Option<(f64, Shape)>,
+/// The estimator a session runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SessionMethod {
+    Balance,
+    Icord,
+    Ifem,
 }
 
-impl BalanceSession {
-    pub fn new(options: BalanceOptions) -> BalanceSession {
-        BalanceSession {
-            options,
+/// An estimator with the history it needs.
+#[derive(Debug, Clone)]
+pub struct Session {
+    pub method: SessionMethod,
+    /// Per-frame settings of each method; `port`, `friction` and
+    /// `tip_moment_nmm` are set per frame from the history.
+    pub balance: BalanceOptions,
+    pub icord: IcordOptions,
+    pub ifem: IfemOptions,
+    /// Kinetic friction coefficient; None: frictionless contacts.
+    pub friction_mu: Option<f64>,
+    /// Whether the port is taken as fixed and its pose pooled (balance;
+    /// off by default: a fitted centerline's proximal end is biased by how
+    /// the catheter bends, and on the simulated rig's sparse image points
+    /// the pooled prior is wrong enough to make forces).
+    pub pool_port: bool,
+    port: PortPool,
+    /// The previous frame: its time (s), shape and inserted length (mm).
+    previous: Option<(f64, Shape, Option<f64>)>,
+}
+
+impl Session {
+    /// `method` with its default settings for a catheter of bending
+    /// stiffness `ei_nmm2` (N*mm^2, relative 1-sigma uncertainty
+    /// `ei_rel_uncertainty`).
+    pub fn new(method: SessionMethod, ei_nmm2: f64, ei_rel_uncertainty: f64) -> Session {
+        Session {
+            method,
+            balance: BalanceOptions::new(ei_nmm2, ei_rel_uncertainty),
+            icord: IcordOptions::new(ei_nmm2, ei_rel_uncertainty),
+            ifem: IfemOptions::new(ei_nmm2, ei_rel_uncertainty),
             friction_mu: None,
             pool_port: false,
             port: PortPool::new(),
@@ -41,30 +61,53 @@ impl BalanceSession {
 
     /// Estimates the frame at `t_s` (s) and adds it to the history.
     /// `tip_moment_nmm`: a steerable catheter's known tip moment, world
-    /// frame.
+    /// frame; `inserted_length_mm`: the frame's inserted length (the
+    /// robot's encoder), which gives the insertion rate of the friction's
+    /// material velocity (else the fitted lengths do, with their noise).
     pub fn estimate(
         &mut self,
         shape: &Shape,
         t_s: f64,
         tip_moment_nmm: Option<Vector3<f64>>,
+        inserted_length_mm: Option<f64>,
     ) -> ForceEstimate {
-        let mut options = self.options.clone();
-        options.tip_moment_nmm = tip_moment_nmm;
-        options.port = if self.pool_port {
-            self.port.prior()
-        } else {
-            None
-        };
-        options.friction = match (self.friction_mu, &self.previous) {
-            (Some(mu), Some((t, previous))) if mu > 0.0 => {
-                Friction::from_frames(mu, previous, shape, t_s - t)
+        let friction = match (self.friction_mu, &self.previous) {
+            (Some(mu), Some((t, previous, inserted_before))) if mu > 0.0 => {
+                let advance_mm = inserted_length_mm
+                    .zip(*inserted_before)
+                    .map(|(now, before)| now - before);
+                Friction::from_frames(mu, previous, shape, t_s - t, advance_mm)
             }
             _ => None,
         };
-        let estimate = balance::estimate(shape, &options);
+        let estimate = match self.method {
+            SessionMethod::Balance => {
+                let mut options = self.balance.clone();
+                options.tip_moment_nmm = tip_moment_nmm;
+                options.port = if self.pool_port {
+                    self.port.prior()
+                } else {
+                    None
+                };
+                options.friction = friction;
+                balance::estimate(shape, &options)
+            }
+            SessionMethod::Icord => {
+                let mut options = self.icord.clone();
+                options.tip_moment_nmm = tip_moment_nmm;
+                options.friction = friction;
+                icord::estimate(shape, &options)
+            }
+            SessionMethod::Ifem => {
+                let mut options = self.ifem.clone();
+                options.tip_moment_nmm = tip_moment_nmm;
+                options.friction = friction;
+                ifem::estimate(shape, &options)
+            }
+        };
         self.port.observe(shape);
         if self.friction_mu.is_some_and(|mu| mu > 0.0) {
-            self.previous = Some((t_s, shape.clone()));
+            self.previous = Some((t_s, shape.clone(), inserted_length_mm));
         }
         estimate
     }
@@ -93,14 +136,14 @@ mod tests {
             })
             .collect();
         let options = BalanceOptions::new(EI, 0.034);
-        let mut free = BalanceSession::new(options.clone());
-        let mut pooled = BalanceSession::new(options.clone());
+        let mut free = Session::new(SessionMethod::Balance, EI, 0.034);
+        let mut pooled = free.clone();
         pooled.pool_port = true;
         for (k, shape) in frames.iter().enumerate() {
             let t = 0.05 * k as f64;
             let plain = balance::estimate(shape, &options);
-            assert_eq!(free.estimate(shape, t, None), plain, "frame {k}");
-            let with_port = pooled.estimate(shape, t, None);
+            assert_eq!(free.estimate(shape, t, None, None), plain, "frame {k}");
+            let with_port = pooled.estimate(shape, t, None, None);
             // The first frames have no pooled port yet: plain balance.
             if k < crate::estimate::port::MIN_FRAMES {
                 assert_eq!(with_port, plain, "frame {k}");
@@ -109,6 +152,69 @@ mod tests {
                 assert!(with_port.insertion_force_n.is_finite());
             }
             assert_eq!(pooled.port_frames(), k + 1);
+        }
+    }
+
+    #[test]
+    fn a_session_gives_each_method_its_friction_from_the_frame_before() {
+        let case = crate::synthetic::pushed_catheter(
+            60.0,
+            EI,
+            &[(60.0, 0.3, 0.0)],
+            0.3,
+            1.0,
+            Some(STEREO_NOISE_MM),
+            400,
+            3,
+        )
+        .unwrap();
+        let before = fit(&case.previous_points_mm, &FitOptions::default()).unwrap();
+        let now = fit(&case.current_points_mm, &FitOptions::default()).unwrap();
+        let model = Friction::from_frames(0.3, &before, &now, 0.05, Some(1.0)).unwrap();
+        for method in [
+            SessionMethod::Balance,
+            SessionMethod::Icord,
+            SessionMethod::Ifem,
+        ] {
+            let mut session = Session::new(method, EI, 0.034);
+            session.friction_mu = Some(0.3);
+            let first = session.estimate(&before, 0.0, None, Some(59.0));
+            assert_eq!(
+                first.friction_n,
+                Vector3::zeros(),
+                "{method:?}: no frame before"
+            );
+            let second = session.estimate(&now, 0.05, None, Some(60.0));
+            let direct = match method {
+                SessionMethod::Balance => balance::estimate(
+                    &now,
+                    &BalanceOptions {
+                        friction: Some(model.clone()),
+                        ..BalanceOptions::new(EI, 0.034)
+                    },
+                ),
+                SessionMethod::Icord => icord::estimate(
+                    &now,
+                    &IcordOptions {
+                        friction: Some(model.clone()),
+                        ..IcordOptions::new(EI, 0.034)
+                    },
+                ),
+                SessionMethod::Ifem => ifem::estimate(
+                    &now,
+                    &IfemOptions {
+                        friction: Some(model.clone()),
+                        ..IfemOptions::new(EI, 0.034)
+                    },
+                ),
+            };
+            assert_eq!(second, direct, "{method:?}");
+            // Against the insertion (+x at the tip here).
+            assert!(
+                second.friction_n.x < -0.05,
+                "{method:?}: {:?}",
+                second.friction_n
+            );
         }
     }
 }
