@@ -273,11 +273,17 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
     // A pre-curved tip's rest moment EI u0 over its distal length, in an
     // unknown plane: two free components (the fitted frame turns little
     // along a planar curve).
-    let rest = options.tip_curve.map(|curve| {
+    // A curve over fewer than two stations bends nothing they see (its
+    // integrated columns vanish, and projecting their arbitrary direction
+    // out would remove signal): left out.
+    let rest = options.tip_curve.and_then(|curve| {
         let from_s = 1.0 - curve.length_mm / shape.length_mm();
-        DMatrix::from_fn(balance.rows(), 2, |r, c| {
-            let station = &balance.stations[r / 2];
-            f64::from(station.s >= from_s && r % 2 == c)
+        let on_curve = balance.stations.iter().filter(|st| st.s >= from_s).count();
+        (on_curve >= 2).then(|| {
+            DMatrix::from_fn(balance.rows(), 2, |r, c| {
+                let station = &balance.stations[r / 2];
+                f64::from(station.s >= from_s && r % 2 == c)
+            })
         })
     });
     let metric = PositionMetric::new(

@@ -40,7 +40,7 @@ use crate::shape::Shape;
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 
 /// Newton iterations a Gauss-Newton trial may take from the current
-/// equilibrium.
+/// equilibrium when the loci carry friction.
 const TRIAL_NEWTON_ITERATIONS: usize = 10;
 
 /// Settings of [`estimate`].
@@ -245,13 +245,20 @@ impl Inverse<'_> {
         .ok()
     }
 
-    /// A Gauss-Newton trial from the current equilibrium: a step whose
-    /// equilibrium takes more than a few Newton iterations from there is
-    /// too long (the beam near its buckling load under compressive
-    /// friction), and the search backtracks instead of waiting on it.
+    /// A Gauss-Newton trial from the current equilibrium. With friction, a
+    /// step whose equilibrium takes more than a few Newton iterations from
+    /// there is too long (the beam near its buckling load under
+    /// compressive friction), and the search backtracks instead of waiting
+    /// on it; frictionless, large deflections may take the model's full
+    /// count (Table 3.3's 500 mm rods).
     fn trial_solve(&self, p: &DVector<f64>, start: &BeamSolution) -> Option<BeamSolution> {
+        let with_friction = self.loci.iter().any(|l| l.signed_mu != 0.0);
         let model = BeamModel {
-            newton_iterations: TRIAL_NEWTON_ITERATIONS,
+            newton_iterations: if with_friction {
+                TRIAL_NEWTON_ITERATIONS
+            } else {
+                self.model.newton_iterations
+            },
             ..self.model
         };
         beam_fem::solve(

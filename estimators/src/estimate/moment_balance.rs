@@ -301,6 +301,23 @@ pub struct PortPrior {
     pub tangent_sd_rad: f64,
 }
 
+/// An orthonormal basis of the columns' span: the QR's Q without the
+/// columns of a zero (or dependent) one, whose direction would be arbitrary
+/// (projecting an arbitrary direction out would remove signal).
+fn orthonormal_span(columns: DMatrix<f64>) -> DMatrix<f64> {
+    let qr = columns.qr();
+    let r = qr.r();
+    let q = qr.q();
+    let diagonal: Vec<f64> = (0..r.nrows().min(r.ncols()))
+        .map(|i| r[(i, i)].abs())
+        .collect();
+    let largest = diagonal.iter().copied().fold(0.0, f64::max);
+    let kept: Vec<usize> = (0..diagonal.len())
+        .filter(|&i| diagonal[i] > 1e-10 * largest)
+        .collect();
+    DMatrix::from_fn(q.nrows(), kept.len(), |row, c| q[(row, kept[c])])
+}
+
 impl PositionMetric {
     /// `port`: a prior on the segment's pose at the first station (which
     /// must then be s = 0) and the variance of a misfit row, mm^2, that
@@ -374,7 +391,7 @@ impl PositionMetric {
             rigid = rigid.resize_horizontally(5 + columns.ncols(), 0.0);
             rigid.columns_mut(5, columns.ncols()).copy_from(&columns);
         }
-        metric.rigid = rigid.qr().q();
+        metric.rigid = orthonormal_span(rigid);
         metric
     }
 

@@ -195,6 +195,28 @@ fn pooling_the_port_over_a_session_lowers_the_error() {
     }
 }
 
+/// A tip curve shorter than one station spacing has at most one station on
+/// it: its rest columns bend nothing the stations see and must change
+/// nothing (not project an arbitrary direction out of the balance).
+#[test]
+fn a_tip_curve_shorter_than_a_station_spacing_changes_nothing() {
+    let c = loaded_catheter(60.0, EI, &[(60.0, 0.2, 0.5)], Some(STEREO_NOISE_MM), 400, 5).unwrap();
+    let shape = fit(&c.points_mm, &FitOptions::default()).unwrap();
+    let mut options = BalanceOptions::new(EI, 0.034);
+    let plain = estimate(&shape, &options);
+    options.tip_curve = Some(crate::catheter::TipCurve {
+        length_mm: 0.1,
+        angle_deg: 5.0,
+    });
+    let told = estimate(&shape, &options);
+    assert!(
+        told.base_force_n == plain.base_force_n,
+        "{:?} against {:?}",
+        told.base_force_n,
+        plain.base_force_n
+    );
+}
+
 /// An unloaded catheter with a pre-curved tip lies in its rest shape: 30 mm
 /// straight, then 30 mm bent 60 deg (a circular arc). Told the tip curve,
 /// balance reads no load from it, whatever plane it bends in; not told, it
