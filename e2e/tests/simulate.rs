@@ -22,6 +22,7 @@ fn simulate(out: &Path, images: bool) {
         "0.5",
         "--skew-ms",
         "5",
+        "--truth-centerline",
         "--out",
         out.to_str().unwrap(),
     ];
@@ -89,6 +90,22 @@ fn records_frames_truth_reference_images_and_a_plot_that_agree() {
             + (sensed[2] - tip[2]).powi(2))
         .sqrt();
         tip_errors.push(d);
+        // The rod's own centerline (--truth-centerline): from the port, where
+        // the frame's points start, to the tip, one node every 5 mm.
+        let centerline: Vec<Vec<f64>> = serde_json::from_value(t["centerline"].clone()).unwrap();
+        let distance = |a: &[f64], b: &[f64]| {
+            a.iter()
+                .zip(b)
+                .map(|(x, y)| (x - y).powi(2))
+                .sum::<f64>()
+                .sqrt()
+        };
+        let first: Vec<f64> = serde_json::from_value(points[0].clone()).unwrap();
+        assert!(distance(&centerline[0], &first) < 2.0, "{centerline:?}");
+        assert_eq!(centerline.last().unwrap(), &tip);
+        for pair in centerline.windows(2).take(centerline.len() - 2) {
+            assert!((distance(&pair[0], &pair[1]) - 5.0).abs() < 0.1, "{pair:?}");
+        }
         assert!(t["insertion_force"].as_f64().unwrap() >= 0.0);
         assert!(t["robot"]["insertion_mm"].as_f64().unwrap() >= 40.0);
     }

@@ -348,6 +348,13 @@ pub struct SimulateArgs {
     /// Also write the rendered stereo images (PNG) to OUT/images.
     #[arg(long)]
     pub images: bool,
+
+    /// Also write the rod's own centerline into truth.jsonl (`centerline`:
+    /// node positions from the port to the tip, mm, the frames' frame): the
+    /// shape the image pipeline should have seen, to tell its errors from
+    /// an estimator's.
+    #[arg(long)]
+    pub truth_centerline: bool,
     /// Image size of both cameras, pixels.
     #[arg(long, default_value = "1920x1080", value_name = "WxH")]
     pub size: String,

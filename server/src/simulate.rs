@@ -135,7 +135,17 @@ pub fn run(args: SimulateArgs) -> Result<(), String> {
             Err(e) => failures.push(format!("t {:.3} s: {e}", frame.t_s)),
         }
         pipeline_ms.push(started.elapsed().as_secs_f64() * 1e3);
-        writeln!(truth_out, "{}", truth_line(&frame)).map_err(|e| e.to_string())?;
+        let mut truth = truth_line(&frame);
+        if args.truth_centerline {
+            truth["centerline"] = frame
+                .state
+                .centerline_mm
+                .iter()
+                .map(|p| vec![round4(p.x), round4(p.y), round4(p.z)])
+                .collect::<Vec<_>>()
+                .into();
+        }
+        writeln!(truth_out, "{truth}").map_err(|e| e.to_string())?;
         writeln!(
             reference_out,
             "{}",

@@ -487,9 +487,15 @@ impl CatheterInPhantom {
             let directors = self.directors();
             for i in 1..=m {
                 // Turning angle = the rest curvature integrated over the node's
-                // cell (the first interior node also takes the tip's half edge).
+                // cell, from the middle of its distal edge to the middle of its
+                // proximal one: the rest polygon is inscribed in the rest curve
+                // (each edge along the curve's chord over it).
                 let sigma = tip_edge_rest_mm + (i - 1) as f64 * h;
-                let cell_start = if i == 1 { 0.0 } else { sigma - 0.5 * h };
+                let cell_start = if i == 1 {
+                    0.5 * tip_edge_rest_mm
+                } else {
+                    sigma - 0.5 * h
+                };
                 let cell_end = if i == m { sigma } else { sigma + 0.5 * h };
                 let theta = curve.turning_rad(cell_start, cell_end);
                 if theta == 0.0 {

@@ -220,12 +220,20 @@ fn a_pre_curved_tip_bends_towards_its_director_and_turns_with_the_robot() {
     };
     let mut sim = CatheterInPhantom::new(wide, &runway(), config, 100.0).unwrap();
     for rotation in [0.0, 90.0, 200.0] {
-        sim.step(100.0, rotation).unwrap();
+        let state = sim.step(100.0, rotation).unwrap();
         let bend = sim.tip_bend_direction();
         let tip = sim.tip_direction();
-        // The free tip turns by the curve's 60 degrees, towards its director.
+        // The free tip turns by the curve's 60 degrees, towards its director:
+        // its last edge is the curve's chord over it, so it lies along the
+        // tangent half an edge from the tip, 2 deg/mm short of the 60.
+        let n = state.centerline_mm.len();
+        let tip_edge_mm = (state.centerline_mm[n - 1] - state.centerline_mm[n - 2]).norm();
+        let expected = 60.0 - 2.0 * 0.5 * tip_edge_mm;
         let turned = tip.dot(&Vector3::z()).acos().to_degrees();
-        assert!((turned - 60.0).abs() < 2.0, "turned {turned}");
+        assert!(
+            (turned - expected).abs() < 1.0,
+            "turned {turned}, expected {expected}"
+        );
         let sideways = (tip - Vector3::z() * tip.z).normalize();
         let port_bend = (bend - tip * tip.dot(&bend)).normalize();
         let _ = port_bend;

@@ -38,8 +38,8 @@
 
 use super::friction::{self, Friction, FrictionPoint};
 use super::moment_balance::{
-    effective_samples, point_load_columns as columns, summarize, Balance, FittedLoads, PortPrior,
-    PositionMetric, Station, MIN_CONTACT_FORCE_N, SIGNIFICANCE,
+    contacts_significant, effective_samples, point_load_columns as columns, summarize, Balance,
+    FittedLoads, ForceSpread, PortPrior, PositionMetric, Station, MIN_CONTACT_FORCE_N,
 };
 use super::{Contact, ForceEstimate};
 use crate::catheter::TipCurve;
@@ -100,6 +100,12 @@ impl BalanceOptions {
     }
 }
 
+/// The blocks side by side (rows x 2 per block).
+fn stacked(blocks: &[&DMatrix<f64>]) -> DMatrix<f64> {
+    let rows = blocks.first().map_or(0, |b| b.nrows());
+    DMatrix::from_fn(rows, 2 * blocks.len(), |r, c| blocks[c / 2][(r, c % 2)])
+}
+
 /// Least squares of the stacked blocks; returns (coefficients, RSS).
 /// The normal equations by Cholesky (at most eight unknowns over a few
 /// hundred rows, columns of one scale), QR when they are not positive.
@@ -120,35 +126,13 @@ fn solve(blocks: &[&DMatrix<f64>], rhs: &DVector<f64>) -> Option<(DVector<f64>, 
             return Some((x, rss));
         }
     }
-    let a = DMatrix::from_fn(rhs.len(), p, |r, c| blocks[c / 2][(r, c % 2)]);
+    let a = stacked(blocks);
     let b = DMatrix::from_column_slice(rhs.len(), 1, rhs.as_slice());
     let x = crate::shape::lstsq::solve_qr(a.clone(), b)?
         .column(0)
         .into_owned();
     let rss = (a * &x - rhs).norm_squared();
     Some((x, rss))
-}
-
-/// Whether every contact of a solution is significant: force above the
-/// resolution and above `SIGNIFICANCE` standard deviations of its estimate
-/// (a pair of large opposite forces that only fits noise is not).
-fn all_significant(blocks: &[&DMatrix<f64>], x: &DVector<f64>, variance_mm2: f64) -> bool {
-    // The magnitude of each force against its standard deviation along its
-    // own direction (its direction may be less certain than its size).
-    let p = x.len();
-    let a = DMatrix::from_fn(blocks[0].nrows(), p, |r, c| blocks[c / 2][(r, c % 2)]);
-    let Some(inverse) = (a.transpose() * a).try_inverse() else {
-        return false;
-    };
-    (0..p / 2).all(|k| {
-        let f = x[2 * k].hypot(x[2 * k + 1]);
-        let (u, v) = (x[2 * k] / f.max(1e-300), x[2 * k + 1] / f.max(1e-300));
-        let var = (u * u * inverse[(2 * k, 2 * k)]
-            + 2.0 * u * v * inverse[(2 * k, 2 * k + 1)]
-            + v * v * inverse[(2 * k + 1, 2 * k + 1)])
-            * variance_mm2;
-        f >= MIN_CONTACT_FORCE_N && f >= SIGNIFICANCE * var.max(0.0).sqrt()
-    })
 }
 
 /// Independent observations in the position misfit: three coordinates per
@@ -399,7 +383,13 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
         // per parameter.
         let sigma2 = variance_given(rss, trial.len());
         if (best_rss - rss) / sigma2 <= 2.0 * observations.ln()
-            || !all_significant(&set, &x, sigma2)
+            || !contacts_significant(
+                &stacked(&set),
+                &x,
+                sigma2,
+                ForceSpread::AlongForce,
+                MIN_CONTACT_FORCE_N,
+            )
         {
             break;
         }
@@ -520,7 +510,11 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
         .iter()
         .map(|c| (c.position_mm - port).cross(&c.force_n))
         .sum();
-    let design = DMatrix::from_fn(rows, 2 * loci.len(), |r, c| loci_blocks[c / 2][(r, c % 2)]);
+    let design = if loci.is_empty() {
+        DMatrix::zeros(rows, 0)
+    } else {
+        stacked(&loci_blocks.iter().collect::<Vec<_>>())
+    };
     // The misfit reported is the balance's own, in moments.
     let reported_misfit = moment_misfit(&loci, &x);
     let mut estimate = summarize(

@@ -34,8 +34,8 @@
 
 use super::friction::{self, Friction};
 use super::moment_balance::{
-    bic, curvature_resolution_per_mm, effective_samples, pairs_significant, summarize, Balance,
-    FittedLoads, MIN_CONTACT_FORCE_N,
+    bic, contacts_significant, curvature_resolution_per_mm, effective_samples, summarize, Balance,
+    FittedLoads, ForceSpread, MIN_CONTACT_FORCE_N,
 };
 use super::{swarm, Contact, ForceEstimate};
 use crate::shape::Shape;
@@ -517,7 +517,9 @@ fn select_loci(
             continue;
         }
         let design = design_of(&columns, model.balance.rows());
-        if !pairs_significant(&design, &x, rss.max(rss_floor), n_eff, scale) {
+        // The residual variance over the fit's effective samples.
+        let variance = rss.max(rss_floor) / scale / (n_eff - x.len() as f64).max(1.0) * scale;
+        if !contacts_significant(&design, &x, variance, ForceSpread::Total, 0.0) {
             continue;
         }
         let negligible = columns.iter().enumerate().any(|(k, cols)| {

@@ -149,27 +149,44 @@ pub(crate) fn effective_samples(shape: &Shape) -> f64 {
 /// Standard deviations a contact's force must exceed.
 pub(crate) const SIGNIFICANCE: f64 = 3.0;
 
+/// Which standard deviation a contact's force is tested against.
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum ForceSpread {
+    /// Along the force's own direction (its direction may be less certain
+    /// than its size).
+    AlongForce,
+    /// Of both components together (the trace of its covariance).
+    Total,
+}
+
 /// Whether every coefficient pair (one contact's two normal components) of
-/// the least-squares solution `x` of design `a` exceeds `SIGNIFICANCE`
-/// standard deviations, the residual variance taken over the fit's
-/// effective samples (`scale` = rows / n_eff): a pair of large opposite
-/// forces that only fits noise is not significant.
-pub(crate) fn pairs_significant(
+/// the least-squares solution `x` of design `a` is at least `min_force_n`
+/// and exceeds `SIGNIFICANCE` standard deviations, `variance` the variance
+/// of a row of `a`: a pair of large opposite forces that only fits noise is
+/// not significant.
+pub(crate) fn contacts_significant(
     a: &DMatrix<f64>,
     x: &DVector<f64>,
-    rss: f64,
-    n_eff: f64,
-    scale: f64,
+    variance: f64,
+    spread: ForceSpread,
+    min_force_n: f64,
 ) -> bool {
     let p = x.len();
     let Some(inverse) = (a.transpose() * a).try_inverse() else {
         return false;
     };
-    let sigma2 = rss / scale / (n_eff - p as f64).max(1.0) * scale;
     (0..p / 2).all(|k| {
         let f = x[2 * k].hypot(x[2 * k + 1]);
-        let var = (inverse[(2 * k, 2 * k)] + inverse[(2 * k + 1, 2 * k + 1)]) * sigma2;
-        f >= SIGNIFICANCE * var.max(0.0).sqrt()
+        let var = match spread {
+            ForceSpread::AlongForce => {
+                let (u, v) = (x[2 * k] / f.max(1e-300), x[2 * k + 1] / f.max(1e-300));
+                u * u * inverse[(2 * k, 2 * k)]
+                    + 2.0 * u * v * inverse[(2 * k, 2 * k + 1)]
+                    + v * v * inverse[(2 * k + 1, 2 * k + 1)]
+            }
+            ForceSpread::Total => inverse[(2 * k, 2 * k)] + inverse[(2 * k + 1, 2 * k + 1)],
+        } * variance;
+        f >= min_force_n && f >= SIGNIFICANCE * var.max(0.0).sqrt()
     })
 }
 
