@@ -1,6 +1,7 @@
 //! Latency of the force estimators per frame (budget on one core: balance
 //! 2 ms, steerable 50 us; icord on two cores 20 ms, ifem 33 ms), on 400-point frames of a loaded 60 mm RunWay 6Fr from the forward
-//! rod with stereo noise, and on the sample insertion's frames.
+//! rod with stereo noise (and pushed against kinetic friction, the friction
+//! modelled), and on the sample insertion's frames.
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use estimators::estimate::balance::{estimate, BalanceOptions};
@@ -34,6 +35,43 @@ fn bench(c: &mut Criterion) {
     let ifem_options = estimators::estimate::ifem::IfemOptions::new(715.7, 0.034);
     c.bench_function("ifem/loaded_400pts", |b| {
         b.iter(|| estimators::estimate::ifem::estimate(black_box(&shape), &ifem_options))
+    });
+    // With kinetic friction (mu 0.3) from the frame before: a pushed frame.
+    let pushed = estimators::synthetic::pushed_catheter(
+        60.0,
+        715.7,
+        &[(35.0, 0.2, 0.3), (60.0, 0.1, -2.0)],
+        0.3,
+        1.0,
+        Some(estimators::synthetic::STEREO_NOISE_MM),
+        400,
+        3,
+    )
+    .unwrap();
+    let before = fit(&pushed.previous_points_mm, &FitOptions::default()).unwrap();
+    let now = fit(&pushed.current_points_mm, &FitOptions::default()).unwrap();
+    let friction =
+        estimators::estimate::friction::Friction::from_frames(0.3, &before, &now, 0.05, Some(1.0));
+    let with_friction = BalanceOptions {
+        friction: friction.clone(),
+        ..options.clone()
+    };
+    c.bench_function("balance/pushed_400pts_friction", |b| {
+        b.iter(|| estimate(black_box(&now), &with_friction))
+    });
+    let icord_friction = estimators::estimate::icord::IcordOptions {
+        friction: friction.clone(),
+        ..icord_options.clone()
+    };
+    c.bench_function("icord/pushed_400pts_friction", |b| {
+        b.iter(|| estimators::estimate::icord::estimate(black_box(&now), &icord_friction))
+    });
+    let ifem_friction = estimators::estimate::ifem::IfemOptions {
+        friction,
+        ..ifem_options.clone()
+    };
+    c.bench_function("ifem/pushed_400pts_friction", |b| {
+        b.iter(|| estimators::estimate::ifem::estimate(black_box(&now), &ifem_friction))
     });
     let text = include_str!("../../data/sample-insertion.frames.jsonl");
     let v: serde_json::Value = serde_json::from_str(text.lines().nth(45).unwrap()).unwrap();
