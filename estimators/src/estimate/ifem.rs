@@ -22,8 +22,9 @@
 //! carries its kinetic friction -signed_mu |f_n| d1 as a dead load with its
 //! normal force, and the Jacobian its derivative; a trial step whose
 //! equilibrium takes more than [`TRIAL_NEWTON_ITERATIONS`] Newton
-//! iterations from the current one is backtracked (compressive friction
-//! brings the beam near its buckling load).
+//! iterations from the current one ends the search (compressive friction
+//! brings the beam near its buckling load, where shorter steps do not
+//! settle either).
 //!
 //! The moment-balance residual of the result is reported (N*mm, as for the
 //! other methods); the uncertainty comes from the position misfit through
@@ -245,6 +246,11 @@ impl Inverse<'_> {
         .ok()
     }
 
+    /// Whether any locus carries friction.
+    fn with_friction(&self) -> bool {
+        self.loci.iter().any(|l| l.signed_mu != 0.0)
+    }
+
     /// A Gauss-Newton trial from the current equilibrium. With friction, a
     /// step whose equilibrium takes more than a few Newton iterations from
     /// there is too long (the beam near its buckling load under
@@ -252,9 +258,8 @@ impl Inverse<'_> {
     /// on it; frictionless, large deflections may take the model's full
     /// count (Table 3.3's 500 mm rods).
     fn trial_solve(&self, p: &DVector<f64>, start: &BeamSolution) -> Option<BeamSolution> {
-        let with_friction = self.loci.iter().any(|l| l.signed_mu != 0.0);
         let model = BeamModel {
-            newton_iterations: if with_friction {
+            newton_iterations: if self.with_friction() {
                 TRIAL_NEWTON_ITERATIONS
             } else {
                 self.model.newton_iterations
@@ -333,12 +338,19 @@ impl Inverse<'_> {
             let mut accepted = None;
             for _ in 0..6 {
                 let trial = &p + &step * scale;
-                if let Some(s) = self.trial_solve(&trial, &sol) {
-                    let rt = self.misfit(&s);
-                    if rt.norm_squared() < rss {
-                        accepted = Some((trial, s, rt));
-                        break;
+                match self.trial_solve(&trial, &sol) {
+                    Some(s) => {
+                        let rt = self.misfit(&s);
+                        if rt.norm_squared() < rss {
+                            accepted = Some((trial, s, rt));
+                            break;
+                        }
                     }
+                    // With friction a step whose equilibrium does not settle
+                    // leaves the current one near a buckling load, where the
+                    // shorter steps do not settle either.
+                    None if self.with_friction() => break,
+                    None => {}
                 }
                 scale *= 0.5;
             }
