@@ -467,20 +467,12 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
             let set: Vec<&DMatrix<f64>> = loci_blocks.iter().collect();
             let points: Vec<FrictionPoint> = loci
                 .iter()
-                .map(|&s| {
-                    let st = locus_at(s);
-                    FrictionPoint {
-                        s,
-                        position: st.position,
-                        tangent: st.d2.cross(&st.d3),
-                        normal_axes: [st.d2, st.d3],
-                    }
-                })
+                .map(|&s| FrictionPoint::at(shape, s, Some(model)))
                 .collect();
             let ((x, rss), friction) = friction::iterate(
                 &balance.rhs,
                 (x, rss),
-                friction::point_contacts(model, &balance, &points),
+                friction::point_contacts(&balance, &points),
                 |moments| solve(&set, &metric.positions_of(moments)),
             );
             (x, rss, friction)

@@ -123,13 +123,40 @@ impl Friction {
 }
 
 /// A contact's point of application for friction: its locus, position and
-/// tangent, and the normal-plane axes its two coefficients act along.
+/// tangent, the normal-plane axes its two coefficients act along, and its
+/// friction coefficient signed by the sliding (0 where it sticks or without
+/// friction): with the normal force f_n it carries -signed_mu |f_n| tangent.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct FrictionPoint {
     pub s: f64,
     pub position: Vector3<f64>,
     pub tangent: Vector3<f64>,
     pub normal_axes: [Vector3<f64>; 2],
+    pub signed_mu: f64,
+}
+
+impl FrictionPoint {
+    /// At s of the fitted shape, with the friction model's sliding there.
+    pub fn at(shape: &Shape, s: f64, friction: Option<&Friction>) -> FrictionPoint {
+        let x = shape.sample(s);
+        FrictionPoint {
+            s,
+            position: x.position_mm,
+            tangent: x.frame.d1,
+            normal_axes: [x.frame.d2, x.frame.d3],
+            signed_mu: friction.map_or(0.0, |f| f.signed_mu(s, &x.frame.d1)),
+        }
+    }
+
+    /// Its friction with the normal coefficients (a, b), N.
+    pub fn friction_n(&self, a: f64, b: f64) -> Vector3<f64> {
+        -self.tangent * (self.signed_mu * a.hypot(b))
+    }
+
+    /// Its total force with the normal coefficients (a, b), N.
+    pub fn force_n(&self, a: f64, b: f64) -> Vector3<f64> {
+        self.normal_axes[0] * a + self.normal_axes[1] * b + self.friction_n(a, b)
+    }
 }
 
 /// Kinetic friction iterated with the normal forces it depends on: its
@@ -176,7 +203,6 @@ pub(crate) fn iterate(
 /// [`iterate`]'s `friction_of` for point contacts: each contact's friction
 /// from its normal force, and their moments about the balance's stations.
 pub(crate) fn point_contacts<'a>(
-    model: &'a Friction,
     balance: &'a Balance,
     points: &'a [FrictionPoint],
 ) -> impl Fn(&DVector<f64>) -> (Vec<Vector3<f64>>, DVector<f64>) + 'a {
@@ -186,8 +212,7 @@ pub(crate) fn point_contacts<'a>(
             .iter()
             .enumerate()
             .map(|(k, p)| {
-                let normal = p.normal_axes[0] * x[2 * k] + p.normal_axes[1] * x[2 * k + 1];
-                let f = model.force_n(p.s, &p.tangent, &normal);
+                let f = p.friction_n(x[2 * k], x[2 * k + 1]);
                 moments += balance.point_force_moments(p.s, &p.position, &f);
                 f
             })

@@ -30,7 +30,7 @@
 //! other methods); the uncertainty comes from the position misfit through
 //! the Gauss-Newton normal equations, plus EI's.
 
-use super::friction::Friction;
+use super::friction::{Friction, FrictionPoint as Locus};
 use super::moment_balance::{
     effective_samples, point_load_columns, summarize, Balance, FittedLoads, Station,
     MIN_CONTACT_FORCE_N,
@@ -136,47 +136,15 @@ fn candidate_loci(shape: &Shape, options: &IfemOptions) -> Vec<f64> {
     loci
 }
 
-/// A candidate load's locus (s), the two world directions of its normal
-/// force (the fitted normal plane), and its kinetic friction: the FEM
-/// carries -signed_mu |f_n| tangent there with the normal force f_n (a
-/// dead load, friction mu |f_n| against the material velocity; signed_mu 0
-/// where the contact sticks or there is no friction).
-#[derive(Debug, Clone, Copy)]
-struct Locus {
-    s: f64,
-    normal: [Vector3<f64>; 2],
-    tangent: Vector3<f64>,
-    signed_mu: f64,
-}
-
-impl Locus {
-    fn at(shape: &Shape, s: f64, friction: Option<&Friction>) -> Locus {
-        let x = shape.sample(s);
-        Locus {
-            s,
-            normal: [x.frame.d2, x.frame.d3],
-            tangent: x.frame.d1,
-            signed_mu: friction.map_or(0.0, |f| f.signed_mu(s, &x.frame.d1)),
-        }
-    }
-
-    /// Its friction with the normal coefficients (a, b), N.
-    fn friction_n(&self, a: f64, b: f64) -> Vector3<f64> {
-        -self.tangent * (self.signed_mu * a.hypot(b))
-    }
-
-    /// Its total force with the normal coefficients (a, b), N.
-    fn force_n(&self, a: f64, b: f64) -> Vector3<f64> {
-        self.normal[0] * a + self.normal[1] * b + self.friction_n(a, b)
-    }
-}
-
 struct Inverse<'a> {
     model: BeamModel,
     base: Vector3<f64>,
     base_rotation: Matrix3<f64>,
     /// Fitted centerline at the FEM nodes' arc lengths.
     target: Vec<Vector3<f64>>,
+    /// Each candidate load's locus, normal-plane axes and friction: the FEM
+    /// carries -signed_mu |f_n| tangent there with the normal force f_n (a
+    /// dead load).
     loci: Vec<Locus>,
     tip_moment: Vector3<f64>,
     shape: &'a Shape,
@@ -207,7 +175,7 @@ impl Inverse<'_> {
         let (k, c) = (j / 2, j % 2);
         let locus = &self.loci[k];
         let magnitude = p[2 * k].hypot(p[2 * k + 1]);
-        let mut d = locus.normal[c];
+        let mut d = locus.normal_axes[c];
         if magnitude > 1e-12 {
             d -= locus.tangent * (locus.signed_mu * p[j] / magnitude);
         }
@@ -491,11 +459,11 @@ pub fn estimate(shape: &Shape, options: &IfemOptions) -> ForceEstimate {
     for (k, locus) in inverse.loci.iter().enumerate() {
         let force = locus.force_n(p[2 * k], p[2 * k + 1]);
         let friction = locus.friction_n(p[2 * k], p[2 * k + 1]);
-        let position = shape.sample(locus.s).position_mm;
+        let position = locus.position;
         moment_about_port_nmm += (position - port.position_mm).cross(&force);
         friction_n += friction;
         friction_moments += balance.point_force_moments(locus.s, &position, &friction);
-        unit_forces.extend(locus.normal);
+        unit_forces.extend(locus.normal_axes);
         contacts.push(Contact {
             s: locus.s,
             position_mm: position,
