@@ -69,22 +69,32 @@ pub fn loaded_catheter(
         400,
     )?;
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
-    let gauss = Normal::new(0.0, 1.0).expect("unit normal");
-    let points_mm = (0..points)
-        .map(|j| {
-            let p = rod.position_at(length_mm * j as f64 / (points - 1) as f64);
-            let n = noise_mm.map_or([0.0; 3], |s| {
-                [0, 1, 2].map(|k| s[k] * gauss.sample(&mut rng))
-            });
-            [p.x + n[0], p.y + n[1], p.z + n[2]]
-        })
-        .collect();
+    let points_mm = sample_points(&rod, length_mm, points, noise_mm, &mut rng);
     Ok(LoadedCatheter {
         points_mm,
         loads,
         length_mm,
         rod,
     })
+}
+
+/// `points` points evenly spaced in arc length over the rod's first
+/// `upto_mm`, each with Gaussian noise of `noise_mm` per axis from `rng`.
+fn sample_points(
+    rod: &RodSolution,
+    upto_mm: f64,
+    points: usize,
+    noise_mm: Option<[f64; 3]>,
+    rng: &mut impl Rng,
+) -> Vec<[f64; 3]> {
+    let gauss = Normal::new(0.0, 1.0).expect("unit normal");
+    (0..points)
+        .map(|j| {
+            let p = rod.position_at(upto_mm * j as f64 / (points - 1) as f64);
+            let n = noise_mm.map_or([0.0; 3], |s| [0, 1, 2].map(|k| s[k] * gauss.sample(rng)));
+            [p.x + n[0], p.y + n[1], p.z + n[2]]
+        })
+        .collect()
 }
 
 /// Two frames of a catheter pushed along its own path against kinetic
@@ -145,20 +155,9 @@ pub fn pushed_catheter(
     }
     let rod = solve_clamped(&props, Vector3::zeros(), Rotation3::identity(), &loads, 600)?;
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
-    let gauss = Normal::new(0.0, 1.0).expect("unit normal");
-    let mut sample = |upto_mm: f64| -> Vec<[f64; 3]> {
-        (0..points)
-            .map(|j| {
-                let p = rod.position_at(upto_mm * j as f64 / (points - 1) as f64);
-                let n = noise_mm.map_or([0.0; 3], |s| {
-                    [0, 1, 2].map(|k| s[k] * gauss.sample(&mut rng))
-                });
-                [p.x + n[0], p.y + n[1], p.z + n[2]]
-            })
-            .collect()
-    };
-    let current_points_mm = sample(length_mm);
-    let previous_points_mm = sample(length_mm - advance_mm);
+    let current_points_mm = sample_points(&rod, length_mm, points, noise_mm, &mut rng);
+    let previous_points_mm =
+        sample_points(&rod, length_mm - advance_mm, points, noise_mm, &mut rng);
     Ok(PushedCatheter {
         previous_points_mm,
         current_points_mm,

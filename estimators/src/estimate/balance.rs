@@ -509,7 +509,7 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
     };
     // The misfit reported is the balance's own, in moments.
     let reported_misfit = moment_misfit(&loci, &x);
-    let mut estimate = summarize(
+    summarize(
         shape,
         FittedLoads {
             contacts,
@@ -520,13 +520,12 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
             tip_from_s: 1.0 - spacing,
             residual_nmm: Some((reported_misfit.norm_squared() / balance.rows() as f64).sqrt()),
             row_variance: Some(variance),
+            friction_n: friction.iter().sum(),
         },
         effective_samples(shape),
         options.ei_rel_uncertainty,
         &tip_moment,
-    );
-    estimate.friction_n = friction.iter().sum();
-    estimate
+    )
 }
 
 #[cfg(test)]

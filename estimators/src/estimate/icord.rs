@@ -445,7 +445,7 @@ pub fn estimate(shape: &Shape, options: &IcordOptions) -> ForceEstimate {
         });
     }
     let design = design_of(&columns, balance.rows());
-    let mut estimate = summarize(
+    summarize(
         shape,
         FittedLoads {
             contacts,
@@ -456,13 +456,12 @@ pub fn estimate(shape: &Shape, options: &IcordOptions) -> ForceEstimate {
             tip_from_s: 1.0 - options.spread,
             residual_nmm: None,
             row_variance: None,
+            friction_n,
         },
         n_eff,
         options.ei_rel_uncertainty,
         &tip_moment,
-    );
-    estimate.friction_n = friction_n;
-    estimate
+    )
 }
 
 /// The loci of the moments `rhs`: one swarm per contact count, in

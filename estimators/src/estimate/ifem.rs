@@ -444,6 +444,7 @@ pub fn estimate(shape: &Shape, options: &IfemOptions) -> ForceEstimate {
                 tip_from_s: 1.0,
                 residual_nmm: None,
                 row_variance: None,
+                friction_n: Vector3::zeros(),
             },
             effective_samples(shape),
             options.ei_rel_uncertainty,
@@ -479,7 +480,7 @@ pub fn estimate(shape: &Shape, options: &IfemOptions) -> ForceEstimate {
     }
     let moment_fit = &balance_design * &p + friction_moments - &balance.rhs;
     let residual_nmm = (moment_fit.norm_squared() / balance.rows() as f64).sqrt();
-    let mut estimate = summarize(
+    summarize(
         shape,
         FittedLoads {
             contacts,
@@ -490,13 +491,12 @@ pub fn estimate(shape: &Shape, options: &IfemOptions) -> ForceEstimate {
             tip_from_s: 1.0 - options.min_separation,
             residual_nmm: Some(residual_nmm),
             row_variance: None,
+            friction_n,
         },
         n_eff,
         options.ei_rel_uncertainty,
         &tip_moment,
-    );
-    estimate.friction_n = friction_n;
-    estimate
+    )
 }
 
 #[cfg(test)]

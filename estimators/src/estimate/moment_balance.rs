@@ -215,6 +215,8 @@ pub(crate) struct FittedLoads {
     /// design's units squared); None: estimated from `rss` over the fit's
     /// effective samples.
     pub row_variance: Option<f64>,
+    /// The contacts' total kinetic friction (included in their forces), N.
+    pub friction_n: Vector3<f64>,
 }
 
 /// The estimate from fitted loads: port force and moment by equilibrium,
@@ -266,7 +268,7 @@ pub(crate) fn summarize(
         base_moment_nmm,
         contacts: loads.contacts,
         tip_force_n,
-        friction_n: Vector3::zeros(),
+        friction_n: loads.friction_n,
         residual_nmm: loads
             .residual_nmm
             .unwrap_or_else(|| (loads.rss / rows as f64).sqrt()),
