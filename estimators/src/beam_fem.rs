@@ -16,7 +16,8 @@
 //! The element's internal force (the energy's gradient with respect to
 //! node displacements and spatial rotation increments R <- exp([t]) R) is
 //! analytic, through the SO(3) Jacobians of the logarithm; its tangent is
-//! the central difference of that gradient (12 DOF per element),
+//! that gradient's derivative (analytic along the displacements, the
+//! central difference along the rotations, 12 DOF per element),
 //! symmetrised, assembled banded (half-bandwidth 11) and factorised by
 //! banded Cholesky. Newton per load increment with a step limit and, when
 //! the tangent is not positive definite, a diagonal shift. Loads are dead
@@ -131,31 +132,51 @@ fn log_so3(r: &Matrix3<f64>) -> Vector3<f64> {
     }
 }
 
-/// Right Jacobian of SO(3) and its inverse at phi.
-fn jacobians(phi: &Vector3<f64>) -> (Matrix3<f64>, Matrix3<f64>) {
+/// The maps of an element's relative rotation phi that its gradient needs,
+/// from one sine and cosine of |phi|/2: exp(phi/2) (Rodrigues), the right
+/// Jacobian of SO(3) at phi/2, and the inverse right Jacobian at phi, whose
+/// [phi]^2 coefficient 1/t^2 - (1 + cos t)/(2 t sin t) is
+/// 1/t^2 - cot(t/2)/(2 t).
+fn half_angle_maps(phi: &Vector3<f64>) -> (Matrix3<f64>, Matrix3<f64>, Matrix3<f64>) {
     let t = phi.norm();
+    let h = 0.5 * t;
     let k = skew(phi);
     let k2 = k * k;
-    let (a, b, c) = if t < 1e-4 {
-        let t2 = t * t;
+    // exp(u) = I + s_u [u] + a_u [u]^2, J_r(u) = I - a_u [u] + b_u [u]^2 at
+    // u = phi/2 ([u] = K/2), and the J_r^-1(phi) coefficient c.
+    let (s_u, a_u, b_u, c) = if t < 1e-4 {
+        let h2 = h * h;
         (
-            0.5 - t2 / 24.0,
-            1.0 / 6.0 - t2 / 120.0,
-            1.0 / 12.0 + t2 / 720.0,
+            1.0 - h2 / 6.0,
+            0.5 - h2 / 24.0,
+            1.0 / 6.0 - h2 / 120.0,
+            1.0 / 12.0 + t * t / 720.0,
         )
     } else {
+        let (sh, ch) = h.sin_cos();
         (
-            (1.0 - t.cos()) / (t * t),
-            (t - t.sin()) / (t * t * t),
-            1.0 / (t * t) - (1.0 + t.cos()) / (2.0 * t * t.sin()),
+            sh / h,
+            (1.0 - ch) / (h * h),
+            (h - sh) / (h * h * h),
+            1.0 / (t * t) - ch / (sh * 2.0 * t),
         )
     };
-    let jr = Matrix3::identity() - k * a + k2 * b;
-    let jr_inv = Matrix3::identity() + k * 0.5 + k2 * c;
-    (jr, jr_inv)
+    let identity = Matrix3::identity();
+    let exp_half = identity + k * (0.5 * s_u) + k2 * (0.25 * a_u);
+    let jr_half = identity - k * (0.5 * a_u) + k2 * (0.25 * b_u);
+    let jr_inv = identity + k * 0.5 + k2 * c;
+    (exp_half, jr_half, jr_inv)
+}
+
+/// exp([d]) for a finite-difference increment (|d| about 1e-6): to second
+/// order, exact to rounding there.
+fn exp_so3_small(d: &Vector3<f64>) -> Matrix3<f64> {
+    let k = skew(d);
+    Matrix3::identity() + k + k * k * 0.5
 }
 
 /// One element's state.
+#[derive(Clone, Copy)]
 struct Element<'a> {
     model: &'a BeamModel,
     xa: Vector3<f64>,
@@ -171,6 +192,25 @@ impl Element<'_> {
         let rm = self.ra * exp_so3(&(phi * 0.5));
         let gamma = rm.transpose() * (self.xb - self.xa) / l0 - Vector3::x();
         (phi, gamma, rm)
+    }
+
+    /// The state the gradient and its derivative share: phi, w =
+    /// R_m^T (x_b - x_a) / l0 (gamma = w - e1), R_m, and the maps of
+    /// [`half_angle_maps`].
+    fn kinematics(&self) -> Kinematics {
+        let l0 = self.model.element_length();
+        let phi = log_so3(&(self.ra.transpose() * self.rb));
+        let (exp_half, jr_half, jr_inv) = half_angle_maps(&phi);
+        let rm = self.ra * exp_half;
+        let w = rm.transpose() * (self.xb - self.xa) / l0;
+        Kinematics {
+            phi,
+            w,
+            rm,
+            exp_half,
+            jr_half,
+            jr_inv,
+        }
     }
 
     fn stiffness(&self) -> (Vector3<f64>, Vector3<f64>) {
@@ -193,24 +233,86 @@ impl Element<'_> {
     /// increments.
     fn gradient(&self) -> [Vector3<f64>; 4] {
         let l0 = self.model.element_length();
-        let (phi, gamma, rm) = self.strains();
+        let kin = self.kinematics();
         let (cg, ck) = self.stiffness();
-        let g_gamma = gamma.component_mul(&cg) * l0;
-        let g_phi = (phi / l0).component_mul(&ck);
-        let w = rm.transpose() * (self.xb - self.xa) / l0;
+        let g_gamma = (kin.w - Vector3::x()).component_mul(&cg) * l0;
+        let g_phi = (kin.phi / l0).component_mul(&ck);
         // d gamma = [w] d psi + R_m^T dv / l0, so the psi coefficient is
         // [w]^T g_gamma.
-        let h_psi = skew(&w).transpose() * g_gamma;
-        let (jr_half, _) = jacobians(&(phi * 0.5));
-        let (_, jr_inv) = jacobians(&phi);
+        let h_psi = skew(&kin.w).transpose() * g_gamma;
         // d psi = R(-phi/2) A + J_r(phi/2) d phi / 2;
         // d phi = J_r^-1(phi) B - J_r^-1(phi)^T A.
-        let c_phi = g_phi + jr_half.transpose() * h_psi * 0.5;
-        let coef_a = exp_so3(&(phi * 0.5)) * h_psi - jr_inv * c_phi;
-        let coef_b = jr_inv.transpose() * c_phi;
-        let f_xb = rm * g_gamma / l0;
+        let c_phi = g_phi + kin.jr_half.transpose() * h_psi * 0.5;
+        let coef_a = kin.exp_half * h_psi - kin.jr_inv * c_phi;
+        let coef_b = kin.jr_inv.transpose() * c_phi;
+        let f_xb = kin.rm * g_gamma / l0;
         [-f_xb, self.ra * coef_a, f_xb, self.rb * coef_b]
     }
+
+    /// The gradient's derivative (rows as [`Element::gradient`], flattened)
+    /// along each of the 12 DOFs (x_a, theta_a, x_b, theta_b), column j
+    /// the derivative along DOF j. Along x_b it is analytic (phi and R_m do
+    /// not move; with P = R_m^T / l0 and g = C_g gamma l0: d f_xb =
+    /// R_m C_g R_m^T / l0, d h_psi = (-[w] C_g R_m^T + [g] P) dx_b, and
+    /// c_phi, coef_a, coef_b linear in h_psi), x_a its negative; along the
+    /// rotations it is the central difference of the analytic gradient.
+    fn gradient_derivative(&self) -> [[f64; 12]; 12] {
+        let l0 = self.model.element_length();
+        let kin = self.kinematics();
+        let (cg, _) = self.stiffness();
+        let g_gamma = (kin.w - Vector3::x()).component_mul(&cg) * l0;
+        let cg_rmt = Matrix3::from_diagonal(&cg) * kin.rm.transpose();
+        let d_fxb = kin.rm * cg_rmt / l0;
+        let d_hpsi = -skew(&kin.w) * cg_rmt + skew(&g_gamma) * kin.rm.transpose() / l0;
+        let d_cphi = kin.jr_half.transpose() * d_hpsi * 0.5;
+        let d_coef_a = self.ra * (kin.exp_half * d_hpsi - kin.jr_inv * d_cphi);
+        let d_coef_b = self.rb * kin.jr_inv.transpose() * d_cphi;
+        let blocks = [-d_fxb, d_coef_a, d_fxb, d_coef_b];
+        let mut column = [[0.0; 12]; 12];
+        for c in 0..3 {
+            for (q, block) in blocks.iter().enumerate() {
+                for r in 0..3 {
+                    // Along x_b (DOF 6 + c), and x_a (DOF c) negated.
+                    column[6 + c][3 * q + r] = block[(r, c)];
+                    column[c][3 * q + r] = -block[(r, c)];
+                }
+            }
+        }
+        let h = 1e-6;
+        for node in 0..2 {
+            for c in 0..3 {
+                let perturbed = |sign: f64| {
+                    let mut el = *self;
+                    let mut d = Vector3::zeros();
+                    d[c] = sign * h;
+                    if node == 0 {
+                        el.ra = exp_so3_small(&d) * el.ra;
+                    } else {
+                        el.rb = exp_so3_small(&d) * el.rb;
+                    }
+                    el.gradient()
+                };
+                let (plus, minus) = (perturbed(1.0), perturbed(-1.0));
+                let j = 6 * node + 3 + c;
+                for q in 0..4 {
+                    for r in 0..3 {
+                        column[j][3 * q + r] = (plus[q][r] - minus[q][r]) / (2.0 * h);
+                    }
+                }
+            }
+        }
+        column
+    }
+}
+
+/// See [`Element::kinematics`].
+struct Kinematics {
+    phi: Vector3<f64>,
+    w: Vector3<f64>,
+    rm: Matrix3<f64>,
+    exp_half: Matrix3<f64>,
+    jr_half: Matrix3<f64>,
+    jr_inv: Matrix3<f64>,
 }
 
 /// The nodes' state and the solver.
@@ -266,46 +368,15 @@ impl Beam<'_> {
         r
     }
 
-    /// The tangent by central differences of each element's analytic
-    /// gradient (forward differences, half the cost, stall Newton near
-    /// 1e-5 N on strongly bent beams).
+    /// The tangent from each element's gradient derivative (analytic along
+    /// the displacements, central differences of the analytic gradient along
+    /// the rotations: forward differences, half the cost, stall Newton near
+    /// 1e-5 N on strongly bent beams), symmetrised.
     fn tangent(&self) -> BandedSymmetric {
         let n = self.x.len();
         let mut k = BandedSymmetric::zeros(self.free(), 2 * DOF - 1);
-        let l0 = self.model.element_length();
-        let hx = 1e-6 * l0;
-        let hr = 1e-6;
-        let flat = |g: [Vector3<f64>; 4]| {
-            let mut out = [0.0; 12];
-            for (q, v) in g.iter().enumerate() {
-                for c in 0..3 {
-                    out[3 * q + c] = v[c];
-                }
-            }
-            out
-        };
         for e in 0..n - 1 {
-            let mut column = [[0.0; 12]; 12];
-            for j in 0..12 {
-                let (node, kind, c) = (j / 6, (j / 3) % 2, j % 3);
-                let h = if kind == 0 { hx } else { hr };
-                let perturbed = |sign: f64| {
-                    let mut el = self.element(e);
-                    let mut d = Vector3::zeros();
-                    d[c] = sign * h;
-                    match (node, kind) {
-                        (0, 0) => el.xa += d,
-                        (0, _) => el.ra = exp_so3(&d) * el.ra,
-                        (_, 0) => el.xb += d,
-                        _ => el.rb = exp_so3(&d) * el.rb,
-                    }
-                    flat(el.gradient())
-                };
-                let (plus, minus) = (perturbed(1.0), perturbed(-1.0));
-                for i in 0..12 {
-                    column[j][i] = (plus[i] - minus[i]) / (2.0 * h);
-                }
-            }
+            let column = self.element(e).gradient_derivative();
             for i in 0..12 {
                 for j in 0..=i {
                     let (ni, nj) = (e + i / 6, e + j / 6);

@@ -62,6 +62,49 @@ fn the_element_gradient_is_the_energys() {
 }
 
 #[test]
+fn the_element_tangent_is_the_gradients_derivative() {
+    // A strongly bent, stretched and twisted element: the analytic columns
+    // (displacements) and the differenced ones (rotations) against central
+    // differences of the gradient along every DOF.
+    let model = BeamModel::new(100.0, EI);
+    let ra = exp_so3(&Vector3::new(0.4, -0.7, 0.2));
+    let rb = ra * exp_so3(&Vector3::new(0.05, 0.3, -0.25));
+    let el = Element {
+        model: &model,
+        xa: Vector3::new(1.0, -2.0, 0.5),
+        xb: Vector3::new(1.0, -2.0, 0.5) + ra * Vector3::new(1.01, 0.02, -0.015),
+        ra,
+        rb,
+    };
+    let k = el.gradient_derivative();
+    for j in 0..12 {
+        let (node, kind, c) = (j / 6, (j / 3) % 2, j % 3);
+        let h = 1e-6;
+        let g = |sign: f64| {
+            let mut e = el;
+            let mut d = Vector3::zeros();
+            d[c] = sign * h;
+            match (node, kind) {
+                (0, 0) => e.xa += d,
+                (0, _) => e.ra = exp_so3(&d) * e.ra,
+                (_, 0) => e.xb += d,
+                _ => e.rb = exp_so3(&d) * e.rb,
+            }
+            e.gradient()
+        };
+        let (plus, minus) = (g(1.0), g(-1.0));
+        for i in 0..12 {
+            let fd = (plus[i / 3][i % 3] - minus[i / 3][i % 3]) / (2.0 * h);
+            assert!(
+                (fd - k[j][i]).abs() < 1e-5 * (1.0 + fd.abs()),
+                "column {j} row {i}: {} against {fd}",
+                k[j][i]
+            );
+        }
+    }
+}
+
+#[test]
 fn a_tip_moment_bends_an_exact_circular_arc() {
     let length = 100.0;
     for angle in [1.0, std::f64::consts::FRAC_PI_2 * 1.5] {
