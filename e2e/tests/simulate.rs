@@ -118,10 +118,10 @@ fn records_frames_truth_reference_images_and_a_plot_that_agree() {
     e2e::assert_success(&est);
     assert_eq!(json_lines(&est.stdout).len(), frames.len());
     // Robustness on points that came through the images, not from the
-    // solver that made the loads (issue 4). What balance does there today,
-    // told the rig catheter's pre-curved tip: it does not invent force. No
-    // frame exceeds its truth by more than 0.5 N, and the error is no worse
-    // than reporting none (ARCHITECTURE.md: these frames are not yet read).
+    // solver that made the loads (issue 4): balance, told the rig
+    // catheter's pre-curved tip, reads these frames at about half the error
+    // of reporting no force (0.21 N MAE against a 0.40 N truth mean), and
+    // no frame exceeds its truth by more than 1 N (0.81 N at most here).
     let est = run_cathsense(&[
         "estimate",
         "--catheter",
@@ -139,13 +139,13 @@ fn records_frames_truth_reference_images_and_a_plot_that_agree() {
             e["insertion_force"].as_f64().unwrap(),
             t["insertion_force"].as_f64().unwrap(),
         );
-        assert!(e.is_finite() && e <= t + 0.5, "estimate {e} N, truth {t} N");
+        assert!(e.is_finite() && e <= t + 1.0, "estimate {e} N, truth {t} N");
         error += (e - t).abs() / truth.len() as f64;
         truth_mean += t / truth.len() as f64;
     }
     eprintln!("balance on the rig's image points: MAE {error:.3} N, truth mean {truth_mean:.3} N");
     assert!(
-        error <= truth_mean + 0.02,
+        error <= 0.6 * truth_mean,
         "MAE {error} N, truth mean {truth_mean} N"
     );
     // Same seed, same run.

@@ -24,10 +24,16 @@
 //!    noise (or, when larger, the misfit over the fit's effective samples:
 //!    correlated noise), and every force stays significant; report the
 //!    last set that explained more of the measured moment than the one
-//!    before and at least 3/4 of it (`MIN_EXPLAINED`);
-//!    then drop, one at a time, a contact whose removal (the others
-//!    refined) costs less than its BIC price;
-//! 5. solve the final forces by least squares; propagate the noise to an
+//!    before; then drop, one at a time, a contact whose removal (the
+//!    others refined) costs less than its BIC price;
+//! 5. every least-squares solve is the MAP estimate under a zero-mean
+//!    Gaussian prior on each force component ([`CONTACT_FORCE_PRIOR_N`]):
+//!    a ridge of the row variance over the prior's. It replaced a guard
+//!    that refused any set explaining less than 3/4 of the measured
+//!    moment, which kept the rig's image frames from inventing force by
+//!    reading none of them (on the forward-rod frames the guard cost
+//!    accuracy);
+//! 6. solve the final forces; propagate the noise to an
 //!    uncertainty of the insertion force and add the stiffness's relative
 //!    uncertainty.
 //!
@@ -106,16 +112,33 @@ fn stacked(blocks: &[&DMatrix<f64>]) -> DMatrix<f64> {
     DMatrix::from_fn(rows, 2 * blocks.len(), |r, c| blocks[c / 2][(r, c % 2)])
 }
 
-/// Least squares of the stacked blocks; returns (coefficients, RSS).
-/// The normal equations by Cholesky (at most eight unknowns over a few
-/// hundred rows, columns of one scale), QR when they are not positive.
-fn solve(blocks: &[&DMatrix<f64>], rhs: &DVector<f64>) -> Option<(DVector<f64>, f64)> {
+/// The prior on each contact force component, N (1 sigma, zero mean): the
+/// RCI forces the thesis cites stay under 0.3 N (Sec. 3.3, [62]); a
+/// magnitude above 0.6 N then has prior probability exp(-2) = 14 %, above
+/// 1.2 N 0.03 %. It costs a well-measured contact little (its posterior
+/// sigma is 0.01-0.02 N: a shrinkage under 0.5 %) and keeps the balance
+/// from buying a shape error with a pair of large opposite forces, whose
+/// difference is all the points determine (the simulated rig's image
+/// points: 2-12 N pairs without it). 0.5 N read the rig's image frames at
+/// 0.33 N MAE (truth mean 0.40 N), 0.25 N cost the forward-rod frames
+/// 0.003 N.
+pub const CONTACT_FORCE_PRIOR_N: f64 = 0.3;
+
+/// Least squares of the stacked blocks under the ridge `ridge` (the row
+/// variance over the force prior's: the MAP estimate under
+/// [`CONTACT_FORCE_PRIOR_N`]); returns (coefficients, penalised RSS:
+/// misfit plus ridge |x|^2). The normal equations by Cholesky (at most
+/// eight unknowns over a few hundred rows, columns of one scale), QR on
+/// the rows augmented by sqrt(ridge) I when they are not positive.
+fn solve(blocks: &[&DMatrix<f64>], rhs: &DVector<f64>, ridge: f64) -> Option<(DVector<f64>, f64)> {
     if blocks.is_empty() {
         return Some((DVector::zeros(0), rhs.norm_squared()));
     }
     let p = 2 * blocks.len();
     let column = |c: usize| blocks[c / 2].column(c % 2);
-    let gram = DMatrix::from_fn(p, p, |r, c| column(r).dot(&column(c)));
+    let gram = DMatrix::from_fn(p, p, |r, c| {
+        column(r).dot(&column(c)) + if r == c { ridge } else { 0.0 }
+    });
     let projections = DVector::from_fn(p, |r, _| column(r).dot(rhs));
     if let Some(cholesky) = gram.clone().cholesky() {
         let x = cholesky.solve(&projections);
@@ -127,11 +150,21 @@ fn solve(blocks: &[&DMatrix<f64>], rhs: &DVector<f64>) -> Option<(DVector<f64>, 
         }
     }
     let a = stacked(blocks);
-    let b = DMatrix::from_column_slice(rhs.len(), 1, rhs.as_slice());
-    let x = crate::shape::lstsq::solve_qr(a.clone(), b)?
+    let n = rhs.len();
+    let augmented = DMatrix::from_fn(n + p, p, |r, c| {
+        if r < n {
+            a[(r, c)]
+        } else if r - n == c {
+            ridge.sqrt()
+        } else {
+            0.0
+        }
+    });
+    let b = DMatrix::from_fn(n + p, 1, |r, _| if r < n { rhs[r] } else { 0.0 });
+    let x = crate::shape::lstsq::solve_qr(augmented, b)?
         .column(0)
         .into_owned();
-    let rss = (a * &x - rhs).norm_squared();
+    let rss = (a * &x - rhs).norm_squared() + ridge * x.norm_squared();
     Some((x, rss))
 }
 
@@ -157,22 +190,18 @@ fn row_variance_mm2(shape: &Shape, stations: usize) -> f64 {
     noise * noise * stations as f64 / points
 }
 
-/// Fraction of the measured bending moment's sum of squares the contacts
-/// must explain (a coefficient of determination) to be reported.
-const MIN_EXPLAINED: f64 = 0.75;
-
 /// A set of loci the greedy search accepted: loci, their columns, the
 /// position RSS and the moment RSS.
 type Accepted = (Vec<f64>, Vec<DMatrix<f64>>, f64, f64);
 
 /// Refines each locus in turn (two passes of golden-section search within
 /// one candidate `spacing`, at least `min_gap` from the others), keeping a
-/// move only when it lowers the residual.
+/// move only when it lowers `rss_of` (the penalised RSS of a set of blocks).
 fn refine_loci(
     loci: &mut [f64],
     loci_blocks: &mut [DMatrix<f64>],
     column: &dyn Fn(f64) -> DMatrix<f64>,
-    rhs: &DVector<f64>,
+    rss_of: &dyn Fn(&[&DMatrix<f64>]) -> f64,
     spacing: f64,
     s_min: f64,
     min_gap: f64,
@@ -185,7 +214,7 @@ fn refine_loci(
                     .enumerate()
                     .map(|(k, b)| if k == i { trial } else { b })
                     .collect();
-                solve(&set, rhs).map_or(f64::INFINITY, |(_, r)| r)
+                rss_of(&set)
             };
             let mut lo = (loci[i] - spacing).max(s_min + 1e-6);
             let mut hi = (loci[i] + spacing).min(1.0);
@@ -254,6 +283,7 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
     };
     let balance = Balance::measure(shape, ei, &tip_moment, s_from, s_max, j);
     let variance = row_variance_mm2(shape, j);
+    let ridge = variance / (CONTACT_FORCE_PRIOR_N * CONTACT_FORCE_PRIOR_N);
     // A pre-curved tip's rest moment EI u0 over its distal length, in an
     // unknown plane: two free components (the fitted frame turns little
     // along a planar curve).
@@ -308,7 +338,7 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
             loci,
             loci_blocks,
             &weighed,
-            &rhs,
+            &|set| solve(set, &rhs, ridge).map_or(f64::INFINITY, |(_, r)| r),
             spacing,
             options.s_min,
             min_gap,
@@ -363,7 +393,7 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
                 .iter()
                 .chain(std::iter::once(&blocks[c]))
                 .collect();
-            if let Some((_, rss)) = solve(&set, &rhs) {
+            if let Some((_, rss)) = solve(&set, &rhs, ridge) {
                 if step.is_none_or(|(_, r)| rss < r) {
                     step = Some((c, rss));
                 }
@@ -376,7 +406,7 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
         trial_blocks.push(blocks[c].clone());
         refine(&mut trial, &mut trial_blocks);
         let set: Vec<&DMatrix<f64>> = trial_blocks.iter().collect();
-        let Some((x, rss)) = solve(&set, &rhs) else {
+        let Some((x, rss)) = solve(&set, &rhs, ridge) else {
             break;
         };
         // BIC with the variance known: chi-square plus ln(observations)
@@ -405,13 +435,7 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
     // The last set that explained more of the measured curvature than the
     // one before it (an addition may not and the next make up for it: a
     // single load's best fit to a two-load shape; two that do not are a
-    // shape artefact bought with large opposite forces), and at least
-    // `MIN_EXPLAINED` of it: else the shape is not a rod under point
-    // contacts (the simulated rig's image points: curvature the contacts
-    // cannot account for) and the fewer contacts that are kept.
-    while last_good > 0 && accepted[last_good].3 > (1.0 - MIN_EXPLAINED) * unloaded_moment_rss {
-        last_good -= 1;
-    }
+    // shape artefact bought with large opposite forces).
     let (mut loci, mut loci_blocks, mut best_rss, _) = accepted.swap_remove(last_good);
 
     // Backward elimination: a contact whose removal (the rest refined)
@@ -426,7 +450,7 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
             b.remove(k);
             refine(&mut l, &mut b);
             let set: Vec<&DMatrix<f64>> = b.iter().collect();
-            let Some((_, r)) = solve(&set, &rhs) else {
+            let Some((_, r)) = solve(&set, &rhs, ridge) else {
                 continue;
             };
             if (r - best_rss) / sigma2 <= 2.0 * observations.ln()
@@ -444,7 +468,8 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
     // Drop contacts below the resolution, weakest first, refining the rest.
     let (x, rss) = loop {
         let set: Vec<&DMatrix<f64>> = loci_blocks.iter().collect();
-        let (x, rss) = solve(&set, &rhs).unwrap_or((DVector::zeros(2 * loci.len()), best_rss));
+        let (x, rss) =
+            solve(&set, &rhs, ridge).unwrap_or((DVector::zeros(2 * loci.len()), best_rss));
         let weakest = (0..loci.len())
             .map(|k| (k, x[2 * k].hypot(x[2 * k + 1])))
             .filter(|(_, f)| *f < MIN_CONTACT_FORCE_N)
@@ -473,7 +498,7 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
                 &balance.rhs,
                 (x, rss),
                 friction::point_contacts(&balance, &points),
-                |moments| solve(&set, &metric.positions_of(moments)),
+                |moments| solve(&set, &metric.positions_of(moments), ridge),
             );
             (x, rss, friction)
         }

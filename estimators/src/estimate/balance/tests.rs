@@ -76,7 +76,7 @@ fn noise_free_three_loads_are_recovered_to_a_few_millinewtons() {
 }
 
 /// The acceptance test of issue 4 for `balance`. Not met: the estimator
-/// reaches 0.070 N MAE here (0.063 N on the 24 frames of `bench`). The
+/// reaches 0.070 N MAE here (0.062 N on the 24 frames of `bench`). The
 /// target is below what these points carry: the Cramer-Rao bound of the
 /// base force for two or three contacts of unknown loci under 0.35 mm
 /// noise, with the port's position and tangent unknown, is 0.1-0.25 N
