@@ -240,6 +240,55 @@ fn steerable_and_balance_read_the_tip_moment_of_a_steerable_section() {
     }
 }
 
+/// Insertion-force MAE of `estimate` with `flags` on the sample, N.
+fn sample_mae(flags: &[&str]) -> f64 {
+    let mut args = vec!["estimate", "--input", "data/sample-insertion.frames.jsonl"];
+    args.extend(flags);
+    let out = run_cathsense(&args);
+    e2e::assert_success(&out);
+    let truth = std::fs::read_to_string(workspace_root().join("data/sample-insertion.truth.jsonl"))
+        .unwrap();
+    let lines = e2e::json_lines(&out.stdout);
+    assert_eq!(lines.len(), 90);
+    lines
+        .iter()
+        .zip(truth.lines())
+        .map(|(line, truth)| {
+            let truth: serde_json::Value = serde_json::from_str(truth).unwrap();
+            (line["insertion_force"].as_f64().unwrap() - truth["insertion_force"].as_f64().unwrap())
+                .abs()
+        })
+        .sum::<f64>()
+        / 90.0
+}
+
+/// The sample's port is clamped at the origin with tangent +x: told so,
+/// balance reads the sample better than with the port free (0.016 against
+/// 0.022 N); a malformed pose is a usage error naming the field.
+#[test]
+fn a_calibrated_port_pose_sharpens_balance() {
+    let free = sample_mae(&[]);
+    let calibrated = sample_mae(&["--port", "0,0,0,1,0,0"]);
+    eprintln!("sample MAE: port free {free:.4} N, calibrated {calibrated:.4} N");
+    assert!(
+        calibrated < 0.8 * free,
+        "calibrated {calibrated} N, free {free} N"
+    );
+    // A port 3 mm off is a wrong calibration: it costs accuracy.
+    let wrong = sample_mae(&["--port", "0,3,0,1,0,0", "--port-sd", "0.05,0.005"]);
+    assert!(
+        wrong > calibrated,
+        "wrong {wrong} N, calibrated {calibrated} N"
+    );
+    let out = run_cathsense(&["estimate", "--port", "0,0,0,1,0,x", "--input", "-"]);
+    assert_eq!(out.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("--port") && stderr.contains("TZ `x`"),
+        "{stderr}"
+    );
+}
+
 #[test]
 fn bench_estimators_reports_accuracy_and_latency_per_method() {
     let out = run_cathsense(&["bench", "estimators", "--cases", "3", "--json"]);
@@ -252,6 +301,8 @@ fn bench_estimators_reports_accuracy_and_latency_per_method() {
     assert_eq!(
         methods,
         [
+            "balance",
+            "balance",
             "balance",
             "balance",
             "balance",
@@ -272,7 +323,7 @@ fn bench_estimators_reports_accuracy_and_latency_per_method() {
         ]
     );
     // Each through a session on pushed frames, with friction and without.
-    for (k, report) in reports.iter().enumerate().skip(10).take(6) {
+    for (k, report) in reports.iter().enumerate().skip(12).take(6) {
         let cases = report["cases"].as_str().unwrap();
         let expected = if k % 2 == 0 {
             "friction modelled"
@@ -284,12 +335,15 @@ fn bench_estimators_reports_accuracy_and_latency_per_method() {
             "{report}"
         );
     }
-    // balance with --pool-port, then as by default (the port free).
+    // balance with --pool-port, with --port (calibrated), then as by
+    // default (the port free).
     for (k, port) in [
         (0, "port pooled"),
         (1, "port pooled"),
-        (2, "port free"),
-        (3, "port free"),
+        (2, "port calibrated (0.2 mm, 0.02 rad)"),
+        (3, "port calibrated (0.2 mm, 0.02 rad)"),
+        (4, "port free"),
+        (5, "port free"),
     ] {
         assert!(
             reports[k]["cases"].as_str().unwrap().ends_with(port),
@@ -298,7 +352,7 @@ fn bench_estimators_reports_accuracy_and_latency_per_method() {
         );
     }
     // The reproduction says so.
-    assert!(reports[6]["reproduction"]
+    assert!(reports[8]["reproduction"]
         .as_str()
         .unwrap()
         .contains("NOTES.md"));
@@ -311,7 +365,7 @@ fn bench_estimators_reports_accuracy_and_latency_per_method() {
         assert!(r["mae_n"].as_f64().unwrap() <= r["max_error_n"].as_f64().unwrap());
     }
     // The sample insertion, against its recorded truth, as `estimate` gets it.
-    for k in [1, 3] {
+    for k in [1, 3, 5] {
         assert!(
             reports[k]["mae_n"].as_f64().unwrap() < 0.03,
             "{}",
@@ -319,14 +373,14 @@ fn bench_estimators_reports_accuracy_and_latency_per_method() {
         );
     }
     // icord and ifem within the clinical requirement (0.2 N) on the sample.
-    for k in [5, 9] {
+    for k in [7, 11] {
         assert!(
             reports[k]["mae_n"].as_f64().unwrap() < 0.2,
             "{}",
             reports[k]
         );
     }
-    assert_eq!(reports[16]["count"], 12);
+    assert_eq!(reports[18]["count"], 12);
 }
 
 #[test]

@@ -10,8 +10,8 @@ use estimators::estimate::icord::{self, IcordOptions};
 use estimators::estimate::icord_published::{self, PublishedIcordOptions};
 use estimators::estimate::ifem::{self, IfemOptions};
 use estimators::estimate::ifem_published::{self, PublishedIfemOptions};
-use estimators::estimate::session::{Session, SessionMethod};
-use estimators::estimate::{steerable, ForceEstimate};
+use estimators::estimate::session::{PortSource, Session, SessionMethod};
+use estimators::estimate::{steerable, ForceEstimate, PortPrior};
 use estimators::shape::{fit, FitOptions};
 use estimators::synthetic::{
     loaded_catheter, pushed_catheter, random_spec, steerable_section, STEREO_NOISE_MM,
@@ -259,7 +259,7 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
     let pooled_session = || {
         let mut session =
             Session::new(SessionMethod::Balance, ei, runway.stiffness_rel_uncertainty);
-        session.pool_port = true;
+        session.port_source = PortSource::Pooled;
         session
     };
     let session = RefCell::new(pooled_session());
@@ -270,6 +270,27 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
     *session.borrow_mut() = pooled_session();
     if let Some(mut sample) = sample_cases("balance", pooled, &args)? {
         sample.cases += ", port pooled";
+        reports.push(sample);
+    }
+    // balance with `--port`: the clamp's pose (both sets are clamped at the
+    // origin with tangent +x) as a calibration of `--port-sd`'s default
+    // 1-sigma.
+    let calibrated_options = BalanceOptions {
+        port: Some(PortPrior {
+            position_mm: nalgebra::Vector3::zeros(),
+            tangent: nalgebra::Vector3::x(),
+            position_sd_mm: 0.2,
+            tangent_sd_rad: 0.02,
+        }),
+        ..balance_options.clone()
+    };
+    let calibrated: Estimator = &|shape| balance::estimate(shape, &calibrated_options);
+    let calibrated_note = ", port calibrated (0.2 mm, 0.02 rad)";
+    let mut rod = forward_rod_cases("balance", calibrated, ei, &args)?;
+    rod.cases += calibrated_note;
+    reports.push(rod);
+    if let Some(mut sample) = sample_cases("balance", calibrated, &args)? {
+        sample.cases += calibrated_note;
         reports.push(sample);
     }
     for (method, estimate) in [

@@ -452,8 +452,21 @@ pub struct EstimateArgs {
     /// jumps restarts the pool). On forward-rod frames through one clamp
     /// the error falls by 5-25 %; on the simulated rig's image points the
     /// pooled tangent is biased and it hurts: off by default.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "port")]
     pub pool_port: bool,
+    /// The port's calibrated pose (balance), "X,Y,Z,TX,TY,TZ": its position
+    /// (mm, world frame) and the catheter's tangent there (any length), an
+    /// introducer fixed to the table and measured once; a prior on every
+    /// frame with the 1-sigma of `--port-sd`. The sample insertion's port:
+    /// 0,0,0,1,0,0. With the default 1-sigma it takes `bench estimators`'
+    /// errors from 0.062 to 0.056 N (forward-rod frames) and 0.022 to
+    /// 0.016 N (the sample).
+    #[arg(long, value_name = "X,Y,Z,TX,TY,TZ", value_parser = parse_port)]
+    pub port: Option<PortPose>,
+    /// 1-sigma of the calibrated port pose, "MM,RAD": per position axis and
+    /// per tilt of the tangent.
+    #[arg(long, value_name = "MM,RAD", default_value = "0.2,0.02", value_parser = parse_port_sd, requires = "port")]
+    pub port_sd: (f64, f64),
     /// A pre-curved tip, "LENGTH_MM,ANGLE_DEG" (balance): the distal
     /// LENGTH_MM bent by ANGLE_DEG at rest, in a plane the estimator finds;
     /// its rest curvature is not a load. The simulated rig's catheter:
@@ -695,6 +708,57 @@ fn parse_friction(text: &str) -> Result<f64, String> {
     Ok(mu)
 }
 
+/// A port's calibrated pose: position (mm) and unit tangent.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PortPose {
+    pub position_mm: nalgebra::Vector3<f64>,
+    pub tangent: nalgebra::Vector3<f64>,
+}
+
+/// Comma-separated finite numbers, exactly `names.len()` of them, each
+/// error naming the field.
+fn numbers<const N: usize>(text: &str, names: [&str; N]) -> Result<[f64; N], String> {
+    let parts: Vec<&str> = text.split(',').map(str::trim).collect();
+    if parts.len() != N {
+        return Err(format!(
+            "expected {} ({N} numbers), got `{text}`",
+            names.join(",")
+        ));
+    }
+    let mut out = [0.0; N];
+    for (k, (part, name)) in parts.iter().zip(names).enumerate() {
+        out[k] = part
+            .parse::<f64>()
+            .ok()
+            .filter(|v| v.is_finite())
+            .ok_or_else(|| format!("{name} `{part}` is not a number"))?;
+    }
+    Ok(out)
+}
+
+fn parse_port(text: &str) -> Result<PortPose, String> {
+    let [x, y, z, tx, ty, tz] = numbers(text, ["X", "Y", "Z", "TX", "TY", "TZ"])?;
+    let tangent = nalgebra::Vector3::new(tx, ty, tz);
+    let norm = tangent.norm();
+    if norm == 0.0 {
+        return Err(
+            "the tangent TX,TY,TZ is zero: give the catheter's direction at the port".into(),
+        );
+    }
+    Ok(PortPose {
+        position_mm: nalgebra::Vector3::new(x, y, z),
+        tangent: tangent / norm,
+    })
+}
+
+fn parse_port_sd(text: &str) -> Result<(f64, f64), String> {
+    let [mm, rad] = numbers(text, ["MM", "RAD"])?;
+    if !(mm > 0.0 && rad > 0.0) {
+        return Err(format!("MM and RAD are 1-sigma, positive; got {mm}, {rad}"));
+    }
+    Ok((mm, rad))
+}
+
 fn parse_tip_curve(text: &str) -> Result<estimators::catheter::TipCurve, String> {
     let parts: Vec<&str> = text.split(',').map(str::trim).collect();
     let [length, angle] = parts.as_slice() else {
@@ -773,6 +837,36 @@ mod tests {
                 .unwrap_err()
                 .to_string();
             assert!(error.contains(says), "{bad}: {error}");
+        }
+    }
+
+    #[test]
+    fn estimate_reads_a_calibrated_port_and_names_what_is_wrong() {
+        let cli =
+            Cli::try_parse_from(["cathsense", "estimate", "--port", "1, 2, 3, 0, 0, 2"]).unwrap();
+        let Command::Estimate(args) = cli.command else {
+            panic!("parsed as estimate")
+        };
+        let port = args.port.unwrap();
+        assert_eq!(port.position_mm, nalgebra::Vector3::new(1.0, 2.0, 3.0));
+        assert_eq!(port.tangent, nalgebra::Vector3::z());
+        assert_eq!(args.port_sd, (0.2, 0.02));
+        for (flags, says) in [
+            (&["--port", "0,0,0,1,0"][..], "X,Y,Z,TX,TY,TZ"),
+            (&["--port", "0,0,q,1,0,0"], "Z `q`"),
+            (&["--port", "0,0,0,0,0,0"], "tangent"),
+            (&["--port", "0,0,0,1,0,0", "--port-sd", "0.1"], "MM,RAD"),
+            (
+                &["--port", "0,0,0,1,0,0", "--port-sd", "0.1,-1"],
+                "positive",
+            ),
+            (&["--port-sd", "0.1,0.01"], "--port"),
+            (&["--port", "0,0,0,1,0,0", "--pool-port"], "--pool-port"),
+        ] {
+            let error = Cli::try_parse_from(["cathsense", "estimate"].iter().chain(flags))
+                .unwrap_err()
+                .to_string();
+            assert!(error.contains(says), "{flags:?}: {error}");
         }
     }
 

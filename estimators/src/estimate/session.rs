@@ -8,6 +8,7 @@ use super::balance::{self, BalanceOptions};
 use super::friction::Friction;
 use super::icord::{self, IcordOptions};
 use super::ifem::{self, IfemOptions};
+use super::moment_balance::PortPrior;
 use super::port::PortPool;
 use super::ForceEstimate;
 use crate::shape::Shape;
@@ -21,6 +22,20 @@ pub enum SessionMethod {
     Ifem,
 }
 
+/// What balance knows of the port's pose.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum PortSource {
+    /// Nothing: the fitted segment's position and tangent at s = 0 are free
+    /// (the default).
+    Free,
+    /// A fixed port, its pose pooled over the frames so far
+    /// ([`PortPool`]).
+    Pooled,
+    /// A fixed port whose pose was calibrated (an introducer clamped to the
+    /// table, measured once): a prior every frame.
+    Calibrated(PortPrior),
+}
+
 /// An estimator with the history it needs.
 #[derive(Debug, Clone)]
 pub struct Session {
@@ -32,11 +47,11 @@ pub struct Session {
     pub ifem: IfemOptions,
     /// Kinetic friction coefficient; None: frictionless contacts.
     pub friction_mu: Option<f64>,
-    /// Whether the port is taken as fixed and its pose pooled (balance;
+    /// What balance knows of the port's pose (free by default; pooling is
     /// off by default: a fitted centerline's proximal end is biased by how
     /// the catheter bends, and on the simulated rig's sparse image points
     /// the pooled prior is wrong enough to make forces).
-    pub pool_port: bool,
+    pub port_source: PortSource,
     port: PortPool,
     /// The previous frame: its time (s), shape and inserted length (mm).
     previous: Option<(f64, Shape, Option<f64>)>,
@@ -53,7 +68,7 @@ impl Session {
             icord: IcordOptions::new(ei_nmm2, ei_rel_uncertainty),
             ifem: IfemOptions::new(ei_nmm2, ei_rel_uncertainty),
             friction_mu: None,
-            pool_port: false,
+            port_source: PortSource::Free,
             port: PortPool::new(),
             previous: None,
         }
@@ -84,10 +99,10 @@ impl Session {
             SessionMethod::Balance => {
                 let mut options = self.balance.clone();
                 options.tip_moment_nmm = tip_moment_nmm;
-                options.port = if self.pool_port {
-                    self.port.prior()
-                } else {
-                    None
+                options.port = match self.port_source {
+                    PortSource::Free => None,
+                    PortSource::Pooled => self.port.prior(),
+                    PortSource::Calibrated(prior) => Some(prior),
                 };
                 options.friction = friction;
                 balance::estimate(shape, &options)
@@ -138,7 +153,7 @@ mod tests {
         let options = BalanceOptions::new(EI, 0.034);
         let mut free = Session::new(SessionMethod::Balance, EI, 0.034);
         let mut pooled = free.clone();
-        pooled.pool_port = true;
+        pooled.port_source = PortSource::Pooled;
         for (k, shape) in frames.iter().enumerate() {
             let t = 0.05 * k as f64;
             let plain = balance::estimate(shape, &options);
