@@ -33,6 +33,15 @@ fn simulate(out: &Path, images: bool) {
     e2e::assert_success(&run);
 }
 
+/// Mean recorded insertion force of the truth lines, N.
+fn truth_mean(truth: &[serde_json::Value]) -> f64 {
+    truth
+        .iter()
+        .map(|t| t["insertion_force"].as_f64().unwrap())
+        .sum::<f64>()
+        / truth.len() as f64
+}
+
 #[test]
 fn records_frames_truth_reference_images_and_a_plot_that_agree() {
     let dir = tempfile::tempdir().unwrap();
@@ -121,33 +130,47 @@ fn records_frames_truth_reference_images_and_a_plot_that_agree() {
     // solver that made the loads (issue 4): balance, told the rig
     // catheter's pre-curved tip, reads these frames at about half the error
     // of reporting no force (0.21 N MAE against a 0.40 N truth mean), and
-    // no frame exceeds its truth by more than 1 N (0.81 N at most here).
-    let est = run_cathsense(&[
-        "estimate",
-        "--catheter",
-        "runway-6fr",
-        "--tip-curve",
-        "30,60",
-        "--input",
-        frames_path.to_str().unwrap(),
-    ]);
-    e2e::assert_success(&est);
-    let estimates = json_lines(&est.stdout);
-    let (mut error, mut truth_mean) = (0.0, 0.0);
-    for (e, t) in estimates.iter().zip(&truth) {
-        let (e, t) = (
-            e["insertion_force"].as_f64().unwrap(),
-            t["insertion_force"].as_f64().unwrap(),
-        );
-        assert!(e.is_finite() && e <= t + 1.0, "estimate {e} N, truth {t} N");
-        error += (e - t).abs() / truth.len() as f64;
-        truth_mean += t / truth.len() as f64;
+    // no frame exceeds its truth by more than 1 N (0.81 N at most here);
+    // told the phantom's port pose too (run.json), within the clinical
+    // requirement (0.2 N; 0.135 N here).
+    let run: serde_json::Value = serde_json::from_slice(&read("run.json")).unwrap();
+    let port = &run["phantom"]["port"];
+    let pose: Vec<String> = ["position_mm", "direction"]
+        .iter()
+        .flat_map(|key| port[key].as_array().unwrap().iter())
+        .map(|v| v.as_f64().unwrap().to_string())
+        .collect();
+    assert_eq!(pose.len(), 6, "{port}");
+    let pose = pose.join(",");
+    for (port_flags, mae_at_most) in [
+        (&[][..], 0.6 * truth_mean(&truth)),
+        (&["--port", pose.as_str()][..], 0.2),
+    ] {
+        let mut args = vec![
+            "estimate",
+            "--catheter",
+            "runway-6fr",
+            "--tip-curve",
+            "30,60",
+            "--input",
+            frames_path.to_str().unwrap(),
+        ];
+        args.extend(port_flags);
+        let est = run_cathsense(&args);
+        e2e::assert_success(&est);
+        let estimates = json_lines(&est.stdout);
+        let mut error = 0.0;
+        for (e, t) in estimates.iter().zip(&truth) {
+            let (e, t) = (
+                e["insertion_force"].as_f64().unwrap(),
+                t["insertion_force"].as_f64().unwrap(),
+            );
+            assert!(e.is_finite() && e <= t + 1.0, "estimate {e} N, truth {t} N");
+            error += (e - t).abs() / truth.len() as f64;
+        }
+        eprintln!("balance on the rig's image points {port_flags:?}: MAE {error:.3} N, truth mean {:.3} N", truth_mean(&truth));
+        assert!(error <= mae_at_most, "MAE {error} N {port_flags:?}");
     }
-    eprintln!("balance on the rig's image points: MAE {error:.3} N, truth mean {truth_mean:.3} N");
-    assert!(
-        error <= 0.6 * truth_mean,
-        "MAE {error} N, truth mean {truth_mean} N"
-    );
     // Same seed, same run.
     let again = dir.path().join("again");
     simulate(&again, false);

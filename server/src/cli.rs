@@ -17,6 +17,9 @@ pub struct Cli {
     pub command: Command,
 }
 
+// Parsed once per run: the size of the largest variant (serve's many
+// devices) costs nothing, and boxing it would only add indirection.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// Run the live pipeline and the console at http://ADDR/.
@@ -69,7 +72,7 @@ pub enum Command {
     /// contacts [{s, position mm, force N, friction N, length_mm,
     /// slipping}], robot {insertion_mm, rotation_deg}), reference.jsonl (the
     /// simulated ATI Mini40 under the phantom, N), images/ with --images,
-    /// run.json (phantom with sources, catheter, cameras, seed, timings) and
+    /// run.json (phantom with its port pose and sources, catheter, cameras, seed, timings) and
     /// force_trace.png. Deterministic for a given seed.
     Simulate(SimulateArgs),
     /// TorMag haptic brake tools (thesis Ch. 7).
@@ -454,19 +457,8 @@ pub struct EstimateArgs {
     /// pooled tangent is biased and it hurts: off by default.
     #[arg(long, conflicts_with = "port")]
     pub pool_port: bool,
-    /// The port's calibrated pose (balance), "X,Y,Z,TX,TY,TZ": its position
-    /// (mm, world frame) and the catheter's tangent there (any length), an
-    /// introducer fixed to the table and measured once; a prior on every
-    /// frame with the 1-sigma of `--port-sd`. The sample insertion's port:
-    /// 0,0,0,1,0,0. With the default 1-sigma it takes `bench estimators`'
-    /// errors from 0.062 to 0.056 N (forward-rod frames) and 0.022 to
-    /// 0.016 N (the sample).
-    #[arg(long, value_name = "X,Y,Z,TX,TY,TZ", value_parser = parse_port)]
-    pub port: Option<PortPose>,
-    /// 1-sigma of the calibrated port pose, "MM,RAD": per position axis and
-    /// per tilt of the tangent.
-    #[arg(long, value_name = "MM,RAD", default_value = "0.2,0.02", value_parser = parse_port_sd, requires = "port")]
-    pub port_sd: (f64, f64),
+    #[command(flatten)]
+    pub port: PortArgs,
     /// A pre-curved tip, "LENGTH_MM,ANGLE_DEG" (balance): the distal
     /// LENGTH_MM bent by ANGLE_DEG at rest, in a plane the estimator finds;
     /// its rest curvature is not a load. The simulated rig's catheter:
@@ -616,6 +608,10 @@ pub struct ServeArgs {
     /// 0.28). 0: frictionless.
     #[arg(long, default_value_t = 0.0, value_name = "MU", value_parser = parse_friction)]
     pub friction: f64,
+    /// The port's calibrated pose for the live balance (with `--rig`, the
+    /// phantom's port unless given).
+    #[command(flatten)]
+    pub port: PortArgs,
 
     /// The interlock's insertion-force limit, N: insertion holds above it,
     /// or when estimates are stale or invalid, until the operator resumes.
@@ -706,6 +702,36 @@ fn parse_friction(text: &str) -> Result<f64, String> {
         return Err(format!("a friction coefficient is in [0, 2), got {mu}"));
     }
     Ok(mu)
+}
+
+/// A calibrated port pose (`estimate`, `serve`).
+#[derive(Debug, Clone, PartialEq, clap::Args)]
+pub struct PortArgs {
+    /// The port's calibrated pose (balance), "X,Y,Z,TX,TY,TZ": its position
+    /// (mm, world frame) and the catheter's tangent there (any length), an
+    /// introducer fixed to the table and measured once; a prior on every
+    /// frame with the 1-sigma of `--port-sd`. The sample insertion's port:
+    /// 0,0,0,1,0,0. With the default 1-sigma it takes `bench estimators`'
+    /// errors from 0.062 to 0.056 N (forward-rod frames) and 0.022 to
+    /// 0.016 N (the sample).
+    #[arg(long, value_name = "X,Y,Z,TX,TY,TZ", value_parser = parse_port)]
+    pub port: Option<PortPose>,
+    /// 1-sigma of the calibrated port pose, "MM,RAD": per position axis and
+    /// per tilt of the tangent.
+    #[arg(long, value_name = "MM,RAD", default_value = "0.2,0.02", value_parser = parse_port_sd, requires = "port")]
+    pub port_sd: (f64, f64),
+}
+
+impl PortArgs {
+    /// The prior balance weighs the port's pose with, if a pose was given.
+    pub fn prior(&self) -> Option<estimators::estimate::PortPrior> {
+        self.port.map(|pose| estimators::estimate::PortPrior {
+            position_mm: pose.position_mm,
+            tangent: pose.tangent,
+            position_sd_mm: self.port_sd.0,
+            tangent_sd_rad: self.port_sd.1,
+        })
+    }
 }
 
 /// A port's calibrated pose: position (mm) and unit tangent.
@@ -847,10 +873,26 @@ mod tests {
         let Command::Estimate(args) = cli.command else {
             panic!("parsed as estimate")
         };
-        let port = args.port.unwrap();
+        let port = args.port.port.unwrap();
         assert_eq!(port.position_mm, nalgebra::Vector3::new(1.0, 2.0, 3.0));
         assert_eq!(port.tangent, nalgebra::Vector3::z());
-        assert_eq!(args.port_sd, (0.2, 0.02));
+        assert_eq!(args.port.port_sd, (0.2, 0.02));
+        let prior = args.port.prior().unwrap();
+        assert_eq!((prior.position_sd_mm, prior.tangent_sd_rad), (0.2, 0.02));
+        // serve takes the same pose for its live balance.
+        let cli = Cli::try_parse_from([
+            "cathsense",
+            "serve",
+            "--port",
+            "60,0,0,0,0,1",
+            "--port-sd",
+            "0.1,0.01",
+        ])
+        .unwrap();
+        let Command::Serve(args) = cli.command else {
+            panic!("parsed as serve")
+        };
+        assert_eq!(args.port.prior().unwrap().tangent_sd_rad, 0.01);
         for (flags, says) in [
             (&["--port", "0,0,0,1,0"][..], "X,Y,Z,TX,TY,TZ"),
             (&["--port", "0,0,q,1,0,0"], "Z `q`"),

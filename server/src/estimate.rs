@@ -7,7 +7,7 @@ use estimators::estimate::balance::BalanceOptions;
 use estimators::estimate::icord_published::{self, PublishedIcordOptions};
 use estimators::estimate::ifem_published::{self, PublishedIfemOptions};
 use estimators::estimate::session::{PortSource, Session, SessionMethod};
-use estimators::estimate::{steerable, Contact, ForceEstimate, PortPrior};
+use estimators::estimate::{steerable, Contact, ForceEstimate};
 use estimators::shape::{self, FitOptions};
 use nalgebra::{Vector2, Vector3};
 use serde::Serialize;
@@ -209,13 +209,8 @@ pub fn run(args: EstimateArgs) -> Result<(), String> {
     };
     let mut session = Session::new(session_method, options.ei_nmm2, options.ei_rel_uncertainty);
     session.friction_mu = (args.friction > 0.0).then_some(args.friction);
-    session.port_source = match args.port {
-        Some(pose) => PortSource::Calibrated(PortPrior {
-            position_mm: pose.position_mm,
-            tangent: pose.tangent,
-            position_sd_mm: args.port_sd.0,
-            tangent_sd_rad: args.port_sd.1,
-        }),
+    session.port_source = match args.port.prior() {
+        Some(prior) => PortSource::Calibrated(prior),
         None if args.pool_port => PortSource::Pooled,
         None => PortSource::Free,
     };

@@ -206,6 +206,13 @@ impl Pipeline {
         self
     }
 
+    /// The port's calibrated pose as the live balance's prior (the rig's
+    /// phantom port, or `serve --port`).
+    pub fn with_port(mut self, prior: estimators::estimate::PortPrior) -> Pipeline {
+        self.session.port_source = estimators::estimate::session::PortSource::Calibrated(prior);
+        self
+    }
+
     /// Kinetic friction coefficient of the contacts (every live estimator;
     /// 0: frictionless).
     pub fn with_friction(mut self, mu: f64) -> Pipeline {

@@ -322,6 +322,22 @@ async fn serve(
         // balance is told, so its rest curvature is not read as a load.
         pipeline = pipeline.with_tip_curve(devices::rig::plugin::SCENARIO_TIP);
     }
+    // The port's pose: as given, else the rig's phantom port (its
+    // introducer, calibrated with the cameras), else free.
+    let port = args.port.prior().or_else(|| {
+        rig_present.then(|| {
+            let phantom = devices::rig::phantom::Phantom::thesis();
+            estimators::estimate::PortPrior {
+                position_mm: phantom.port_mm,
+                tangent: phantom.port_direction.normalize(),
+                position_sd_mm: args.port.port_sd.0,
+                tangent_sd_rad: args.port.port_sd.1,
+            }
+        })
+    });
+    if let Some(prior) = port {
+        pipeline = pipeline.with_port(prior);
+    }
     if let Some(rx) = wrist {
         pipeline = pipeline.with_wrist(rx);
     }

@@ -210,7 +210,7 @@ pub fn run(args: SimulateArgs) -> Result<(), String> {
         "frames_written": written,
         "frames_failed": failures.len(),
         "failures": failures.iter().take(20).collect::<Vec<_>>(),
-        "phantom": {"name": phantom.spec.name, "description": phantom.spec.description, "frame": phantom.spec.frame, "sources": phantom.spec.sources},
+        "phantom": {"name": phantom.spec.name, "description": phantom.spec.description, "frame": phantom.spec.frame, "sources": phantom.spec.sources, "port": {"position_mm": phantom.port_mm.as_slice(), "direction": phantom.port_direction.normalize().as_slice()}},
         "catheter": catheter,
         "simulation": config,
         "cameras": {
