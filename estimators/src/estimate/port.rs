@@ -8,8 +8,9 @@
 //!
 //! Why it matters: with the port's position and tangent free, the proximal
 //! rigid motion soaks up what distinguishes one contact pattern from
-//! another (the Cramer-Rao bound of the base force for two or three
-//! contacts under 0.35 mm noise is 0.1-0.25 N free, 0.035-0.07 N clamped);
+//! another (on the balance acceptance frames the Cramer-Rao bound of the
+//! insertion force gives an efficient estimator 0.041 N MAE with the port
+//! free, 0.012 N with it known: `balance/tests.rs`);
 //! `balance` weighs the prior in its position misfit.
 //!
 //! A port that moves (the proximal end leaves the view, the introducer is

@@ -76,12 +76,12 @@ fn noise_free_three_loads_are_recovered_to_a_few_millinewtons() {
 }
 
 /// The acceptance test of issue 4 for `balance`. Not met: the estimator
-/// reaches 0.070 N MAE here (0.062 N on the 24 frames of `bench`). The
-/// target is below what these points carry: the Cramer-Rao bound of the
-/// base force for two or three contacts of unknown loci under 0.35 mm
-/// noise, with the port's position and tangent unknown, is 0.1-0.25 N
-/// (small-deflection Green's functions, 400 points; 0.035-0.07 N with
-/// the port clamped at a known pose). Run with `--ignored`.
+/// reaches 0.070 N MAE here (0.062 N on the 24 frames of `bench`). With
+/// the port's pose free the target is below what these points carry (the
+/// Cramer-Rao bound's efficient MAE is 0.041 N: the test at the end of
+/// this file);
+/// with it known the bound is 0.012 N and balance reaches 0.035 N (told
+/// the pose to 0.01 mm / 0.001 rad). Run with `--ignored`.
 #[test]
 #[ignore = "issue 4 acceptance target, not met: MAE 0.070 N of 0.03 N"]
 fn stereo_noise_with_one_to_three_contacts_stays_within_30_millinewtons() {
@@ -263,4 +263,177 @@ fn a_pre_curved_tip_at_rest_is_not_a_load() {
             naive.insertion_force_n
         );
     }
+}
+
+/// The Cramer-Rao bound (1 sigma, N) of the insertion force |sum F_k| from
+/// `points` points with independent per-axis Gaussian noise `noise_mm`, for
+/// the loads `spec` on a `length_mm` segment: the Fisher information of the
+/// forward rod's sampled positions in each load's two normal components
+/// and its locus (a tip load's locus taken as known), and with `port_free`
+/// the port's position and tangent tilt as nuisance (a rigid motion of the
+/// points). The points' arc lengths are taken as known (information the
+/// estimator does not have): a lower bound of the bound.
+fn insertion_force_crb_n(length_mm: f64, spec: &[LoadSpec], port_free: bool) -> f64 {
+    use crate::rod::{solve_clamped, PointLoad, RodLoads, RodProperties};
+    use nalgebra::{DMatrix, Rotation3};
+    let points = 400;
+    let truth = loaded_catheter(length_mm, EI, spec, None, points, 0).unwrap();
+    let props = RodProperties {
+        length_mm,
+        ei_nmm2: EI,
+        gj_nmm2: EI / 1.395,
+    };
+    // Each load: its normal basis at the solved shape and whether its
+    // locus is a parameter.
+    let tangent = |s: f64| {
+        let h = 0.01;
+        (truth.rod.position_at((s + h).min(length_mm)) - truth.rod.position_at((s - h).max(0.0)))
+            .normalize()
+    };
+    struct Load {
+        s: f64,
+        n2: Vector3<f64>,
+        n3: Vector3<f64>,
+        a: f64,
+        b: f64,
+        locus_free: bool,
+    }
+    let loads: Vec<Load> = truth
+        .loads
+        .iter()
+        .map(|l| {
+            let t = tangent(l.s_mm);
+            let n2 = t.cross(&Vector3::z()).normalize();
+            let n3 = t.cross(&n2);
+            Load {
+                s: l.s_mm,
+                n2,
+                n3,
+                a: l.force_n.dot(&n2),
+                b: l.force_n.dot(&n3),
+                locus_free: l.s_mm < length_mm - 1e-9,
+            }
+        })
+        .collect();
+    // The sampled points for perturbed parameters (loads as dead forces).
+    let sample = |loads: &[Load]| -> Vec<Vector3<f64>> {
+        let rod_loads = RodLoads {
+            points: loads
+                .iter()
+                .map(|l| PointLoad {
+                    s_mm: l.s,
+                    force_n: l.n2 * l.a + l.n3 * l.b,
+                })
+                .collect(),
+            ..RodLoads::default()
+        };
+        let rod = solve_clamped(
+            &props,
+            Vector3::zeros(),
+            Rotation3::identity(),
+            &rod_loads,
+            400,
+        )
+        .unwrap();
+        (0..points)
+            .map(|j| rod.position_at(length_mm * j as f64 / (points - 1) as f64))
+            .collect()
+    };
+    let perturbed = |k: usize, which: usize, h: f64| {
+        let mut copy: Vec<Load> = loads
+            .iter()
+            .map(|l| Load {
+                n2: l.n2,
+                n3: l.n3,
+                ..*l
+            })
+            .collect();
+        match which {
+            0 => copy[k].a += h,
+            1 => copy[k].b += h,
+            _ => copy[k].s += h,
+        }
+        sample(&copy)
+    };
+    let mut columns: Vec<Vec<Vector3<f64>>> = Vec::new();
+    let mut gradient = Vec::new();
+    let total: Vector3<f64> = truth.loads.iter().map(|l| l.force_n).sum();
+    let direction = total.normalize();
+    for (k, load) in loads.iter().enumerate() {
+        for which in 0..3 {
+            if which == 2 && !load.locus_free {
+                continue;
+            }
+            let h = if which == 2 { 0.05 } else { 1e-3 };
+            let (plus, minus) = (perturbed(k, which, h), perturbed(k, which, -h));
+            columns.push(
+                plus.iter()
+                    .zip(&minus)
+                    .map(|(p, m)| (p - m) / (2.0 * h))
+                    .collect(),
+            );
+            gradient.push(match which {
+                0 => direction.dot(&load.n2),
+                1 => direction.dot(&load.n3),
+                _ => 0.0,
+            });
+        }
+    }
+    if port_free {
+        let at_truth = sample(&loads);
+        for axis in [Vector3::x(), Vector3::y(), Vector3::z()] {
+            columns.push(vec![axis; points]);
+            gradient.push(0.0);
+        }
+        for axis in [Vector3::y(), Vector3::z()] {
+            columns.push(at_truth.iter().map(|p| axis.cross(p)).collect());
+            gradient.push(0.0);
+        }
+    }
+    let p = columns.len();
+    let weight = STEREO_NOISE_MM.map(|s| 1.0 / (s * s));
+    let fisher = DMatrix::from_fn(p, p, |r, c| {
+        (0..points)
+            .map(|j| {
+                (0..3)
+                    .map(|x| columns[r][j][x] * columns[c][j][x] * weight[x])
+                    .sum::<f64>()
+            })
+            .sum()
+    });
+    let g = nalgebra::DVector::from_vec(gradient);
+    let covariance = fisher.cholesky().expect("identifiable").inverse();
+    g.dot(&(&covariance * &g)).sqrt()
+}
+
+/// What the acceptance frames carry: the Cramer-Rao bound of the insertion
+/// force on the 12 cases of the acceptance test below. With the port's pose
+/// free an efficient unbiased estimator's mean absolute error
+/// (sqrt(2 / pi) sigma) is 0.041 N, above the issue's 0.03 N: a near-port
+/// load's bend is what a free port tangent absorbs (0.061 N for one 0.21 N
+/// load at 34 % of the length, 0.009 N with the port known). With the port
+/// known it is 0.012 N: that target is a calibrated port's.
+#[test]
+fn the_acceptance_frames_bound_an_unbiased_estimator_above_30_mn_only_with_the_port_free() {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(42);
+    let (mut free, mut known) = (Vec::new(), Vec::new());
+    for case_index in 0..12 {
+        let spec = random_spec(&mut rng, 60.0, 1 + case_index % 3);
+        free.push(insertion_force_crb_n(60.0, &spec, true));
+        known.push(insertion_force_crb_n(60.0, &spec, false));
+        eprintln!(
+            "case {case_index}: {} loads, CRB sigma port free {:.4} N, port known {:.4} N",
+            spec.len(),
+            free[case_index],
+            known[case_index]
+        );
+        // The port's pose is information: knowing it never loosens the bound.
+        assert!(known[case_index] <= free[case_index] * (1.0 + 1e-9));
+    }
+    let mae =
+        |v: &[f64]| (2.0 / std::f64::consts::PI).sqrt() * v.iter().sum::<f64>() / v.len() as f64;
+    let (free, known) = (mae(&free), mae(&known));
+    eprintln!("efficient unbiased MAE: port free {free:.4} N, port known {known:.4} N");
+    assert!(free > 0.03, "port free: {free} N");
+    assert!(known < 0.03, "port known: {known} N");
 }
