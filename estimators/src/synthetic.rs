@@ -78,8 +78,16 @@ pub fn loaded_catheter(
     })
 }
 
-/// `points` points evenly spaced in arc length over the rod's first
-/// `upto_mm`, each with Gaussian noise of `noise_mm` per axis from `rng`.
+/// `points` positions evenly spaced in arc length over the rod's first
+/// `upto_mm`, mm.
+pub(crate) fn positions_along(rod: &RodSolution, upto_mm: f64, points: usize) -> Vec<Vector3<f64>> {
+    (0..points)
+        .map(|j| rod.position_at(upto_mm * j as f64 / (points - 1) as f64))
+        .collect()
+}
+
+/// [`positions_along`], each with Gaussian noise of `noise_mm` per axis
+/// from `rng`.
 fn sample_points(
     rod: &RodSolution,
     upto_mm: f64,
@@ -88,9 +96,9 @@ fn sample_points(
     rng: &mut impl Rng,
 ) -> Vec<[f64; 3]> {
     let gauss = Normal::new(0.0, 1.0).expect("unit normal");
-    (0..points)
-        .map(|j| {
-            let p = rod.position_at(upto_mm * j as f64 / (points - 1) as f64);
+    positions_along(rod, upto_mm, points)
+        .into_iter()
+        .map(|p| {
             let n = noise_mm.map_or([0.0; 3], |s| [0, 1, 2].map(|k| s[k] * gauss.sample(rng)));
             [p.x + n[0], p.y + n[1], p.z + n[2]]
         })
@@ -167,9 +175,19 @@ pub fn pushed_catheter(
     })
 }
 
-/// 1 to `max_contacts` loads of 0.05-0.5 N at least 15 % of the length
+/// `count` load sets from `seed` for a `length_mm` segment, cycling through
+/// one, two and three contacts ([`random_spec`]'s loads): the cases of the
+/// estimator tests and `bench estimators`.
+pub fn random_specs(seed: u64, count: usize, length_mm: f64) -> Vec<Vec<LoadSpec>> {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    (0..count)
+        .map(|k| random_spec(&mut rng, length_mm, 1 + k % 3))
+        .collect()
+}
+
+/// `contacts` loads of 0.05-0.5 N at least 15 % of the length
 /// apart in the distal 70 % (the tip in half the cases), random directions.
-pub fn random_spec(rng: &mut impl Rng, length_mm: f64, contacts: usize) -> Vec<LoadSpec> {
+fn random_spec(rng: &mut impl Rng, length_mm: f64, contacts: usize) -> Vec<LoadSpec> {
     let mut spec: Vec<LoadSpec> = Vec::new();
     while spec.len() < contacts {
         let s = if spec.is_empty() && rng.random_bool(0.5) {

@@ -14,10 +14,9 @@ use estimators::estimate::session::{PortSource, Session, SessionMethod};
 use estimators::estimate::{steerable, ForceEstimate, PortPrior};
 use estimators::shape::{fit, FitOptions};
 use estimators::synthetic::{
-    loaded_catheter, pushed_catheter, random_spec, steerable_section, STEREO_NOISE_MM,
+    loaded_catheter, pushed_catheter, random_specs, steerable_section, STEREO_NOISE_MM,
 };
 use nalgebra::Vector2;
-use rand::SeedableRng;
 use serde::Serialize;
 use std::cell::RefCell;
 use std::time::Instant;
@@ -85,16 +84,14 @@ fn forward_rod_cases(
     ei: f64,
     args: &BenchArgs,
 ) -> Result<MethodReport, String> {
-    let mut rng = rand::rngs::StdRng::seed_from_u64(args.seed);
     let (mut errors, mut times, mut with_fit) = (Vec::new(), Vec::new(), Vec::new());
     let (mut hits, mut loci) = (0usize, 0usize);
-    for k in 0..args.cases {
+    for (k, spec) in random_specs(args.seed, args.cases, 60.0).iter().enumerate() {
         eprint!("\rcathsense: {method} case {}/{}", k + 1, args.cases);
-        let spec = random_spec(&mut rng, 60.0, 1 + k % 3);
         let case = loaded_catheter(
             60.0,
             ei,
-            &spec,
+            spec,
             Some(STEREO_NOISE_MM),
             400,
             args.seed + k as u64,
@@ -146,16 +143,17 @@ fn pushed_cases(
     ei: f64,
     args: &BenchArgs,
 ) -> Result<MethodReport, String> {
-    let mut rng = rand::rngs::StdRng::seed_from_u64(args.seed);
     let (mut errors, mut times, mut with_fit) = (Vec::new(), Vec::new(), Vec::new());
     let (length, advance, dt) = (60.0, 1.0, 0.05);
-    for k in 0..args.cases {
+    for (k, spec) in random_specs(args.seed, args.cases, length)
+        .iter()
+        .enumerate()
+    {
         eprint!("\rcathsense: {method} pushed case {}/{}", k + 1, args.cases);
-        let spec = random_spec(&mut rng, length, 1 + k % 3);
         let case = pushed_catheter(
             length,
             ei,
-            &spec,
+            spec,
             PUSHED_MU,
             advance,
             Some(STEREO_NOISE_MM),
@@ -275,22 +273,23 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
     // balance with `--port`: the clamp's pose (both sets are clamped at the
     // origin with tangent +x) as a calibration of `--port-sd`'s default
     // 1-sigma.
+    let (position_sd_mm, tangent_sd_rad) = crate::cli::DEFAULT_PORT_SD;
     let calibrated_options = BalanceOptions {
         port: Some(PortPrior {
             position_mm: nalgebra::Vector3::zeros(),
             tangent: nalgebra::Vector3::x(),
-            position_sd_mm: 0.2,
-            tangent_sd_rad: 0.02,
+            position_sd_mm,
+            tangent_sd_rad,
         }),
         ..balance_options.clone()
     };
     let calibrated: Estimator = &|shape| balance::estimate(shape, &calibrated_options);
-    let calibrated_note = ", port calibrated (0.2 mm, 0.02 rad)";
+    let calibrated_note = format!(", port calibrated ({position_sd_mm} mm, {tangent_sd_rad} rad)");
     let mut rod = forward_rod_cases("balance", calibrated, ei, &args)?;
-    rod.cases += calibrated_note;
+    rod.cases += &calibrated_note;
     reports.push(rod);
     if let Some(mut sample) = sample_cases("balance", calibrated, &args)? {
-        sample.cases += calibrated_note;
+        sample.cases += &calibrated_note;
         reports.push(sample);
     }
     for (method, estimate) in [

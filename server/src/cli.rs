@@ -717,20 +717,30 @@ pub struct PortArgs {
     #[arg(long, value_name = "X,Y,Z,TX,TY,TZ", value_parser = parse_port)]
     pub port: Option<PortPose>,
     /// 1-sigma of the calibrated port pose, "MM,RAD": per position axis and
-    /// per tilt of the tangent.
-    #[arg(long, value_name = "MM,RAD", default_value = "0.2,0.02", value_parser = parse_port_sd, requires = "port")]
-    pub port_sd: (f64, f64),
+    /// per tilt of the tangent [default: 0.2,0.02].
+    #[arg(long, value_name = "MM,RAD", value_parser = parse_port_sd, requires = "port")]
+    pub port_sd: Option<(f64, f64)>,
 }
+
+/// `--port-sd`'s default: 1-sigma of a calibrated port pose, (mm per axis,
+/// rad per tilt).
+pub const DEFAULT_PORT_SD: (f64, f64) = (0.2, 0.02);
 
 impl PortArgs {
     /// The prior balance weighs the port's pose with, if a pose was given.
     pub fn prior(&self) -> Option<estimators::estimate::PortPrior> {
-        self.port.map(|pose| estimators::estimate::PortPrior {
+        self.port.map(|pose| self.prior_at(pose))
+    }
+
+    /// The prior on `pose` with this 1-sigma (`--port-sd` or its default).
+    pub fn prior_at(&self, pose: PortPose) -> estimators::estimate::PortPrior {
+        let (position_sd_mm, tangent_sd_rad) = self.port_sd.unwrap_or(DEFAULT_PORT_SD);
+        estimators::estimate::PortPrior {
             position_mm: pose.position_mm,
             tangent: pose.tangent,
-            position_sd_mm: self.port_sd.0,
-            tangent_sd_rad: self.port_sd.1,
-        })
+            position_sd_mm,
+            tangent_sd_rad,
+        }
     }
 }
 
@@ -876,7 +886,7 @@ mod tests {
         let port = args.port.port.unwrap();
         assert_eq!(port.position_mm, nalgebra::Vector3::new(1.0, 2.0, 3.0));
         assert_eq!(port.tangent, nalgebra::Vector3::z());
-        assert_eq!(args.port.port_sd, (0.2, 0.02));
+        assert_eq!(args.port.port_sd, None);
         let prior = args.port.prior().unwrap();
         assert_eq!((prior.position_sd_mm, prior.tangent_sd_rad), (0.2, 0.02));
         // serve takes the same pose for its live balance.

@@ -327,12 +327,10 @@ async fn serve(
     let port = args.port.prior().or_else(|| {
         rig_present.then(|| {
             let phantom = devices::rig::phantom::Phantom::thesis();
-            estimators::estimate::PortPrior {
+            args.port.prior_at(crate::cli::PortPose {
                 position_mm: phantom.port_mm,
                 tangent: phantom.port_direction.normalize(),
-                position_sd_mm: args.port.port_sd.0,
-                tangent_sd_rad: args.port.port_sd.1,
-            }
+            })
         })
     });
     if let Some(prior) = port {

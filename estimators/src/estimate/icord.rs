@@ -517,7 +517,7 @@ fn select_loci(
         }
         let design = design_of(&columns, model.balance.rows());
         // The residual variance over the fit's effective samples.
-        let variance = rss.max(rss_floor) / scale / (n_eff - x.len() as f64).max(1.0) * scale;
+        let variance = rss.max(rss_floor) / (n_eff - x.len() as f64).max(1.0);
         if !contacts_significant(&design, &x, variance, ForceSpread::Total, 0.0) {
             continue;
         }

@@ -111,19 +111,17 @@ impl PortPool {
 mod tests {
     use super::*;
     use crate::shape::{fit, FitOptions};
-    use crate::synthetic::{loaded_catheter, random_spec, STEREO_NOISE_MM};
-    use rand::SeedableRng;
+    use crate::synthetic::{loaded_catheter, random_specs, STEREO_NOISE_MM};
 
     const EI: f64 = 715.7;
 
     fn noisy_frames(count: usize) -> Vec<Shape> {
-        let mut rng = rand::rngs::StdRng::seed_from_u64(7);
-        (0..count)
-            .map(|k| {
-                let spec = random_spec(&mut rng, 60.0, 1 + k % 3);
-                let c =
-                    loaded_catheter(60.0, EI, &spec, Some(STEREO_NOISE_MM), 400, 300 + k as u64)
-                        .unwrap();
+        random_specs(7, count, 60.0)
+            .iter()
+            .enumerate()
+            .map(|(k, spec)| {
+                let c = loaded_catheter(60.0, EI, spec, Some(STEREO_NOISE_MM), 400, 300 + k as u64)
+                    .unwrap();
                 fit(&c.points_mm, &FitOptions::default()).unwrap()
             })
             .collect()

@@ -20,7 +20,7 @@ use super::ifem::{self, IfemOptions};
 use super::ForceEstimate;
 use crate::rod::{solve_clamped, PatchLoad, RodLoads, RodProperties};
 use crate::shape::{fit, FitOptions, Shape};
-use crate::synthetic::{loaded_catheter, random_spec, STEREO_NOISE_MM};
+use crate::synthetic::{loaded_catheter, random_specs, STEREO_NOISE_MM};
 use nalgebra::{Rotation3, Vector3};
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
@@ -152,23 +152,14 @@ fn correlated_points(
 
 #[test]
 fn noise_correlated_along_the_curve_stays_within_its_curvature_equivalent_force() {
-    let mut rng = rand::rngs::StdRng::seed_from_u64(42);
     let length = 60.0;
     let mut white = [0.0; 3];
     let mut correlated = [0.0; 3];
     let cases = 8;
-    for k in 0..cases {
-        let spec = random_spec(&mut rng, length, 1 + k % 3);
-        let clean = loaded_catheter(length, EI, &spec, None, 400, 0).unwrap();
-        let noisy = loaded_catheter(
-            length,
-            EI,
-            &spec,
-            Some(STEREO_NOISE_MM),
-            400,
-            100 + k as u64,
-        )
-        .unwrap();
+    for (k, spec) in random_specs(42, cases, length).iter().enumerate() {
+        let clean = loaded_catheter(length, EI, spec, None, 400, 0).unwrap();
+        let noisy =
+            loaded_catheter(length, EI, spec, Some(STEREO_NOISE_MM), 400, 100 + k as u64).unwrap();
         let truth = clean.base_force_n().norm();
         let corr = correlated_points(&clean.points_mm, length / 399.0, 5.0, 200 + k as u64);
         let white_shape = fit(&noisy.points_mm, &FitOptions::default()).unwrap();

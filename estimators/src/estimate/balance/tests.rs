@@ -2,8 +2,7 @@
 
 use super::*;
 use crate::shape::{fit, FitOptions};
-use crate::synthetic::{loaded_catheter, random_spec, LoadSpec, STEREO_NOISE_MM};
-use rand::SeedableRng;
+use crate::synthetic::{loaded_catheter, random_specs, LoadSpec, STEREO_NOISE_MM};
 
 const EI: f64 = 715.7;
 
@@ -89,13 +88,11 @@ fn stereo_noise_with_one_to_three_contacts_stays_within_30_millinewtons() {
     // RunWay 6Fr (the sample insertion's is 50-80 mm), loci at least 9 mm
     // (15 %) apart, random normal directions;
     // points with the thesis's stereo noise 0.21 / 0.07 / 0.35 mm per axis.
-    let mut rng = rand::rngs::StdRng::seed_from_u64(42);
     let mut errors = Vec::new();
     let mut locus_misses = 0;
     let mut loci_checked = 0;
-    for case_index in 0..12 {
-        let spec = random_spec(&mut rng, 60.0, 1 + case_index % 3);
-        let case = loaded_case(60.0, &spec, Some(STEREO_NOISE_MM), 100 + case_index as u64);
+    for (case_index, spec) in random_specs(42, 12, 60.0).iter().enumerate() {
+        let case = loaded_case(60.0, spec, Some(STEREO_NOISE_MM), 100 + case_index as u64);
         let estimate = run(&case);
         let truth = true_base_force(&case);
         errors.push((estimate.insertion_force_n - truth.norm()).abs());
@@ -168,14 +165,12 @@ fn a_stiffness_off_by_ten_percent_scales_the_forces_and_keeps_the_loci() {
 #[test]
 fn pooling_the_port_over_a_session_lowers_the_error() {
     for noise_seed in [100u64, 42] {
-        let mut rng = rand::rngs::StdRng::seed_from_u64(42);
         let mut pool = crate::estimate::port::PortPool::new();
         let (mut pooled, mut free) = (0.0, 0.0);
-        for case_index in 0..24 {
-            let spec = random_spec(&mut rng, 60.0, 1 + case_index % 3);
+        for (case_index, spec) in random_specs(42, 24, 60.0).iter().enumerate() {
             let case = loaded_case(
                 60.0,
-                &spec,
+                spec,
                 Some(STEREO_NOISE_MM),
                 noise_seed + case_index as u64,
             );
@@ -290,6 +285,7 @@ fn insertion_force_crb_n(length_mm: f64, spec: &[LoadSpec], port_free: bool) -> 
         (truth.rod.position_at((s + h).min(length_mm)) - truth.rod.position_at((s - h).max(0.0)))
             .normalize()
     };
+    #[derive(Clone, Copy)]
     struct Load {
         s: f64,
         n2: Vector3<f64>,
@@ -335,19 +331,10 @@ fn insertion_force_crb_n(length_mm: f64, spec: &[LoadSpec], port_free: bool) -> 
             400,
         )
         .unwrap();
-        (0..points)
-            .map(|j| rod.position_at(length_mm * j as f64 / (points - 1) as f64))
-            .collect()
+        crate::synthetic::positions_along(&rod, length_mm, points)
     };
     let perturbed = |k: usize, which: usize, h: f64| {
-        let mut copy: Vec<Load> = loads
-            .iter()
-            .map(|l| Load {
-                n2: l.n2,
-                n3: l.n3,
-                ..*l
-            })
-            .collect();
+        let mut copy = loads.clone();
         match which {
             0 => copy[k].a += h,
             1 => copy[k].b += h,
@@ -415,12 +402,10 @@ fn insertion_force_crb_n(length_mm: f64, spec: &[LoadSpec], port_free: bool) -> 
 /// known it is 0.012 N: that target is a calibrated port's.
 #[test]
 fn the_acceptance_frames_bound_an_unbiased_estimator_above_30_mn_only_with_the_port_free() {
-    let mut rng = rand::rngs::StdRng::seed_from_u64(42);
     let (mut free, mut known) = (Vec::new(), Vec::new());
-    for case_index in 0..12 {
-        let spec = random_spec(&mut rng, 60.0, 1 + case_index % 3);
-        free.push(insertion_force_crb_n(60.0, &spec, true));
-        known.push(insertion_force_crb_n(60.0, &spec, false));
+    for (case_index, spec) in random_specs(42, 12, 60.0).iter().enumerate() {
+        free.push(insertion_force_crb_n(60.0, spec, true));
+        known.push(insertion_force_crb_n(60.0, spec, false));
         eprintln!(
             "case {case_index}: {} loads, CRB sigma port free {:.4} N, port known {:.4} N",
             spec.len(),

@@ -3,8 +3,7 @@
 use super::*;
 use crate::estimate::balance::{self, BalanceOptions};
 use crate::shape::{fit, FitOptions};
-use crate::synthetic::{loaded_catheter, random_spec, LoadSpec, STEREO_NOISE_MM};
-use rand::SeedableRng;
+use crate::synthetic::{loaded_catheter, random_specs, LoadSpec, STEREO_NOISE_MM};
 
 const EI: f64 = 715.7;
 
@@ -47,11 +46,9 @@ fn noise_free_loads_are_recovered_within_a_few_percent() {
 /// inputs.
 #[test]
 fn stereo_noise_cases_stay_within_the_clinical_requirement_and_balance_does_better() {
-    let mut rng = rand::rngs::StdRng::seed_from_u64(42);
     let (mut icord_errors, mut balance_errors) = (Vec::new(), Vec::new());
-    for case_index in 0..12 {
-        let spec = random_spec(&mut rng, 60.0, 1 + case_index % 3);
-        let case = loaded_case(60.0, &spec, Some(STEREO_NOISE_MM), 100 + case_index as u64);
+    for (case_index, spec) in random_specs(42, 12, 60.0).iter().enumerate() {
+        let case = loaded_case(60.0, spec, Some(STEREO_NOISE_MM), 100 + case_index as u64);
         let shape = fit(&case.points, &FitOptions::default()).unwrap();
         let i = estimate(&shape, &IcordOptions::new(EI, 0.034));
         let b = balance::estimate(&shape, &BalanceOptions::new(EI, 0.034));

@@ -3,8 +3,7 @@
 
 use super::*;
 use crate::shape::{fit, FitOptions};
-use crate::synthetic::{loaded_catheter, random_spec, LoadSpec, STEREO_NOISE_MM};
-use rand::SeedableRng;
+use crate::synthetic::{loaded_catheter, random_specs, LoadSpec, STEREO_NOISE_MM};
 
 const EI: f64 = 715.7;
 
@@ -54,11 +53,9 @@ fn noise_free_loads_are_recovered_within_a_few_percent() {
 /// noise cases `balance` and `icord` are tested on.
 #[test]
 fn stereo_noise_cases_stay_within_the_clinical_requirement() {
-    let mut rng = rand::rngs::StdRng::seed_from_u64(42);
     let mut errors = Vec::new();
-    for case_index in 0..12 {
-        let spec = random_spec(&mut rng, 60.0, 1 + case_index % 3);
-        let (shape, truth) = case(60.0, &spec, Some(STEREO_NOISE_MM), 100 + case_index as u64);
+    for (case_index, spec) in random_specs(42, 12, 60.0).iter().enumerate() {
+        let (shape, truth) = case(60.0, spec, Some(STEREO_NOISE_MM), 100 + case_index as u64);
         let e = estimate(&shape, &IfemOptions::new(EI, 0.034));
         errors.push((e.insertion_force_n - truth.norm()).abs());
     }
