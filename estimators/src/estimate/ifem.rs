@@ -221,10 +221,10 @@ impl Inverse<'_> {
 
     /// A Gauss-Newton trial from the current equilibrium. With friction, a
     /// step whose equilibrium takes more than a few Newton iterations from
-    /// there is too long (the beam near its buckling load under
-    /// compressive friction), and the search backtracks instead of waiting
-    /// on it; frictionless, large deflections may take the model's full
-    /// count (Table 3.3's 500 mm rods).
+    /// there fails instead of being waited on (the beam near its buckling
+    /// load under compressive friction; the search then ends);
+    /// frictionless, large deflections may take the model's full count
+    /// (Table 3.3's 500 mm rods).
     fn trial_solve(&self, p: &DVector<f64>, start: &BeamSolution) -> Option<BeamSolution> {
         let model = BeamModel {
             newton_iterations: if self.with_friction() {
