@@ -263,8 +263,8 @@ fn sample_mae(flags: &[&str]) -> f64 {
 }
 
 /// The sample's port is clamped at the origin with tangent +x: told so,
-/// balance reads the sample better than with the port free (0.016 against
-/// 0.022 N); a malformed pose is a usage error naming the field.
+/// balance reads the sample better than with the port free (0.0087 against
+/// 0.0112 N); a malformed pose is a usage error naming the field.
 #[test]
 fn a_calibrated_port_pose_sharpens_balance() {
     let free = sample_mae(&[]);

@@ -187,6 +187,23 @@ fn grid(props: &RodProperties, loads: &RodLoads, steps: usize) -> Vec<f64> {
     s
 }
 
+/// A pre-curved distal segment: its rest curvature, constant from
+/// `from_s_mm` to the tip, in the material frame (1/mm; components along
+/// d1, d2, d3: twist and the two bending curvatures). The elastic moment is
+/// K (u - u0).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RestCurvature {
+    pub from_s_mm: f64,
+    pub u0_per_mm: Vector3<f64>,
+}
+
+impl RestCurvature {
+    fn at(rest: Option<&RestCurvature>, s: f64) -> Vector3<f64> {
+        rest.filter(|r| s >= r.from_s_mm)
+            .map_or_else(Vector3::zeros, |r| r.u0_per_mm)
+    }
+}
+
 struct Integrated {
     position: Vec<Vector3<f64>>,
     rotation: Vec<Matrix3<f64>>,
@@ -194,10 +211,12 @@ struct Integrated {
 }
 
 /// RK4 from the base with moment m0; n(s) is evaluated just inside each
-/// step (so a point load at a step boundary acts on the right side).
+/// step (so a point load at a step boundary acts on the right side), the
+/// rest curvature at its middle (its onset is a grid node).
 fn integrate(
     props: &RodProperties,
     loads: &RodLoads,
+    rest: Option<&RestCurvature>,
     s: &[f64],
     r0: Vector3<f64>,
     rot0: Matrix3<f64>,
@@ -208,9 +227,9 @@ fn integrate(
         1.0 / props.ei_nmm2,
         1.0 / props.ei_nmm2,
     ));
-    let derivative = |rot: &Matrix3<f64>, m: &Vector3<f64>, n: &Vector3<f64>| {
+    let derivative = |rot: &Matrix3<f64>, m: &Vector3<f64>, n: &Vector3<f64>, u0: &Vector3<f64>| {
         let d1 = rot.column(0).into_owned();
-        let u = k_inv * (rot.transpose() * m);
+        let u = k_inv * (rot.transpose() * m) + u0;
         (d1, rot * hat(&u), -d1.cross(n))
     };
     let mut out = Integrated {
@@ -232,16 +251,22 @@ fn integrate(
             }
         };
         let (n0, n1, n2) = (n_at(w[0] + 1e-12 * h), n_at(mid), n_at(w[1] - 1e-12 * h));
-        let (k1r, k1q, k1m) = derivative(&rot, &m, &n0);
-        let (k2r, k2q, k2m) = derivative(&(rot + k1q * (0.5 * h)), &(m + k1m * (0.5 * h)), &n1);
-        let (k3r, k3q, k3m) = derivative(&(rot + k2q * (0.5 * h)), &(m + k2m * (0.5 * h)), &n1);
-        let (k4r, k4q, k4m) = derivative(&(rot + k3q * h), &(m + k3m * h), &n2);
+        let u0 = RestCurvature::at(rest, mid);
+        let (k1r, k1q, k1m) = derivative(&rot, &m, &n0, &u0);
+        let (k2r, k2q, k2m) =
+            derivative(&(rot + k1q * (0.5 * h)), &(m + k1m * (0.5 * h)), &n1, &u0);
+        let (k3r, k3q, k3m) =
+            derivative(&(rot + k2q * (0.5 * h)), &(m + k2m * (0.5 * h)), &n1, &u0);
+        let (k4r, k4q, k4m) = derivative(&(rot + k3q * h), &(m + k3m * h), &n2, &u0);
         r += (k1r + k2r * 2.0 + k3r * 2.0 + k4r) * (h / 6.0);
         rot += (k1q + k2q * 2.0 + k3q * 2.0 + k4q) * (h / 6.0);
         m += (k1m + k2m * 2.0 + k3m * 2.0 + k4m) * (h / 6.0);
-        // Re-orthonormalise (nearest rotation, by SVD).
-        let svd = rot.svd(true, true);
-        rot = svd.u.expect("u") * svd.v_t.expect("v_t");
+        // Re-orthonormalise: two Bjorck steps towards the nearest rotation
+        // (R <- R (3 I - R^T R) / 2, quadratic; an RK4 step leaves R
+        // orthogonal to O(h^5)).
+        for _ in 0..2 {
+            rot = rot * (Matrix3::identity() * 3.0 - rot.transpose() * rot) * 0.5;
+        }
         out.position.push(r);
         out.rotation.push(rot);
         out.moment.push(m);
@@ -258,6 +283,23 @@ pub fn solve_clamped(
     loads: &RodLoads,
     steps: usize,
 ) -> Result<RodSolution, RodError> {
+    solve_clamped_from(props, base_mm, base_rotation, loads, steps, None, None)
+}
+
+/// [`solve_clamped`] with the shooting started from `base_moment_guess_nmm`
+/// (world frame) when given, else from the straight rod's base moment (a
+/// rod solved again under nearly the same loads converges in a step or
+/// two), and a pre-curved distal segment `rest` (the moments returned are
+/// the elastic ones, K (u - u0)).
+pub fn solve_clamped_from(
+    props: &RodProperties,
+    base_mm: Vector3<f64>,
+    base_rotation: Rotation3<f64>,
+    loads: &RodLoads,
+    steps: usize,
+    base_moment_guess_nmm: Option<Vector3<f64>>,
+    rest: Option<&RestCurvature>,
+) -> Result<RodSolution, RodError> {
     if !(props.length_mm > 0.0 && props.ei_nmm2 > 0.0 && props.gj_nmm2 > 0.0) {
         return Err(RodError::Invalid(format!("{props:?}")));
     }
@@ -269,7 +311,12 @@ pub fn solve_clamped(
             )));
         }
     }
-    let s = grid(props, loads, steps);
+    let mut s = grid(props, loads, steps);
+    if let Some(r) = rest.filter(|r| r.from_s_mm > 0.0 && r.from_s_mm < props.length_mm) {
+        s.push(r.from_s_mm);
+        s.sort_by(f64::total_cmp);
+        s.dedup_by(|a, b| (*a - *b).abs() < 1e-9);
+    }
     let rot0 = *base_rotation.matrix();
     let tolerance = 1e-10 * (props.ei_nmm2 / props.length_mm).max(1.0);
     // Initial guess: the base moment of the undeformed straight rod.
@@ -285,7 +332,7 @@ pub fn solve_clamped(
         m
     };
     let residual = |l: &RodLoads, m0: &Vector3<f64>| {
-        let out = integrate(props, l, &s, base_mm, rot0, *m0);
+        let out = integrate(props, l, rest, &s, base_mm, rot0, *m0);
         out.moment.last().copied().expect("nodes") - l.tip_moment_nmm
     };
     let newton = |l: &RodLoads, mut m0: Vector3<f64>| -> Option<Vector3<f64>> {
@@ -310,7 +357,10 @@ pub fn solve_clamped(
         (residual(l, &m0).norm() < tolerance * 1e3).then_some(m0)
     };
     // Continuation: full load first; if Newton fails, ramp the load.
-    let mut m0 = newton(loads, straight_moment(loads));
+    let mut m0 = newton(
+        loads,
+        base_moment_guess_nmm.unwrap_or_else(|| straight_moment(loads)),
+    );
     if m0.is_none() {
         let mut guess = Vector3::zeros();
         let increments = 20;
@@ -333,7 +383,7 @@ pub fn solve_clamped(
         m0 = Some(guess);
     }
     let m0 = m0.expect("solved");
-    let out = integrate(props, loads, &s, base_mm, rot0, m0);
+    let out = integrate(props, loads, rest, &s, base_mm, rot0, m0);
     let shooting_residual_nmm =
         (out.moment.last().copied().expect("nodes") - loads.tip_moment_nmm).norm();
     let force_n = s.iter().map(|&x| loads.internal_force_n(x)).collect();

@@ -7,35 +7,38 @@
 //! catheter applies one). For given contact loci the forces enter linearly,
 //! so the search is over loci only:
 //! 1. evaluate the measured moment's two normal-plane components at J
-//!    arc lengths over [s_min, s_max];
-//! 2. measure the balance's misfit in positions (`PositionMetric`): a
-//!    moment misfit is a curvature misfit, integrated twice along the
-//!    fitted centerline it is the position misfit of the loaded rod
-//!    against the fitted one, the port's position and tangent free. Stereo
-//!    noise is white in the points, not in their second derivative, so this
-//!    is the norm in which the fit's evidence is weighed (with the
-//!    rest it took the MAE on the 24 forward-rod frames of `bench` from
-//!    0.074 to 0.063 N);
+//!    stations from the port to s_max (`moment_balance::Balance`);
+//! 2. measure the balance's misfit in positions, against the points
+//!    (`PositionMetric`): a moment misfit is a curvature misfit; integrated
+//!    twice along the reference centerline it is the loaded rod's position
+//!    less the reference's, and the points' offsets from the reference,
+//!    binned at the stations, make it the loaded rod's misfit against the
+//!    points themselves (what the fit smoothed away counts). Only the
+//!    normal-plane components count (a point's arc length is unknown), the
+//!    tip's along the curve too; each station's rows are whitened by the
+//!    points' noise covariance (stereo noise is anisotropic: 0.21 / 0.07 /
+//!    0.35 mm); the port's position and tangent are free, or held by a
+//!    prior (`BalanceOptions::port`);
 //! 3. precompute, for every candidate locus, the two columns of its normal
 //!    force components (moment arms, in that norm);
 //! 4. add loci greedily (the candidate that lowers the misfit most), refine
 //!    every locus by golden-section search after each addition, and keep
-//!    the addition while it pays its BIC price, the variance the points'
-//!    noise (or, when larger, the misfit over the fit's effective samples:
-//!    correlated noise), and every force stays significant; report the
-//!    last set that explained more of the measured moment than the one
-//!    before; then drop, one at a time, a contact whose removal (the
-//!    others refined) costs less than its BIC price;
+//!    the addition while it pays its BIC price (the variance the points'
+//!    noise, or, when larger, the misfit's over its degrees of freedom:
+//!    correlated noise); then drop, one at a time, a contact whose removal
+//!    (the others refined) costs less than its BIC price, and the least
+//!    significant while one is under 3 sigma along its force or 0.01 N
+//!    (tested on the whole set: the first load of two leaves a misfit that
+//!    would make it insignificant);
 //! 5. every least-squares solve is the MAP estimate under a zero-mean
 //!    Gaussian prior on each force component ([`CONTACT_FORCE_PRIOR_N`]):
-//!    a ridge of the row variance over the prior's. It replaced a guard
-//!    that refused any set explaining less than 3/4 of the measured
-//!    moment, which kept the rig's image frames from inventing force by
-//!    reading none of them (on the forward-rod frames the guard cost
-//!    accuracy);
-//! 6. solve the final forces; propagate the noise to an
-//!    uncertainty of the insertion force and add the stiffness's relative
-//!    uncertainty.
+//!    a ridge of the row variance over the prior's;
+//! 6. linearise again about the rod the set describes ([`estimate`]: the
+//!    forward rod loaded by its forces, clamped at its port pose, with its
+//!    rest curvature for a pre-curved tip) and search from the set there,
+//!    keeping the set whose misfit about its own rod is the lowest;
+//! 7. solve the final forces; propagate the noise to an uncertainty of the
+//!    insertion force and add the stiffness's relative uncertainty.
 //!
 //! Contacts are normal forces, plus, when the previous frame is known
 //! (`BalanceOptions::friction`), kinetic friction mu |f_n| against the
@@ -44,13 +47,17 @@
 
 use super::friction::{self, Friction, FrictionPoint};
 use super::moment_balance::{
-    contacts_significant, effective_samples, point_load_columns as columns, summarize, Balance,
-    FittedLoads, ForceSpread, PortPrior, PositionMetric, Station, MIN_CONTACT_FORCE_N,
+    contact_significance, effective_samples, point_load_columns as columns, summarize, Balance,
+    FittedLoads, ForceSpread, MisfitNoise, PointOffsets, PortPrior, PositionMetric, Station,
+    MIN_CONTACT_FORCE_N, SIGNIFICANCE,
 };
 use super::{Contact, ForceEstimate};
 use crate::catheter::TipCurve;
+use crate::rod::{
+    solve_clamped_from, PointLoad, RestCurvature, RodLoads, RodProperties, RodSolution,
+};
 use crate::shape::Shape;
-use nalgebra::{DMatrix, DVector, Vector3};
+use nalgebra::{DMatrix, DVector, Matrix3, Rotation3, Vector3};
 
 /// Settings of [`estimate`].
 #[derive(Debug, Clone, PartialEq)]
@@ -63,13 +70,11 @@ pub struct BalanceOptions {
     pub max_contacts: usize,
     /// Candidate loci (evenly spaced in s, the tip included).
     pub candidates: usize,
-    /// Arc lengths where the balance is evaluated (evenly over [s_min, s_max]).
+    /// Stations where the balance is evaluated (evenly over [0, s_max]):
+    /// 30 read the acceptance frames as well as 60 in half the time.
     pub evaluations: usize,
-    /// The balance is evaluated over [s_min, s_max] and contacts are sought
-    /// above s_min: a fitted centerline is least certain at its ends (the
-    /// shape tests verify its curvature over [0.1, 0.95]), and in the
-    /// position norm a wild end would pass for a large load near the port.
-    /// With a port prior the balance runs from the port (s = 0).
+    /// Contacts are sought above s_min (a load at the port bends nothing
+    /// the port's free tangent does not absorb).
     pub s_min: f64,
     pub s_max: f64,
     /// Smallest distance between two contacts, in s (two loads closer than
@@ -93,8 +98,8 @@ impl BalanceOptions {
             ei_nmm2,
             ei_rel_uncertainty,
             max_contacts: 4,
-            candidates: 60,
-            evaluations: 60,
+            candidates: 40,
+            evaluations: 30,
             s_min: 0.1,
             s_max: 1.0,
             min_separation: 0.1,
@@ -190,9 +195,20 @@ fn row_variance_mm2(shape: &Shape, stations: usize) -> f64 {
     noise * noise * stations as f64 / points
 }
 
-/// A set of loci the greedy search accepted: loci, their columns, the
-/// position RSS and the moment RSS.
-type Accepted = (Vec<f64>, Vec<DMatrix<f64>>, f64, f64);
+/// The covariance the position misfit's stations are weighed by, mm^2: the
+/// points' noise, plus, when the fit's residual exceeds it (a noise-free
+/// frame, limited by how well the curve model follows the rod), the excess
+/// isotropic (what [`row_variance_mm2`] assumes).
+fn noise_covariance_mm2(shape: &Shape) -> Matrix3<f64> {
+    let noise = &shape.report.noise_covariance_mm2;
+    let excess = (shape.report.residual_rms_mm.powi(2) / 3.0 - noise.trace() / 3.0).max(0.0);
+    noise + Matrix3::from_diagonal_element(excess)
+}
+
+/// Golden-section steps of a locus's refinement: its bracket of two
+/// candidate spacings shrinks to 0.618^8 = 2 % of one (0.03 mm on 60 mm
+/// with 40 candidates); 16 read the acceptance frames no better.
+const GOLDEN_STEPS: usize = 8;
 
 /// Refines each locus in turn (two passes of golden-section search within
 /// one candidate `spacing`, at least `min_gap` from the others), keeping a
@@ -237,7 +253,7 @@ fn refine_loci(
                 rss_at(&column(a), loci_blocks),
                 rss_at(&column(b), loci_blocks),
             );
-            for _ in 0..16 {
+            for _ in 0..GOLDEN_STEPS {
                 if fa < fb {
                     hi = b;
                     (b, fb) = (a, fa);
@@ -268,29 +284,149 @@ fn refine_loci(
     }
 }
 
-/// Estimates the contact forces of one fitted frame.
-pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
-    let ei = options.ei_nmm2;
-    let tip_moment = options.tip_moment_nmm.unwrap_or_else(Vector3::zeros);
-    let j = options.evaluations.max(4);
-    let s_max = options.s_max.clamp(options.s_min + 0.1, 1.0);
-    // With the port's pose known the balance runs from the port: the prior
-    // pins what the fit's proximal end cannot.
-    let s_from = if options.port.is_some() {
-        0.0
+/// Times the balance is linearised again about the loaded rod of its
+/// last solution (see [`estimate`]): one took the acceptance frames from
+/// 0.041 to 0.040 N (48 frames), more changed nothing.
+pub const RELINEARIZATIONS: usize = 1;
+
+/// Integration steps of the loaded rod a re-linearisation solves.
+const ROD_STEPS: usize = 80;
+
+/// The centerline the balance is linearised about: its stations (with the
+/// moment measured there) and its geometry at any s.
+struct Reference<'a> {
+    balance: Balance,
+    station: Box<dyn Fn(f64) -> Station + 'a>,
+    /// Per station, the fitted centerline less this one, mm (None: this is
+    /// the fitted centerline).
+    shift_mm: Option<Vec<Vector3<f64>>>,
+}
+
+impl<'a> Reference<'a> {
+    /// The fitted centerline, its moment EI u.
+    fn fit(shape: &'a Shape, ei: f64, tip_moment: &Vector3<f64>, s: (f64, f64), j: usize) -> Self {
+        Reference {
+            balance: Balance::measure(shape, ei, tip_moment, s.0, s.1, j),
+            station: Box::new(move |sigma| Station::at(shape, sigma)),
+            shift_mm: None,
+        }
+    }
+
+    /// A solved rod from `like`'s first station to the tip: its own
+    /// bending moment EI u (its elastic moment, and the rest moment
+    /// `rest_nmm` from `rest_from_s`: so the loads and rest it was solved
+    /// with balance it exactly), the stations at the same s as `like`'s.
+    fn rod(
+        shape: &Shape,
+        rod: RodSolution,
+        tip_moment: &Vector3<f64>,
+        like: &Balance,
+        rest: Option<(f64, [f64; 2])>,
+    ) -> Self {
+        let length = shape.length_mm();
+        let from = like.stations[0].s;
+        let j = like.stations.len();
+        let mut stations = Vec::with_capacity(j);
+        let mut rhs = DVector::zeros(2 * j);
+        let mut shift = Vec::with_capacity(j);
+        for (k, fitted) in like.stations.iter().enumerate() {
+            let (station, moment) = rod_station(&rod, fitted.s, from, length);
+            let rest_here = rest.filter(|(from_s, _)| fitted.s >= *from_s);
+            let [r2, r3] = rest_here.map_or([0.0; 2], |(_, r)| r);
+            rhs[2 * k] = (moment - tip_moment).dot(&station.d2) + r2;
+            rhs[2 * k + 1] = (moment - tip_moment).dot(&station.d3) + r3;
+            shift.push(fitted.position - station.position);
+            stations.push(station);
+        }
+        Reference {
+            balance: Balance { stations, rhs },
+            station: Box::new(move |sigma| rod_station(&rod, sigma, from, length).0),
+            shift_mm: Some(shift),
+        }
+    }
+}
+
+/// The station at normalised arc length `sigma` of a catheter of
+/// `length_mm` whose part from `from` is the rod (position by Hermite
+/// interpolation, frame by slerp between nodes), and the rod's internal
+/// moment there (linear between nodes), N*mm.
+fn rod_station(
+    rod: &RodSolution,
+    sigma: f64,
+    from: f64,
+    length_mm: f64,
+) -> (Station, Vector3<f64>) {
+    let s = ((sigma - from) * length_mm).clamp(0.0, *rod.s_mm.last().expect("nodes"));
+    let k = rod
+        .s_mm
+        .partition_point(|&x| x <= s)
+        .clamp(1, rod.s_mm.len() - 1);
+    let (s0, s1) = (rod.s_mm[k - 1], rod.s_mm[k]);
+    let t = if s1 > s0 {
+        ((s - s0) / (s1 - s0)).clamp(0.0, 1.0)
     } else {
-        options.s_min
+        1.0
     };
-    let balance = Balance::measure(shape, ei, &tip_moment, s_from, s_max, j);
-    let variance = row_variance_mm2(shape, j);
-    let ridge = variance / (CONTACT_FORCE_PRIOR_N * CONTACT_FORCE_PRIOR_N);
-    // A pre-curved tip's rest moment EI u0 over its distal length, in an
-    // unknown plane: two free components (the fitted frame turns little
-    // along a planar curve).
-    // A curve over fewer than two stations bends nothing they see (its
-    // integrated columns vanish, and projecting their arbitrary direction
-    // out would remove signal): left out.
-    let rest = options.tip_curve.and_then(|curve| {
+    let rotation = rod.rotation[k - 1].slerp(&rod.rotation[k], t);
+    let moment = rod.moment_nmm[k - 1] * (1.0 - t) + rod.moment_nmm[k] * t;
+    (
+        Station {
+            s: sigma,
+            position: rod.position_at(s),
+            d2: rotation * Vector3::y(),
+            d3: rotation * Vector3::z(),
+        },
+        moment,
+    )
+}
+
+/// What one pass of the search chose, in its reference's terms.
+struct Selection {
+    loci: Vec<f64>,
+    /// The loci's position-misfit blocks (the design).
+    blocks: Vec<DMatrix<f64>>,
+    /// Normal components (2 per locus, along the reference's d2, d3).
+    x: DVector<f64>,
+    rss: f64,
+    /// Each contact's friction, N.
+    friction: Vec<Vector3<f64>>,
+    /// Each contact's station on the reference.
+    stations: Vec<Station>,
+    /// The model's port pose less the reference's (see
+    /// [`PositionMetric::pose_correction`]).
+    pose: [f64; 5],
+    /// The rest moment of a pre-curved tip (components along the
+    /// reference's d2, d3, N*mm; the reference's and this pass's).
+    rest_nmm: Option<[f64; 2]>,
+    /// The RSS of the start loci (refined), when the pass had any: the
+    /// misfit about this reference of the set it was built from.
+    start_rss: Option<f64>,
+    /// The RSS of no contacts.
+    unloaded_rss: f64,
+}
+
+/// Where a pass of the search starts.
+#[derive(Clone, Copy)]
+enum Start<'a> {
+    /// From no contacts.
+    Unloaded,
+    /// From these loci, refined, then adding and removing contacts.
+    From(&'a [f64]),
+    /// These loci, refined, only: their RSS about this reference.
+    Validate(&'a [f64]),
+}
+
+/// A pre-curved tip's rest moment EI u0 over its distal length, in an
+/// unknown plane: two free components (2 J rows; the fitted frame turns
+/// little along a planar curve). A curve over fewer than two stations
+/// bends nothing they see (its integrated columns vanish, and projecting
+/// their arbitrary direction out would remove signal): left out.
+fn rest_columns(
+    shape: &Shape,
+    options: &BalanceOptions,
+    balance: &Balance,
+) -> Option<DMatrix<f64>> {
+    options.tip_curve.and_then(|curve| {
         let from_s = 1.0 - curve.length_mm / shape.length_mm();
         let on_curve = balance.stations.iter().filter(|st| st.s >= from_s).count();
         (on_curve >= 2).then(|| {
@@ -299,37 +435,317 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
                 f64::from(station.s >= from_s && r % 2 == c)
             })
         })
+    })
+}
+
+/// The BIC price of a contact in chi-square units: ln(observations) per
+/// parameter, two normal components (three coordinates per point).
+fn bic_price(shape: &Shape) -> f64 {
+    2.0 * (3.0 * shape.report.points_used.max(2) as f64).ln()
+}
+
+impl Selection {
+    /// Each contact's total force on the catheter (normal and friction), N.
+    fn forces(&self) -> Vec<Vector3<f64>> {
+        self.stations
+            .iter()
+            .enumerate()
+            .map(|(k, st)| st.d2 * self.x[2 * k] + st.d3 * self.x[2 * k + 1] + self.friction[k])
+            .collect()
+    }
+}
+
+/// The rod a selection describes: the fitted catheter from the balance's
+/// first station (the port, or s_min with the port free) clamped at the
+/// model's pose there, under its contact forces as dead loads (and the tip
+/// moment).
+fn loaded_rod(
+    shape: &Shape,
+    reference: &Reference,
+    selection: &Selection,
+    ei: f64,
+    tip_moment: &Vector3<f64>,
+    rest: Option<(f64, [f64; 2])>,
+) -> Option<RodSolution> {
+    let base = reference.balance.stations[0];
+    let from = base.s;
+    let tangent = base.d2.cross(&base.d3);
+    let [dx, dy, dz, tilt2, tilt3] = selection.pose;
+    let d1 = (tangent + base.d2.cross(&tangent) * tilt2 + base.d3.cross(&tangent) * tilt3)
+        .try_normalize(1e-12)?;
+    // Along the tangent the misfit (normal components only) barely sees a
+    // translation: its coefficient is noise, and the rod is not moved by
+    // it.
+    let shift = Vector3::new(dx, dy, dz);
+    let shift = shift - tangent * shift.dot(&tangent);
+    // The misfit's rigid motions move the loaded rod as a whole, its
+    // contact forces (normal to it) with it: the tilt turns them too. The
+    // material frame starts on the reference's (a rest curvature's plane
+    // is given in it).
+    let tilt = Rotation3::rotation_between(&tangent, &d1).unwrap_or_else(Rotation3::identity);
+    let rotation = tilt * Rotation3::from_basis_unchecked(&[tangent, base.d2, base.d3]);
+    let length = shape.length_mm();
+    let rod_length = length * (1.0 - from);
+    let forces: Vec<Vector3<f64>> = selection.forces().iter().map(|f| tilt * f).collect();
+    let loads = RodLoads {
+        points: selection
+            .loci
+            .iter()
+            .zip(&forces)
+            .map(|(&sigma, force_n)| PointLoad {
+                s_mm: ((sigma - from) * length).clamp(0.0, rod_length),
+                force_n: *force_n,
+            })
+            .collect(),
+        tip_moment_nmm: *tip_moment,
+        ..RodLoads::default()
+    };
+    // The shooting starts from the loads' moment about the base on the
+    // reference (tilted like them): nearly the solution.
+    let guess = selection
+        .stations
+        .iter()
+        .zip(&forces)
+        .map(|(st, f)| (tilt * (st.position - base.position)).cross(f))
+        .sum::<Vector3<f64>>()
+        + tip_moment;
+    let props = RodProperties {
+        length_mm: rod_length,
+        ei_nmm2: ei,
+        gj_nmm2: ei / 1.395,
+    };
+    let rest = rest.map(|(from_s, [r2, r3])| RestCurvature {
+        from_s_mm: ((from_s - from) * length).clamp(0.0, rod_length),
+        u0_per_mm: Vector3::new(0.0, r2 / ei, r3 / ei),
     });
+    let rod = solve_clamped_from(
+        &props,
+        base.position + shift,
+        rotation,
+        &loads,
+        ROD_STEPS,
+        Some(guess),
+        rest.as_ref(),
+    )
+    .ok()?;
+    rod.position_mm
+        .iter()
+        .all(|p| p.iter().all(|c| c.is_finite()))
+        .then_some(rod)
+}
+
+/// Estimates the contact forces of one fitted frame.
+///
+/// The search runs first about the fitted centerline, then, [`RELINEARIZATIONS`]
+/// times, about the rod its solution describes (loaded by its forces,
+/// clamped at its port pose, with its rest curvature for a pre-curved tip),
+/// from that solution's loci: a misfit linearised about the fit neglects
+/// the loads' geometric stiffness, the moment F x dc a load makes on the
+/// fit's own position error dc, of the order of F L^2 / EI times that error
+/// (0.3 N on 60 mm of a 716 N*mm^2 catheter: 1.5 times); about a rod in
+/// equilibrium with nearly the right loads the neglected term is of second
+/// order. Each set is scored by its misfit about the rod it describes (one
+/// more linearisation, refitting its forces there) plus its BIC price, and
+/// the best is reported: a step that overshoots (large deflections, a port
+/// tilt misjudged by the fit's linearisation) is not taken. The points are
+/// measured from that rod; for a pre-curved tip the fitted centerline
+/// stands for them ([`PointOffsets::of_fit`]).
+pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
+    let ei = options.ei_nmm2;
+    let tip_moment = options.tip_moment_nmm.unwrap_or_else(Vector3::zeros);
+    let j = options.evaluations.max(4);
+    let s_max = options.s_max.clamp(options.s_min + 0.1, 1.0);
+    // The balance runs from the port: the misfit is the points', so the
+    // fit's least certain ends do not enter it (from s_min, as it did when
+    // it was the fit's, it read the acceptance frames at 0.061 against
+    // 0.048 N).
+    let fit = Reference::fit(shape, ei, &tip_moment, (0.0, s_max), j);
+    // The points the misfit is measured against; for a pre-curved tip the
+    // fitted centerline (against the points a noise-free rest shape, whose
+    // curvature step the fit smooths by 7 um, read as a 0.1-0.3 N load at
+    // the port).
+    let points = if rest_columns(shape, options, &fit.balance).is_some() {
+        Some(PointOffsets::of_fit(&fit.balance))
+    } else {
+        PointOffsets::bin(&fit.balance, shape.point_residuals())
+            .or_else(|| Some(PointOffsets::of_fit(&fit.balance)))
+    };
+    let variance = row_variance_mm2(shape, j);
+    // Sets are compared by their misfit about the rod they describe, in
+    // noise units, plus the BIC price of their contacts.
+    let price = bic_price(shape);
+    let score = |rss: f64, contacts: usize| rss / variance + price * contacts as f64;
+    let first = select(shape, options, &fit, points.as_ref(), Start::Unloaded);
+    let unloaded_score = score(first.unloaded_rss, 0);
+    let mut selection = first;
+    // A pre-curved tip's onset (its rest moment is estimated with the loads
+    // and carried into the rod).
+    let rest_from_s = rest_columns(shape, options, &fit.balance)
+        .and(options.tip_curve)
+        .map(|curve| 1.0 - curve.length_mm / shape.length_mm());
+    {
+        let mut reference: Option<Reference> = None;
+        // The best validated set so far and its score.
+        let mut best: Option<(Selection, f64)> = None;
+        // With friction the rod pass read the pushed frames worse (0.071 ->
+        // 0.094 N, one frame 0.7 N off): friction's fixed point and the
+        // relinearisation do not yet go together; the set is only
+        // validated.
+        let passes = if options.friction.is_some() {
+            0
+        } else {
+            RELINEARIZATIONS
+        };
+        for pass in 0..=passes {
+            if selection.loci.is_empty() && rest_from_s.is_none() {
+                // About the unloaded straight rod the fit's linearisation
+                // is exact.
+                if best.as_ref().is_none_or(|(_, b)| unloaded_score < *b) {
+                    best = None;
+                }
+                break;
+            }
+            let rest = rest_from_s.zip(selection.rest_nmm);
+            let current = reference.as_ref().unwrap_or(&fit);
+            let Some(rod) = loaded_rod(shape, current, &selection, ei, &tip_moment, rest) else {
+                break;
+            };
+            let next = Reference::rod(shape, rod, &tip_moment, &fit.balance, rest);
+            let shifted = points
+                .as_ref()
+                .zip(next.shift_mm.as_ref())
+                .map(|(p, shift)| p.shifted(shift));
+            // The last pass only validates the set before it.
+            let start = if pass == passes {
+                Start::Validate(&selection.loci)
+            } else {
+                Start::From(&selection.loci)
+            };
+            let next_selection = select(shape, options, &next, shifted.as_ref(), start);
+            let Some(validated) = next_selection.start_rss else {
+                break;
+            };
+            let validated = score(validated, selection.loci.len());
+            if best.as_ref().is_some_and(|(_, b)| validated > *b) {
+                // The linearisation overshot: keep the best set.
+                break;
+            }
+            best = Some((selection, validated));
+            selection = next_selection;
+            reference = Some(next);
+        }
+        if let Some((b, _)) = best {
+            selection = b;
+        }
+    }
+    let forces = selection.forces();
+    let contacts: Vec<Contact> = selection
+        .loci
+        .iter()
+        .zip(&selection.stations)
+        .zip(&forces)
+        .map(|((&sigma, station), force)| Contact {
+            s: sigma,
+            position_mm: station.position,
+            force_n: *force,
+        })
+        .collect();
+    let unit_forces = selection
+        .stations
+        .iter()
+        .flat_map(|st| [st.d2, st.d3])
+        .collect();
+    let port = shape.sample(0.0).position_mm;
+    let moment_about_port_nmm = contacts
+        .iter()
+        .map(|c| (c.position_mm - port).cross(&c.force_n))
+        .sum();
+    let design = if selection.loci.is_empty() {
+        DMatrix::zeros(3 * j, 0)
+    } else {
+        stacked(&selection.blocks.iter().collect::<Vec<_>>())
+    };
+    // The misfit reported is the balance's own on the fitted centerline,
+    // in moments.
+    let reported_misfit = world_moment_misfit(&fit, &selection.loci, &forces);
+    let spacing = (1.0 - options.s_min) / options.candidates as f64;
+    summarize(
+        shape,
+        FittedLoads {
+            contacts,
+            moment_about_port_nmm,
+            design,
+            unit_forces,
+            rss: selection.rss,
+            tip_from_s: 1.0 - spacing,
+            residual_nmm: Some((reported_misfit.norm_squared() / fit.balance.rows() as f64).sqrt()),
+            row_variance: Some(variance),
+            friction_n: selection.friction.iter().sum(),
+        },
+        effective_samples(shape),
+        options.ei_rel_uncertainty,
+        &tip_moment,
+    )
+}
+
+/// The moments (2 J rows of the fitted centerline's balance, N*mm) of
+/// forces `forces_n` at `loci` on the fitted centerline, less the measured.
+fn world_moment_misfit(fit: &Reference, loci: &[f64], forces_n: &[Vector3<f64>]) -> DVector<f64> {
+    let mut misfit = -fit.balance.rhs.clone();
+    for (&sigma, force) in loci.iter().zip(forces_n) {
+        let at = (fit.station)(sigma);
+        misfit += fit.balance.point_force_moments(sigma, &at.position, force);
+    }
+    misfit
+}
+
+/// One pass of the search (steps 2-6 of the module doc) about `reference`,
+/// the points measured from it by `points`, the search started from the
+/// loci `start` (none: from the unloaded rod).
+fn select(
+    shape: &Shape,
+    options: &BalanceOptions,
+    reference: &Reference,
+    points: Option<&PointOffsets>,
+    start: Start,
+) -> Selection {
+    let ei = options.ei_nmm2;
+    let balance = &reference.balance;
+    let j = balance.stations.len();
+    let s_from = balance.stations[0].s;
+    let s_max = balance.stations[j - 1].s;
+    let variance = row_variance_mm2(shape, j);
+    let ridge = variance / (CONTACT_FORCE_PRIOR_N * CONTACT_FORCE_PRIOR_N);
+    let rest = rest_columns(shape, options, balance);
     let metric = PositionMetric::new(
-        &balance,
+        balance,
         shape.length_mm() * (s_max - s_from),
         ei,
-        options.port.as_ref().map(|p| (p, variance)),
+        &MisfitNoise {
+            row_variance_mm2: variance,
+            covariance_mm2: noise_covariance_mm2(shape),
+        },
+        options.port.as_ref(),
         rest.as_ref(),
+        points,
     );
     let rhs = metric.positions_of(&balance.rhs);
-    let locus_at = |sigma: f64| Station::at(shape, sigma);
-    let weighed = |sigma: f64| metric.positions(&columns(&balance, &locus_at(sigma)));
-
-    let candidates: Vec<_> = (1..=options.candidates)
-        .map(|k| options.s_min + (1.0 - options.s_min) * k as f64 / options.candidates as f64)
-        .map(locus_at)
-        .collect();
-    let blocks: Vec<DMatrix<f64>> = candidates
-        .iter()
-        .map(|c| metric.positions(&columns(&balance, c)))
-        .collect();
+    let locus_at = |sigma: f64| (reference.station)(sigma);
+    let weighed = |sigma: f64| metric.positions(&columns(balance, &locus_at(sigma)));
 
     // Greedy selection under BIC, every locus refined after each addition.
-    // BIC with the noise known: chi-square plus ln(observations) per
-    // parameter (three coordinates per point).
-    let rows = metric.rows();
-    let observations = 3.0 * shape.report.points_used.max(2) as f64;
-    // The variance a model's residual implies over the fit's effective
-    // samples, when larger than the noise's (noise correlated along the
-    // curve, or a shape no load pattern explains): then a contact has to
-    // explain more than that residual to be kept.
-    let n_eff = position_samples(shape);
+    let price = bic_price(shape);
+    // The variance a model's residual implies, when larger than the
+    // noise's (noise correlated along the curve, or a shape no load
+    // pattern explains): then a contact has to explain more than that
+    // residual to be kept. Measured against the points the residual has
+    // a degree of freedom per row less the free motions; against the fit
+    // alone, three per effective parameter of the fit.
+    let n_eff = if points.is_some_and(|p| p.from_points) {
+        metric.observed_rows() as f64 - 5.0
+    } else {
+        position_samples(shape)
+    };
     let variance_given = |rss: f64, k: usize| variance.max(rss / (n_eff - (2 * k) as f64).max(1.0));
     let min_gap = options.min_separation;
     let spacing = (1.0 - options.s_min) / options.candidates as f64;
@@ -344,46 +760,56 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
             min_gap,
         )
     };
-    // The moment balance's own misfit (N*mm, 2 J rows) of a solution.
-    let moment_misfit = |loci: &[f64], x: &DVector<f64>| {
-        let mut misfit = -balance.rhs.clone();
-        for (k, sigma) in loci.iter().enumerate() {
-            let block = columns(&balance, &locus_at(*sigma));
-            misfit += block.column(0) * x[2 * k] + block.column(1) * x[2 * k + 1];
-        }
-        misfit
+    // The current set: loci, their blocks, the RSS. About a loaded rod the
+    // search goes on from its loads (the linearisation is good near them,
+    // not about the unloaded rod).
+    let unloaded_rss = rhs.norm_squared();
+    let (mut loci, mut loci_blocks, mut best_rss) = (Vec::new(), Vec::new(), unloaded_rss);
+    // The set a pass starts from, about this reference: none is the
+    // unloaded rod's RSS.
+    let mut start_rss = (!matches!(start, Start::Unloaded)).then_some(unloaded_rss);
+    let (start_loci, search) = match start {
+        Start::Unloaded => (&[][..], true),
+        Start::From(l) => (l, true),
+        Start::Validate(l) => (l, false),
     };
-    // Its sum of squares (N^2 mm^2): a contact must explain the measured
-    // curvature too, not only positions (a shape artefact the position norm
-    // would buy with large opposite forces).
-    let moment_rss = |loci: &[f64], x: &DVector<f64>| {
-        let mut misfit = moment_misfit(loci, x);
-        if let Some(rest) = &rest {
-            // Less its best rest-curvature part, which is free.
-            if let Some(r) = crate::shape::lstsq::solve_qr(
-                rest.clone(),
-                DMatrix::from_column_slice(misfit.len(), 1, misfit.as_slice()),
-            ) {
-                misfit -= rest * r.column(0);
-            }
+    if !start_loci.is_empty() {
+        let mut l = start_loci.to_vec();
+        let mut b: Vec<DMatrix<f64>> = l.iter().map(|&s| weighed(s)).collect();
+        if search {
+            refine(&mut l, &mut b);
         }
-        misfit.norm_squared()
-    };
-    let unloaded_moment_rss = moment_rss(&[], &DVector::zeros(0));
-    // Every accepted set, the newest the current one, to fall back on.
-    let mut accepted: Vec<Accepted> = vec![(
-        Vec::new(),
-        Vec::new(),
-        rhs.norm_squared(),
-        unloaded_moment_rss,
-    )];
-    let mut last_good = 0;
-    loop {
-        let (loci, loci_blocks, best_rss, _) = accepted.last().expect("the unloaded set");
-        let best_rss = *best_rss;
-        if loci.len() >= options.max_contacts {
-            break;
+        let set: Vec<&DMatrix<f64>> = b.iter().collect();
+        if let Some((_, rss)) = solve(&set, &rhs, ridge) {
+            (loci, loci_blocks, best_rss) = (l, b, rss);
+            start_rss = Some(rss);
         }
+    }
+    if !search {
+        return Selection {
+            loci,
+            blocks: loci_blocks,
+            x: DVector::zeros(0),
+            rss: best_rss,
+            friction: Vec::new(),
+            stations: Vec::new(),
+            pose: [0.0; 5],
+            rest_nmm: None,
+            start_rss,
+            unloaded_rss,
+        };
+    }
+    let candidates: Vec<_> = (1..=options.candidates)
+        .map(|k| options.s_min + (1.0 - options.s_min) * k as f64 / options.candidates as f64)
+        .map(locus_at)
+        .collect();
+    let blocks: Vec<DMatrix<f64>> = candidates
+        .iter()
+        .map(|c| metric.positions(&columns(balance, c)))
+        .collect();
+    // From a set the search only refines and removes (adding about a
+    // loaded rod never paid on the forward-rod frames).
+    while matches!(start, Start::Unloaded | Start::From(&[])) && loci.len() < options.max_contacts {
         let mut step: Option<(usize, f64)> = None;
         for c in 0..candidates.len() {
             if loci.iter().any(|&s| (s - candidates[c].s).abs() < min_gap) {
@@ -406,37 +832,17 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
         trial_blocks.push(blocks[c].clone());
         refine(&mut trial, &mut trial_blocks);
         let set: Vec<&DMatrix<f64>> = trial_blocks.iter().collect();
-        let Some((x, rss)) = solve(&set, &rhs, ridge) else {
+        let Some((_, rss)) = solve(&set, &rhs, ridge) else {
             break;
         };
         // BIC with the variance known: chi-square plus ln(observations)
         // per parameter.
         let sigma2 = variance_given(rss, trial.len());
-        if (best_rss - rss) / sigma2 <= 2.0 * observations.ln()
-            || !contacts_significant(
-                &stacked(&set),
-                &x,
-                sigma2,
-                ForceSpread::AlongForce,
-                MIN_CONTACT_FORCE_N,
-            )
-        {
+        if (best_rss - rss) / sigma2 <= price {
             break;
         }
-        let trial_moment_rss = moment_rss(&trial, &x);
-        accepted.push((trial, trial_blocks, rss, trial_moment_rss));
-        if trial_moment_rss < accepted[last_good].3 {
-            last_good = accepted.len() - 1;
-        } else if accepted.len() - 1 > last_good + 1 {
-            // Two additions without explaining more of the curvature.
-            break;
-        }
+        (loci, loci_blocks, best_rss) = (trial, trial_blocks, rss);
     }
-    // The last set that explained more of the measured curvature than the
-    // one before it (an addition may not and the next make up for it: a
-    // single load's best fit to a two-load shape; two that do not are a
-    // shape artefact bought with large opposite forces).
-    let (mut loci, mut loci_blocks, mut best_rss, _) = accepted.swap_remove(last_good);
 
     // Backward elimination: a contact whose removal (the rest refined)
     // costs less than its BIC price goes (a greedy addition can become
@@ -453,8 +859,7 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
             let Some((_, r)) = solve(&set, &rhs, ridge) else {
                 continue;
             };
-            if (r - best_rss) / sigma2 <= 2.0 * observations.ln()
-                && removal.as_ref().is_none_or(|(_, _, rr)| r < *rr)
+            if (r - best_rss) / sigma2 <= price && removal.as_ref().is_none_or(|(_, _, rr)| r < *rr)
             {
                 removal = Some((l, b, r));
             }
@@ -465,15 +870,23 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
         best_rss = r;
     }
 
-    // Drop contacts below the resolution, weakest first, refining the rest.
+    // Drop contacts below the resolution or not significant (a pair of
+    // large opposite forces that only fits noise), least significant
+    // first, refining the rest: tested on the whole set, not as they are
+    // added (the first load of two leaves a misfit that would make it
+    // insignificant).
     let (x, rss) = loop {
         let set: Vec<&DMatrix<f64>> = loci_blocks.iter().collect();
         let (x, rss) =
             solve(&set, &rhs, ridge).unwrap_or((DVector::zeros(2 * loci.len()), best_rss));
+        let sigma2 = variance_given(rss, loci.len());
+        let z = contact_significance(&stacked(&set), &x, sigma2, ForceSpread::AlongForce)
+            .unwrap_or_else(|| vec![0.0; loci.len()]);
         let weakest = (0..loci.len())
-            .map(|k| (k, x[2 * k].hypot(x[2 * k + 1])))
-            .filter(|(_, f)| *f < MIN_CONTACT_FORCE_N)
-            .min_by(|a, b| a.1.total_cmp(&b.1));
+            .map(|k| (k, x[2 * k].hypot(x[2 * k + 1]), z[k]))
+            .filter(|(_, f, z)| *f < MIN_CONTACT_FORCE_N || *z < SIGNIFICANCE)
+            .min_by(|a, b| a.2.total_cmp(&b.2))
+            .map(|(k, f, _)| (k, f));
         match weakest {
             Some((k, _)) => {
                 loci.remove(k);
@@ -486,72 +899,64 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
     // Friction from the material velocity: it depends on the normal forces,
     // and its moments enter the balance, so iterate (a few fixed-point
     // passes; it is a small correction to the bending).
-    let (x, rss, friction) = match &options.friction {
-        None => (x, rss, vec![Vector3::zeros(); loci.len()]),
+    let stations: Vec<Station> = loci.iter().map(|&s| locus_at(s)).collect();
+    let (x, rss, friction, friction_moments) = match &options.friction {
+        None => (x, rss, vec![Vector3::zeros(); loci.len()], None),
         Some(model) => {
             let set: Vec<&DMatrix<f64>> = loci_blocks.iter().collect();
-            let points: Vec<FrictionPoint> = loci
+            let friction_points: Vec<FrictionPoint> = loci
                 .iter()
-                .map(|&s| FrictionPoint::at(shape, s, Some(model)))
+                .zip(&stations)
+                // On the reference (friction along its tangent, normal to
+                // the forces), sliding the way the fit's material velocity
+                // says.
+                .map(|(&s, st)| FrictionPoint {
+                    position: st.position,
+                    tangent: st.d2.cross(&st.d3),
+                    normal_axes: [st.d2, st.d3],
+                    ..FrictionPoint::at(shape, s, Some(model))
+                })
                 .collect();
-            let ((x, rss), friction) = friction::iterate(
-                &balance.rhs,
-                (x, rss),
-                friction::point_contacts(&balance, &points),
-                |moments| solve(&set, &metric.positions_of(moments), ridge),
-            );
-            (x, rss, friction)
+            let friction_of = friction::point_contacts(balance, &friction_points);
+            let ((x, rss), friction) =
+                friction::iterate(&balance.rhs, (x, rss), &friction_of, |moments| {
+                    solve(&set, &metric.positions_of(moments), ridge)
+                });
+            let moments = friction_of(&x).1;
+            (x, rss, friction, Some(moments))
         }
     };
-    let mut unit_forces = Vec::with_capacity(2 * loci.len());
-    let contacts: Vec<Contact> = loci
+    // The model's moments less the measured: its port pose.
+    let mut misfit = -balance.rhs.clone();
+    for (k, block) in loci
         .iter()
+        .map(|&s| columns(balance, &locus_at(s)))
         .enumerate()
-        .map(|(k, &sigma)| {
-            let Station {
-                position: c,
-                d2: n1,
-                d3: n2,
-                ..
-            } = locus_at(sigma);
-            unit_forces.extend([n1, n2]);
-            Contact {
-                s: sigma,
-                position_mm: c,
-                force_n: n1 * x[2 * k] + n2 * x[2 * k + 1] + friction[k],
-            }
-        })
-        .collect();
-    let port = shape.sample(0.0).position_mm;
-    let moment_about_port_nmm = contacts
-        .iter()
-        .map(|c| (c.position_mm - port).cross(&c.force_n))
-        .sum();
-    let design = if loci.is_empty() {
-        DMatrix::zeros(rows, 0)
-    } else {
-        stacked(&loci_blocks.iter().collect::<Vec<_>>())
-    };
-    // The misfit reported is the balance's own, in moments.
-    let reported_misfit = moment_misfit(&loci, &x);
-    summarize(
-        shape,
-        FittedLoads {
-            contacts,
-            moment_about_port_nmm,
-            design,
-            unit_forces,
-            rss,
-            tip_from_s: 1.0 - spacing,
-            residual_nmm: Some((reported_misfit.norm_squared() / balance.rows() as f64).sqrt()),
-            row_variance: Some(variance),
-            friction_n: friction.iter().sum(),
-        },
-        effective_samples(shape),
-        options.ei_rel_uncertainty,
-        &tip_moment,
-    )
+    {
+        misfit += block.column(0) * x[2 * k] + block.column(1) * x[2 * k + 1];
+    }
+    if let Some(moments) = friction_moments {
+        misfit += moments;
+    }
+    let free = metric.pose_correction(&misfit);
+    let pose = std::array::from_fn(|k| free.get(k).copied().unwrap_or(0.0));
+    // The rest moment is the nuisance's coefficient (the reference's moment
+    // includes its own rest, the model's is all in the nuisance).
+    let rest_nmm = rest
+        .as_ref()
+        .map(|_| [5, 6].map(|k| free.get(k).copied().unwrap_or(0.0)));
+    Selection {
+        loci,
+        blocks: loci_blocks,
+        x,
+        rss,
+        friction,
+        stations,
+        pose,
+        rest_nmm,
+        start_rss,
+        unloaded_rss,
+    }
 }
-
 #[cfg(test)]
 mod tests;

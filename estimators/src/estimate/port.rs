@@ -148,8 +148,10 @@ mod tests {
         let (_, last_mm, last_rad, last) = *errors.last().unwrap();
         eprintln!("pooled port: {first_mm:.3} mm, {first_rad:.4} rad -> {last_mm:.3} mm, {last_rad:.4} rad; sd {:.3} mm {:.4} rad", last.position_sd_mm, last.tangent_sd_rad);
         assert_eq!(pool.frames(), 16, "a fixed port never restarts the pool");
-        // Within 4 sigma of the truth per axis (3D: 4 sqrt 3), and no
-        // worse than after three frames.
+        // Within 4 sigma of the truth per axis (3D: 4 sqrt 3), and within
+        // twice the fitted ends' bias floor (what the pool converges to;
+        // "no worse than after three frames" held only when one of those
+        // three was a composite fit whose end wandered 0.6 mm).
         assert!(
             last_mm < 4.0 * 3f64.sqrt() * last.position_sd_mm,
             "{last_mm} mm"
@@ -158,7 +160,10 @@ mod tests {
             last_rad < 4.0 * 2f64.sqrt() * last.tangent_sd_rad,
             "{last_rad} rad"
         );
-        assert!(last_mm <= first_mm.max(0.05) && last_rad <= first_rad.max(0.005));
+        assert!(
+            last_mm < 2.0 * END_BIAS_MM && last_rad < 2.0 * END_BIAS_RAD,
+            "{last_mm} mm, {last_rad} rad (after three frames {first_mm} mm, {first_rad} rad)"
+        );
     }
 
     #[test]

@@ -263,3 +263,56 @@ fn the_sample_insertion_ground_truth_reproduces_its_points() {
         );
     }
 }
+
+/// A pre-curved distal segment: unloaded, the rod is straight to the onset
+/// and a circular arc of the rest curvature beyond (exactly); a tip moment
+/// of EI u0 the other way straightens the segment and bends the straight
+/// part by as much (the moment is the elastic one, K (u - u0)).
+#[test]
+fn a_rest_curvature_bends_the_unloaded_rod_into_its_rest_arc() {
+    let length = 60.0;
+    let onset = 30.0;
+    let kappa = (60f64).to_radians() / 30.0;
+    let rest = RestCurvature {
+        from_s_mm: onset,
+        u0_per_mm: Vector3::new(0.0, 0.0, kappa),
+    };
+    let solve_with = |loads: &RodLoads| {
+        solve_clamped_from(
+            &props(length),
+            Vector3::zeros(),
+            Rotation3::identity(),
+            loads,
+            200,
+            None,
+            Some(&rest),
+        )
+        .unwrap()
+    };
+    let rod = solve_with(&RodLoads::default());
+    for (s, p) in rod.s_mm.iter().zip(&rod.position_mm) {
+        let expected = if *s <= onset {
+            Vector3::new(*s, 0.0, 0.0)
+        } else {
+            let phi = kappa * (s - onset);
+            Vector3::new(onset + phi.sin() / kappa, (1.0 - phi.cos()) / kappa, 0.0)
+        };
+        assert!(
+            (p - expected).norm() < 1e-9 * length,
+            "s = {s}: {p} vs {expected}"
+        );
+    }
+    assert!(rod.moment_nmm.iter().all(|m| m.norm() < 1e-9));
+    let straightened = solve_with(&RodLoads {
+        tip_moment_nmm: Vector3::new(0.0, 0.0, -EI * kappa),
+        ..RodLoads::default()
+    });
+    let tip = straightened.position_mm.last().unwrap();
+    let phi = kappa * onset;
+    let at_onset = Vector3::new(phi.sin() / kappa, -(1.0 - phi.cos()) / kappa, 0.0);
+    let expected = at_onset + Vector3::new(phi.cos(), -phi.sin(), 0.0) * (length - onset);
+    assert!(
+        (tip - expected).norm() < 1e-6 * length,
+        "{tip} vs {expected}"
+    );
+}

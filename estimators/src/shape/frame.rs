@@ -9,7 +9,7 @@
 //! where the curvature vanishes: nothing divides by |c' x c''|.
 
 use super::curve::ParametricCurve;
-use super::quadrature::{composite, gauss_legendre};
+use super::quadrature::{composite, gauss_legendre, gauss_legendre_5};
 use nalgebra::Vector3;
 
 /// Intervals of the arc-length and frame tables.
@@ -72,17 +72,9 @@ impl ArcLengthTable {
             } else {
                 0.0
             };
-        let (nodes, weights) = gauss_legendre(5);
         for _ in 0..3 {
-            // Arc length from the bracket start to u, by 5-node Gauss-Legendre.
             let a = k as f64 * h;
-            let half = 0.5 * (u - a);
-            let partial: f64 = nodes
-                .iter()
-                .zip(&weights)
-                .map(|(x, w)| w * curve.derivatives(a + half * (1.0 + x)).d1.norm())
-                .sum::<f64>()
-                * half;
+            let partial = arc_between(curve, a, u);
             let speed = curve.derivatives(u).d1.norm();
             if speed <= 0.0 {
                 break;
@@ -91,6 +83,29 @@ impl ArcLengthTable {
         }
         u
     }
+
+    /// Normalised arc length s at curve parameter u in [0, 1]: the table's
+    /// interval, then 5-node Gauss-Legendre over its part up to u.
+    pub fn s_at(&self, curve: &dyn ParametricCurve, u: f64) -> f64 {
+        let u = u.clamp(0.0, 1.0);
+        let h = 1.0 / TABLE_INTERVALS as f64;
+        let k = ((u / h) as usize).min(TABLE_INTERVALS - 1);
+        let partial = arc_between(curve, k as f64 * h, u);
+        ((self.cumulative_mm[k] + partial) / self.length_mm()).clamp(0.0, 1.0)
+    }
+}
+
+/// Arc length from parameter a to u (within one table interval), mm, by
+/// 5-node Gauss-Legendre.
+fn arc_between(curve: &dyn ParametricCurve, a: f64, u: f64) -> f64 {
+    let (nodes, weights) = gauss_legendre_5();
+    let half = 0.5 * (u - a);
+    nodes
+        .iter()
+        .zip(weights.iter())
+        .map(|(x, w)| w * curve.derivatives(a + half * (1.0 + x)).d1.norm())
+        .sum::<f64>()
+        * half
 }
 
 /// An orthonormal frame: d1 tangent, d2 and d3 spanning the normal plane.

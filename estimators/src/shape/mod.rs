@@ -40,7 +40,7 @@ pub mod quadrature;
 
 use curve::{CurveDerivatives, ParametricCurve};
 use frame::{ArcLengthTable, Frame, FrameTable};
-use nalgebra::Vector3;
+use nalgebra::{Matrix3, Vector3};
 
 /// Why a frame's points could not be fitted.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -138,6 +138,9 @@ pub struct FitReport {
     /// Noise per axis estimated from the points' second differences, mm
     /// (root of the mean of the three axes' variances).
     pub noise_estimate_mm: f64,
+    /// The noise's covariance, mm^2, world axes (its trace is 3
+    /// `noise_estimate_mm`^2): see [`noise_covariance_mm2`].
+    pub noise_covariance_mm2: Matrix3<f64>,
     /// Points used, after dropping consecutive duplicates.
     pub points_used: usize,
     pub duplicates_dropped: usize,
@@ -154,7 +157,17 @@ pub struct Shape {
     curve: Curve,
     arc: ArcLengthTable,
     frames: FrameTable,
+    residuals: Vec<PointResidual>,
     pub report: FitReport,
+}
+
+/// One fitted point's offset from the centerline at its foot point.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PointResidual {
+    /// Normalised arc length of the foot point.
+    pub s: f64,
+    /// Point minus centerline, mm (world axes).
+    pub residual_mm: Vector3<f64>,
 }
 
 #[derive(Debug, Clone)]
@@ -239,6 +252,13 @@ impl Shape {
         self.curve.as_dyn().derivatives(self.u_at(s)).torsion()
     }
 
+    /// The points the curve was fitted to, as offsets from it at their
+    /// foot points (ordered from the port): what a model of the loaded
+    /// rod linearised about the fit is measured against.
+    pub fn point_residuals(&self) -> &[PointResidual] {
+        &self.residuals
+    }
+
     /// Degree of the Bezier, if that is the model.
     pub fn bezier_degree(&self) -> Option<usize> {
         match &self.report.model {
@@ -302,23 +322,49 @@ fn clean_points(points: &[[f64; 3]]) -> Result<(Vec<Vector3<f64>>, usize), Shape
 /// underestimated: pass the sensor's calibrated noise as
 /// [`FitOptions::noise_mm`] instead.
 pub fn noise_estimate_mm(points: &[Vector3<f64>]) -> f64 {
+    (noise_covariance_mm2(points).trace() / 3.0).sqrt()
+}
+
+/// The points' noise covariance, mm^2 (world axes), from the same third
+/// differences: each axis's variance, and each pair's covariance from the
+/// variances of their sum and difference, (var(a + b) - var(a - b)) / 4,
+/// all robust (median absolute deviation); eigenvalues below zero (a
+/// robust estimate need not be positive) are set to zero. Stereo noise is
+/// anisotropic (the thesis's calibration: 0.21 / 0.07 / 0.35 mm per axis,
+/// Sec. 4.2.1): the estimators weigh the points by its inverse.
+pub fn noise_covariance_mm2(points: &[Vector3<f64>]) -> Matrix3<f64> {
     if points.len() < 4 {
-        return 0.0;
+        return Matrix3::zeros();
     }
-    let mut variance_sum = 0.0;
-    for axis in 0..3 {
-        let mut d: Vec<f64> = points
-            .windows(4)
-            .map(|w| w[3][axis] - 3.0 * w[2][axis] + 3.0 * w[1][axis] - w[0][axis])
-            .collect();
+    let third: Vec<Vector3<f64>> = points
+        .windows(4)
+        .map(|w| w[3] - 3.0 * w[2] + 3.0 * w[1] - w[0])
+        .collect();
+    // Robust variance of one noise component u . p (third differences
+    // have 20 times the points' variance).
+    let variance_along = |u: &Vector3<f64>| {
+        let mut d: Vec<f64> = third.iter().map(|t| t.dot(u)).collect();
         d.sort_by(f64::total_cmp);
         let median = d[d.len() / 2];
         let mut dev: Vec<f64> = d.iter().map(|x| (x - median).abs()).collect();
         dev.sort_by(f64::total_cmp);
-        let sigma = 1.4826 * dev[dev.len() / 2] / 20f64.sqrt();
-        variance_sum += sigma * sigma;
+        let sigma = 1.4826 * dev[dev.len() / 2];
+        sigma * sigma / 20.0
+    };
+    let axis = |k: usize| Vector3::ith(k, 1.0);
+    let mut covariance = Matrix3::zeros();
+    for a in 0..3 {
+        covariance[(a, a)] = variance_along(&axis(a));
+        for b in 0..a {
+            let c =
+                (variance_along(&(axis(a) + axis(b))) - variance_along(&(axis(a) - axis(b)))) / 4.0;
+            covariance[(a, b)] = c;
+            covariance[(b, a)] = c;
+        }
     }
-    (variance_sum / 3.0).sqrt()
+    let eigen = covariance.symmetric_eigen();
+    let clipped = eigen.eigenvalues.map(|l| l.max(0.0));
+    eigen.eigenvectors * Matrix3::from_diagonal(&clipped) * eigen.eigenvectors.transpose()
 }
 
 /// Ljung-Box statistic of the residuals, summed over the three axes: under
@@ -415,12 +461,20 @@ fn fit_bezier(
 pub fn fit(points: &[[f64; 3]], options: &FitOptions) -> Result<Shape, ShapeError> {
     let (points, duplicates_dropped) = clean_points(points)?;
     let m = points.len();
-    let noise = options
-        .noise_mm
-        .unwrap_or_else(|| noise_estimate_mm(&points))
-        .max(options.noise_floor_mm);
+    // The noise's covariance: the sensor's (isotropic) when it gives one,
+    // else estimated; at least the floor on every axis.
+    let mut noise_covariance_mm2 = options.noise_mm.map_or_else(
+        || noise_covariance_mm2(&points),
+        |sd| Matrix3::from_diagonal_element(sd * sd),
+    );
+    let floor2 = options.noise_floor_mm * options.noise_floor_mm;
+    let mean_variance = noise_covariance_mm2.trace() / 3.0;
+    if mean_variance < floor2 {
+        noise_covariance_mm2 += Matrix3::from_diagonal_element(floor2 - mean_variance);
+    }
+    let noise = (noise_covariance_mm2.trace() / 3.0).sqrt();
 
-    let mut bezier_choice: Option<(bezier::Bezier, f64)> = None;
+    let mut bezier_choice: Option<(bezier::Bezier, Vec<f64>, f64)> = None;
     let mut bezier_underfit = false;
     // A quintic spline needs a few points per coefficient; frames with fewer
     // points than that get the Bezier whatever the model asked for.
@@ -454,17 +508,16 @@ pub fn fit(points: &[[f64; 3]], options: &FitOptions) -> Result<Shape, ShapeErro
         // Warm start at the previous degree; go down while the lower degree
         // still passes, else up until one passes.
         let start = options.previous_degree.unwrap_or(1).clamp(1, max_degree);
-        let mut results: Vec<Option<(bezier::Bezier, f64, bool)>> = vec![None; max_degree + 1];
-        let evaluate = |n: usize,
-                        results: &mut Vec<Option<(bezier::Bezier, f64, bool)>>|
-         -> Result<bool, ShapeError> {
-            if results[n].is_none() {
-                let (curve, params, r) = fit_bezier(&points, n, options.parameter_iterations)?;
-                let ok = accept(&curve, &params, r);
-                results[n] = Some((curve, r, ok));
-            }
-            Ok(results[n].as_ref().map(|x| x.2).unwrap_or(false))
-        };
+        let mut results: Vec<Option<BezierTrial>> = vec![None; max_degree + 1];
+        let evaluate =
+            |n: usize, results: &mut Vec<Option<BezierTrial>>| -> Result<bool, ShapeError> {
+                if results[n].is_none() {
+                    let (curve, params, r) = fit_bezier(&points, n, options.parameter_iterations)?;
+                    let ok = accept(&curve, &params, r);
+                    results[n] = Some((curve, params, r, ok));
+                }
+                Ok(results[n].as_ref().map(|x| x.3).unwrap_or(false))
+            };
         // The degree rule is monotone in practice (a lower degree fits no
         // better): when the highest degree fails, every degree does, and the
         // frame goes to the composite curve after one Bezier fit.
@@ -488,8 +541,8 @@ pub fn fit(points: &[[f64; 3]], options: &FitOptions) -> Result<Shape, ShapeErro
         };
         match chosen {
             Some(n) => {
-                let (curve, r, _) = results[n].take().expect("evaluated");
-                bezier_choice = Some((curve, r));
+                let (curve, params, r, _) = results[n].take().expect("evaluated");
+                bezier_choice = Some((curve, params, r));
             }
             None => {
                 bezier_underfit = true;
@@ -499,19 +552,19 @@ pub fn fit(points: &[[f64; 3]], options: &FitOptions) -> Result<Shape, ShapeErro
                         .flatten()
                         .max_by_key(|x| x.0.degree())
                         .expect("degree 1 at least");
-                    bezier_choice = Some((best.0, best.1));
+                    bezier_choice = Some((best.0, best.1, best.2));
                 }
             }
         }
     }
 
-    let (curve, rss_mm2, model) = match bezier_choice {
-        Some((curve, r)) => {
+    let (curve, params, rss_mm2, model) = match bezier_choice {
+        Some((curve, params, r)) => {
             let model = FittedModel::Bezier {
                 degree: curve.degree(),
                 control_points_mm: curve.control_points_mm.clone(),
             };
-            (Curve::Bezier(curve), r, model)
+            (Curve::Bezier(curve), params, r, model)
         }
         None => fit_composite(&points, noise, options)?,
     };
@@ -525,14 +578,24 @@ pub fn fit(points: &[[f64; 3]], options: &FitOptions) -> Result<Shape, ShapeErro
     let arc = ArcLengthTable::new(curve.as_dyn());
     let length_quadrature_error_mm = arc.length_error_estimate_mm();
     let frames = FrameTable::new(curve.as_dyn());
+    let residuals = points
+        .iter()
+        .zip(&params)
+        .map(|(p, &u)| PointResidual {
+            s: arc.s_at(curve.as_dyn(), u),
+            residual_mm: p - curve.as_dyn().derivatives(u).position,
+        })
+        .collect();
     Ok(Shape {
         curve,
         arc,
         frames,
+        residuals,
         report: FitReport {
             model,
             residual_rms_mm,
             noise_estimate_mm: noise,
+            noise_covariance_mm2,
             points_used: m,
             duplicates_dropped,
             bezier_underfit,
@@ -541,11 +604,16 @@ pub fn fit(points: &[[f64; 3]], options: &FitOptions) -> Result<Shape, ShapeErro
     })
 }
 
+/// A Bezier fit of one degree: curve, the points' parameters, RSS (mm^2),
+/// whether it passed.
+type BezierTrial = (bezier::Bezier, Vec<f64>, f64, bool);
+
+/// The composite curve, the points' parameters, its RSS (mm^2) and model.
 fn fit_composite(
     points: &[Vector3<f64>],
     noise: f64,
     options: &FitOptions,
-) -> Result<(Curve, f64, FittedModel), ShapeError> {
+) -> Result<(Curve, Vec<f64>, f64, FittedModel), ShapeError> {
     let m = points.len();
     let polyline_mm: f64 = {
         // Length of the polyline through every 5th point: less inflated by
@@ -575,7 +643,7 @@ fn fit_composite(
                     control_points_mm: fitted.curve.control_points_mm.clone(),
                 };
                 let r = rss(&fitted.curve, points, &params);
-                return Ok((Curve::Spline(fitted.curve), r, model));
+                return Ok((Curve::Spline(fitted.curve), params, r, model));
             }
             Err(ShapeError::IllConditioned) if segments > 1 => {
                 segments = (segments * 2 / 3).max(1);

@@ -3,6 +3,14 @@
 //! nodes (Eq. 55, Table 4.2) integrate the length exactly is false; the
 //! arc-length table checks its own error, see `frame::ArcLengthTable`).
 
+/// The 5-point rule of [`gauss_legendre`], computed once (the arc-length
+/// queries use it on every call).
+pub fn gauss_legendre_5() -> &'static (Vec<f64>, Vec<f64>) {
+    static RULE: std::sync::LazyLock<(Vec<f64>, Vec<f64>)> =
+        std::sync::LazyLock::new(|| gauss_legendre(5));
+    &RULE
+}
+
 /// Nodes on [-1, 1] and weights of the `n`-point Gauss-Legendre rule.
 ///
 /// Newton iteration on the Legendre polynomial P_n from the Chebyshev-like

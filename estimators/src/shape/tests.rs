@@ -433,6 +433,36 @@ fn noise_estimate_recovers_the_stated_noise() {
     assert!((got / expected - 1.0).abs() < 0.15, "{got} vs {expected}");
 }
 
+/// The noise covariance, anisotropic and correlated between axes (the
+/// stereo noise 0.21 / 0.07 / 0.35 mm turned 30 deg about z, as a camera
+/// pair not aligned with the world would see it), from the points alone.
+#[test]
+fn noise_covariance_recovers_an_anisotropic_correlated_noise() {
+    let exact = tortuous();
+    // Robust (MAD) variances of overlapping differences: about 10 % 1-sigma
+    // from 2000 points, 5 % from 8000.
+    let (ts, _) = exact.arc_resample(8000);
+    let turn = nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), PI / 6.0);
+    let sd = Vector3::new(0.21, 0.07, 0.35);
+    let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+    let gauss = Normal::new(0.0, 1.0).unwrap();
+    let points: Vec<Vector3<f64>> = exact
+        .points(&ts)
+        .iter()
+        .map(|p| {
+            let n = Vector3::from_fn(|k, _| sd[k] * gauss.sample(&mut rng));
+            Vector3::new(p[0], p[1], p[2]) + turn * n
+        })
+        .collect();
+    let truth =
+        turn.matrix() * Matrix3::from_diagonal(&sd.component_mul(&sd)) * turn.matrix().transpose();
+    let got = noise_covariance_mm2(&points);
+    let error = (got - truth).norm() / truth.norm();
+    assert!(error < 0.1, "{got} vs {truth}: {error}");
+    // Its trace is what noise_estimate_mm reports.
+    assert!((noise_estimate_mm(&points).powi(2) * 3.0 - got.trace()).abs() < 1e-12);
+}
+
 #[test]
 fn bad_input_is_an_error_not_a_panic() {
     let options = FitOptions::default();

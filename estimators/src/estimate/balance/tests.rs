@@ -1,6 +1,7 @@
 //! `balance` on shapes made by the independent forward rod.
 
 use super::*;
+use crate::estimate::moment_balance::PortPrior;
 use crate::shape::{fit, FitOptions};
 use crate::synthetic::{loaded_catheter, random_specs, LoadSpec, STEREO_NOISE_MM};
 
@@ -28,8 +29,21 @@ fn true_base_force(case: &Case) -> Vector3<f64> {
 }
 
 fn run(case: &Case) -> ForceEstimate {
+    run_with_port(case, None)
+}
+
+/// `balance` told the port's pose (the truth's: the origin, tangent +x) to
+/// `port_sd` (mm, rad), or not.
+fn run_with_port(case: &Case, port_sd: Option<(f64, f64)>) -> ForceEstimate {
     let shape = fit(&case.points, &FitOptions::default()).unwrap();
-    estimate(&shape, &BalanceOptions::new(EI, 0.034))
+    let mut options = BalanceOptions::new(EI, 0.034);
+    options.port = port_sd.map(|(mm, rad)| PortPrior {
+        position_mm: Vector3::zeros(),
+        tangent: Vector3::x(),
+        position_sd_mm: mm,
+        tangent_sd_rad: rad,
+    });
+    estimate(&shape, &options)
 }
 
 fn assert_noise_free_recovery(spec: &[(f64, f64, f64)]) {
@@ -74,30 +88,22 @@ fn noise_free_three_loads_are_recovered_to_a_few_millinewtons() {
     assert_noise_free_recovery(&[(35.0, 0.15, 0.0), (70.0, 0.25, 2.5), (100.0, 0.08, 1.2)]);
 }
 
-/// The acceptance test of issue 4 for `balance`. Not met: the estimator
-/// reaches 0.070 N MAE here (0.062 N on the 24 frames of `bench`). With
-/// the port's pose free the target is below what these points carry (the
-/// Cramer-Rao bound's efficient MAE is 0.041 N: the test at the end of
-/// this file);
-/// with it known the bound is 0.012 N and balance reaches 0.035 N (told
-/// the pose to 0.01 mm / 0.001 rad). Run with `--ignored`.
-#[test]
-#[ignore = "issue 4 acceptance target, not met: MAE 0.070 N of 0.03 N"]
-fn stereo_noise_with_one_to_three_contacts_stays_within_30_millinewtons() {
-    // 12 cases: 1-3 normal loads of 0.05-0.5 N on a 60 mm free segment of a
-    // RunWay 6Fr (the sample insertion's is 50-80 mm), loci at least 9 mm
-    // (15 %) apart, random normal directions;
-    // points with the thesis's stereo noise 0.21 / 0.07 / 0.35 mm per axis.
+/// The acceptance frames of issue 4: 12 cases of 1-3 normal loads of
+/// 0.05-0.5 N on a 60 mm free segment of a RunWay 6Fr (the sample
+/// insertion's is 50-80 mm), loci at least 9 mm (15 %) apart, random normal
+/// directions; points with the thesis's stereo noise 0.21 / 0.07 / 0.35 mm
+/// per axis. Returns balance's insertion-force MAE (N) and how many of the
+/// loads it placed farther than 5 % of the length, told the port's pose to
+/// `port_sd` or not.
+fn acceptance_frames(port_sd: Option<(f64, f64)>) -> (f64, usize) {
     let mut errors = Vec::new();
     let mut locus_misses = 0;
-    let mut loci_checked = 0;
     for (case_index, spec) in random_specs(42, 12, 60.0).iter().enumerate() {
         let case = loaded_case(60.0, spec, Some(STEREO_NOISE_MM), 100 + case_index as u64);
-        let estimate = run(&case);
+        let estimate = run_with_port(&case, port_sd);
         let truth = true_base_force(&case);
         errors.push((estimate.insertion_force_n - truth.norm()).abs());
         for load in &case.loads {
-            loci_checked += 1;
             let nearest = estimate
                 .contacts
                 .iter()
@@ -105,7 +111,11 @@ fn stereo_noise_with_one_to_three_contacts_stays_within_30_millinewtons() {
                 .fold(f64::INFINITY, f64::min);
             if nearest > 0.05 * case.length_mm {
                 locus_misses += 1;
-                eprintln!("case {case_index}: load at {:.1} mm ({:.3} N) missed by {nearest:.1} mm; estimate {:?}", load.s_mm, load.force_n.norm(), estimate.contacts.iter().map(|c| (c.s * case.length_mm, c.force_n.norm())).collect::<Vec<_>>());
+                eprintln!(
+                    "case {case_index}: load at {:.1} mm ({:.3} N) missed by {nearest:.1} mm",
+                    load.s_mm,
+                    load.force_n.norm()
+                );
             }
         }
         eprintln!(
@@ -117,9 +127,41 @@ fn stereo_noise_with_one_to_three_contacts_stays_within_30_millinewtons() {
         );
     }
     let mae = errors.iter().sum::<f64>() / errors.len() as f64;
-    eprintln!("insertion force MAE {mae:.4} N; loci missed {locus_misses} of {loci_checked}");
+    eprintln!("port {port_sd:?}: insertion force MAE {mae:.4} N; loci missed {locus_misses} of 24");
+    (mae, locus_misses)
+}
+
+/// The acceptance test of issue 4 for `balance`. Not met: the estimator
+/// reaches 0.052 N here (9 of 24 loci within 5 %; 0.040 N on 48 such
+/// frames). With the port's pose free the target is
+/// below what these points carry: the Cramer-Rao bound's efficient MAE is
+/// 0.041 N (the test at the end of this file), and balance is within a
+/// fifth of it. Run with `--ignored`.
+#[test]
+#[ignore = "issue 4 acceptance target, not met: MAE 0.052 N of 0.03 N (Cramer-Rao bound 0.041 N)"]
+fn stereo_noise_with_one_to_three_contacts_stays_within_30_millinewtons() {
+    let (mae, locus_misses) = acceptance_frames(None);
     assert!(mae < 0.03, "insertion force MAE {mae} N");
     assert_eq!(locus_misses, 0, "loci farther than 5 % of the length");
+}
+
+/// With the port's pose calibrated (`estimate --port`) to 0.05 mm /
+/// 0.002 rad the acceptance frames are read within the issue's 30 mN:
+/// 0.020 N (the bound is 0.012 N with the pose exact), against 0.052 N with
+/// it free. The CLI's default 0.2 mm / 0.02 rad is hardly more than free on
+/// these frames (0.051 N): the tangent is what a near-port load's bend
+/// trades against, and 0.02 rad is a 1.2 mm swing at the tip.
+#[test]
+fn a_calibrated_port_reads_the_acceptance_frames_within_30_millinewtons() {
+    let (tight, _) = acceptance_frames(Some((0.05, 0.002)));
+    assert!(tight < 0.03, "port to 0.05 mm / 0.002 rad: MAE {tight} N");
+    let (default, _) = acceptance_frames(Some((0.2, 0.02)));
+    let (free, _) = acceptance_frames(None);
+    assert!(
+        default < free + 0.005,
+        "port to 0.2 mm / 0.02 rad: MAE {default} N, free {free} N"
+    );
+    assert!(2.0 * tight < free, "{tight} against {free} N");
 }
 
 #[test]
@@ -149,7 +191,9 @@ fn a_stiffness_off_by_ten_percent_scales_the_forces_and_keeps_the_loci() {
         let off = estimate(&shape, &BalanceOptions::new(EI * factor, 0.034));
         assert!(
             (off.base_force_n - nominal.base_force_n * factor).norm() < 1e-9,
-            "EI x {factor}"
+            "EI x {factor}: {:?} {:?}",
+            off,
+            nominal
         );
         assert_eq!(off.contacts.len(), nominal.contacts.len());
         for (a, b) in off.contacts.iter().zip(&nominal.contacts) {
@@ -215,7 +259,7 @@ fn a_tip_curve_shorter_than_a_station_spacing_changes_nothing() {
 /// An unloaded catheter with a pre-curved tip lies in its rest shape: 30 mm
 /// straight, then 30 mm bent 60 deg (a circular arc). Told the tip curve,
 /// balance reads no load from it, whatever plane it bends in; not told, it
-/// takes the rest curvature for loads.
+/// is left with the rest moment unexplained.
 #[test]
 fn a_pre_curved_tip_at_rest_is_not_a_load() {
     let curve = crate::catheter::TipCurve {
@@ -252,9 +296,15 @@ fn a_pre_curved_tip_at_rest_is_not_a_load() {
             told.insertion_force_n,
             told.contacts
         );
+        // Untold, the rest moment (EI / 28.6 mm = 25 N*mm) is there and no
+        // load set explains it: a constant curvature over the distal half
+        // is not a straight rod's under point loads (the search measured
+        // against the points adds none; measured against the fit it read
+        // 0.1-0.3 N into it).
         assert!(
-            naive.insertion_force_n > 0.1,
-            "plane {plane_deg} deg: the rest curvature alone should pass for a load ({} N)",
+            naive.residual_nmm > 5.0,
+            "plane {plane_deg} deg: the rest curvature unexplained ({} N*mm, {} N)",
+            naive.residual_nmm,
             naive.insertion_force_n
         );
     }
