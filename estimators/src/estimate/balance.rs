@@ -557,12 +557,12 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
     let s_max = options.s_max.clamp(options.s_min + 0.1, 1.0);
     // The balance runs from the port: the misfit is the points', so the
     // fit's least certain ends do not enter it (from s_min, as it did when
-    // it was the fit's, it read the acceptance frames at 0.061 against
-    // 0.048 N).
+    // it was the fit's, it read 48 acceptance-like frames at 0.072 against
+    // 0.061 N).
     let fit = Reference::fit(shape, ei, &tip_moment, (0.0, s_max), j);
     // The points the misfit is measured against; for a pre-curved tip the
     // fitted centerline (against the points a noise-free rest shape, whose
-    // curvature step the fit smooths by 7 um, read as a 0.1-0.3 N load at
+    // curvature step the fit smooths by 7 um, read as a 0.34 N load at
     // the port).
     let points = if rest_columns(shape, options, &fit.balance).is_some() {
         Some(PointOffsets::of_fit(&fit.balance))
