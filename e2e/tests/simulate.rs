@@ -128,10 +128,9 @@ fn records_frames_truth_reference_images_and_a_plot_that_agree() {
     assert_eq!(json_lines(&est.stdout).len(), frames.len());
     // Robustness on points that came through the images, not from the
     // solver that made the loads (issue 4): balance, told the rig
-    // catheter's pre-curved tip, reads these frames at well under half the
-    // error of reporting no force (0.149 N MAE against a 0.395 N truth
-    // mean), and
-    // no frame exceeds its truth by more than 1 N (0.36 N at most here);
+    // catheter's pre-curved tip, reads these frames at about half the error
+    // of reporting no force (0.201 N MAE against a 0.395 N truth mean), and
+    // no frame exceeds its truth by more than 1 N (0.95 N at most here);
     // told the phantom's port pose too (run.json), within the clinical
     // requirement (0.2 N; 0.149 N here).
     let run: serde_json::Value = serde_json::from_slice(&read("run.json")).unwrap();

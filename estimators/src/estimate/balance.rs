@@ -555,20 +555,28 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
     let tip_moment = options.tip_moment_nmm.unwrap_or_else(Vector3::zeros);
     let j = options.evaluations.max(4);
     let s_max = options.s_max.clamp(options.s_min + 0.1, 1.0);
-    // The balance runs from the port: the misfit is the points', so the
-    // fit's least certain ends do not enter it (from s_min, as it did when
-    // it was the fit's, it read 48 acceptance-like frames at 0.072 against
-    // 0.061 N).
-    let fit = Reference::fit(shape, ei, &tip_moment, (0.0, s_max), j);
     // The points the misfit is measured against; for a pre-curved tip the
     // fitted centerline (against the points a noise-free rest shape, whose
     // curvature step the fit smooths by 7 um, read as a 0.34 N load at
     // the port).
-    let points = if rest_columns(shape, options, &fit.balance).is_some() {
-        Some(PointOffsets::of_fit(&fit.balance))
+    let from_port = Reference::fit(shape, ei, &tip_moment, (0.0, s_max), j);
+    let against_points = rest_columns(shape, options, &from_port.balance).is_none();
+    // The balance runs from the port when the misfit is the points' (the
+    // fit's least certain ends do not enter it: from s_min it read 48
+    // acceptance-like frames at 0.072 against 0.061 N) or a prior holds the
+    // port; against the fit with the port free, from s_min (a wild end
+    // would pass for a large load at the port: 2.1-2.8 N on the rig's lsa
+    // run from the port).
+    let fit = if against_points || options.port.is_some() {
+        from_port
     } else {
+        Reference::fit(shape, ei, &tip_moment, (options.s_min, s_max), j)
+    };
+    let points = if against_points {
         PointOffsets::bin(&fit.balance, shape.point_residuals())
             .or_else(|| Some(PointOffsets::of_fit(&fit.balance)))
+    } else {
+        Some(PointOffsets::of_fit(&fit.balance))
     };
     let variance = row_variance_mm2(shape, j);
     // Sets are compared by their misfit about the rod they describe, in
