@@ -169,11 +169,18 @@ fn hat(v: &Vector3<f64>) -> Matrix3<f64> {
     Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
 }
 
-/// Integration grid: about `steps` uniform steps plus every load boundary.
-fn grid(props: &RodProperties, loads: &RodLoads, steps: usize) -> Vec<f64> {
+/// Integration grid: about `steps` uniform steps plus every load boundary
+/// and a rest curvature's onset.
+fn grid(
+    props: &RodProperties,
+    loads: &RodLoads,
+    rest: Option<&RestCurvature>,
+    steps: usize,
+) -> Vec<f64> {
     let mut s: Vec<f64> = (0..=steps)
         .map(|k| props.length_mm * k as f64 / steps as f64)
         .collect();
+    s.extend(rest.map(|r| r.from_s_mm));
     for p in &loads.points {
         s.push(p.s_mm);
     }
@@ -311,12 +318,7 @@ pub fn solve_clamped_from(
             )));
         }
     }
-    let mut s = grid(props, loads, steps);
-    if let Some(r) = rest.filter(|r| r.from_s_mm > 0.0 && r.from_s_mm < props.length_mm) {
-        s.push(r.from_s_mm);
-        s.sort_by(f64::total_cmp);
-        s.dedup_by(|a, b| (*a - *b).abs() < 1e-9);
-    }
+    let s = grid(props, loads, rest, steps);
     let rot0 = *base_rotation.matrix();
     let tolerance = 1e-10 * (props.ei_nmm2 / props.length_mm).max(1.0);
     // Initial guess: the base moment of the undeformed straight rod.

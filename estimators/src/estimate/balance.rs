@@ -426,15 +426,21 @@ fn rest_columns(
     options: &BalanceOptions,
     balance: &Balance,
 ) -> Option<DMatrix<f64>> {
+    rest_onset(shape, options, balance).map(|from_s| {
+        DMatrix::from_fn(balance.rows(), 2, |r, c| {
+            let station = &balance.stations[r / 2];
+            f64::from(station.s >= from_s && r % 2 == c)
+        })
+    })
+}
+
+/// Where a pre-curved tip's rest curvature starts, in s, when it spans
+/// two or more of `balance`'s stations (see [`rest_columns`]).
+fn rest_onset(shape: &Shape, options: &BalanceOptions, balance: &Balance) -> Option<f64> {
     options.tip_curve.and_then(|curve| {
         let from_s = 1.0 - curve.length_mm / shape.length_mm();
         let on_curve = balance.stations.iter().filter(|st| st.s >= from_s).count();
-        (on_curve >= 2).then(|| {
-            DMatrix::from_fn(balance.rows(), 2, |r, c| {
-                let station = &balance.stations[r / 2];
-                f64::from(station.s >= from_s && r % 2 == c)
-            })
-        })
+        (on_curve >= 2).then_some(from_s)
     })
 }
 
@@ -560,7 +566,11 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
     // curvature step the fit smooths by 7 um, read as a 0.34 N load at
     // the port).
     let from_port = Reference::fit(shape, ei, &tip_moment, (0.0, s_max), j);
-    let against_points = rest_columns(shape, options, &from_port.balance).is_none();
+    // A pre-curved tip's onset (its rest moment is estimated with the loads
+    // and carried into the rod). The stations from s_min are as dense, so
+    // it spans two of theirs too.
+    let rest_from_s = rest_onset(shape, options, &from_port.balance);
+    let against_points = rest_from_s.is_none();
     // The balance runs from the port when the misfit is the points' (the
     // fit's least certain ends do not enter it: from s_min it read 48
     // acceptance-like frames at 0.072 against 0.061 N) or a prior holds the
@@ -586,11 +596,6 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
     let first = select(shape, options, &fit, points.as_ref(), Start::Unloaded);
     let unloaded_score = score(first.unloaded_rss, 0);
     let mut selection = first;
-    // A pre-curved tip's onset (its rest moment is estimated with the loads
-    // and carried into the rod).
-    let rest_from_s = rest_columns(shape, options, &fit.balance)
-        .and(options.tip_curve)
-        .map(|curve| 1.0 - curve.length_mm / shape.length_mm());
     {
         let mut reference: Option<Reference> = None;
         // The best validated set so far and its score.
@@ -936,11 +941,7 @@ fn select(
     };
     // The model's moments less the measured: its port pose.
     let mut misfit = -balance.rhs.clone();
-    for (k, block) in loci
-        .iter()
-        .map(|&s| columns(balance, &locus_at(s)))
-        .enumerate()
-    {
+    for (k, block) in stations.iter().map(|st| columns(balance, st)).enumerate() {
         misfit += block.column(0) * x[2 * k] + block.column(1) * x[2 * k + 1];
     }
     if let Some(moments) = friction_moments {
