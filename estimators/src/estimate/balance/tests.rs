@@ -133,12 +133,14 @@ fn acceptance_frames(port_sd: Option<(f64, f64)>) -> (f64, usize) {
 
 /// The acceptance test of issue 4 for `balance`. Not met: the estimator
 /// reaches 0.052 N here (9 of 24 loci within 5 %; 0.040 N on 48 such
-/// frames). With the port's pose free the target is
-/// below what these points carry: the Cramer-Rao bound's efficient MAE is
-/// 0.041 N (the test at the end of this file), and balance is within a
-/// fifth of it. Run with `--ignored`.
+/// frames). Both parts are below what these points carry (the Cramer-Rao
+/// bounds, the test at the end of this file): with the port's pose free an
+/// efficient unbiased estimator's MAE is 0.041 N, and it would place about
+/// 12 of the 24 loads (11 with the port known) farther than 5 % of the
+/// length. Balance is within a quarter of the first and misses 15 (13 with
+/// the port calibrated). Run with `--ignored`.
 #[test]
-#[ignore = "issue 4 acceptance target, not met: MAE 0.052 N of 0.03 N (Cramer-Rao bound 0.041 N)"]
+#[ignore = "issue 4 acceptance target, not met: MAE 0.052 N of 0.03 N, 15 of 24 loci off; Cramer-Rao: 0.041 N, ~12 loci off"]
 fn stereo_noise_with_one_to_three_contacts_stays_within_30_millinewtons() {
     let (mae, locus_misses) = acceptance_frames(None);
     assert!(mae < 0.03, "insertion force MAE {mae} N");
@@ -318,7 +320,7 @@ fn a_pre_curved_tip_at_rest_is_not_a_load() {
 /// the port's position and tangent tilt as nuisance (a rigid motion of the
 /// points). The points' arc lengths are taken as known (information the
 /// estimator does not have): a lower bound of the bound.
-fn insertion_force_crb_n(length_mm: f64, spec: &[LoadSpec], port_free: bool) -> f64 {
+fn insertion_force_crb_n(length_mm: f64, spec: &[LoadSpec], port_free: bool) -> Bound {
     use crate::rod::{solve_clamped, PointLoad, RodLoads, RodProperties};
     use nalgebra::{DMatrix, Rotation3};
     let points = 400;
@@ -394,6 +396,7 @@ fn insertion_force_crb_n(length_mm: f64, spec: &[LoadSpec], port_free: bool) -> 
     };
     let mut columns: Vec<Vec<Vector3<f64>>> = Vec::new();
     let mut gradient = Vec::new();
+    let mut locus_columns = Vec::new();
     let total: Vector3<f64> = truth.loads.iter().map(|l| l.force_n).sum();
     let direction = total.normalize();
     for (k, load) in loads.iter().enumerate() {
@@ -402,6 +405,9 @@ fn insertion_force_crb_n(length_mm: f64, spec: &[LoadSpec], port_free: bool) -> 
                 continue;
             }
             let h = if which == 2 { 0.05 } else { 1e-3 };
+            if which == 2 {
+                locus_columns.push(columns.len());
+            }
             let (plus, minus) = (perturbed(k, which, h), perturbed(k, which, -h));
             columns.push(
                 plus.iter()
@@ -440,7 +446,21 @@ fn insertion_force_crb_n(length_mm: f64, spec: &[LoadSpec], port_free: bool) -> 
     });
     let g = nalgebra::DVector::from_vec(gradient);
     let covariance = fisher.cholesky().expect("identifiable").inverse();
-    g.dot(&(&covariance * &g)).sqrt()
+    Bound {
+        insertion_force_n: g.dot(&(&covariance * &g)).sqrt(),
+        loci_mm: locus_columns
+            .iter()
+            .map(|&c| covariance[(c, c)].sqrt())
+            .collect(),
+    }
+}
+
+/// Cramer-Rao bounds (1 sigma) of one frame.
+struct Bound {
+    /// The insertion force's, N.
+    insertion_force_n: f64,
+    /// Each free locus's (the loads off the tip, in order), mm.
+    loci_mm: Vec<f64>,
 }
 
 /// What the acceptance frames carry: the Cramer-Rao bound of the insertion
@@ -449,18 +469,30 @@ fn insertion_force_crb_n(length_mm: f64, spec: &[LoadSpec], port_free: bool) -> 
 /// (sqrt(2 / pi) sigma) is 0.041 N, above the issue's 0.03 N: a near-port
 /// load's bend is what a free port tangent absorbs (0.061 N for one 0.21 N
 /// load at 34 % of the length, 0.009 N with the port known). With the port
-/// known it is 0.012 N: that target is a calibrated port's.
+/// known it is 0.012 N: that target is a calibrated port's. The loci's
+/// bounds are 0.2-37 mm; 15 of the 24 loads' exceed 5 % of the length
+/// (3 mm), port free or known, so no estimator places every load within
+/// 5 % on these frames.
 #[test]
 fn the_acceptance_frames_bound_an_unbiased_estimator_above_30_mn_only_with_the_port_free() {
     let (mut free, mut known) = (Vec::new(), Vec::new());
+    let (mut loci_free, mut loci_known) = (Vec::new(), Vec::new());
     for (case_index, spec) in random_specs(42, 12, 60.0).iter().enumerate() {
-        free.push(insertion_force_crb_n(60.0, spec, true));
-        known.push(insertion_force_crb_n(60.0, spec, false));
+        let (port_free, port_known) = (
+            insertion_force_crb_n(60.0, spec, true),
+            insertion_force_crb_n(60.0, spec, false),
+        );
+        free.push(port_free.insertion_force_n);
+        known.push(port_known.insertion_force_n);
+        loci_free.extend_from_slice(&port_free.loci_mm);
+        loci_known.extend_from_slice(&port_known.loci_mm);
         eprintln!(
-            "case {case_index}: {} loads, CRB sigma port free {:.4} N, port known {:.4} N",
+            "case {case_index}: {} loads, CRB sigma port free {:.4} N, loci {:.1?} mm; port known {:.4} N, loci {:.1?} mm",
             spec.len(),
             free[case_index],
-            known[case_index]
+            port_free.loci_mm,
+            known[case_index],
+            port_known.loci_mm
         );
         // The port's pose is information: knowing it never loosens the bound.
         assert!(known[case_index] <= free[case_index] * (1.0 + 1e-9));
@@ -471,4 +503,38 @@ fn the_acceptance_frames_bound_an_unbiased_estimator_above_30_mn_only_with_the_p
     eprintln!("efficient unbiased MAE: port free {free:.4} N, port known {known:.4} N");
     assert!(free > 0.03, "port free: {free} N");
     assert!(known < 0.03, "port known: {known} N");
+    // The loci: how many of the 24 loads an efficient unbiased estimator
+    // places farther than 5 % of the length (3 mm) on average. 15 loads
+    // have a locus bound above 3 mm with the port free and 15 with it
+    // known: on two- and three-load frames under this noise most loci are
+    // not carried by the points, whatever the port.
+    let (misses_free, misses_known) = (
+        expected_misses(&loci_free, 3.0),
+        expected_misses(&loci_known, 3.0),
+    );
+    eprintln!(
+        "expected loci farther than 3 mm, of 24: port free {misses_free:.1}, port known {misses_known:.1}"
+    );
+    assert!(misses_free > 8.0 && misses_known > 7.0);
+}
+
+/// The expected number of Gaussian locus errors of standard deviations
+/// `sigmas_mm` that exceed `limit_mm` in magnitude (sampled, seeded).
+fn expected_misses(sigmas_mm: &[f64], limit_mm: f64) -> f64 {
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, StandardNormal};
+    let mut rng = rand::rngs::StdRng::seed_from_u64(5);
+    let draws = 20_000;
+    sigmas_mm
+        .iter()
+        .map(|sigma| {
+            let over = (0..draws)
+                .filter(|_| {
+                    let z: f64 = StandardNormal.sample(&mut rng);
+                    (z * sigma).abs() > limit_mm
+                })
+                .count();
+            over as f64 / draws as f64
+        })
+        .sum()
 }
