@@ -8,7 +8,7 @@
 //! (Wang, Juttler, Zheng, Liu 2008, fourth-order accurate), which stays defined
 //! where the curvature vanishes: nothing divides by |c' x c''|.
 
-use super::curve::ParametricCurve;
+use super::curve::{CurveDerivatives, ParametricCurve};
 use super::quadrature::{composite, gauss_legendre, gauss_legendre_5};
 use nalgebra::Vector3;
 
@@ -23,6 +23,9 @@ pub const TABLE_INTERVALS: usize = 128;
 pub struct ArcLengthTable {
     /// Arc length from u = 0 to u = k / TABLE_INTERVALS, mm.
     cumulative_mm: Vec<f64>,
+    /// The speed ds/du = |c'(u)| there, mm (the Hermite start of
+    /// [`Self::u_at`]).
+    speed_mm: Vec<f64>,
     /// |L(TABLE_INTERVALS) - L(TABLE_INTERVALS / 2)|, mm.
     error_estimate_mm: f64,
 }
@@ -40,8 +43,10 @@ impl ArcLengthTable {
             cumulative_mm.push(total);
         }
         let coarse = composite(&speed, 0.0, 1.0, TABLE_INTERVALS / 2, &rule);
+        let speed_mm = (0..=TABLE_INTERVALS).map(|k| speed(k as f64 * h)).collect();
         ArcLengthTable {
             cumulative_mm,
+            speed_mm,
             error_estimate_mm: (total - coarse).abs(),
         }
     }
@@ -56,7 +61,12 @@ impl ArcLengthTable {
     }
 
     /// The curve parameter u at normalised arc length s in [0, 1]: table
-    /// bracket, then Newton on s(u) - s L = 0 with ds/du = |c'(u)|.
+    /// bracket, a start from the cubic Hermite interpolant of s(u) on it
+    /// (the nodes' arc lengths and speeds: O(h^4), about 1e-7 mm on the
+    /// fitted catheters), then Newton on s(u) - s L = 0 with ds/du = |c'(u)|
+    /// until a step is below 1e-6 of the interval, after which what is left
+    /// is of the order of its square: one step (6 curve evaluations) from
+    /// the Hermite start, where three from a linear start took 18.
     pub fn u_at(&self, curve: &dyn ParametricCurve, s: f64) -> f64 {
         let target = s.clamp(0.0, 1.0) * self.length_mm();
         let k = self
@@ -65,23 +75,48 @@ impl ArcLengthTable {
             .clamp(1, TABLE_INTERVALS)
             - 1;
         let h = 1.0 / TABLE_INTERVALS as f64;
-        let (s0, s1) = (self.cumulative_mm[k], self.cumulative_mm[k + 1]);
-        let mut u = k as f64 * h
-            + if s1 > s0 {
-                (target - s0) / (s1 - s0) * h
-            } else {
-                0.0
-            };
-        for _ in 0..3 {
-            let a = k as f64 * h;
+        let a = k as f64 * h;
+        let mut u = a + h * self.hermite_start(k, target);
+        for _ in 0..4 {
             let partial = arc_between(curve, a, u);
             let speed = curve.derivatives(u).d1.norm();
             if speed <= 0.0 {
                 break;
             }
-            u = (u - (s0 + partial - target) / speed).clamp(a, a + h);
+            let next = (u - (self.cumulative_mm[k] + partial - target) / speed).clamp(a, a + h);
+            let step = (next - u).abs();
+            u = next;
+            if step < 1e-6 * h {
+                break;
+            }
         }
         u
+    }
+
+    /// The fraction t in [0, 1] of table interval k at which the cubic
+    /// Hermite interpolant of s(u) (ends' arc lengths and speeds) reaches
+    /// `target_mm`: Newton on the cubic from the linear guess, kept in the
+    /// interval.
+    fn hermite_start(&self, k: usize, target_mm: f64) -> f64 {
+        let h = 1.0 / TABLE_INTERVALS as f64;
+        let (s0, s1) = (self.cumulative_mm[k], self.cumulative_mm[k + 1]);
+        if s1 <= s0 {
+            return 0.0;
+        }
+        let (m0, m1) = (self.speed_mm[k] * h, self.speed_mm[k + 1] * h);
+        let delta = s1 - s0;
+        // s(t) = s0 + m0 t + (3 delta - 2 m0 - m1) t^2 + (m0 + m1 - 2 delta) t^3
+        let (c2, c3) = (3.0 * delta - 2.0 * m0 - m1, m0 + m1 - 2.0 * delta);
+        let mut t = ((target_mm - s0) / delta).clamp(0.0, 1.0);
+        for _ in 0..4 {
+            let value = s0 + t * (m0 + t * (c2 + t * c3)) - target_mm;
+            let slope = m0 + t * (2.0 * c2 + 3.0 * t * c3);
+            if slope <= 0.0 {
+                break;
+            }
+            t = (t - value / slope).clamp(0.0, 1.0);
+        }
+        t
     }
 
     /// Normalised arc length s at curve parameter u in [0, 1]: the table's
@@ -210,9 +245,14 @@ impl FrameTable {
     /// the grid point below u.
     pub fn at(&self, curve: &dyn ParametricCurve, u: f64) -> Frame {
         let u = u.clamp(0.0, 1.0);
+        self.at_derivatives(u, &curve.derivatives(u))
+    }
+
+    /// [`Self::at`] from the curve's derivatives `here` at u (in [0, 1]),
+    /// when the caller has them.
+    pub fn at_derivatives(&self, u: f64, here: &CurveDerivatives) -> Frame {
         let k = ((u * TABLE_INTERVALS as f64).floor() as usize).min(TABLE_INTERVALS);
         let (x0, f0) = self.entries[k];
-        let here = curve.derivatives(u);
         let t1 = unit_tangent(&here.d1, Some(&f0.d1));
         let d2 = double_reflection(&x0, &f0.d1, &f0.d2, &here.position, &t1);
         Frame {

@@ -224,7 +224,7 @@ impl Shape {
         let s = s.clamp(0.0, 1.0);
         let u = self.u_at(s);
         let derivatives: CurveDerivatives = self.curve.as_dyn().derivatives(u);
-        let frame = self.frames.at(self.curve.as_dyn(), u);
+        let frame = self.frames.at_derivatives(u, &derivatives);
         let k = derivatives.curvature_vector();
         let kappa_g = k.dot(&frame.d2);
         let kappa_n = k.dot(&frame.d3);
