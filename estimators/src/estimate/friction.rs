@@ -159,16 +159,28 @@ impl FrictionPoint {
     }
 }
 
+/// Passes of [`iterate`] before it gives up on a frame.
+const MAX_PASSES: usize = 30;
+
+/// The change in every contact's friction (N) below which [`iterate`] has
+/// settled: a tenth of a millinewton.
+const SETTLED_N: f64 = 1e-4;
+
 /// Kinetic friction iterated with the normal forces it depends on: its
 /// moments enter the balance, so re-solve the normal coefficients with the
-/// measured moments less the friction's, a few fixed-point passes (a small
-/// correction to the bending). `friction_of` maps the normal coefficients
-/// to the contacts' friction forces and their moments in the balance's rows
-/// (2 J); `solve` maps measured moments (2 J) to (coefficients, RSS).
-/// Returns the solution and the friction forces, or the frictionless
-/// solution with zero friction when the iteration does not settle or feeds
-/// the friction back into ever larger normal forces (an ill-conditioned
-/// frame).
+/// measured moments less the friction's, fixed-point passes until every
+/// contact's friction changes by less than [`SETTLED_N`]. `friction_of`
+/// maps the normal coefficients to the contacts' friction forces and their
+/// moments in the balance's rows (2 J); `solve` maps measured moments
+/// (2 J) to (coefficients, RSS). Returns the solution and the friction
+/// forces, or the frictionless solution with zero friction when the
+/// iteration does not settle in [`MAX_PASSES`] or feeds the friction back
+/// into ever larger normal forces (an ill-conditioned frame).
+///
+/// The passes contract by the friction's share of the bending: on the
+/// simulated rig's long insertions (mu 0.28, four contacts along a curved
+/// catheter) by about 4 per pass, where eight passes to 1e-6 N had left
+/// 13 % of its frames frictionless.
 pub(crate) fn iterate(
     measured: &DVector<f64>,
     frictionless: (DVector<f64>, f64),
@@ -178,7 +190,7 @@ pub(crate) fn iterate(
     let contacts = frictionless.0.len() / 2;
     let mut friction = vec![Vector3::zeros(); contacts];
     let mut current = frictionless.clone();
-    for _ in 0..8 {
+    for _ in 0..MAX_PASSES {
         let (next, moments) = friction_of(&current.0);
         let change = next
             .iter()
@@ -189,7 +201,7 @@ pub(crate) fn iterate(
         if let Some(solved) = solve(&(measured - moments)) {
             current = solved;
         }
-        if change < 1e-6 {
+        if change < SETTLED_N {
             let total = |x: &DVector<f64>| x.norm();
             if total(&current.0) < 3.0 * total(&frictionless.0) + 0.1 {
                 return (current, friction);
@@ -229,6 +241,32 @@ mod tests {
     use crate::synthetic::{loaded_catheter, pushed_catheter, STEREO_NOISE_MM};
 
     const EI: f64 = 715.7;
+
+    /// A fixed point that contracts by 4 per pass (one contact whose
+    /// friction, a quarter of its normal force, takes that much off the
+    /// measured moment) settles: eight passes to 1e-6 N had returned it
+    /// frictionless, as on 13 % of the rig's long-insertion frames.
+    #[test]
+    fn a_slowly_contracting_friction_iteration_settles() {
+        let measured = DVector::from_vec(vec![1.0, 0.5]);
+        // The normal coefficients are the measured moments less the
+        // friction's; the friction is 0.25 |f_n| along x, its moment
+        // 0.25 |f_n| in the first row.
+        let solve = |m: &DVector<f64>| Some((m.clone(), 0.0));
+        let friction_of = |x: &DVector<f64>| {
+            let f = 0.25 * x.norm();
+            (
+                vec![Vector3::new(f, 0.0, 0.0)],
+                DVector::from_vec(vec![f, 0.0]),
+            )
+        };
+        let frictionless = (measured.clone(), 0.0);
+        let ((x, _), friction) = iterate(&measured, frictionless, friction_of, solve);
+        assert!(friction[0].x > 0.2, "friction {friction:?}");
+        // The fixed point: x = measured - (0.25 |x|, 0).
+        let residual = (&measured - DVector::from_vec(vec![0.25 * x.norm(), 0.0]) - &x).norm();
+        assert!(residual < 1e-4, "{x} off the fixed point by {residual}");
+    }
 
     /// A catheter pushed 1 mm along its own path in 50 ms with wall contacts
     /// `spec` carrying kinetic friction mu |f_n| against the motion
