@@ -291,7 +291,15 @@ pub fn fit_penalized(
     };
     let (mut lo, mut hi) = (1e-16f64, 1e8f64);
     let lambda = if excess(lo) >= 0.0 {
-        lo
+        // Not even the unpenalised spline comes down to the noise: the
+        // noise estimate (third differences: the white part) is below what
+        // these segments can fit (the points' slow errors: the rig's image
+        // points have a lag-one correlation of 0.36). No smoothing would
+        // be the discrepancy rule's answer, and the ends, held by a few
+        // points, hook (on the rig's long insertions 0.2-0.4 rad at the
+        // port, curvature 0.3 / mm): generalised cross-validation chooses
+        // instead, which needs no noise level.
+        gcv_minimum(|lambda| evaluate(lambda).0, lo, hi)
     } else if excess(hi) <= 0.0 {
         hi
     } else {
@@ -323,6 +331,29 @@ pub fn fit_penalized(
         effective_dof: trace,
         rss_mm2: rss,
     })
+}
+
+/// The smoothing weight in [lo, hi] of least GCV score: a log-spaced grid
+/// (GCV can have several minima), then golden-section on log lambda about
+/// the grid's best.
+fn gcv_minimum(score: impl Fn(f64) -> f64, lo: f64, hi: f64) -> f64 {
+    let (log_lo, log_hi) = (lo.ln(), hi.ln());
+    let steps = 48;
+    let step = (log_hi - log_lo) / steps as f64;
+    let best = (0..=steps)
+        .map(|i| log_lo + i as f64 * step)
+        .min_by(|a, b| score(a.exp()).total_cmp(&score(b.exp())))
+        .expect("a grid");
+    let (mut a, mut b) = ((best - step).max(log_lo), (best + step).min(log_hi));
+    for _ in 0..30 {
+        let (x1, x2) = (b - 0.618 * (b - a), a + 0.618 * (b - a));
+        if score(x1.exp()) < score(x2.exp()) {
+            b = x2;
+        } else {
+            a = x1;
+        }
+    }
+    (0.5 * (a + b)).exp()
 }
 
 #[cfg(test)]
@@ -364,6 +395,40 @@ mod tests {
             );
             assert!(values[1].iter().sum::<f64>().abs() < 1e-9, "u = {u}");
         }
+    }
+
+    /// Told a noise level a fifth of the points' (the third-difference
+    /// estimate on points whose errors are partly slow), the discrepancy
+    /// rule cannot be met even unpenalised; cross-validation then chooses
+    /// the smoothing, and the ends do not hook. 125 points along 200 mm in
+    /// 25 segments, as on the rig's long insertions.
+    #[test]
+    fn an_unreachable_noise_level_leaves_the_smoothing_to_cross_validation() {
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, Normal};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(4);
+        let noise = Normal::new(0.0, 0.1).unwrap();
+        let m = 125;
+        let params: Vec<f64> = (0..m).map(|i| i as f64 / (m - 1) as f64).collect();
+        let points: Vec<Vector3<f64>> = params
+            .iter()
+            .map(|&u| {
+                Vector3::new(
+                    200.0 * u + noise.sample(&mut rng),
+                    noise.sample(&mut rng),
+                    noise.sample(&mut rng),
+                )
+            })
+            .collect();
+        let fitted = fit_penalized(&points, &params, 25, 0.02).unwrap();
+        for u in [0.0, 1.0] {
+            let tangent = fitted.curve.derivatives(u).d1.normalize();
+            let tilt = tangent.cross(&Vector3::x()).norm();
+            // Unsmoothed, the ends' tangents swing by the last points' noise
+            // over a 1.6 mm spacing (about 0.1 rad).
+            assert!(tilt < 0.03, "u = {u}: the end tilts {tilt} rad");
+        }
+        assert!(fitted.lambda > 1e-12, "lambda {}", fitted.lambda);
     }
 
     #[test]
