@@ -544,3 +544,20 @@ fn expected_misses(sigmas_mm: &[f64], limit_mm: f64) -> f64 {
         })
         .sum()
 }
+
+/// A long insertion touches more walls than a short segment: up to
+/// 240 mm the search keeps its four contacts, beyond one per 60 mm (the
+/// rig's left-subclavian run has 7 on 540 mm; capped at four balance read
+/// its last 30 s at 0.59 N MAE, with the cap 0.24 N over the whole run),
+/// and what is set in s stays in s.
+#[test]
+fn a_long_catheter_may_have_more_contacts_than_a_short_one() {
+    let options = BalanceOptions::new(EI, 0.034);
+    for (length_mm, cap) in [(60.0, 4), (240.0, 4), (300.0, 5), (540.0, 9)] {
+        let adapted = options.for_length(length_mm);
+        assert_eq!(adapted.max_contacts, cap, "{length_mm} mm");
+        assert_eq!(adapted.s_min, options.s_min);
+        assert_eq!(adapted.min_separation, options.min_separation);
+    }
+    assert_eq!(options.for_length(f64::NAN), options);
+}
