@@ -129,11 +129,15 @@ fn records_frames_truth_reference_images_and_a_plot_that_agree() {
     // Robustness on points that came through the images, not from the
     // solver that made the loads (issue 4): balance, told the rig
     // catheter's pre-curved tip, reads these frames at about half the error
-    // of reporting no force (0.201 N MAE against a 0.395 N truth mean), and
-    // no frame exceeds its truth by more than 1 N (0.95 N at most here);
-    // told the phantom's port pose too (run.json), within the clinical
-    // requirement (0.2 N; 0.149 N here).
+    // of reporting no force (0.206 N MAE against a 0.395 N truth mean), and
+    // no frame exceeds its truth by more than 1 N; told the phantom's
+    // friction (run.json, as `serve --rig` is) or its port pose, within the
+    // clinical requirement (0.2 N; 0.183 N and 0.140 N here).
     let run: serde_json::Value = serde_json::from_slice(&read("run.json")).unwrap();
+    let mu = run["simulation"]["friction"]["mu_kinetic"]
+        .as_f64()
+        .unwrap()
+        .to_string();
     let port = &run["phantom"]["port"];
     let pose: Vec<String> = ["position_mm", "direction"]
         .iter()
@@ -142,8 +146,9 @@ fn records_frames_truth_reference_images_and_a_plot_that_agree() {
         .collect();
     assert_eq!(pose.len(), 6, "{port}");
     let pose = pose.join(",");
-    for (port_flags, mae_at_most) in [
+    for (flags, mae_at_most) in [
         (&[][..], 0.6 * truth_mean(&truth)),
+        (&["--friction", mu.as_str()][..], 0.2),
         (&["--port", pose.as_str()][..], 0.2),
     ] {
         let mut args = vec![
@@ -155,7 +160,7 @@ fn records_frames_truth_reference_images_and_a_plot_that_agree() {
             "--input",
             frames_path.to_str().unwrap(),
         ];
-        args.extend(port_flags);
+        args.extend(flags);
         let est = run_cathsense(&args);
         e2e::assert_success(&est);
         let estimates = json_lines(&est.stdout);
@@ -168,8 +173,11 @@ fn records_frames_truth_reference_images_and_a_plot_that_agree() {
             assert!(e.is_finite() && e <= t + 1.0, "estimate {e} N, truth {t} N");
             error += (e - t).abs() / truth.len() as f64;
         }
-        eprintln!("balance on the rig's image points {port_flags:?}: MAE {error:.3} N, truth mean {:.3} N", truth_mean(&truth));
-        assert!(error <= mae_at_most, "MAE {error} N {port_flags:?}");
+        eprintln!(
+            "balance on the rig's image points {flags:?}: MAE {error:.3} N, truth mean {:.3} N",
+            truth_mean(&truth)
+        );
+        assert!(error <= mae_at_most, "MAE {error} N {flags:?}");
     }
     // Same seed, same run.
     let again = dir.path().join("again");

@@ -604,12 +604,14 @@ pub struct ServeArgs {
 
     /// Kinetic friction coefficient of the contacts for the live
     /// estimator: each contact carries mu |f_n| against the material
-    /// velocity from the previous frame (the simulated rig's dry phantom:
-    /// 0.28). 0: frictionless.
-    #[arg(long, default_value_t = 0.0, value_name = "MU", value_parser = parse_friction)]
-    pub friction: f64,
-    /// The port's calibrated pose for the live balance (with `--rig`, the
-    /// phantom's port unless given).
+    /// velocity from the previous frame. 0: frictionless. Default: on the
+    /// simulated rig its dry phantom's 0.28 (most of a long insertion's
+    /// force is friction: over the full left-subclavian run balance reads
+    /// 0.24 N MAE with it, 0.38 N without), else 0.
+    #[arg(long, value_name = "MU", value_parser = parse_friction)]
+    pub friction: Option<f64>,
+    /// The port's calibrated pose for the live balance (free unless given;
+    /// the simulated rig's phantom port: 60,0,0,-0.0499,0,0.9988).
     #[command(flatten)]
     pub port: PortArgs,
 

@@ -206,8 +206,8 @@ impl Pipeline {
         self
     }
 
-    /// The port's calibrated pose as the live balance's prior (the rig's
-    /// phantom port, or `serve --port`).
+    /// The port's calibrated pose as the live balance's prior (`serve
+    /// --port`).
     pub fn with_port(mut self, prior: estimators::estimate::PortPrior) -> Pipeline {
         self.session.port_source = estimators::estimate::session::PortSource::Calibrated(prior);
         self

@@ -145,6 +145,17 @@ fn truth_path(args: &ServeArgs, frames: &Path) -> Option<PathBuf> {
     beside.is_file().then_some(beside)
 }
 
+/// The live estimator's kinetic friction coefficient: `--friction`, else
+/// the simulated rig's phantom's when the rig is the shape source, else
+/// none.
+fn live_friction(given: Option<f64>, rig_present: bool) -> f64 {
+    given.unwrap_or(if rig_present {
+        devices::rig::plugin::PHANTOM_FRICTION.mu_kinetic
+    } else {
+        0.0
+    })
+}
+
 fn catheter_info(catheter: &Catheter) -> CatheterInfo {
     CatheterInfo {
         id: catheter.id.clone(),
@@ -316,23 +327,19 @@ async fn serve(
     let info = catheter_info(&catheter);
     let mut pipeline = Pipeline::new(started, info.clone(), devices.clone())
         .with_estimator(args.estimator)
-        .with_friction(args.friction);
+        .with_friction(live_friction(args.friction, rig_present));
     if rig_present {
         // The simulated rig's catheter has a pre-curved tip: the live
         // balance is told, so its rest curvature is not read as a load.
         pipeline = pipeline.with_tip_curve(devices::rig::plugin::SCENARIO_TIP);
     }
-    // The port's pose: as given, else the rig's phantom port (its
-    // introducer, calibrated with the cameras), else free.
-    let port = args.port.prior().or_else(|| {
-        rig_present.then(|| {
-            let phantom = devices::rig::phantom::Phantom::thesis();
-            args.port.prior_at(crate::cli::PortPose {
-                position_mm: phantom.port_mm,
-                tangent: phantom.port_direction.normalize(),
-            })
-        })
-    });
+    // The port's pose when given. Not the rig's phantom port by default:
+    // over its full scenarios (56-60 s, up to 540 mm inserted) the prior
+    // read lsa at 0.35 and bca at 0.39 N MAE against 0.24 and 0.23 N free
+    // (with friction; on the first 3 s it helps, 0.18 -> 0.13 N): a tip
+    // point on the silhouette's cap bends the fit's end, and pinned at the
+    // port that bend becomes a 2-3 N load.
+    let port = args.port.prior();
     if let Some(prior) = port {
         pipeline = pipeline.with_port(prior);
     }
@@ -400,4 +407,17 @@ pub async fn shutdown_signal() {
         _ = terminate => {}
     }
     tracing::info!("shutting down");
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_rig_lends_the_live_estimator_its_phantom_friction() {
+        assert_eq!(live_friction(None, true), 0.28);
+        assert_eq!(live_friction(None, false), 0.0);
+        assert_eq!(live_friction(Some(0.04), true), 0.04);
+        assert_eq!(live_friction(Some(0.0), true), 0.0);
+    }
 }

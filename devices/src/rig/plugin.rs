@@ -63,6 +63,10 @@ pub struct RigSettings {
     pub force_limit_n: f64,
 }
 
+/// The friction of the rig's phantom (`serve`'s estimator takes its
+/// kinetic coefficient unless told another).
+pub const PHANTOM_FRICTION: Friction = Friction::DRY;
+
 impl RigSettings {
     pub fn new(scenario: &str, catheter: Catheter) -> Result<RigSettings, String> {
         if !SCENARIOS.contains(&scenario) && scenario != INTERACTIVE {
@@ -77,7 +81,7 @@ impl RigSettings {
             rate_hz: 30.0,
             width_px: 960,
             height_px: 540,
-            friction: Friction::DRY,
+            friction: PHANTOM_FRICTION,
             catheter,
             force_limit_n: 2.5,
         })
