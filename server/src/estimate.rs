@@ -228,6 +228,7 @@ pub fn run(args: EstimateArgs) -> Result<(), String> {
         let fit_options = FitOptions {
             inserted_length_mm: frame.inserted_length_mm,
             previous_degree,
+            min_bend_radius_mm: Some(catheter.outer_diameter_mm),
             ..FitOptions::default()
         };
         let shape = match shape::fit(&frame.points_mm, &fit_options) {

@@ -142,6 +142,7 @@ pub fn run(args: FitArgs) -> Result<(), String> {
             inserted_length_mm: frame.inserted_length_mm,
             previous_degree,
             noise_mm: args.noise_mm,
+            min_bend_radius_mm: Some(catheter.outer_diameter_mm),
             ..FitOptions::default()
         };
         match shape::fit(&frame.points_mm, &options) {

@@ -349,6 +349,7 @@ impl Pipeline {
         let options = FitOptions {
             inserted_length_mm: self.inserted_length_mm(frame),
             previous_degree: self.previous_degree,
+            min_bend_radius_mm: Some(self.catheter.outer_diameter_mm),
             ..FitOptions::default()
         };
         let shape = shape::fit(&frame.points_mm, &options)?;

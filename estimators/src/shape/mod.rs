@@ -59,6 +59,13 @@ pub enum ShapeError {
     NotACurve { residual_mm: f64, noise_mm: f64 },
     #[error("the least-squares problem is rank deficient")]
     IllConditioned,
+    #[error("the fitted centerline bends at a radius of {radius_mm:.2} mm at s = {s:.3}, tighter than a catheter can ({min_radius_mm:.2} mm, its outer diameter): the points are not one catheter's (a crossing in the images, a mismatched tip?)")]
+    Kinked {
+        radius_mm: f64,
+        /// Normalised arc length of the tightest bend.
+        s: f64,
+        min_radius_mm: f64,
+    },
 }
 
 /// Fewest points for the composite curve (3 per coefficient of a one-piece
@@ -97,6 +104,11 @@ pub struct FitOptions {
     /// Noise assumed at least, mm per axis (so noise-free input has a finite
     /// chi-square).
     pub noise_floor_mm: f64,
+    /// The tightest bend the catheter can take, mm (its outer diameter: a
+    /// tube bent tighter than that kinks, its outer fibre stretched by half);
+    /// a fitted centerline bent tighter is refused ([`ShapeError::Kinked`]).
+    /// None: any bend.
+    pub min_bend_radius_mm: Option<f64>,
 }
 
 impl Default for FitOptions {
@@ -110,6 +122,7 @@ impl Default for FitOptions {
             segment_length_mm: 8.0,
             noise_mm: None,
             noise_floor_mm: 1e-4,
+            min_bend_radius_mm: None,
         }
     }
 }
@@ -575,6 +588,18 @@ pub fn fit(points: &[[f64; 3]], options: &FitOptions) -> Result<Shape, ShapeErro
             noise_mm: noise,
         });
     }
+    if let Some(min_radius_mm) = options.min_bend_radius_mm {
+        if let Some((radius_mm, u)) = tightest_bend(curve.as_dyn(), &params) {
+            if radius_mm < min_radius_mm {
+                let arc = ArcLengthTable::new(curve.as_dyn());
+                return Err(ShapeError::Kinked {
+                    radius_mm,
+                    s: arc.s_at(curve.as_dyn(), u),
+                    min_radius_mm,
+                });
+            }
+        }
+    }
     let arc = ArcLengthTable::new(curve.as_dyn());
     let length_quadrature_error_mm = arc.length_error_estimate_mm();
     let frames = FrameTable::new(curve.as_dyn());
@@ -602,6 +627,31 @@ pub fn fit(points: &[[f64; 3]], options: &FitOptions) -> Result<Shape, ShapeErro
             length_quadrature_error_mm,
         },
     })
+}
+
+/// The tightest bend of `curve` (radius mm, curve parameter) at the points'
+/// parameters `params` and midway between them, the two at either end
+/// left out: |c' x c''| / |c'|^3, one evaluation each (a kink between two
+/// points still bends the curve tight at their midpoint: the spline's
+/// pieces span several points). The ends are left to the image pipeline's
+/// last point on the silhouette's round cap, which curls the fitted tip
+/// (radius 1-2 mm on the rig, 60 of its aa run's frames) without making
+/// their forces wild (median error 0.13 N; the interior kinks' 0.97 N, up
+/// to 574 N).
+fn tightest_bend(curve: &dyn ParametricCurve, params: &[f64]) -> Option<(f64, f64)> {
+    let interior = params.get(2..params.len().saturating_sub(2)).unwrap_or(&[]);
+    let midpoints = interior.windows(2).map(|w| 0.5 * (w[0] + w[1]));
+    interior
+        .iter()
+        .copied()
+        .chain(midpoints)
+        .filter_map(|u| {
+            let d = curve.derivatives(u);
+            let speed = d.d1.norm();
+            (speed > 0.0).then(|| (d.d1.cross(&d.d2).norm() / speed.powi(3), u))
+        })
+        .max_by(|a, b| a.0.total_cmp(&b.0))
+        .map(|(kappa, u)| (1.0 / kappa, u))
 }
 
 /// A Bezier fit of one degree: curve, the points' parameters, RSS (mm^2),

@@ -548,3 +548,44 @@ fn the_sample_insertion_fits_to_its_inserted_length() {
         assert!(shape.report.residual_rms_mm < 2.0 * stated * 3f64.sqrt());
     }
 }
+
+/// Points that double back (a crossing the image pipeline paired the wrong
+/// way: 150 mm out, then 1 mm aside and 30 mm back) fit to a curve that
+/// bends far tighter than a 2 mm catheter can: refused as a kink, where the
+/// rig's balance had read such frames at up to 574 N. A catheter bent as
+/// tight as the rig's pre-curved tip (radius 28.6 mm) or its arch passes.
+#[test]
+fn a_centerline_that_bends_tighter_than_the_catheter_is_refused() {
+    let mut points: Vec<[f64; 3]> = (0..300).map(|j| [j as f64 * 0.5, 0.0, 0.0]).collect();
+    points.extend((1..60).map(|j| [150.0 - j as f64 * 0.5, 1.0, 0.0]));
+    let options = FitOptions {
+        min_bend_radius_mm: Some(2.0),
+        ..FitOptions::default()
+    };
+    match fit(&points, &options) {
+        Err(ShapeError::Kinked {
+            radius_mm,
+            s,
+            min_radius_mm,
+        }) => {
+            assert!(radius_mm < 2.0 && min_radius_mm == 2.0, "{radius_mm} mm");
+            assert!((0.75..0.95).contains(&s), "the bend at s = {s}");
+        }
+        other => panic!("{other:?}"),
+    }
+    assert!(fit(&points, &FitOptions::default()).is_ok());
+    // A quarter arc of radius 28.6 mm after 60 mm straight.
+    let radius = 28.6;
+    let arc: Vec<[f64; 3]> = (0..400)
+        .map(|j| {
+            let s = j as f64 * 0.25;
+            if s <= 60.0 {
+                [s, 0.0, 0.0]
+            } else {
+                let phi = (s - 60.0) / radius;
+                [60.0 + radius * phi.sin(), radius * (1.0 - phi.cos()), 0.0]
+            }
+        })
+        .collect();
+    assert!(fit(&arc, &options).is_ok());
+}
