@@ -158,34 +158,29 @@ pub const CONTACT_FORCE_PRIOR_N: f64 = 0.3;
 /// Least squares of the stacked blocks under the ridge `ridge` (the row
 /// variance over the force prior's: the MAP estimate under
 /// [`CONTACT_FORCE_PRIOR_N`]); returns (coefficients, penalised RSS:
-/// misfit plus ridge |x|^2). The normal equations by Cholesky (at most
-/// eight unknowns over a few hundred rows, columns of one scale), QR on
-/// the rows augmented by sqrt(ridge) I when they are not positive.
+/// misfit plus ridge |x|^2). The normal equations by Cholesky (two
+/// unknowns a contact over a few hundred rows, columns of one scale), QR
+/// on the rows augmented by sqrt(ridge) I when they are not positive
+/// ([`NormalEquations`]).
 fn solve(blocks: &[&DMatrix<f64>], rhs: &DVector<f64>, ridge: f64) -> Option<(DVector<f64>, f64)> {
     if blocks.is_empty() {
         return Some((DVector::zeros(0), rhs.norm_squared()));
     }
+    let equations = NormalEquations::new(blocks.to_vec(), rhs, ridge);
+    equations.solve(
+        equations.gram.clone(),
+        equations.projections.clone(),
+        || blocks.to_vec(),
+    )
+}
+
+/// [`solve`] by Householder QR on the rows augmented by sqrt(ridge) I.
+fn solve_augmented(
+    blocks: &[&DMatrix<f64>],
+    rhs: &DVector<f64>,
+    ridge: f64,
+) -> Option<(DVector<f64>, f64)> {
     let p = 2 * blocks.len();
-    let column = |c: usize| blocks[c / 2].column(c % 2);
-    let mut gram = DMatrix::zeros(p, p);
-    for r in 0..p {
-        gram[(r, r)] = column(r).norm_squared() + ridge;
-        for c in r + 1..p {
-            let g = column(r).dot(&column(c));
-            gram[(r, c)] = g;
-            gram[(c, r)] = g;
-        }
-    }
-    let projections = DVector::from_fn(p, |r, _| column(r).dot(rhs));
-    if let Some(cholesky) = gram.clone().cholesky() {
-        let x = cholesky.solve(&projections);
-        let rss = (rhs.norm_squared() - projections.dot(&x)).max(0.0);
-        // Cancellation leaves rss meaningless below ~1e-12 of |rhs|^2: then
-        // evaluate it directly.
-        if rss > 1e-9 * rhs.norm_squared() {
-            return Some((x, rss));
-        }
-    }
     let a = stacked(blocks);
     let n = rhs.len();
     let augmented = DMatrix::from_fn(n + p, p, |r, c| {
@@ -203,6 +198,117 @@ fn solve(blocks: &[&DMatrix<f64>], rhs: &DVector<f64>, ridge: f64) -> Option<(DV
         .into_owned();
     let rss = (a * &x - rhs).norm_squared() + ridge * x.norm_squared();
     Some((x, rss))
+}
+
+/// The normal equations of a set of blocks against `rhs`, kept so that a
+/// set differing in one block (a locus refined) or by one more (a
+/// candidate added) is solved at the cost of that block's rows: O(K) dot
+/// products instead of the whole Gram's O(K^2). By Cholesky, and by QR on
+/// the augmented rows where that is not positive or its RSS is lost to
+/// cancellation (below ~1e-12 of |rhs|^2).
+struct NormalEquations<'a> {
+    blocks: Vec<&'a DMatrix<f64>>,
+    /// B^T B of the blocks' columns (no ridge).
+    gram: DMatrix<f64>,
+    /// B^T rhs.
+    projections: DVector<f64>,
+    rhs: &'a DVector<f64>,
+    ridge: f64,
+}
+
+impl<'a> NormalEquations<'a> {
+    fn new(blocks: Vec<&'a DMatrix<f64>>, rhs: &'a DVector<f64>, ridge: f64) -> Self {
+        let p = 2 * blocks.len();
+        let column = |c: usize| blocks[c / 2].column(c % 2);
+        let mut gram = DMatrix::zeros(p, p);
+        for r in 0..p {
+            for c in r..p {
+                let g = column(r).dot(&column(c));
+                gram[(r, c)] = g;
+                gram[(c, r)] = g;
+            }
+        }
+        let projections = DVector::from_fn(p, |r, _| column(r).dot(rhs));
+        NormalEquations {
+            blocks,
+            gram,
+            projections,
+            rhs,
+            ridge,
+        }
+    }
+
+    /// The set with block `k` replaced by `trial`.
+    fn replaced(&self, k: usize, trial: &DMatrix<f64>) -> Option<(DVector<f64>, f64)> {
+        let (mut gram, mut projections) = (self.gram.clone(), self.projections.clone());
+        for t in 0..2 {
+            let row = 2 * k + t;
+            let column = trial.column(t);
+            for (b, block) in self.blocks.iter().enumerate() {
+                let other = if b == k { trial } else { block };
+                for u in 0..2 {
+                    let g = column.dot(&other.column(u));
+                    gram[(row, 2 * b + u)] = g;
+                    gram[(2 * b + u, row)] = g;
+                }
+            }
+            projections[row] = column.dot(self.rhs);
+        }
+        self.solve(gram, projections, || {
+            let mut set = self.blocks.clone();
+            set[k] = trial;
+            set
+        })
+    }
+
+    /// The set with `extra` added last.
+    fn added(&self, extra: &DMatrix<f64>) -> Option<(DVector<f64>, f64)> {
+        let p = self.projections.len();
+        let mut gram = self.gram.clone().resize(p + 2, p + 2, 0.0);
+        let mut projections = self.projections.clone().resize_vertically(p + 2, 0.0);
+        for t in 0..2 {
+            let column = extra.column(t);
+            for (b, block) in self.blocks.iter().enumerate() {
+                for u in 0..2 {
+                    let g = column.dot(&block.column(u));
+                    gram[(p + t, 2 * b + u)] = g;
+                    gram[(2 * b + u, p + t)] = g;
+                }
+            }
+            for u in 0..2 {
+                gram[(p + t, p + u)] = column.dot(&extra.column(u));
+            }
+            projections[p + t] = column.dot(self.rhs);
+        }
+        self.solve(gram, projections, || {
+            let mut set = self.blocks.clone();
+            set.push(extra);
+            set
+        })
+    }
+
+    fn solve<'b>(
+        &self,
+        mut gram: DMatrix<f64>,
+        projections: DVector<f64>,
+        set: impl FnOnce() -> Vec<&'b DMatrix<f64>>,
+    ) -> Option<(DVector<f64>, f64)>
+    where
+        'a: 'b,
+    {
+        for d in 0..gram.nrows() {
+            gram[(d, d)] += self.ridge;
+        }
+        let rhs_norm2 = self.rhs.norm_squared();
+        if let Some(cholesky) = gram.cholesky() {
+            let x = cholesky.solve(&projections);
+            let rss = (rhs_norm2 - projections.dot(&x)).max(0.0);
+            if rss > 1e-9 * rhs_norm2 {
+                return Some((x, rss));
+            }
+        }
+        solve_augmented(&set(), self.rhs, self.ridge)
+    }
 }
 
 /// Independent observations in the position misfit: three coordinates per
@@ -244,26 +350,21 @@ const GOLDEN_STEPS: usize = 8;
 
 /// Refines each locus in turn (two passes of golden-section search within
 /// one candidate `spacing`, at least `min_gap` from the others), keeping a
-/// move only when it lowers `rss_of` (the penalised RSS of a set of blocks).
+/// move only when it lowers the penalised RSS against `rhs` under `ridge`
+/// (see [`solve`]).
+#[allow(clippy::too_many_arguments)]
 fn refine_loci(
     loci: &mut [f64],
     loci_blocks: &mut [DMatrix<f64>],
     column: &dyn Fn(f64) -> DMatrix<f64>,
-    rss_of: &dyn Fn(&[&DMatrix<f64>]) -> f64,
+    rhs: &DVector<f64>,
+    ridge: f64,
     spacing: f64,
     s_min: f64,
     min_gap: f64,
 ) {
     for _pass in 0..2 {
         for i in 0..loci.len() {
-            let rss_at = |trial: &DMatrix<f64>, loci_blocks: &[DMatrix<f64>]| {
-                let set: Vec<&DMatrix<f64>> = loci_blocks
-                    .iter()
-                    .enumerate()
-                    .map(|(k, b)| if k == i { trial } else { b })
-                    .collect();
-                rss_of(&set)
-            };
             let mut lo = (loci[i] - spacing).max(s_min + 1e-6);
             let mut hi = (loci[i] + spacing).min(1.0);
             for (k, &o) in loci.iter().enumerate() {
@@ -279,38 +380,44 @@ fn refine_loci(
             if hi <= lo {
                 continue;
             }
-            let current = rss_at(&loci_blocks[i].clone(), loci_blocks);
-            let (mut a, mut b) = (lo + 0.382 * (hi - lo), lo + 0.618 * (hi - lo));
-            let (mut fa, mut fb) = (
-                rss_at(&column(a), loci_blocks),
-                rss_at(&column(b), loci_blocks),
-            );
-            for _ in 0..GOLDEN_STEPS {
-                if fa < fb {
-                    hi = b;
-                    (b, fb) = (a, fa);
-                    a = lo + 0.382 * (hi - lo);
-                    fa = rss_at(&column(a), loci_blocks);
-                } else {
-                    lo = a;
-                    (a, fa) = (b, fb);
-                    b = lo + 0.618 * (hi - lo);
-                    fb = rss_at(&column(b), loci_blocks);
-                }
-            }
-            // The bracket's ends too: the tip (s = 1) is a common locus.
-            let mut best = if fa < fb { (a, fa) } else { (b, fb) };
-            for end in [lo, hi] {
-                if end == 1.0 {
-                    let f = rss_at(&column(end), loci_blocks);
-                    if f < best.1 {
-                        best = (end, f);
+            let best = {
+                let equations = NormalEquations::new(loci_blocks.iter().collect(), rhs, ridge);
+                let rss_at = |trial: &DMatrix<f64>| {
+                    equations
+                        .replaced(i, trial)
+                        .map_or(f64::INFINITY, |(_, r)| r)
+                };
+                let current = rss_at(&loci_blocks[i]);
+                let (mut a, mut b) = (lo + 0.382 * (hi - lo), lo + 0.618 * (hi - lo));
+                let (mut fa, mut fb) = (rss_at(&column(a)), rss_at(&column(b)));
+                for _ in 0..GOLDEN_STEPS {
+                    if fa < fb {
+                        hi = b;
+                        (b, fb) = (a, fa);
+                        a = lo + 0.382 * (hi - lo);
+                        fa = rss_at(&column(a));
+                    } else {
+                        lo = a;
+                        (a, fa) = (b, fb);
+                        b = lo + 0.618 * (hi - lo);
+                        fb = rss_at(&column(b));
                     }
                 }
-            }
-            if best.1 < current {
-                loci[i] = best.0;
-                loci_blocks[i] = column(best.0);
+                // The bracket's ends too: the tip (s = 1) is a common locus.
+                let mut best = if fa < fb { (a, fa) } else { (b, fb) };
+                for end in [lo, hi] {
+                    if end == 1.0 {
+                        let f = rss_at(&column(end));
+                        if f < best.1 {
+                            best = (end, f);
+                        }
+                    }
+                }
+                (best.1 < current).then_some(best.0)
+            };
+            if let Some(s) = best {
+                loci[i] = s;
+                loci_blocks[i] = column(s);
             }
         }
     }
@@ -800,7 +907,8 @@ fn select(
             loci,
             loci_blocks,
             &weighed,
-            &|set| solve(set, &rhs, ridge).map_or(f64::INFINITY, |(_, r)| r),
+            &rhs,
+            ridge,
             spacing,
             options.s_min,
             min_gap,
@@ -857,15 +965,12 @@ fn select(
     // loaded rod never paid on the forward-rod frames).
     while matches!(start, Start::Unloaded | Start::From(&[])) && loci.len() < options.max_contacts {
         let mut step: Option<(usize, f64)> = None;
+        let equations = NormalEquations::new(loci_blocks.iter().collect(), &rhs, ridge);
         for c in 0..candidates.len() {
             if loci.iter().any(|&s| (s - candidates[c].s).abs() < min_gap) {
                 continue;
             }
-            let set: Vec<&DMatrix<f64>> = loci_blocks
-                .iter()
-                .chain(std::iter::once(&blocks[c]))
-                .collect();
-            if let Some((_, rss)) = solve(&set, &rhs, ridge) {
+            if let Some((_, rss)) = equations.added(&blocks[c]) {
                 if step.is_none_or(|(_, r)| rss < r) {
                     step = Some((c, rss));
                 }
