@@ -12,7 +12,9 @@
 //!   so no fit averages it away; the expectation is an error within twice
 //!   the force its curvature can fake (2 EI sigma / (l^2 L), 0.23 N here)
 //!   beyond the white-noise error: met by `balance` (0.28 N); `icord`
-//!   (3.5 N) and `ifem` (1.3 N) fit the noise's curvature and are reported.
+//!   (3.5 N) and `ifem` (1.3 N) fit the noise's curvature and are reported;
+//! - and on points through the simulated rig's images, a long insertion
+//!   (`data/rig-lsa-30s.*`): `balance` within the clinical 0.2 N.
 
 use super::balance::{self, BalanceOptions};
 use super::icord::{self, IcordOptions};
@@ -195,4 +197,51 @@ fn noise_correlated_along_the_curve_stays_within_its_curvature_equivalent_force(
             );
         }
     }
+}
+
+/// A long insertion through the rendered images: 12 consecutive frames of
+/// the simulated rig's left-subclavian run at 30 s (`data/README.md`), 370
+/// mm inserted, 7 wall contacts, a 0.74 N insertion force that is mostly
+/// friction (the phantom's mu 0.28). Balance as `serve --rig` runs it
+/// (friction 0.28, the pre-curved tip told, the port free) reads them at
+/// 0.18 N MAE, within the clinical 0.2 N; capped at four contacts, and
+/// with friction dropped where its iteration settled slowly, it read
+/// 0.59 N.
+#[test]
+fn a_long_insertion_through_the_rig_images_is_read_within_the_clinical_requirement() {
+    use super::session::{Session, SessionMethod};
+    let frames = include_str!("../../../data/rig-lsa-30s.frames.jsonl");
+    let truth = include_str!("../../../data/rig-lsa-30s.truth.jsonl");
+    let catheter = crate::catheter::Catheter::builtin(crate::catheter::RUNWAY_6FR).unwrap();
+    let mut session = Session::new(
+        SessionMethod::Balance,
+        catheter.bending_stiffness_nmm2(),
+        catheter.stiffness_rel_uncertainty,
+    );
+    session.friction_mu = Some(0.28);
+    session.balance.tip_curve = Some(crate::catheter::TipCurve {
+        length_mm: 30.0,
+        angle_deg: 60.0,
+    });
+    let mut errors = Vec::new();
+    for (frame, truth) in frames.lines().zip(truth.lines()) {
+        let frame: serde_json::Value = serde_json::from_str(frame).unwrap();
+        let truth: serde_json::Value = serde_json::from_str(truth).unwrap();
+        let points: Vec<[f64; 3]> = serde_json::from_value(frame["points"].clone()).unwrap();
+        let inserted = frame["inserted_length"].as_f64();
+        let options = FitOptions {
+            inserted_length_mm: inserted,
+            min_bend_radius_mm: Some(catheter.outer_diameter_mm),
+            ..FitOptions::default()
+        };
+        let shape = fit(&points, &options).unwrap();
+        let estimate = session.estimate(&shape, frame["t"].as_f64().unwrap(), None, inserted);
+        assert!(estimate.insertion_force_n.is_finite());
+        errors
+            .push((estimate.insertion_force_n - truth["insertion_force"].as_f64().unwrap()).abs());
+    }
+    assert_eq!(errors.len(), 12);
+    let mae = errors.iter().sum::<f64>() / errors.len() as f64;
+    eprintln!("rig lsa at 30 s: insertion force MAE {mae:.3} N ({errors:.3?})");
+    assert!(mae < 0.2, "MAE {mae} N");
 }
