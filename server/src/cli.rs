@@ -729,20 +729,16 @@ pub struct PortArgs {
 pub const DEFAULT_PORT_SD: (f64, f64) = (0.2, 0.02);
 
 impl PortArgs {
-    /// The prior balance weighs the port's pose with, if a pose was given.
+    /// The prior balance weighs the port's pose with, if a pose was given,
+    /// with this 1-sigma (`--port-sd` or its default).
     pub fn prior(&self) -> Option<estimators::estimate::PortPrior> {
-        self.port.map(|pose| self.prior_at(pose))
-    }
-
-    /// The prior on `pose` with this 1-sigma (`--port-sd` or its default).
-    pub fn prior_at(&self, pose: PortPose) -> estimators::estimate::PortPrior {
         let (position_sd_mm, tangent_sd_rad) = self.port_sd.unwrap_or(DEFAULT_PORT_SD);
-        estimators::estimate::PortPrior {
+        self.port.map(|pose| estimators::estimate::PortPrior {
             position_mm: pose.position_mm,
             tangent: pose.tangent,
             position_sd_mm,
             tangent_sd_rad,
-        }
+        })
     }
 }
 

@@ -588,10 +588,10 @@ pub fn fit(points: &[[f64; 3]], options: &FitOptions) -> Result<Shape, ShapeErro
             noise_mm: noise,
         });
     }
+    let arc = ArcLengthTable::new(curve.as_dyn());
     if let Some(min_radius_mm) = options.min_bend_radius_mm {
         if let Some((radius_mm, u)) = tightest_bend(curve.as_dyn(), &params) {
             if radius_mm < min_radius_mm {
-                let arc = ArcLengthTable::new(curve.as_dyn());
                 return Err(ShapeError::Kinked {
                     radius_mm,
                     s: arc.s_at(curve.as_dyn(), u),
@@ -600,7 +600,6 @@ pub fn fit(points: &[[f64; 3]], options: &FitOptions) -> Result<Shape, ShapeErro
             }
         }
     }
-    let arc = ArcLengthTable::new(curve.as_dyn());
     let length_quadrature_error_mm = arc.length_error_estimate_mm();
     let frames = FrameTable::new(curve.as_dyn());
     let residuals = points
@@ -631,7 +630,7 @@ pub fn fit(points: &[[f64; 3]], options: &FitOptions) -> Result<Shape, ShapeErro
 
 /// The tightest bend of `curve` (radius mm, curve parameter) at the points'
 /// parameters `params` and midway between them, the two at either end
-/// left out: |c' x c''| / |c'|^3, one evaluation each (a kink between two
+/// left out, one evaluation each (a kink between two
 /// points still bends the curve tight at their midpoint: the spline's
 /// pieces span several points). The ends are left to the image pipeline's
 /// last point on the silhouette's round cap, which curls the fitted tip
@@ -645,11 +644,7 @@ fn tightest_bend(curve: &dyn ParametricCurve, params: &[f64]) -> Option<(f64, f6
         .iter()
         .copied()
         .chain(midpoints)
-        .filter_map(|u| {
-            let d = curve.derivatives(u);
-            let speed = d.d1.norm();
-            (speed > 0.0).then(|| (d.d1.cross(&d.d2).norm() / speed.powi(3), u))
-        })
+        .map(|u| (curve.derivatives(u).curvature_vector().norm(), u))
         .max_by(|a, b| a.0.total_cmp(&b.0))
         .map(|(kappa, u)| (1.0 / kappa, u))
 }
