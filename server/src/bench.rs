@@ -127,6 +127,28 @@ fn forward_rod_cases(
     ))
 }
 
+/// Runs `session` over `port::SETTLED_FRAMES` forward-rod frames of loads
+/// other than the benched ones (seeded from `seed`), clamped where they
+/// are: its port pool settles.
+fn settle_port_pool(session: &mut Session, ei: f64, seed: u64) -> Result<(), String> {
+    let count = estimators::estimate::port::SETTLED_FRAMES;
+    let warmup = seed.wrapping_add(1_000_003);
+    for (k, spec) in random_specs(warmup, count, 60.0).iter().enumerate() {
+        let case = loaded_catheter(
+            60.0,
+            ei,
+            spec,
+            Some(STEREO_NOISE_MM),
+            400,
+            warmup + k as u64,
+        )
+        .map_err(|e| e.to_string())?;
+        let shape = fit(&case.points_mm, &FitOptions::default()).map_err(|e| e.to_string())?;
+        session.estimate(&shape, 0.0, None, None);
+    }
+    Ok(())
+}
+
 /// Kinetic friction coefficient of the pushed frames.
 const PUSHED_MU: f64 = 0.3;
 
@@ -252,8 +274,10 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
         &|shape| icord_published::estimate(shape, &published_icord_options);
     let mut reports = Vec::new();
     // balance with `--pool-port`: each set one session through a fixed
-    // port, the port's pose pooled over the frames before (the first
-    // `port::MIN_FRAMES` frames go without); then as default, port free.
+    // port. On the forward-rod set the pool first settles on
+    // `port::SETTLED_FRAMES` frames of other loads through the same clamp
+    // (a session's first second); the sample insertion pools its own first
+    // frames, read with the port free meanwhile.
     let pooled_session = || {
         let mut session =
             Session::new(SessionMethod::Balance, ei, runway.stiffness_rel_uncertainty);
@@ -261,13 +285,17 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
         session
     };
     let session = RefCell::new(pooled_session());
+    settle_port_pool(&mut session.borrow_mut(), ei, args.seed)?;
     let pooled: Estimator = &|shape| session.borrow_mut().estimate(shape, 0.0, None, None);
     let mut rod = forward_rod_cases("balance", pooled, ei, &args)?;
-    rod.cases += ", port pooled";
+    rod.cases += ", port pooled (settled)";
     reports.push(rod);
     *session.borrow_mut() = pooled_session();
     if let Some(mut sample) = sample_cases("balance", pooled, &args)? {
-        sample.cases += ", port pooled";
+        sample.cases += &format!(
+            ", port pooled (from frame {})",
+            estimators::estimate::port::SETTLED_FRAMES + 1
+        );
         reports.push(sample);
     }
     // balance with `--port`: the clamp's pose (both sets are clamped at the

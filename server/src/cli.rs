@@ -450,11 +450,14 @@ pub struct EstimateArgs {
     /// catheters on vessel: about 0.04). 0: frictionless.
     #[arg(long, default_value_t = 0.0, value_name = "MU", value_parser = parse_friction)]
     pub friction: f64,
-    /// Take the port as fixed (balance): its position and tangent are
-    /// pooled over the frames so far and weigh in as a prior (a port that
-    /// jumps restarts the pool). On forward-rod frames through one clamp
-    /// the error falls by 5-25 %; on the simulated rig's image points the
-    /// pooled tangent is biased and it hurts: off by default.
+    /// Take the port as fixed (balance): the port pose of balance's model
+    /// (where its loaded rod starts, and its tangent) is pooled over the
+    /// first 25 frames, read with the port free, and weighs in as a prior
+    /// on every frame after (a port that jumps restarts the pool). On
+    /// forward-rod frames through one clamp the error halves (0.038-0.044
+    /// to 0.018-0.020 N). A pre-curved tip (`--tip-curve`) is measured
+    /// against the fit from s_min and gives the pool nothing: read with the
+    /// port free. Off by default: the port must not move.
     #[arg(long, conflicts_with = "port")]
     pub pool_port: bool,
     #[command(flatten)]

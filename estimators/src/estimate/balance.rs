@@ -25,11 +25,13 @@
 //!    every locus by golden-section search after each addition, and keep
 //!    the addition while it pays its BIC price (the variance the points'
 //!    noise, or, when larger, the misfit's over its degrees of freedom:
-//!    correlated noise); then drop, one at a time, a contact whose removal
-//!    (the others refined) costs less than its BIC price, and the least
-//!    significant while one is under 3 sigma along its force or 0.01 N
-//!    (tested on the whole set: the first load of two leaves a misfit that
-//!    would make it insignificant);
+//!    correlated noise); then exchange: move the one locus whose move to
+//!    any candidate lowers the misfit most, refine, while that pays (at
+//!    most [`MAX_EXCHANGES`] times); then drop, one at a time, a contact
+//!    whose removal (the others refined) costs less than its BIC price,
+//!    and the least significant while one is under 3 sigma along its force
+//!    or 0.01 N (tested on the whole set: the first load of two leaves a
+//!    misfit that would make it insignificant);
 //! 5. every least-squares solve is the MAP estimate under a zero-mean
 //!    Gaussian prior on each force component ([`CONTACT_FORCE_PRIOR_N`]):
 //!    a ridge of the row variance over the prior's;
@@ -51,6 +53,7 @@ use super::moment_balance::{
     FittedLoads, ForceSpread, MisfitNoise, PointOffsets, PortPrior, PositionMetric, Station,
     MIN_CONTACT_FORCE_N, SIGNIFICANCE,
 };
+use super::port::PortPose;
 use super::{Contact, ForceEstimate};
 use crate::catheter::TipCurve;
 use crate::rod::{
@@ -428,6 +431,12 @@ fn refine_loci(
 /// 0.041 to 0.040 N (48 frames), more changed nothing.
 pub const RELINEARIZATIONS: usize = 1;
 
+/// Most locus exchanges one pass of the search takes (see `select`: with
+/// the port known, the 12 acceptance frames 0.0204 -> 0.0199 N, a
+/// settled port pool 0.0315 -> 0.0275 N before the pooled position along
+/// the tangent; port free unchanged, 0.043 N).
+const MAX_EXCHANGES: usize = 4;
+
 /// Integration steps of the loaded rod a re-linearisation solves.
 const ROD_STEPS: usize = 80;
 
@@ -600,6 +609,24 @@ impl Selection {
     }
 }
 
+/// Where the model of a selection starts, and its tangent there: the
+/// reference's first station moved by the selection's pose. Along the
+/// tangent the misfit (normal components only) barely sees a translation:
+/// its coefficient is noise, and the base is not moved by it.
+fn model_base(reference: &Reference, selection: &Selection) -> Option<PortPose> {
+    let base = reference.balance.stations[0];
+    let tangent = base.d2.cross(&base.d3);
+    let [dx, dy, dz, tilt2, tilt3] = selection.pose;
+    let d1 = (tangent + base.d2.cross(&tangent) * tilt2 + base.d3.cross(&tangent) * tilt3)
+        .try_normalize(1e-12)?;
+    let shift = Vector3::new(dx, dy, dz);
+    let shift = shift - tangent * shift.dot(&tangent);
+    Some(PortPose {
+        position_mm: base.position + shift,
+        tangent: d1,
+    })
+}
+
 /// The rod a selection describes: the fitted catheter from the balance's
 /// first station (the port, or s_min with the port free) clamped at the
 /// model's pose there, under its contact forces as dead loads (and the tip
@@ -615,14 +642,10 @@ fn loaded_rod(
     let base = reference.balance.stations[0];
     let from = base.s;
     let tangent = base.d2.cross(&base.d3);
-    let [dx, dy, dz, tilt2, tilt3] = selection.pose;
-    let d1 = (tangent + base.d2.cross(&tangent) * tilt2 + base.d3.cross(&tangent) * tilt3)
-        .try_normalize(1e-12)?;
-    // Along the tangent the misfit (normal components only) barely sees a
-    // translation: its coefficient is noise, and the rod is not moved by
-    // it.
-    let shift = Vector3::new(dx, dy, dz);
-    let shift = shift - tangent * shift.dot(&tangent);
+    let PortPose {
+        position_mm: position,
+        tangent: d1,
+    } = model_base(reference, selection)?;
     // The misfit's rigid motions move the loaded rod as a whole, its
     // contact forces (normal to it) with it: the tilt turns them too. The
     // material frame starts on the reference's (a rest curvature's plane
@@ -665,7 +688,7 @@ fn loaded_rod(
     });
     let rod = solve_clamped_from(
         &props,
-        base.position + shift,
+        position,
         rotation,
         &loads,
         ROD_STEPS,
@@ -696,6 +719,17 @@ fn loaded_rod(
 /// measured from that rod; for a pre-curved tip the fitted centerline
 /// stands for them ([`PointOffsets::of_fit`]).
 pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
+    estimate_with_port(shape, options).0
+}
+
+/// [`estimate`], and the port pose its model has: where the loaded rod
+/// that explains the points starts and its tangent there (None when the
+/// balance starts beyond the port, a pre-curved tip measured against the
+/// fit with the port free).
+pub fn estimate_with_port(
+    shape: &Shape,
+    options: &BalanceOptions,
+) -> (ForceEstimate, Option<PortPose>) {
     let options = &options.for_length(shape.length_mm());
     let ei = options.ei_nmm2;
     let tip_moment = options.tip_moment_nmm.unwrap_or_else(Vector3::zeros);
@@ -735,11 +769,12 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
     let score = |rss: f64, contacts: usize| rss / variance + price * contacts as f64;
     let first = select(shape, options, &fit, points.as_ref(), Start::Unloaded);
     let unloaded_score = score(first.unloaded_rss, 0);
+    let mut model_port = model_base(&fit, &first);
     let mut selection = first;
     {
         let mut reference: Option<Reference> = None;
-        // The best validated set so far and its score.
-        let mut best: Option<(Selection, f64)> = None;
+        // The best validated set so far, its score and its model's base.
+        let mut best: Option<(Selection, f64, Option<PortPose>)> = None;
         // With friction the rod pass read the pushed frames worse (0.071 ->
         // 0.094 N, one frame 0.7 N off): friction's fixed point and the
         // relinearisation do not yet go together; the set is only
@@ -753,8 +788,9 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
             if selection.loci.is_empty() && rest_from_s.is_none() {
                 // About the unloaded straight rod the fit's linearisation
                 // is exact.
-                if best.as_ref().is_none_or(|(_, b)| unloaded_score < *b) {
+                if best.as_ref().is_none_or(|(_, b, _)| unloaded_score < *b) {
                     best = None;
+                    model_port = model_base(reference.as_ref().unwrap_or(&fit), &selection);
                 }
                 break;
             }
@@ -779,16 +815,18 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
                 break;
             };
             let validated = score(validated, selection.loci.len());
-            if best.as_ref().is_some_and(|(_, b)| validated > *b) {
+            if best.as_ref().is_some_and(|(_, b, _)| validated > *b) {
                 // The linearisation overshot: keep the best set.
                 break;
             }
-            best = Some((selection, validated));
+            let base = model_base(current, &selection);
+            best = Some((selection, validated, base));
             selection = next_selection;
             reference = Some(next);
         }
-        if let Some((b, _)) = best {
+        if let Some((b, _, base)) = best {
             selection = b;
+            model_port = base;
         }
     }
     let forces = selection.forces();
@@ -822,7 +860,8 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
     // in moments.
     let reported_misfit = world_moment_misfit(&fit, &selection.loci, &forces);
     let spacing = (1.0 - options.s_min) / options.candidates as f64;
-    summarize(
+    let model_port = model_port.filter(|_| fit.balance.stations[0].s == 0.0);
+    let estimate = summarize(
         shape,
         FittedLoads {
             contacts,
@@ -838,7 +877,8 @@ pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
         effective_samples(shape),
         options.ei_rel_uncertainty,
         &tip_moment,
-    )
+    );
+    (estimate, model_port)
 }
 
 /// The moments (2 J rows of the fitted centerline's balance, N*mm) of
@@ -990,6 +1030,49 @@ fn select(
         // per parameter.
         let sigma2 = variance_given(rss, trial.len());
         if (best_rss - rss) / sigma2 <= price {
+            break;
+        }
+        (loci, loci_blocks, best_rss) = (trial, trial_blocks, rss);
+    }
+
+    // Exchange: the greedy additions can settle in a local optimum (a
+    // load near the tip taken first, the second placed to make up for it);
+    // the move of one locus to any candidate that lowers the RSS most is
+    // taken, the set refined, while that pays.
+    for _ in 0..MAX_EXCHANGES {
+        let equations = NormalEquations::new(loci_blocks.iter().collect(), &rhs, ridge);
+        let mut step: Option<(usize, usize, f64)> = None;
+        for k in 0..loci.len() {
+            for c in 0..candidates.len() {
+                let s = candidates[c].s;
+                if (s - loci[k]).abs() <= spacing
+                    || loci
+                        .iter()
+                        .enumerate()
+                        .any(|(i, &o)| i != k && (o - s).abs() < min_gap)
+                {
+                    continue;
+                }
+                if let Some((_, rss)) = equations.replaced(k, &blocks[c]) {
+                    if step.is_none_or(|(_, _, r)| rss < r) {
+                        step = Some((k, c, rss));
+                    }
+                }
+            }
+        }
+        let Some((k, c, rss)) = step else { break };
+        if rss >= best_rss {
+            break;
+        }
+        let (mut trial, mut trial_blocks) = (loci.clone(), loci_blocks.clone());
+        trial[k] = candidates[c].s;
+        trial_blocks[k] = blocks[c].clone();
+        refine(&mut trial, &mut trial_blocks);
+        let set: Vec<&DMatrix<f64>> = trial_blocks.iter().collect();
+        let Some((_, rss)) = solve(&set, &rhs, ridge) else {
+            break;
+        };
+        if rss >= best_rss {
             break;
         }
         (loci, loci_blocks, best_rss) = (trial, trial_blocks, rss);

@@ -1,10 +1,19 @@
 //! The port's pose pooled over the frames: the catheter leaves a fixed
-//! introducer, so where each frame's fitted centerline starts, and its
-//! tangent there, are noisy looks at one pose. Their running mean is a
-//! `PortPrior` for the next frame, its spread over the frames (the fit's
-//! error at its proximal end, which one frame cannot know) divided by the
-//! root of their count its uncertainty, but no less than the bias of a
-//! fitted end (`END_BIAS_MM`, `END_BIAS_RAD`).
+//! introducer, so where each frame's model of the catheter starts, and its
+//! tangent there, are noisy looks at one pose. Their mean over the first
+//! [`SETTLED_FRAMES`] frames is a `PortPrior` for the frames after, its
+//! spread over the frames divided by the root of their count its
+//! uncertainty, but no less than what one pose's estimate may be biased by
+//! (`BIAS_MM`, `BIAS_RAD`).
+//!
+//! What is pooled is the pose of the loaded rod balance fits with the port
+//! free ([`balance::estimate_with_port`]), not the fitted centerline's
+//! end: the loads bend the fit's end and its smoothing rounds it (per
+//! frame 0.039 rad RMS off the clamp on forward-rod frames, the model's
+//! 0.021 rad). All of the position is pooled, along the tangent too:
+//! where the fits start along the catheter, on average, is where it leaves
+//! the port (each frame's own start along the tangent read the acceptance
+//! frames at 0.031 N, the pooled at 0.020 N).
 //!
 //! Why it matters: with the port's position and tangent free, the proximal
 //! rigid motion soaks up what distinguishes one contact pattern from
@@ -13,42 +22,66 @@
 //! free, 0.012 N with it known: `balance/tests.rs`);
 //! `balance` weighs the prior in its position misfit.
 //!
-//! A port that moves (the proximal end leaves the view, the introducer is
-//! moved) shows as an observation far outside the spread: the pool then
-//! starts again from it.
+//! The session ([`super::session::Session`]) estimates the port free
+//! while the pool learns (those estimates are the observations: no frame
+//! is estimated twice) and under the prior once it has settled. A prior
+//! from the first few frames was worse than none: a tilt a sigma off made
+//! the search trade it for a load near the port (from the third frame on,
+//! 24 acceptance-like frames read 0.058 N against 0.038 N free). A port
+//! that moves (the proximal end leaves the view, the introducer is moved)
+//! shows as a fitted end far from the pooled pose, checked every frame:
+//! the pool then starts again.
+//!
+//! [`balance::estimate_with_port`]: super::balance::estimate_with_port
 
 use super::PortPrior;
 use crate::shape::Shape;
 use nalgebra::Vector3;
 
-/// Frames pooled before a prior is given (the spread needs a few).
-pub const MIN_FRAMES: usize = 3;
+/// Frames pooled before a prior is given, after which the pool holds (its
+/// prior's spread is then a fifth of one frame's, near the bias floor; 100
+/// frames read the acceptance frames no better: 0.018 against 0.020 N).
+pub const SETTLED_FRAMES: usize = 25;
 
-/// An observation this many frame-sigmas (and at least `JUMP_MM`) from the
-/// mean restarts the pool.
+/// A fitted end this many frame-sigmas (and at least `JUMP_MM`) from the
+/// pooled position, normal to the pooled tangent, restarts the pool.
 const JUMP_SIGMAS: f64 = 6.0;
 const JUMP_MM: f64 = 1.0;
 
-/// What pooling cannot remove: a fitted centerline's end is biased by the
-/// loads (its tangent most), so the prior is never tighter than this. On
-/// forward-rod frames clamped at a known pose the pooled fitted port stays
-/// 0.05-0.1 mm and 0.015-0.02 rad off the clamp.
-const END_BIAS_MM: f64 = 0.1;
-const END_BIAS_RAD: f64 = 0.02;
+/// What pooling cannot remove: the model's pose is estimated with the
+/// loads of each frame, and the prior is never tighter than this (25
+/// frames make it 0.003 rad; a calibrated port 0.05 mm / 0.002 rad reads
+/// the acceptance frames at 0.020 N).
+const BIAS_MM: f64 = 0.05;
+const BIAS_RAD: f64 = 0.002;
 
 /// Smallest per-frame spread assumed, mm and rad (noise-free frames).
 const FLOOR_MM: f64 = 1e-3;
 const FLOOR_RAD: f64 = 1e-4;
 
-/// Running mean and spread of the fitted port pose.
+/// A pose at the port: where the catheter leaves it and its unit tangent
+/// there.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PortPose {
+    pub position_mm: Vector3<f64>,
+    pub tangent: Vector3<f64>,
+}
+
+/// The model's port poses pooled so far, and what they say of the port.
 #[derive(Debug, Clone, Default)]
 pub struct PortPool {
-    frames: usize,
-    mean_position: Vector3<f64>,
-    /// Sum of squared deviations of the position (Welford), mm^2.
-    m2_position: f64,
-    mean_tangent: Vector3<f64>,
-    m2_tangent: f64,
+    /// Each frame's model port.
+    observations: Vec<PortPose>,
+}
+
+/// What the pool's observations say: the port's position and tangent
+/// (their means) and the per-frame spread normal to the tangent, mm and
+/// rad per axis.
+struct Pooled {
+    position_mm: Vector3<f64>,
+    tangent: Vector3<f64>,
+    sd_mm: f64,
+    sd_rad: f64,
 }
 
 impl PortPool {
@@ -57,59 +90,85 @@ impl PortPool {
     }
 
     pub fn frames(&self) -> usize {
-        self.frames
+        self.observations.len()
     }
 
-    /// Per-frame spread: position per axis (mm), tangent per tilt (rad).
-    fn spread(&self) -> (f64, f64) {
-        let n = self.frames.max(2) as f64;
-        (
-            (self.m2_position / (3.0 * (n - 1.0))).sqrt().max(FLOOR_MM),
-            (self.m2_tangent / (2.0 * (n - 1.0))).sqrt().max(FLOOR_RAD),
-        )
+    /// Whether the pool still takes observations.
+    pub fn learning(&self) -> bool {
+        self.frames() < SETTLED_FRAMES
     }
 
-    /// The prior for the next frame, once `MIN_FRAMES` frames are pooled.
-    pub fn prior(&self) -> Option<PortPrior> {
-        if self.frames < MIN_FRAMES {
+    fn pooled(&self) -> Option<Pooled> {
+        let n = self.observations.len();
+        if n == 0 {
             return None;
         }
-        let (sd_mm, sd_rad) = self.spread();
-        let root = (self.frames as f64).sqrt();
-        Some(PortPrior {
-            position_mm: self.mean_position,
-            tangent: self.mean_tangent.normalize(),
-            position_sd_mm: (sd_mm / root).max(END_BIAS_MM),
-            tangent_sd_rad: (sd_rad / root).max(END_BIAS_RAD),
+        let mean = |pick: fn(&PortPose) -> Vector3<f64>| {
+            self.observations.iter().map(pick).sum::<Vector3<f64>>() / n as f64
+        };
+        let tangent = mean(|o| o.tangent).try_normalize(1e-12)?;
+        let position_mm = mean(|o| o.position_mm);
+        // Per axis normal to the tangent: two of the three dimensions.
+        let normal = |v: Vector3<f64>| v - tangent * v.dot(&tangent);
+        let sd = |pick: fn(&PortPose) -> Vector3<f64>, centre: Vector3<f64>| {
+            let ss: f64 = self
+                .observations
+                .iter()
+                .map(|o| normal(pick(o) - centre).norm_squared())
+                .sum();
+            (ss / (2.0 * (n.max(2) - 1) as f64)).sqrt()
+        };
+        Some(Pooled {
+            position_mm,
+            tangent,
+            sd_mm: sd(|o| o.position_mm, position_mm).max(FLOOR_MM),
+            sd_rad: sd(|o| o.tangent, tangent).max(FLOOR_RAD),
         })
     }
 
-    /// Adds a frame's fitted port pose (restarting the pool if the port
-    /// has moved).
-    pub fn observe(&mut self, shape: &Shape) {
-        let port = shape.sample(0.0);
-        let (position, tangent) = (port.position_mm, port.frame.d1);
-        if self.frames >= MIN_FRAMES {
-            let (sd_mm, _) = self.spread();
-            let jump = (position - self.mean_position).norm();
-            if jump > (JUMP_SIGMAS * sd_mm * 3f64.sqrt()).max(JUMP_MM) {
-                *self = PortPool::default();
-            }
+    /// The prior for the next frame, once the pool has settled. The
+    /// position along the tangent is the pooled one too: where the fits
+    /// start along the catheter, on average, is where it leaves the port
+    /// (on the acceptance frames the prior with each frame's own fitted
+    /// end along the tangent read 0.031 N, with the pooled 0.020 N).
+    pub fn prior(&self) -> Option<PortPrior> {
+        if self.learning() {
+            return None;
         }
-        self.frames += 1;
-        let n = self.frames as f64;
-        let dp = position - self.mean_position;
-        self.mean_position += dp / n;
-        self.m2_position += dp.dot(&(position - self.mean_position));
-        let dt = tangent - self.mean_tangent;
-        self.mean_tangent += dt / n;
-        self.m2_tangent += dt.dot(&(tangent - self.mean_tangent));
+        let pooled = self.pooled()?;
+        let root = (self.frames() as f64).sqrt();
+        Some(PortPrior {
+            position_mm: pooled.position_mm,
+            tangent: pooled.tangent,
+            position_sd_mm: (pooled.sd_mm / root).max(BIAS_MM),
+            tangent_sd_rad: (pooled.sd_rad / root).max(BIAS_RAD),
+        })
+    }
+
+    /// Restarts the pool when `shape`'s fitted end is far, normal to the
+    /// pooled tangent, from the pooled port (the port has moved).
+    pub fn check(&mut self, shape: &Shape) {
+        if self.frames() < 3 {
+            return;
+        }
+        let Some(pooled) = self.pooled() else { return };
+        let offset = shape.sample(0.0).position_mm - pooled.position_mm;
+        let jump = (offset - pooled.tangent * offset.dot(&pooled.tangent)).norm();
+        if jump > (JUMP_SIGMAS * pooled.sd_mm * 2f64.sqrt()).max(JUMP_MM) {
+            self.observations.clear();
+        }
+    }
+
+    /// Adds a frame's model port pose.
+    pub fn observe(&mut self, pose: PortPose) {
+        self.observations.push(pose);
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::estimate::balance::{estimate_with_port, BalanceOptions};
     use crate::shape::{fit, FitOptions};
     use crate::synthetic::{loaded_catheter, random_specs, STEREO_NOISE_MM};
 
@@ -127,63 +186,86 @@ mod tests {
             .collect()
     }
 
+    /// The tilt (rad) of a unit tangent from the clamp's +x.
+    fn tilt(tangent: &Vector3<f64>) -> f64 {
+        tangent.normalize().cross(&Vector3::x()).norm()
+    }
+
     #[test]
-    fn the_pooled_port_converges_on_the_clamp_and_says_how_well() {
+    fn the_pooled_model_port_converges_on_the_clamp_and_says_how_well() {
         // Every forward-rod frame is clamped at the origin with tangent +x.
-        let frames = noisy_frames(16);
+        let frames = noisy_frames(SETTLED_FRAMES + 2);
+        let options = BalanceOptions::new(EI, 0.034);
         let mut pool = PortPool::new();
-        let mut errors = Vec::new();
+        let (mut model_ss, mut fitted_ss) = (0.0, 0.0);
         for (k, shape) in frames.iter().enumerate() {
-            if k < MIN_FRAMES {
-                assert!(pool.prior().is_none());
+            assert_eq!(pool.prior().is_none(), k < SETTLED_FRAMES, "frame {k}");
+            pool.check(shape);
+            let (_, model) = estimate_with_port(shape, &options);
+            let model = model.expect("balance from the port");
+            if pool.learning() {
+                pool.observe(model);
             }
-            pool.observe(shape);
-            if let Some(prior) = pool.prior() {
-                let position_error = prior.position_mm.norm();
-                let tilt = prior.tangent.cross(&Vector3::x()).norm();
-                errors.push((k, position_error, tilt, prior));
-            }
+            model_ss += tilt(&model.tangent).powi(2);
+            fitted_ss += tilt(&shape.sample(0.0).frame.d1).powi(2);
         }
-        let (_, first_mm, first_rad, _) = errors[0];
-        let (_, last_mm, last_rad, last) = *errors.last().unwrap();
-        eprintln!("pooled port: {first_mm:.3} mm, {first_rad:.4} rad -> {last_mm:.3} mm, {last_rad:.4} rad; sd {:.3} mm {:.4} rad", last.position_sd_mm, last.tangent_sd_rad);
-        assert_eq!(pool.frames(), 16, "a fixed port never restarts the pool");
-        // Within 4 sigma of the truth per axis (3D: 4 sqrt 3), and within
-        // twice the fitted ends' bias floor (what the pool converges to;
-        // "no worse than after three frames" held only when one of those
-        // three was a composite fit whose end wandered 0.6 mm).
+        assert_eq!(pool.frames(), SETTLED_FRAMES, "the pool holds once settled");
+        let prior = pool.prior().unwrap();
+        let rms = |ss: f64| (ss / frames.len() as f64).sqrt();
+        let (model_rms, fitted_rms) = (rms(model_ss), rms(fitted_ss));
+        let tilt_pooled = tilt(&prior.tangent);
+        let offset = prior.position_mm - prior.tangent * prior.position_mm.dot(&prior.tangent);
+        eprintln!(
+            "pooled model port: {:.3} mm, {tilt_pooled:.4} rad (sd {:.3} mm, {:.4} rad); per frame: model {model_rms:.4} rad, fitted end {fitted_rms:.4} rad",
+            offset.norm(),
+            prior.position_sd_mm,
+            prior.tangent_sd_rad
+        );
+        // Within 4 sigma of the truth (per tilt and normal axis; two of
+        // each).
         assert!(
-            last_mm < 4.0 * 3f64.sqrt() * last.position_sd_mm,
-            "{last_mm} mm"
+            tilt_pooled < 4.0 * 2f64.sqrt() * prior.tangent_sd_rad,
+            "{tilt_pooled} rad"
         );
         assert!(
-            last_rad < 4.0 * 2f64.sqrt() * last.tangent_sd_rad,
-            "{last_rad} rad"
+            offset.norm() < 4.0 * 2f64.sqrt() * prior.position_sd_mm,
+            "{offset} mm"
         );
+        assert!(prior.tangent_sd_rad < 0.005);
+        // One frame's model port is a closer look than its fitted end (the
+        // loads bend the end, the smoothing rounds it).
         assert!(
-            last_mm < 2.0 * END_BIAS_MM && last_rad < 2.0 * END_BIAS_RAD,
-            "{last_mm} mm, {last_rad} rad (after three frames {first_mm} mm, {first_rad} rad)"
+            model_rms < 0.8 * fitted_rms,
+            "{model_rms} against {fitted_rms} rad"
         );
     }
 
     #[test]
     fn a_port_that_moves_restarts_the_pool() {
-        let frames = noisy_frames(6);
+        let frames = noisy_frames(5);
+        let options = BalanceOptions::new(EI, 0.034);
         let mut pool = PortPool::new();
-        for shape in &frames[..5] {
-            pool.observe(shape);
+        for shape in &frames {
+            pool.check(shape);
+            pool.observe(estimate_with_port(shape, &options).1.unwrap());
         }
         assert_eq!(pool.frames(), 5);
-        // The same catheter 5 mm further along y: a moved introducer.
         let c =
             loaded_catheter(60.0, EI, &[(60.0, 0.2, 0.0)], Some(STEREO_NOISE_MM), 400, 9).unwrap();
-        let moved: Vec<[f64; 3]> = c
-            .points_mm
-            .iter()
-            .map(|p| [p[0], p[1] + 5.0, p[2]])
-            .collect();
-        pool.observe(&fit(&moved, &FitOptions::default()).unwrap());
-        assert_eq!(pool.frames(), 1, "restarted from the moved port");
+        let shifted = |by: Vector3<f64>| -> Shape {
+            let points: Vec<[f64; 3]> = c
+                .points_mm
+                .iter()
+                .map(|p| [p[0] + by.x, p[1] + by.y, p[2] + by.z])
+                .collect();
+            fit(&points, &FitOptions::default()).unwrap()
+        };
+        // A fitted end 0.5 mm further along the tangent is the same port.
+        pool.check(&shifted(Vector3::new(0.5, 0.0, 0.0)));
+        assert_eq!(pool.frames(), 5, "a shift along the tangent is no move");
+        // The same catheter 5 mm further along y: a moved introducer.
+        pool.check(&shifted(Vector3::new(0.0, 5.0, 0.0)));
+        assert_eq!(pool.frames(), 0, "restarted");
         assert!(pool.prior().is_none());
     }
 }

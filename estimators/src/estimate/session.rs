@@ -99,13 +99,15 @@ impl Session {
             SessionMethod::Balance => {
                 let mut options = self.balance.clone();
                 options.tip_moment_nmm = tip_moment_nmm;
-                options.port = match self.port_source {
-                    PortSource::Free => None,
-                    PortSource::Pooled => self.port.prior(),
-                    PortSource::Calibrated(prior) => Some(prior),
-                };
                 options.friction = friction;
-                balance::estimate(shape, &options)
+                match self.port_source {
+                    PortSource::Free => balance::estimate(shape, &options),
+                    PortSource::Calibrated(prior) => {
+                        options.port = Some(prior);
+                        balance::estimate(shape, &options)
+                    }
+                    PortSource::Pooled => self.pooled_balance(shape, options),
+                }
             }
             SessionMethod::Icord => {
                 let mut options = self.icord.clone();
@@ -120,9 +122,27 @@ impl Session {
                 ifem::estimate(shape, &options)
             }
         };
-        self.port.observe(shape);
         if self.friction_mu.is_some_and(|mu| mu > 0.0) {
             self.previous = Some((t_s, shape.clone(), inserted_length_mm));
+        }
+        estimate
+    }
+
+    /// Balance with the port pooled: while the pool learns, a free
+    /// estimate, whose model's port pose it adds; once settled, balance
+    /// under its prior. (A prior from the first few frames is no help:
+    /// pooled from the third frame on, 24 acceptance-like frames read at
+    /// 0.058 N against 0.038 N free, three of them 0.2 N off: a prior a
+    /// sigma off made the search trade the tilt for a load near the port.)
+    fn pooled_balance(&mut self, shape: &Shape, mut options: BalanceOptions) -> ForceEstimate {
+        self.port.check(shape);
+        if let Some(prior) = self.port.prior() {
+            options.port = Some(prior);
+            return balance::estimate(shape, &options);
+        }
+        let (estimate, model_port) = balance::estimate_with_port(shape, &options);
+        if let Some(pose) = model_port {
+            self.port.observe(pose);
         }
         estimate
     }
@@ -143,9 +163,9 @@ mod tests {
 
     #[test]
     fn a_session_pools_the_port_and_without_it_is_plain_balance() {
-        let frames: Vec<Shape> = (0..5)
+        let frames: Vec<Shape> = (0..crate::estimate::port::SETTLED_FRAMES as u64 + 3)
             .map(|k| {
-                let spec = [(60.0, 0.1 + 0.05 * k as f64, 0.5 * k as f64)];
+                let spec = [(60.0, 0.1 + 0.05 * (k % 8) as f64, 0.5 * k as f64)];
                 let c = loaded_catheter(60.0, EI, &spec, Some(STEREO_NOISE_MM), 400, k).unwrap();
                 fit(&c.points_mm, &FitOptions::default()).unwrap()
             })
@@ -159,14 +179,17 @@ mod tests {
             let plain = balance::estimate(shape, &options);
             assert_eq!(free.estimate(shape, t, None, None), plain, "frame {k}");
             let with_port = pooled.estimate(shape, t, None, None);
-            // The first frames have no pooled port yet: plain balance.
-            if k < crate::estimate::port::MIN_FRAMES {
+            // Until the pool settles there is no prior: plain balance.
+            if k < crate::estimate::port::SETTLED_FRAMES {
                 assert_eq!(with_port, plain, "frame {k}");
             } else {
                 assert_ne!(with_port, plain, "frame {k}: the prior weighs in");
                 assert!(with_port.insertion_force_n.is_finite());
             }
-            assert_eq!(pooled.port_frames(), k + 1);
+            assert_eq!(
+                pooled.port_frames(),
+                (k + 1).min(crate::estimate::port::SETTLED_FRAMES)
+            );
         }
     }
 

@@ -131,16 +131,19 @@ fn acceptance_frames(port_sd: Option<(f64, f64)>) -> (f64, usize) {
     (mae, locus_misses)
 }
 
-/// The acceptance test of issue 4 for `balance`. Not met: the estimator
-/// reaches 0.052 N here (9 of 24 loci within 5 %; 0.040 N on 48 such
-/// frames). Both parts are below what these points carry (the Cramer-Rao
-/// bounds, the test at the end of this file): with the port's pose free an
-/// efficient unbiased estimator's MAE is 0.041 N, and it would place about
-/// 12 of the 24 loads (11 with the port known) farther than 5 % of the
-/// length. Balance is within a quarter of the first and misses 15 (13 with
-/// the port calibrated). Run with `--ignored`.
+/// The acceptance test of issue 4 for `balance`, each frame on its own with
+/// the port's pose free. Not met: 0.052 N here, 15 of 24 loads placed
+/// farther than 5 %. Both parts are below what these points carry (the
+/// Cramer-Rao bounds, the test at the end of this file): with the port's
+/// pose free an efficient unbiased estimator's MAE is 0.041 N, and it would
+/// place about 12 of the 24 loads (11 with the port known) farther than 5 %
+/// of the length. The insertion force is met where the port is known: a
+/// session through a fixed port that pools it (0.020 N,
+/// `a_settled_port_pool_reads_the_acceptance_frames_within_30_millinewtons`)
+/// or a calibrated one (0.020 N). The loci are not, whatever the port.
+/// Run with `--ignored`.
 #[test]
-#[ignore = "issue 4 acceptance target, not met: MAE 0.052 N of 0.03 N, 15 of 24 loci off; Cramer-Rao: 0.041 N, ~12 loci off"]
+#[ignore = "issue 4 acceptance target per frame with the port free, not met: MAE 0.052 N of 0.03 N (a pooled port: 0.020 N), 15 of 24 loci off; Cramer-Rao: 0.041 N, ~12 loci off"]
 fn stereo_noise_with_one_to_three_contacts_stays_within_30_millinewtons() {
     let (mae, locus_misses) = acceptance_frames(None);
     assert!(mae < 0.03, "insertion force MAE {mae} N");
@@ -204,42 +207,93 @@ fn a_stiffness_off_by_ten_percent_scales_the_forces_and_keeps_the_loci() {
     }
 }
 
-/// The acceptance cases as one session through a fixed port: each frame's
-/// port prior pooled from the frames before it (`estimate::port`) lowers the
-/// error against treating every frame's port as unknown over two noise sets
-/// (48 frames: 0.041 -> 0.037 N). Per set the gain differs (0.044 -> 0.035 N
-/// on one, 0.038 N either way on the other): measured against the points,
-/// balance already holds most of what the fitted ends' pose tells.
-#[test]
-fn pooling_the_port_over_a_session_lowers_the_error() {
-    let (mut pooled_all, mut free_all) = (0.0, 0.0);
-    for noise_seed in [100u64, 42] {
-        let mut pool = crate::estimate::port::PortPool::new();
-        let (mut pooled, mut free) = (0.0, 0.0);
-        for (case_index, spec) in random_specs(42, 24, 60.0).iter().enumerate() {
-            let case = loaded_case(
-                60.0,
-                spec,
-                Some(STEREO_NOISE_MM),
-                noise_seed + case_index as u64,
-            );
-            let shape = fit(&case.points, &FitOptions::default()).unwrap();
-            let truth = true_base_force(&case).norm();
-            let mut options = BalanceOptions::new(EI, 0.034);
-            free += (estimate(&shape, &options).insertion_force_n - truth).abs() / 24.0;
-            options.port = pool.prior();
-            pooled += (estimate(&shape, &options).insertion_force_n - truth).abs() / 24.0;
-            pool.observe(&shape);
-        }
-        eprintln!("noise seed {noise_seed}: MAE port free {free:.4} N, pooled {pooled:.4} N");
-        assert!(
-            pooled < free + 0.002,
-            "noise seed {noise_seed}: {pooled} N against {free} N"
-        );
-        pooled_all += pooled / 2.0;
-        free_all += free / 2.0;
+/// The acceptance frames read by a session through a fixed port
+/// (`PortSource::Pooled`) after `warmup` frames of other loads through the
+/// same port (the pool settles on them): each frame's insertion-force
+/// error and the loads placed farther than 5 % of the length.
+fn pooled_acceptance_frames(warmup: usize, noise_seed: u64, count: usize) -> (Vec<f64>, usize) {
+    use crate::estimate::session::{PortSource, Session, SessionMethod};
+    let mut session = Session::new(SessionMethod::Balance, EI, 0.034);
+    session.port_source = PortSource::Pooled;
+    for (k, spec) in random_specs(7, warmup, 60.0).iter().enumerate() {
+        let case = loaded_case(60.0, spec, Some(STEREO_NOISE_MM), 300 + k as u64);
+        let shape = fit(&case.points, &FitOptions::default()).unwrap();
+        session.estimate(&shape, 0.05 * k as f64, None, None);
     }
-    assert!(pooled_all < free_all, "{pooled_all} N against {free_all} N");
+    let (mut errors, mut misses) = (Vec::new(), 0);
+    for (case_index, spec) in random_specs(42, count, 60.0).iter().enumerate() {
+        let case = loaded_case(
+            60.0,
+            spec,
+            Some(STEREO_NOISE_MM),
+            noise_seed + case_index as u64,
+        );
+        let shape = fit(&case.points, &FitOptions::default()).unwrap();
+        let t = 0.05 * (warmup + case_index) as f64;
+        let e = session.estimate(&shape, t, None, None);
+        errors.push(e.insertion_force_n - true_base_force(&case).norm());
+        misses += case
+            .loads
+            .iter()
+            .filter(|load| {
+                e.contacts
+                    .iter()
+                    .all(|c| (c.s * case.length_mm - load.s_mm).abs() > 0.05 * case.length_mm)
+            })
+            .count();
+    }
+    (errors, misses)
+}
+
+/// The port pooled over a session (`estimate --pool-port`): once the pool
+/// has settled on the model port poses of `port::SETTLED_FRAMES` frames
+/// of other loads, the acceptance frames are read within the issue's
+/// 30 mN: 0.020 N (port free 0.052 N; 12 of 24 loads farther than 5 %, an
+/// efficient estimator's ~11); the 24-frame sets of two noise seeds 0.018
+/// and 0.020 N (free 0.038 and 0.044 N). Until it has, the session reads
+/// what balance with the port free does.
+#[test]
+fn a_settled_port_pool_reads_the_acceptance_frames_within_30_millinewtons() {
+    use crate::estimate::port::SETTLED_FRAMES;
+    let mae = |e: &[f64]| e.iter().map(|x| x.abs()).sum::<f64>() / e.len() as f64;
+    let (settled, misses) = pooled_acceptance_frames(SETTLED_FRAMES, 100, 12);
+    eprintln!(
+        "settled pool: acceptance MAE {:.4} N, {misses} of 24 loci off",
+        mae(&settled)
+    );
+    assert!(mae(&settled) < 0.03, "{settled:?}");
+    // The loci: an efficient unbiased estimator with the port known would
+    // place about 11 of the 24 loads farther than 5 % (the Cramer-Rao test
+    // below); balance is at that bound.
+    assert!(misses <= 13, "{misses} of 24 loci farther than 5 %");
+    for noise_seed in [100u64, 42] {
+        let (errors, _) = pooled_acceptance_frames(SETTLED_FRAMES, noise_seed, 24);
+        let free = free_errors(noise_seed, 24);
+        eprintln!(
+            "noise seed {noise_seed}: 24 frames, pooled {:.4} N, free {:.4} N",
+            mae(&errors),
+            mae(&free)
+        );
+        assert!(mae(&errors) < 0.03 && mae(&errors) < 0.8 * mae(&free));
+    }
+    // Learning, the session is balance with the port free.
+    let (learning, _) = pooled_acceptance_frames(0, 100, 12);
+    assert_eq!(learning, free_errors(100, 12));
+}
+
+/// Balance's insertion-force errors (N) with the port free on the
+/// acceptance-like frames `pooled_acceptance_frames` reads.
+fn free_errors(noise_seed: u64, count: usize) -> Vec<f64> {
+    random_specs(42, count, 60.0)
+        .iter()
+        .enumerate()
+        .map(|(k, spec)| {
+            let case = loaded_case(60.0, spec, Some(STEREO_NOISE_MM), noise_seed + k as u64);
+            let shape = fit(&case.points, &FitOptions::default()).unwrap();
+            estimate(&shape, &BalanceOptions::new(EI, 0.034)).insertion_force_n
+                - true_base_force(&case).norm()
+        })
+        .collect()
 }
 
 /// A tip curve shorter than one station spacing has at most one station on
