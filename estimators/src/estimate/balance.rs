@@ -431,6 +431,9 @@ fn refine_loci(
 /// 0.041 to 0.040 N (48 frames), more changed nothing.
 pub const RELINEARIZATIONS: usize = 1;
 
+/// Removals refined per round of the backward elimination (see `select`).
+const REFINED_REMOVALS: usize = 2;
+
 /// Most locus exchanges one pass of the search takes (see `select`: with
 /// the port known, the 12 acceptance frames 0.0204 -> 0.0199 N, a
 /// settled port pool 0.0315 -> 0.0275 N before the pooled position along
@@ -455,7 +458,7 @@ impl<'a> Reference<'a> {
     fn fit(shape: &'a Shape, ei: f64, tip_moment: &Vector3<f64>, s: (f64, f64), j: usize) -> Self {
         Reference {
             balance: Balance::measure(shape, ei, tip_moment, s.0, s.1, j),
-            station: Box::new(move |sigma| Station::at(shape, sigma)),
+            station: Box::new(move |sigma| Station::near(shape, sigma)),
             shift_mm: None,
         }
     }
@@ -1080,11 +1083,27 @@ fn select(
 
     // Backward elimination: a contact whose removal (the rest refined)
     // costs less than its BIC price goes (a greedy addition can become
-    // redundant once later loci settle).
+    // redundant once later loci settle). The removals are ranked by their
+    // RSS with the rest where they are, and only the best
+    // [`REFINED_REMOVALS`] are refined (refining every one cost K^2 locus
+    // refinements a round: on 500 mm of catheter with 9 contacts most of
+    // the search).
     while loci.len() > 1 {
         let sigma2 = variance_given(best_rss, loci.len());
+        let mut ranked: Vec<(usize, f64)> = (0..loci.len())
+            .filter_map(|k| {
+                let set: Vec<&DMatrix<f64>> = loci_blocks
+                    .iter()
+                    .enumerate()
+                    .filter(|(i, _)| *i != k)
+                    .map(|(_, b)| b)
+                    .collect();
+                solve(&set, &rhs, ridge).map(|(_, r)| (k, r))
+            })
+            .collect();
+        ranked.sort_by(|a, b| a.1.total_cmp(&b.1));
         let mut removal: Option<(Vec<f64>, Vec<DMatrix<f64>>, f64)> = None;
-        for k in 0..loci.len() {
+        for &(k, _) in ranked.iter().take(REFINED_REMOVALS) {
             let (mut l, mut b) = (loci.clone(), loci_blocks.clone());
             l.remove(k);
             b.remove(k);

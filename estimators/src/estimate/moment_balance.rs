@@ -20,9 +20,18 @@ pub(crate) struct Station {
 
 impl Station {
     pub fn at(shape: &Shape, s: f64) -> Station {
-        let x = shape.sample(s);
+        Station::of(shape.sample(s))
+    }
+
+    /// [`Station::at`] to 10 um along the curve ([`Shape::sample_near`]):
+    /// the loci a search tries.
+    pub fn near(shape: &Shape, s: f64) -> Station {
+        Station::of(shape.sample_near(s))
+    }
+
+    fn of(x: crate::shape::ShapeSample) -> Station {
         Station {
-            s,
+            s: x.s,
             position: x.position_mm,
             d2: x.frame.d2,
             d3: x.frame.d3,

@@ -93,6 +93,24 @@ impl ArcLengthTable {
         u
     }
 
+    /// Curve parameter near normalised arc length s: the cubic Hermite
+    /// interpolant of s(u) between the table's nodes alone, without
+    /// [`Self::u_at`]'s Newton steps (each a quadrature of the speed). Its
+    /// error along the curve is of the order of the interval's length to
+    /// the fourth power times s(u)'s fourth derivative (checked in the
+    /// tests: 7 um on 60-370 mm catheters); a search over loci that only
+    /// needs a smooth, consistent s does not need more.
+    pub fn u_near(&self, s: f64) -> f64 {
+        let target = s.clamp(0.0, 1.0) * self.length_mm();
+        let k = self
+            .cumulative_mm
+            .partition_point(|&x| x <= target)
+            .clamp(1, TABLE_INTERVALS)
+            - 1;
+        let h = 1.0 / TABLE_INTERVALS as f64;
+        k as f64 * h + h * self.hermite_start(k, target)
+    }
+
     /// The fraction t in [0, 1] of table interval k at which the cubic
     /// Hermite interpolant of s(u) (ends' arc lengths and speeds) reaches
     /// `target_mm`: Newton on the cubic from the linear guess, kept in the

@@ -235,7 +235,18 @@ impl Shape {
     /// Position, frame and curvature at normalised arc length s.
     pub fn sample(&self, s: f64) -> ShapeSample {
         let s = s.clamp(0.0, 1.0);
-        let u = self.u_at(s);
+        self.sample_at_u(s, self.u_at(s))
+    }
+
+    /// [`Self::sample`] at arc length s to 10 um (the arc-length table's
+    /// interpolant, [`frame::ArcLengthTable::u_near`]): without its Newton
+    /// steps' quadratures, for searches that evaluate many s.
+    pub fn sample_near(&self, s: f64) -> ShapeSample {
+        let s = s.clamp(0.0, 1.0);
+        self.sample_at_u(s, self.arc.u_near(s))
+    }
+
+    fn sample_at_u(&self, s: f64, u: f64) -> ShapeSample {
         let derivatives: CurveDerivatives = self.curve.as_dyn().derivatives(u);
         let frame = self.frames.at_derivatives(u, &derivatives);
         let k = derivatives.curvature_vector();

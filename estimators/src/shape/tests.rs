@@ -589,3 +589,49 @@ fn a_centerline_that_bends_tighter_than_the_catheter_is_refused() {
         .collect();
     assert!(fit(&arc, &options).is_ok());
 }
+
+/// `Shape::sample_near` is `sample` to 10 um and 5 mrad (its frame from a
+/// neighbouring table entry): on forward-rod frames (60 mm, composite fits
+/// of noisy points) and on the rig's long frames (370 mm through its
+/// images). Measured: 7 um, 1.8 mrad.
+#[test]
+fn the_arc_length_interpolant_is_within_10_micrometres_of_the_arc_length() {
+    let mut shapes = Vec::new();
+    for (k, spec) in crate::synthetic::random_specs(3, 6, 60.0)
+        .iter()
+        .enumerate()
+    {
+        let c = crate::synthetic::loaded_catheter(
+            60.0,
+            715.7,
+            spec,
+            Some(crate::synthetic::STEREO_NOISE_MM),
+            400,
+            k as u64,
+        )
+        .unwrap();
+        shapes.push(fit(&c.points_mm, &FitOptions::default()).unwrap());
+    }
+    for line in include_str!("../../../data/rig-lsa-30s.frames.jsonl")
+        .lines()
+        .take(3)
+    {
+        let frame: serde_json::Value = serde_json::from_str(line).unwrap();
+        let points: Vec<[f64; 3]> = serde_json::from_value(frame["points"].clone()).unwrap();
+        shapes.push(fit(&points, &FitOptions::default()).unwrap());
+    }
+    let (mut worst_mm, mut worst_rad): (f64, f64) = (0.0, 0.0);
+    for shape in &shapes {
+        for i in 0..=1000 {
+            let s = i as f64 / 1000.0;
+            let (near, exact) = (shape.sample_near(s), shape.sample(s));
+            worst_mm = worst_mm.max((near.position_mm - exact.position_mm).norm());
+            worst_rad = worst_rad.max((near.frame.d2 - exact.frame.d2).norm());
+        }
+    }
+    eprintln!("sample_near against sample: worst {worst_mm:.2e} mm, frame {worst_rad:.2e} rad");
+    assert!(
+        worst_mm < 1e-2 && worst_rad < 5e-3,
+        "{worst_mm} mm, {worst_rad} rad"
+    );
+}
