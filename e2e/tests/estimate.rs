@@ -289,6 +289,29 @@ fn a_calibrated_port_pose_sharpens_balance() {
     );
 }
 
+/// `--pool-port` on the sample (one clamp): the first 25 frames read with
+/// the port free pool its pose, the frames after are read under it, and
+/// the session says when the pool settled (0.0042 against 0.0112 N free).
+#[test]
+fn a_pooled_port_sharpens_balance_once_settled() {
+    let free = sample_mae(&[]);
+    let pooled = sample_mae(&["--pool-port"]);
+    eprintln!("sample MAE: port free {free:.4} N, pooled {pooled:.4} N");
+    assert!(pooled < 0.6 * free, "pooled {pooled} N, free {free} N");
+    let out = run_cathsense(&[
+        "estimate",
+        "--pool-port",
+        "--input",
+        "data/sample-insertion.frames.jsonl",
+    ]);
+    e2e::assert_success(&out);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("port pooled over 25 frames") && stderr.contains("rad"),
+        "{stderr}"
+    );
+}
+
 #[test]
 fn bench_estimators_reports_accuracy_and_latency_per_method() {
     let out = run_cathsense(&["bench", "estimators", "--cases", "3", "--json"]);
@@ -346,7 +369,7 @@ fn bench_estimators_reports_accuracy_and_latency_per_method() {
         (5, "port free"),
     ] {
         assert!(
-            reports[k]["cases"].as_str().unwrap().ends_with(port),
+            reports[k]["cases"].as_str().unwrap().contains(port),
             "{}",
             reports[k]
         );

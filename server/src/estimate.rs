@@ -215,6 +215,13 @@ pub fn run(args: EstimateArgs) -> Result<(), String> {
         None => PortSource::Free,
     };
     session.balance.tip_curve = args.tip_curve;
+    if args.pool_port && args.tip_curve.is_some() && method == "balance" {
+        eprintln!(
+            "cathsense: --pool-port: a pre-curved tip is measured against the fit from s_min, \
+             its frames give the pool nothing: they are read with the port free"
+        );
+    }
+    let mut port_settled = false;
     inputs::stream_frames(&args.input, |frame| {
         let started = Instant::now();
         let invalid = |reason: String| {
@@ -255,11 +262,37 @@ pub fn run(args: EstimateArgs) -> Result<(), String> {
                 frame.inserted_length_mm,
             ),
         };
-        OutputLine::Estimated(Box::new(line(
-            frame.t_s,
-            method,
-            &estimate,
-            started.elapsed().as_secs_f64() * 1e3,
-        )))
+        let elapsed_ms = started.elapsed().as_secs_f64() * 1e3;
+        report_port_pool(&session, frame.t_s, &mut port_settled);
+        OutputLine::Estimated(Box::new(line(frame.t_s, method, &estimate, elapsed_ms)))
     })
+}
+
+/// Says on stderr when a pooled port settles (its pose, and from when it
+/// holds balance) and when the port moved and pooling starts again.
+fn report_port_pool(session: &Session, t_s: f64, settled: &mut bool) {
+    match (session.port_prior(), *settled) {
+        (Some(prior), false) => {
+            let (p, d) = (prior.position_mm, prior.tangent);
+            eprintln!(
+                "cathsense: port pooled over {} frames at t = {t_s:.3} s: position ({:.3}, {:.3}, {:.3}) mm +- {:.3} mm, \
+                 tangent ({:.4}, {:.4}, {:.4}) +- {:.4} rad; a prior from the next frame on",
+                session.port_frames(),
+                p.x,
+                p.y,
+                p.z,
+                prior.position_sd_mm,
+                d.x,
+                d.y,
+                d.z,
+                prior.tangent_sd_rad
+            );
+            *settled = true;
+        }
+        (None, true) => {
+            eprintln!("cathsense: the port moved at t = {t_s:.3} s: pooling its pose again");
+            *settled = false;
+        }
+        _ => {}
+    }
 }

@@ -147,6 +147,14 @@ impl Session {
         estimate
     }
 
+    /// The prior the port pool gives balance now (None: not settled, or
+    /// the port is not pooled).
+    pub fn port_prior(&self) -> Option<PortPrior> {
+        matches!(self.port_source, PortSource::Pooled)
+            .then(|| self.port.prior())
+            .flatten()
+    }
+
     /// Frames the port's pose is pooled over now.
     pub fn port_frames(&self) -> usize {
         self.port.frames()
