@@ -14,7 +14,8 @@ use estimators::estimate::session::{PortSource, Session, SessionMethod};
 use estimators::estimate::{steerable, ForceEstimate, PortPrior};
 use estimators::shape::{fit, FitOptions};
 use estimators::synthetic::{
-    loaded_catheter, pushed_catheter, random_specs, steerable_section, STEREO_NOISE_MM,
+    loaded_catheter, pushed_catheter, random_specs, steerable_section, LoadSpec, LoadedCatheter,
+    STEREO_NOISE_MM,
 };
 use nalgebra::Vector2;
 use serde::Serialize;
@@ -88,15 +89,7 @@ fn forward_rod_cases(
     let (mut hits, mut loci) = (0usize, 0usize);
     for (k, spec) in random_specs(args.seed, args.cases, 60.0).iter().enumerate() {
         eprint!("\rcathsense: {method} case {}/{}", k + 1, args.cases);
-        let case = loaded_catheter(
-            60.0,
-            ei,
-            spec,
-            Some(STEREO_NOISE_MM),
-            400,
-            args.seed + k as u64,
-        )
-        .map_err(|e| e.to_string())?;
+        let case = forward_rod_frame(ei, spec, args.seed + k as u64)?;
         let started = Instant::now();
         let shape = fit(&case.points_mm, &FitOptions::default()).map_err(|e| e.to_string())?;
         let estimating = Instant::now();
@@ -127,6 +120,12 @@ fn forward_rod_cases(
     ))
 }
 
+/// The forward rod under `spec` on a 60 mm segment, 400 points with
+/// stereo noise seeded by `seed`.
+fn forward_rod_frame(ei: f64, spec: &[LoadSpec], seed: u64) -> Result<LoadedCatheter, String> {
+    loaded_catheter(60.0, ei, spec, Some(STEREO_NOISE_MM), 400, seed).map_err(|e| e.to_string())
+}
+
 /// Runs `session` over `port::SETTLED_FRAMES` forward-rod frames of loads
 /// other than the benched ones (seeded from `seed`), clamped where they
 /// are: its port pool settles.
@@ -134,15 +133,7 @@ fn settle_port_pool(session: &mut Session, ei: f64, seed: u64) -> Result<(), Str
     let count = estimators::estimate::port::SETTLED_FRAMES;
     let warmup = seed.wrapping_add(1_000_003);
     for (k, spec) in random_specs(warmup, count, 60.0).iter().enumerate() {
-        let case = loaded_catheter(
-            60.0,
-            ei,
-            spec,
-            Some(STEREO_NOISE_MM),
-            400,
-            warmup + k as u64,
-        )
-        .map_err(|e| e.to_string())?;
+        let case = forward_rod_frame(ei, spec, warmup + k as u64)?;
         let shape = fit(&case.points_mm, &FitOptions::default()).map_err(|e| e.to_string())?;
         session.estimate(&shape, 0.0, None, None);
     }

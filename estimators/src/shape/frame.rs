@@ -68,12 +68,7 @@ impl ArcLengthTable {
     /// is of the order of its square: one step (6 curve evaluations) from
     /// the Hermite start, where three from a linear start took 18.
     pub fn u_at(&self, curve: &dyn ParametricCurve, s: f64) -> f64 {
-        let target = s.clamp(0.0, 1.0) * self.length_mm();
-        let k = self
-            .cumulative_mm
-            .partition_point(|&x| x <= target)
-            .clamp(1, TABLE_INTERVALS)
-            - 1;
+        let (k, target) = self.interval_of(s);
         let h = 1.0 / TABLE_INTERVALS as f64;
         let a = k as f64 * h;
         let mut u = a + h * self.hermite_start(k, target);
@@ -101,14 +96,21 @@ impl ArcLengthTable {
     /// tests: 7 um on 60-370 mm catheters); a search over loci that only
     /// needs a smooth, consistent s does not need more.
     pub fn u_near(&self, s: f64) -> f64 {
+        let (k, target) = self.interval_of(s);
+        let h = 1.0 / TABLE_INTERVALS as f64;
+        k as f64 * h + h * self.hermite_start(k, target)
+    }
+
+    /// The table interval holding normalised arc length s, and s's arc
+    /// length from the start, mm.
+    fn interval_of(&self, s: f64) -> (usize, f64) {
         let target = s.clamp(0.0, 1.0) * self.length_mm();
         let k = self
             .cumulative_mm
             .partition_point(|&x| x <= target)
             .clamp(1, TABLE_INTERVALS)
             - 1;
-        let h = 1.0 / TABLE_INTERVALS as f64;
-        k as f64 * h + h * self.hermite_start(k, target)
+        (k, target)
     }
 
     /// The fraction t in [0, 1] of table interval k at which the cubic
