@@ -40,7 +40,9 @@
 //!    rest curvature for a pre-curved tip) and search from the set there,
 //!    keeping the set whose misfit about its own rod is the lowest;
 //! 7. solve the final forces; propagate the noise to an uncertainty of the
-//!    insertion force and add the stiffness's relative uncertainty.
+//!    insertion force, the loci free with the forces
+//!    (`Selection::locus_columns`: with the forces' alone it was half the
+//!    error's spread), and add the stiffness's relative uncertainty.
 //!
 //! Contacts are normal forces, plus, when the previous frame is known
 //! (`BalanceOptions::friction`), kinetic friction mu |f_n| against the
@@ -431,6 +433,9 @@ fn refine_loci(
 /// 0.041 to 0.040 N (48 frames), more changed nothing.
 pub const RELINEARIZATIONS: usize = 1;
 
+/// Step in s of the loci's derivative columns (`Selection::locus_columns`).
+const LOCUS_STEP: f64 = 1e-3;
+
 /// Removals refined per round of the backward elimination (see `select`).
 const REFINED_REMOVALS: usize = 2;
 
@@ -554,6 +559,11 @@ struct Selection {
     start_rss: Option<f64>,
     /// The RSS of no contacts.
     unloaded_rss: f64,
+    /// Per locus off the tip, the misfit's derivative in its locus (its
+    /// blocks' derivative times its forces, per unit s): the loci are
+    /// estimated with the forces, and their freedom is part of the forces'
+    /// uncertainty.
+    locus_columns: Vec<DVector<f64>>,
 }
 
 /// Where a pass of the search starts.
@@ -844,10 +854,12 @@ pub fn estimate_with_port(
             force_n: *force,
         })
         .collect();
+    // The loci's columns come last; they move no force.
     let unit_forces = selection
         .stations
         .iter()
         .flat_map(|st| [st.d2, st.d3])
+        .chain(selection.locus_columns.iter().map(|_| Vector3::zeros()))
         .collect();
     let port = shape.sample(0.0).position_mm;
     let moment_about_port_nmm = contacts
@@ -857,7 +869,15 @@ pub fn estimate_with_port(
     let design = if selection.loci.is_empty() {
         DMatrix::zeros(3 * j, 0)
     } else {
-        stacked(&selection.blocks.iter().collect::<Vec<_>>())
+        let forces = stacked(&selection.blocks.iter().collect::<Vec<_>>());
+        let loci = selection.locus_columns.len();
+        let mut design = forces
+            .clone()
+            .resize_horizontally(forces.ncols() + loci, 0.0);
+        for (c, column) in selection.locus_columns.iter().enumerate() {
+            design.set_column(forces.ncols() + c, column);
+        }
+        design
     };
     // The misfit reported is the balance's own on the fitted centerline,
     // in moments.
@@ -994,6 +1014,7 @@ fn select(
             rest_nmm: None,
             start_rss,
             unloaded_rss,
+            locus_columns: Vec::new(),
         };
     }
     let candidates: Vec<_> = (1..=options.candidates)
@@ -1194,6 +1215,17 @@ fn select(
     let rest_nmm = rest
         .as_ref()
         .map(|_| [5, 6].map(|k| free.get(k).copied().unwrap_or(0.0)));
+    let locus_columns = loci
+        .iter()
+        .enumerate()
+        .filter(|(_, &sigma)| sigma < 1.0 - 1e-9)
+        .map(|(k, &sigma)| {
+            let h = LOCUS_STEP.min(1.0 - sigma);
+            let (lo, hi) = ((sigma - h).max(s_from), sigma + h);
+            let derivative = (weighed(hi) - weighed(lo)) / (hi - lo);
+            derivative.column(0) * x[2 * k] + derivative.column(1) * x[2 * k + 1]
+        })
+        .collect();
     Selection {
         loci,
         blocks: loci_blocks,
@@ -1205,6 +1237,7 @@ fn select(
         rest_nmm,
         start_rss,
         unloaded_rss,
+        locus_columns,
     }
 }
 #[cfg(test)]

@@ -169,6 +169,34 @@ fn a_calibrated_port_reads_the_acceptance_frames_within_30_millinewtons() {
     assert!(2.0 * tight < free, "{tight} against {free} N");
 }
 
+/// The reported uncertainty says how far off the insertion force is: on
+/// the acceptance frames the median of |error| / uncertainty is 0.58 with
+/// the port known (a calibrated Gaussian's is 0.67) and 1.19 with it free,
+/// where a contact missed near the port is an error no covariance of the
+/// chosen set carries. Without the loci's freedom in the covariance (the
+/// forces' alone) it was 0.98 and 1.53.
+#[test]
+fn the_reported_uncertainty_covers_the_error() {
+    let median_z = |port_sd: Option<(f64, f64)>| {
+        let mut z: Vec<f64> = random_specs(42, 12, 60.0)
+            .iter()
+            .enumerate()
+            .map(|(k, spec)| {
+                let case = loaded_case(60.0, spec, Some(STEREO_NOISE_MM), 100 + k as u64);
+                let e = run_with_port(&case, port_sd);
+                (e.insertion_force_n - true_base_force(&case).norm()).abs()
+                    / e.uncertainty_n.expect("balance gives one")
+            })
+            .collect();
+        z.sort_by(f64::total_cmp);
+        0.5 * (z[5] + z[6])
+    };
+    let (known, free) = (median_z(Some((0.05, 0.002))), median_z(None));
+    eprintln!("median |error| / uncertainty: port known {known:.2}, free {free:.2}");
+    assert!(known < 0.8, "port known: {known}");
+    assert!(free < 1.4, "port free: {free}");
+}
+
 #[test]
 fn straight_and_noisy_unloaded_shapes_give_forces_near_zero() {
     let straight: Vec<[f64; 3]> = (0..400).map(|j| [j as f64 * 0.25, 0.0, 0.0]).collect();
