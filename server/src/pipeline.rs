@@ -457,7 +457,13 @@ impl Pipeline {
                     }
                     let reading = readings.borrow_and_update().clone();
                     if let Some(reading) = reading {
-                        self.ingest(&reading);
+                        // The fit and the estimate are CPU work (icord's
+                        // swarms tens of ms a frame in a debug build): off
+                        // the runtime's worker, so that the websocket
+                        // clients' tasks move to another (with icord the
+                        // stream had stalled 7.7 s after the first
+                        // snapshot).
+                        tokio::task::block_in_place(|| self.ingest(&reading));
                     }
                 }
                 _ = idle.tick() => {
