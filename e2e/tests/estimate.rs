@@ -242,15 +242,21 @@ fn steerable_and_balance_read_the_tip_moment_of_a_steerable_section() {
 
 /// Insertion-force MAE of `estimate` with `flags` on the sample, N.
 fn sample_mae(flags: &[&str]) -> f64 {
+    sample_run(flags).0
+}
+
+/// [`sample_mae`], and what `estimate` said on stderr.
+fn sample_run(flags: &[&str]) -> (f64, String) {
     let mut args = vec!["estimate", "--input", "data/sample-insertion.frames.jsonl"];
     args.extend(flags);
     let out = run_cathsense(&args);
     e2e::assert_success(&out);
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
     let truth = std::fs::read_to_string(workspace_root().join("data/sample-insertion.truth.jsonl"))
         .unwrap();
     let lines = e2e::json_lines(&out.stdout);
     assert_eq!(lines.len(), 90);
-    lines
+    let mae = lines
         .iter()
         .zip(truth.lines())
         .map(|(line, truth)| {
@@ -259,7 +265,8 @@ fn sample_mae(flags: &[&str]) -> f64 {
                 .abs()
         })
         .sum::<f64>()
-        / 90.0
+        / 90.0;
+    (mae, stderr)
 }
 
 /// The sample's port is clamped at the origin with tangent +x: told so,
@@ -295,17 +302,9 @@ fn a_calibrated_port_pose_sharpens_balance() {
 #[test]
 fn a_pooled_port_sharpens_balance_once_settled() {
     let free = sample_mae(&[]);
-    let pooled = sample_mae(&["--pool-port"]);
+    let (pooled, stderr) = sample_run(&["--pool-port"]);
     eprintln!("sample MAE: port free {free:.4} N, pooled {pooled:.4} N");
     assert!(pooled < 0.6 * free, "pooled {pooled} N, free {free} N");
-    let out = run_cathsense(&[
-        "estimate",
-        "--pool-port",
-        "--input",
-        "data/sample-insertion.frames.jsonl",
-    ]);
-    e2e::assert_success(&out);
-    let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(
         stderr.contains("port pooled over 25 frames") && stderr.contains("rad"),
         "{stderr}"

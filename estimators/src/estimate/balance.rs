@@ -266,6 +266,21 @@ impl<'a> NormalEquations<'a> {
         })
     }
 
+    /// The set without block `k`.
+    fn removed(&self, k: usize) -> Option<(DVector<f64>, f64)> {
+        let gram = self
+            .gram
+            .clone()
+            .remove_rows(2 * k, 2)
+            .remove_columns(2 * k, 2);
+        let projections = self.projections.clone().remove_rows(2 * k, 2);
+        self.solve(gram, projections, || {
+            let mut set = self.blocks.clone();
+            set.remove(k);
+            set
+        })
+    }
+
     /// The set with `extra` added last.
     fn added(&self, extra: &DMatrix<f64>) -> Option<(DVector<f64>, f64)> {
         let p = self.projections.len();
@@ -1111,16 +1126,9 @@ fn select(
     // the search).
     while loci.len() > 1 {
         let sigma2 = variance_given(best_rss, loci.len());
+        let equations = NormalEquations::new(loci_blocks.iter().collect(), &rhs, ridge);
         let mut ranked: Vec<(usize, f64)> = (0..loci.len())
-            .filter_map(|k| {
-                let set: Vec<&DMatrix<f64>> = loci_blocks
-                    .iter()
-                    .enumerate()
-                    .filter(|(i, _)| *i != k)
-                    .map(|(_, b)| b)
-                    .collect();
-                solve(&set, &rhs, ridge).map(|(_, r)| (k, r))
-            })
+            .filter_map(|k| equations.removed(k).map(|(_, r)| (k, r)))
             .collect();
         ranked.sort_by(|a, b| a.1.total_cmp(&b.1));
         let mut removal: Option<(Vec<f64>, Vec<DMatrix<f64>>, f64)> = None;

@@ -47,6 +47,8 @@ pub const SETTLED_FRAMES: usize = 25;
 /// pooled position, normal to the pooled tangent, restarts the pool.
 const JUMP_SIGMAS: f64 = 6.0;
 const JUMP_MM: f64 = 1.0;
+/// Observations before a jump is looked for (a spread needs a few).
+const JUMP_MIN_FRAMES: usize = 3;
 
 /// What pooling cannot remove: the model's pose is estimated with the
 /// loads of each frame, and the prior is never tighter than this (25
@@ -148,7 +150,7 @@ impl PortPool {
     /// Restarts the pool when `shape`'s fitted end is far, normal to the
     /// pooled tangent, from the pooled port (the port has moved).
     pub fn check(&mut self, shape: &Shape) {
-        if self.frames() < 3 {
+        if self.frames() < JUMP_MIN_FRAMES {
             return;
         }
         let Some(pooled) = self.pooled() else { return };
