@@ -1,14 +1,12 @@
 //! Rendered image files of the synthetic stereo bench for the CLI and
-//! server tests (devices::stereo::synthetic has the geometry).
+//! server tests (sim::stereo_bench has the geometry).
 
-use devices::stereo::render::{
-    add_noise, background, catheter_image, checkerboard_image, SceneStyle,
-};
-use devices::stereo::synthetic;
 use nalgebra::Vector3;
 use opencv::core::{Mat, Vector};
 use opencv::imgcodecs;
 use opencv::prelude::*;
+use sim::render::{add_noise, background, catheter_image, checkerboard_image, SceneStyle};
+use sim::stereo_bench;
 use std::path::{Path, PathBuf};
 
 pub fn write_png(path: &Path, image: &Mat) {
@@ -20,7 +18,7 @@ pub fn write_png(path: &Path, image: &Mat) {
 }
 
 fn backgrounds() -> [Mat; 2] {
-    let (left, right) = synthetic::cameras();
+    let (left, right) = stereo_bench::cameras();
     let style = SceneStyle::default();
     [
         background(&left, &style, 70).unwrap(),
@@ -30,7 +28,7 @@ fn backgrounds() -> [Mat; 2] {
 
 /// Twelve checkerboard pairs in `dir/pairs/{left,right}/NN.png`; returns `dir/pairs`.
 pub fn write_calibration_pairs(dir: &Path) -> PathBuf {
-    let (left, right) = synthetic::cameras();
+    let (left, right) = stereo_bench::cameras();
     let cameras = [&left, &right];
     let style = SceneStyle::default();
     let backgrounds = backgrounds();
@@ -39,13 +37,13 @@ pub fn write_calibration_pairs(dir: &Path) -> PathBuf {
         std::fs::create_dir_all(pairs.join(side)).unwrap();
     }
     for pose in 0..12 {
-        let (orientation, origin) = synthetic::board_pose(pose);
+        let (orientation, origin) = stereo_bench::board_pose(pose);
         for (k, side) in ["left", "right"].iter().enumerate() {
             let seed = 2000 + 10 * pose as u64 + k as u64;
             let image = checkerboard_image(
                 cameras[k],
                 &backgrounds[k],
-                &synthetic::BOARD,
+                &stereo_bench::BOARD,
                 &orientation,
                 &origin,
                 &style,
@@ -86,7 +84,7 @@ pub fn write_catheter_views(
     curve: &[Vector3<f64>],
     seed: u64,
 ) -> [PathBuf; 2] {
-    let (left, right) = synthetic::cameras();
+    let (left, right) = stereo_bench::cameras();
     let style = SceneStyle::default();
     let backgrounds = backgrounds();
     [(&left, left_dir, "left"), (&right, right_dir, "right")]
@@ -113,7 +111,7 @@ pub fn write_catheter_views(
 
 /// Each camera's port pixel (the projection of the catheter's base) as X,Y.
 pub fn port_pixels() -> [[f64; 2]; 2] {
-    let (left, right) = synthetic::cameras();
+    let (left, right) = stereo_bench::cameras();
     [left, right].map(|c| {
         let p = c.project(&Vector3::zeros()).unwrap().0;
         [p.x, p.y]

@@ -1,10 +1,8 @@
 //! `cathsense micarp calibrate` and `angles` on simulated wristband recordings.
 
 use devices::input::ImuSample;
-use devices::micarp::simulation::{
-    calibration_recording, simulate, smooth_step, wobble, Wristband,
-};
 use e2e::run_cathsense;
+use sim::wristband::{calibration_recording, simulate, smooth_step, wobble, Wristband};
 
 fn write_jsonl(path: &std::path::Path, samples: &[ImuSample]) {
     let lines: Vec<String> = samples

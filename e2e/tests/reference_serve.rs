@@ -2,9 +2,10 @@
 //! ATI Net F/T over real loopback UDP, or a CSV recording; its readings are
 //! paired with the frames in the stream's reference series.
 
-use devices::reference::netft::{simulate_netft, Calibration};
+use devices::reference::netft::Calibration;
 use e2e::Server;
 use nalgebra::Vector3;
+use sim::netft::simulate_netft;
 use std::time::Duration;
 
 async fn reference_after(server: &Server, wait: Duration) -> protocol::ForceSeries {

@@ -1,16 +1,16 @@
 //! `cathsense calibrate`, `triangulate` and `fit` chained on rendered images
 //! of the synthetic stereo bench, checked against its ground truth.
 
-use devices::stereo::synthetic;
 use e2e::{artifacts_dir, cathsense_bin, run_cathsense, scenes};
 use opencv::imgcodecs;
+use sim::stereo_bench;
 use std::io::Write;
 use std::process::{Command, Stdio};
 
 #[test]
 fn calibrate_then_triangulate_then_fit_recovers_the_catheter() {
     let dir = tempfile::tempdir().unwrap();
-    let (left, right) = synthetic::cameras();
+    let (left, right) = stereo_bench::cameras();
     let (calib, report) = scenes::calibrate_bench(dir.path());
     assert_eq!(report["pairs_used"], 12);
     for axis in 0..3 {
@@ -20,11 +20,11 @@ fn calibrate_then_triangulate_then_fit_recovers_the_catheter() {
     }
 
     // 2. A catheter pair and the references without it.
-    let curve = synthetic::catheter_curve(2000);
+    let curve = stereo_bench::catheter_curve(2000);
     let views = scenes::write_catheter_views(dir.path(), dir.path(), "catheter", &curve, 3000);
     let references = scenes::write_references(dir.path());
     // The operator configures each camera's port pixel once.
-    let port_arg = |camera: &devices::stereo::camera::PinholeCamera| {
+    let port_arg = |camera: &vision::camera::PinholeCamera| {
         let p = camera.project(&curve[0]).unwrap().0;
         format!("{:.1},{:.1}", p.x, p.y)
     };
@@ -57,16 +57,16 @@ fn calibrate_then_triangulate_then_fit_recovers_the_catheter() {
     // The calibration's world is the first board with OpenCV's corner order:
     // origin at the first corner it reports, x along its first row, y along
     // its first column. Find that frame in the board's own coordinates.
-    let (orientation, origin) = synthetic::board_pose(0);
+    let (orientation, origin) = stereo_bench::board_pose(0);
     let pair0 = imgcodecs::imread(
         dir.path().join("pairs/left/00.png").to_str().unwrap(),
         imgcodecs::IMREAD_GRAYSCALE,
     )
     .unwrap();
-    let detected = devices::stereo::calibrate::detect_corners(&pair0, &synthetic::BOARD)
+    let detected = vision::calibrate::detect_corners(&pair0, &stereo_bench::BOARD)
         .unwrap()
         .unwrap();
-    let model = synthetic::BOARD.object_points_mm();
+    let model = stereo_bench::BOARD.object_points_mm();
     let nearest_model = |px: [f64; 2]| {
         model
             .iter()
@@ -80,7 +80,7 @@ fn calibrate_then_triangulate_then_fit_recovers_the_catheter() {
             .copied()
             .unwrap()
     };
-    let cols = synthetic::BOARD.inner_corners[0] as usize;
+    let cols = stereo_bench::BOARD.inner_corners[0] as usize;
     let o = nearest_model(detected[0]);
     let ax = (nearest_model(detected[1]) - o).normalize();
     let ay = (nearest_model(detected[cols]) - o).normalize();
@@ -183,7 +183,7 @@ fn monoplane_triangulation_gives_a_planar_shape_in_the_board_plane() {
     let dir = tempfile::tempdir().unwrap();
     let (calib, _) = scenes::calibrate_bench(dir.path());
     // A catheter lying in the first board's plane: the calibration world's z = 0.
-    let (orientation, origin) = synthetic::board_pose(0);
+    let (orientation, origin) = stereo_bench::board_pose(0);
     let curve: Vec<nalgebra::Vector3<f64>> = (0..2000)
         .map(|i| {
             let t = 80.0 * i as f64 / 1999.0;
@@ -192,7 +192,7 @@ fn monoplane_triangulation_gives_a_planar_shape_in_the_board_plane() {
         .collect();
     let views = scenes::write_catheter_views(dir.path(), dir.path(), "planar", &curve, 4000);
     let references = scenes::write_references(dir.path());
-    let (left, _) = synthetic::cameras();
+    let (left, _) = stereo_bench::cameras();
     let port = left.project(&curve[0]).unwrap().0;
     let out = run_cathsense(&[
         "triangulate",

@@ -1,10 +1,10 @@
 //! `cathsense serve --stereo`: rendered stereo image sequences segmented,
 //! triangulated and fitted live, streamed to websocket clients.
 
-use devices::stereo::synthetic;
 use e2e::{run_cathsense, scenes, Server};
 use futures_util::StreamExt;
 use protocol::{DeviceStatus, Snapshot, STREAM_PATH};
+use sim::stereo_bench;
 use std::time::{Duration, Instant};
 use tokio_tungstenite::tungstenite::Message;
 
@@ -14,7 +14,7 @@ async fn stereo_images_become_a_live_fitted_shape() {
     let (calib, _report) = scenes::calibrate_bench(dir.path());
 
     // An insertion: the visible catheter grows from 60 % to 100 % over 6 frames.
-    let full = synthetic::catheter_curve(2000);
+    let full = stereo_bench::catheter_curve(2000);
     let (left_dir, right_dir) = (dir.path().join("left"), dir.path().join("right"));
     std::fs::create_dir_all(&left_dir).unwrap();
     std::fs::create_dir_all(&right_dir).unwrap();

@@ -322,7 +322,7 @@ impl Pipeline {
                 });
             }
         } else if let Some(truth) = &reading.reference {
-            self.reference.label = if reading.source_id == devices::rig::plugin::RIG_CAMERAS_ID {
+            self.reference.label = if reading.source_id == sim::rig::plugin::RIG_CAMERAS_ID {
                 "reference sensor (simulated Mini40 under the phantom)"
             } else {
                 "reference sensor (recorded ground truth)"

@@ -8,18 +8,18 @@ use axum::serve::ListenerExt;
 use devices::micarp::calibration::MicarpCalibration;
 use devices::micarp::plugin::MicarpPlugin;
 use devices::replay::FrameReplay;
-use devices::rig::plugin::{RigPlugin, RigSettings};
-use devices::rig::wrist::SharedRotation;
 use devices::robot::controls::RobotControls;
 use devices::shape_sensor::ShapeSensor;
-use devices::stereo::plugin::StereoPlugin;
 use estimators::catheter::Catheter;
 use protocol::CatheterInfo;
+use sim::rig::plugin::{RigPlugin, RigSettings};
+use sim::rig::wrist::SharedRotation;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 use tokio::sync::watch;
+use vision::plugin::StereoPlugin;
 
 /// Kernel send buffer of each connection. Left to autotuning, Linux lets a
 /// client that falls behind queue megabytes (seconds) of stale snapshots;
@@ -150,7 +150,7 @@ fn truth_path(args: &ServeArgs, frames: &Path) -> Option<PathBuf> {
 /// none.
 fn live_friction(given: Option<f64>, rig_present: bool) -> f64 {
     given.unwrap_or(if rig_present {
-        devices::rig::plugin::PHANTOM_FRICTION.mu_kinetic
+        sim::rig::plugin::PHANTOM_FRICTION.mu_kinetic
     } else {
         0.0
     })
@@ -188,9 +188,9 @@ async fn serve(
         if args.micarp_udp.is_none() {
             // The rig's surgeon wears a simulated wristband: its datagrams go
             // over loopback UDP to the real MiCarp plugin.
-            let band = devices::micarp::simulation::Wristband::default();
+            let band = sim::wristband::Wristband::default();
             let calibration = devices::micarp::calibration::calibrate(
-                &devices::micarp::simulation::calibration_recording(&band, WRISTBAND_SEED),
+                &sim::wristband::calibration_recording(&band, WRISTBAND_SEED),
             )
             .map_err(|e| format!("simulated wristband calibration: {e}"))?;
             let plugin = MicarpPlugin::bind("127.0.0.1:0".parse().expect("address"), &calibration)
@@ -201,7 +201,7 @@ async fn serve(
             let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
             std::thread::spawn(move || {
                 if let Err(e) =
-                    devices::rig::wrist::run_wristband(target, rotation, WRISTBAND_SEED, stop)
+                    sim::rig::wrist::run_wristband(target, rotation, WRISTBAND_SEED, stop)
                 {
                     tracing::error!("simulated wristband stopped: {e}");
                 }
@@ -249,13 +249,13 @@ async fn serve(
         let pty = devices::serial::PseudoTerminal::open()
             .map_err(|e| format!("cannot open a pseudo-terminal for the simulated TorMag: {e}"))?;
         let port = pty.master.try_clone().map_err(|e| e.to_string())?;
-        let device = devices::tormag::simulated::TorMagDevice::new(
+        let device = sim::tormag::TorMagDevice::new(
             devices::tormag::curve::TorqueCurve::mre40_published(),
             devices::tormag::control::design(),
             TORMAG_SEED,
         );
         let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
-        std::thread::spawn(move || devices::tormag::simulated::serve_on(port, device, stop));
+        std::thread::spawn(move || sim::tormag::serve_on(port, device, stop));
         let handle = devices::tormag::plugin::spawn(
             pty.path.clone(),
             devices::tormag::plugin::HapticSettings::default(),
@@ -331,7 +331,7 @@ async fn serve(
     if rig_present {
         // The simulated rig's catheter has a pre-curved tip: the live
         // balance is told, so its rest curvature is not read as a load.
-        pipeline = pipeline.with_tip_curve(devices::rig::plugin::SCENARIO_TIP);
+        pipeline = pipeline.with_tip_curve(sim::rig::plugin::SCENARIO_TIP);
     }
     // The port's pose when given. Not the rig's phantom port by default:
     // over its full scenarios (56-60 s, up to 540 mm inserted) the prior

@@ -6,15 +6,15 @@
 
 use crate::cli::SimulateArgs;
 use crate::inputs::load_catheter;
-use devices::rig::cameras::RigCameras;
-use devices::rig::catheter_sim::{Friction, SimState};
-use devices::rig::phantom::Phantom;
-use devices::rig::plugin::RigSettings;
-use devices::rig::scenario::{RunFrame, SCENARIOS};
 use nalgebra::Vector3;
 use opencv::core::{Mat, Point, Scalar, Vector, CV_8UC3};
 use opencv::imgproc;
 use serde_json::json;
+use sim::rig::cameras::RigCameras;
+use sim::rig::catheter_sim::{Friction, SimState};
+use sim::rig::phantom::Phantom;
+use sim::rig::plugin::RigSettings;
+use sim::rig::scenario::{RunFrame, SCENARIOS};
 use std::fs::{self, File};
 use std::io::{BufWriter, IsTerminal, Write};
 use std::path::Path;

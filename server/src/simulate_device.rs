@@ -36,23 +36,23 @@ pub fn run(args: SimulateDeviceArgs) -> Result<(), String> {
     let device_stop = stop.clone();
     let device = args.device.clone();
     let thread = std::thread::spawn(move || match device.as_str() {
-        "robot" => devices::robot::simulated::serve_on(
+        "robot" => sim::robot::serve_on(
             port,
-            devices::robot::simulated::Robot::new(args.insertion, 0.0),
+            sim::robot::Robot::new(args.insertion, 0.0),
             device_stop,
         ),
-        "tormag" => devices::tormag::simulated::serve_on(
+        "tormag" => sim::tormag::serve_on(
             port,
-            devices::tormag::simulated::TorMagDevice::new(
+            sim::tormag::TorMagDevice::new(
                 devices::tormag::curve::TorqueCurve::mre40_published(),
                 devices::tormag::control::design(),
                 args.seed,
             ),
             device_stop,
         ),
-        _ => devices::tormag::dc_motor::simulated::serve_on(
+        _ => sim::dc_motor::serve_on(
             port,
-            devices::tormag::dc_motor::simulated::DcMotorDriver::new(
+            sim::dc_motor::DcMotorDriver::new(
                 devices::tormag::dc_motor::DcMotor::thesis(),
                 args.roller_speed,
             ),

@@ -2,18 +2,16 @@
 //! calibration, and a stereo pair to ordered 3D points.
 
 use crate::cli::{CalibrateArgs, StereoModelArg, TriangulateArgs};
-use devices::stereo::calibrate::{calibrate, StereoCalibration};
-use devices::stereo::render::BoardSpec;
-use devices::stereo::segment::{segment, segment_auto_port, Segmentation, SegmentationParams};
-use devices::stereo::sensor::back_project;
-use devices::stereo::source::sorted_images;
-use devices::stereo::triangulate::{
-    correspond, triangulate_pinhole, triangulate_psi, Correspondence,
-};
 use opencv::core::{self, Mat, Point, Scalar, Vector};
 use opencv::prelude::*;
 use opencv::{imgcodecs, imgproc};
 use std::path::{Path, PathBuf};
+use vision::calibrate::BoardSpec;
+use vision::calibrate::{calibrate, StereoCalibration};
+use vision::segment::{segment, segment_auto_port, Segmentation, SegmentationParams};
+use vision::sensor::back_project;
+use vision::source::sorted_images;
+use vision::triangulate::{correspond, triangulate_pinhole, triangulate_psi, Correspondence};
 
 fn cv(e: opencv::Error) -> String {
     format!("opencv: {e}")

@@ -7,7 +7,6 @@
 //!   (the product's default), with the observability condition, gyro
 //!   fusion, false-zero rejection and the grasp logic that turns it into
 //!   robot increments.
-//! - [`simulation`]: a physically grounded simulated wristband (LSM6DS3).
 //!
 //! Observability: accelerometers see gravity only, so a rotation about the
 //! vertical is invisible to them. The roll about the catheter axis k is
@@ -20,5 +19,4 @@ pub mod calibration;
 pub mod plugin;
 pub mod published;
 pub mod rotation;
-pub mod simulation;
 pub mod wire;

@@ -1,7 +1,6 @@
 //! The reference force sensor (the ATI Mini40 under the phantom in the
-//! thesis's validation): a Net F/T over its RDT UDP protocol ([`netft`],
-//! with a simulated sensor), or a recorded CSV ([`csv`]). The simulated
-//! rig's own Mini40 model is `rig::scenario::ReferenceSensor`.
+//! thesis's validation): a Net F/T over its RDT UDP protocol ([`netft`]),
+//! or a recorded CSV ([`csv`]). Their simulators are in the `sim` crate.
 
 pub mod csv;
 pub mod netft;

@@ -8,11 +8,8 @@
 //! - [`controls`]: what the server sees and sets of a robot (target,
 //!   interlock gate, positions), the wrist follower, and a robot driven on a
 //!   serial port of its own.
-//! - [`simulated`]: a robot with PID-controlled axes and encoders on the
-//!   device side of a tty (pseudo-terminal in the tests and the rig).
 
 pub mod controls;
 pub mod interlock;
 pub mod plugin;
-pub mod simulated;
 pub mod wire;

@@ -8,7 +8,6 @@
 //! - [`wire`]: the serial protocol (`TMG1`).
 //! - [`plugin`]: the serial plugin that renders the force estimate, with
 //!   its ramps and its fall-back to the lowest renderable force.
-//! - [`simulated`]: the drive, firmware PID and torque sensor behind a tty.
 //! - [`magnetoelastic`]: the MRE ring's radial equilibrium under the
 //!   magnets' field (Sec. 7.2.4-7.2.8, re-derived), fitted to Table 7.6:
 //!   the design tool of `cathsense tormag model`.
@@ -20,5 +19,4 @@ pub mod curve;
 pub mod dc_motor;
 pub mod magnetoelastic;
 pub mod plugin;
-pub mod simulated;
 pub mod wire;

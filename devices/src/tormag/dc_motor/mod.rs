@@ -13,12 +13,10 @@
 //!
 //! - [`wire`]: the driver's serial protocol (`DCM1`): current set-points
 //!   out, measured current and roller speed back, a 300 ms watchdog.
-//! - [`simulated`]: the driver (this current loop on the simulated motor)
 //!   behind a tty.
 //! - [`spawn`]: the serial plugin, with TorMag's ramps and fall-back
 //!   ([`super::plugin::RenderPacer`]) down to 0 N.
 
-pub mod simulated;
 pub mod wire;
 
 use super::plugin::{HapticChannels, HapticHandle, HapticSettings, RenderPacer, Renderer};
@@ -60,65 +58,6 @@ impl DcMotor {
     /// Force on the catheter for a motor current, N.
     pub fn force_for_current(&self, current_a: f64) -> f64 {
         current_a * self.k_t / (self.roller_radius_mm * 1e-3)
-    }
-}
-
-/// The 1 kHz current loop and the motor it drives (simulated).
-#[derive(Debug, Clone)]
-pub struct CurrentLoop {
-    pub motor: DcMotor,
-    pub period_s: f64,
-    kp: f64,
-    ki: f64,
-    integral: f64,
-    /// Motor current, A (the plant's state).
-    pub current_a: f64,
-    /// Sensor resolution, A.
-    pub sensor_resolution_a: f64,
-    /// The voltage applied in the last period, V.
-    pub voltage_v: f64,
-}
-
-impl CurrentLoop {
-    pub fn new(motor: DcMotor) -> CurrentLoop {
-        let bandwidth = 2.0 * std::f64::consts::PI * 150.0;
-        CurrentLoop {
-            motor,
-            period_s: 1e-3,
-            // PI zero on the electrical pole R/L; crossover at `bandwidth`.
-            kp: bandwidth * motor.inductance_h,
-            ki: bandwidth * motor.resistance_ohm,
-            integral: 0.0,
-            current_a: 0.0,
-            sensor_resolution_a: 0.01,
-            voltage_v: 0.0,
-        }
-    }
-
-    /// One control period towards `current_ref_a` with the roller turning
-    /// at `roller_speed_rad_s`; returns the measured current.
-    pub fn step(&mut self, current_ref_a: f64, roller_speed_rad_s: f64) -> f64 {
-        let measured =
-            (self.current_a / self.sensor_resolution_a).round() * self.sensor_resolution_a;
-        let error = current_ref_a - measured;
-        let unsaturated = self.kp * error + self.ki * (self.integral + error * self.period_s);
-        let v = unsaturated.clamp(-self.motor.supply_v, self.motor.supply_v);
-        if v == unsaturated {
-            self.integral += error * self.period_s;
-        }
-        self.voltage_v = v;
-        // Exact integration of the RL circuit over the period (the electrical
-        // time constant, 0.1 ms, is shorter than the period).
-        let m = &self.motor;
-        let steady = (v - m.k_t * roller_speed_rad_s) / m.resistance_ohm;
-        let decay = (-m.resistance_ohm / m.inductance_h * self.period_s).exp();
-        self.current_a = steady + (self.current_a - steady) * decay;
-        measured
-    }
-
-    /// The force the motor renders now, N.
-    pub fn force_n(&self) -> f64 {
-        self.motor.force_for_current(self.current_a)
     }
 }
 
@@ -208,68 +147,4 @@ pub fn spawn(path: PathBuf, motor: DcMotor, settings: HapticSettings) -> DcMotor
         run_line_link(&path, &health, &stop, outgoing, on_line);
     });
     handle
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_current_loop_renders_a_force_step_quickly_and_holds_it_while_the_catheter_slides() {
-        let mut lp = CurrentLoop::new(DcMotor::thesis());
-        // 2 N on a 20 mm roller: 40 mNm, 0.97 A.
-        let reference = lp.motor.current_for_force(2.0);
-        assert!((reference - 0.9685).abs() < 1e-3, "{reference}");
-        // The surgeon pushes at 10 mm/s: the roller turns at 0.5 rad/s.
-        let w = 10.0 / 20.0;
-        let mut within_2pct = None;
-        for k in 0..200 {
-            lp.step(reference, w);
-            if within_2pct.is_none() && (lp.force_n() - 2.0).abs() < 0.04 {
-                within_2pct = Some(k + 1);
-            }
-        }
-        let settle_ms = within_2pct.expect("settles");
-        assert!(settle_ms <= 10, "{settle_ms} ms to within 2 %");
-        // The sensor's 10 mA counts bound the steady error (0.2 N per A).
-        assert!((lp.force_n() - 2.0).abs() < 0.012, "{}", lp.force_n());
-        // Down to zero: an active motor renders what TorMag cannot.
-        for _ in 0..200 {
-            lp.step(0.0, w);
-        }
-        assert!(lp.force_n().abs() < 0.012, "{}", lp.force_n());
-    }
-
-    /// The plugin and the simulated driver over a real pseudo-terminal.
-    #[test]
-    fn the_plugin_renders_set_points_and_releases_when_they_stop() {
-        let pty = crate::serial::PseudoTerminal::open().unwrap();
-        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-        let port = pty.master.try_clone().unwrap();
-        let device_stop = stop.clone();
-        // The surgeon pushes at 10 mm/s: the roller turns at 0.5 rad/s.
-        let driver = simulated::DcMotorDriver::new(DcMotor::thesis(), 0.5);
-        std::thread::spawn(move || simulated::serve_on(port, driver, device_stop));
-        let motor = spawn(
-            pty.path.clone(),
-            DcMotor::thesis(),
-            HapticSettings::default(),
-        );
-        let start = Instant::now();
-        while start.elapsed() < Duration::from_millis(1200) {
-            motor.render(1.5, true);
-            std::thread::sleep(Duration::from_millis(30));
-        }
-        let s = motor.state.borrow().unwrap();
-        assert!((s.force_n - 1.5).abs() < 0.03, "{s:?}");
-        assert!((s.roller_speed_rad_s - 0.5).abs() < 1e-3, "{s:?}");
-        // Estimates stop: after 200 ms it ramps down at 2 N/s, to zero.
-        std::thread::sleep(Duration::from_millis(1200));
-        let s = motor.state.borrow().unwrap();
-        assert!(
-            s.rendering_force_n.abs() < 1e-9 && s.force_n.abs() < 0.03,
-            "{s:?}"
-        );
-        stop.store(true, std::sync::atomic::Ordering::Relaxed);
-    }
 }
