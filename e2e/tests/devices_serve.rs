@@ -94,7 +94,7 @@ fn a_robot_port_on_the_rig_and_unknown_devices_are_refused_with_the_reason() {
     let e = String::from_utf8_lossy(&out.stderr);
     assert!(e.contains("--robot") && e.contains("--frames"), "{e}");
     let out = run_cathsense(&["simulate-device", "toaster"]);
-    assert_eq!(out.status.code(), Some(1));
+    assert_eq!(out.status.code(), Some(2), "a bad command line");
     let e = String::from_utf8_lossy(&out.stderr);
     assert!(e.contains("robot") && e.contains("dc-motor"), "{e}");
     let out = run_cathsense(&[

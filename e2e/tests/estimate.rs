@@ -81,11 +81,13 @@ fn unknown_methods_and_catheters_list_the_valid_ones() {
         "--input",
         "data/sample-insertion.frames.jsonl",
     ]);
-    assert_eq!(out.status.code(), Some(1));
+    assert_eq!(out.status.code(), Some(2), "a bad command line");
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
-        err.contains("unknown method `magic`")
-            && err.contains("available: balance")
+        err.lines().count() == 1
+            && err.contains("'magic'")
+            && err.contains("--method")
+            && err.contains("possible values: balance")
             && err.contains("ifem-published"),
         "{err}"
     );

@@ -197,7 +197,7 @@ fn bad_arguments_name_the_option_and_the_valid_values() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().to_str().unwrap();
     let run = run_cathsense(&["simulate", "--scenario", "lad", "--out", out]);
-    assert_eq!(run.status.code(), Some(1));
+    assert_eq!(run.status.code(), Some(2), "a bad command line");
     let err = String::from_utf8_lossy(&run.stderr);
     assert!(
         err.contains("--scenario") && err.contains("lsa, bca, aa"),

@@ -1,10 +1,51 @@
 //! `cathsense fit`: frames in, fitted centerlines out, one JSON line per
 //! frame (thesis Sec. 4.2.2; models and rules in `estimators::shape`).
 
-use crate::cli::{CurveModelArg, FitArgs};
 use crate::inputs;
+use clap::Args;
 use estimators::shape::{self, CurveModel, FitOptions, FittedModel, Shape};
 use serde::Serialize;
+
+/// Centerline model of `fit`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum CurveModelArg {
+    /// The single Bezier where it fits to the noise level, else composite.
+    Auto,
+    /// The published single Bezier of degree <= 10 (thesis Eq. 47-51).
+    Bezier,
+    /// Composite quintic B-spline with continuous curvature.
+    Composite,
+}
+
+#[derive(Debug, Args)]
+pub struct FitArgs {
+    /// Catheter: a built-in id (runway-6fr) or a catheter JSON file; frames
+    /// whose inserted length exceeds its length are marked invalid.
+    #[arg(
+        long,
+        default_value = "data/sample-insertion.catheter.json",
+        value_name = "ID|FILE"
+    )]
+    pub catheter: String,
+
+    /// Frames JSON Lines file, or - for standard input (read line by line,
+    /// so `fit` works in a live pipe).
+    #[arg(long, default_value = "-", value_name = "FILE|-")]
+    pub input: String,
+
+    /// Samples per frame, evenly spaced in normalised arc length.
+    #[arg(long, default_value_t = 21, value_parser = clap::value_parser!(u32).range(2..=10000), value_name = "N")]
+    pub samples: u32,
+
+    /// Centerline model.
+    #[arg(long, value_enum, default_value_t = CurveModelArg::Auto)]
+    pub model: CurveModelArg,
+
+    /// Per-axis RMS noise of the points, mm (e.g. the stereo calibration's
+    /// reprojection RMS); default: estimated from each frame.
+    #[arg(long, value_name = "MM")]
+    pub noise_mm: Option<f64>,
+}
 
 /// One output line for a frame that was fitted.
 #[derive(Debug, Serialize)]

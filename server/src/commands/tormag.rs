@@ -1,8 +1,50 @@
 //! `cathsense tormag`: the TorMag haptic brake's tools.
 
-use crate::cli::{TormagArgs, TormagCommand};
+use clap::{Args, Subcommand};
 use devices::tormag::curve::TorqueCurve;
 use devices::tormag::magnetoelastic::{self as model, Mre, Parameters};
+use std::path::PathBuf;
+
+#[derive(Debug, Args)]
+pub struct TormagArgs {
+    #[command(subcommand)]
+    pub command: TormagCommand,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum TormagCommand {
+    /// Torque and magnet separation for a desired feedback force.
+    Plan {
+        /// Desired force on the catheter, N.
+        #[arg(long, value_name = "N", allow_negative_numbers = true)]
+        force: f64,
+        /// Calibration curve JSON (fields of Eq. 204: a1_mnm, a2, a3, a4,
+        /// exponent, separation_min_mm, separation_max_mm,
+        /// roller_diameter_mm); default: the published MRE-40 curve.
+        #[arg(long, value_name = "FILE")]
+        curve: Option<PathBuf>,
+    },
+    /// The MRE ring's magnetoelastic model (Sec. 7.2.4-7.2.8, re-derived:
+    /// radial equilibrium in plane stress under the field b_R = a(s)/R), a
+    /// design tool: field, contact stress, displacements, resistant torque
+    /// and rendered force, one JSON line per separation. mu_d and mu_r are
+    /// fitted to Table 7.6 unless given.
+    Model {
+        /// mre10, mre20 or mre40.
+        #[arg(long, default_value = "mre40", value_name = "MRE", value_parser = Mre::parse)]
+        mre: Mre,
+        /// Magnet separation, mm (45-95); default: the six separations of
+        /// Table 7.6, each beside its measured torque.
+        #[arg(long, value_name = "MM", allow_negative_numbers = true)]
+        separation: Option<f64>,
+        /// Dynamic friction coefficient MRE-iron (default: fitted).
+        #[arg(long, value_name = "MU", allow_negative_numbers = true)]
+        mu_d: Option<f64>,
+        /// Relative permeability of the MRE (default: 1 + c phi, c fitted).
+        #[arg(long, value_name = "MU", allow_negative_numbers = true)]
+        mu_r: Option<f64>,
+    },
+}
 
 pub fn run(args: TormagArgs) -> Result<(), String> {
     match args.command {
@@ -33,19 +75,18 @@ pub fn run(args: TormagArgs) -> Result<(), String> {
             separation,
             mu_d,
             mu_r,
-        } => run_model(&mre, separation, mu_d, mu_r),
+        } => run_model(mre, separation, mu_d, mu_r),
     }
 }
 
 /// `cathsense tormag model`: the ring at one separation, or beside Table 7.6
 /// at its six.
 fn run_model(
-    mre: &str,
+    mre: Mre,
     separation: Option<f64>,
     mu_d: Option<f64>,
     mu_r: Option<f64>,
 ) -> Result<(), String> {
-    let mre = Mre::parse(mre).map_err(|e| format!("--mre: {e}"))?;
     let fit = model::fit_table_7_6();
     let mut params = fit.parameters;
     if let Some(mu) = mu_d {

@@ -1,12 +1,57 @@
 //! `cathsense micarp`: the MiCarp wrist sensor's tools.
 
-use crate::cli::{MicarpArgs, MicarpCommand};
+use clap::{Args, Subcommand};
 use devices::input::{parse_imu, read_file};
 use devices::micarp::calibration::{calibrate, MicarpCalibration};
 use devices::micarp::published::PublishedTracker;
 use devices::micarp::rotation::RotationTracker;
 use std::io::Write;
 use std::path::Path;
+use std::path::PathBuf;
+
+/// How `micarp angles` turns the boards' readings into a rotation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum AnglesMethod {
+    /// The signed, unwrapped rotation about the catheter axis from gravity
+    /// and gyros.
+    Default,
+    /// The thesis's pipeline as printed, a labelled reproduction.
+    Published,
+}
+
+#[derive(Debug, Args)]
+pub struct MicarpArgs {
+    #[command(subcommand)]
+    pub command: MicarpCommand,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum MicarpCommand {
+    /// Calibrate from a recording (move the wristband through its range,
+    /// include a few seconds at rest and some catheter rolls).
+    Calibrate {
+        #[arg(long, value_name = "FILE")]
+        input: PathBuf,
+        #[arg(long, value_name = "FILE")]
+        out: PathBuf,
+    },
+    /// Rotation angles and robot increments of a recording.
+    Angles {
+        #[arg(long, value_name = "FILE")]
+        calibration: PathBuf,
+        #[arg(long, value_name = "FILE")]
+        input: PathBuf,
+        /// default (signed, unwrapped rotation about the catheter axis from
+        /// gravity and gyros) or published (the thesis's roll/pitch, offline
+        /// yaw targets and 4-10-2 network, unsigned spatial angle: a labelled
+        /// reproduction; needs --training).
+        #[arg(long, value_enum, default_value_t = AnglesMethod::Default, value_name = "METHOD")]
+        method: AnglesMethod,
+        /// The calibration recording the published network is trained on.
+        #[arg(long, value_name = "FILE")]
+        training: Option<PathBuf>,
+    },
+}
 
 fn samples(path: &Path) -> Result<Vec<devices::input::ImuSample>, String> {
     parse_imu(
@@ -54,9 +99,9 @@ pub fn run(args: MicarpArgs) -> Result<(), String> {
             })?;
             let mut out = std::io::BufWriter::new(std::io::stdout().lock());
             let mut tracker = RotationTracker::new(&calibration);
-            let mut published = match method.as_str() {
-                "default" => None,
-                "published" => {
+            let mut published = match method {
+                AnglesMethod::Default => None,
+                AnglesMethod::Published => {
                     let training = training.ok_or(
                         "--method published needs --training FILE (the calibration recording its network learns from)",
                     )?;
@@ -66,11 +111,6 @@ pub fn run(args: MicarpArgs) -> Result<(), String> {
                         tracker.training_mae_deg
                     );
                     Some(tracker)
-                }
-                other => {
-                    return Err(format!(
-                        "--method: unknown `{other}` (valid: default, published)"
-                    ))
                 }
             };
             for sample in samples(&input)? {

@@ -1,10 +1,58 @@
 //! `cathsense catheter identify|list`: EI from a bench test into the
 //! catheter library (`estimators::stiffness`), and what the library holds.
 
-use crate::cli::{CatheterArgs, CatheterCommand};
 use crate::inputs::{catheter_library_dir, is_library_id, library_ids, load_catheter};
+use clap::{Args, Subcommand};
 use estimators::stiffness::{fit_slope, identify, BendingTest};
 use std::path::{Path, PathBuf};
+
+#[derive(Debug, Args)]
+pub struct CatheterArgs {
+    #[command(subcommand)]
+    pub command: CatheterCommand,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum CatheterCommand {
+    /// EI from force-displacement records (CSV with a header naming
+    /// `displacement_mm` and `force_n`; `#` comments), one file per sample:
+    /// the slope by least squares within small-deflection theory, EI =
+    /// k L^3 / 48 (three-point) or k L^3 / 3 (cantilever), its relative
+    /// uncertainty from the slope (or the samples' scatter) and the span.
+    /// Prints one JSON object; `--save ID` writes the catheter (geometry of
+    /// `--geometry`, E = EI / I) into the library as ID.json.
+    Identify {
+        /// three-point or cantilever.
+        #[arg(long, default_value = "three-point", value_name = "TEST", value_parser = BendingTest::parse)]
+        test: BendingTest,
+        /// Support span (three-point) or free length (cantilever), mm.
+        #[arg(long, value_name = "MM", allow_negative_numbers = true)]
+        span: f64,
+        /// 1-sigma uncertainty of the span, mm.
+        #[arg(long, default_value_t = 0.5, value_name = "MM")]
+        span_sigma: f64,
+        /// Force-displacement CSV of one sample; repeat for several.
+        #[arg(long, value_name = "FILE", required = true)]
+        input: Vec<PathBuf>,
+        /// The catheter whose geometry the measured EI completes.
+        #[arg(long, default_value = "runway-6fr", value_name = "ID|FILE")]
+        geometry: String,
+        /// Save the identified catheter into the library under this id.
+        #[arg(long, value_name = "ID")]
+        save: Option<String>,
+        /// The library folder (default: $CATHSENSE_CATHETERS, else
+        /// $XDG_DATA_HOME/cathsense/catheters, else
+        /// ~/.local/share/cathsense/catheters).
+        #[arg(long, value_name = "DIR")]
+        library: Option<PathBuf>,
+    },
+    /// The built-in catheters and the library's, one JSON line each (id,
+    /// EI, its uncertainty, where it comes from).
+    List {
+        #[arg(long, value_name = "DIR")]
+        library: Option<PathBuf>,
+    },
+}
 
 pub fn run(args: CatheterArgs) -> Result<(), String> {
     match args.command {
@@ -17,7 +65,6 @@ pub fn run(args: CatheterArgs) -> Result<(), String> {
             save,
             library,
         } => {
-            let test = BendingTest::parse(&test).map_err(|e| format!("--test: {e}"))?;
             if !(span.is_finite() && span > 0.0) {
                 return Err(format!("--span must be a length in mm (> 0), got {span}"));
             }

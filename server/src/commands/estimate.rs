@@ -1,8 +1,9 @@
 //! `cathsense estimate`: frames in, force estimates out, one JSON line per
 //! frame (sign conventions in DESIGN.md and `estimators::estimate`).
 
-use crate::cli::EstimateArgs;
+use crate::args::{parse_friction, parse_tip_curve, PortArgs};
 use crate::inputs;
+use clap::Args;
 use estimators::estimate::balance::BalanceOptions;
 use estimators::estimate::icord_published::{self, PublishedIcordOptions};
 use estimators::estimate::ifem_published::{self, PublishedIfemOptions};
@@ -13,21 +14,94 @@ use nalgebra::{Vector2, Vector3};
 use serde::Serialize;
 use std::time::Instant;
 
-/// Methods this build implements.
-pub const METHODS: &[&str] = &[
-    "balance",
-    "icord",
-    "icord-published",
-    "ifem",
-    "ifem-published",
-    "steerable",
-];
+#[derive(Debug, Args)]
+pub struct EstimateArgs {
+    /// Estimator: balance (the moment balance along the rod, the default),
+    /// icord (thesis Ch. 4 made well posed: Gaussian loads, the balance
+    /// along the whole rod, parallel particle swarms over the loci), ifem
+    /// (thesis Ch. 3: the nonlinear beam FEM inverted by Gauss-Newton) or
+    /// steerable (tip force of a tendon-driven section from its tip position,
+    /// thesis Ch. 5; needs each frame's tip_moment); icord-published (Ch. 4
+    /// as printed: a labelled reproduction, degenerate) and
+    /// ifem-published (Ch. 3's particle swarm: a labelled reproduction,
+    /// minutes per frame). A frame's tip_moment (N*mm) acts
+    /// about the bending-plane normal d1(0) x (tip - port): positive bends
+    /// the catheter the way it is bent.
+    #[arg(long, value_enum, default_value_t = Method::Balance, value_name = "METHOD")]
+    pub method: Method,
+    /// Catheter: a built-in id (runway-6fr) or a catheter JSON file; its EI
+    /// scales every force.
+    #[arg(
+        long,
+        default_value = "data/sample-insertion.catheter.json",
+        value_name = "ID|FILE"
+    )]
+    pub catheter: String,
+    /// Kinetic friction coefficient of the contacts (balance, icord,
+    /// ifem): each contact carries mu |f_n| against the material velocity,
+    /// from the previous frame (the rig's dry contacts: 0.28; lubricated
+    /// catheters on vessel: about 0.04). 0: frictionless.
+    #[arg(long, default_value_t = 0.0, value_name = "MU", value_parser = parse_friction)]
+    pub friction: f64,
+    /// Take the port as fixed (balance): the port pose of balance's model
+    /// (where its loaded rod starts, and its tangent) is pooled over the
+    /// first 25 frames, read with the port free, and weighs in as a prior
+    /// on every frame after (a port that jumps restarts the pool). On
+    /// forward-rod frames through one clamp the error halves (0.038-0.044
+    /// to 0.018-0.020 N). A pre-curved tip (`--tip-curve`) is measured
+    /// against the fit from s_min and gives the pool nothing: read with the
+    /// port free. Off by default: the port must not move.
+    #[arg(long, conflicts_with = "port")]
+    pub pool_port: bool,
+    #[command(flatten)]
+    pub port: PortArgs,
+    /// A pre-curved tip, "LENGTH_MM,ANGLE_DEG" (balance): the distal
+    /// LENGTH_MM bent by ANGLE_DEG at rest, in a plane the estimator finds;
+    /// its rest curvature is not a load. The simulated rig's catheter:
+    /// 30,60.
+    #[arg(long, value_name = "LENGTH_MM,ANGLE_DEG", value_parser = parse_tip_curve)]
+    pub tip_curve: Option<estimators::catheter::TipCurve>,
+    /// Frames JSON Lines file, or - for standard input.
+    #[arg(long, default_value = "-", value_name = "FILE|-")]
+    pub input: String,
+}
+
+/// The force estimators `estimate` runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Method {
+    /// The moment balance along the rod (the default).
+    Balance,
+    /// Thesis Ch. 4 made well posed.
+    Icord,
+    /// Thesis Ch. 4 as printed: a labelled reproduction.
+    IcordPublished,
+    /// Thesis Ch. 3: the beam FEM inverted by Gauss-Newton.
+    Ifem,
+    /// Thesis Ch. 3's particle swarm: a labelled reproduction.
+    IfemPublished,
+    /// Tip force of a tendon-driven section (thesis Ch. 5).
+    Steerable,
+}
+
+impl Method {
+    /// The method's name on every output line.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Method::Balance => "balance",
+            Method::Icord => "icord",
+            Method::IcordPublished => "icord-published",
+            Method::Ifem => "ifem",
+            Method::IfemPublished => "ifem-published",
+            Method::Steerable => "steerable",
+        }
+    }
+}
 
 /// The label a labelled reproduction carries on every line it writes.
 pub fn reproduction_note(method: &str) -> Option<&'static str> {
     match method {
         "icord-published" => Some(
-            "reproduction of thesis Ch. 4 as printed: degenerate (NOTES.md), its force depends on the seed; not an estimate",
+            "reproduction of thesis Ch. 4 as printed: degenerate (docs/thesis.md), its force depends on the seed; not an estimate",
         ),
         "ifem-published" => Some(
             "reproduction of thesis Sec. 3.2.7: the published particle swarm (100 x 100, a 20-increment FEM per evaluation), minutes per frame on two cores; use ifem",
@@ -169,20 +243,6 @@ fn estimate_steerable(shape: &shape::Shape, ei_nmm2: f64, tip_moment_nmm: f64) -
     }
 }
 
-/// Checks a method name against the built ones, naming the valid choices.
-pub fn check_method(method: &str) -> Result<&'static str, String> {
-    METHODS
-        .iter()
-        .find(|m| **m == method)
-        .copied()
-        .ok_or_else(|| {
-            format!(
-                "unknown method `{method}` (available: {})",
-                METHODS.join(", ")
-            )
-        })
-}
-
 /// One output line: an estimate or the reason there is none.
 #[derive(Debug, Serialize)]
 #[serde(untagged)]
@@ -192,7 +252,7 @@ enum OutputLine {
 }
 
 pub fn run(args: EstimateArgs) -> Result<(), String> {
-    let method = check_method(&args.method)?;
+    let method = args.method.as_str();
     if let Some(note) = reproduction_note(method) {
         eprintln!("cathsense: {method}: {note}");
     }

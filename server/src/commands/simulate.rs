@@ -4,8 +4,9 @@
 //! truth, the reference sensor, optionally the images, a run description
 //! and a plot of the force trace.
 
-use crate::cli::SimulateArgs;
+use crate::args::Scenario;
 use crate::inputs::load_catheter;
+use clap::Args;
 use nalgebra::Vector3;
 use opencv::core::{Mat, Point, Scalar, Vector, CV_8UC3};
 use opencv::imgproc;
@@ -14,20 +15,72 @@ use sim::rig::cameras::RigCameras;
 use sim::rig::catheter_sim::{Friction, SimState};
 use sim::rig::phantom::Phantom;
 use sim::rig::plugin::RigSettings;
-use sim::rig::scenario::{RunFrame, SCENARIOS};
+use sim::rig::scenario::RunFrame;
 use std::fs::{self, File};
 use std::io::{BufWriter, IsTerminal, Write};
 use std::path::Path;
+use std::path::PathBuf;
 use std::time::Instant;
 
+/// The phantom's surface.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum PhantomFriction {
+    /// Dry silicone, the thesis's phantom.
+    Dry,
+    /// Wetted with blood-mimicking fluid.
+    Wet,
+}
+
+#[derive(Debug, Args)]
+pub struct SimulateArgs {
+    /// Target: lsa (left subclavian), bca (brachiocephalic) or aa
+    /// (ascending aorta).
+    #[arg(long, value_enum, value_name = "ID")]
+    pub scenario: Scenario,
+    /// Seed of the operator's variability, the sensor noise and the images.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Longest run, s (the run ends one second after the target is reached).
+    #[arg(long, default_value_t = 150.0, value_name = "S")]
+    pub duration: f64,
+    /// Camera (and simulation) rate, Hz.
+    #[arg(long, default_value_t = 30.0, value_name = "HZ")]
+    pub rate: f64,
+    /// Also write the rendered stereo images (PNG) to OUT/images.
+    #[arg(long)]
+    pub images: bool,
+
+    /// Also write the rod's own centerline into truth.jsonl (`centerline`:
+    /// node positions from the port to the tip, mm, the frames' frame): the
+    /// shape the image pipeline should have seen, to tell its errors from
+    /// an estimator's.
+    #[arg(long)]
+    pub truth_centerline: bool,
+    /// Image size of both cameras, pixels.
+    #[arg(long, default_value = "1920x1080", value_name = "WxH")]
+    pub size: String,
+    /// Capture skew of the right camera (unsynchronised USB cameras), ms.
+    #[arg(long, default_value_t = 0.0, value_name = "MS")]
+    pub skew_ms: f64,
+    /// Shutter time as a fraction of the frame interval: the catheter's
+    /// motion during it blurs the images (0: none).
+    #[arg(long, default_value_t = 0.0, value_name = "FRACTION")]
+    pub exposure: f64,
+    /// Phantom friction: dry (the thesis's phantom) or wet.
+    #[arg(long, value_enum, default_value_t = PhantomFriction::Dry)]
+    pub friction: PhantomFriction,
+    /// Catheter: a built-in id or a catheter JSON file.
+    #[arg(long, default_value = "runway-6fr", value_name = "ID|FILE")]
+    pub catheter: String,
+    /// Phantom: the built-in thesis-aorta or a phantom JSON file.
+    #[arg(long, default_value = "thesis-aorta", value_name = "ID|FILE")]
+    pub phantom: String,
+    /// Output directory (created).
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+}
+
 pub fn run(args: SimulateArgs) -> Result<(), String> {
-    if !SCENARIOS.contains(&args.scenario.as_str()) {
-        return Err(format!(
-            "--scenario: unknown `{}` (valid: {})",
-            args.scenario,
-            SCENARIOS.join(", ")
-        ));
-    }
     if !(0.0..=1.0).contains(&args.exposure) {
         return Err(format!(
             "--exposure: {} is outside [0, 1] frame intervals",
@@ -47,14 +100,13 @@ pub fn run(args: SimulateArgs) -> Result<(), String> {
         return Err(format!("--duration: {} s must be positive", args.duration));
     }
     let (width, height) = parse_size(&args.size)?;
-    let friction = match args.friction.as_str() {
-        "dry" => Friction::DRY,
-        "wet" => Friction::WET,
-        other => return Err(format!("--friction: unknown `{other}` (valid: dry, wet)")),
+    let friction = match args.friction {
+        PhantomFriction::Dry => Friction::DRY,
+        PhantomFriction::Wet => Friction::WET,
     };
     let catheter = load_catheter(&args.catheter)?;
     let phantom = std::sync::Arc::new(Phantom::load(&args.phantom).map_err(|e| e.to_string())?);
-    let mut settings = RigSettings::new(&args.scenario, catheter.clone())?;
+    let mut settings = RigSettings::new(args.scenario.as_str(), catheter.clone())?;
     settings.friction = friction;
     settings.rate_hz = args.rate;
     let config = settings.sim_config();
@@ -192,14 +244,14 @@ pub fn run(args: SimulateArgs) -> Result<(), String> {
         w.flush().map_err(|e| e.to_string())?;
     }
     let plot_name = "force_trace.png";
-    plot_trace(&out.join(plot_name), &trace, &args.scenario).map_err(|e| e.to_string())?;
+    plot_trace(&out.join(plot_name), &trace, args.scenario.as_str()).map_err(|e| e.to_string())?;
     let stats = |v: &mut Vec<f64>| {
         v.sort_by(f64::total_cmp);
         json!({"median": round4(percentile(v, 0.5)), "p95": round4(percentile(v, 0.95))})
     };
     let forces: Vec<f64> = trace.iter().map(|t| t.1).collect();
     let run = json!({
-        "scenario": args.scenario,
+        "scenario": args.scenario.as_str(),
         "target": scenario.operator.target.label,
         "seed": args.seed,
         "rate_hz": args.rate,

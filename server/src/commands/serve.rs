@@ -2,9 +2,10 @@
 //! and the pipeline, and serve the console until Ctrl-C or SIGTERM.
 
 use crate::app::{self, AppState};
-use crate::cli::ServeArgs;
+use crate::args::{parse_friction, PortArgs};
 use crate::pipeline::{DeviceRegistry, Pipeline};
 use axum::serve::ListenerExt;
+use clap::Args;
 use devices::micarp::calibration::MicarpCalibration;
 use devices::micarp::plugin::MicarpPlugin;
 use devices::replay::FrameReplay;
@@ -15,11 +16,151 @@ use protocol::CatheterInfo;
 use sim::rig::plugin::{RigPlugin, RigSettings};
 use sim::rig::wrist::SharedRotation;
 use std::io::Write;
+use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 use tokio::sync::watch;
 use vision::plugin::StereoPlugin;
+
+/// What drives the simulated rig: a scripted cannulation or the console.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum RigMode {
+    /// Cannulate the left subclavian artery.
+    Lsa,
+    /// Cannulate the brachiocephalic trunk.
+    Bca,
+    /// Advance to the ascending aorta.
+    Aa,
+    /// The console's robot controls drive the robot.
+    Interactive,
+}
+
+impl RigMode {
+    /// The rig's scenario id.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            RigMode::Lsa => "lsa",
+            RigMode::Bca => "bca",
+            RigMode::Aa => "aa",
+            RigMode::Interactive => sim::rig::plugin::INTERACTIVE,
+        }
+    }
+}
+
+#[derive(Debug, Args)]
+pub struct ServeArgs {
+    /// Address to listen on; port 0 picks a free port (the chosen address is
+    /// printed on stdout as `cathsense listening on http://...`).
+    #[arg(long, default_value = "127.0.0.1:8080", value_name = "IP:PORT")]
+    pub addr: SocketAddr,
+
+    /// Frames file to replay instead of the simulated rig: one JSON object
+    /// per line, {"t": s, "points": [[x,y,z] mm, port first],
+    /// "inserted_length": mm?, "tip_moment": N*mm?} (e.g.
+    /// data/sample-insertion.frames.jsonl).
+    #[arg(long, value_name = "FILE", conflicts_with = "rig")]
+    pub frames: Option<PathBuf>,
+
+    /// Scenario of the simulated rig, the default shape source: lsa, bca or
+    /// aa, repeated with a new seed after each arrival; or interactive, where
+    /// the console's robot controls (POST /api/v1/robot/target) drive it. Its cameras render
+    /// 960x540 (decimated from simulate's 1080p) and go through the real
+    /// stereo pipeline; its Mini40 is the reference force sensor.
+    #[arg(long, value_enum, value_name = "SCENARIO", conflicts_with_all = ["truth", "no_truth"])]
+    pub rig: Option<RigMode>,
+
+    /// Ground truth replayed as the reference force sensor, one record per
+    /// frame ({"t", "insertion_force" N, "base_force" [N;3], "axial_force" N}).
+    /// Default: NAME.truth.jsonl beside a NAME.frames.jsonl, if it exists.
+    #[arg(long, value_name = "FILE", conflicts_with = "no_truth")]
+    pub truth: Option<PathBuf>,
+
+    /// Replay no ground truth, even if one lies beside the frames file.
+    #[arg(long)]
+    pub no_truth: bool,
+
+    /// Reference force sensor: an ATI Net F/T at this address (RDT over UDP,
+    /// port 49152), its latest reading time-aligned with each frame.
+    #[arg(long, value_name = "IP:PORT", conflicts_with_all = ["truth", "reference_csv"])]
+    pub reference_netft: Option<SocketAddr>,
+
+    /// Reference force sensor: a CSV recording (t s, fx fy fz N, optional
+    /// tx ty tz N*mm) replayed at its timestamps.
+    #[arg(long, value_name = "FILE", conflicts_with = "truth")]
+    pub reference_csv: Option<PathBuf>,
+
+    /// Catheter: a built-in id (runway-6fr) or a catheter JSON file
+    /// ({"length" mm, "outer_diameter" mm, "inner_diameter" mm,
+    /// "youngs_modulus" MPa, "poisson", "density" kg/mm^3}).
+    /// Default: runway-6fr on the rig; with --frames, NAME.catheter.json
+    /// beside a NAME.frames.jsonl if it exists.
+    #[arg(long, value_name = "ID|FILE")]
+    pub catheter: Option<String>,
+
+    /// Shape source: stereo cameras (or their recordings) configured by a
+    /// JSON file {"calibration", "source": {"cameras": [0, 1]} |
+    /// {"videos": [L, R]} | {"images": [LDIR, RDIR], "fps"}, "references":
+    /// [L, R], "ports_px": [[x, y], [x, y]], "model": "pinhole"|"psi"}
+    /// instead of the rig.
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["truth", "no_truth", "frames", "rig"])]
+    pub stereo: Option<PathBuf>,
+
+    /// Receive the MiCarp wrist sensor's datagrams on this UDP address (needs
+    /// --micarp-calibration).
+    #[arg(long, value_name = "IP:PORT", requires = "micarp_calibration")]
+    pub micarp_udp: Option<SocketAddr>,
+
+    /// MiCarp calibration written by `cathsense micarp calibrate`.
+    #[arg(long, value_name = "FILE", requires = "micarp_udp")]
+    pub micarp_calibration: Option<PathBuf>,
+
+    /// TorMag haptic brake on this serial port (protocol TMG1): renders each
+    /// estimate's axial force in the surgeon's hand. On the rig, replaces
+    /// its simulated TorMag.
+    #[arg(long, value_name = "PORT")]
+    pub tormag: Option<PathBuf>,
+
+    /// DC-motor haptic renderer's driver on this serial port (protocol
+    /// DCM1), rendering the same force as TorMag (down to 0 N).
+    #[arg(long, value_name = "PORT")]
+    pub dc_motor: Option<PathBuf>,
+
+    /// Patient robot on this serial port (protocol CSR1), with --frames or
+    /// --stereo (the rig has its own): the console's robot controls
+    /// (POST /api/v1/robot/target) and, with MiCarp, the surgeon's wrist
+    /// drive it through the insertion interlock; its encoder's insertion is
+    /// the inserted length of frames that carry none.
+    #[arg(long, value_name = "PORT")]
+    pub robot: Option<PathBuf>,
+
+    /// The live force estimator: balance (the default), icord or ifem. Its
+    /// estimate is the console's, TorMag's and the interlock's.
+    #[arg(long, value_enum, default_value_t = crate::pipeline::LiveEstimator::Balance)]
+    pub estimator: crate::pipeline::LiveEstimator,
+
+    /// Kinetic friction coefficient of the contacts for the live
+    /// estimator: each contact carries mu |f_n| against the material
+    /// velocity from the previous frame. 0: frictionless. Default: on the
+    /// simulated rig its dry phantom's 0.28 (most of a long insertion's
+    /// force is friction: over the full left-subclavian run balance reads
+    /// 0.24 N MAE with it, 0.38 N without), else 0.
+    #[arg(long, value_name = "MU", value_parser = parse_friction)]
+    pub friction: Option<f64>,
+    /// The port's calibrated pose for the live balance (free unless given;
+    /// the simulated rig's phantom port: 60,0,0,-0.0499,0,0.9988).
+    #[command(flatten)]
+    pub port: PortArgs,
+
+    /// The interlock's insertion-force limit, N: insertion holds above it,
+    /// or when estimates are stale or invalid, until the operator resumes.
+    #[arg(long, default_value_t = 2.5, value_name = "N")]
+    pub force_limit: f64,
+
+    /// Folder with index.html and the built console bundle (pkg/).
+    #[arg(long, default_value = "static", value_name = "DIR")]
+    pub static_dir: PathBuf,
+}
 
 /// Kernel send buffer of each connection. Left to autotuning, Linux lets a
 /// client that falls behind queue megabytes (seconds) of stale snapshots;
@@ -85,7 +226,7 @@ fn catheter_spec(args: &ServeArgs) -> String {
 }
 
 /// The default scenario of the rig.
-const DEFAULT_RIG_SCENARIO: &str = "aa";
+const DEFAULT_RIG_MODE: RigMode = RigMode::Aa;
 
 /// The shape source: the stereo plugin with `--stereo`, the frames replay
 /// with `--frames` (its ground truth as the reference force sensor), else
@@ -103,7 +244,7 @@ fn shape_sensor(args: &ServeArgs, catheter: &Catheter) -> Result<ShapeSource, St
         return Ok((Box::new(plugin), None));
     }
     let Some(frames) = &args.frames else {
-        let scenario = args.rig.as_deref().unwrap_or(DEFAULT_RIG_SCENARIO);
+        let scenario = args.rig.unwrap_or(DEFAULT_RIG_MODE).as_str();
         let settings = RigSettings {
             force_limit_n: args.force_limit,
             ..RigSettings::new(scenario, catheter.clone())?

@@ -3,7 +3,7 @@
 //! from an estimator) and on the sample insertion's recorded truth.
 //! Criterion benches (`cargo bench -p estimators`) back the latencies.
 
-use crate::cli::BenchArgs;
+use clap::Args;
 use estimators::catheter::Catheter;
 use estimators::estimate::balance::{self, BalanceOptions};
 use estimators::estimate::icord::{self, IcordOptions};
@@ -20,7 +20,47 @@ use estimators::synthetic::{
 use nalgebra::Vector2;
 use serde::Serialize;
 use std::cell::RefCell;
+use std::path::PathBuf;
 use std::time::Instant;
+
+/// What `bench` measures.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum BenchTarget {
+    /// The force estimators.
+    Estimators,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct BenchArgs {
+    #[arg(value_enum)]
+    pub target: BenchTarget,
+    /// Forward-rod frames for `balance`.
+    #[arg(long, default_value_t = 24)]
+    pub cases: usize,
+    /// Seed of the load cases and the noise.
+    #[arg(long, default_value_t = 42)]
+    pub seed: u64,
+    /// Recorded frames to estimate against `--sample-truth` (skipped if absent).
+    #[arg(
+        long,
+        default_value = "data/sample-insertion.frames.jsonl",
+        value_name = "FILE"
+    )]
+    pub sample_frames: PathBuf,
+    #[arg(
+        long,
+        default_value = "data/sample-insertion.truth.jsonl",
+        value_name = "FILE"
+    )]
+    pub sample_truth: PathBuf,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    /// Forward-rod frames to run ifem-published on (its published swarm
+    /// costs minutes per frame; 0 leaves it out).
+    #[arg(long, default_value_t = 0, value_name = "N")]
+    pub published_ifem: usize,
+}
 
 /// Accuracy and latency of one method on one case set.
 #[derive(Debug, Serialize)]
@@ -66,7 +106,7 @@ fn report(
         median_ms: percentile(&mut times, 0.5),
         p95_ms: percentile(&mut times, 0.95),
         with_fit_median_ms: (!with_fit.is_empty()).then(|| percentile(&mut with_fit, 0.5)),
-        reproduction: crate::estimate::reproduction_note(method),
+        reproduction: super::estimate::reproduction_note(method),
     }
 }
 
@@ -292,7 +332,7 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
     // balance with `--port`: the clamp's pose (both sets are clamped at the
     // origin with tangent +x) as a calibration of `--port-sd`'s default
     // 1-sigma.
-    let (position_sd_mm, tangent_sd_rad) = crate::cli::DEFAULT_PORT_SD;
+    let (position_sd_mm, tangent_sd_rad) = crate::args::DEFAULT_PORT_SD;
     let calibrated_options = BalanceOptions {
         port: Some(PortPrior {
             position_mm: nalgebra::Vector3::zeros(),

@@ -1,74 +1,66 @@
-//! `cathsense calibrate` and `cathsense triangulate`: stereo images to a
-//! calibration, and a stereo pair to ordered 3D points.
+//! `cathsense triangulate`: one stereo pair (or one view) to ordered 3D
+//! points of the catheter's centerline, a frames line that `fit` reads.
 
-use crate::cli::{CalibrateArgs, StereoModelArg, TriangulateArgs};
+use super::calibrate::{cv, read_gray};
+use clap::Args;
 use opencv::core::{self, Mat, Point, Scalar, Vector};
 use opencv::prelude::*;
 use opencv::{imgcodecs, imgproc};
 use std::path::{Path, PathBuf};
-use vision::calibrate::BoardSpec;
-use vision::calibrate::{calibrate, StereoCalibration};
+use vision::calibrate::StereoCalibration;
 use vision::segment::{segment, segment_auto_port, Segmentation, SegmentationParams};
 use vision::sensor::back_project;
-use vision::source::sorted_images;
 use vision::triangulate::{correspond, triangulate_pinhole, triangulate_psi, Correspondence};
 
-fn cv(e: opencv::Error) -> String {
-    format!("opencv: {e}")
+/// Stereo model of `triangulate`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum StereoModelArg {
+    /// Calibrated pinhole cameras, epipolar correspondence.
+    Pinhole,
+    /// The thesis's linear Psi (Eq. 43), equal-arc-length correspondence.
+    Psi,
 }
 
-/// A gray image, or an error naming the file.
-fn read_gray(path: &Path) -> Result<Mat, String> {
-    let image = imgcodecs::imread(path.to_string_lossy().as_ref(), imgcodecs::IMREAD_GRAYSCALE)
-        .map_err(cv)?;
-    if image.empty() {
-        return Err(format!("{}: cannot read as an image", path.display()));
-    }
-    Ok(image)
-}
-
-/// Left and right images of a pairs folder: `DIR/left/*` with `DIR/right/*`,
-/// or `DIR/*left*` with `DIR/*right*`, each sorted by name.
-pub fn image_pairs(dir: &Path) -> Result<Vec<(PathBuf, PathBuf)>, String> {
-    let (left, right) = if dir.join("left").is_dir() && dir.join("right").is_dir() {
-        (
-            sorted_images(&dir.join("left"), None)?,
-            sorted_images(&dir.join("right"), None)?,
-        )
-    } else {
-        (
-            sorted_images(dir, Some("left"))?,
-            sorted_images(dir, Some("right"))?,
-        )
-    };
-    if left.is_empty() {
-        return Err(format!("{}: no left images (expected left/ and right/ folders, or files named *left* and *right*)", dir.display()));
-    }
-    if left.len() != right.len() {
-        return Err(format!(
-            "{}: {} left images but {} right images",
-            dir.display(),
-            left.len(),
-            right.len()
-        ));
-    }
-    Ok(left.into_iter().zip(right).collect())
-}
-
-/// Parses `WxH` inner corners.
-pub fn parse_board(text: &str) -> Result<[u32; 2], String> {
-    let parse = |s: &str| s.trim().parse::<u32>().ok().filter(|&v| v >= 2);
-    match text.split_once(['x', 'X']) {
-        Some((w, h)) => match (parse(w), parse(h)) {
-            (Some(w), Some(h)) => Ok([w, h]),
-            _ => Err(format!(
-                "invalid board `{text}`: expected inner corners WxH, each at least 2, e.g. 19x12"
-            )),
-        },
-        None => Err(format!(
-            "invalid board `{text}`: expected inner corners WxH, e.g. 19x12"
-        )),
-    }
+#[derive(Debug, Args)]
+pub struct TriangulateArgs {
+    /// Calibration JSON written by `calibrate`.
+    #[arg(long, value_name = "FILE")]
+    pub calibration: PathBuf,
+    /// Left camera image.
+    #[arg(long, value_name = "IMG")]
+    pub left: PathBuf,
+    /// Right camera image (not with --monoplane).
+    #[arg(long, value_name = "IMG", required_unless_present = "monoplane")]
+    pub right: Option<PathBuf>,
+    /// Left camera image of the scene without the catheter.
+    #[arg(long, value_name = "IMG")]
+    pub left_reference: PathBuf,
+    /// Right camera image of the scene without the catheter.
+    #[arg(long, value_name = "IMG", required_unless_present = "monoplane")]
+    pub right_reference: Option<PathBuf>,
+    /// Port (catheter entry) in the left image, px; default: the catheter
+    /// end nearest the image border.
+    #[arg(long, value_name = "X,Y")]
+    pub left_port: Option<String>,
+    /// Port in the right image, px; default as for the left.
+    #[arg(long, value_name = "X,Y")]
+    pub right_port: Option<String>,
+    #[arg(long, value_enum, default_value_t = StereoModelArg::Pinhole)]
+    pub model: StereoModelArg,
+    /// Points along the centerline, at most.
+    #[arg(long, default_value_t = 400, value_parser = clap::value_parser!(u32).range(2..=100000), value_name = "N")]
+    pub points: u32,
+    /// Timestamp written into the output line, s.
+    #[arg(long, default_value_t = 0.0, value_name = "S")]
+    pub t: f64,
+    /// One view only (a single camera or a fluoroscope): back-project the
+    /// left image's centerline onto the calibration world's z = 0 plane
+    /// (the first calibration board's plane), giving a planar shape.
+    #[arg(long, conflicts_with_all = ["right", "right_reference", "right_port"])]
+    pub monoplane: bool,
+    /// Write an overlay image (segmentation and centerline of both views).
+    #[arg(long, value_name = "PNG")]
+    pub overlay: Option<PathBuf>,
 }
 
 /// Parses `X,Y` pixels.
@@ -85,50 +77,6 @@ pub fn parse_pixel(text: &str) -> Result<[f64; 2], String> {
     }
 }
 
-pub fn run_calibrate(args: CalibrateArgs) -> Result<(), String> {
-    if !(args.square.is_finite() && args.square > 0.0) {
-        return Err(format!(
-            "--square must be a positive length in mm, got {}",
-            args.square
-        ));
-    }
-    let board = BoardSpec {
-        inner_corners: args.board,
-        square_mm: args.square,
-    };
-    let files = image_pairs(&args.pairs)?;
-    let mut pairs = Vec::with_capacity(files.len());
-    for (k, (l, r)) in files.iter().enumerate() {
-        eprintln!(
-            "cathsense: reading pair {}/{}: {} + {}",
-            k + 1,
-            files.len(),
-            l.display(),
-            r.display()
-        );
-        pairs.push((read_gray(l)?, read_gray(r)?));
-    }
-    eprintln!(
-        "cathsense: detecting {}x{} corners and calibrating ...",
-        board.inner_corners[0], board.inner_corners[1]
-    );
-    let calibration = calibrate(&pairs, &board).map_err(|e| e.to_string())?;
-    calibration.save(&args.out).map_err(|e| e.to_string())?;
-    let r = &calibration.report;
-    eprintln!(
-        "cathsense: {} of {} pairs used; reprojection {:.3} px; pinhole per-axis RMS x {:.3} y {:.3} z {:.3} mm; \
-         Psi per-axis RMS x {:.3} y {:.3} z {:.3} mm, R^2 {:.4} {:.4} {:.4}; saved {}",
-        r.pairs_used, r.pairs_total, r.reprojection_rms_px, r.pinhole.rms_mm[0], r.pinhole.rms_mm[1], r.pinhole.rms_mm[2],
-        r.psi.rms_mm[0], r.psi.rms_mm[1], r.psi.rms_mm[2], r.psi.r_squared[0], r.psi.r_squared[1], r.psi.r_squared[2],
-        args.out.display()
-    );
-    println!(
-        "{}",
-        serde_json::to_string(&calibration.report).map_err(|e| e.to_string())?
-    );
-    Ok(())
-}
-
 fn segment_view(
     image: &Mat,
     reference: &Mat,
@@ -143,7 +91,7 @@ fn segment_view(
     .map_err(|e| format!("{name}: {e}"))
 }
 
-pub fn run_triangulate(args: TriangulateArgs) -> Result<(), String> {
+pub fn run(args: TriangulateArgs) -> Result<(), String> {
     let calibration = StereoCalibration::load(&args.calibration).map_err(|e| e.to_string())?;
     let params = SegmentationParams::default();
     let (left, left_ref) = (read_gray(&args.left)?, read_gray(&args.left_reference)?);

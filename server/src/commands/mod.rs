@@ -1,0 +1,14 @@
+//! One module per `cathsense` subcommand, each owning its arguments and its
+//! run.
+
+pub mod bench;
+pub mod calibrate;
+pub mod catheter;
+pub mod estimate;
+pub mod fit;
+pub mod micarp;
+pub mod serve;
+pub mod simulate;
+pub mod simulate_device;
+pub mod tormag;
+pub mod triangulate;
