@@ -14,6 +14,7 @@ pub mod icord_published;
 pub mod ifem;
 pub mod ifem_published;
 mod moment_balance;
+mod position_metric;
 pub use moment_balance::PortPrior;
 pub mod port;
 #[cfg(test)]

@@ -1,0 +1,446 @@
+//! `balance`, the product's default estimator: the moment balance along the
+//! whole rod (NOTES.md: the well-posed form of iCORD's Eq. 73-76).
+//!
+//! For a Kirchhoff rod the internal moment at s is m(s) = EI d1 x c''(s)
+//! (bending; twist is not visible from a centerline) and equals the moment
+//! about c(s) of every load distal to s (plus a tip moment, when a steerable
+//! catheter applies one). For given contact loci the forces enter linearly,
+//! so the search is over loci only:
+//! 1. evaluate the measured moment's two normal-plane components at J
+//!    stations from the port to s_max (`moment_balance::Balance`);
+//! 2. measure the balance's misfit in positions, against the points
+//!    (`PositionMetric`): a moment misfit is a curvature misfit; integrated
+//!    twice along the reference centerline it is the loaded rod's position
+//!    less the reference's, and the points' offsets from the reference,
+//!    binned at the stations, make it the loaded rod's misfit against the
+//!    points themselves (what the fit smoothed away counts). Only the
+//!    normal-plane components count (a point's arc length is unknown), the
+//!    tip's along the curve too; each station's rows are whitened by the
+//!    points' noise covariance (stereo noise is anisotropic: 0.21 / 0.07 /
+//!    0.35 mm); the port's position and tangent are free, or held by a
+//!    prior (`BalanceOptions::port`);
+//! 3. precompute, for every candidate locus, the two columns of its normal
+//!    force components (moment arms, in that norm);
+//! 4. add loci greedily (the candidate that lowers the misfit most), refine
+//!    every locus by golden-section search after each addition, and keep
+//!    the addition while it pays its BIC price (the variance the points'
+//!    noise, or, when larger, the misfit's over its degrees of freedom:
+//!    correlated noise); then exchange: move the one locus whose move to
+//!    any candidate lowers the misfit most, refine, while that pays (at
+//!    most [`MAX_EXCHANGES`] times); then drop, one at a time, a contact
+//!    whose removal (the others refined) costs less than its BIC price,
+//!    and the least significant while one is under 3 sigma along its force
+//!    or 0.01 N (tested on the whole set: the first load of two leaves a
+//!    misfit that would make it insignificant);
+//! 5. every least-squares solve is the MAP estimate under a zero-mean
+//!    Gaussian prior on each force component ([`CONTACT_FORCE_PRIOR_N`]):
+//!    a ridge of the row variance over the prior's;
+//! 6. linearise again about the rod the set describes ([`estimate`]: the
+//!    forward rod loaded by its forces, clamped at its port pose, with its
+//!    rest curvature for a pre-curved tip) and search from the set there,
+//!    keeping the set whose misfit about its own rod is the lowest;
+//! 7. solve the final forces; propagate the noise to an uncertainty of the
+//!    insertion force, the loci free with the forces
+//!    (`Selection::locus_columns`: with the forces' alone it was half the
+//!    error's spread), and add the stiffness's relative uncertainty.
+//!
+//! Contacts are normal forces, plus, when the previous frame is known
+//! (`BalanceOptions::friction`), kinetic friction mu |f_n| against the
+//! material velocity (`estimate::friction`), iterated with the normal
+//! forces since its moments enter the balance.
+
+use super::friction::{self, Friction, FrictionPoint};
+use super::moment_balance::{
+    contact_significance, effective_samples, point_load_columns as columns, summarize, Balance,
+    FittedLoads, ForceSpread, MisfitNoise, PointOffsets, PortPrior, PositionMetric, Station,
+    MIN_CONTACT_FORCE_N, SIGNIFICANCE,
+};
+use super::port::PortPose;
+use super::{Contact, ForceEstimate};
+use crate::catheter::TipCurve;
+use crate::rod::{
+    solve_clamped_from, PointLoad, RestCurvature, RodLoads, RodProperties, RodSolution,
+};
+use crate::shape::Shape;
+use least_squares::{solve, stacked, NormalEquations};
+use nalgebra::{DMatrix, DVector, Matrix3, Rotation3, Vector3};
+use noise::{noise_covariance_mm2, position_samples, row_variance_mm2};
+use reference::{loaded_rod, Reference};
+use search::{bic_price, rest_onset, select, Start};
+
+/// Visible length per contact the search may add beyond `max_contacts`,
+/// mm: a catheter through the rig's phantom touches its walls about every
+/// 70 mm (7 contacts on 500 mm into the left subclavian); capped at four,
+/// the balance read the insertion's last 30 s at 0.59 N MAE (truth mean
+/// 0.74 N).
+pub const MM_PER_CONTACT: f64 = 60.0;
+
+/// Settings of [`estimate`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct BalanceOptions {
+    /// Bending stiffness EI, N*mm^2.
+    pub ei_nmm2: f64,
+    /// Its relative 1-sigma uncertainty.
+    pub ei_rel_uncertainty: f64,
+    /// Most contacts considered on a catheter of up to
+    /// `max_contacts` x [`MM_PER_CONTACT`] visible length; a longer one
+    /// may have one per [`MM_PER_CONTACT`] (see [`Self::for_length`]).
+    pub max_contacts: usize,
+    /// Candidate loci (evenly spaced in s, the tip included).
+    pub candidates: usize,
+    /// Stations where the balance is evaluated (evenly over [0, s_max]):
+    /// 30 read the acceptance frames as well as 60 in half the time.
+    pub evaluations: usize,
+    /// Contacts are sought above s_min (a load at the port bends nothing
+    /// the port's free tangent does not absorb).
+    pub s_min: f64,
+    pub s_max: f64,
+    /// Smallest distance between two contacts, in s (two loads closer than
+    /// this are one contact patch).
+    pub min_separation: f64,
+    /// A known tip moment (steerable catheters), N*mm, world frame.
+    pub tip_moment_nmm: Option<Vector3<f64>>,
+    /// Kinetic friction along the material velocity (needs the previous
+    /// frame); None: frictionless contacts.
+    pub friction: Option<Friction>,
+    /// What is known of the port's pose (a fixed introducer: from its
+    /// calibration, or pooled over the frames so far); None: free.
+    pub port: Option<PortPrior>,
+    /// A pre-curved tip (its rest curvature is not a load).
+    pub tip_curve: Option<TipCurve>,
+}
+
+impl BalanceOptions {
+    pub fn new(ei_nmm2: f64, ei_rel_uncertainty: f64) -> BalanceOptions {
+        BalanceOptions {
+            ei_nmm2,
+            ei_rel_uncertainty,
+            max_contacts: 4,
+            candidates: 40,
+            evaluations: 30,
+            s_min: 0.1,
+            s_max: 1.0,
+            min_separation: 0.1,
+            tip_moment_nmm: None,
+            friction: None,
+            port: None,
+            tip_curve: None,
+        }
+    }
+
+    /// These settings for a visible catheter of `length_mm`: a contact more
+    /// allowed per [`MM_PER_CONTACT`] beyond `max_contacts` of them
+    /// (catheters up to 240 mm keep the default four). The settings in s
+    /// stay in s: holding the port gap `s_min` and the contacts'
+    /// separation to 10 mm on long insertions (0.1 of 540 mm is 54 mm,
+    /// where the rig's phantom has two contacts) read the insertion's
+    /// 30-35 s at 0.22 against 0.16 N, 40-42 s at 0.36 against 0.32 N.
+    pub fn for_length(&self, length_mm: f64) -> BalanceOptions {
+        let mut adapted = self.clone();
+        if length_mm > 0.0 && length_mm.is_finite() {
+            adapted.max_contacts = self
+                .max_contacts
+                .max((length_mm / MM_PER_CONTACT).ceil() as usize);
+        }
+        adapted
+    }
+}
+
+/// The prior on each contact force component, N (1 sigma, zero mean): the
+/// RCI forces the thesis cites stay under 0.3 N (Sec. 3.3, [62]); a
+/// magnitude above 0.6 N then has prior probability exp(-2) = 14 %, above
+/// 1.2 N 0.03 %. It costs a well-measured contact little (its posterior
+/// sigma is 0.01-0.02 N: a shrinkage under 0.5 %) and keeps the balance
+/// from buying a shape error with a pair of large opposite forces, whose
+/// difference is all the points determine (the simulated rig's image
+/// points: 2-12 N pairs without it). 0.5 N read the rig's image frames at
+/// 0.33 N MAE (truth mean 0.40 N), 0.25 N cost the forward-rod frames
+/// 0.003 N.
+pub const CONTACT_FORCE_PRIOR_N: f64 = 0.3;
+
+/// Times the balance is linearised again about the loaded rod of its
+/// last solution (see [`estimate`]): one took the acceptance frames from
+/// 0.041 to 0.040 N (48 frames), more changed nothing.
+pub const RELINEARIZATIONS: usize = 1;
+
+/// Step in s of the loci's derivative columns (`Selection::locus_columns`).
+const LOCUS_STEP: f64 = 1e-3;
+
+/// Removals refined per round of the backward elimination (see `select`).
+const REFINED_REMOVALS: usize = 2;
+
+/// Most locus exchanges one pass of the search takes (see `select`: with
+/// the port known, the 12 acceptance frames 0.0204 -> 0.0199 N, a
+/// settled port pool 0.0315 -> 0.0275 N before the pooled position along
+/// the tangent; port free unchanged, 0.043 N).
+const MAX_EXCHANGES: usize = 4;
+
+/// Integration steps of the loaded rod a re-linearisation solves.
+const ROD_STEPS: usize = 80;
+
+/// What one pass of the search chose, in its reference's terms.
+struct Selection {
+    loci: Vec<f64>,
+    /// The loci's position-misfit blocks (the design).
+    blocks: Vec<DMatrix<f64>>,
+    /// Normal components (2 per locus, along the reference's d2, d3).
+    x: DVector<f64>,
+    rss: f64,
+    /// Each contact's friction, N.
+    friction: Vec<Vector3<f64>>,
+    /// Each contact's station on the reference.
+    stations: Vec<Station>,
+    /// The model's port pose less the reference's (see
+    /// [`PositionMetric::pose_correction`]).
+    pose: [f64; 5],
+    /// The rest moment of a pre-curved tip (components along the
+    /// reference's d2, d3, N*mm; the reference's and this pass's).
+    rest_nmm: Option<[f64; 2]>,
+    /// The RSS of the start loci (refined), when the pass had any: the
+    /// misfit about this reference of the set it was built from.
+    start_rss: Option<f64>,
+    /// The RSS of no contacts.
+    unloaded_rss: f64,
+    /// Per locus off the tip, the misfit's derivative in its locus (its
+    /// blocks' derivative times its forces, per unit s): the loci are
+    /// estimated with the forces, and their freedom is part of the forces'
+    /// uncertainty.
+    locus_columns: Vec<DVector<f64>>,
+}
+
+impl Selection {
+    /// Each contact's total force on the catheter (normal and friction), N.
+    fn forces(&self) -> Vec<Vector3<f64>> {
+        self.stations
+            .iter()
+            .enumerate()
+            .map(|(k, st)| st.d2 * self.x[2 * k] + st.d3 * self.x[2 * k + 1] + self.friction[k])
+            .collect()
+    }
+}
+
+/// Where the model of a selection starts, and its tangent there: the
+/// reference's first station moved by the selection's pose. Along the
+/// tangent the misfit (normal components only) barely sees a translation:
+/// its coefficient is noise, and the base is not moved by it.
+fn model_base(reference: &Reference, selection: &Selection) -> Option<PortPose> {
+    let base = reference.balance.stations[0];
+    let tangent = base.d2.cross(&base.d3);
+    let [dx, dy, dz, tilt2, tilt3] = selection.pose;
+    let d1 = (tangent + base.d2.cross(&tangent) * tilt2 + base.d3.cross(&tangent) * tilt3)
+        .try_normalize(1e-12)?;
+    let shift = Vector3::new(dx, dy, dz);
+    let shift = shift - tangent * shift.dot(&tangent);
+    Some(PortPose {
+        position_mm: base.position + shift,
+        tangent: d1,
+    })
+}
+
+/// Estimates the contact forces of one fitted frame.
+///
+/// The search runs first about the fitted centerline, then, [`RELINEARIZATIONS`]
+/// times, about the rod its solution describes (loaded by its forces,
+/// clamped at its port pose, with its rest curvature for a pre-curved tip),
+/// from that solution's loci: a misfit linearised about the fit neglects
+/// the loads' geometric stiffness, the moment F x dc a load makes on the
+/// fit's own position error dc, of the order of F L^2 / EI times that error
+/// (0.3 N on 60 mm of a 716 N*mm^2 catheter: 1.5 times); about a rod in
+/// equilibrium with nearly the right loads the neglected term is of second
+/// order. Each set is scored by its misfit about the rod it describes (one
+/// more linearisation, refitting its forces there) plus its BIC price, and
+/// the best is reported: a step that overshoots (large deflections, a port
+/// tilt misjudged by the fit's linearisation) is not taken. The points are
+/// measured from that rod; for a pre-curved tip the fitted centerline
+/// stands for them ([`PointOffsets::of_fit`]).
+pub fn estimate(shape: &Shape, options: &BalanceOptions) -> ForceEstimate {
+    estimate_with_port(shape, options).0
+}
+
+/// [`estimate`], and the port pose its model has: where the loaded rod
+/// that explains the points starts and its tangent there (None when the
+/// balance starts beyond the port, a pre-curved tip measured against the
+/// fit with the port free).
+pub fn estimate_with_port(
+    shape: &Shape,
+    options: &BalanceOptions,
+) -> (ForceEstimate, Option<PortPose>) {
+    let options = &options.for_length(shape.length_mm());
+    let ei = options.ei_nmm2;
+    let tip_moment = options.tip_moment_nmm.unwrap_or_else(Vector3::zeros);
+    let j = options.evaluations.max(4);
+    let s_max = options.s_max.clamp(options.s_min + 0.1, 1.0);
+    // The points the misfit is measured against; for a pre-curved tip the
+    // fitted centerline (against the points a noise-free rest shape, whose
+    // curvature step the fit smooths by 7 um, read as a 0.34 N load at
+    // the port).
+    let from_port = Reference::fit(shape, ei, &tip_moment, (0.0, s_max), j);
+    // A pre-curved tip's onset (its rest moment is estimated with the loads
+    // and carried into the rod). The stations from s_min are as dense, so
+    // it spans two of theirs too.
+    let rest_from_s = rest_onset(shape, options, &from_port.balance);
+    let against_points = rest_from_s.is_none();
+    // The balance runs from the port when the misfit is the points' (the
+    // fit's least certain ends do not enter it: from s_min it read 48
+    // acceptance-like frames at 0.072 against 0.061 N) or a prior holds the
+    // port; against the fit with the port free, from s_min (a wild end
+    // would pass for a large load at the port: 2.1-2.8 N on the rig's lsa
+    // run from the port).
+    let fit = if against_points || options.port.is_some() {
+        from_port
+    } else {
+        Reference::fit(shape, ei, &tip_moment, (options.s_min, s_max), j)
+    };
+    let points = if against_points {
+        PointOffsets::bin(&fit.balance, shape.point_residuals())
+            .or_else(|| Some(PointOffsets::of_fit(&fit.balance)))
+    } else {
+        Some(PointOffsets::of_fit(&fit.balance))
+    };
+    let variance = row_variance_mm2(shape, j);
+    // Sets are compared by their misfit about the rod they describe, in
+    // noise units, plus the BIC price of their contacts.
+    let price = bic_price(shape);
+    let score = |rss: f64, contacts: usize| rss / variance + price * contacts as f64;
+    let first = select(shape, options, &fit, points.as_ref(), Start::Unloaded);
+    let unloaded_score = score(first.unloaded_rss, 0);
+    let mut model_port = model_base(&fit, &first);
+    let mut selection = first;
+    {
+        let mut reference: Option<Reference> = None;
+        // The best validated set so far, its score and its model's base.
+        let mut best: Option<(Selection, f64, Option<PortPose>)> = None;
+        // With friction the rod pass read the pushed frames worse (0.071 ->
+        // 0.094 N, one frame 0.7 N off): friction's fixed point and the
+        // relinearisation do not yet go together; the set is only
+        // validated.
+        let passes = if options.friction.is_some() {
+            0
+        } else {
+            RELINEARIZATIONS
+        };
+        for pass in 0..=passes {
+            if selection.loci.is_empty() && rest_from_s.is_none() {
+                // About the unloaded straight rod the fit's linearisation
+                // is exact.
+                if best.as_ref().is_none_or(|(_, b, _)| unloaded_score < *b) {
+                    best = None;
+                    model_port = model_base(reference.as_ref().unwrap_or(&fit), &selection);
+                }
+                break;
+            }
+            let rest = rest_from_s.zip(selection.rest_nmm);
+            let current = reference.as_ref().unwrap_or(&fit);
+            let Some(rod) = loaded_rod(shape, current, &selection, ei, &tip_moment, rest) else {
+                break;
+            };
+            let next = Reference::rod(shape, rod, &tip_moment, &fit.balance, rest);
+            let shifted = points
+                .as_ref()
+                .zip(next.shift_mm.as_ref())
+                .map(|(p, shift)| p.shifted(shift));
+            // The last pass only validates the set before it.
+            let start = if pass == passes {
+                Start::Validate(&selection.loci)
+            } else {
+                Start::From(&selection.loci)
+            };
+            let next_selection = select(shape, options, &next, shifted.as_ref(), start);
+            let Some(validated) = next_selection.start_rss else {
+                break;
+            };
+            let validated = score(validated, selection.loci.len());
+            if best.as_ref().is_some_and(|(_, b, _)| validated > *b) {
+                // The linearisation overshot: keep the best set.
+                break;
+            }
+            let base = model_base(current, &selection);
+            best = Some((selection, validated, base));
+            selection = next_selection;
+            reference = Some(next);
+        }
+        if let Some((b, _, base)) = best {
+            selection = b;
+            model_port = base;
+        }
+    }
+    let forces = selection.forces();
+    let contacts: Vec<Contact> = selection
+        .loci
+        .iter()
+        .zip(&selection.stations)
+        .zip(&forces)
+        .map(|((&sigma, station), force)| Contact {
+            s: sigma,
+            position_mm: station.position,
+            force_n: *force,
+        })
+        .collect();
+    // The loci's columns come last; they move no force.
+    let unit_forces = selection
+        .stations
+        .iter()
+        .flat_map(|st| [st.d2, st.d3])
+        .chain(selection.locus_columns.iter().map(|_| Vector3::zeros()))
+        .collect();
+    let port = shape.sample(0.0).position_mm;
+    let moment_about_port_nmm = contacts
+        .iter()
+        .map(|c| (c.position_mm - port).cross(&c.force_n))
+        .sum();
+    let design = if selection.loci.is_empty() {
+        DMatrix::zeros(3 * j, 0)
+    } else {
+        let forces = stacked(&selection.blocks.iter().collect::<Vec<_>>());
+        let loci = selection.locus_columns.len();
+        let mut design = forces
+            .clone()
+            .resize_horizontally(forces.ncols() + loci, 0.0);
+        for (c, column) in selection.locus_columns.iter().enumerate() {
+            design.set_column(forces.ncols() + c, column);
+        }
+        design
+    };
+    // The misfit reported is the balance's own on the fitted centerline,
+    // in moments.
+    let reported_misfit = world_moment_misfit(&fit, &selection.loci, &forces);
+    let spacing = (1.0 - options.s_min) / options.candidates as f64;
+    let model_port = model_port.filter(|_| fit.balance.stations[0].s == 0.0);
+    let estimate = summarize(
+        shape,
+        FittedLoads {
+            contacts,
+            moment_about_port_nmm,
+            design,
+            unit_forces,
+            rss: selection.rss,
+            tip_from_s: 1.0 - spacing,
+            residual_nmm: Some((reported_misfit.norm_squared() / fit.balance.rows() as f64).sqrt()),
+            row_variance: Some(variance),
+            friction_n: selection.friction.iter().sum(),
+        },
+        effective_samples(shape),
+        options.ei_rel_uncertainty,
+        &tip_moment,
+    );
+    (estimate, model_port)
+}
+
+/// The moments (2 J rows of the fitted centerline's balance, N*mm) of
+/// forces `forces_n` at `loci` on the fitted centerline, less the measured.
+fn world_moment_misfit(fit: &Reference, loci: &[f64], forces_n: &[Vector3<f64>]) -> DVector<f64> {
+    let mut misfit = -fit.balance.rhs.clone();
+    for (&sigma, force) in loci.iter().zip(forces_n) {
+        let at = (fit.station)(sigma);
+        misfit += fit.balance.point_force_moments(sigma, &at.position, force);
+    }
+    misfit
+}
+
+mod least_squares;
+mod noise;
+mod reference;
+mod search;
+
+#[cfg(test)]
+mod tests;
