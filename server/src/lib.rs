@@ -6,12 +6,19 @@
 //! - [`args`]: argument parsers shared by several subcommands.
 //! - [`pipeline`]: turns shape-sensor readings into [`protocol::Snapshot`]s,
 //!   serialised once and published latest-only.
+//! - [`actuation`]: the haptic devices and the interlock, subscribed to
+//!   the pipeline's estimates.
 //! - [`app`]: the axum router: static console, REST, `/api/v1/stream`.
+//! - [`plugins`]: the device plugins `serve` wires to the pipeline.
+//! - [`simulators`]: the simulated rig's wristband and TorMag, from `sim`.
 //! - [`inputs`]: catheters and input streams shared by the subcommands.
 
+pub mod actuation;
 pub mod app;
 pub mod args;
 pub mod cli;
 pub mod commands;
 pub mod inputs;
 pub mod pipeline;
+pub mod plugins;
+pub mod simulators;

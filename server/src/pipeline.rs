@@ -149,11 +149,26 @@ pub struct Pipeline {
         watch::Receiver<Option<devices::reference::netft::ForceReading>>,
     )>,
     /// The patient robot (the rig's or `--robot`), shown in every snapshot;
-    /// its interlock sees every estimate.
+    /// its encoder gives the inserted length of frames that carry none.
     robot: Option<devices::robot::controls::RobotControls>,
-    /// TorMag and the DC motor, rendering each estimate's axial force in the
-    /// surgeon's hand.
-    haptics: Vec<Box<dyn devices::tormag::plugin::Haptic>>,
+    /// Each frame's estimate, for whatever acts on it ([`crate::actuation`]).
+    estimates: watch::Sender<Option<LiveEstimate>>,
+}
+
+/// One frame's estimate as the pipeline publishes it to the haptic devices
+/// and the interlock.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LiveEstimate {
+    /// Server time of the frame, s.
+    pub t_s: f64,
+    /// |force of the port on the catheter|, N.
+    pub insertion_force_n: f64,
+    /// Signed, positive when the vessel resists insertion, N.
+    pub axial_force_n: f64,
+    /// 1-sigma of the insertion force, N, when the estimator gives one.
+    pub uncertainty_n: Option<f64>,
+    /// False when the frame could not be fitted or estimated.
+    pub valid: bool,
 }
 
 impl Pipeline {
@@ -184,8 +199,8 @@ impl Pipeline {
             },
             session,
             wrist: None,
-            haptics: Vec::new(),
             robot: None,
+            estimates: watch::channel(None).0,
             external_reference: None,
         }
     }
@@ -242,11 +257,9 @@ impl Pipeline {
         self
     }
 
-    /// Renders every estimate on a haptic device (invalid frames let it fall
-    /// back to its lowest force).
-    pub fn with_haptics(mut self, haptics: Box<dyn devices::tormag::plugin::Haptic>) -> Pipeline {
-        self.haptics.push(haptics);
-        self
+    /// A subscription to every frame's estimate.
+    pub fn estimates(&self) -> watch::Receiver<Option<LiveEstimate>> {
+        self.estimates.subscribe()
     }
 
     /// Takes in one reading (the newest the sensor had).
@@ -265,34 +278,23 @@ impl Pipeline {
                     insertion_force_n: estimate.insertion_force_n,
                     axial_force_n: estimate.axial_force_n,
                 });
-                if let Some(controls) = &self.robot {
-                    let valid = estimate.insertion_force_n.is_finite();
-                    controls
-                        .safety
-                        .lock()
-                        .expect("safety lock")
-                        .report(estimate.insertion_force_n, valid);
-                }
-                for haptics in &self.haptics {
-                    // A one-axis renderer renders the resisting axial force.
-                    haptics.render(
-                        estimate.axial_force_n.max(0.0),
-                        estimate.axial_force_n.is_finite(),
-                    );
-                }
+                self.estimates.send_replace(Some(LiveEstimate {
+                    t_s,
+                    insertion_force_n: estimate.insertion_force_n,
+                    axial_force_n: estimate.axial_force_n,
+                    uncertainty_n: estimate.uncertainty_n,
+                    valid: true,
+                }));
                 (Some(fit), None)
             }
             Err(e) => {
-                for haptics in &self.haptics {
-                    haptics.render(0.0, false);
-                }
-                if let Some(controls) = &self.robot {
-                    controls
-                        .safety
-                        .lock()
-                        .expect("safety lock")
-                        .report(0.0, false);
-                }
+                self.estimates.send_replace(Some(LiveEstimate {
+                    t_s,
+                    insertion_force_n: 0.0,
+                    axial_force_n: 0.0,
+                    uncertainty_n: None,
+                    valid: false,
+                }));
                 (None, Some(e.to_string()))
             }
         };

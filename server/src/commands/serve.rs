@@ -4,10 +4,10 @@
 use crate::app::{self, AppState};
 use crate::args::{parse_friction, PortArgs};
 use crate::pipeline::{DeviceRegistry, Pipeline};
+use crate::plugins::Plugins;
 use axum::serve::ListenerExt;
 use clap::Args;
 use devices::micarp::calibration::MicarpCalibration;
-use devices::micarp::plugin::MicarpPlugin;
 use devices::replay::FrameReplay;
 use devices::robot::controls::RobotControls;
 use devices::shape_sensor::ShapeSensor;
@@ -165,7 +165,7 @@ pub struct ServeArgs {
 /// Kernel send buffer of each connection. Left to autotuning, Linux lets a
 /// client that falls behind queue megabytes (seconds) of stale snapshots;
 /// bounded, a lagging console is at most a few snapshots behind live and the
-/// server skips the rest for it (DESIGN.md: slow clients drop frames).
+/// server skips the rest for it (slow clients drop frames).
 const SEND_BUFFER_BYTES: usize = 64 * 1024;
 
 /// Runs `cathsense serve`; errors are one-line messages for the operator.
@@ -266,12 +266,6 @@ fn shape_sensor(args: &ServeArgs, catheter: &Catheter) -> Result<ShapeSource, St
     Ok((Box::new(replay), None))
 }
 
-/// Seed of the rig's simulated wristband (its offsets and biases; the
-/// calibration is made from a recording with the same seed).
-const WRISTBAND_SEED: u64 = 7;
-/// Seed of the rig's simulated TorMag (its torque sensor's noise).
-const TORMAG_SEED: u64 = 7;
-
 /// `--truth`, or NAME.truth.jsonl beside NAME.frames.jsonl unless `--no-truth`.
 fn truth_path(args: &ServeArgs, frames: &Path) -> Option<PathBuf> {
     if args.no_truth {
@@ -321,37 +315,13 @@ async fn serve(
         .local_addr()
         .map_err(|e| format!("cannot read the bound address: {e}"))?;
 
-    let mut health = sensor.health();
-    let mut wrist = None;
+    let mut plugins = Plugins::new(sensor.health());
     let rig_present = rig.is_some();
-    let rig_controls = rig.as_ref().map(|r| r.1.clone());
-    if let Some((rotation, _)) = rig {
+    if let Some((rotation, controls)) = rig {
         if args.micarp_udp.is_none() {
-            // The rig's surgeon wears a simulated wristband: its datagrams go
-            // over loopback UDP to the real MiCarp plugin.
-            let band = sim::wristband::Wristband::default();
-            let calibration = devices::micarp::calibration::calibrate(
-                &sim::wristband::calibration_recording(&band, WRISTBAND_SEED),
-            )
-            .map_err(|e| format!("simulated wristband calibration: {e}"))?;
-            let plugin = MicarpPlugin::bind("127.0.0.1:0".parse().expect("address"), &calibration)
-                .await
-                .map_err(|e| format!("cannot bind MiCarp on loopback: {e}"))?;
-            let target = plugin.local_addr().map_err(|e| e.to_string())?;
-            tracing::info!("simulated MiCarp wristband -> udp {target}");
-            let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
-            std::thread::spawn(move || {
-                if let Err(e) =
-                    sim::rig::wrist::run_wristband(target, rotation, WRISTBAND_SEED, stop)
-                {
-                    tracing::error!("simulated wristband stopped: {e}");
-                }
-            });
-            health.push(plugin.health());
-            let (tx, rx) = watch::channel(None);
-            tokio::spawn(plugin.run(tx));
-            wrist = Some(rx);
+            crate::simulators::wristband(&mut plugins, rotation).await?;
         }
+        plugins.robot = Some(controls);
     }
     if let (Some(addr), Some(path)) = (args.micarp_udp, &args.micarp_calibration) {
         let text = std::fs::read_to_string(path)
@@ -363,108 +333,36 @@ async fn serve(
                 e.line()
             )
         })?;
-        let plugin = MicarpPlugin::bind(addr, &calibration)
-            .await
-            .map_err(|e| format!("cannot bind MiCarp on udp {addr}: {e}"))?;
-        tracing::info!(
-            "MiCarp on udp {}",
-            plugin.local_addr().map_err(|e| e.to_string())?
-        );
-        health.push(plugin.health());
-        let (tx, rx) = watch::channel(None);
-        tokio::spawn(plugin.run(tx));
-        wrist = Some(rx);
+        let local = plugins.micarp(addr, &calibration).await?;
+        tracing::info!("MiCarp on udp {local}");
     }
-    let mut haptics: Vec<Box<dyn devices::tormag::plugin::Haptic>> = Vec::new();
     if let Some(port) = &args.tormag {
-        let handle = devices::tormag::plugin::spawn(
-            port.clone(),
-            devices::tormag::plugin::HapticSettings::default(),
-        );
         tracing::info!("TorMag on {}", port.display());
-        health.push(handle.health.clone());
-        haptics.push(Box::new(handle));
+        plugins.tormag(port.clone());
     } else if rig_present {
-        // The rig's surgeon console has TorMag: a simulated device on a
-        // pseudo-terminal behind the real serial plugin renders the estimate.
-        let pty = devices::serial::PseudoTerminal::open()
-            .map_err(|e| format!("cannot open a pseudo-terminal for the simulated TorMag: {e}"))?;
-        let port = pty.master.try_clone().map_err(|e| e.to_string())?;
-        let device = sim::tormag::TorMagDevice::new(
-            devices::tormag::curve::TorqueCurve::mre40_published(),
-            devices::tormag::control::design(),
-            TORMAG_SEED,
-        );
-        let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
-        std::thread::spawn(move || sim::tormag::serve_on(port, device, stop));
-        let handle = devices::tormag::plugin::spawn(
-            pty.path.clone(),
-            devices::tormag::plugin::HapticSettings::default(),
-        );
-        health.push(handle.health.clone());
-        haptics.push(Box::new(handle));
+        crate::simulators::tormag(&mut plugins)?;
     }
     if let Some(port) = &args.dc_motor {
-        let handle = devices::tormag::dc_motor::spawn(
-            port.clone(),
-            devices::tormag::dc_motor::DcMotor::thesis(),
-            devices::tormag::plugin::HapticSettings::default(),
-        );
         tracing::info!("DC-motor renderer on {}", port.display());
-        health.push(handle.health.clone());
-        haptics.push(Box::new(handle));
+        plugins.dc_motor(port.clone());
     }
-    // A robot of its own (not the rig's): the console and the wrist drive
-    // it through the interlock. Kept alive until the server stops.
-    let mut robot_controls = rig_controls;
-    let mut _operated = None;
     if let Some(port) = &args.robot {
-        let controls = RobotControls::new(
-            args.force_limit,
-            true,
-            devices::robot::controls::RobotCommand {
-                insertion_mm: 0.0,
-                rotation_deg: 0.0,
-            },
-            catheter.length_mm,
-        );
-        let operated =
-            devices::robot::controls::spawn_operated(port.clone(), controls.clone(), wrist.clone());
+        // A robot of its own (not the rig's): the console and the wrist
+        // drive it through the interlock.
         tracing::info!(
             "patient robot on {} (interlock at {} N)",
             port.display(),
             args.force_limit
         );
-        health.push(operated.health.clone());
-        robot_controls = Some(controls);
-        _operated = Some(operated);
+        plugins.operated_robot(port.clone(), args.force_limit, catheter.length_mm);
     }
-    let mut reference = None;
     if let Some(addr) = args.reference_netft {
-        let plugin = devices::reference::netft::NetFtPlugin::connect(addr, Default::default())
-            .await
-            .map_err(|e| format!("--reference-netft {addr}: {e}"))?;
-        health.push(plugin.health.clone());
-        let (tx, rx) = watch::channel(None);
-        tokio::spawn(plugin.run(tx));
-        reference = Some(("reference sensor (ATI Net F/T)", rx));
+        plugins.netft(addr).await?;
     } else if let Some(path) = &args.reference_csv {
-        let name = path.display().to_string();
-        let text =
-            std::fs::read_to_string(path).map_err(|e| format!("{name}: cannot read: {e}"))?;
-        let samples = devices::reference::csv::parse(&name, &text).map_err(|e| e.to_string())?;
-        let sensor_health = devices::health::DeviceHealth::new(
-            devices::reference::netft::NETFT_ID,
-            protocol::DeviceKind::ForceSensor,
-            &format!("reference force (CSV recording): {name}"),
-            std::time::Duration::from_secs(1),
-        );
-        health.push(sensor_health.clone());
-        let (tx, rx) = watch::channel(None);
-        tokio::spawn(devices::reference::csv::replay(samples, sensor_health, tx));
-        reference = Some(("reference sensor (CSV recording)", rx));
+        plugins.reference_csv(path)?;
     }
-    let devices = DeviceRegistry::new(health);
+    let devices = DeviceRegistry::new(plugins.health.clone());
+    let robot_controls = plugins.robot.clone();
     let info = catheter_info(&catheter);
     let mut pipeline = Pipeline::new(started, info.clone(), devices.clone())
         .with_estimator(args.estimator)
@@ -474,28 +372,13 @@ async fn serve(
         // balance is told, so its rest curvature is not read as a load.
         pipeline = pipeline.with_tip_curve(sim::rig::plugin::SCENARIO_TIP);
     }
-    // The port's pose when given. Not the rig's phantom port by default:
-    // over its full scenarios (56-60 s, up to 540 mm inserted) the prior
-    // read lsa at 0.35 and bca at 0.39 N MAE against 0.24 and 0.23 N free
-    // (with friction; on the first 3 s it helps, 0.18 -> 0.13 N): a tip
-    // point on the silhouette's cap bends the fit's end, and pinned at the
-    // port that bend becomes a 2-3 N load.
-    let port = args.port.prior();
-    if let Some(prior) = port {
+    // The port's pose when given; the rig's phantom port is not the
+    // default (a fitted end bent by the tip point on the silhouette's cap,
+    // pinned at the port, reads as a load near it).
+    if let Some(prior) = args.port.prior() {
         pipeline = pipeline.with_port(prior);
     }
-    if let Some(rx) = wrist {
-        pipeline = pipeline.with_wrist(rx);
-    }
-    for handle in haptics {
-        pipeline = pipeline.with_haptics(handle);
-    }
-    if let Some(controls) = &robot_controls {
-        pipeline = pipeline.with_robot(controls.clone());
-    }
-    if let Some((label, rx)) = reference {
-        pipeline = pipeline.with_reference(label, rx);
-    }
+    let (mut pipeline, _operated) = plugins.attach(pipeline);
     let (snapshot_tx, snapshot_rx) = watch::channel(Arc::new(pipeline.publish(started)));
     let (reading_tx, reading_rx) = watch::channel(None);
     sensor.spawn(reading_tx);
