@@ -1,4 +1,4 @@
-//! The JSON Lines file contracts of DESIGN.md, parsed with errors that name
+//! The JSON Lines file contracts of docs/formats.md, parsed with errors that name
 //! the file, the line and the field.
 //!
 //! - frames: `{"t": s, "points": [[x,y,z], ...] (mm, port first),
@@ -37,7 +37,7 @@ impl fmt::Display for InputError {
 
 impl std::error::Error for InputError {}
 
-/// One frame of the shape sensor (DESIGN.md "frames").
+/// One frame of the shape sensor (docs/formats.md "frames").
 #[derive(Debug, Clone, PartialEq)]
 pub struct Frame {
     /// Timestamp, s.

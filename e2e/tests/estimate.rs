@@ -379,7 +379,7 @@ fn bench_estimators_reports_accuracy_and_latency_per_method() {
     assert!(reports[8]["reproduction"]
         .as_str()
         .unwrap()
-        .contains("NOTES.md"));
+        .contains("docs/thesis.md"));
     assert!(reports[0].get("reproduction").is_none());
     for r in &reports {
         for key in ["mae_n", "max_error_n", "median_ms", "p95_ms"] {

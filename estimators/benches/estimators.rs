@@ -1,5 +1,4 @@
-//! Latency of the force estimators per frame (budget on one core: balance
-//! 2 ms, steerable 50 us; icord on two cores 20 ms, ifem 33 ms), on 400-point frames of a loaded 60 mm RunWay 6Fr from the forward
+//! Latency of the force estimators per frame, on 400-point frames of a loaded 60 mm RunWay 6Fr from the forward
 //! rod with stereo noise (and pushed against kinetic friction, the friction
 //! modelled), and on the sample insertion's frames.
 

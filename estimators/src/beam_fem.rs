@@ -1,7 +1,7 @@
 //! The geometrically nonlinear 3D beam FEM that iFEM inverts (thesis
 //! Chapter 3: 100 elements, the load applied in 20 increments, Eq. 34).
 //! The printed element matrices (Eq. 37-38) are lost from the text
-//! (NOTES.md), so the element here is a standard geometrically exact one:
+//! (docs/thesis.md), so the element here is a standard geometrically exact one:
 //! Simo-Reissner two-node elements with one-point (mid-element) strains,
 //! which do not lock in shear.
 //!

@@ -1,9 +1,9 @@
-//! Catheter library: the file contract of DESIGN.md and built-in catheters.
+//! Catheter library: the file contract of docs/formats.md and built-in catheters.
 //!
 //! A catheter file is JSON: `{"length", "outer_diameter", "inner_diameter"`
 //! (mm)`, "youngs_modulus"` (MPa = N/mm^2)`, "poisson", "density"` (kg/mm^3)`}`.
 //! Section properties follow thesis Tables 3.2 / 4.3 with the corrections of
-//! NOTES.md: I = pi/64 (OD^4 - ID^4), A = pi/4 (OD^2 - ID^2) (the table's
+//! docs/thesis.md: I = pi/64 (OD^4 - ID^4), A = pi/4 (OD^2 - ID^2) (the table's
 //! "A = 2.14" is the outer diameter).
 
 use serde::{Deserialize, Serialize};
@@ -68,7 +68,7 @@ pub enum CatheterError {
     UnknownId(String),
 }
 
-/// The file contract of DESIGN.md, field names as written there.
+/// The file contract of docs/formats.md, field names as written there.
 #[derive(Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 struct CatheterFile {
@@ -83,7 +83,7 @@ struct CatheterFile {
     stiffness_rel_uncertainty: f64,
 }
 
-/// RunWay 6Fr guide catheter (thesis Tables 3.2 / 4.3, NOTES.md): E chosen so
+/// RunWay 6Fr guide catheter (thesis Tables 3.2 / 4.3, docs/thesis.md): E chosen so
 /// that EI equals the measured 3-point-bending value k s^3 / 48 = 715.7 N*mm^2
 /// (k = 0.0671 +- 0.0023 N/mm, s = 80 mm, i.e. +-3.4 %).
 pub const RUNWAY_6FR: &str = "runway-6fr";
@@ -118,7 +118,7 @@ impl Catheter {
         }
     }
 
-    /// Parses a catheter file (DESIGN.md contract); `id` names it in messages.
+    /// Parses a catheter file (docs/formats.md contract); `id` names it in messages.
     pub fn from_json(id: &str, text: &str) -> Result<Catheter, CatheterError> {
         let file: CatheterFile =
             serde_json::from_str(text).map_err(|e| CatheterError::Json(e.to_string()))?;
@@ -135,7 +135,7 @@ impl Catheter {
         .validated()
     }
 
-    /// The catheter as a file of the DESIGN.md contract (pretty JSON).
+    /// The catheter as a file of the docs/formats.md contract (pretty JSON).
     pub fn to_file_json(&self) -> String {
         let file = CatheterFile {
             length: self.length_mm,
@@ -241,7 +241,7 @@ mod tests {
     #[test]
     fn runway_section_properties_match_the_corrected_tables() {
         let c = Catheter::builtin(RUNWAY_6FR).unwrap();
-        // NOTES.md: I = 0.455 mm^4, A = 0.909 mm^2, EI measured 715.7 N*mm^2 +- 3.4 %.
+        // docs/thesis.md: I = 0.455 mm^4, A = 0.909 mm^2, EI measured 715.7 N*mm^2 +- 3.4 %.
         assert!(
             rel(c.second_moment_mm4(), 0.455) < 2e-3,
             "{}",
@@ -254,7 +254,7 @@ mod tests {
 
     #[test]
     fn torsion_ratio_matches_the_sample_data_generator() {
-        // shared/data/README.md: GJ = EI / 1.395, i.e. EI/GJ = 1 + nu.
+        // data/README.md: GJ = EI / 1.395, i.e. EI/GJ = 1 + nu.
         let c = Catheter::builtin(RUNWAY_6FR).unwrap();
         let ratio = c.bending_stiffness_nmm2() / c.torsional_stiffness_nmm2();
         assert!((ratio - 1.395).abs() < 1e-12, "{ratio}");

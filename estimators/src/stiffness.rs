@@ -1,4 +1,4 @@
-//! Bending stiffness EI from a bench test (thesis Sec. 4.2.8, NOTES.md):
+//! Bending stiffness EI from a bench test (thesis Sec. 4.2.8, docs/thesis.md):
 //! every force estimated from curvature scales with EI, so it is measured,
 //! with its uncertainty, rather than computed from a nominal modulus.
 //!

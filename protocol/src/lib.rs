@@ -176,7 +176,7 @@ pub struct ForceSeries {
     pub samples: Vec<ForceSample>,
 }
 
-/// One insertion-force sample (sign conventions as in DESIGN.md).
+/// One insertion-force sample (sign conventions as in docs/formats.md).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct ForceSample {
     /// Server time of the sample, s (continuous across replay loops).

@@ -21,9 +21,7 @@ pub struct PortArgs {
     /// (mm, world frame) and the catheter's tangent there (any length), an
     /// introducer fixed to the table and measured once; a prior on every
     /// frame with the 1-sigma of `--port-sd`. The sample insertion's port:
-    /// 0,0,0,1,0,0. With the default 1-sigma it takes `bench estimators`'
-    /// errors from 0.043 to 0.040 N (forward-rod frames) and 0.011 to
-    /// 0.009 N (the sample).
+    /// 0,0,0,1,0,0.
     #[arg(long, value_name = "X,Y,Z,TX,TY,TZ", value_parser = parse_port)]
     pub port: Option<PortPose>,
     /// 1-sigma of the calibrated port pose, "MM,RAD": per position axis and

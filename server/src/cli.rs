@@ -25,7 +25,7 @@ pub enum Command {
     ///
     /// Serves the console from --static-dir, the health endpoint at
     /// /api/v1/health and the snapshot websocket at /api/v1/stream. The shape
-    /// source replays a recorded frames file (JSON Lines, DESIGN.md) at its
+    /// source replays a recorded frames file (JSON Lines, docs/formats.md) at its
     /// own timestamps, looping, with a ground-truth file beside it replayed as
     /// the reference force sensor; or, with --stereo, segments and
     /// triangulates live stereo images.

@@ -4,7 +4,7 @@ use estimators::catheter::{self, Catheter};
 use std::io::BufRead;
 use std::path::Path;
 
-/// A built-in catheter id, or a catheter JSON file (DESIGN.md contract).
+/// A built-in catheter id, or a catheter JSON file (docs/formats.md contract).
 pub fn load_catheter(spec: &str) -> Result<Catheter, String> {
     if catheter::builtin_ids().contains(&spec) {
         return Catheter::builtin(spec).map_err(|e| e.to_string());

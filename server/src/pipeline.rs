@@ -1,8 +1,7 @@
 //! The live pipeline: shape-sensor readings in, fitted shapes, force
 //! estimates (`balance` by default, `icord` or `ifem` with `serve
 //! --estimator`) and snapshots out. The fit and the estimate run on the
-//! pipeline task (fit 1-2 ms, balance 1.5 ms, icord about 7 ms, ifem about
-//! 22 ms per frame); readings are latest-only, so a slower estimator skips
+//! pipeline task; readings are latest-only, so a slower estimator skips
 //! frames rather than falling behind.
 //!
 //! Readings arrive latest-only (a `watch` channel): when a step is slow the

@@ -1,4 +1,4 @@
-//! MiCarp calibration from a recording (Sec. 6.2.3, re-derived per NOTES.md).
+//! MiCarp calibration from a recording (Sec. 6.2.3, re-derived per docs/thesis.md).
 
 use crate::input::ImuSample;
 use nalgebra::{Matrix3, Rotation3, Vector3};

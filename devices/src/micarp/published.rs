@@ -12,7 +12,7 @@
 //! 4. the spatial angle of board 1's rotation R_x R_y R_z since the first
 //!    sample, alpha = arccos((tr R - 1) / 2).
 //!
-//! NOTES.md: accelerometers cannot observe a rotation about the vertical,
+//! docs/thesis.md: accelerometers cannot observe a rotation about the vertical,
 //! so the yaw targets are artefacts of the solver, and alpha is unsigned and
 //! limited to [0, 180] deg. The printed network puts a ReLU on its outputs
 //! too, which would clip every negative yaw: the outputs here are linear.

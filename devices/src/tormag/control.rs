@@ -3,7 +3,7 @@
 //! 0.483 z^-2 + 0.425 z^-3) (Eq. 206, separation mm over motor voltage V;
 //! poles 1, 0.624 and -0.682: the motors integrate voltage into position).
 //!
-//! Choices the thesis leaves open (NOTES.md), stated here:
+//! Choices the thesis leaves open (docs/thesis.md), stated here:
 //! - **delay:** the printed H(z) has no input delay, which a sampled loop
 //!   cannot realise; the identified response is taken as one sample late,
 //!   s[k] = 0.942 s[k-1] + 0.483 s[k-2] - 0.425 s[k-3] - 0.107 v[k-1];
@@ -255,7 +255,7 @@ mod tests {
 
     #[test]
     fn the_drive_has_the_published_poles() {
-        // z^3 - 0.942 z^2 - 0.483 z + 0.425 at 1, 0.624 and -0.682 (NOTES.md).
+        // z^3 - 0.942 z^2 - 0.483 z + 0.425 at 1, 0.624 and -0.682 (docs/thesis.md).
         for z in [1.0f64, 0.624, -0.682] {
             let p = z.powi(3) - 0.942 * z * z - 0.483 * z + 0.425;
             assert!(p.abs() < 2e-3, "z = {z}: {p}");
@@ -264,7 +264,7 @@ mod tests {
 
     #[test]
     fn the_published_gains_do_not_give_a_well_damped_loop() {
-        // Reproduction (NOTES.md): on this drive the printed gains meet
+        // Reproduction (docs/thesis.md): on this drive the printed gains meet
         // Table 7.7's requirements in neither discretisation (parallel: still
         // 16 % off after 3 s; per sample: 35 % overshoot at 173 Hz).
         let parallel = metrics(

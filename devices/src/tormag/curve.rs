@@ -5,7 +5,7 @@
 //! catheter becomes T* = D_r F* / 2 on the roller (D_r = 40 mm: 1 N is
 //! 20 mNm), and T* a separation s*.
 //!
-//! Inversion (NOTES.md): Newton in s needs clamping and can leave the range;
+//! Inversion (docs/thesis.md): Newton in s needs clamping and can leave the range;
 //! in x = s^-2.6 the curve is nearly linear (a3 x ~ 3e-6 against 11), so
 //! x0 = (T + a1 (1 - a2^-4)) / a4 is within 1e-9 relative and one or two
 //! Newton steps in x finish it.
@@ -217,7 +217,7 @@ mod tests {
     use super::*;
 
     /// Table 7.6, MRE-40, with its separation columns in the right order
-    /// (NOTES.md: printed reversed): torque falls as the magnets separate.
+    /// (docs/thesis.md: printed reversed): torque falls as the magnets separate.
     const TABLE_7_6_MRE40: [(f64, f64); 6] = [
         (45.0, 115.5),
         (55.0, 68.6),
@@ -291,7 +291,7 @@ mod tests {
         let high = curve.plan(7.0);
         assert!(!high.feasible && high.separation_mm == 45.0);
         assert!((high.rendered_force_n - 5.9).abs() < 0.01);
-        // 2 N -> 40 mNm, as NOTES.md states.
+        // 2 N -> 40 mNm, as docs/thesis.md states.
         assert!((curve.plan(2.0).torque_mnm - 40.0).abs() < 1e-12);
     }
 

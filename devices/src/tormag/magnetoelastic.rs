@@ -1,7 +1,7 @@
 //! The MRE ring's magnetoelastic model (thesis Sec. 7.2.4-7.2.8), re-derived:
 //! the design tool behind `cathsense tormag model`.
 //!
-//! The printed model cannot be evaluated as printed (NOTES.md): Gamma_1
+//! The printed model cannot be evaluated as printed (docs/thesis.md): Gamma_1
 //! carries a stray factor t (its terms have different units, so its value
 //! depends on the unit system), Gamma_1 and Gamma_2 drop the 1/2 of Eq. 196,
 //! Eq. 203 divides by lambda^2 where Eq. 202 has lambda, C10 and C01 swap
@@ -15,7 +15,7 @@
 //! - Field: b_R = a(s) / R (Eq. 152) with a(s) the power law through Table
 //!   7.4 (a = 3120 (s/45)^-1.30 mT*mm, within 0.2 % of every tabulated
 //!   value); b_Z = 0.37 (95 - s) + 1.22 mT (Eq. 156 as corrected in
-//!   NOTES.md). b_Z is uniform, so it exerts no body force.
+//!   docs/thesis.md). b_Z is uniform, so it exerts no body force.
 //! - Load: the magnetic body force of Eq. 192,
 //!   f_R = -(mu_r - 1) / (mu_0 mu_r) a^2 / R^3, pulling the MRE toward the
 //!   shaft.
@@ -46,7 +46,7 @@
 //! torques (they enter as a product), so mu_r follows the linear variation
 //! with CIP volume fraction phi that the thesis cites ([335]), anchored at the
 //! unfilled silicone: mu_r = 1 + c phi. mu_d and c are fitted to all eighteen
-//! torques of Table 7.6 (columns in the corrected order, NOTES.md), weighted
+//! torques of Table 7.6 (columns in the corrected order, docs/thesis.md), weighted
 //! by their standard deviations ([`fit_table_7_6`]). The displacements are
 //! not fitted: Table 7.5's measured marker displacements check them.
 
@@ -120,7 +120,7 @@ impl Mre {
     }
 
     /// Table 7.6: measured resistant torque (mean, SD), mNm, at
-    /// [`TABLE_SEPARATIONS_MM`] (the printed columns reversed, NOTES.md).
+    /// [`TABLE_SEPARATIONS_MM`] (the printed columns reversed, docs/thesis.md).
     pub fn table_7_6_mnm(self) -> [(f64, f64); 6] {
         match self {
             Mre::Mre10 => [

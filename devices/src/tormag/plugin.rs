@@ -3,7 +3,7 @@
 //! render (Eq. 204 inverted, [`super::curve::TorqueCurve::plan`]) and sends
 //! it; the device's separation and torque come back.
 //!
-//! Safety (DESIGN.md, issue #6): the force actually rendered moves towards
+//! Safety: the force actually rendered moves towards
 //! the desired one at bounded rates (4 N/s up, 2 N/s down), so it never
 //! jumps, not even on (re)connection, where it starts from the lowest
 //! renderable force. When estimates stop (older than 200 ms) or the

@@ -1,4 +1,4 @@
-//! Friction from the material velocity (NOTES.md). The thesis's Eq. 69
+//! Friction from the material velocity (docs/thesis.md). The thesis's Eq. 69
 //! takes the sliding direction from c_dot at a fixed curve parameter, which
 //! misses axial sliding entirely (a catheter pushed along a fixed path does
 //! not change shape at fixed s). The material point at arc length sigma

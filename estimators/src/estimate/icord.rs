@@ -1,6 +1,6 @@
 //! `icord`: iCORD (thesis Chapter 4) made well posed. The published method
 //! evaluates the balance only at s0 = 1 with the port's force and moment
-//! unknown, where every load set fits (NOTES.md); here, as in `balance`, the
+//! unknown, where every load set fits (docs/thesis.md); here, as in `balance`, the
 //! residual of Eq. 73-76 is enforced along the whole rod in its two bending
 //! components: the measured moment EI u(s) against the moment about c(s) of
 //! the loads distal to s (the corrected integrand (c(sigma) - c(s)) x f).

@@ -1,5 +1,5 @@
 //! `icord-published`: iCORD (thesis Chapter 4) exactly as printed, a
-//! labelled reproduction, not an estimator to use. NOTES.md shows why it is
+//! labelled reproduction, not an estimator to use. docs/thesis.md shows why it is
 //! degenerate: the residual is evaluated at s0 = 1 only (Eq. 77), with the
 //! port's force n0 and moment m0 unknowns of the inverse problem (Sec.
 //! 4.2.6.1 "determine f, n0 and m0"), so every load set has a zero residual
@@ -12,12 +12,12 @@
 //!   i = 2, 3, in the local normal plane (Eq. 68, 78), over s in [0, 1];
 //! - residual (Eq. 73-77) at s0 = 1: r_n = n(1) + int_0^1 R f ds - n0,
 //!   r_m = m(1) + int_0^1 -c'(s) x R f ds - m0 (the printed integrand, which
-//!   NOTES.md corrects to (c(s) - c(s0)) x f elsewhere), with n(1) = 0 (an
+//!   docs/thesis.md corrects to (c(s) - c(s0)) x f elsewhere), with n(1) = 0 (an
 //!   inextensible rod: the Eq. 60-65 "strain" measures the Bezier
 //!   parameter's speed) and m(1) = EI u(1); gravity is left out (rho A g is
 //!   2e-5 N/mm on the RunWay 6Fr);
 //! - epsilon = |r_n|^2 + (|r_m| / L)^2 (the printed rule adds N and N*mm;
-//!   NOTES.md: normalise the moment part by a length);
+//!   docs/thesis.md: normalise the moment part by a length);
 //! - ten particle swarms, n_c = 1..10, over (a_2j, a_3j, b_j, n0, m0):
 //!   inertia 1 -> 0.4, c1 = c2 = 1.5, stop at epsilon < 0.01 or 100
 //!   iterations; 30 particles (the swarm size is not given); the solution
@@ -283,7 +283,7 @@ mod tests {
 
     const EI: f64 = 715.7;
 
-    /// NOTES.md: as printed, any load set fits; the answer is the seed's.
+    /// docs/thesis.md: as printed, any load set fits; the answer is the seed's.
     #[test]
     fn as_printed_it_fits_every_frame_and_its_force_is_the_seeds() {
         let case = loaded_catheter(

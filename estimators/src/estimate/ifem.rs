@@ -9,7 +9,7 @@
 //! 2. Forward model: the geometrically nonlinear beam FEM (`beam_fem`, 100
 //!    elements) clamped at the port in the fitted port frame, the
 //!    candidates' normal forces as dead point loads.
-//! 3. Inverse (ours, NOTES.md: the published particle swarm costs seconds
+//! 3. Inverse (ours, docs/thesis.md: the published particle swarm costs seconds
 //!    per frame): Gauss-Newton on the force components, the misfit the FEM
 //!    node positions against the fitted centerline at the same arc lengths.
 //!    The Jacobian is the FEM's linear response to each load pattern about

@@ -1,7 +1,7 @@
 //! Force estimators: from a fitted shape, where the catheter touches the
 //! vessel, how hard, and the force at the port (thesis Chapters 3-5).
 //!
-//! Sign conventions (DESIGN.md): `base_force_n` is the force the port exerts
+//! Sign conventions (docs/formats.md): `base_force_n` is the force the port exerts
 //! on the catheter, minus the sum of the contact forces; `axial_force_n` its
 //! component along the port tangent d1(0), positive when the vessel resists
 //! insertion; `insertion_force_n` its magnitude. Contact forces act on the

@@ -1,5 +1,5 @@
 //! The measured side of the moment balance along the rod, shared by
-//! `balance` and `icord` (NOTES.md: the well-posed form of iCORD's Eq.
+//! `balance` and `icord` (docs/thesis.md: the well-posed form of iCORD's Eq.
 //! 73-76): stations along the fitted centerline with their normal-plane
 //! axes, the bending moment EI u there (less a known tip moment), the
 //! effective sample size of the fit, and the assembly of the port's force,

@@ -8,26 +8,22 @@
 //!
 //! What is pooled is the pose of the loaded rod balance fits with the port
 //! free ([`balance::estimate_with_port`]), not the fitted centerline's
-//! end: the loads bend the fit's end and its smoothing rounds it (per
-//! frame 0.039 rad RMS off the clamp on forward-rod frames, the model's
-//! 0.021 rad). All of the position is pooled, along the tangent too:
-//! where the fits start along the catheter, on average, is where it leaves
-//! the port (each frame's own start along the tangent read the acceptance
-//! frames at 0.031 N, the pooled at 0.020 N).
+//! end: the loads bend the fit's end and its smoothing rounds it (the
+//! tests compare the two). All of the position is pooled, along the
+//! tangent too: where the fits start along the catheter, on average, is
+//! where it leaves the port.
 //!
 //! Why it matters: with the port's position and tangent free, the proximal
 //! rigid motion soaks up what distinguishes one contact pattern from
-//! another (on the balance acceptance frames the Cramer-Rao bound of the
-//! insertion force gives an efficient estimator 0.041 N MAE with the port
-//! free, 0.012 N with it known: `balance/tests.rs`);
+//! another (the Cramer-Rao bound of the insertion force drops several-fold
+//! with the port known: `balance/tests.rs`);
 //! `balance` weighs the prior in its position misfit.
 //!
 //! The session ([`super::session::Session`]) estimates the port free
 //! while the pool learns (those estimates are the observations: no frame
 //! is estimated twice) and under the prior once it has settled. A prior
 //! from the first few frames was worse than none: a tilt a sigma off made
-//! the search trade it for a load near the port (from the third frame on,
-//! 24 acceptance-like frames read 0.058 N against 0.038 N free). A port
+//! the search trade it for a load near the port. A port
 //! that moves (the proximal end leaves the view, the introducer is moved)
 //! shows as a fitted end far from the pooled pose, checked every frame:
 //! the pool then starts again.
@@ -39,8 +35,7 @@ use crate::shape::Shape;
 use nalgebra::Vector3;
 
 /// Frames pooled before a prior is given, after which the pool holds (its
-/// prior's spread is then a fifth of one frame's, near the bias floor; 100
-/// frames read the acceptance frames no better: 0.018 against 0.020 N).
+/// prior's spread is then a fifth of one frame's, near the bias floor).
 pub const SETTLED_FRAMES: usize = 25;
 
 /// A fitted end this many frame-sigmas (and at least `JUMP_MM`) from the
@@ -51,9 +46,7 @@ const JUMP_MM: f64 = 1.0;
 const JUMP_MIN_FRAMES: usize = 3;
 
 /// What pooling cannot remove: the model's pose is estimated with the
-/// loads of each frame, and the prior is never tighter than this (25
-/// frames make it 0.003 rad; a calibrated port 0.05 mm / 0.002 rad reads
-/// the acceptance frames at 0.020 N).
+/// loads of each frame, and the prior is never tighter than this.
 const BIAS_MM: f64 = 0.05;
 const BIAS_RAD: f64 = 0.002;
 

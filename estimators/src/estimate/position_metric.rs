@@ -152,9 +152,8 @@ impl PointOffsets {
 
 /// The sd of the tip's position along the curve in units of the points'
 /// noise: the fitted end is pinned by the last point (one noise sd) and the
-/// fitted length, which the rod takes, is off by about as much (0.2 mm RMS
-/// on the acceptance frames, noise 0.24 mm); 2 read them best (1.4 and 4
-/// worse by 0.001-0.01 N).
+/// fitted length, which the rod takes, is off by about as much; 2 read the
+/// acceptance frames best.
 const TIP_AXIAL_SD_PER_NOISE: f64 = 2.0;
 
 /// The misfit rows of a position change at `station` (mm, world axes):

@@ -130,10 +130,9 @@ impl Session {
 
     /// Balance with the port pooled: while the pool learns, a free
     /// estimate, whose model's port pose it adds; once settled, balance
-    /// under its prior. (A prior from the first few frames is no help:
-    /// pooled from the third frame on, 24 acceptance-like frames read at
-    /// 0.058 N against 0.038 N free, three of them 0.2 N off: a prior a
-    /// sigma off made the search trade the tilt for a load near the port.)
+    /// under its prior. (A prior from the first few frames is no help: a
+    /// prior a sigma off makes the search trade the tilt for a load near
+    /// the port.)
     fn pooled_balance(&mut self, shape: &Shape, mut options: BalanceOptions) -> ForceEstimate {
         self.port.check(shape);
         if let Some(prior) = self.port.prior() {

@@ -6,7 +6,7 @@
 //! - constant curvature: r = (x^2 + y^2) / (2 y) (signed), phi = L / r (Eq. 88-89);
 //! - a cubic Bezier p0 = 0, p1 = lambda L e_x, p2 = tip - lambda L (cos phi,
 //!   sin phi), p3 = tip (Eq. 84-87), with lambda from the midpoint condition
-//!   (Eq. 91) in closed form, lambda = 4 tan(phi / 4) / (3 phi) (NOTES.md:
+//!   (Eq. 91) in closed form, lambda = 4 tan(phi / 4) / (3 phi) (docs/thesis.md:
 //!   the printed Eq. 93 is garbled);
 //! - the moment balance along the catheter, m_tip + (r_tip - r(s)) x f = EI
 //!   kappa(s) e_z (Eq. 99-101), with the tip force normal to the tip, f = f_n

@@ -4,7 +4,7 @@
 //! rotated about the tangent by alpha = -integral of torsion over arc length:
 //! the rotation-minimising (Bishop, parallel-transport) frame, in which the
 //! geodesic torsion vanishes and (kappa_g, kappa_n) = kappa (cos alpha,
-//! sin alpha) (NOTES.md). It is computed here by the double-reflection method
+//! sin alpha) (docs/thesis.md). It is computed here by the double-reflection method
 //! (Wang, Juttler, Zheng, Liu 2008, fourth-order accurate), which stays defined
 //! where the curvature vanishes: nothing divides by |c' x c''|.
 

@@ -1,5 +1,5 @@
 //! Catheter shape from ordered 3D points (thesis Sec. 3.2.2, 4.2.2-4.2.3,
-//! Appendix A, with the corrections of NOTES.md).
+//! Appendix A, with the corrections of docs/thesis.md).
 //!
 //! [`fit`] turns the points of one frame (port first, tip last, mm) into a
 //! [`Shape`]: a differentiable centerline with its arc length, the
@@ -559,9 +559,7 @@ pub fn fit(points: &[[f64; 3]], options: &FitOptions) -> Result<Shape, ShapeErro
 /// points still bends the curve tight at their midpoint: the spline's
 /// pieces span several points). The ends are left to the image pipeline's
 /// last point on the silhouette's round cap, which curls the fitted tip
-/// (radius 1-2 mm on the rig, 60 of its aa run's frames) without making
-/// their forces wild (median error 0.13 N; the interior kinks' 0.97 N, up
-/// to 574 N).
+/// without making its forces wild (interior kinks do).
 fn tightest_bend(curve: &dyn ParametricCurve, params: &[f64]) -> Option<(f64, f64)> {
     let interior = params.get(2..params.len().saturating_sub(2)).unwrap_or(&[]);
     let midpoints = interior.windows(2).map(|w| 0.5 * (w[0] + w[1]));

@@ -1,5 +1,5 @@
 //! Gauss-Legendre quadrature of any order and its composite rule
-//! (NOTES.md: ||c'(s)|| is not a polynomial, so the thesis's claim that 5
+//! (docs/thesis.md: ||c'(s)|| is not a polynomial, so the thesis's claim that 5
 //! nodes (Eq. 55, Table 4.2) integrate the length exactly is false; the
 //! arc-length table checks its own error, see `frame::ArcLengthTable`).
 
@@ -120,7 +120,7 @@ mod tests {
 
     #[test]
     fn five_nodes_are_not_exact_for_a_speed_like_integrand() {
-        // |c'(u)| of a parabola: sqrt(1 + 50 u^2), not a polynomial (NOTES.md).
+        // |c'(u)| of a parabola: sqrt(1 + 50 u^2), not a polynomial (docs/thesis.md).
         let f = |u: f64| (1.0 + 50.0 * u * u).sqrt();
         let a = 50f64.sqrt();
         let exact = 0.5 * ((1.0 + a * a).sqrt() + (a + (1.0 + a * a).sqrt()).ln() / a);

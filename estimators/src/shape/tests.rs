@@ -218,7 +218,7 @@ fn helix_curvature_torsion_and_frame_rotation_match() {
         assert!((components - x.curvature_per_mm).abs() < 1e-9);
     }
     // In the rotation-minimising frame the curvature vector turns at the
-    // torsion rate: d theta / ds = tau (NOTES.md, alpha = -integral of tau).
+    // torsion rate: d theta / ds = tau (docs/thesis.md, alpha = -integral of tau).
     for w in samples.windows(2) {
         let theta = |x: &ShapeSample| x.kappa_n_per_mm.atan2(x.kappa_g_per_mm);
         let mut d = theta(&w[1]) - theta(&w[0]);

@@ -56,6 +56,10 @@ pub struct BenchArgs {
     /// Print JSON instead of a table.
     #[arg(long)]
     pub json: bool,
+    /// Also write the results as the validation document (Markdown), e.g.
+    /// docs/validation.md.
+    #[arg(long, value_name = "FILE")]
+    pub markdown: Option<PathBuf>,
     /// Forward-rod frames to run ifem-published on (its published swarm
     /// costs minutes per frame; 0 leaves it out).
     #[arg(long, default_value_t = 0, value_name = "N")]
@@ -414,6 +418,11 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
         None,
     ));
 
+    if let Some(path) = &args.markdown {
+        std::fs::write(path, validation_markdown(&reports, &args))
+            .map_err(|e| format!("{}: cannot write: {e}", path.display()))?;
+        eprintln!("cathsense: wrote {}", path.display());
+    }
     if args.json {
         println!(
             "{}",
@@ -447,4 +456,83 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
         }
     }
     Ok(())
+}
+
+/// The validation document: every row of the run with its units, the case
+/// sets and how to regenerate it (so the figures cannot go stale).
+fn validation_markdown(reports: &[MethodReport], args: &BenchArgs) -> String {
+    use std::fmt::Write;
+    let mut md = String::new();
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let _ = writeln!(
+        md,
+        "# Validation: force estimators against ground truth\n\n\
+         Written by `cathsense bench estimators --markdown docs/validation.md` \
+         (cathsense {}, seed {}, {} forward-rod cases, {} cores, {} build); \
+         run it again to refresh every figure below. Errors are the insertion \
+         force's (|base force|, N) against the truth of each case; latencies \
+         are per frame on this machine (median and 95th percentile, ms), the \
+         estimate alone and with the centerline fit before it.\n",
+        env!("CARGO_PKG_VERSION"),
+        args.seed,
+        args.cases,
+        cores,
+        if cfg!(debug_assertions) {
+            "debug"
+        } else {
+            "release"
+        },
+    );
+    let _ = writeln!(
+        md,
+        "| method | frames | MAE (N) | max error (N) | loci within 5 % | median (ms) | p95 (ms) | with fit, median (ms) | cases |\n\
+         |---|---:|---:|---:|---:|---:|---:|---:|---|"
+    );
+    for r in reports {
+        let _ = writeln!(
+            md,
+            "| {}{} | {} | {:.4} | {:.4} | {} | {:.3} | {:.3} | {} | {} |",
+            r.method,
+            if r.reproduction.is_some() {
+                " (reproduction)"
+            } else {
+                ""
+            },
+            r.count,
+            r.mae_n,
+            r.max_error_n,
+            r.loci_within_5_percent
+                .map_or("-".into(), |f| format!("{:.0} %", 100.0 * f)),
+            r.median_ms,
+            r.p95_ms,
+            r.with_fit_median_ms
+                .map_or("-".into(), |t| format!("{t:.3}")),
+            r.cases,
+        );
+    }
+    let _ = writeln!(
+        md,
+        "\n## The case sets\n\n\
+         - **forward-rod frames**: 1-3 normal point loads of 0.05-0.5 N on a \
+         60 mm segment of a RunWay 6Fr clamped at the origin, solved by the \
+         forward Kirchhoff rod (`estimators::rod`), sampled at 400 points \
+         with the stereo calibration's noise (0.21 / 0.07 / 0.35 mm RMS).\n\
+         - **sample insertion**: `data/sample-insertion.*`, 90 recorded \
+         frames with their truth (see `data/README.md`).\n\
+         - **pushed frames**: the forward-rod frames inserted 1 mm per 50 ms \
+         against kinetic friction mu 0.3 at each contact, read as a session \
+         (friction from the previous frame) with the friction modelled or \
+         not.\n\
+         - **Table 5.1**: the thesis's twelve steerable sections (tip force).\n\
+         - **port**: free (per frame), calibrated (`--port` with \
+         `--port-sd`'s default), or pooled over the session \
+         (`--pool-port`, settled on 25 frames of other loads through the \
+         same clamp).\n\n\
+         Rows marked (reproduction) are the thesis's methods as printed, kept \
+         as labelled reproductions (see `docs/thesis.md`), not estimators to \
+         use. The simulated rig, the devices and the vision pipeline are \
+         validated by their tests (`cargo test`) and benches (`cargo bench -p \
+         sim`, `cargo bench -p estimators`)."
+    );
+    md
 }

@@ -1,5 +1,5 @@
 //! `cathsense estimate`: frames in, force estimates out, one JSON line per
-//! frame (sign conventions in DESIGN.md and `estimators::estimate`).
+//! frame (sign conventions in docs/formats.md and `estimators::estimate`).
 
 use crate::args::{parse_friction, parse_tip_curve, PortArgs};
 use crate::inputs;
@@ -46,9 +46,8 @@ pub struct EstimateArgs {
     /// Take the port as fixed (balance): the port pose of balance's model
     /// (where its loaded rod starts, and its tangent) is pooled over the
     /// first 25 frames, read with the port free, and weighs in as a prior
-    /// on every frame after (a port that jumps restarts the pool). On
-    /// forward-rod frames through one clamp the error halves (0.038-0.044
-    /// to 0.018-0.020 N). A pre-curved tip (`--tip-curve`) is measured
+    /// on every frame after (a port that jumps restarts the pool). A
+    /// pre-curved tip (`--tip-curve`) is measured
     /// against the fit from s_min and gives the pool nothing: read with the
     /// port free. Off by default: the port must not move.
     #[arg(long, conflicts_with = "port")]

@@ -143,8 +143,7 @@ pub struct ServeArgs {
     /// estimator: each contact carries mu |f_n| against the material
     /// velocity from the previous frame. 0: frictionless. Default: on the
     /// simulated rig its dry phantom's 0.28 (most of a long insertion's
-    /// force is friction: over the full left-subclavian run balance reads
-    /// 0.24 N MAE with it, 0.38 N without), else 0.
+    /// force is friction), else 0.
     #[arg(long, value_name = "MU", value_parser = parse_friction)]
     pub friction: Option<f64>,
     /// The port's calibrated pose for the live balance (free unless given;

@@ -6,8 +6,8 @@
 //! held two seconds) the run starts again with the next seed.
 //!
 //! Decimated against `cathsense simulate`: the cameras render 960x540 by
-//! default (a 1080p pair costs about 24 ms to render, 5 ms to segment and
-//! triangulate, against 66 ms of CPU per frame for everything on two cores).
+//! default (a 1080p pair would take a large share of the 66 ms of CPU per
+//! frame two cores have for everything; `cargo bench -p sim` measures it).
 
 use super::cameras::RigCameras;
 use super::catheter_sim::{CatheterInPhantom, Friction, SimConfig, TipCurve};

@@ -1,5 +1,5 @@
 //! `balance`, the product's default estimator: the moment balance along the
-//! whole rod (NOTES.md: the well-posed form of iCORD's Eq. 73-76).
+//! whole rod (the well-posed form of iCORD's Eq. 73-76, docs/thesis.md).
 //!
 //! For a Kirchhoff rod the internal moment at s is m(s) = EI d1 x c''(s)
 //! (bending; twist is not visible from a centerline) and equals the moment
@@ -70,9 +70,7 @@ use search::{bic_price, rest_onset, select, Start};
 
 /// Visible length per contact the search may add beyond `max_contacts`,
 /// mm: a catheter through the rig's phantom touches its walls about every
-/// 70 mm (7 contacts on 500 mm into the left subclavian); capped at four,
-/// the balance read the insertion's last 30 s at 0.59 N MAE (truth mean
-/// 0.74 N).
+/// 70 mm.
 pub const MM_PER_CONTACT: f64 = 60.0;
 
 /// Settings of [`estimate`].
@@ -88,8 +86,7 @@ pub struct BalanceOptions {
     pub max_contacts: usize,
     /// Candidate loci (evenly spaced in s, the tip included).
     pub candidates: usize,
-    /// Stations where the balance is evaluated (evenly over [0, s_max]):
-    /// 30 read the acceptance frames as well as 60 in half the time.
+    /// Stations where the balance is evaluated (evenly over [0, s_max]).
     pub evaluations: usize,
     /// Contacts are sought above s_min (a load at the port bends nothing
     /// the port's free tangent does not absorb).
@@ -131,10 +128,7 @@ impl BalanceOptions {
     /// These settings for a visible catheter of `length_mm`: a contact more
     /// allowed per [`MM_PER_CONTACT`] beyond `max_contacts` of them
     /// (catheters up to 240 mm keep the default four). The settings in s
-    /// stay in s: holding the port gap `s_min` and the contacts'
-    /// separation to 10 mm on long insertions (0.1 of 540 mm is 54 mm,
-    /// where the rig's phantom has two contacts) read the insertion's
-    /// 30-35 s at 0.22 against 0.16 N, 40-42 s at 0.36 against 0.32 N.
+    /// stay in s (fixed gaps in mm read long insertions worse).
     pub fn for_length(&self, length_mm: f64) -> BalanceOptions {
         let mut adapted = self.clone();
         if length_mm > 0.0 && length_mm.is_finite() {
@@ -149,18 +143,13 @@ impl BalanceOptions {
 /// The prior on each contact force component, N (1 sigma, zero mean): the
 /// RCI forces the thesis cites stay under 0.3 N (Sec. 3.3, [62]); a
 /// magnitude above 0.6 N then has prior probability exp(-2) = 14 %, above
-/// 1.2 N 0.03 %. It costs a well-measured contact little (its posterior
-/// sigma is 0.01-0.02 N: a shrinkage under 0.5 %) and keeps the balance
-/// from buying a shape error with a pair of large opposite forces, whose
-/// difference is all the points determine (the simulated rig's image
-/// points: 2-12 N pairs without it). 0.5 N read the rig's image frames at
-/// 0.33 N MAE (truth mean 0.40 N), 0.25 N cost the forward-rod frames
-/// 0.003 N.
+/// 1.2 N 0.03 %. It costs a well-measured contact little and keeps the
+/// balance from buying a shape error with a pair of large opposite forces,
+/// whose difference is all the points determine.
 pub const CONTACT_FORCE_PRIOR_N: f64 = 0.3;
 
 /// Times the balance is linearised again about the loaded rod of its
-/// last solution (see [`estimate`]): one took the acceptance frames from
-/// 0.041 to 0.040 N (48 frames), more changed nothing.
+/// last solution (see [`estimate`]; more than one changed nothing).
 pub const RELINEARIZATIONS: usize = 1;
 
 /// Step in s of the loci's derivative columns (`Selection::locus_columns`).
@@ -169,10 +158,8 @@ const LOCUS_STEP: f64 = 1e-3;
 /// Removals refined per round of the backward elimination (see `select`).
 const REFINED_REMOVALS: usize = 2;
 
-/// Most locus exchanges one pass of the search takes (see `select`: with
-/// the port known, the 12 acceptance frames 0.0204 -> 0.0199 N, a
-/// settled port pool 0.0315 -> 0.0275 N before the pooled position along
-/// the tangent; port free unchanged, 0.043 N).
+/// Most locus exchanges one pass of the search takes (see
+/// `Search::exchange`).
 const MAX_EXCHANGES: usize = 4;
 
 /// Integration steps of the loaded rod a re-linearisation solves.
@@ -271,9 +258,9 @@ pub fn estimate_with_port(
     let j = options.evaluations.max(4);
     let s_max = options.s_max.clamp(options.s_min + 0.1, 1.0);
     // The points the misfit is measured against; for a pre-curved tip the
-    // fitted centerline (against the points a noise-free rest shape, whose
-    // curvature step the fit smooths by 7 um, read as a 0.34 N load at
-    // the port).
+    // fitted centerline (against the points, the curvature step of a
+    // noise-free rest shape, which the fit smooths, reads as a load at the
+    // port).
     let from_port = Reference::fit(shape, ei, &tip_moment, (0.0, s_max), j);
     // A pre-curved tip's onset (its rest moment is estimated with the loads
     // and carried into the rod). The stations from s_min are as dense, so
@@ -281,11 +268,9 @@ pub fn estimate_with_port(
     let rest_from_s = rest_onset(shape, options, &from_port.balance);
     let against_points = rest_from_s.is_none();
     // The balance runs from the port when the misfit is the points' (the
-    // fit's least certain ends do not enter it: from s_min it read 48
-    // acceptance-like frames at 0.072 against 0.061 N) or a prior holds the
-    // port; against the fit with the port free, from s_min (a wild end
-    // would pass for a large load at the port: 2.1-2.8 N on the rig's lsa
-    // run from the port).
+    // fit's least certain ends do not enter it) or a prior holds the port;
+    // against the fit with the port free, from s_min (a wild end would
+    // pass for a large load at the port).
     let fit = if against_points || options.port.is_some() {
         from_port
     } else {
@@ -310,10 +295,9 @@ pub fn estimate_with_port(
         let mut reference: Option<Reference> = None;
         // The best validated set so far, its score and its model's base.
         let mut best: Option<(Selection, f64, Option<PortPose>)> = None;
-        // With friction the rod pass read the pushed frames worse (0.071 ->
-        // 0.094 N, one frame 0.7 N off): friction's fixed point and the
-        // relinearisation do not yet go together; the set is only
-        // validated.
+        // With friction the rod pass read the pushed frames worse:
+        // friction's fixed point and the relinearisation do not yet go
+        // together; the set is only validated.
         let passes = if options.friction.is_some() {
             0
         } else {

@@ -13,7 +13,7 @@
 //!   rest length in [h/2, 3h/2), where nodes are added on insertion and
 //!   removed on retraction. (A material mesh with the variable edge at the
 //!   port made the clamp's curvature cell breathe with the insertion depth:
-//!   a 0.13 N axial ripple at the node period, independent of the spacing.)
+//!   an axial force ripple at the node period.)
 //! - **Rotation**: the catheter is torsionally rigid (a braided guide
 //!   catheter's torque transmission is close to 1:1). Its material frame is
 //!   the port frame rotated by the robot's rotation and parallel-transported
