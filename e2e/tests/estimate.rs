@@ -315,9 +315,30 @@ fn a_pooled_port_sharpens_balance_once_settled() {
 
 #[test]
 fn bench_estimators_reports_accuracy_and_latency_per_method() {
-    let out = run_cathsense(&["bench", "estimators", "--cases", "3", "--json"]);
+    let dir = tempfile::tempdir().unwrap();
+    let markdown = dir.path().join("validation.md");
+    let out = run_cathsense(&[
+        "bench",
+        "estimators",
+        "--cases",
+        "3",
+        "--json",
+        "--markdown",
+        markdown.to_str().unwrap(),
+    ]);
     e2e::assert_success(&out);
     let reports: Vec<serde_json::Value> = serde_json::from_slice(&out.stdout).unwrap();
+    // The validation doc has one table row per report, with the same MAE.
+    let doc = std::fs::read_to_string(&markdown).unwrap();
+    let rows: Vec<&str> = doc
+        .lines()
+        .filter(|l| l.starts_with("| ") && !l.starts_with("| method"))
+        .collect();
+    assert_eq!(rows.len(), reports.len(), "{doc}");
+    for (row, report) in rows.iter().zip(&reports) {
+        let mae = format!("| {:.4} |", report["mae_n"].as_f64().unwrap());
+        assert!(row.contains(&mae), "{row} against {report}");
+    }
     let methods: Vec<&str> = reports
         .iter()
         .map(|r| r["method"].as_str().unwrap())
@@ -455,4 +476,89 @@ fn the_published_icord_is_labelled_a_reproduction_on_every_line() {
             .unwrap()
             .contains("degenerate"));
     }
+}
+
+/// Bad frames in a recorded insertion: each gets `valid: false` with the
+/// reason, the frames around it are estimated, a frame listed from the tip
+/// is read turned around (the same force as its forward twin), and frames
+/// out of time order stop with the line and field named.
+#[test]
+fn bad_frames_are_answered_with_their_reason_and_the_rest_estimated() {
+    let dir = tempfile::tempdir().unwrap();
+    let sample =
+        std::fs::read_to_string(workspace_root().join("data/sample-insertion.frames.jsonl"))
+            .unwrap();
+    let mut lines: Vec<serde_json::Value> = sample
+        .lines()
+        .take(40)
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    lines[10]["points"][3][0] = serde_json::json!(1e308);
+    lines[11]["points"] = serde_json::json!([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]);
+    let many: Vec<[f64; 3]> = (0..100_000).map(|i| [i as f64 * 1e-3, 0.0, 0.0]).collect();
+    lines[12]["points"] = serde_json::json!(many);
+    lines[13]["points"] = serde_json::json!(vec![[1.0, 2.0, 3.0]; 30]);
+    let mut reversed = lines[20]["points"].as_array().unwrap().clone();
+    reversed.reverse();
+    lines[21]["points"] = serde_json::Value::Array(reversed);
+    let frames = dir.path().join("bad.frames.jsonl");
+    let text: Vec<String> = lines.iter().map(|v| v.to_string()).collect();
+    std::fs::write(&frames, text.join("\n")).unwrap();
+    let out = run_cathsense(&[
+        "estimate",
+        "--catheter",
+        "data/sample-insertion.catheter.json",
+        "--input",
+        frames.to_str().unwrap(),
+    ]);
+    e2e::assert_success(&out);
+    let results = e2e::json_lines(&out.stdout);
+    assert_eq!(results.len(), 40);
+    for (k, expected) in [
+        (10, "has a coordinate of 1e308 mm"),
+        (11, "2 points: at least 4"),
+        (12, "100000 points: at most 20000"),
+        (13, "1 points: at least 4"),
+    ] {
+        assert_eq!(results[k]["valid"], false, "{}", results[k]);
+        let reason = results[k]["reason"].as_str().unwrap();
+        assert!(reason.contains(expected), "frame {k}: {reason}");
+        // The hand feels the held last trusted force, not zero or a spike.
+        assert!(
+            results[k]["rendered"]["state"] != "tracking",
+            "{}",
+            results[k]
+        );
+    }
+    for k in [9, 14, 20, 21, 39] {
+        assert_eq!(results[k]["valid"], true, "frame {k}: {}", results[k]);
+    }
+    assert_eq!(results[21]["reversed"], true);
+    assert!(results[20].get("reversed").is_none());
+    // Frame 21 is frame 20 turned around (its force read as frame 20's,
+    // to within the session's friction history).
+    let force = |k: usize| results[k]["insertion_force"].as_f64().unwrap();
+    assert!(
+        (force(21) - force(20)).abs() < 0.02,
+        "{} against {}",
+        force(21),
+        force(20)
+    );
+
+    std::fs::write(&frames, format!("{}\n{}\n", text[5], text[4])).unwrap();
+    let out = run_cathsense(&[
+        "estimate",
+        "--catheter",
+        "data/sample-insertion.catheter.json",
+        "--input",
+        frames.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(1), "{out:?}");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains(":2")
+            && stderr.contains("t")
+            && stderr.contains("timestamps must increase"),
+        "{stderr}"
+    );
 }

@@ -302,3 +302,86 @@ async fn the_live_estimator_can_be_icord() {
     let mae = errors.iter().sum::<f64>() / errors.len() as f64;
     assert!(mae < 0.2, "icord MAE {mae} N live");
 }
+
+/// The sample replay with poisoned frames (a coordinate of 1e308, a frame
+/// of two points): the stream goes on, the estimates go on after them, the
+/// bad frames are reported (held, with the reason) and no rendered force
+/// leaves the reference's range; health reports the estimate's state.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn poisoned_frames_are_held_over_and_the_stream_goes_on() {
+    let dir = tempfile::tempdir().unwrap();
+    let sample =
+        std::fs::read_to_string(e2e::workspace_root().join("data/sample-insertion.frames.jsonl"))
+            .unwrap();
+    let mut lines: Vec<serde_json::Value> = sample
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    lines[30]["points"][5][1] = serde_json::json!(1e308);
+    let two: Vec<serde_json::Value> = lines[50]["points"].as_array().unwrap()[..2].to_vec();
+    lines[50]["points"] = serde_json::Value::Array(two);
+    let frames = dir.path().join("poisoned.frames.jsonl");
+    let text: Vec<String> = lines.iter().map(|v| v.to_string()).collect();
+    std::fs::write(&frames, text.join("\n")).unwrap();
+    let truth = e2e::workspace_root().join("data/sample-insertion.truth.jsonl");
+    let server = Server::start(
+        "stream_poisoned",
+        &[
+            "--frames",
+            frames.to_str().unwrap(),
+            "--truth",
+            truth.to_str().unwrap(),
+        ],
+    );
+    let (mut socket, _) = tokio_tungstenite::connect_async(server.ws_url(STREAM_PATH))
+        .await
+        .unwrap();
+    // Two passes of the 3 s replay.
+    let messages = read_for(&mut socket, Duration::from_secs(7)).await;
+    assert!(
+        messages.len() > 100,
+        "only {} snapshots in 7 s",
+        messages.len()
+    );
+    let reasons: Vec<String> = messages
+        .iter()
+        .filter_map(|(_, s, _)| s.estimate_status.as_ref()?.reason.clone())
+        .collect();
+    assert!(
+        reasons.iter().any(|r| r.contains("1e308 mm")),
+        "{reasons:?}"
+    );
+    assert!(
+        reasons.iter().any(|r| r.contains("2 points: at least 4")),
+        "{reasons:?}"
+    );
+    // Estimates keep coming to the end, tracking.
+    let last = &messages.last().unwrap().1;
+    let status = last.estimate_status.as_ref().expect("estimate status");
+    let estimate = last
+        .forces
+        .iter()
+        .find(|s| s.id == "balance")
+        .expect("estimate series");
+    let newest = estimate.samples.last().unwrap();
+    assert!(
+        last.server_time_s - newest.t_s < 0.5,
+        "the newest estimate is {} s old",
+        last.server_time_s - newest.t_s
+    );
+    assert!(
+        ["tracking", "held"].contains(&status.state.as_str()),
+        "{status:?}"
+    );
+    // The sample's reference stays below 0.25 N: nothing rendered far
+    // above it.
+    let peak = estimate
+        .samples
+        .iter()
+        .map(|s| s.insertion_force_n)
+        .fold(0.0, f64::max);
+    assert!(peak < 0.5, "rendered {peak} N");
+    let health = http::get(server.addr, HEALTH_PATH).await.unwrap();
+    let health: Health = serde_json::from_slice(&health.body).unwrap();
+    assert!(health.estimate.is_some(), "{health:?}");
+}

@@ -128,6 +128,17 @@ fn Readouts(snapshot: RwSignal<Option<Snapshot>>) -> impl IntoView {
             <dd id="readout-force">{move || latest(protocol::ForceSource::Estimate).map_or("—".into(), |f| format::newtons(f.insertion_force_n))}</dd>
             <dt>"axial force (estimate)"</dt>
             <dd>{move || latest(protocol::ForceSource::Estimate).map_or("—".into(), |f| format::newtons(f.axial_force_n))}</dd>
+            <dt>"rendered force"</dt>
+            <dd id="readout-output" class:alarm=move || snapshot.with(|s| s.as_ref().and_then(|s| s.estimate_status.as_ref()).is_some_and(|e| e.state != "tracking"))>
+                {move || snapshot.with(|s| s.as_ref().and_then(|s| s.estimate_status.as_ref()).map_or("—".into(), |e| {
+                    let value = format!("{} ± {}", format::newtons(e.insertion_force_n), format::newtons(e.uncertainty_n));
+                    match (&e.reason, e.state.as_str()) {
+                        (_, "tracking") => value,
+                        (Some(reason), state) => format!("{value} · {} ({reason})", state.replace('_', " ")),
+                        (None, state) => format!("{value} · {}", state.replace('_', " ")),
+                    }
+                }))}
+            </dd>
             <dt>"insertion force (reference)"</dt>
             <dd id="readout-reference">{move || latest(protocol::ForceSource::Reference).map_or("—".into(), |f| format::newtons(f.insertion_force_n))}</dd>
             <dt>"inserted length"</dt>

@@ -48,6 +48,25 @@ pub struct Snapshot {
     /// The patient robot, when the rig drives one.
     #[serde(default)]
     pub robot: Option<RobotSnapshot>,
+    /// What the haptic devices and the interlock act on now, and why it is
+    /// not the newest frame's estimate when it is not.
+    #[serde(default)]
+    pub estimate_status: Option<EstimateStatus>,
+}
+
+/// The rendered force's state: `tracking` the estimates, `held` at the last
+/// trusted value (the newest frame was not trusted), `decaying` to zero
+/// after a hold, or `no_estimate`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EstimateStatus {
+    pub state: String,
+    /// Why the output is not tracking: the frame's rejection or the gate.
+    pub reason: Option<String>,
+    /// The rendered insertion force and its 1-sigma, N.
+    pub insertion_force_n: f64,
+    pub uncertainty_n: f64,
+    /// The newest frame's own estimate, N, when it had one.
+    pub frame_insertion_force_n: Option<f64>,
 }
 
 /// The patient robot: where its encoders are and where it is going.
@@ -245,6 +264,9 @@ pub struct Health {
     pub devices: Vec<DeviceState>,
     pub connected_devices: usize,
     pub catheter: CatheterInfo,
+    /// The live estimate's state (None before the first frame).
+    #[serde(default)]
+    pub estimate: Option<EstimateStatus>,
 }
 
 /// Error body of every REST endpoint.
@@ -324,6 +346,13 @@ mod tests {
                 target_rotation_deg: -30.0,
                 interactive: true,
                 held: Some("estimated force 2.60 N above the 2.50 N limit".into()),
+            }),
+            estimate_status: Some(EstimateStatus {
+                state: "held".into(),
+                reason: Some("shape: kinked".into()),
+                insertion_force_n: 0.4,
+                uncertainty_n: 0.05,
+                frame_insertion_force_n: None,
             }),
         };
         let json = serde_json::to_string(&snapshot).unwrap();

@@ -1,51 +1,53 @@
 //! What acts on the live estimate: the haptic renderers and the robot's
 //! insertion interlock subscribe to the estimates the pipeline publishes,
-//! so estimation knows nothing of actuation.
+//! so estimation knows nothing of actuation. What they get is already the
+//! safe output: gated, held and decayed, never a raw frame's force.
 
 use crate::pipeline::LiveEstimate;
 use devices::robot::controls::RobotControls;
 use devices::tormag::plugin::Haptic;
+use estimators::estimate::safe_output::OutputState;
 use tokio::sync::watch;
 
 /// Renders every published estimate on `haptic`: the resisting axial force
-/// of a valid estimate, or the device's fall-back for an invalid one.
+/// while there is an output (tracking, held or decaying), the device's
+/// fall-back when there is none.
 pub async fn render_haptics(
     haptic: Box<dyn Haptic>,
     mut estimates: watch::Receiver<Option<LiveEstimate>>,
 ) {
     while estimates.changed().await.is_ok() {
-        let Some(estimate) = *estimates.borrow_and_update() else {
+        let Some(estimate) = estimates.borrow_and_update().clone() else {
             continue;
         };
-        if estimate.valid {
+        let renderable =
+            estimate.state != OutputState::NoEstimate && estimate.axial_force_n.is_finite();
+        if renderable {
             // A one-axis renderer renders the resisting axial force.
-            haptic.render(
-                estimate.axial_force_n.max(0.0),
-                estimate.axial_force_n.is_finite(),
-            );
+            haptic.render(estimate.axial_force_n.max(0.0), true);
         } else {
             haptic.render(0.0, false);
         }
     }
 }
 
-/// Reports every published estimate to the robot's interlock (an invalid
-/// one holds insertion like a force above the limit).
+/// Reports every published estimate to the robot's interlock: a tracking
+/// or briefly held output is a force it checks against its limit; a
+/// decaying output or none holds insertion like a force above the limit.
 pub async fn gate_interlock(
     controls: RobotControls,
     mut estimates: watch::Receiver<Option<LiveEstimate>>,
 ) {
     while estimates.changed().await.is_ok() {
-        let Some(estimate) = *estimates.borrow_and_update() else {
+        let Some(estimate) = estimates.borrow_and_update().clone() else {
             continue;
         };
-        let (force_n, valid) = if estimate.valid {
-            (
-                estimate.insertion_force_n,
-                estimate.insertion_force_n.is_finite(),
-            )
+        let valid = matches!(estimate.state, OutputState::Tracking | OutputState::Held)
+            && estimate.insertion_force_n.is_finite();
+        let force_n = if valid {
+            estimate.insertion_force_n
         } else {
-            (0.0, false)
+            0.0
         };
         controls
             .safety

@@ -31,6 +31,8 @@ pub struct AppState {
     pub devices: DeviceRegistry,
     pub catheter: CatheterInfo,
     pub snapshots: watch::Receiver<Arc<Published>>,
+    /// The live estimate's safe output (for the health report).
+    pub estimates: watch::Receiver<Option<crate::pipeline::LiveEstimate>>,
     /// The patient robot: the rig's, or one on a serial port (`--robot`).
     pub robot: Option<devices::robot::controls::RobotControls>,
 }
@@ -64,6 +66,7 @@ async fn health(State(state): State<AppState>) -> Json<Health> {
         devices,
         connected_devices,
         catheter: state.catheter.clone(),
+        estimate: state.estimates.borrow().as_ref().map(|e| e.to_wire()),
     })
 }
 

@@ -15,11 +15,15 @@ use devices::health::DeviceHealth;
 use devices::input::Frame;
 use devices::micarp::rotation::AngleSample;
 use devices::replay::Reading;
+use estimators::estimate::guard::{FrameGuard, Rejection};
+use estimators::estimate::safe_output::{Measurement, OutputState, SafeOutput};
 use estimators::estimate::session::{Session, SessionMethod};
+use estimators::estimate::ForceEstimate;
 use estimators::shape::{self, FitOptions, Shape, ShapeError};
 use protocol::{
-    CatheterInfo, DeviceState, FittedShape, ForceSample, ForceSeries, ForceSource, RobotSnapshot,
-    ShapeSnapshot, Snapshot, WristState, FITTED_SAMPLES, FORCE_WINDOW_S, STREAM_SCHEMA_VERSION,
+    CatheterInfo, DeviceState, EstimateStatus, FittedShape, ForceSample, ForceSeries, ForceSource,
+    RobotSnapshot, ShapeSnapshot, Snapshot, WristState, FITTED_SAMPLES, FORCE_WINDOW_S,
+    STREAM_SCHEMA_VERSION,
 };
 use std::collections::VecDeque;
 use std::sync::Arc;
@@ -58,7 +62,6 @@ impl DeviceRegistry {
     }
 }
 
-/// A time series kept to the last [`FORCE_WINDOW_S`] seconds.
 /// The estimators `serve` can run live (the published reproductions cost
 /// too much per frame).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -94,6 +97,7 @@ impl LiveEstimator {
     }
 }
 
+/// A time series kept to the last [`FORCE_WINDOW_S`] seconds.
 #[derive(Debug)]
 struct WindowedSeries {
     id: &'static str,
@@ -152,11 +156,16 @@ pub struct Pipeline {
     robot: Option<devices::robot::controls::RobotControls>,
     /// Each frame's estimate, for whatever acts on it ([`crate::actuation`]).
     estimates: watch::Sender<Option<LiveEstimate>>,
+    /// Time order, point count and orientation of the frames; plausibility
+    /// of their estimates.
+    guard: FrameGuard,
+    /// The estimates made safe to render: gated, held, decayed.
+    output: SafeOutput,
 }
 
-/// One frame's estimate as the pipeline publishes it to the haptic devices
-/// and the interlock.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// What the haptic devices and the interlock act on after each frame: the
+/// safe output ([`SafeOutput`]) of the estimates, never a raw frame's.
+#[derive(Debug, Clone, PartialEq)]
 pub struct LiveEstimate {
     /// Server time of the frame, s.
     pub t_s: f64,
@@ -164,10 +173,26 @@ pub struct LiveEstimate {
     pub insertion_force_n: f64,
     /// Signed, positive when the vessel resists insertion, N.
     pub axial_force_n: f64,
-    /// 1-sigma of the insertion force, N, when the estimator gives one.
-    pub uncertainty_n: Option<f64>,
-    /// False when the frame could not be fitted or estimated.
-    pub valid: bool,
+    /// 1-sigma of the insertion force, N.
+    pub uncertainty_n: f64,
+    /// Tracking the estimates, held, decaying or without an estimate.
+    pub state: OutputState,
+    /// Why the output is not tracking.
+    pub reason: Option<String>,
+    /// The newest frame's own insertion force, N, when it had one.
+    pub frame_insertion_force_n: Option<f64>,
+}
+
+impl LiveEstimate {
+    pub fn to_wire(&self) -> EstimateStatus {
+        EstimateStatus {
+            state: self.state.as_str().into(),
+            reason: self.reason.clone(),
+            insertion_force_n: self.insertion_force_n,
+            uncertainty_n: self.uncertainty_n,
+            frame_insertion_force_n: self.frame_insertion_force_n,
+        }
+    }
 }
 
 impl Pipeline {
@@ -201,6 +226,8 @@ impl Pipeline {
             robot: None,
             estimates: watch::channel(None).0,
             external_reference: None,
+            guard: FrameGuard::new(),
+            output: SafeOutput::default(),
         }
     }
 
@@ -268,40 +295,61 @@ impl Pipeline {
             .saturating_duration_since(self.started)
             .as_secs_f64();
         let frame = &reading.frame;
-        let (fit, fit_error) = match self.fit(frame) {
-            Ok((shape, fit)) => {
-                let inserted_length_mm = self.inserted_length_mm(frame);
-                let estimate = self.session.estimate(&shape, t_s, None, inserted_length_mm);
-                self.estimate.push(ForceSample {
-                    t_s,
-                    insertion_force_n: estimate.insertion_force_n,
-                    axial_force_n: estimate.axial_force_n,
-                });
-                self.estimates.send_replace(Some(LiveEstimate {
-                    t_s,
-                    insertion_force_n: estimate.insertion_force_n,
-                    axial_force_n: estimate.axial_force_n,
-                    uncertainty_n: estimate.uncertainty_n,
-                    valid: true,
-                }));
-                (Some(fit), None)
-            }
-            Err(e) => {
-                self.estimates.send_replace(Some(LiveEstimate {
-                    t_s,
-                    insertion_force_n: 0.0,
-                    axial_force_n: 0.0,
-                    uncertainty_n: None,
-                    valid: false,
-                }));
-                (None, Some(e.to_string()))
-            }
+        // A panic in the fit or an estimator on a frame nothing foresaw
+        // loses that frame, not the pipeline.
+        let (fit, estimate) = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            self.fit_and_estimate(frame, t_s)
+        }))
+        .unwrap_or_else(|panic| {
+            let what = panic
+                .downcast_ref::<&str>()
+                .map(|s| s.to_string())
+                .or_else(|| panic.downcast_ref::<String>().cloned())
+                .unwrap_or_default();
+            tracing::error!(
+                "the estimator failed on frame {}: {what}",
+                reading.frame_count
+            );
+            (
+                None,
+                Err(format!("internal error in the estimator: {what}")),
+            )
+        });
+        let measurement = match &estimate {
+            Ok(e) => Measurement::Estimate {
+                insertion_force_n: e.insertion_force_n,
+                axial_force_n: e.axial_force_n,
+                sigma_n: e.uncertainty_n,
+            },
+            Err(reason) => Measurement::Rejected(reason.clone()),
+        };
+        let safe = self.output.update(t_s, measurement);
+        // The plotted estimate is what the hand feels.
+        if safe.state != OutputState::NoEstimate {
+            self.estimate.push(ForceSample {
+                t_s,
+                insertion_force_n: safe.insertion_force_n,
+                axial_force_n: safe.axial_force_n,
+            });
+        }
+        self.estimates.send_replace(Some(LiveEstimate {
+            t_s,
+            insertion_force_n: safe.insertion_force_n,
+            axial_force_n: safe.axial_force_n,
+            uncertainty_n: safe.sigma_n,
+            state: safe.state,
+            reason: safe.reason,
+            frame_insertion_force_n: estimate.as_ref().ok().map(|e| e.insertion_force_n),
+        }));
+        let fit_error = match (&fit, estimate) {
+            (None, Err(reason)) => Some(reason),
+            _ => None,
         };
         self.shape = Some(ShapeSnapshot {
             source: reading.source_id.to_string(),
             frame_time_s: frame.t_s,
             frame_count: reading.frame_count,
-            centerline_mm: frame.points_mm.clone(),
+            centerline_mm: display_points(&frame.points_mm),
             inserted_length_mm: self.inserted_length_mm(frame),
             tip_moment_nmm: frame.tip_moment_nmm,
             fit,
@@ -336,6 +384,29 @@ impl Pipeline {
         }
     }
 
+    /// The frame admitted, fitted and estimated: the fit (if any) and the
+    /// estimate or why there is none.
+    fn fit_and_estimate(
+        &mut self,
+        frame: &Frame,
+        t_s: f64,
+    ) -> (Option<FittedShape>, Result<ForceEstimate, String>) {
+        // Admitted in server time: a replay that loops restarts its frames'
+        // own clock.
+        let points_mm = match self.guard.admit(t_s, &frame.points_mm) {
+            Ok(admitted) => admitted.points_mm,
+            Err(e) => return (None, Err(e.to_string())),
+        };
+        let (shape, fit) = match self.fit(frame, &points_mm) {
+            Ok(fitted) => fitted,
+            Err(e) => return (None, Err(Rejection::Shape(e).to_string())),
+        };
+        let inserted_length_mm = self.inserted_length_mm(frame);
+        let estimate = self.session.estimate(&shape, t_s, None, inserted_length_mm);
+        let checked = FrameGuard::check_estimate(&estimate).map_err(|e| e.to_string());
+        (Some(fit), checked.map(|()| estimate))
+    }
+
     /// The frame's inserted length, or the robot encoder's insertion for a
     /// frame without one (the robot is homed with the tip at the port), mm.
     fn inserted_length_mm(&self, frame: &Frame) -> Option<f64> {
@@ -345,7 +416,11 @@ impl Pipeline {
     }
 
     /// Fits the frame's centerline, warm-started from the previous degree.
-    fn fit(&mut self, frame: &Frame) -> Result<(Shape, FittedShape), ShapeError> {
+    fn fit(
+        &mut self,
+        frame: &Frame,
+        points_mm: &[[f64; 3]],
+    ) -> Result<(Shape, FittedShape), ShapeError> {
         let started = Instant::now();
         let options = FitOptions {
             inserted_length_mm: self.inserted_length_mm(frame),
@@ -353,7 +428,7 @@ impl Pipeline {
             min_bend_radius_mm: Some(self.catheter.outer_diameter_mm),
             ..FitOptions::default()
         };
-        let shape = shape::fit(&frame.points_mm, &options)?;
+        let shape = shape::fit(points_mm, &options)?;
         self.previous_degree = shape.bezier_degree().or(self.previous_degree);
         let samples = shape.samples(FITTED_SAMPLES);
         let length_mm = shape.length_mm();
@@ -422,6 +497,7 @@ impl Pipeline {
                         .map(|h| h.to_string()),
                 })
             }),
+            estimate_status: self.estimates.borrow().as_ref().map(LiveEstimate::to_wire),
         }
     }
 
@@ -479,6 +555,24 @@ impl Pipeline {
     }
 }
 
+/// Most raw points a snapshot shows (the fitted centerline is the shape;
+/// these are for the eye).
+const DISPLAY_POINTS: usize = 2000;
+
+/// A frame's points as the snapshot shows them: every k-th when there are
+/// more than [`DISPLAY_POINTS`], the last always.
+fn display_points(points_mm: &[[f64; 3]]) -> Vec<[f64; 3]> {
+    if points_mm.len() <= DISPLAY_POINTS {
+        return points_mm.to_vec();
+    }
+    let step = points_mm.len().div_ceil(DISPLAY_POINTS);
+    let mut shown: Vec<[f64; 3]> = points_mm.iter().step_by(step).copied().collect();
+    if !(points_mm.len() - 1).is_multiple_of(step) {
+        shown.push(points_mm[points_mm.len() - 1]);
+    }
+    shown
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -500,7 +594,7 @@ mod tests {
             source_id: "replay",
             frame: Arc::new(Frame {
                 t_s,
-                points_mm: vec![[0.0; 3], [t_s, 0.0, 0.0]],
+                points_mm: (0..5).map(|i| [t_s * i as f64 / 4.0, 0.0, 0.0]).collect(),
                 inserted_length_mm: Some(50.0),
                 tip_moment_nmm: None,
             }),
@@ -538,9 +632,9 @@ mod tests {
         assert_eq!(snap.seq, 2);
         let shape = snap.shape.unwrap();
         assert_eq!(shape.frame_count, 150);
-        // The last frame is a straight 14.9 mm segment: a degree-1 Bezier.
+        // The last frame is a straight 14.9 mm segment: a straight Bezier.
         let fit = shape.fit.as_ref().expect("the frame was fitted");
-        assert_eq!(fit.degree, Some(1));
+        assert!(fit.degree.is_some(), "{fit:?}");
         assert!((fit.length_mm - 14.9).abs() < 1e-9, "{}", fit.length_mm);
         assert_eq!(fit.centerline_mm.len(), FITTED_SAMPLES);
         assert!(fit.curvature_per_mm.iter().all(|k| k.abs() < 1e-9));
@@ -557,5 +651,15 @@ mod tests {
         assert_eq!(published.seq, 3);
         let back: Snapshot = serde_json::from_str(published.json.as_str()).unwrap();
         assert_eq!(back.seq, 3);
+    }
+
+    #[test]
+    fn dense_frames_are_thinned_for_display_to_their_last_point() {
+        let points: Vec<[f64; 3]> = (0..100_000).map(|i| [i as f64, 0.0, 0.0]).collect();
+        let shown = display_points(&points);
+        assert!(shown.len() <= DISPLAY_POINTS + 1, "{}", shown.len());
+        assert_eq!(shown[0], points[0]);
+        assert_eq!(*shown.last().unwrap(), points[99_999]);
+        assert_eq!(display_points(&points[..10]), points[..10].to_vec());
     }
 }

@@ -9,6 +9,7 @@
 
 pub mod balance;
 pub mod friction;
+pub mod guard;
 pub mod icord;
 pub mod icord_published;
 pub mod ifem;
@@ -19,6 +20,7 @@ pub use moment_balance::PortPrior;
 pub mod port;
 #[cfg(test)]
 mod robustness_tests;
+pub mod safe_output;
 pub mod session;
 pub mod steerable;
 mod swarm;

@@ -53,6 +53,12 @@ pub enum ShapeError {
     TooFewPoints { needed: usize, got: usize },
     #[error("point {index} is not finite")]
     NotFinite { index: usize },
+    #[error("point {index} has a coordinate of {value_mm:e} mm, beyond the {max_mm} mm an imaged catheter can lie from the origin")]
+    OutOfRange {
+        index: usize,
+        value_mm: f64,
+        max_mm: f64,
+    },
     #[error("points are not ordered along the catheter: a jump of {jump_mm:.1} mm between points {index} and {next} (median spacing {median_mm:.2} mm)", next = index + 1)]
     Unordered {
         index: usize,
@@ -296,13 +302,25 @@ impl Shape {
     }
 }
 
-/// Validated points: finite, consecutive duplicates dropped, ordered.
+/// Largest coordinate a fitted point may have, mm: far beyond any imaging
+/// volume, small enough that no squared distance overflows.
+pub const MAX_COORDINATE_MM: f64 = 1e5;
+
+/// Validated points: finite and in range, consecutive duplicates dropped,
+/// ordered.
 fn clean_points(points: &[[f64; 3]]) -> Result<(Vec<Vector3<f64>>, usize), ShapeError> {
     let mut clean: Vec<Vector3<f64>> = Vec::with_capacity(points.len());
     let mut duplicates = 0;
     for (index, p) in points.iter().enumerate() {
         if !p.iter().all(|x| x.is_finite()) {
             return Err(ShapeError::NotFinite { index });
+        }
+        if let Some(&value_mm) = p.iter().find(|x| x.abs() > MAX_COORDINATE_MM) {
+            return Err(ShapeError::OutOfRange {
+                index,
+                value_mm,
+                max_mm: MAX_COORDINATE_MM,
+            });
         }
         let v = Vector3::new(p[0], p[1], p[2]);
         if clean

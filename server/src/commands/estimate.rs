@@ -5,8 +5,10 @@ use crate::args::{parse_friction, parse_tip_curve, PortArgs};
 use crate::inputs;
 use clap::Args;
 use estimators::estimate::balance::BalanceOptions;
+use estimators::estimate::guard::{FrameGuard, Rejection};
 use estimators::estimate::icord_published::{self, PublishedIcordOptions};
 use estimators::estimate::ifem_published::{self, PublishedIfemOptions};
+use estimators::estimate::safe_output::{Measurement, SafeForce, SafeOutput};
 use estimators::estimate::session::{PortSource, Session, SessionMethod};
 use estimators::estimate::{steerable, Contact, ForceEstimate};
 use estimators::shape::{self, FitOptions};
@@ -142,6 +144,10 @@ struct EstimateLine {
     /// Set for labelled reproductions of the thesis (the -published methods).
     #[serde(skip_serializing_if = "Option::is_none")]
     reproduction: Option<&'static str>,
+    /// The frame's points were listed from the tip and read turned around.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    reversed: bool,
+    rendered: RenderedLine,
 }
 
 #[derive(Debug, Serialize)]
@@ -150,13 +156,49 @@ struct InvalidLine {
     valid: bool,
     method: &'static str,
     reason: String,
+    rendered: RenderedLine,
+}
+
+/// What the live pipeline would render in the hand after this frame
+/// (`estimators::estimate::safe_output`).
+#[derive(Debug, Serialize)]
+struct RenderedLine {
+    /// N
+    insertion_force: f64,
+    /// N, signed
+    axial_force: f64,
+    /// N, 1 sigma
+    uncertainty: f64,
+    /// tracking, held, decaying or no_estimate
+    state: &'static str,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    reason: Option<String>,
+}
+
+impl From<SafeForce> for RenderedLine {
+    fn from(f: SafeForce) -> RenderedLine {
+        RenderedLine {
+            insertion_force: f.insertion_force_n,
+            axial_force: f.axial_force_n,
+            uncertainty: f.sigma_n,
+            state: f.state.as_str(),
+            reason: f.reason,
+        }
+    }
 }
 
 fn v3(v: &nalgebra::Vector3<f64>) -> [f64; 3] {
     [0, 1, 2].map(|k| (v[k] * 1e6).round() / 1e6)
 }
 
-fn line(t: f64, method: &'static str, e: &ForceEstimate, elapsed_ms: f64) -> EstimateLine {
+fn line(
+    t: f64,
+    method: &'static str,
+    e: &ForceEstimate,
+    elapsed_ms: f64,
+    reversed: bool,
+    rendered: SafeForce,
+) -> EstimateLine {
     EstimateLine {
         t,
         valid: true,
@@ -180,6 +222,8 @@ fn line(t: f64, method: &'static str, e: &ForceEstimate, elapsed_ms: f64) -> Est
         uncertainty: e.uncertainty_n,
         elapsed_ms,
         reproduction: reproduction_note(method),
+        reversed,
+        rendered: rendered.into(),
     }
 }
 
@@ -281,15 +325,23 @@ pub fn run(args: EstimateArgs) -> Result<(), String> {
         );
     }
     let mut port_settled = false;
+    let mut guard = FrameGuard::new();
+    let mut output = SafeOutput::default();
     inputs::stream_frames(&args.input, |frame| {
         let started = Instant::now();
-        let invalid = |reason: String| {
+        let mut invalid = |reason: String| {
+            let rendered = output.update(frame.t_s, Measurement::Rejected(reason.clone()));
             OutputLine::Invalid(InvalidLine {
                 t: frame.t_s,
                 valid: false,
                 method,
                 reason,
+                rendered: rendered.into(),
             })
+        };
+        let admitted = match guard.admit(frame.t_s, &frame.points_mm) {
+            Ok(admitted) => admitted,
+            Err(e) => return invalid(e.to_string()),
         };
         let fit_options = FitOptions {
             inserted_length_mm: frame.inserted_length_mm,
@@ -297,9 +349,9 @@ pub fn run(args: EstimateArgs) -> Result<(), String> {
             min_bend_radius_mm: Some(catheter.outer_diameter_mm),
             ..FitOptions::default()
         };
-        let shape = match shape::fit(&frame.points_mm, &fit_options) {
+        let shape = match shape::fit(&admitted.points_mm, &fit_options) {
             Ok(shape) => shape,
-            Err(e) => return invalid(format!("shape: {e}")),
+            Err(e) => return invalid(Rejection::Shape(e).to_string()),
         };
         previous_degree = shape.bezier_degree().or(previous_degree);
         let estimate = match (method, frame.tip_moment_nmm) {
@@ -321,9 +373,27 @@ pub fn run(args: EstimateArgs) -> Result<(), String> {
                 frame.inserted_length_mm,
             ),
         };
+        if let Err(e) = FrameGuard::check_estimate(&estimate) {
+            return invalid(e.to_string());
+        }
         let elapsed_ms = started.elapsed().as_secs_f64() * 1e3;
         report_port_pool(&session, frame.t_s, &mut port_settled);
-        OutputLine::Estimated(Box::new(line(frame.t_s, method, &estimate, elapsed_ms)))
+        let rendered = output.update(
+            frame.t_s,
+            Measurement::Estimate {
+                insertion_force_n: estimate.insertion_force_n,
+                axial_force_n: estimate.axial_force_n,
+                sigma_n: estimate.uncertainty_n,
+            },
+        );
+        OutputLine::Estimated(Box::new(line(
+            frame.t_s,
+            method,
+            &estimate,
+            elapsed_ms,
+            admitted.reversed,
+            rendered,
+        )))
     })
 }
 

@@ -378,6 +378,7 @@ async fn serve(
         pipeline = pipeline.with_port(prior);
     }
     let (mut pipeline, _operated) = plugins.attach(pipeline);
+    let estimates = pipeline.estimates();
     let (snapshot_tx, snapshot_rx) = watch::channel(Arc::new(pipeline.publish(started)));
     let (reading_tx, reading_rx) = watch::channel(None);
     sensor.spawn(reading_tx);
@@ -388,6 +389,7 @@ async fn serve(
         devices,
         catheter: info,
         snapshots: snapshot_rx,
+        estimates,
         robot: robot_controls,
     };
     let app = app::router(state, &args.static_dir);

@@ -1,0 +1,355 @@
+//! The force the surgeon's hand and the robot's interlock act on, made from
+//! the per-frame estimates: a causal Kalman filter of the insertion and axial
+//! force (a random walk) whose innovation tells a real change from a bad
+//! frame. A frame outside the innovation gate, or without an estimate, holds
+//! the output; a hold longer than `hold_s` decays it to zero. A change seen
+//! by `confirm_frames` consecutive frames that agree with one another is real
+//! (stick-slip) and is taken; the filter itself is causal, without lag
+//! beyond its gain's smoothing.
+
+/// How the output follows the estimates.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SafeOutputOptions {
+    /// Random-walk intensity of the true force, N/sqrt(s).
+    pub process_n_per_sqrt_s: f64,
+    /// Floor of a frame's 1-sigma, N: no estimator's own is taken tighter.
+    pub measurement_floor_n: f64,
+    /// Innovation gate, in sigma of the innovation.
+    pub gate_sigma: f64,
+    /// Consecutive gated frames, agreeing with one another, that are a real
+    /// change (and frames that start the output).
+    pub confirm_frames: usize,
+    /// How long a held output stays at its value, s.
+    pub hold_s: f64,
+    /// Time constant of the decay to zero after the hold, s.
+    pub decay_tau_s: f64,
+}
+
+impl Default for SafeOutputOptions {
+    fn default() -> SafeOutputOptions {
+        SafeOutputOptions {
+            process_n_per_sqrt_s: 0.5,
+            measurement_floor_n: 0.05,
+            gate_sigma: 4.0,
+            confirm_frames: 3,
+            hold_s: 0.25,
+            decay_tau_s: 0.5,
+        }
+    }
+}
+
+/// What the output is doing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum OutputState {
+    /// Following the estimates.
+    Tracking,
+    /// At the last trusted value: the newest frame was not trusted.
+    Held,
+    /// Decaying to zero: no frame trusted for longer than the hold.
+    Decaying,
+    /// No trusted estimate yet (or since a decay): zero.
+    NoEstimate,
+}
+
+impl OutputState {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            OutputState::Tracking => "tracking",
+            OutputState::Held => "held",
+            OutputState::Decaying => "decaying",
+            OutputState::NoEstimate => "no_estimate",
+        }
+    }
+}
+
+/// One frame's estimate as the output takes it.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Measurement {
+    /// Forces in N, the estimator's 1-sigma of the insertion force if any.
+    Estimate {
+        insertion_force_n: f64,
+        axial_force_n: f64,
+        sigma_n: Option<f64>,
+    },
+    /// No estimate, and why.
+    Rejected(String),
+}
+
+/// The output after one frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SafeForce {
+    pub insertion_force_n: f64,
+    pub axial_force_n: f64,
+    /// 1-sigma of the output's insertion force, N.
+    pub sigma_n: f64,
+    pub state: OutputState,
+    /// Why the output is not tracking (the frame's rejection or the gate).
+    pub reason: Option<String>,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Track {
+    t_s: f64,
+    /// Insertion and axial force, N.
+    x_n: [f64; 2],
+    /// Variance of the insertion force, N^2.
+    p_n2: f64,
+    last_trusted_t_s: f64,
+}
+
+/// A gated or starting frame: time, forces, variance.
+type Pending = (f64, [f64; 2], f64);
+
+/// The filter with its state.
+#[derive(Debug, Clone, Default)]
+pub struct SafeOutput {
+    pub options: SafeOutputOptions,
+    track: Option<Track>,
+    pending: Vec<Pending>,
+}
+
+impl SafeOutput {
+    pub fn new(options: SafeOutputOptions) -> SafeOutput {
+        SafeOutput {
+            options,
+            track: None,
+            pending: Vec::new(),
+        }
+    }
+
+    /// Takes the frame at `t_s` (s; frames in time order) and gives the
+    /// output.
+    pub fn update(&mut self, t_s: f64, measurement: Measurement) -> SafeForce {
+        let o = self.options;
+        let q2 = o.process_n_per_sqrt_s * o.process_n_per_sqrt_s;
+        if let Some(track) = &mut self.track {
+            track.p_n2 += q2 * (t_s - track.t_s).max(0.0);
+            track.t_s = t_s;
+        }
+        let reason = match measurement {
+            Measurement::Rejected(reason) => {
+                self.pending.clear();
+                reason
+            }
+            Measurement::Estimate {
+                insertion_force_n,
+                axial_force_n,
+                sigma_n,
+            } => {
+                let z = [insertion_force_n, axial_force_n];
+                let r = sigma_n.unwrap_or(0.0).max(o.measurement_floor_n).powi(2);
+                match self.track.as_mut() {
+                    Some(track) => {
+                        let s = track.p_n2 + r;
+                        let worst = (z[0] - track.x_n[0]).abs().max((z[1] - track.x_n[1]).abs());
+                        let k_sigma = worst / s.sqrt();
+                        if k_sigma <= o.gate_sigma {
+                            let gain = track.p_n2 / s;
+                            for (x, z) in track.x_n.iter_mut().zip(z) {
+                                *x += gain * (z - *x);
+                            }
+                            track.p_n2 *= 1.0 - gain;
+                            track.last_trusted_t_s = t_s;
+                            self.pending.clear();
+                            return self.tracking();
+                        }
+                        if self.confirm(t_s, z, r) {
+                            return self.tracking();
+                        }
+                        format!(
+                            "a jump of {worst:.2} N from the output ({k_sigma:.1} sigma) not yet \
+                             seen by {} frames",
+                            o.confirm_frames
+                        )
+                    }
+                    None => {
+                        if self.confirm(t_s, z, r) {
+                            return self.tracking();
+                        }
+                        format!(
+                            "starting: {} of {} agreeing frames",
+                            self.pending.len(),
+                            o.confirm_frames
+                        )
+                    }
+                }
+            }
+        };
+        self.holding(t_s, reason)
+    }
+
+    /// Adds a frame the track does not explain; when the last
+    /// `confirm_frames` agree with one another, the track starts again at
+    /// the newest (true).
+    fn confirm(&mut self, t_s: f64, z: [f64; 2], r: f64) -> bool {
+        let o = self.options;
+        let q2 = o.process_n_per_sqrt_s * o.process_n_per_sqrt_s;
+        let agrees = self.pending.last().is_none_or(|&(t, x, p)| {
+            let s = p + r + q2 * (t_s - t).max(0.0);
+            (z[0] - x[0]).abs().max((z[1] - x[1]).abs()) <= o.gate_sigma * s.sqrt()
+        });
+        if !agrees {
+            self.pending.clear();
+        }
+        self.pending.push((t_s, z, r));
+        if self.pending.len() < o.confirm_frames.max(1) {
+            return false;
+        }
+        self.track = Some(Track {
+            t_s,
+            x_n: z,
+            p_n2: r,
+            last_trusted_t_s: t_s,
+        });
+        self.pending.clear();
+        true
+    }
+
+    fn tracking(&self) -> SafeForce {
+        let track = self.track.expect("tracking has a track");
+        SafeForce {
+            insertion_force_n: track.x_n[0],
+            axial_force_n: track.x_n[1],
+            sigma_n: track.p_n2.sqrt(),
+            state: OutputState::Tracking,
+            reason: None,
+        }
+    }
+
+    /// The output while the newest frame is not trusted: held, then
+    /// decaying; once decayed to a hundredth the track is dropped, and the
+    /// output starts again only from agreeing frames.
+    fn holding(&mut self, t_s: f64, reason: String) -> SafeForce {
+        let o = self.options;
+        let Some(track) = self.track else {
+            return SafeForce {
+                insertion_force_n: 0.0,
+                axial_force_n: 0.0,
+                sigma_n: 0.0,
+                state: OutputState::NoEstimate,
+                reason: Some(reason),
+            };
+        };
+        let age_s = t_s - track.last_trusted_t_s;
+        let (scale, state) = if age_s <= o.hold_s {
+            (1.0, OutputState::Held)
+        } else {
+            let scale = (-(age_s - o.hold_s) / o.decay_tau_s).exp();
+            if scale < 0.01 {
+                self.track = None;
+                return self.holding(t_s, reason);
+            }
+            (scale, OutputState::Decaying)
+        };
+        SafeForce {
+            insertion_force_n: scale * track.x_n[0],
+            axial_force_n: scale * track.x_n[1],
+            sigma_n: track.p_n2.sqrt(),
+            state,
+            reason: Some(reason),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const DT: f64 = 1.0 / 30.0;
+
+    fn estimate(force_n: f64) -> Measurement {
+        Measurement::Estimate {
+            insertion_force_n: force_n,
+            axial_force_n: force_n,
+            sigma_n: Some(0.02),
+        }
+    }
+
+    /// A slow ramp with one frame 5 N off: the output never leaves the
+    /// ramp by more than the noise, and says it held.
+    #[test]
+    fn a_spike_frame_is_held_over_not_rendered() {
+        let mut out = SafeOutput::default();
+        let mut held = 0;
+        for k in 0..90 {
+            let t = k as f64 * DT;
+            let truth = 0.5 + 0.2 * t;
+            let z = if k == 45 { truth + 5.0 } else { truth };
+            let y = out.update(t, estimate(z));
+            if k >= 3 {
+                assert!(
+                    (y.insertion_force_n - truth).abs() < 0.05,
+                    "frame {k}: {y:?}"
+                );
+            }
+            if y.state == OutputState::Held {
+                held += 1;
+                assert!(y.reason.as_deref().unwrap().contains("jump of"), "{y:?}");
+            }
+        }
+        assert_eq!(held, 1);
+    }
+
+    /// Stick-slip: a real step is taken after `confirm_frames` frames.
+    #[test]
+    fn a_step_seen_by_consecutive_frames_is_taken() {
+        let mut out = SafeOutput::default();
+        let mut taken_at = None;
+        for k in 0..30 {
+            let z = if k < 10 { 0.4 } else { 1.4 };
+            let y = out.update(k as f64 * DT, estimate(z));
+            if k >= 10 && taken_at.is_none() && (y.insertion_force_n - 1.4).abs() < 1e-9 {
+                taken_at = Some(k);
+            }
+            if k >= 10 && taken_at.is_none() {
+                assert!((y.insertion_force_n - 0.4).abs() < 0.01, "{y:?}");
+            }
+        }
+        assert_eq!(
+            taken_at,
+            Some(10 + SafeOutputOptions::default().confirm_frames - 1)
+        );
+    }
+
+    /// Without trusted frames the output holds, then decays smoothly to
+    /// zero, and starts again only from agreeing frames.
+    #[test]
+    fn invalid_frames_hold_then_decay_without_a_jump() {
+        let mut out = SafeOutput::default();
+        for k in 0..10 {
+            out.update(k as f64 * DT, estimate(1.0));
+        }
+        let mut previous = 1.0;
+        let mut states = vec![];
+        for k in 10..100 {
+            let y = out.update(k as f64 * DT, Measurement::Rejected("shape: kinked".into()));
+            assert!(y.insertion_force_n <= previous + 1e-12, "{y:?}");
+            assert!(
+                previous - y.insertion_force_n < 0.1,
+                "a drop of more than 0.1 N a frame"
+            );
+            assert_eq!(y.reason.as_deref(), Some("shape: kinked"));
+            previous = y.insertion_force_n;
+            states.push(y.state);
+        }
+        assert_eq!(states[0], OutputState::Held);
+        assert!(states.contains(&OutputState::Decaying));
+        assert_eq!(*states.last().unwrap(), OutputState::NoEstimate);
+        assert_eq!(previous, 0.0);
+        // One frame alone does not restart the output.
+        let y = out.update(100.0 * DT, estimate(6.0));
+        assert_eq!(y.state, OutputState::NoEstimate);
+        assert_eq!(y.insertion_force_n, 0.0);
+    }
+
+    /// Alternating wild frames never agree: no output starts from them.
+    #[test]
+    fn disagreeing_frames_never_start_the_output() {
+        let mut out = SafeOutput::default();
+        for k in 0..30 {
+            let z = if k % 2 == 0 { 0.2 } else { 6.0 };
+            let y = out.update(k as f64 * DT, estimate(z));
+            assert_eq!(y.state, OutputState::NoEstimate, "frame {k}");
+        }
+    }
+}
