@@ -179,6 +179,32 @@ fn records_frames_truth_reference_images_and_a_plot_that_agree() {
         );
         assert!(error <= mae_at_most, "MAE {error} N {flags:?}");
     }
+    // `--run` reads the run as `serve --rig` would: the catheter, its tip
+    // curve and the phantom's friction from run.json; the same estimates
+    // as those given by hand.
+    let strip = |out: &std::process::Output| -> Vec<serde_json::Value> {
+        json_lines(&out.stdout)
+            .into_iter()
+            .map(|mut line| {
+                line.as_object_mut().unwrap().remove("elapsed_ms");
+                line
+            })
+            .collect()
+    };
+    let by_run = run_cathsense(&["estimate", "--run", out.to_str().unwrap()]);
+    e2e::assert_success(&by_run);
+    let by_hand = run_cathsense(&[
+        "estimate",
+        "--catheter",
+        "runway-6fr",
+        "--tip-curve",
+        "30,60",
+        "--friction",
+        mu.as_str(),
+        "--input",
+        frames_path.to_str().unwrap(),
+    ]);
+    assert_eq!(strip(&by_run), strip(&by_hand));
     // Same seed, same run.
     let again = dir.path().join("again");
     simulate(&again, false);

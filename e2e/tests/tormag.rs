@@ -66,16 +66,18 @@ fn models_the_ring_beside_table_7_6_and_names_bad_fields() {
     assert_eq!(one["mu_d"], 0.5);
     assert!(one.get("measured_torque_mNm").is_none(), "{one}");
 
-    for (args, field) in [
-        (vec!["--separation", "30"], "--separation"),
-        (vec!["--mre", "mre30"], "--mre"),
-        (vec!["--mu-r", "0.5"], "--mu-r"),
-        (vec!["--mu-d", "-1"], "--mu-d"),
+    // A value outside the closed set is a usage error (2, with the
+    // values); a value out of range, a run error (1).
+    for (args, field, code) in [
+        (vec!["--separation", "30"], "--separation", 1),
+        (vec!["--mre", "mre30"], "--mre", 2),
+        (vec!["--mu-r", "0.5"], "--mu-r", 1),
+        (vec!["--mu-d", "-1"], "--mu-d", 1),
     ] {
         let mut all = vec!["tormag", "model"];
         all.extend(args);
         let out = run_cathsense(&all);
-        assert_eq!(out.status.code(), Some(1));
+        assert_eq!(out.status.code(), Some(code), "{all:?}");
         let e = String::from_utf8_lossy(&out.stderr);
         assert!(e.contains(field), "{e}");
     }

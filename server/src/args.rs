@@ -15,7 +15,7 @@ pub fn parse_friction(text: &str) -> Result<f64, String> {
 }
 
 /// A calibrated port pose (`estimate`, `serve`).
-#[derive(Debug, Clone, PartialEq, clap::Args)]
+#[derive(Debug, Clone, Default, PartialEq, clap::Args)]
 pub struct PortArgs {
     /// The port's calibrated pose (balance), "X,Y,Z,TX,TY,TZ": its position
     /// (mm, world frame) and the catheter's tangent there (any length), an

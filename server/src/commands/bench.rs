@@ -28,6 +28,9 @@ use std::time::Instant;
 pub enum BenchTarget {
     /// The force estimators.
     Estimators,
+    /// `simulate` runs (`--run DIR`, repeatable) estimated as `estimate
+    /// --run` does, against their truth.
+    Runs,
 }
 
 #[derive(Debug, Clone, Args)]
@@ -64,6 +67,18 @@ pub struct BenchArgs {
     /// costs minutes per frame; 0 leaves it out).
     #[arg(long, default_value_t = 0, value_name = "N")]
     pub published_ifem: usize,
+    /// `bench runs`: a `cathsense simulate` output directory (repeatable).
+    #[arg(long = "run", value_name = "DIR")]
+    pub runs: Vec<PathBuf>,
+    /// `bench runs`: the methods, comma-separated.
+    #[arg(
+        long,
+        value_enum,
+        value_delimiter = ',',
+        default_value = "balance",
+        value_name = "METHOD,..."
+    )]
+    pub methods: Vec<super::estimate::Method>,
 }
 
 /// Accuracy and latency of one method on one case set.
@@ -296,6 +311,9 @@ fn sample_cases(
 }
 
 pub fn run(args: BenchArgs) -> Result<(), String> {
+    if args.target == BenchTarget::Runs {
+        return super::bench_runs::run(&args.runs, &args.methods, args.json);
+    }
     let runway = Catheter::builtin(estimators::catheter::RUNWAY_6FR).map_err(|e| e.to_string())?;
     let ei = runway.bending_stiffness_nmm2();
     let balance_options = BalanceOptions::new(ei, runway.stiffness_rel_uncertainty);

@@ -4,11 +4,12 @@
 use crate::args::{parse_friction, parse_tip_curve, PortArgs};
 use crate::inputs;
 use clap::Args;
+use devices::input::Frame;
 use estimators::estimate::balance::BalanceOptions;
 use estimators::estimate::guard::{FrameGuard, Rejection};
 use estimators::estimate::icord_published::{self, PublishedIcordOptions};
 use estimators::estimate::ifem_published::{self, PublishedIfemOptions};
-use estimators::estimate::safe_output::{Measurement, SafeForce, SafeOutput};
+use estimators::estimate::safe_output::{Measurement, OutputState, SafeForce, SafeOutput};
 use estimators::estimate::session::{PortSource, Session, SessionMethod};
 use estimators::estimate::{steerable, Contact, ForceEstimate};
 use estimators::shape::{self, FitOptions};
@@ -65,6 +66,64 @@ pub struct EstimateArgs {
     /// Frames JSON Lines file, or - for standard input.
     #[arg(long, default_value = "-", value_name = "FILE|-")]
     pub input: String,
+    /// A `simulate` run: estimates DIR/frames.jsonl with what the live
+    /// pipeline knows on the rig (the catheter, its tip curve and the
+    /// declared friction of the catheter and phantom pair, from
+    /// DIR/run.json), never the run's truth.
+    #[arg(
+        long,
+        value_name = "DIR",
+        conflicts_with_all = ["input", "catheter", "tip_curve", "friction"]
+    )]
+    pub run: Option<std::path::PathBuf>,
+}
+
+/// What `--run DIR` takes from DIR/run.json: the catheter id, the tip curve
+/// and the kinetic friction coefficient; the frames file.
+fn apply_run(args: &mut EstimateArgs, dir: &std::path::Path) -> Result<(), String> {
+    let path = dir.join("run.json");
+    let name = path.display().to_string();
+    let text = std::fs::read_to_string(&path).map_err(|e| format!("{name}: cannot read: {e}"))?;
+    let run: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| format!("{name}: malformed JSON: {e}"))?;
+    let field = |pointer: &str| {
+        run.pointer(pointer).ok_or_else(|| {
+            format!(
+                "{name}: missing {}",
+                pointer.trim_start_matches('/').replace('/', ".")
+            )
+        })
+    };
+    let number = |pointer: &str| {
+        field(pointer)?
+            .as_f64()
+            .filter(|x| x.is_finite())
+            .ok_or_else(|| {
+                format!(
+                    "{name}: {} must be a number",
+                    pointer.trim_start_matches('/').replace('/', ".")
+                )
+            })
+    };
+    args.catheter = field("/catheter/id")?
+        .as_str()
+        .ok_or_else(|| format!("{name}: catheter.id must be a string"))?
+        .to_string();
+    args.tip_curve = match run.pointer("/simulation/tip_curve") {
+        None | Some(serde_json::Value::Null) => None,
+        Some(_) => Some(
+            parse_tip_curve(&format!(
+                "{},{}",
+                number("/simulation/tip_curve/length_mm")?,
+                number("/simulation/tip_curve/angle_deg")?
+            ))
+            .map_err(|e| format!("{name}: simulation.tip_curve: {e}"))?,
+        ),
+    };
+    args.friction = parse_friction(&number("/simulation/friction/mu_kinetic")?.to_string())
+        .map_err(|e| format!("{name}: simulation.friction.mu_kinetic: {e}"))?;
+    args.input = dir.join("frames.jsonl").display().to_string();
+    Ok(())
 }
 
 /// The force estimators `estimate` runs.
@@ -119,7 +178,7 @@ struct ContactLine {
 }
 
 #[derive(Debug, Serialize)]
-struct EstimateLine {
+pub(crate) struct EstimateLine {
     t: f64,
     valid: bool,
     method: &'static str,
@@ -151,7 +210,7 @@ struct EstimateLine {
 }
 
 #[derive(Debug, Serialize)]
-struct InvalidLine {
+pub(crate) struct InvalidLine {
     t: f64,
     valid: bool,
     method: &'static str,
@@ -289,84 +348,145 @@ fn estimate_steerable(shape: &shape::Shape, ei_nmm2: f64, tip_moment_nmm: f64) -
 /// One output line: an estimate or the reason there is none.
 #[derive(Debug, Serialize)]
 #[serde(untagged)]
-enum OutputLine {
+pub(crate) enum OutputLine {
     Estimated(Box<EstimateLine>),
     Invalid(InvalidLine),
 }
 
-pub fn run(args: EstimateArgs) -> Result<(), String> {
-    let method = args.method.as_str();
-    if let Some(note) = reproduction_note(method) {
-        eprintln!("cathsense: {method}: {note}");
+impl OutputLine {
+    /// The frame's own insertion force and its 1-sigma, N, if estimated.
+    pub(crate) fn estimate_n(&self) -> Option<(f64, Option<f64>)> {
+        match self {
+            OutputLine::Estimated(line) => Some((line.insertion_force, line.uncertainty)),
+            OutputLine::Invalid(_) => None,
+        }
     }
-    let catheter = inputs::load_catheter(&args.catheter)?;
-    let options = BalanceOptions::new(
-        catheter.bending_stiffness_nmm2(),
-        catheter.stiffness_rel_uncertainty,
-    );
-    let mut previous_degree = None;
-    let session_method = match method {
-        "icord" => SessionMethod::Icord,
-        "ifem" => SessionMethod::Ifem,
-        _ => SessionMethod::Balance,
-    };
-    let mut session = Session::new(session_method, options.ei_nmm2, options.ei_rel_uncertainty);
-    session.friction_mu = (args.friction > 0.0).then_some(args.friction);
-    session.port_source = match args.port.prior() {
-        Some(prior) => PortSource::Calibrated(prior),
-        None if args.pool_port => PortSource::Pooled,
-        None => PortSource::Free,
-    };
-    session.balance.tip_curve = args.tip_curve;
-    if args.pool_port && args.tip_curve.is_some() && method == "balance" {
+
+    /// The rendered insertion force and its 1-sigma, N, unless there is no
+    /// output yet.
+    pub(crate) fn rendered_n(&self) -> Option<(f64, f64)> {
+        let rendered = match self {
+            OutputLine::Estimated(line) => &line.rendered,
+            OutputLine::Invalid(line) => &line.rendered,
+        };
+        (rendered.state != OutputState::NoEstimate.as_str())
+            .then_some((rendered.insertion_force, rendered.uncertainty))
+    }
+}
+
+/// `--run DIR` resolved into the arguments it stands for (said on stderr).
+pub(crate) fn resolve_run(args: &mut EstimateArgs) -> Result<(), String> {
+    if let Some(dir) = args.run.clone() {
+        apply_run(args, &dir)?;
         eprintln!(
-            "cathsense: --pool-port: a pre-curved tip is measured against the fit from s_min, \
-             its frames give the pool nothing: they are read with the port free"
+            "cathsense: {}: catheter {}, tip curve {}, friction {}",
+            dir.display(),
+            args.catheter,
+            args.tip_curve.map_or("none".into(), |c| format!(
+                "{} mm, {} deg",
+                c.length_mm, c.angle_deg
+            )),
+            args.friction
         );
     }
-    let mut port_settled = false;
-    let mut guard = FrameGuard::new();
-    let mut output = SafeOutput::default();
-    inputs::stream_frames(&args.input, |frame| {
-        let started = Instant::now();
-        let mut invalid = |reason: String| {
-            let rendered = output.update(frame.t_s, Measurement::Rejected(reason.clone()));
-            OutputLine::Invalid(InvalidLine {
-                t: frame.t_s,
-                valid: false,
-                method,
-                reason,
-                rendered: rendered.into(),
-            })
+    Ok(())
+}
+
+/// Frames in, one output line each: the guard, the fit, the method (with
+/// its session history), the plausibility check and the safe output, as
+/// the live pipeline runs them.
+pub(crate) struct FrameEstimator {
+    method: &'static str,
+    catheter: estimators::catheter::Catheter,
+    ei_nmm2: f64,
+    session: Session,
+    guard: FrameGuard,
+    output: SafeOutput,
+    previous_degree: Option<usize>,
+    port_settled: bool,
+}
+
+impl FrameEstimator {
+    pub(crate) fn new(args: &EstimateArgs) -> Result<FrameEstimator, String> {
+        let method = args.method.as_str();
+        let catheter = inputs::load_catheter(&args.catheter)?;
+        let options = BalanceOptions::new(
+            catheter.bending_stiffness_nmm2(),
+            catheter.stiffness_rel_uncertainty,
+        );
+        let session_method = match method {
+            "icord" => SessionMethod::Icord,
+            "ifem" => SessionMethod::Ifem,
+            _ => SessionMethod::Balance,
         };
-        let admitted = match guard.admit(frame.t_s, &frame.points_mm) {
+        let mut session = Session::new(session_method, options.ei_nmm2, options.ei_rel_uncertainty);
+        session.friction_mu = (args.friction > 0.0).then_some(args.friction);
+        session.port_source = match args.port.prior() {
+            Some(prior) => PortSource::Calibrated(prior),
+            None if args.pool_port => PortSource::Pooled,
+            None => PortSource::Free,
+        };
+        session.balance.tip_curve = args.tip_curve;
+        Ok(FrameEstimator {
+            method,
+            catheter,
+            ei_nmm2: options.ei_nmm2,
+            session,
+            guard: FrameGuard::new(),
+            output: SafeOutput::default(),
+            previous_degree: None,
+            port_settled: false,
+        })
+    }
+
+    fn invalid(&mut self, t_s: f64, reason: String) -> OutputLine {
+        let rendered = self
+            .output
+            .update(t_s, Measurement::Rejected(reason.clone()));
+        OutputLine::Invalid(InvalidLine {
+            t: t_s,
+            valid: false,
+            method: self.method,
+            reason,
+            rendered: rendered.into(),
+        })
+    }
+
+    pub(crate) fn frame(&mut self, frame: &Frame) -> OutputLine {
+        let started = Instant::now();
+        let method = self.method;
+        let admitted = match self.guard.admit(frame.t_s, &frame.points_mm) {
             Ok(admitted) => admitted,
-            Err(e) => return invalid(e.to_string()),
+            Err(e) => return self.invalid(frame.t_s, e.to_string()),
         };
         let fit_options = FitOptions {
             inserted_length_mm: frame.inserted_length_mm,
-            previous_degree,
-            min_bend_radius_mm: Some(catheter.outer_diameter_mm),
+            previous_degree: self.previous_degree,
+            min_bend_radius_mm: Some(self.catheter.outer_diameter_mm),
             ..FitOptions::default()
         };
         let shape = match shape::fit(&admitted.points_mm, &fit_options) {
             Ok(shape) => shape,
-            Err(e) => return invalid(Rejection::Shape(e).to_string()),
+            Err(e) => return self.invalid(frame.t_s, Rejection::Shape(e).to_string()),
         };
-        previous_degree = shape.bezier_degree().or(previous_degree);
+        self.previous_degree = shape.bezier_degree().or(self.previous_degree);
+        let ei_nmm2 = self.ei_nmm2;
         let estimate = match (method, frame.tip_moment_nmm) {
             ("steerable", None) => {
-                return invalid("steerable needs the frame's tip_moment (N*mm)".into())
+                return self.invalid(
+                    frame.t_s,
+                    "steerable needs the frame's tip_moment (N*mm)".into(),
+                )
             }
-            ("steerable", Some(m)) => estimate_steerable(&shape, options.ei_nmm2, m),
+            ("steerable", Some(m)) => estimate_steerable(&shape, ei_nmm2, m),
             ("icord-published", _) => {
-                icord_published::estimate(&shape, &PublishedIcordOptions::new(options.ei_nmm2))
+                icord_published::estimate(&shape, &PublishedIcordOptions::new(ei_nmm2))
             }
             ("ifem-published", _) => {
-                ifem_published::estimate(&shape, &PublishedIfemOptions::new(options.ei_nmm2))
+                ifem_published::estimate(&shape, &PublishedIfemOptions::new(ei_nmm2))
             }
             // balance, icord, ifem: with their history.
-            (_, tip_moment) => session.estimate(
+            (_, tip_moment) => self.session.estimate(
                 &shape,
                 frame.t_s,
                 tip_moment.map(|m| bending_plane(&shape).normal * m),
@@ -374,11 +494,11 @@ pub fn run(args: EstimateArgs) -> Result<(), String> {
             ),
         };
         if let Err(e) = FrameGuard::check_estimate(&estimate) {
-            return invalid(e.to_string());
+            return self.invalid(frame.t_s, e.to_string());
         }
         let elapsed_ms = started.elapsed().as_secs_f64() * 1e3;
-        report_port_pool(&session, frame.t_s, &mut port_settled);
-        let rendered = output.update(
+        report_port_pool(&self.session, frame.t_s, &mut self.port_settled);
+        let rendered = self.output.update(
             frame.t_s,
             Measurement::Estimate {
                 insertion_force_n: estimate.insertion_force_n,
@@ -394,7 +514,23 @@ pub fn run(args: EstimateArgs) -> Result<(), String> {
             admitted.reversed,
             rendered,
         )))
-    })
+    }
+}
+
+pub fn run(mut args: EstimateArgs) -> Result<(), String> {
+    resolve_run(&mut args)?;
+    let method = args.method.as_str();
+    if let Some(note) = reproduction_note(method) {
+        eprintln!("cathsense: {method}: {note}");
+    }
+    if args.pool_port && args.tip_curve.is_some() && method == "balance" {
+        eprintln!(
+            "cathsense: --pool-port: a pre-curved tip is measured against the fit from s_min, \
+             its frames give the pool nothing: they are read with the port free"
+        );
+    }
+    let mut estimator = FrameEstimator::new(&args)?;
+    inputs::stream_frames(&args.input, |frame| estimator.frame(frame))
 }
 
 /// Says on stderr when a pooled port settles (its pose, and from when it

@@ -2,6 +2,7 @@
 //! run.
 
 pub mod bench;
+pub mod bench_runs;
 pub mod calibrate;
 pub mod catheter;
 pub mod estimate;

@@ -1,0 +1,196 @@
+//! `cathsense bench runs --run DIR...`: each `simulate` run estimated as
+//! `estimate --run DIR` does (what the live pipeline knows, never the
+//! truth), then scored against the run's truth: the frames' own estimates
+//! and the force the hand would feel (the safe output), with the share of
+//! errors within two reported sigma.
+
+use super::estimate::{resolve_run, EstimateArgs, FrameEstimator, Method};
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+
+/// Error statistics of one force series against the truth, N.
+#[derive(Debug, Clone, Serialize)]
+pub struct ErrorStats {
+    pub count: usize,
+    pub mae_n: f64,
+    pub p95_n: f64,
+    pub max_n: f64,
+    /// Frames whose force is more than 0.5 N above the truth.
+    pub above_truth_by_half_newton: usize,
+    /// Share of errors within 2 sigma of the reported uncertainty (None:
+    /// the series reports none).
+    pub within_2_sigma: Option<f64>,
+}
+
+/// One method on one run.
+#[derive(Debug, Serialize)]
+pub struct RunReport {
+    pub run: String,
+    pub scenario: String,
+    pub seed: Option<u64>,
+    pub method: &'static str,
+    pub frames: usize,
+    /// Frames the method gave no estimate for.
+    pub invalid: usize,
+    /// Each frame's own estimate.
+    pub frame_estimate: ErrorStats,
+    /// The safe output (what the hand feels), over frames it renders.
+    pub rendered: ErrorStats,
+}
+
+fn stats(errors_and_sigma: &[(f64, f64, Option<f64>)]) -> ErrorStats {
+    let mut errors: Vec<f64> = errors_and_sigma.iter().map(|e| e.0.abs()).collect();
+    errors.sort_by(f64::total_cmp);
+    let count = errors.len();
+    let at = |q: f64| errors.get(((q * count as f64) as usize).min(count.saturating_sub(1)));
+    let with_sigma: Vec<(f64, f64)> = errors_and_sigma
+        .iter()
+        .filter_map(|&(e, _, s)| Some((e.abs(), s?)))
+        .collect();
+    ErrorStats {
+        count,
+        mae_n: errors.iter().sum::<f64>() / count.max(1) as f64,
+        p95_n: at(0.95).copied().unwrap_or(f64::NAN),
+        max_n: errors.last().copied().unwrap_or(f64::NAN),
+        above_truth_by_half_newton: errors_and_sigma.iter().filter(|e| e.0 > 0.5).count(),
+        within_2_sigma: (!with_sigma.is_empty()).then(|| {
+            with_sigma.iter().filter(|(e, s)| *e <= 2.0 * s).count() as f64
+                / with_sigma.len() as f64
+        }),
+    }
+}
+
+/// Estimates `dir` with `method` and scores it against DIR/truth.jsonl.
+pub fn bench_run(dir: &Path, method: Method) -> Result<RunReport, String> {
+    let mut args = EstimateArgs {
+        method,
+        catheter: String::new(),
+        friction: 0.0,
+        pool_port: false,
+        port: Default::default(),
+        tip_curve: None,
+        input: String::new(),
+        run: Some(dir.to_path_buf()),
+    };
+    resolve_run(&mut args)?;
+    let run_json: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.join("run.json")).map_err(|e| e.to_string())?,
+    )
+    .map_err(|e| e.to_string())?;
+    let frames_name = dir.join("frames.jsonl").display().to_string();
+    let truth_name = dir.join("truth.jsonl").display().to_string();
+    let frames = devices::input::parse_frames(
+        &frames_name,
+        &devices::input::read_file(&dir.join("frames.jsonl")).map_err(|e| e.to_string())?,
+    )
+    .map_err(|e| e.to_string())?;
+    let truth = devices::input::parse_truth(
+        &truth_name,
+        &devices::input::read_file(&dir.join("truth.jsonl")).map_err(|e| e.to_string())?,
+    )
+    .map_err(|e| e.to_string())?;
+    let truth_at = |t_s: f64| {
+        truth
+            .binary_search_by(|r| r.t_s.total_cmp(&t_s))
+            .ok()
+            .map(|i| truth[i].insertion_force_n)
+    };
+    let mut estimator = FrameEstimator::new(&args)?;
+    let (mut own, mut rendered, mut invalid) = (Vec::new(), Vec::new(), 0);
+    for (k, frame) in frames.iter().enumerate() {
+        let line = estimator.frame(frame);
+        eprint!(
+            "\rcathsense: {} {} frame {}/{}",
+            dir.display(),
+            method.as_str(),
+            k + 1,
+            frames.len()
+        );
+        let Some(truth_n) = truth_at(frame.t_s) else {
+            continue;
+        };
+        match line.estimate_n() {
+            Some((force_n, sigma_n)) => own.push((force_n - truth_n, truth_n, sigma_n)),
+            None => invalid += 1,
+        }
+        if let Some((force_n, sigma_n)) = line.rendered_n() {
+            rendered.push((force_n - truth_n, truth_n, Some(sigma_n)));
+        }
+    }
+    eprintln!();
+    Ok(RunReport {
+        run: dir.display().to_string(),
+        scenario: run_json["scenario"].as_str().unwrap_or("?").to_string(),
+        seed: run_json["seed"].as_u64(),
+        method: method.as_str(),
+        frames: frames.len(),
+        invalid,
+        frame_estimate: stats(&own),
+        rendered: stats(&rendered),
+    })
+}
+
+/// Every run with every method: a table (or JSON) on stdout.
+pub fn run(runs: &[PathBuf], methods: &[Method], json: bool) -> Result<(), String> {
+    if runs.is_empty() {
+        return Err(
+            "bench runs needs at least one --run DIR (a `cathsense simulate` output)".into(),
+        );
+    }
+    let mut reports = Vec::new();
+    for dir in runs {
+        for &method in methods {
+            reports.push(bench_run(dir, method)?);
+        }
+    }
+    if json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&reports).map_err(|e| e.to_string())?
+        );
+        return Ok(());
+    }
+    println!(
+        "{:<8} {:>5} {:<8} {:>6} {:>5} | frame: {:>7} {:>7} {:>7} {:>5} {:>6} | rendered: {:>7} {:>7} {:>7} {:>5} {:>6}",
+        "scenario", "seed", "method", "frames", "inval", "MAE N", "p95 N", "max N", ">+.5", "2sig", "MAE N", "p95 N", "max N", ">+.5", "2sig"
+    );
+    let sigma = |s: Option<f64>| s.map_or("-".into(), |x| format!("{:.0}%", 100.0 * x));
+    for r in &reports {
+        let (f, o) = (&r.frame_estimate, &r.rendered);
+        println!(
+            "{:<8} {:>5} {:<8} {:>6} {:>5} |        {:>7.3} {:>7.3} {:>7.3} {:>5} {:>6} |           {:>7.3} {:>7.3} {:>7.3} {:>5} {:>6}",
+            r.scenario,
+            r.seed.map_or("-".into(), |s| s.to_string()),
+            r.method,
+            r.frames,
+            r.invalid,
+            f.mae_n, f.p95_n, f.max_n, f.above_truth_by_half_newton, sigma(f.within_2_sigma),
+            o.mae_n, o.p95_n, o.max_n, o.above_truth_by_half_newton, sigma(o.within_2_sigma),
+        );
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn error_statistics_count_what_they_say() {
+        let errors: Vec<(f64, f64, Option<f64>)> = (0..100)
+            .map(|i| {
+                (
+                    if i == 99 { 0.8 } else { 0.01 * i as f64 - 0.5 },
+                    1.0,
+                    Some(0.2001),
+                )
+            })
+            .collect();
+        let s = stats(&errors);
+        assert_eq!(s.count, 100);
+        assert_eq!(s.max_n, 0.8);
+        assert_eq!(s.above_truth_by_half_newton, 1);
+        // |e| <= 0.4 for i in 10..=90 (81 of them, the 0.8 not).
+        assert!((s.within_2_sigma.unwrap() - 0.81).abs() < 1e-9, "{s:?}");
+    }
+}
