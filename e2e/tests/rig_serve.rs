@@ -144,3 +144,59 @@ async fn a_scripted_rig_refuses_console_commands() {
         reply.text()
     );
 }
+
+/// The default console (the rig's aa scenario) over 30 s: the plotted
+/// estimate is the rendered force, and it follows the rig's Mini40 without
+/// spikes; the spread of its error is printed.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_default_console_renders_no_spikes_against_the_reference() {
+    let server = Server::start("rig_console_forces", &["--rig", "aa"]);
+    let (mut socket, _) = tokio_tungstenite::connect_async(server.ws_url(STREAM_PATH))
+        .await
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(30);
+    // Samples by frame time (each snapshot carries the 10 s window).
+    let mut estimate = std::collections::BTreeMap::new();
+    let mut reference = std::collections::BTreeMap::new();
+    let mut states = std::collections::BTreeMap::<String, usize>::new();
+    while let Ok(Some(message)) = tokio::time::timeout_at(deadline.into(), socket.next()).await {
+        let Message::Text(text) = message.expect("websocket read") else {
+            continue;
+        };
+        let snapshot: Snapshot = serde_json::from_str(&text).expect("schema");
+        if let Some(status) = &snapshot.estimate_status {
+            *states.entry(status.state.clone()).or_default() += 1;
+        }
+        for series in &snapshot.forces {
+            let into = match series.id.as_str() {
+                "reference" => &mut reference,
+                "balance" => &mut estimate,
+                _ => continue,
+            };
+            for s in &series.samples {
+                into.insert((s.t_s * 1e6).round() as i64, s.insertion_force_n);
+            }
+        }
+    }
+    let errors: Vec<f64> = estimate
+        .iter()
+        .filter_map(|(t, e)| Some(e - reference.get(t)?))
+        .collect();
+    assert!(errors.len() > 200, "{} paired samples", errors.len());
+    let mut sorted: Vec<f64> = errors.iter().map(|e| e.abs()).collect();
+    sorted.sort_by(f64::total_cmp);
+    let mae = sorted.iter().sum::<f64>() / sorted.len() as f64;
+    let p95 = sorted[sorted.len() * 95 / 100];
+    let max = *sorted.last().unwrap();
+    let above = errors.iter().filter(|e| **e > 0.5).count();
+    let reference_max = reference.values().copied().fold(0.0, f64::max);
+    eprintln!(
+        "default console, 30 s: {} samples, MAE {mae:.3} N, p95 {p95:.3} N, max {max:.3} N, \
+         {above} more than 0.5 N above the reference (reference max {reference_max:.2} N); \
+         output states {states:?}",
+        errors.len()
+    );
+    // No spike: nothing rendered more than 1.5 N from the reference.
+    assert!(max < 1.5, "max error {max} N");
+    assert!(mae < 0.4, "MAE {mae} N");
+}
