@@ -205,6 +205,41 @@ fn records_frames_truth_reference_images_and_a_plot_that_agree() {
         frames_path.to_str().unwrap(),
     ]);
     assert_eq!(strip(&by_run), strip(&by_hand));
+    // `bench runs` scores the same estimates against the run's truth.
+    let doc = dir.path().join("runs.md");
+    let bench = run_cathsense(&[
+        "bench",
+        "runs",
+        "--run",
+        out.to_str().unwrap(),
+        "--methods",
+        "balance",
+        "--json",
+        "--markdown",
+        doc.to_str().unwrap(),
+    ]);
+    e2e::assert_success(&bench);
+    let reports: serde_json::Value = serde_json::from_slice(&bench.stdout).unwrap();
+    let report = &reports[0];
+    assert_eq!(report["scenario"], "aa");
+    assert_eq!(report["seed"], 3);
+    assert_eq!(report["frames"], 90);
+    let valid: Vec<f64> = strip(&by_run)
+        .iter()
+        .zip(&truth)
+        .filter(|(e, _)| e["valid"] == true)
+        .map(|(e, t)| {
+            (e["insertion_force"].as_f64().unwrap() - t["insertion_force"].as_f64().unwrap()).abs()
+        })
+        .collect();
+    let mae = valid.iter().sum::<f64>() / valid.len() as f64;
+    let reported = report["frame_estimate"]["mae_n"].as_f64().unwrap();
+    assert!(
+        (reported - mae).abs() < 1e-9,
+        "bench {reported} N, by hand {mae} N"
+    );
+    let doc = fs::read_to_string(&doc).unwrap();
+    assert!(doc.contains("| aa | 3 | balance | 90 |"), "{doc}");
     // Same seed, same run.
     let again = dir.path().join("again");
     simulate(&again, false);

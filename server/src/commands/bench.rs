@@ -312,7 +312,12 @@ fn sample_cases(
 
 pub fn run(args: BenchArgs) -> Result<(), String> {
     if args.target == BenchTarget::Runs {
-        return super::bench_runs::run(&args.runs, &args.methods, args.json);
+        return super::bench_runs::run(
+            &args.runs,
+            &args.methods,
+            args.json,
+            args.markdown.as_deref(),
+        );
     }
     let runway = Catheter::builtin(estimators::catheter::RUNWAY_6FR).map_err(|e| e.to_string())?;
     let ei = runway.bending_stiffness_nmm2();

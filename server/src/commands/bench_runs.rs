@@ -130,8 +130,94 @@ pub fn bench_run(dir: &Path, method: Method) -> Result<RunReport, String> {
     })
 }
 
-/// Every run with every method: a table (or JSON) on stdout.
-pub fn run(runs: &[PathBuf], methods: &[Method], json: bool) -> Result<(), String> {
+/// The reports as a validation document (Markdown): one row per run and
+/// method, then the spread over the runs of each method.
+fn runs_markdown(reports: &[RunReport]) -> String {
+    use std::fmt::Write;
+    let mut md = String::new();
+    let _ = writeln!(
+        md,
+        "# Validation: simulated rig runs against their truth\n\n\
+         Written by `cathsense bench runs --run DIR... --markdown FILE` (cathsense {}); each \
+         DIR a `cathsense simulate` run, estimated as `cathsense estimate --run DIR` does \
+         (what the live pipeline knows there, never the truth). Errors are the insertion \
+         force's against the run's truth, N: the frames' own estimates, and the force the \
+         hand would feel (the safe output: gated, held, decayed). \"> +0.5\" counts frames \
+         more than 0.5 N above the truth; \"2 sigma\" is the share of errors within twice \
+         the reported 1-sigma.\n",
+        env!("CARGO_PKG_VERSION")
+    );
+    let _ = writeln!(
+        md,
+        "| scenario | seed | method | frames | refused | MAE | p95 | max | > +0.5 | 2 sigma | rendered MAE | p95 | max | > +0.5 | 2 sigma |\n\
+         |---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
+    );
+    let pct = |s: Option<f64>| s.map_or("-".into(), |x| format!("{:.0} %", 100.0 * x));
+    for r in reports {
+        let (f, o) = (&r.frame_estimate, &r.rendered);
+        let _ = writeln!(
+            md,
+            "| {} | {} | {} | {} | {} | {:.3} | {:.3} | {:.3} | {} | {} | {:.3} | {:.3} | {:.3} | {} | {} |",
+            r.scenario,
+            r.seed.map_or("-".into(), |s| s.to_string()),
+            r.method,
+            r.frames,
+            r.invalid,
+            f.mae_n,
+            f.p95_n,
+            f.max_n,
+            f.above_truth_by_half_newton,
+            pct(f.within_2_sigma),
+            o.mae_n,
+            o.p95_n,
+            o.max_n,
+            o.above_truth_by_half_newton,
+            pct(o.within_2_sigma),
+        );
+    }
+    let _ = writeln!(
+        md,
+        "\n## Spread over the runs (mean, smallest and largest)\n\n\
+         | method | runs | MAE | p95 | max | rendered MAE | rendered p95 | rendered max |\n\
+         |---|---:|---|---|---|---|---|---|"
+    );
+    let mut methods: Vec<&str> = reports.iter().map(|r| r.method).collect();
+    methods.dedup();
+    for method in methods {
+        let of: Vec<&RunReport> = reports.iter().filter(|r| r.method == method).collect();
+        let spread = |value: &dyn Fn(&RunReport) -> f64| {
+            let v: Vec<f64> = of.iter().map(|r| value(r)).collect();
+            let mean = v.iter().sum::<f64>() / v.len() as f64;
+            let (lo, hi) = v
+                .iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
+                    (a.min(x), b.max(x))
+                });
+            format!("{mean:.3} ({lo:.3}-{hi:.3})")
+        };
+        let _ = writeln!(
+            md,
+            "| {method} | {} | {} | {} | {} | {} | {} | {} |",
+            of.len(),
+            spread(&|r| r.frame_estimate.mae_n),
+            spread(&|r| r.frame_estimate.p95_n),
+            spread(&|r| r.frame_estimate.max_n),
+            spread(&|r| r.rendered.mae_n),
+            spread(&|r| r.rendered.p95_n),
+            spread(&|r| r.rendered.max_n),
+        );
+    }
+    md
+}
+
+/// Every run with every method: a table (or JSON) on stdout, and the
+/// validation document when `markdown` names a file.
+pub fn run(
+    runs: &[PathBuf],
+    methods: &[Method],
+    json: bool,
+    markdown: Option<&Path>,
+) -> Result<(), String> {
     if runs.is_empty() {
         return Err(
             "bench runs needs at least one --run DIR (a `cathsense simulate` output)".into(),
@@ -142,6 +228,11 @@ pub fn run(runs: &[PathBuf], methods: &[Method], json: bool) -> Result<(), Strin
         for &method in methods {
             reports.push(bench_run(dir, method)?);
         }
+    }
+    if let Some(path) = markdown {
+        std::fs::write(path, runs_markdown(&reports))
+            .map_err(|e| format!("{}: cannot write: {e}", path.display()))?;
+        eprintln!("cathsense: wrote {}", path.display());
     }
     if json {
         println!(
