@@ -1,11 +1,16 @@
 //! Inputs shared by the subcommands: catheters and line-oriented readers.
 
+use crate::error::Error;
 use estimators::catheter::{self, Catheter};
 use std::io::BufRead;
 use std::path::Path;
 
 /// A built-in catheter id, or a catheter JSON file (docs/formats.md contract).
-pub fn load_catheter(spec: &str) -> Result<Catheter, String> {
+pub fn load_catheter(spec: &str) -> crate::error::Result<Catheter> {
+    load_catheter_text(spec).map_err(Error::Catheter)
+}
+
+fn load_catheter_text(spec: &str) -> Result<Catheter, String> {
     if catheter::builtin_ids().contains(&spec) {
         return Catheter::builtin(spec).map_err(|e| e.to_string());
     }
@@ -74,11 +79,11 @@ pub fn library_ids(dir: Option<&Path>) -> Vec<String> {
 }
 
 /// A file, or standard input for `-`, with the name to use in messages.
-pub fn open_input(path: &str) -> Result<(String, Box<dyn BufRead>), String> {
+pub fn open_input(path: &str) -> crate::error::Result<(String, Box<dyn BufRead>)> {
     if path == "-" {
         return Ok(("<stdin>".into(), Box::new(std::io::stdin().lock())));
     }
-    let file = std::fs::File::open(path).map_err(|e| format!("{path}: cannot read: {e}"))?;
+    let file = std::fs::File::open(path).map_err(|e| Error::file(path, "read", e))?;
     Ok((path.to_string(), Box::new(std::io::BufReader::new(file))))
 }
 
@@ -90,16 +95,14 @@ pub fn open_input(path: &str) -> Result<(String, Box<dyn BufRead>), String> {
 pub fn stream_frames<T: serde::Serialize>(
     input: &str,
     mut per_frame: impl FnMut(&devices::input::Frame) -> T,
-) -> Result<(), String> {
+) -> crate::error::Result<()> {
     use std::io::Write;
     let (name, reader) = open_input(input)?;
     let mut out = std::io::BufWriter::new(std::io::stdout().lock());
     let mut previous_t = None;
     for (i, line) in BufRead::lines(reader).enumerate() {
-        let line = line.map_err(|e| format!("{name}:{}: cannot read: {e}", i + 1))?;
-        let Some(frame) = devices::input::parse_frame_line(&name, i + 1, &line, previous_t)
-            .map_err(|e| e.to_string())?
-        else {
+        let line = line.map_err(|e| Error::file(format!("{name}:{}", i + 1), "read", e))?;
+        let Some(frame) = devices::input::parse_frame_line(&name, i + 1, &line, previous_t)? else {
             continue;
         };
         previous_t = Some(frame.t_s);
@@ -108,7 +111,7 @@ pub fn stream_frames<T: serde::Serialize>(
         match writeln!(out, "{json}").and_then(|_| out.flush()) {
             Ok(()) => {}
             Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => return Ok(()),
-            Err(e) => return Err(format!("cannot write the output: {e}")),
+            Err(e) => return Err(Error::file("<stdout>", "write", e)),
         }
     }
     Ok(())

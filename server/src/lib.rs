@@ -18,6 +18,7 @@ pub mod app;
 pub mod args;
 pub mod cli;
 pub mod commands;
+pub mod error;
 pub mod inputs;
 pub mod pipeline;
 pub mod plugins;

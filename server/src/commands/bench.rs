@@ -310,7 +310,7 @@ fn sample_cases(
     )))
 }
 
-pub fn run(args: BenchArgs) -> Result<(), String> {
+pub fn run(args: BenchArgs) -> crate::error::Result<()> {
     if args.target == BenchTarget::Runs {
         return super::bench_runs::run(
             &args.runs,

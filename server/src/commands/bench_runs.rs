@@ -5,6 +5,7 @@
 //! errors within two reported sigma.
 
 use super::estimate::{resolve_run, EstimateArgs, FrameEstimator, Method};
+use crate::error::Error;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 
@@ -61,7 +62,7 @@ fn stats(errors_and_sigma: &[(f64, f64, Option<f64>)]) -> ErrorStats {
 }
 
 /// Estimates `dir` with `method` and scores it against DIR/truth.jsonl.
-pub fn bench_run(dir: &Path, method: Method) -> Result<RunReport, String> {
+pub fn bench_run(dir: &Path, method: Method) -> crate::error::Result<RunReport> {
     let mut args = EstimateArgs {
         method,
         catheter: String::new(),
@@ -73,22 +74,22 @@ pub fn bench_run(dir: &Path, method: Method) -> Result<RunReport, String> {
         run: Some(dir.to_path_buf()),
     };
     resolve_run(&mut args)?;
+    let run_path = dir.join("run.json");
     let run_json: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(dir.join("run.json")).map_err(|e| e.to_string())?,
+        &std::fs::read_to_string(&run_path)
+            .map_err(|e| Error::file(run_path.display(), "read", e))?,
     )
-    .map_err(|e| e.to_string())?;
-    let frames_name = dir.join("frames.jsonl").display().to_string();
-    let truth_name = dir.join("truth.jsonl").display().to_string();
+    .map_err(|e| format!("{}: malformed JSON: {e}", run_path.display()))?;
+    let frames_path = dir.join("frames.jsonl");
+    let truth_path = dir.join("truth.jsonl");
     let frames = devices::input::parse_frames(
-        &frames_name,
-        &devices::input::read_file(&dir.join("frames.jsonl")).map_err(|e| e.to_string())?,
-    )
-    .map_err(|e| e.to_string())?;
+        &frames_path.display().to_string(),
+        &devices::input::read_file(&frames_path)?,
+    )?;
     let truth = devices::input::parse_truth(
-        &truth_name,
-        &devices::input::read_file(&dir.join("truth.jsonl")).map_err(|e| e.to_string())?,
-    )
-    .map_err(|e| e.to_string())?;
+        &truth_path.display().to_string(),
+        &devices::input::read_file(&truth_path)?,
+    )?;
     let truth_at = |t_s: f64| {
         truth
             .binary_search_by(|r| r.t_s.total_cmp(&t_s))
@@ -181,8 +182,12 @@ fn runs_markdown(reports: &[RunReport]) -> String {
          | method | runs | MAE | p95 | max | rendered MAE | rendered p95 | rendered max |\n\
          |---|---:|---|---|---|---|---|---|"
     );
-    let mut methods: Vec<&str> = reports.iter().map(|r| r.method).collect();
-    methods.dedup();
+    let mut methods: Vec<&str> = Vec::new();
+    for r in reports {
+        if !methods.contains(&r.method) {
+            methods.push(r.method);
+        }
+    }
     for method in methods {
         let of: Vec<&RunReport> = reports.iter().filter(|r| r.method == method).collect();
         let spread = |value: &dyn Fn(&RunReport) -> f64| {
@@ -217,7 +222,7 @@ pub fn run(
     methods: &[Method],
     json: bool,
     markdown: Option<&Path>,
-) -> Result<(), String> {
+) -> crate::error::Result<()> {
     if runs.is_empty() {
         return Err(
             "bench runs needs at least one --run DIR (a `cathsense simulate` output)".into(),
@@ -283,5 +288,34 @@ mod tests {
         assert_eq!(s.above_truth_by_half_newton, 1);
         // |e| <= 0.4 for i in 10..=90 (81 of them, the 0.8 not).
         assert!((s.within_2_sigma.unwrap() - 0.81).abs() < 1e-9, "{s:?}");
+    }
+
+    #[test]
+    fn the_spread_has_one_row_per_method() {
+        let report = |method, mae_n| RunReport {
+            run: "r".into(),
+            scenario: "lsa".into(),
+            seed: Some(1),
+            method,
+            frames: 10,
+            invalid: 0,
+            frame_estimate: stats(&[(mae_n, 1.0, None)]),
+            rendered: stats(&[(mae_n, 1.0, Some(0.1))]),
+        };
+        let md = runs_markdown(&[
+            report("balance", 0.2),
+            report("icord", 1.0),
+            report("balance", 0.4),
+            report("icord", 1.2),
+        ]);
+        let spread = &md[md.find("## Spread").unwrap()..];
+        assert_eq!(
+            spread
+                .matches("| balance | 2 | 0.300 (0.200-0.400)")
+                .count(),
+            1,
+            "{md}"
+        );
+        assert_eq!(spread.matches("| icord | 2 |").count(), 1, "{md}");
     }
 }

@@ -84,12 +84,13 @@ pub fn parse_board(text: &str) -> Result<[u32; 2], String> {
     }
 }
 
-pub fn run(args: CalibrateArgs) -> Result<(), String> {
+pub fn run(args: CalibrateArgs) -> crate::error::Result<()> {
     if !(args.square.is_finite() && args.square > 0.0) {
         return Err(format!(
             "--square must be a positive length in mm, got {}",
             args.square
-        ));
+        )
+        .into());
     }
     let board = BoardSpec {
         inner_corners: args.board,

@@ -54,7 +54,7 @@ pub enum CatheterCommand {
     },
 }
 
-pub fn run(args: CatheterArgs) -> Result<(), String> {
+pub fn run(args: CatheterArgs) -> crate::error::Result<()> {
     match args.command {
         CatheterCommand::Identify {
             test,
@@ -66,18 +66,20 @@ pub fn run(args: CatheterArgs) -> Result<(), String> {
             library,
         } => {
             if !(span.is_finite() && span > 0.0) {
-                return Err(format!("--span must be a length in mm (> 0), got {span}"));
+                return Err(format!("--span must be a length in mm (> 0), got {span}").into());
             }
             if !(span_sigma.is_finite() && span_sigma >= 0.0) {
                 return Err(format!(
                     "--span-sigma must be a length in mm (>= 0), got {span_sigma}"
-                ));
+                )
+                .into());
             }
             if let Some(id) = &save {
                 if !is_library_id(id) {
                     return Err(format!(
                         "--save: `{id}` is not a library id (letters, digits, -, _, .)"
-                    ));
+                    )
+                    .into());
                 }
             }
             let base = load_catheter(&geometry).map_err(|e| format!("--geometry: {e}"))?;

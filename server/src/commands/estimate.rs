@@ -80,10 +80,11 @@ pub struct EstimateArgs {
 
 /// What `--run DIR` takes from DIR/run.json: the catheter id, the tip curve
 /// and the kinetic friction coefficient; the frames file.
-fn apply_run(args: &mut EstimateArgs, dir: &std::path::Path) -> Result<(), String> {
+fn apply_run(args: &mut EstimateArgs, dir: &std::path::Path) -> Result<(), crate::error::Error> {
     let path = dir.join("run.json");
     let name = path.display().to_string();
-    let text = std::fs::read_to_string(&path).map_err(|e| format!("{name}: cannot read: {e}"))?;
+    let text =
+        std::fs::read_to_string(&path).map_err(|e| crate::error::Error::file(&name, "read", e))?;
     let run: serde_json::Value =
         serde_json::from_str(&text).map_err(|e| format!("{name}: malformed JSON: {e}"))?;
     let field = |pointer: &str| {
@@ -375,7 +376,7 @@ impl OutputLine {
 }
 
 /// `--run DIR` resolved into the arguments it stands for (said on stderr).
-pub(crate) fn resolve_run(args: &mut EstimateArgs) -> Result<(), String> {
+pub(crate) fn resolve_run(args: &mut EstimateArgs) -> crate::error::Result<()> {
     if let Some(dir) = args.run.clone() {
         apply_run(args, &dir)?;
         eprintln!(
@@ -407,7 +408,7 @@ pub(crate) struct FrameEstimator {
 }
 
 impl FrameEstimator {
-    pub(crate) fn new(args: &EstimateArgs) -> Result<FrameEstimator, String> {
+    pub(crate) fn new(args: &EstimateArgs) -> crate::error::Result<FrameEstimator> {
         let method = args.method.as_str();
         let catheter = inputs::load_catheter(&args.catheter)?;
         let options = BalanceOptions::new(
@@ -517,7 +518,7 @@ impl FrameEstimator {
     }
 }
 
-pub fn run(mut args: EstimateArgs) -> Result<(), String> {
+pub fn run(mut args: EstimateArgs) -> crate::error::Result<()> {
     resolve_run(&mut args)?;
     let method = args.method.as_str();
     if let Some(note) = reproduction_note(method) {

@@ -156,7 +156,7 @@ enum OutputLine {
     Invalid(InvalidLine),
 }
 
-pub fn run(args: FitArgs) -> Result<(), String> {
+pub fn run(args: FitArgs) -> crate::error::Result<()> {
     let catheter = inputs::load_catheter(&args.catheter)?;
     let model = match args.model {
         CurveModelArg::Auto => CurveModel::Auto,

@@ -61,7 +61,7 @@ fn samples(path: &Path) -> Result<Vec<devices::input::ImuSample>, String> {
     .map_err(|e| e.to_string())
 }
 
-pub fn run(args: MicarpArgs) -> Result<(), String> {
+pub fn run(args: MicarpArgs) -> crate::error::Result<()> {
     match args.command {
         MicarpCommand::Calibrate { input, out } => {
             let calibration =
@@ -131,11 +131,11 @@ pub fn run(args: MicarpArgs) -> Result<(), String> {
                 match writeln!(out, "{line}") {
                     Ok(()) => {}
                     Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => return Ok(()),
-                    Err(e) => return Err(format!("cannot write the output: {e}")),
+                    Err(e) => return Err(crate::error::Error::file("<stdout>", "write", e)),
                 }
             }
             out.flush()
-                .map_err(|e| format!("cannot write the output: {e}"))
+                .map_err(|e| crate::error::Error::file("<stdout>", "write", e))
         }
     }
 }

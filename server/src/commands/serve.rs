@@ -168,7 +168,7 @@ pub struct ServeArgs {
 const SEND_BUFFER_BYTES: usize = 64 * 1024;
 
 /// Runs `cathsense serve`; errors are one-line messages for the operator.
-pub fn run(args: ServeArgs) -> Result<(), String> {
+pub fn run(args: ServeArgs) -> crate::error::Result<()> {
     let catheter = crate::inputs::load_catheter(&catheter_spec(&args))?;
     let on_rig = args.frames.is_none() && args.stereo.is_none();
     if args.robot.is_some() && on_rig {
@@ -181,14 +181,16 @@ pub fn run(args: ServeArgs) -> Result<(), String> {
         return Err(format!(
             "--force-limit must be a force in N (> 0), got {}",
             args.force_limit
-        ));
+        )
+        .into());
     }
     let (sensor, rig) = shape_sensor(&args, &catheter)?;
     if !args.static_dir.join("index.html").is_file() {
         return Err(format!(
             "{}: no index.html: is --static-dir the repository's static/ folder?",
             args.static_dir.display()
-        ));
+        )
+        .into());
     }
     if !args.static_dir.join("pkg").is_dir() {
         tracing::warn!(
@@ -305,7 +307,7 @@ async fn serve(
     catheter: Catheter,
     sensor: Box<dyn ShapeSensor>,
     rig: Option<(SharedRotation, RobotControls)>,
-) -> Result<(), String> {
+) -> crate::error::Result<()> {
     let started = Instant::now();
     let listener = tokio::net::TcpListener::bind(args.addr)
         .await
@@ -409,7 +411,7 @@ async fn serve(
     axum::serve(listener, app)
         .with_graceful_shutdown(shutdown_signal())
         .await
-        .map_err(|e| format!("server failed: {e}"))
+        .map_err(|e| format!("server failed: {e}").into())
 }
 
 pub async fn shutdown_signal() {

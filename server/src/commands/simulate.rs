@@ -80,24 +80,26 @@ pub struct SimulateArgs {
     pub out: PathBuf,
 }
 
-pub fn run(args: SimulateArgs) -> Result<(), String> {
+pub fn run(args: SimulateArgs) -> crate::error::Result<()> {
     if !(0.0..=1.0).contains(&args.exposure) {
         return Err(format!(
             "--exposure: {} is outside [0, 1] frame intervals",
             args.exposure
-        ));
+        )
+        .into());
     }
     if !(0.0..=1e3).contains(&(args.skew_ms * args.rate)) {
         return Err(format!(
             "--skew-ms: {} ms must be between 0 and one frame interval",
             args.skew_ms
-        ));
+        )
+        .into());
     }
     if !(args.rate > 0.0 && args.rate <= 240.0) {
-        return Err(format!("--rate: {} Hz is outside (0, 240] Hz", args.rate));
+        return Err(format!("--rate: {} Hz is outside (0, 240] Hz", args.rate).into());
     }
     if args.duration.is_nan() || args.duration <= 0.0 {
-        return Err(format!("--duration: {} s must be positive", args.duration));
+        return Err(format!("--duration: {} s must be positive", args.duration).into());
     }
     let (width, height) = parse_size(&args.size)?;
     let friction = match args.friction {

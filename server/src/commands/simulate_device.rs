@@ -50,18 +50,20 @@ pub struct SimulateDeviceArgs {
     pub seed: u64,
 }
 
-pub fn run(args: SimulateDeviceArgs) -> Result<(), String> {
+pub fn run(args: SimulateDeviceArgs) -> crate::error::Result<()> {
     if !args.insertion.is_finite() || args.insertion < 0.0 {
         return Err(format!(
             "--insertion must be an insertion in mm (>= 0), got {}",
             args.insertion
-        ));
+        )
+        .into());
     }
     if !args.roller_speed.is_finite() {
         return Err(format!(
             "--roller-speed must be a speed in rad/s, got {}",
             args.roller_speed
-        ));
+        )
+        .into());
     }
     let pty = PseudoTerminal::open().map_err(|e| format!("cannot open a pseudo-terminal: {e}"))?;
     let port = pty.master.try_clone().map_err(|e| e.to_string())?;

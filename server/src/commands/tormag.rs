@@ -46,13 +46,13 @@ pub enum TormagCommand {
     },
 }
 
-pub fn run(args: TormagArgs) -> Result<(), String> {
+pub fn run(args: TormagArgs) -> crate::error::Result<()> {
     match args.command {
         TormagCommand::Plan { force, curve } => {
             if !force.is_finite() || force < 0.0 {
-                return Err(format!(
-                    "--force must be a force magnitude in N (>= 0), got {force}"
-                ));
+                return Err(
+                    format!("--force must be a force magnitude in N (>= 0), got {force}").into(),
+                );
             }
             let curve = match curve {
                 Some(path) => {
@@ -86,14 +86,12 @@ fn run_model(
     separation: Option<f64>,
     mu_d: Option<f64>,
     mu_r: Option<f64>,
-) -> Result<(), String> {
+) -> crate::error::Result<()> {
     let fit = model::fit_table_7_6();
     let mut params = fit.parameters;
     if let Some(mu) = mu_d {
         if !mu.is_finite() || mu <= 0.0 {
-            return Err(format!(
-                "--mu-d must be a friction coefficient > 0, got {mu}"
-            ));
+            return Err(format!("--mu-d must be a friction coefficient > 0, got {mu}").into());
         }
         params.mu_d = mu;
     }
@@ -101,7 +99,8 @@ fn run_model(
         if !mu.is_finite() || mu <= 1.0 {
             return Err(format!(
                 "--mu-r must be a relative permeability > 1 (a magnetisable MRE), got {mu}"
-            ));
+            )
+            .into());
         }
         params = Parameters {
             permeability_slope: (mu - 1.0) / mre.cip_fraction(),

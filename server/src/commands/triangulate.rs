@@ -91,7 +91,7 @@ fn segment_view(
     .map_err(|e| format!("{name}: {e}"))
 }
 
-pub fn run(args: TriangulateArgs) -> Result<(), String> {
+pub fn run(args: TriangulateArgs) -> crate::error::Result<()> {
     let calibration = StereoCalibration::load(&args.calibration).map_err(|e| e.to_string())?;
     let params = SegmentationParams::default();
     let (left, left_ref) = (read_gray(&args.left)?, read_gray(&args.left_reference)?);
@@ -168,7 +168,8 @@ pub fn run(args: TriangulateArgs) -> Result<(), String> {
             "only {} centerline points from {}",
             points.len(),
             args.left.display()
-        ));
+        )
+        .into());
     }
     let rounded: Vec<[f64; 3]> = points
         .iter()
