@@ -240,6 +240,24 @@ fn records_frames_truth_reference_images_and_a_plot_that_agree() {
     );
     let doc = fs::read_to_string(&doc).unwrap();
     assert!(doc.contains("| aa | 3 | balance | 90 |"), "{doc}");
+    // The vessel model: the phantom moved by the drawn registration error
+    // (its port by the translation), declaring the default 1 mm / 1 deg.
+    let vessels: serde_json::Value = serde_json::from_slice(&read("vessels.json")).unwrap();
+    assert_eq!(vessels["registration"]["translation_rms_mm"], 1.0);
+    assert_eq!(vessels["registration"]["rotation_rms_deg"], 1.0);
+    let drawn = &run["registration"];
+    let port = &run["phantom"]["port"]["position_mm"];
+    for k in 0..3 {
+        let moved = vessels["port"]["position"][k].as_f64().unwrap() - port[k].as_f64().unwrap();
+        let t = drawn["translation_mm"][k].as_f64().unwrap();
+        assert!(
+            (moved - t).abs() < 1e-9,
+            "axis {k}: port moved {moved} mm, drawn {t} mm"
+        );
+    }
+    let angle = drawn["rotation_deg"].as_f64().unwrap();
+    assert!(angle > 0.0 && angle < 5.0, "{drawn}");
+    assert!(vessels["vessels"].as_array().unwrap().len() > 5);
     // Same seed, same run.
     let again = dir.path().join("again");
     simulate(&again, false);
@@ -250,6 +268,10 @@ fn records_frames_truth_reference_images_and_a_plot_that_agree() {
     assert_eq!(
         fs::read(again.join("frames.jsonl")).unwrap(),
         read("frames.jsonl")
+    );
+    assert_eq!(
+        fs::read(again.join("vessels.json")).unwrap(),
+        read("vessels.json")
     );
 }
 
@@ -262,6 +284,21 @@ fn bad_arguments_name_the_option_and_the_valid_values() {
     let err = String::from_utf8_lossy(&run.stderr);
     assert!(
         err.contains("--scenario") && err.contains("lsa, bca, aa"),
+        "{err}"
+    );
+    let run = run_cathsense(&[
+        "simulate",
+        "--scenario",
+        "aa",
+        "--registration-error",
+        "1,-1",
+        "--out",
+        out,
+    ]);
+    assert_eq!(run.status.code(), Some(2), "a bad command line");
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert!(
+        err.contains("--registration-error") && err.contains("DEG `-1` must be a number >= 0"),
         "{err}"
     );
     let run = run_cathsense(&[

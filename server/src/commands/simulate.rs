@@ -15,6 +15,7 @@ use sim::rig::cameras::RigCameras;
 use sim::rig::catheter_sim::{Friction, SimState};
 use sim::rig::phantom::Phantom;
 use sim::rig::plugin::RigSettings;
+use sim::rig::registration::{self, RegistrationError};
 use sim::rig::scenario::RunFrame;
 use std::fs::{self, File};
 use std::io::{BufWriter, IsTerminal, Write};
@@ -75,6 +76,11 @@ pub struct SimulateArgs {
     /// Phantom: the built-in thesis-aorta or a phantom JSON file.
     #[arg(long, default_value = "thesis-aorta", value_name = "ID|FILE")]
     pub phantom: String,
+    /// Registration error of the vessel model written as vessels.json,
+    /// "MM,DEG": RMS translation and RMS rotation about the port, drawn per
+    /// seed (run.json records the draw) [default: 1,1].
+    #[arg(long, value_name = "MM,DEG", value_parser = parse_registration_error)]
+    pub registration_error: Option<(f64, f64)>,
     /// Output directory (created).
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
@@ -252,6 +258,11 @@ pub fn run(args: SimulateArgs) -> crate::error::Result<()> {
         json!({"median": round4(percentile(v, 0.5)), "p95": round4(percentile(v, 0.95))})
     };
     let forces: Vec<f64> = trace.iter().map(|t| t.1).collect();
+    let (translation_rms_mm, rotation_rms_deg) = args.registration_error.unwrap_or((
+        registration::DEFAULT_TRANSLATION_RMS_MM,
+        registration::DEFAULT_ROTATION_RMS_DEG,
+    ));
+    let registration = RegistrationError::draw(args.seed, translation_rms_mm, rotation_rms_deg);
     let run = json!({
         "scenario": args.scenario.as_str(),
         "target": scenario.operator.target.label,
@@ -278,8 +289,17 @@ pub fn run(args: SimulateArgs) -> crate::error::Result<()> {
         "insertion_force_n": {"mean": round4(mean(&forces)), "max": round4(forces.iter().cloned().fold(0.0, f64::max))},
         "sim_ms_per_frame": stats(&mut sim_ms),
         "render_and_stereo_ms_per_frame": stats(&mut pipeline_ms),
-        "files": {"frames": "frames.jsonl", "truth": "truth.jsonl", "reference": "reference.jsonl", "plot": plot_name},
+        "registration": registration,
+        "files": {"frames": "frames.jsonl", "truth": "truth.jsonl", "reference": "reference.jsonl", "plot": plot_name, "vessels": "vessels.json"},
     });
+    // The vessel model a lab would have: the phantom as registered, never
+    // the exact one.
+    fs::write(
+        out.join("vessels.json"),
+        serde_json::to_string_pretty(&registration.registered(&phantom.spec))
+            .map_err(|e| e.to_string())?,
+    )
+    .map_err(|e| crate::error::Error::file(out.join("vessels.json").display(), "write", e))?;
     fs::write(
         out.join("run.json"),
         serde_json::to_string_pretty(&run).map_err(|e| e.to_string())?,
@@ -347,6 +367,22 @@ fn between(
         }
         _ => current.to_vec(),
     }
+}
+
+/// "MM,DEG": a registration error's RMS translation (mm) and rotation
+/// (deg), each finite and >= 0.
+fn parse_registration_error(text: &str) -> Result<(f64, f64), String> {
+    let parts: Vec<&str> = text.split(',').map(str::trim).collect();
+    let [mm, deg] = parts.as_slice() else {
+        return Err(format!("expected MM,DEG (e.g. 1,1), got `{text}`"));
+    };
+    let number = |name: &str, v: &str| -> Result<f64, String> {
+        v.parse::<f64>()
+            .ok()
+            .filter(|x| x.is_finite() && *x >= 0.0)
+            .ok_or_else(|| format!("{name} `{v}` must be a number >= 0"))
+    };
+    Ok((number("MM", mm)?, number("DEG", deg)?))
 }
 
 fn parse_size(text: &str) -> Result<(u32, u32), String> {

@@ -17,6 +17,7 @@ pub mod cameras;
 pub mod catheter_sim;
 pub mod phantom;
 pub mod plugin;
+pub mod registration;
 pub mod scenario;
 pub mod wrist;
 

@@ -78,6 +78,21 @@ pub struct PhantomSpec {
     pub vessels: Vec<VesselSpec>,
     #[serde(default)]
     pub targets: BTreeMap<String, TargetSpec>,
+    /// For a registered vessel model (`vessels.json`): the registration's
+    /// declared 1-sigma, RMS.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub registration: Option<RegistrationSpec>,
+}
+
+/// The declared uncertainty of a vessel model's registration to the
+/// imaging.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RegistrationSpec {
+    /// RMS of the translation's magnitude, mm.
+    pub translation_rms_mm: f64,
+    /// RMS of the rotation angle about the port, deg.
+    pub rotation_rms_deg: f64,
 }
 
 /// A tapered capsule: centerline from `a` to `b`, radius from `ra` to `rb`.
@@ -335,6 +350,7 @@ impl Phantom {
                 points,
             }],
             targets: BTreeMap::new(),
+            registration: None,
         };
         Phantom::from_spec("tube", spec).expect("a valid test tube")
     }
