@@ -504,13 +504,16 @@ fn bad_frames_are_answered_with_their_reason_and_the_rest_estimated() {
     let frames = dir.path().join("bad.frames.jsonl");
     let text: Vec<String> = lines.iter().map(|v| v.to_string()).collect();
     std::fs::write(&frames, text.join("\n")).unwrap();
-    let out = run_cathsense(&[
-        "estimate",
-        "--catheter",
-        "data/sample-insertion.catheter.json",
-        "--input",
-        frames.to_str().unwrap(),
-    ]);
+    let estimate = || {
+        run_cathsense(&[
+            "estimate",
+            "--catheter",
+            "data/sample-insertion.catheter.json",
+            "--input",
+            frames.to_str().unwrap(),
+        ])
+    };
+    let out = estimate();
     e2e::assert_success(&out);
     let results = e2e::json_lines(&out.stdout);
     assert_eq!(results.len(), 40);
@@ -546,13 +549,7 @@ fn bad_frames_are_answered_with_their_reason_and_the_rest_estimated() {
     );
 
     std::fs::write(&frames, format!("{}\n{}\n", text[5], text[4])).unwrap();
-    let out = run_cathsense(&[
-        "estimate",
-        "--catheter",
-        "data/sample-insertion.catheter.json",
-        "--input",
-        frames.to_str().unwrap(),
-    ]);
+    let out = estimate();
     assert_eq!(out.status.code(), Some(1), "{out:?}");
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(
