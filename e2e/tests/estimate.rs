@@ -328,6 +328,17 @@ fn bench_estimators_reports_accuracy_and_latency_per_method() {
     ]);
     e2e::assert_success(&out);
     let reports: Vec<serde_json::Value> = serde_json::from_slice(&out.stdout).unwrap();
+    // The reported uncertainty's coverage, for every method that reports one.
+    for report in &reports[..6] {
+        let share = report["within_2_sigma"]
+            .as_f64()
+            .expect("balance reports a sigma");
+        assert!((0.0..=1.0).contains(&share), "{report}");
+    }
+    assert!(
+        reports[18]["within_2_sigma"].is_null(),
+        "steerable reports none"
+    );
     // The validation doc has one table row per report, with the same MAE.
     let doc = std::fs::read_to_string(&markdown).unwrap();
     let rows: Vec<&str> = doc

@@ -92,6 +92,9 @@ pub struct MethodReport {
     pub max_error_n: f64,
     /// Fraction of true loci with an estimated contact within 5 % of the length.
     pub loci_within_5_percent: Option<f64>,
+    /// Fraction of errors within twice the reported 1-sigma (None: the
+    /// method reports none); about 95 % if the uncertainty is calibrated.
+    pub within_2_sigma: Option<f64>,
     /// Latency of the estimator alone per frame, ms.
     pub median_ms: f64,
     pub p95_ms: f64,
@@ -110,7 +113,7 @@ fn percentile(values: &mut [f64], q: f64) -> f64 {
 fn report(
     method: &'static str,
     cases: String,
-    errors: &[f64],
+    errors: &[(f64, Option<f64>)],
     mut times: Vec<f64>,
     mut with_fit: Vec<f64>,
     loci: Option<f64>,
@@ -119,9 +122,15 @@ fn report(
         method,
         cases,
         count: errors.len(),
-        mae_n: errors.iter().sum::<f64>() / errors.len().max(1) as f64,
-        max_error_n: errors.iter().copied().fold(0.0, f64::max),
+        mae_n: errors.iter().map(|e| e.0).sum::<f64>() / errors.len().max(1) as f64,
+        max_error_n: errors.iter().map(|e| e.0).fold(0.0, f64::max),
         loci_within_5_percent: loci,
+        within_2_sigma: {
+            let with: Vec<(f64, f64)> = errors.iter().filter_map(|&(e, s)| Some((e, s?))).collect();
+            (!with.is_empty()).then(|| {
+                with.iter().filter(|(e, s)| *e <= 2.0 * s).count() as f64 / with.len() as f64
+            })
+        },
         median_ms: percentile(&mut times, 0.5),
         p95_ms: percentile(&mut times, 0.95),
         with_fit_median_ms: (!with_fit.is_empty()).then(|| percentile(&mut with_fit, 0.5)),
@@ -155,7 +164,10 @@ fn forward_rod_cases(
         let e = estimate(&shape);
         times.push(ms(estimating));
         with_fit.push(ms(started));
-        errors.push((e.insertion_force_n - case.base_force_n().norm()).abs());
+        errors.push((
+            (e.insertion_force_n - case.base_force_n().norm()).abs(),
+            e.uncertainty_n,
+        ));
         for load in &case.loads {
             loci += 1;
             hits += usize::from(
@@ -245,7 +257,10 @@ fn pushed_cases(
         let e = session.estimate(&shape, dt, None, Some(length));
         times.push(ms(estimating));
         with_fit.push(ms(started));
-        errors.push((e.insertion_force_n - case.base_force_n.norm()).abs());
+        errors.push((
+            (e.insertion_force_n - case.base_force_n.norm()).abs(),
+            e.uncertainty_n,
+        ));
     }
     eprintln!();
     Ok(report(
@@ -298,7 +313,10 @@ fn sample_cases(
         let e = estimate(&shape);
         times.push(ms(estimating));
         with_fit.push(ms(started));
-        errors.push((e.insertion_force_n - truth.insertion_force_n).abs());
+        errors.push((
+            (e.insertion_force_n - truth.insertion_force_n).abs(),
+            e.uncertainty_n,
+        ));
     }
     Ok(Some(report(
         method,
@@ -429,7 +447,10 @@ pub fn run(args: BenchArgs) -> crate::error::Result<()> {
             let started = Instant::now();
             let e = steerable::estimate(Vector2::new(tip.x, tip.y), 40.0, ei, -18.0);
             times.push(ms(started));
-            errors.push((e.tip_force_n - Vector2::new(truth.x, truth.y)).norm());
+            errors.push((
+                (e.tip_force_n - Vector2::new(truth.x, truth.y)).norm(),
+                None,
+            ));
         }
     }
     reports.push(report(
@@ -493,7 +514,9 @@ fn validation_markdown(reports: &[MethodReport], args: &BenchArgs) -> String {
          Written by `cathsense bench estimators --markdown docs/validation.md` \
          (cathsense {}, seed {}, {} forward-rod cases, {} cores, {} build); \
          run it again to refresh every figure below. Errors are the insertion \
-         force's (|base force|, N) against the truth of each case; latencies \
+         force's (|base force|, N) against the truth of each case; \"within 2 \
+         sigma\" is the share of them within twice the method's reported \
+         1-sigma (about 95 % when that is calibrated); latencies \
          are per frame on this machine (median and 95th percentile, ms), the \
          estimate alone and with the centerline fit before it.\n",
         env!("CARGO_PKG_VERSION"),
@@ -508,13 +531,13 @@ fn validation_markdown(reports: &[MethodReport], args: &BenchArgs) -> String {
     );
     let _ = writeln!(
         md,
-        "| method | frames | MAE (N) | max error (N) | loci within 5 % | median (ms) | p95 (ms) | with fit, median (ms) | cases |\n\
-         |---|---:|---:|---:|---:|---:|---:|---:|---|"
+        "| method | frames | MAE (N) | max error (N) | within 2 sigma | loci within 5 % | median (ms) | p95 (ms) | with fit, median (ms) | cases |\n\
+         |---|---:|---:|---:|---:|---:|---:|---:|---:|---|"
     );
     for r in reports {
         let _ = writeln!(
             md,
-            "| {}{} | {} | {:.4} | {:.4} | {} | {:.3} | {:.3} | {} | {} |",
+            "| {}{} | {} | {:.4} | {:.4} | {} | {} | {:.3} | {:.3} | {} | {} |",
             r.method,
             if r.reproduction.is_some() {
                 " (reproduction)"
@@ -524,6 +547,8 @@ fn validation_markdown(reports: &[MethodReport], args: &BenchArgs) -> String {
             r.count,
             r.mae_n,
             r.max_error_n,
+            r.within_2_sigma
+                .map_or("-".into(), |f| format!("{:.0} %", 100.0 * f)),
             r.loci_within_5_percent
                 .map_or("-".into(), |f| format!("{:.0} %", 100.0 * f)),
             r.median_ms,
