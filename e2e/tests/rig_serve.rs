@@ -119,6 +119,22 @@ async fn in_interactive_mode_the_rest_api_drives_the_robot() {
     .unwrap();
     assert_eq!(reply.status, 422);
     assert!(reply.text().contains("insertion_mm"), "{}", reply.text());
+    // A rotation beyond three turns never reaches the robot.
+    let reply = post_json(
+        server.addr,
+        ROBOT_TARGET_PATH,
+        r#"{"insertion_mm": 50, "rotation_deg": 1e308}"#,
+    )
+    .await
+    .unwrap();
+    assert_eq!(reply.status, 422);
+    assert!(
+        reply.text().contains("rotation_deg") && reply.text().contains("[-1080, 1080] deg"),
+        "{}",
+        reply.text()
+    );
+    let after = robot_after(&server, Duration::from_millis(300)).await;
+    assert!((after.target_rotation_deg - 45.0).abs() < 1e-9, "{after:?}");
     let reply = post_json(server.addr, ROBOT_TARGET_PATH, r#"{"insertion": 50}"#)
         .await
         .unwrap();

@@ -110,10 +110,14 @@ async fn robot_target(State(state): State<AppState>, body: axum::body::Bytes) ->
             ),
         );
     }
-    if !target.rotation_deg.is_finite() {
+    let max_rotation_deg = devices::robot::controls::MAX_ROTATION_DEG;
+    if !(target.rotation_deg.is_finite() && target.rotation_deg.abs() <= max_rotation_deg) {
         return api_error(
             StatusCode::UNPROCESSABLE_ENTITY,
-            "rotation_deg: must be finite".into(),
+            format!(
+                "rotation_deg: {} deg is outside [-{max_rotation_deg}, {max_rotation_deg}] deg",
+                target.rotation_deg
+            ),
         );
     }
     rig.target.set(devices::robot::controls::RobotCommand {

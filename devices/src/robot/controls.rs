@@ -117,6 +117,11 @@ impl Safety {
     }
 }
 
+/// Largest rotation a target may ask for, either way from home, deg: three
+/// turns, more than a cannulation needs; a catheter turned further winds up
+/// torque along its length.
+pub const MAX_ROTATION_DEG: f64 = 1080.0;
+
 /// What the server may see and set of a running robot.
 #[derive(Debug, Clone)]
 pub struct RobotControls {
