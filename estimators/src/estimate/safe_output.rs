@@ -352,4 +352,61 @@ mod tests {
             assert_eq!(y.state, OutputState::NoEstimate, "frame {k}");
         }
     }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(256))]
+
+        /// Whatever the frames say (forces of 0-10 N, refusals anywhere,
+        /// any sigma), the output is finite, never negative and never above
+        /// the largest force any frame gave.
+        #[test]
+        fn the_output_stays_within_what_the_frames_said(
+            frames in proptest::collection::vec(
+                (proptest::option::of((0.0f64..10.0, proptest::option::of(0.0f64..1.0))), 0.001f64..0.2),
+                1..120,
+            )
+        ) {
+            let mut out = SafeOutput::default();
+            let (mut t, mut largest) = (0.0, 0.0f64);
+            for (frame, dt) in frames {
+                t += dt;
+                let measurement = match frame {
+                    Some((force, sigma_n)) => {
+                        largest = largest.max(force);
+                        Measurement::Estimate { insertion_force_n: force, axial_force_n: force, sigma_n }
+                    }
+                    None => Measurement::Rejected("refused".into()),
+                };
+                let y = out.update(t, measurement);
+                proptest::prop_assert!(y.insertion_force_n.is_finite() && y.sigma_n.is_finite());
+                proptest::prop_assert!(y.insertion_force_n >= 0.0);
+                proptest::prop_assert!(y.insertion_force_n <= largest + 1e-9, "{y:?} above {largest}");
+            }
+        }
+
+        /// A smooth force with up to two isolated spikes of 1-8 N: no
+        /// spike reaches the output.
+        #[test]
+        fn isolated_spikes_never_reach_the_output(
+            level in 0.1f64..1.5,
+            slope in -0.3f64..0.3,
+            spikes in proptest::collection::vec((10usize..80, 1.0f64..8.0), 1..3),
+        ) {
+            let mut out = SafeOutput::default();
+            for k in 0..90 {
+                let t = k as f64 * DT;
+                let truth = (level + slope * t).max(0.0);
+                let spike = spikes
+                    .iter()
+                    .filter(|(at, _)| *at == k)
+                    .map(|(_, size)| size)
+                    .sum::<f64>();
+                let y = out.update(t, estimate(truth + spike));
+                proptest::prop_assert!(
+                    y.insertion_force_n <= truth + 0.1,
+                    "frame {k}: {} N rendered, {truth} N true", y.insertion_force_n
+                );
+            }
+        }
+    }
 }
