@@ -15,11 +15,11 @@ use devices::health::DeviceHealth;
 use devices::input::Frame;
 use devices::micarp::rotation::AngleSample;
 use devices::replay::Reading;
-use estimators::estimate::guard::{FrameGuard, Rejection};
-use estimators::estimate::safe_output::{Measurement, OutputState, SafeOutput};
+use estimators::estimate::frame_path::FramePath;
+use estimators::estimate::safe_output::OutputState;
 use estimators::estimate::session::{Session, SessionMethod};
 use estimators::estimate::ForceEstimate;
-use estimators::shape::{self, FitOptions, Shape, ShapeError};
+use estimators::shape::{FitOptions, Shape};
 use protocol::{
     CatheterInfo, DeviceState, EstimateStatus, FittedShape, ForceSample, ForceSeries, ForceSource,
     RobotSnapshot, ShapeSnapshot, Snapshot, WristState, FITTED_SAMPLES, FORCE_WINDOW_S,
@@ -137,8 +137,6 @@ pub struct Pipeline {
     devices: DeviceRegistry,
     shape: Option<ShapeSnapshot>,
     reference: WindowedSeries,
-    /// Bezier degree of the last fitted frame (warm start).
-    previous_degree: Option<usize>,
     /// Insertion force estimated from each fitted frame (by `estimator`).
     estimate: WindowedSeries,
     /// The live estimator (balance by default, icord or ifem) with its
@@ -156,11 +154,9 @@ pub struct Pipeline {
     robot: Option<devices::robot::controls::RobotControls>,
     /// Each frame's estimate, for whatever acts on it ([`crate::actuation`]).
     estimates: watch::Sender<Option<LiveEstimate>>,
-    /// Time order, point count and orientation of the frames; plausibility
-    /// of their estimates.
-    guard: FrameGuard,
-    /// The estimates made safe to render: gated, held, decayed.
-    output: SafeOutput,
+    /// Admission, the fit's warm start, plausibility and the safe output
+    /// (gated, held, decayed) of every frame.
+    path: FramePath,
 }
 
 /// What the haptic devices and the interlock act on after each frame: the
@@ -208,7 +204,6 @@ impl Pipeline {
             catheter,
             devices,
             shape: None,
-            previous_degree: None,
             reference: WindowedSeries {
                 id: "reference",
                 label: "reference sensor (recorded ground truth)",
@@ -226,8 +221,7 @@ impl Pipeline {
             robot: None,
             estimates: watch::channel(None).0,
             external_reference: None,
-            guard: FrameGuard::new(),
-            output: SafeOutput::default(),
+            path: FramePath::new(),
         }
     }
 
@@ -315,15 +309,7 @@ impl Pipeline {
                 Err(format!("internal error in the estimator: {what}")),
             )
         });
-        let measurement = match &estimate {
-            Ok(e) => Measurement::Estimate {
-                insertion_force_n: e.insertion_force_n,
-                axial_force_n: e.axial_force_n,
-                sigma_n: e.uncertainty_n,
-            },
-            Err(reason) => Measurement::Rejected(reason.clone()),
-        };
-        let safe = self.output.update(t_s, measurement);
+        let (estimate, safe) = self.path.finish(t_s, estimate);
         // The plotted estimate is what the hand feels.
         if safe.state != OutputState::NoEstimate {
             self.estimate.push(ForceSample {
@@ -391,20 +377,13 @@ impl Pipeline {
         frame: &Frame,
         t_s: f64,
     ) -> (Option<FittedShape>, Result<ForceEstimate, String>) {
-        // Admitted in server time: a replay that loops restarts its frames'
-        // own clock.
-        let points_mm = match self.guard.admit(t_s, &frame.points_mm) {
-            Ok(admitted) => admitted.points_mm,
-            Err(e) => return (None, Err(e.to_string())),
-        };
-        let (shape, fit) = match self.fit(frame, &points_mm) {
+        let (shape, fit) = match self.fit(frame, t_s) {
             Ok(fitted) => fitted,
-            Err(e) => return (None, Err(Rejection::Shape(e).to_string())),
+            Err(reason) => return (None, Err(reason)),
         };
         let inserted_length_mm = self.inserted_length_mm(frame);
         let estimate = self.session.estimate(&shape, t_s, None, inserted_length_mm);
-        let checked = FrameGuard::check_estimate(&estimate).map_err(|e| e.to_string());
-        (Some(fit), checked.map(|()| estimate))
+        (Some(fit), Ok(estimate))
     }
 
     /// The frame's inserted length, or the robot encoder's insertion for a
@@ -415,21 +394,17 @@ impl Pipeline {
             .or_else(|| self.robot.as_ref()?.encoder_insertion_mm())
     }
 
-    /// Fits the frame's centerline, warm-started from the previous degree.
-    fn fit(
-        &mut self,
-        frame: &Frame,
-        points_mm: &[[f64; 3]],
-    ) -> Result<(Shape, FittedShape), ShapeError> {
+    /// Admits and fits the frame's centerline (in server time: a replay that
+    /// loops restarts its frames' own clock), warm-started from the
+    /// previous degree.
+    fn fit(&mut self, frame: &Frame, t_s: f64) -> Result<(Shape, FittedShape), String> {
         let started = Instant::now();
         let options = FitOptions {
             inserted_length_mm: self.inserted_length_mm(frame),
-            previous_degree: self.previous_degree,
             min_bend_radius_mm: Some(self.catheter.outer_diameter_mm),
             ..FitOptions::default()
         };
-        let shape = shape::fit(points_mm, &options)?;
-        self.previous_degree = shape.bezier_degree().or(self.previous_degree);
+        let shape = self.path.fit(t_s, &frame.points_mm, options)?.shape;
         let samples = shape.samples(FITTED_SAMPLES);
         let length_mm = shape.length_mm();
         let fitted = FittedShape {

@@ -8,6 +8,7 @@
 //! catheter. Moments in N*mm, world frame.
 
 pub mod balance;
+pub mod frame_path;
 pub mod friction;
 pub mod guard;
 pub mod icord;

@@ -125,17 +125,21 @@ fn report(
         mae_n: errors.iter().map(|e| e.0).sum::<f64>() / errors.len().max(1) as f64,
         max_error_n: errors.iter().map(|e| e.0).fold(0.0, f64::max),
         loci_within_5_percent: loci,
-        within_2_sigma: {
-            let with: Vec<(f64, f64)> = errors.iter().filter_map(|&(e, s)| Some((e, s?))).collect();
-            (!with.is_empty()).then(|| {
-                with.iter().filter(|(e, s)| *e <= 2.0 * s).count() as f64 / with.len() as f64
-            })
-        },
+        within_2_sigma: within_2_sigma(errors.iter().filter_map(|&(e, s)| Some((e, s?)))),
         median_ms: percentile(&mut times, 0.5),
         p95_ms: percentile(&mut times, 0.95),
         with_fit_median_ms: (!with_fit.is_empty()).then(|| percentile(&mut with_fit, 0.5)),
         reproduction: super::estimate::reproduction_note(method),
     }
+}
+
+/// The share of `(|error|, 1-sigma)` pairs whose error is within twice
+/// its sigma (None: no pairs).
+pub(super) fn within_2_sigma(pairs: impl Iterator<Item = (f64, f64)>) -> Option<f64> {
+    let (within, count) = pairs.fold((0usize, 0usize), |(w, n), (error, sigma)| {
+        (w + usize::from(error.abs() <= 2.0 * sigma), n + 1)
+    });
+    (count > 0).then(|| within as f64 / count as f64)
 }
 
 fn ms(t: Instant) -> f64 {

@@ -39,25 +39,22 @@ pub struct RunReport {
     pub rendered: ErrorStats,
 }
 
-fn stats(errors_and_sigma: &[(f64, f64, Option<f64>)]) -> ErrorStats {
+/// Statistics of signed errors (estimate less truth, N), each with the
+/// estimate's 1-sigma if it reported one.
+fn stats(errors_and_sigma: &[(f64, Option<f64>)]) -> ErrorStats {
     let mut errors: Vec<f64> = errors_and_sigma.iter().map(|e| e.0.abs()).collect();
     errors.sort_by(f64::total_cmp);
     let count = errors.len();
     let at = |q: f64| errors.get(((q * count as f64) as usize).min(count.saturating_sub(1)));
-    let with_sigma: Vec<(f64, f64)> = errors_and_sigma
-        .iter()
-        .filter_map(|&(e, _, s)| Some((e.abs(), s?)))
-        .collect();
     ErrorStats {
         count,
         mae_n: errors.iter().sum::<f64>() / count.max(1) as f64,
         p95_n: at(0.95).copied().unwrap_or(f64::NAN),
         max_n: errors.last().copied().unwrap_or(f64::NAN),
         above_truth_by_half_newton: errors_and_sigma.iter().filter(|e| e.0 > 0.5).count(),
-        within_2_sigma: (!with_sigma.is_empty()).then(|| {
-            with_sigma.iter().filter(|(e, s)| *e <= 2.0 * s).count() as f64
-                / with_sigma.len() as f64
-        }),
+        within_2_sigma: super::bench::within_2_sigma(
+            errors_and_sigma.iter().filter_map(|&(e, s)| Some((e, s?))),
+        ),
     }
 }
 
@@ -111,11 +108,11 @@ pub fn bench_run(dir: &Path, method: Method) -> crate::error::Result<RunReport> 
             continue;
         };
         match line.estimate_n() {
-            Some((force_n, sigma_n)) => own.push((force_n - truth_n, truth_n, sigma_n)),
+            Some((force_n, sigma_n)) => own.push((force_n - truth_n, sigma_n)),
             None => invalid += 1,
         }
         if let Some((force_n, sigma_n)) = line.rendered_n() {
-            rendered.push((force_n - truth_n, truth_n, Some(sigma_n)));
+            rendered.push((force_n - truth_n, Some(sigma_n)));
         }
     }
     eprintln!();
@@ -273,11 +270,10 @@ mod tests {
 
     #[test]
     fn error_statistics_count_what_they_say() {
-        let errors: Vec<(f64, f64, Option<f64>)> = (0..100)
+        let errors: Vec<(f64, Option<f64>)> = (0..100)
             .map(|i| {
                 (
                     if i == 99 { 0.8 } else { 0.01 * i as f64 - 0.5 },
-                    1.0,
                     Some(0.2001),
                 )
             })
@@ -299,8 +295,8 @@ mod tests {
             method,
             frames: 10,
             invalid: 0,
-            frame_estimate: stats(&[(mae_n, 1.0, None)]),
-            rendered: stats(&[(mae_n, 1.0, Some(0.1))]),
+            frame_estimate: stats(&[(mae_n, None)]),
+            rendered: stats(&[(mae_n, Some(0.1))]),
         };
         let md = runs_markdown(&[
             report("balance", 0.2),

@@ -6,10 +6,10 @@ use crate::inputs;
 use clap::Args;
 use devices::input::Frame;
 use estimators::estimate::balance::BalanceOptions;
-use estimators::estimate::guard::{FrameGuard, Rejection};
+use estimators::estimate::frame_path::FramePath;
 use estimators::estimate::icord_published::{self, PublishedIcordOptions};
 use estimators::estimate::ifem_published::{self, PublishedIfemOptions};
-use estimators::estimate::safe_output::{Measurement, OutputState, SafeForce, SafeOutput};
+use estimators::estimate::safe_output::{OutputState, SafeForce};
 use estimators::estimate::session::{PortSource, Session, SessionMethod};
 use estimators::estimate::{steerable, Contact, ForceEstimate};
 use estimators::shape::{self, FitOptions};
@@ -401,9 +401,7 @@ pub(crate) struct FrameEstimator {
     catheter: estimators::catheter::Catheter,
     ei_nmm2: f64,
     session: Session,
-    guard: FrameGuard,
-    output: SafeOutput,
-    previous_degree: Option<usize>,
+    path: FramePath,
     port_settled: bool,
 }
 
@@ -433,88 +431,67 @@ impl FrameEstimator {
             catheter,
             ei_nmm2: options.ei_nmm2,
             session,
-            guard: FrameGuard::new(),
-            output: SafeOutput::default(),
-            previous_degree: None,
+            path: FramePath::new(),
             port_settled: false,
-        })
-    }
-
-    fn invalid(&mut self, t_s: f64, reason: String) -> OutputLine {
-        let rendered = self
-            .output
-            .update(t_s, Measurement::Rejected(reason.clone()));
-        OutputLine::Invalid(InvalidLine {
-            t: t_s,
-            valid: false,
-            method: self.method,
-            reason,
-            rendered: rendered.into(),
         })
     }
 
     pub(crate) fn frame(&mut self, frame: &Frame) -> OutputLine {
         let started = Instant::now();
-        let method = self.method;
-        let admitted = match self.guard.admit(frame.t_s, &frame.points_mm) {
-            Ok(admitted) => admitted,
-            Err(e) => return self.invalid(frame.t_s, e.to_string()),
-        };
         let fit_options = FitOptions {
             inserted_length_mm: frame.inserted_length_mm,
-            previous_degree: self.previous_degree,
             min_bend_radius_mm: Some(self.catheter.outer_diameter_mm),
             ..FitOptions::default()
         };
-        let shape = match shape::fit(&admitted.points_mm, &fit_options) {
-            Ok(shape) => shape,
-            Err(e) => return self.invalid(frame.t_s, Rejection::Shape(e).to_string()),
-        };
-        self.previous_degree = shape.bezier_degree().or(self.previous_degree);
-        let ei_nmm2 = self.ei_nmm2;
-        let estimate = match (method, frame.tip_moment_nmm) {
-            ("steerable", None) => {
-                return self.invalid(
+        let fitted = self.path.fit(frame.t_s, &frame.points_mm, fit_options);
+        let reversed = fitted.as_ref().is_ok_and(|f| f.reversed);
+        let estimate = fitted.and_then(|f| self.estimate(frame, &f.shape));
+        let (estimate, rendered) = self.path.finish(frame.t_s, estimate);
+        let elapsed_ms = started.elapsed().as_secs_f64() * 1e3;
+        match estimate {
+            Ok(estimate) => {
+                report_port_pool(&self.session, frame.t_s, &mut self.port_settled);
+                OutputLine::Estimated(Box::new(line(
                     frame.t_s,
-                    "steerable needs the frame's tip_moment (N*mm)".into(),
-                )
+                    self.method,
+                    &estimate,
+                    elapsed_ms,
+                    reversed,
+                    rendered,
+                )))
             }
-            ("steerable", Some(m)) => estimate_steerable(&shape, ei_nmm2, m),
+            Err(reason) => OutputLine::Invalid(InvalidLine {
+                t: frame.t_s,
+                valid: false,
+                method: self.method,
+                reason,
+                rendered: rendered.into(),
+            }),
+        }
+    }
+
+    /// The method's estimate on the frame's fitted `shape`.
+    fn estimate(&mut self, frame: &Frame, shape: &shape::Shape) -> Result<ForceEstimate, String> {
+        let ei_nmm2 = self.ei_nmm2;
+        Ok(match (self.method, frame.tip_moment_nmm) {
+            ("steerable", None) => {
+                return Err("steerable needs the frame's tip_moment (N*mm)".into())
+            }
+            ("steerable", Some(m)) => estimate_steerable(shape, ei_nmm2, m),
             ("icord-published", _) => {
-                icord_published::estimate(&shape, &PublishedIcordOptions::new(ei_nmm2))
+                icord_published::estimate(shape, &PublishedIcordOptions::new(ei_nmm2))
             }
             ("ifem-published", _) => {
-                ifem_published::estimate(&shape, &PublishedIfemOptions::new(ei_nmm2))
+                ifem_published::estimate(shape, &PublishedIfemOptions::new(ei_nmm2))
             }
             // balance, icord, ifem: with their history.
             (_, tip_moment) => self.session.estimate(
-                &shape,
+                shape,
                 frame.t_s,
-                tip_moment.map(|m| bending_plane(&shape).normal * m),
+                tip_moment.map(|m| bending_plane(shape).normal * m),
                 frame.inserted_length_mm,
             ),
-        };
-        if let Err(e) = FrameGuard::check_estimate(&estimate) {
-            return self.invalid(frame.t_s, e.to_string());
-        }
-        let elapsed_ms = started.elapsed().as_secs_f64() * 1e3;
-        report_port_pool(&self.session, frame.t_s, &mut self.port_settled);
-        let rendered = self.output.update(
-            frame.t_s,
-            Measurement::Estimate {
-                insertion_force_n: estimate.insertion_force_n,
-                axial_force_n: estimate.axial_force_n,
-                sigma_n: estimate.uncertainty_n,
-            },
-        );
-        OutputLine::Estimated(Box::new(line(
-            frame.t_s,
-            method,
-            &estimate,
-            elapsed_ms,
-            admitted.reversed,
-            rendered,
-        )))
+        })
     }
 }
 

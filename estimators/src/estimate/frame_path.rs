@@ -1,0 +1,120 @@
+//! The path every frame takes before and after its estimator, shared by
+//! the live pipeline, `estimate` and `bench runs` so they cannot drift
+//! apart: admission ([`FrameGuard`]), the fit warm-started from the
+//! previous frame's Bezier degree, then the plausibility check and the
+//! safe output ([`SafeOutput`]) of whatever the estimator gave.
+
+use super::guard::{FrameGuard, Rejection};
+use super::safe_output::{Measurement, SafeForce, SafeOutput};
+use super::ForceEstimate;
+use crate::shape::{self, FitOptions, Shape};
+
+/// An admitted frame's fitted shape.
+#[derive(Debug, Clone)]
+pub struct Fitted {
+    pub shape: Shape,
+    /// The frame listed its points from the tip; they were turned around.
+    pub reversed: bool,
+}
+
+/// The guard, the fit's warm start and the safe output, across frames.
+#[derive(Debug, Clone, Default)]
+pub struct FramePath {
+    guard: FrameGuard,
+    output: SafeOutput,
+    previous_degree: Option<usize>,
+}
+
+impl FramePath {
+    pub fn new() -> FramePath {
+        FramePath::default()
+    }
+
+    /// Admits the frame at `t_s` (s) and fits its points with `options`
+    /// (its `previous_degree` is this path's), or says why not.
+    pub fn fit(
+        &mut self,
+        t_s: f64,
+        points_mm: &[[f64; 3]],
+        options: FitOptions,
+    ) -> Result<Fitted, String> {
+        let admitted = self
+            .guard
+            .admit(t_s, points_mm)
+            .map_err(|e| e.to_string())?;
+        let options = FitOptions {
+            previous_degree: self.previous_degree,
+            ..options
+        };
+        let shape = shape::fit(&admitted.points_mm, &options)
+            .map_err(|e| Rejection::Shape(e).to_string())?;
+        self.previous_degree = shape.bezier_degree().or(self.previous_degree);
+        Ok(Fitted {
+            shape,
+            reversed: admitted.reversed,
+        })
+    }
+
+    /// The frame's estimate (or why there is none) with a non-finite or
+    /// implausible force refused, and the output made safe to render.
+    pub fn finish(
+        &mut self,
+        t_s: f64,
+        estimate: Result<ForceEstimate, String>,
+    ) -> (Result<ForceEstimate, String>, SafeForce) {
+        let estimate = estimate.and_then(|e| {
+            FrameGuard::check_estimate(&e)
+                .map(|()| e)
+                .map_err(|r| r.to_string())
+        });
+        let measurement = match &estimate {
+            Ok(e) => Measurement::Estimate {
+                insertion_force_n: e.insertion_force_n,
+                axial_force_n: e.axial_force_n,
+                sigma_n: e.uncertainty_n,
+            },
+            Err(reason) => Measurement::Rejected(reason.clone()),
+        };
+        let rendered = self.output.update(t_s, measurement);
+        (estimate, rendered)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::estimate::safe_output::OutputState;
+
+    fn line(n: usize) -> Vec<[f64; 3]> {
+        (0..n).map(|i| [i as f64, 0.0, 0.0]).collect()
+    }
+
+    /// A refused frame reaches the output as a refusal, with its reason;
+    /// an implausible estimate is refused in `finish`.
+    #[test]
+    fn refusals_at_either_end_reach_the_output_with_their_reason() {
+        let mut path = FramePath::new();
+        let reason = path.fit(0.0, &line(2), FitOptions::default()).unwrap_err();
+        assert!(reason.contains("2 points: at least 4"), "{reason}");
+        let (estimate, rendered) = path.finish(0.0, Err(reason.clone()));
+        assert_eq!(estimate, Err(reason.clone()));
+        assert_eq!(rendered.state, OutputState::NoEstimate);
+        assert_eq!(rendered.reason, Some(reason));
+        let fitted = path.fit(0.1, &line(20), FitOptions::default()).unwrap();
+        assert!(!fitted.reversed);
+        let wild = ForceEstimate {
+            insertion_force_n: 35.8,
+            axial_force_n: 35.8,
+            base_force_n: nalgebra::Vector3::new(35.8, 0.0, 0.0),
+            base_moment_nmm: nalgebra::Vector3::zeros(),
+            contacts: vec![],
+            tip_force_n: nalgebra::Vector3::zeros(),
+            friction_n: nalgebra::Vector3::zeros(),
+            residual_nmm: 0.0,
+            uncertainty_n: None,
+        };
+        let (estimate, rendered) = path.finish(0.1, Ok(wild));
+        assert!(estimate.unwrap_err().contains("implausible"));
+        assert_eq!(rendered.insertion_force_n, 0.0);
+    }
+}
