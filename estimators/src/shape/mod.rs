@@ -164,9 +164,12 @@ pub struct FitReport {
     /// The noise's covariance, mm^2, world axes (its trace is 3
     /// `noise_estimate_mm`^2): see [`noise_covariance_mm2`].
     pub noise_covariance_mm2: Matrix3<f64>,
-    /// Points used, after dropping consecutive duplicates.
+    /// Points used, after dropping consecutive duplicates and stray points.
     pub points_used: usize,
     pub duplicates_dropped: usize,
+    /// Runs of one or two points off the curve and back (or off an end),
+    /// dropped: a stereo match on the wrong neighbour.
+    pub stray_points_dropped: usize,
     /// The single Bezier did not reach the noise level at any degree <= 10
     /// (with `CurveModel::Bezier` the under-fitting curve is kept anyway).
     pub bezier_underfit: bool,
@@ -306,9 +309,15 @@ impl Shape {
 /// volume, small enough that no squared distance overflows.
 pub const MAX_COORDINATE_MM: f64 = 1e5;
 
-/// Validated points: finite and in range, consecutive duplicates dropped,
-/// ordered.
-fn clean_points(points: &[[f64; 3]]) -> Result<(Vec<Vector3<f64>>, usize), ShapeError> {
+/// Validated points: finite and in range, consecutive duplicates and stray
+/// points dropped (how many of each), ordered.
+struct CleanPoints {
+    points: Vec<Vector3<f64>>,
+    duplicates: usize,
+    strays: usize,
+}
+
+fn clean_points(points: &[[f64; 3]]) -> Result<CleanPoints, ShapeError> {
     let mut clean: Vec<Vector3<f64>> = Vec::with_capacity(points.len());
     let mut duplicates = 0;
     for (index, p) in points.iter().enumerate() {
@@ -338,22 +347,83 @@ fn clean_points(points: &[[f64; 3]]) -> Result<(Vec<Vector3<f64>>, usize), Shape
             got: clean.len(),
         });
     }
-    let chords: Vec<f64> = clean.windows(2).map(|w| (w[1] - w[0]).norm()).collect();
-    let mut sorted = chords.clone();
-    sorted.sort_by(f64::total_cmp);
-    let median = sorted[sorted.len() / 2];
-    if let Some((index, &jump)) = chords
-        .iter()
-        .enumerate()
-        .find(|(_, &c)| c > 20.0 * median && c > 1.0)
-    {
+    let median = median_chord_mm(&clean);
+    let jump = |a: &Vector3<f64>, b: &Vector3<f64>| {
+        let c = (b - a).norm();
+        c > JUMP_PER_MEDIAN * median && c > 1.0
+    };
+    let listed = clean.clone();
+    let mut strays = drop_stray_points(&mut clean, &jump);
+    if strays > MAX_STRAY_RUN.max(listed.len() / MAX_STRAYS_PER) {
+        // Not a few strays: points out of order, refused as listed.
+        (clean, strays) = (listed, 0);
+    }
+    if let Some(index) = clean.windows(2).position(|w| jump(&w[0], &w[1])) {
         return Err(ShapeError::Unordered {
             index,
-            jump_mm: jump,
+            jump_mm: (clean[index + 1] - clean[index]).norm(),
             median_mm: median,
         });
     }
-    Ok((clean, duplicates))
+    Ok(CleanPoints {
+        points: clean,
+        duplicates,
+        strays,
+    })
+}
+
+/// A chord this many times the median between two consecutive points (and
+/// over 1 mm) is a jump: the points are not in order along the catheter.
+const JUMP_PER_MEDIAN: f64 = 20.0;
+
+/// Most consecutive points one stray run may have (see
+/// [`drop_stray_points`]).
+const MAX_STRAY_RUN: usize = 2;
+
+/// At most one point in this many (and [`MAX_STRAY_RUN`] in any case) may
+/// be dropped as strays; more is a curve listed out of order.
+const MAX_STRAYS_PER: usize = 50;
+
+/// The median distance between consecutive points, mm.
+fn median_chord_mm(points: &[Vector3<f64>]) -> f64 {
+    let mut chords: Vec<f64> = points.windows(2).map(|w| (w[1] - w[0]).norm()).collect();
+    chords.sort_by(f64::total_cmp);
+    chords[chords.len() / 2]
+}
+
+/// Drops stray points: a run of up to [`MAX_STRAY_RUN`] points that `jump`s
+/// away from the curve and back (a stereo match on the wrong epipolar
+/// neighbour), or off either end; returns how many. What stays is still
+/// checked for order: a curve listed out of order is not repaired here.
+fn drop_stray_points(
+    points: &mut Vec<Vector3<f64>>,
+    jump: &dyn Fn(&Vector3<f64>, &Vector3<f64>) -> bool,
+) -> usize {
+    let before = points.len();
+    let mut k = 0;
+    while k + 1 < points.len() {
+        if !jump(&points[k], &points[k + 1]) {
+            k += 1;
+            continue;
+        }
+        // The run k+1 ..= k+n strays if k and k+n+1 are neighbours again,
+        // or the run reaches the tip.
+        let rest = points.len() - (k + 1);
+        let stray = (1..=MAX_STRAY_RUN.min(rest))
+            .find(|&n| k + n + 1 == points.len() || !jump(&points[k], &points[k + n + 1]));
+        match stray {
+            Some(n) => {
+                points.drain(k + 1..=k + n);
+            }
+            None if k < MAX_STRAY_RUN && points.len() > 2 * MAX_STRAY_RUN + 2 => {
+                // The port end strays: the points before the jump.
+                points.drain(..=k);
+                k = 0;
+            }
+            None => k += 1,
+        }
+    }
+    before - points.len()
 }
 
 /// Chord-length parameters (Eq. 45), normalised so the last point is at 1.
@@ -415,7 +485,11 @@ fn fit_bezier(
 
 /// Fits a centerline to one frame's points (port first).
 pub fn fit(points: &[[f64; 3]], options: &FitOptions) -> Result<Shape, ShapeError> {
-    let (points, duplicates_dropped) = clean_points(points)?;
+    let CleanPoints {
+        points,
+        duplicates: duplicates_dropped,
+        strays: stray_points_dropped,
+    } = clean_points(points)?;
     let m = points.len();
     // The noise's covariance: the sensor's (isotropic) when it gives one,
     // else estimated; at least the floor on every axis.
@@ -565,6 +639,7 @@ pub fn fit(points: &[[f64; 3]], options: &FitOptions) -> Result<Shape, ShapeErro
             noise_covariance_mm2,
             points_used: m,
             duplicates_dropped,
+            stray_points_dropped,
             bezier_underfit,
             length_quadrature_error_mm,
         },

@@ -521,6 +521,73 @@ fn bad_input_is_an_error_not_a_panic() {
     }
 }
 
+/// A stereo match on the wrong neighbour puts one or two points tens of mm
+/// off the curve: at the tip, at the port end or inside, they are dropped
+/// and counted, and the fit is the clean points' (the rig's aortic-arch
+/// frames had a tip point 28-44 mm off in a third of them).
+#[test]
+fn stray_points_are_dropped_and_counted() {
+    let options = FitOptions::default();
+    let exact = arc(80.0, PI / 2.0);
+    let (ts, _) = exact.arc_resample(120);
+    let clean = exact.points(&ts);
+    let reference = fit(&clean, &options).unwrap();
+    let off = |p: [f64; 3], mm: f64| [p[0] + mm, p[1] - mm, p[2] + 0.5 * mm];
+    let cases: Vec<(&str, Vec<[f64; 3]>, usize)> = vec![
+        (
+            "tip",
+            [clean.clone(), vec![off(clean[119], 30.0)]].concat(),
+            1,
+        ),
+        (
+            "port end",
+            [vec![off(clean[0], 25.0)], clean.clone()].concat(),
+            1,
+        ),
+        (
+            "inside, one",
+            {
+                let mut p = clean.clone();
+                p[60] = off(p[60], 40.0);
+                p
+            },
+            1,
+        ),
+        (
+            "inside, two",
+            {
+                let mut p = clean.clone();
+                p[60] = off(p[60], 40.0);
+                p[61] = off(p[61], 41.0);
+                p
+            },
+            2,
+        ),
+    ];
+    for (name, points, strays) in cases {
+        let shape = fit(&points, &options).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!(shape.report.stray_points_dropped, strays, "{name}");
+        let length_error = (shape.length_mm() - reference.length_mm()).abs();
+        assert!(
+            length_error < 1.0,
+            "{name}: length off by {length_error} mm"
+        );
+        for s in [0.0, 0.25, 0.5, 0.75, 1.0] {
+            let d = (shape.sample(s).position_mm - reference.sample(s).position_mm).norm();
+            assert!(d < 1.0, "{name}: s = {s}: {d} mm from the clean fit");
+        }
+    }
+    // Three stray points in a row are not a stray: the order is refused.
+    let mut points = clean.clone();
+    for k in 60..63 {
+        points[k] = off(points[k], 40.0);
+    }
+    assert!(matches!(
+        fit(&points, &options).unwrap_err(),
+        ShapeError::Unordered { .. }
+    ));
+}
+
 #[test]
 fn the_sample_insertion_fits_to_its_inserted_length() {
     let text = include_str!("../../../data/sample-insertion.frames.jsonl");

@@ -73,6 +73,14 @@ use search::{bic_price, rest_onset, select, Start};
 /// 70 mm.
 pub const MM_PER_CONTACT: f64 = 60.0;
 
+/// The longest onset of the contacts from the port, mm (see
+/// [`BalanceOptions::for_length`]).
+pub const S_MIN_MM: f64 = 25.0;
+
+/// The longest smallest distance between two contacts, mm (see
+/// [`BalanceOptions::for_length`]).
+pub const MIN_SEPARATION_MM: f64 = 30.0;
+
 /// Settings of [`estimate`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct BalanceOptions {
@@ -95,6 +103,10 @@ pub struct BalanceOptions {
     /// Smallest distance between two contacts, in s (two loads closer than
     /// this are one contact patch).
     pub min_separation: f64,
+    /// On a long catheter, `s_min` and `min_separation` shrink to these
+    /// lengths, mm (see [`Self::for_length`]).
+    pub s_min_mm: f64,
+    pub min_separation_mm: f64,
     /// A known tip moment (steerable catheters), N*mm, world frame.
     pub tip_moment_nmm: Option<Vector3<f64>>,
     /// Kinetic friction along the material velocity (needs the previous
@@ -118,6 +130,8 @@ impl BalanceOptions {
             s_min: 0.1,
             s_max: 1.0,
             min_separation: 0.1,
+            s_min_mm: S_MIN_MM,
+            min_separation_mm: MIN_SEPARATION_MM,
             tip_moment_nmm: None,
             friction: None,
             port: None,
@@ -127,14 +141,19 @@ impl BalanceOptions {
 
     /// These settings for a visible catheter of `length_mm`: a contact more
     /// allowed per [`MM_PER_CONTACT`] beyond `max_contacts` of them
-    /// (catheters up to 240 mm keep the default four). The settings in s
-    /// stay in s (fixed gaps in mm read long insertions worse).
+    /// (catheters up to 240 mm keep the default four), and the contacts'
+    /// onset and separation no longer than `s_min_mm` and
+    /// `min_separation_mm` (on a short catheter they stay in s: a tenth of
+    /// 500 mm starts the balance past the iliac contacts 35-70 mm from the
+    /// port and merges contacts 30-40 mm apart).
     pub fn for_length(&self, length_mm: f64) -> BalanceOptions {
         let mut adapted = self.clone();
         if length_mm > 0.0 && length_mm.is_finite() {
             adapted.max_contacts = self
                 .max_contacts
                 .max((length_mm / MM_PER_CONTACT).ceil() as usize);
+            adapted.s_min = self.s_min.min(self.s_min_mm / length_mm);
+            adapted.min_separation = self.min_separation.min(self.min_separation_mm / length_mm);
         }
         adapted
     }
