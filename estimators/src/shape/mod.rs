@@ -353,7 +353,7 @@ fn clean_points(points: &[[f64; 3]]) -> Result<CleanPoints, ShapeError> {
         c > JUMP_PER_MEDIAN * median && c > 1.0
     };
     let listed = clean.clone();
-    let mut strays = drop_stray_points(&mut clean, &jump);
+    let mut strays = drop_stray_points(&mut clean, median);
     if strays > MAX_STRAY_RUN.max(listed.len() / MAX_STRAYS_PER) {
         // Not a few strays: points out of order, refused as listed.
         (clean, strays) = (listed, 0);
@@ -376,9 +376,17 @@ fn clean_points(points: &[[f64; 3]]) -> Result<CleanPoints, ShapeError> {
 /// over 1 mm) is a jump: the points are not in order along the catheter.
 const JUMP_PER_MEDIAN: f64 = 20.0;
 
+/// A chord over this many local spacings (and 1 mm) leaves the curve:
+/// stereo noise (0.2-0.35 mm) moves a point a fraction of a 1-2 mm spacing.
+const STRAY_PER_SPACING: f64 = 3.0;
+
+/// A chord across dropped points may be this many local spacings per
+/// point spanned.
+const SPAN_PER_SPACING: f64 = 1.5;
+
 /// Most consecutive points one stray run may have (see
 /// [`drop_stray_points`]).
-const MAX_STRAY_RUN: usize = 2;
+const MAX_STRAY_RUN: usize = 8;
 
 /// At most one point in this many (and [`MAX_STRAY_RUN`] in any case) may
 /// be dropped as strays; more is a curve listed out of order.
@@ -391,32 +399,42 @@ fn median_chord_mm(points: &[Vector3<f64>]) -> f64 {
     chords[chords.len() / 2]
 }
 
-/// Drops stray points: a run of up to [`MAX_STRAY_RUN`] points that `jump`s
-/// away from the curve and back (a stereo match on the wrong epipolar
-/// neighbour), or off either end; returns how many. What stays is still
-/// checked for order: a curve listed out of order is not repaired here.
-fn drop_stray_points(
-    points: &mut Vec<Vector3<f64>>,
-    jump: &dyn Fn(&Vector3<f64>, &Vector3<f64>) -> bool,
-) -> usize {
+/// Drops stray points, returns how many: after a chord of over
+/// [`STRAY_PER_SPACING`] local spacings (the median of the few chords
+/// before it), the fewest next points (up to [`MAX_STRAY_RUN`]) whose
+/// removal leaves a chord the points between would span at
+/// [`SPAN_PER_SPACING`] spacings each (a stereo match on the wrong
+/// neighbour, or a stretch of the catheter along the epipolar lines where
+/// the depth scatters), or a run off either end. A sparse but consistent
+/// stretch (a gap in the view) keeps its points; the order is checked
+/// after.
+fn drop_stray_points(points: &mut Vec<Vector3<f64>>, median_mm: f64) -> usize {
     let before = points.len();
     let mut k = 0;
     while k + 1 < points.len() {
-        if !jump(&points[k], &points[k + 1]) {
+        let spacing = if k >= 2 {
+            median_chord_mm(&points[k.saturating_sub(5)..=k])
+        } else {
+            median_mm
+        };
+        let chord = |a: usize, b: usize| (points[b] - points[a]).norm();
+        if chord(k, k + 1) <= (STRAY_PER_SPACING * spacing).max(1.0) {
             k += 1;
             continue;
         }
-        // The run k+1 ..= k+n strays if k and k+n+1 are neighbours again,
-        // or the run reaches the tip.
         let rest = points.len() - (k + 1);
-        let stray = (1..=MAX_STRAY_RUN.min(rest))
-            .find(|&n| k + n + 1 == points.len() || !jump(&points[k], &points[k + n + 1]));
-        match stray {
+        let run = (1..=MAX_STRAY_RUN.min(rest)).find(|&n| {
+            k + n + 1 == points.len()
+                || chord(k, k + n + 1) <= (n + 1) as f64 * SPAN_PER_SPACING * spacing
+        });
+        match run {
             Some(n) => {
                 points.drain(k + 1..=k + n);
+                // The chord across the run was judged: on from its end.
+                k += 1;
             }
             None if k < MAX_STRAY_RUN && points.len() > 2 * MAX_STRAY_RUN + 2 => {
-                // The port end strays: the points before the jump.
+                // The port end strays: the points before the chord.
                 points.drain(..=k);
                 k = 0;
             }

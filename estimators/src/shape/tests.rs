@@ -522,9 +522,11 @@ fn bad_input_is_an_error_not_a_panic() {
 }
 
 /// A stereo match on the wrong neighbour puts one or two points tens of mm
-/// off the curve: at the tip, at the port end or inside, they are dropped
-/// and counted, and the fit is the clean points' (the rig's aortic-arch
-/// frames had a tip point 28-44 mm off in a third of them).
+/// off the curve, and a stretch along the epipolar lines scatters in
+/// depth: at the tip, at the port end or inside, they are dropped and
+/// counted, and the fit is the clean points' (the rig's aortic-arch frames
+/// had a tip point 28-44 mm off, or six scattered 5-28 mm, in a third of
+/// them).
 #[test]
 fn stray_points_are_dropped_and_counted() {
     let options = FitOptions::default();
@@ -577,9 +579,9 @@ fn stray_points_are_dropped_and_counted() {
             assert!(d < 1.0, "{name}: s = {s}: {d} mm from the clean fit");
         }
     }
-    // Three stray points in a row are not a stray: the order is refused.
+    // Nine stray points in a row are not a stray: the order is refused.
     let mut points = clean.clone();
-    for k in 60..63 {
+    for k in 60..69 {
         points[k] = off(points[k], 40.0);
     }
     assert!(matches!(
