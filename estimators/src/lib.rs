@@ -10,6 +10,7 @@
 //! - [`rod`]: the forward static Kirchhoff rod (ground truth).
 //! - [`estimate`]: force estimators (`balance`, `steerable`).
 //! - [`synthetic`]: loaded catheters from the forward rod for tests and benches.
+//! - [`vessels`]: a vessel tree (tube network) and its lumen's clearance.
 //!
 //! See ARCHITECTURE.md for the data flow they slot into.
 
@@ -25,3 +26,4 @@ pub mod rod;
 pub mod shape;
 pub mod stiffness;
 pub mod synthetic;
+pub mod vessels;

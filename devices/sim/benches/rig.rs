@@ -5,7 +5,7 @@
 use criterion::{criterion_group, criterion_main, Criterion};
 use estimators::catheter::Catheter;
 use sim::rig::cameras::RigCameras;
-use sim::rig::phantom::Phantom;
+use sim::rig::phantom;
 use sim::rig::plugin::RigSettings;
 use sim::rig::scenario::ScenarioRun;
 use std::sync::Arc;
@@ -13,7 +13,7 @@ use std::sync::Arc;
 fn run_to(seconds: f64) -> ScenarioRun {
     let settings = RigSettings::new("aa", Catheter::builtin("runway-6fr").unwrap()).unwrap();
     let mut run = settings
-        .scenario_run(&Arc::new(Phantom::thesis()), 1)
+        .scenario_run(&Arc::new(phantom::thesis()), 1)
         .unwrap();
     while run.t_s < seconds {
         run.next_frame().unwrap();
@@ -41,7 +41,7 @@ fn bench(c: &mut Criterion) {
             total
         })
     });
-    let phantom = Phantom::thesis();
+    let phantom = phantom::thesis();
     let centerline = run.next_frame().unwrap().state.centerline_mm;
     // 1080p as `simulate` renders; 960x540 as the rig inside `serve`.
     for (width, height) in [(1920, 1080), (960, 540)] {

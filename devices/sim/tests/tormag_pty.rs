@@ -61,10 +61,10 @@ fn renders_a_cannulation_force_trace_closely() {
     use devices::tormag::plugin::{ForceSetpoint, Renderer};
     use devices::tormag::wire::Command;
     use estimators::catheter::Catheter;
-    use sim::rig::phantom::Phantom;
+    use sim::rig::phantom;
     use sim::rig::plugin::RigSettings;
     let settings = RigSettings::new("aa", Catheter::builtin("runway-6fr").unwrap()).unwrap();
-    let phantom = Arc::new(Phantom::thesis());
+    let phantom = Arc::new(phantom::thesis());
     let mut run = settings.scenario_run(&phantom, 1).unwrap();
     let mut trace = Vec::new();
     while !run.operator.arrived() && run.t_s < 120.0 {

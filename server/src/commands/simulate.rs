@@ -13,7 +13,7 @@ use opencv::imgproc;
 use serde_json::json;
 use sim::rig::cameras::RigCameras;
 use sim::rig::catheter_sim::{Friction, SimState};
-use sim::rig::phantom::Phantom;
+use sim::rig::phantom;
 use sim::rig::plugin::RigSettings;
 use sim::rig::registration::{self, RegistrationError};
 use sim::rig::scenario::RunFrame;
@@ -113,7 +113,7 @@ pub fn run(args: SimulateArgs) -> crate::error::Result<()> {
         PhantomFriction::Wet => Friction::WET,
     };
     let catheter = load_catheter(&args.catheter)?;
-    let phantom = std::sync::Arc::new(Phantom::load(&args.phantom).map_err(|e| e.to_string())?);
+    let phantom = std::sync::Arc::new(phantom::load(&args.phantom).map_err(|e| e.to_string())?);
     let mut settings = RigSettings::new(args.scenario.as_str(), catheter.clone())?;
     settings.friction = friction;
     settings.rate_hz = args.rate;

@@ -11,7 +11,7 @@
 
 use super::cameras::RigCameras;
 use super::catheter_sim::{CatheterInPhantom, Friction, SimConfig, TipCurve};
-use super::phantom::Phantom;
+use super::phantom::{self, Phantom};
 use super::scenario::{OperatorConfig, RobotAxes, RobotCommand, ScenarioRun, SCENARIOS};
 use super::wrist::SharedRotation;
 use crate::robot::{serve_on, Robot};
@@ -227,7 +227,7 @@ impl RigPlugin {
         let max_insertion = settings.catheter.length_mm;
         RigPlugin {
             settings,
-            phantom: Arc::new(Phantom::thesis()),
+            phantom: Arc::new(phantom::thesis()),
             cameras_health,
             reference_health,
             robot_health: robot_plugin::robot_health(

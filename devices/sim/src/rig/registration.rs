@@ -92,7 +92,7 @@ impl RegistrationError {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rig::phantom::Phantom;
+    use crate::rig::phantom;
 
     #[test]
     fn draws_are_seeded_and_of_the_asked_rms() {
@@ -118,7 +118,7 @@ mod tests {
     /// rotation's arc.
     #[test]
     fn the_registered_model_is_the_phantom_moved_rigidly() {
-        let phantom = Phantom::thesis();
+        let phantom = phantom::thesis();
         let e = RegistrationError::draw(7, 1.0, 1.0);
         let model = e.registered(&phantom.spec);
         let port = Vector3::from(phantom.spec.port.position);

@@ -2,7 +2,7 @@
 //! the estimators' independent shooting solver.
 
 use super::catheter_sim::{CatheterInPhantom, Friction, SimConfig};
-use super::phantom::Phantom;
+use super::phantom::{self, Phantom};
 use estimators::catheter::Catheter;
 use estimators::rod::{solve_clamped, RodLoads, RodProperties};
 use nalgebra::{Rotation3, Vector3};
@@ -260,7 +260,7 @@ fn scenario_run(id: &str, friction: Friction) -> super::scenario::ScenarioRun {
     let mut settings = super::plugin::RigSettings::new(id, runway()).unwrap();
     settings.friction = friction;
     settings
-        .scenario_run(&Arc::new(Phantom::thesis()), 1)
+        .scenario_run(&Arc::new(phantom::thesis()), 1)
         .unwrap()
 }
 
