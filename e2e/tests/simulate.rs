@@ -193,18 +193,45 @@ fn records_frames_truth_reference_images_and_a_plot_that_agree() {
     };
     let by_run = run_cathsense(&["estimate", "--run", out.to_str().unwrap()]);
     e2e::assert_success(&by_run);
-    let by_hand = run_cathsense(&[
+    let vessels_path = out.join("vessels.json");
+    let by_hand_args = |vessels: bool| {
+        let mut a = vec![
+            "estimate",
+            "--catheter",
+            "runway-6fr",
+            "--tip-curve",
+            "30,60",
+            "--friction",
+            mu.as_str(),
+            "--input",
+            frames_path.to_str().unwrap(),
+        ];
+        if vessels {
+            a.extend(["--vessels", vessels_path.to_str().unwrap()]);
+        }
+        run_cathsense(&a)
+    };
+    // --run reads DIR/vessels.json; --no-vessels leaves it out.
+    assert_eq!(strip(&by_run), strip(&by_hand_args(true)));
+    let without = run_cathsense(&["estimate", "--run", out.to_str().unwrap(), "--no-vessels"]);
+    e2e::assert_success(&without);
+    assert_eq!(strip(&without), strip(&by_hand_args(false)));
+    // A broken vessel model is a one-line error naming the file and line.
+    let broken = dir.path().join("broken-vessels.json");
+    fs::write(&broken, "{\n  \"name\": \"x\",\n  \"port\": 3\n}\n").unwrap();
+    let refused = run_cathsense(&[
         "estimate",
-        "--catheter",
-        "runway-6fr",
-        "--tip-curve",
-        "30,60",
-        "--friction",
-        mu.as_str(),
-        "--input",
-        frames_path.to_str().unwrap(),
+        "--run",
+        out.to_str().unwrap(),
+        "--vessels",
+        broken.to_str().unwrap(),
     ]);
-    assert_eq!(strip(&by_run), strip(&by_hand));
+    assert!(!refused.status.success());
+    let stderr = String::from_utf8_lossy(&refused.stderr);
+    assert!(
+        stderr.contains(&format!("{}:3:", broken.display())),
+        "{stderr}"
+    );
     // `bench runs` scores the same estimates against the run's truth.
     let doc = dir.path().join("runs.md");
     let bench = run_cathsense(&[
@@ -238,8 +265,14 @@ fn records_frames_truth_reference_images_and_a_plot_that_agree() {
         (reported - mae).abs() < 1e-9,
         "bench {reported} N, by hand {mae} N"
     );
+    // And without the vessel model.
+    assert_eq!(reports[1]["method"], "balance (no vessels)");
     let doc = fs::read_to_string(&doc).unwrap();
     assert!(doc.contains("| aa | 3 | balance | 90 |"), "{doc}");
+    assert!(
+        doc.contains("| aa | 3 | balance (no vessels) | 90 |"),
+        "{doc}"
+    );
     // The vessel model: the phantom moved by the drawn registration error
     // (its port by the translation), declaring the default 1 mm / 1 deg.
     let vessels: serde_json::Value = serde_json::from_slice(&read("vessels.json")).unwrap();

@@ -116,3 +116,12 @@ pub fn stream_frames<T: serde::Serialize>(
     }
     Ok(())
 }
+
+/// A registered vessel model (the phantom's tube-network JSON), each error
+/// naming the file and the field or line.
+pub fn load_vessels(path: &Path) -> crate::error::Result<estimators::vessels::VesselTree> {
+    let name = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|e| Error::file(&name, "read", e))?;
+    estimators::vessels::VesselTree::from_json(&name, &text)
+        .map_err(|e| Error::Failed(e.to_string()))
+}

@@ -248,6 +248,12 @@ impl Pipeline {
         self
     }
 
+    /// A registered vessel model for the live balance.
+    pub fn with_anatomy(mut self, anatomy: estimators::estimate::anatomy::Anatomy) -> Pipeline {
+        self.session.anatomy = Some(anatomy);
+        self
+    }
+
     /// Kinetic friction coefficient of the contacts (every live estimator;
     /// 0: frictionless).
     pub fn with_friction(mut self, mu: f64) -> Pipeline {

@@ -150,7 +150,8 @@ impl FrictionPoint {
 
     /// Its friction with the normal coefficients (a, b), N.
     pub fn friction_n(&self, a: f64, b: f64) -> Vector3<f64> {
-        -self.tangent * (self.signed_mu * a.hypot(b))
+        -self.tangent
+            * (self.signed_mu * (self.normal_axes[0] * a + self.normal_axes[1] * b).norm())
     }
 
     /// Its total force with the normal coefficients (a, b), N.

@@ -7,6 +7,7 @@
 //! insertion; `insertion_force_n` its magnitude. Contact forces act on the
 //! catheter. Moments in N*mm, world frame.
 
+pub mod anatomy;
 pub mod balance;
 pub mod frame_path;
 pub mod friction;

@@ -4,6 +4,7 @@
 //! port's pose pooled over the frames (`port`). The command line, the live
 //! pipeline and the bench all estimate through this, so they agree.
 
+use super::anatomy::Anatomy;
 use super::balance::{self, BalanceOptions};
 use super::friction::Friction;
 use super::icord::{self, IcordOptions};
@@ -52,6 +53,9 @@ pub struct Session {
     /// the catheter bends, and on the simulated rig's sparse image points
     /// the pooled prior is wrong enough to make forces).
     pub port_source: PortSource,
+    /// A registered vessel model (balance): contacts only where a wall is
+    /// in reach, along its normal; None: anywhere.
+    pub anatomy: Option<Anatomy>,
     port: PortPool,
     /// The previous frame: its time (s), shape and inserted length (mm).
     previous: Option<(f64, Shape, Option<f64>)>,
@@ -69,6 +73,7 @@ impl Session {
             ifem: IfemOptions::new(ei_nmm2, ei_rel_uncertainty),
             friction_mu: None,
             port_source: PortSource::Free,
+            anatomy: None,
             port: PortPool::new(),
             previous: None,
         }
@@ -100,6 +105,10 @@ impl Session {
                 let mut options = self.balance.clone();
                 options.tip_moment_nmm = tip_moment_nmm;
                 options.friction = friction;
+                if let Some(anatomy) = &mut self.anatomy {
+                    anatomy.observe(shape);
+                    options.sites = anatomy.sites(shape);
+                }
                 match self.port_source {
                     PortSource::Free => balance::estimate(shape, &options),
                     PortSource::Calibrated(prior) => {

@@ -29,7 +29,8 @@ pub struct RunReport {
     pub run: String,
     pub scenario: String,
     pub seed: Option<u64>,
-    pub method: &'static str,
+    /// The method, and "(no vessels)" when DIR/vessels.json was left out.
+    pub method: String,
     pub frames: usize,
     /// Frames the method gave no estimate for.
     pub invalid: usize,
@@ -58,8 +59,9 @@ fn stats(errors_and_sigma: &[(f64, Option<f64>)]) -> ErrorStats {
     }
 }
 
-/// Estimates `dir` with `method` and scores it against DIR/truth.jsonl.
-pub fn bench_run(dir: &Path, method: Method) -> crate::error::Result<RunReport> {
+/// Estimates `dir` with `method` (without DIR/vessels.json when
+/// `no_vessels`) and scores it against DIR/truth.jsonl.
+pub fn bench_run(dir: &Path, method: Method, no_vessels: bool) -> crate::error::Result<RunReport> {
     let mut args = EstimateArgs {
         method,
         catheter: String::new(),
@@ -69,6 +71,9 @@ pub fn bench_run(dir: &Path, method: Method) -> crate::error::Result<RunReport> 
         tip_curve: None,
         input: String::new(),
         run: Some(dir.to_path_buf()),
+        vessels: None,
+        no_vessels,
+        vessels_as_registered: false,
     };
     resolve_run(&mut args)?;
     let run_path = dir.join("run.json");
@@ -120,7 +125,11 @@ pub fn bench_run(dir: &Path, method: Method) -> crate::error::Result<RunReport> 
         run: dir.display().to_string(),
         scenario: run_json["scenario"].as_str().unwrap_or("?").to_string(),
         seed: run_json["seed"].as_u64(),
-        method: method.as_str(),
+        method: if no_vessels {
+            format!("{} (no vessels)", method.as_str())
+        } else {
+            method.as_str().to_string()
+        },
         frames: frames.len(),
         invalid,
         frame_estimate: stats(&own),
@@ -181,8 +190,8 @@ fn runs_markdown(reports: &[RunReport]) -> String {
     );
     let mut methods: Vec<&str> = Vec::new();
     for r in reports {
-        if !methods.contains(&r.method) {
-            methods.push(r.method);
+        if !methods.contains(&r.method.as_str()) {
+            methods.push(&r.method);
         }
     }
     for method in methods {
@@ -228,7 +237,11 @@ pub fn run(
     let mut reports = Vec::new();
     for dir in runs {
         for &method in methods {
-            reports.push(bench_run(dir, method)?);
+            reports.push(bench_run(dir, method, false)?);
+            // Balance reads the vessel model: and without it.
+            if matches!(method, Method::Balance) && dir.join("vessels.json").exists() {
+                reports.push(bench_run(dir, method, true)?);
+            }
         }
     }
     if let Some(path) = markdown {
@@ -288,11 +301,11 @@ mod tests {
 
     #[test]
     fn the_spread_has_one_row_per_method() {
-        let report = |method, mae_n| RunReport {
+        let report = |method: &str, mae_n| RunReport {
             run: "r".into(),
             scenario: "lsa".into(),
             seed: Some(1),
-            method,
+            method: method.to_string(),
             frames: 10,
             invalid: 0,
             frame_estimate: stats(&[(mae_n, None)]),

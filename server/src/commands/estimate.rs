@@ -76,6 +76,20 @@ pub struct EstimateArgs {
         conflicts_with_all = ["input", "catheter", "tip_curve", "friction"]
     )]
     pub run: Option<std::path::PathBuf>,
+    /// A registered vessel model (balance): the phantom's tube-network JSON
+    /// (`docs/formats.md`), its declared registration RMS refined from the
+    /// catheter's own centerlines; contacts are then sought only where a
+    /// wall is within reach, along its normal. With `--run`, DIR/vessels.json
+    /// when present.
+    #[arg(long, value_name = "FILE", conflicts_with = "no_vessels")]
+    pub vessels: Option<std::path::PathBuf>,
+    /// With `--run`: estimate without DIR/vessels.json.
+    #[arg(long)]
+    pub no_vessels: bool,
+    /// Take the vessel model as registered (no refinement from the
+    /// centerlines; its declared RMS still bounds the walls' reach).
+    #[arg(long)]
+    pub vessels_as_registered: bool,
 }
 
 /// What `--run DIR` takes from DIR/run.json: the catheter id, the tip curve
@@ -124,7 +138,28 @@ fn apply_run(args: &mut EstimateArgs, dir: &std::path::Path) -> Result<(), crate
     args.friction = parse_friction(&number("/simulation/friction/mu_kinetic")?.to_string())
         .map_err(|e| format!("{name}: simulation.friction.mu_kinetic: {e}"))?;
     args.input = dir.join("frames.jsonl").display().to_string();
+    let vessels = dir.join("vessels.json");
+    if !args.no_vessels && args.vessels.is_none() && vessels.exists() {
+        args.vessels = Some(vessels);
+    }
     Ok(())
+}
+
+/// The vessel model of `--vessels` over a session, for a catheter of outer
+/// radius `radius_mm`.
+fn load_anatomy(
+    args: &EstimateArgs,
+    radius_mm: f64,
+) -> crate::error::Result<Option<estimators::estimate::anatomy::Anatomy>> {
+    let Some(path) = &args.vessels else {
+        return Ok(None);
+    };
+    let tree = inputs::load_vessels(path)?;
+    Ok(Some(estimators::estimate::anatomy::Anatomy::declared(
+        tree,
+        radius_mm,
+        !args.vessels_as_registered,
+    )))
 }
 
 /// The force estimators `estimate` runs.
@@ -426,6 +461,7 @@ impl FrameEstimator {
             None => PortSource::Free,
         };
         session.balance.tip_curve = args.tip_curve;
+        session.anatomy = load_anatomy(args, 0.5 * catheter.outer_diameter_mm)?;
         Ok(FrameEstimator {
             method,
             catheter,

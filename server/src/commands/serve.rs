@@ -151,6 +151,18 @@ pub struct ServeArgs {
     #[command(flatten)]
     pub port: PortArgs,
 
+    /// A registered vessel model for the live balance (the phantom's
+    /// tube-network JSON with its declared registration RMS): contacts only
+    /// where a wall is in reach, along its normal. On the simulated rig, by
+    /// default, its phantom as a lab would have registered it (a 1 mm,
+    /// 1 deg registration error drawn with the rig's first seed).
+    #[arg(long, value_name = "FILE", conflicts_with = "no_vessels")]
+    pub vessels: Option<PathBuf>,
+
+    /// No vessel model, even on the simulated rig.
+    #[arg(long)]
+    pub no_vessels: bool,
+
     /// The interlock's insertion-force limit, N: insertion holds above it,
     /// or when estimates are stale or invalid, until the operator resumes.
     #[arg(long, default_value_t = 2.5, value_name = "N")]
@@ -378,6 +390,19 @@ async fn serve(
     // pinned at the port, reads as a load near it).
     if let Some(prior) = args.port.prior() {
         pipeline = pipeline.with_port(prior);
+    }
+    let vessels = match &args.vessels {
+        Some(path) => Some(crate::inputs::load_vessels(path)?),
+        None if rig_present && !args.no_vessels => Some(sim::rig::plugin::registered_vessels()),
+        None => None,
+    };
+    if let Some(tree) = vessels {
+        tracing::info!(vessels = tree.spec.vessels.len(), "vessel model");
+        pipeline = pipeline.with_anatomy(estimators::estimate::anatomy::Anatomy::declared(
+            tree,
+            0.5 * catheter.outer_diameter_mm,
+            true,
+        ));
     }
     let (mut pipeline, _operated) = plugins.attach(pipeline);
     let estimates = pipeline.estimates();

@@ -63,11 +63,33 @@ pub struct RigSettings {
     pub force_limit_n: f64,
 }
 
+/// The rig's phantom as a lab would have registered it to the imaging: the
+/// default registration error (`registration`) drawn with the rig's first
+/// seed; what the live estimator is told, never the phantom itself.
+pub fn registered_vessels() -> Phantom {
+    use super::registration::{
+        RegistrationError, DEFAULT_ROTATION_RMS_DEG, DEFAULT_TRANSLATION_RMS_MM,
+    };
+    let error = RegistrationError::draw(
+        RigSettings::DEFAULT_SEED,
+        DEFAULT_TRANSLATION_RMS_MM,
+        DEFAULT_ROTATION_RMS_DEG,
+    );
+    Phantom::from_spec(
+        "registered thesis-aorta",
+        error.registered(&phantom::thesis().spec),
+    )
+    .expect("a rigidly moved phantom is valid")
+}
+
 /// The friction of the rig's phantom (`serve`'s estimator takes its
 /// kinetic coefficient unless told another).
 pub const PHANTOM_FRICTION: Friction = Friction::DRY;
 
 impl RigSettings {
+    /// The first run's seed (each arrival takes the next).
+    pub const DEFAULT_SEED: u64 = 1;
+
     pub fn new(scenario: &str, catheter: Catheter) -> Result<RigSettings, String> {
         if !SCENARIOS.contains(&scenario) && scenario != INTERACTIVE {
             return Err(format!(
@@ -77,7 +99,7 @@ impl RigSettings {
         }
         Ok(RigSettings {
             scenario: scenario.into(),
-            seed: 1,
+            seed: Self::DEFAULT_SEED,
             rate_hz: 30.0,
             width_px: 960,
             height_px: 540,

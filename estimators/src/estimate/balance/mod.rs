@@ -49,6 +49,7 @@
 //! material velocity (`estimate::friction`), iterated with the normal
 //! forces since its moments enter the balance.
 
+use super::anatomy::ContactSites;
 use super::friction::{self, Friction, FrictionPoint};
 use super::moment_balance::{
     contact_significance, effective_samples, point_load_columns as columns, summarize, Balance,
@@ -117,6 +118,10 @@ pub struct BalanceOptions {
     pub port: Option<PortPrior>,
     /// A pre-curved tip (its rest curvature is not a load).
     pub tip_curve: Option<TipCurve>,
+    /// Where a registered vessel model puts a wall within reach of the
+    /// fitted catheter, and its normal (see [`ContactSites::force_axes`]);
+    /// None: a contact may be anywhere, in any normal direction.
+    pub sites: Option<ContactSites>,
 }
 
 impl BalanceOptions {
@@ -136,6 +141,7 @@ impl BalanceOptions {
             friction: None,
             port: None,
             tip_curve: None,
+            sites: None,
         }
     }
 

@@ -205,9 +205,23 @@ impl<'p, 'a> Search<'p, 'a> {
         }
     }
 
-    /// The reference's station at `sigma`.
+    /// The reference's station at `sigma`, its normal-plane axes the
+    /// directions (and prior scales) a contact's two force components act
+    /// along: turned to the wall's normal where a vessel model says which
+    /// wall is in reach ([`ContactSites::force_axes`]).
     pub(super) fn locus_at(&self, sigma: f64) -> Station {
-        (self.reference.station)(sigma)
+        let mut station = (self.reference.station)(sigma);
+        if let Some(sites) = &self.options.sites {
+            (station.d2, station.d3) = sites.force_axes(sigma, &station.d2, &station.d3);
+        }
+        station
+    }
+
+    /// The normal force of contact `k` with coefficients `x` (2 per
+    /// contact), N.
+    fn normal_force_n(&self, k: usize, x: &DVector<f64>) -> f64 {
+        let st = self.locus_at(self.loci[k]);
+        (st.d2 * x[2 * k] + st.d3 * x[2 * k + 1]).norm()
     }
 
     /// A load's position-misfit block at `sigma`.
@@ -440,7 +454,7 @@ impl<'p, 'a> Search<'p, 'a> {
             let z = contact_significance(&stacked(&set), &x, sigma2, ForceSpread::AlongForce)
                 .unwrap_or_else(|| vec![0.0; self.loci.len()]);
             let weakest = (0..self.loci.len())
-                .map(|k| (k, x[2 * k].hypot(x[2 * k + 1]), z[k]))
+                .map(|k| (k, self.normal_force_n(k, &x), z[k]))
                 .filter(|(_, f, z)| *f < MIN_CONTACT_FORCE_N || *z < SIGNIFICANCE)
                 .min_by(|a, b| a.2.total_cmp(&b.2))
                 .map(|(k, f, _)| (k, f));
@@ -480,7 +494,7 @@ impl<'p, 'a> Search<'p, 'a> {
                     // velocity says.
                     .map(|(&s, st)| FrictionPoint {
                         position: st.position,
-                        tangent: st.d2.cross(&st.d3),
+                        tangent: st.d2.cross(&st.d3).normalize(),
                         normal_axes: [st.d2, st.d3],
                         ..FrictionPoint::at(shape, s, Some(model))
                     })
