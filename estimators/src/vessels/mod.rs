@@ -10,6 +10,7 @@
 //! (centripetal Catmull-Rom) and are resampled into short tapered capsules;
 //! a branch starts on its parent's centerline so the lumens join.
 
+use grid::CapsuleGrid;
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -132,6 +133,8 @@ pub struct WallQuery {
 pub struct VesselTree {
     pub spec: VesselTreeSpec,
     pub capsules: Vec<Capsule>,
+    /// Which capsules are near a point (None: every capsule is scanned).
+    grid: Option<CapsuleGrid>,
     /// Resampled centerline of each vessel, mm, with its arc length.
     pub centerlines: Vec<Vec<Vector3<f64>>>,
     pub port_mm: Vector3<f64>,
@@ -224,6 +227,7 @@ impl VesselTree {
             }
         }
         let phantom = VesselTree {
+            grid: CapsuleGrid::new(&capsules),
             capsules,
             centerlines,
             port_mm: port,
@@ -245,8 +249,13 @@ impl VesselTree {
 
     /// The lumen's clearance at `x` for a catheter of radius `r_mm`, over every
     /// capsule (the lumen is their union: the smallest gap wins).
+    /// Exact within [`grid::MARGIN_MM`] outside the lumen (further out, at
+    /// least that, or infinite far from every vessel).
     pub fn query(&self, x: &Vector3<f64>, r_mm: f64) -> WallQuery {
-        self.query_among(x, r_mm, 0..self.capsules.len())
+        match &self.grid {
+            Some(grid) => self.query_among(x, r_mm, grid.near(x).iter().map(|&k| k as usize)),
+            None => self.query_among(x, r_mm, 0..self.capsules.len()),
+        }
     }
 
     /// [`VesselTree::query`] over a subset of capsules (a contact candidate list).
@@ -458,6 +467,8 @@ fn resample(points: &[[f64; 4]]) -> Vec<(Vector3<f64>, f64)> {
     }
     out
 }
+
+pub mod grid;
 
 #[cfg(test)]
 mod tests {
