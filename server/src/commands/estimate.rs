@@ -415,14 +415,19 @@ pub(crate) fn resolve_run(args: &mut EstimateArgs) -> crate::error::Result<()> {
     if let Some(dir) = args.run.clone() {
         apply_run(args, &dir)?;
         eprintln!(
-            "cathsense: {}: catheter {}, tip curve {}, friction {}",
+            "cathsense: {}: catheter {}, tip curve {}, friction {}, vessel model {}",
             dir.display(),
             args.catheter,
             args.tip_curve.map_or("none".into(), |c| format!(
                 "{} mm, {} deg",
                 c.length_mm, c.angle_deg
             )),
-            args.friction
+            args.friction,
+            match (&args.vessels, args.vessels_as_registered) {
+                (None, _) => "none".to_string(),
+                (Some(path), false) => format!("{} (registration refined)", path.display()),
+                (Some(path), true) => format!("{} (as registered)", path.display()),
+            }
         );
     }
     Ok(())
@@ -544,7 +549,24 @@ pub fn run(mut args: EstimateArgs) -> crate::error::Result<()> {
         );
     }
     let mut estimator = FrameEstimator::new(&args)?;
-    inputs::stream_frames(&args.input, |frame| estimator.frame(frame))
+    inputs::stream_frames(&args.input, |frame| estimator.frame(frame))?;
+    if let Some(anatomy) = &estimator.session.anatomy {
+        let (t, w) = anatomy.correction();
+        eprintln!(
+            "cathsense: vessel model: registration corrected by ({:.2}, {:.2}, {:.2}) mm and \
+             {:.2} deg about the port; {}",
+            t.x,
+            t.y,
+            t.z,
+            w.norm().to_degrees(),
+            if anatomy.plausible() {
+                "consistent with the images"
+            } else {
+                "not consistent with the images: not used"
+            }
+        );
+    }
+    Ok(())
 }
 
 /// Says on stderr when a pooled port settles (its pose, and from when it
