@@ -147,7 +147,7 @@ impl Anatomy {
         }
         let n = (shape.length_mm() / POOL_SPACING_MM).ceil().max(2.0) as usize;
         self.pooled
-            .extend(shape.samples(n + 1).iter().map(|x| x.position_mm));
+            .extend((0..=n).map(|k| shape.sample_near(k as f64 / n as f64).position_mm));
         if self.pooled.len() > MAX_POOLED {
             let excess = self.pooled.len() - MAX_POOLED;
             self.pooled.drain(..excess);
@@ -213,9 +213,8 @@ impl Anatomy {
         }
         let n = ((shape.length_mm() / SITE_SPACING_MM).ceil() as usize).clamp(16, 1000);
         let mut outside = 0;
-        let sites: Vec<ContactSite> = shape
-            .samples(n + 1)
-            .iter()
+        let sites: Vec<ContactSite> = (0..=n)
+            .map(|k| shape.sample_near(k as f64 / n as f64))
             .map(|x| {
                 let (gap, j, normal) = self.gap(&x.position_mm);
                 let sd = (j.transpose() * self.covariance * j)[(0, 0)]
