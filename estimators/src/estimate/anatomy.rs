@@ -97,6 +97,9 @@ pub struct Anatomy {
     /// x is at x + t + w x (x - port) in the imaging.
     correction: Vector6<f64>,
     covariance: Matrix6<f64>,
+    /// The share of the pooled samples more than [`OUTSIDE_MM`] outside
+    /// the refined lumen (it changes only when a frame is pooled).
+    outside_share: f64,
 }
 
 impl Anatomy {
@@ -112,6 +115,7 @@ impl Anatomy {
             frames: 0,
             correction: Vector6::zeros(),
             covariance,
+            outside_share: 0.0,
         }
     }
 
@@ -153,6 +157,7 @@ impl Anatomy {
             self.pooled.drain(..excess);
         }
         self.refine();
+        self.outside_share = self.share_outside();
     }
 
     /// Where a catheter point `x` is in the model's frame (the correction
@@ -238,12 +243,12 @@ impl Anatomy {
     pub fn plausible(&self) -> bool {
         let chi2 = (self.correction.transpose() * prior_information(&self.prior) * self.correction)
             [(0, 0)];
-        chi2 <= MAX_CORRECTION_CHI2 && self.pooled_outside_share() <= MAX_OUTSIDE_SHARE
+        chi2 <= MAX_CORRECTION_CHI2 && self.outside_share <= MAX_OUTSIDE_SHARE
     }
 
     /// The share of the pooled samples more than [`OUTSIDE_MM`] outside the
-    /// refined lumen.
-    pub fn pooled_outside_share(&self) -> f64 {
+    /// refined lumen, counted afresh.
+    fn share_outside(&self) -> f64 {
         if self.pooled.is_empty() {
             return 0.0;
         }
