@@ -72,6 +72,7 @@ impl FramePath {
                 insertion_force_n: e.insertion_force_n,
                 axial_force_n: e.axial_force_n,
                 sigma_n: e.uncertainty_n,
+                model_sigma_n: e.model_sigma_n(),
             },
             Err(reason) => Measurement::Rejected(reason.clone()),
         };

@@ -58,6 +58,31 @@ pub struct ForceEstimate {
     pub friction_n: Vector3<f64>,
     /// RMS misfit of the moment balance, N*mm.
     pub residual_nmm: f64,
-    /// 1-sigma uncertainty of the insertion force, N (fit and stiffness).
+    /// 1-sigma uncertainty of the insertion force, N: the fit (its noise,
+    /// or its misfit when larger), the stiffness and the contact model
+    /// ([`ForceEstimate::model_sigma_n`]).
     pub uncertainty_n: Option<f64>,
+}
+
+/// 1-sigma per contact of what a point load on a Kirchhoff rod leaves out,
+/// N: the contact's patch, its friction's direction and a neighbour too
+/// weak to resolve (a load 35 mm from a free port moves the misfit by a few
+/// chi-square units). Calibrated on the simulated rig's runs at seed 2
+/// (`cathsense bench runs`) and checked on seeds 1, 7 and 11; the figures
+/// are in `docs/validation-runs.md`.
+pub const CONTACT_MODEL_SD_N: f64 = 0.05;
+
+impl ForceEstimate {
+    /// The contact model's share of [`Self::uncertainty_n`], N: it repeats
+    /// from frame to frame (the same walls, the same patches), so a filter
+    /// over frames does not average it away.
+    pub fn model_sigma_n(&self) -> f64 {
+        model_sigma_n(self.contacts.len())
+    }
+}
+
+/// The contact model's 1-sigma of the insertion force from `contacts`
+/// contacts, N (independent across contacts).
+pub fn model_sigma_n(contacts: usize) -> f64 {
+    CONTACT_MODEL_SD_N * (contacts as f64).sqrt()
 }

@@ -238,8 +238,8 @@ pub(crate) struct FittedLoads {
     /// (a method that fits positions); default sqrt(rss / rows).
     pub residual_nmm: Option<f64>,
     /// The variance of each design row, when the method knows it (in the
-    /// design's units squared); None: estimated from `rss` over the fit's
-    /// effective samples.
+    /// design's units squared); the misfit's (`rss` over the fit's
+    /// effective samples) when that is larger or this is None.
     pub row_variance: Option<f64>,
     /// The contacts' total kinetic friction (included in their forces), N.
     pub friction_n: Vector3<f64>,
@@ -247,7 +247,8 @@ pub(crate) struct FittedLoads {
 
 /// The estimate from fitted loads: port force and moment by equilibrium,
 /// the fit's uncertainty through the normal equations (inflated for the
-/// correlated stations, `n_eff`) and the stiffness's in quadrature.
+/// correlated stations, `n_eff`), the stiffness's and the contact model's
+/// ([`super::model_sigma_n`]) in quadrature.
 pub(crate) fn summarize(
     shape: &Shape,
     loads: FittedLoads,
@@ -273,9 +274,15 @@ pub(crate) fn summarize(
         let dof = (n_eff - p as f64).max(1.0);
         let sigma2 = loads.rss / scale / dof;
         let a = &loads.design;
+        // The rows' variance is the points' noise, or the misfit's when
+        // larger (correlated noise, a model that does not follow the rod):
+        // the covariance scaled by the reduced chi-square.
+        let row_variance = loads
+            .row_variance
+            .map_or(sigma2 * scale, |v| v.max(sigma2 * scale));
         let covariance = (a.transpose() * a)
             .try_inverse()
-            .map(|inv| inv * loads.row_variance.unwrap_or(sigma2 * scale))
+            .map(|inv| inv * row_variance)
             .unwrap_or_else(|| DMatrix::zeros(p, p));
         let direction = if insertion_force_n > 0.0 {
             base_force_n / insertion_force_n
@@ -285,7 +292,10 @@ pub(crate) fn summarize(
         // base = -sum(coefficient * unit force).
         let gradient = DVector::from_fn(p, |c, _| -direction.dot(&loads.unit_forces[c]));
         let fit_var = (gradient.transpose() * covariance * &gradient)[(0, 0)].max(0.0);
-        (fit_var + (ei_rel_uncertainty * insertion_force_n).powi(2)).sqrt()
+        (fit_var
+            + (ei_rel_uncertainty * insertion_force_n).powi(2)
+            + super::model_sigma_n(loads.contacts.len()).powi(2))
+        .sqrt()
     });
     ForceEstimate {
         insertion_force_n,

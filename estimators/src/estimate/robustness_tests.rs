@@ -204,13 +204,14 @@ fn noise_correlated_along_the_curve_stays_within_its_curvature_equivalent_force(
 /// mm inserted, 7 wall contacts, a 0.74 N insertion force that is mostly
 /// friction (the phantom's mu 0.28). Balance as `serve --rig` runs it
 /// (friction 0.28, the pre-curved tip told, the port free) reads them at
-/// 0.21 N MAE; capped at four contacts, and with friction dropped where its
-/// iteration settled slowly, it read 0.59 N. (With the contacts' onset and
-/// separation a tenth of the length, 0.18 N here, but 0.23-0.25 N over
-/// whole runs, against 0.14-0.19 N now: at 370 mm the iliac contact 35 mm
-/// from the port is missed either way.)
+/// 0.16 N MAE; capped at four contacts, and with friction dropped where its
+/// iteration settled slowly, it read 0.59 N; with a contact per 60 mm
+/// instead of 50 mm, 0.21 N. The iliac contact 35 mm from the port is
+/// missed (a load that near a free port moves the misfit by a few
+/// chi-square units): the reported 1-sigma carries the contact model's
+/// share, and at least 10 of the 12 errors are within twice it (11 are).
 #[test]
-fn a_long_insertion_through_the_rig_images_is_read_to_a_quarter_newton() {
+fn a_long_insertion_through_the_rig_images_is_read_to_a_fifth_of_a_newton_within_its_sigma() {
     use super::session::{Session, SessionMethod};
     let frames = include_str!("../../../data/rig-lsa-30s.frames.jsonl");
     let truth = include_str!("../../../data/rig-lsa-30s.truth.jsonl");
@@ -225,7 +226,7 @@ fn a_long_insertion_through_the_rig_images_is_read_to_a_quarter_newton() {
         length_mm: 30.0,
         angle_deg: 60.0,
     });
-    let mut errors = Vec::new();
+    let (mut errors, mut sigmas) = (Vec::new(), Vec::new());
     for (frame, truth) in frames.lines().zip(truth.lines()) {
         let frame: serde_json::Value = serde_json::from_str(frame).unwrap();
         let truth: serde_json::Value = serde_json::from_str(truth).unwrap();
@@ -241,9 +242,19 @@ fn a_long_insertion_through_the_rig_images_is_read_to_a_quarter_newton() {
         assert!(estimate.insertion_force_n.is_finite());
         errors
             .push((estimate.insertion_force_n - truth["insertion_force"].as_f64().unwrap()).abs());
+        sigmas.push(estimate.uncertainty_n.expect("contacts found"));
     }
     assert_eq!(errors.len(), 12);
     let mae = errors.iter().sum::<f64>() / errors.len() as f64;
-    eprintln!("rig lsa at 30 s: insertion force MAE {mae:.3} N ({errors:.3?})");
-    assert!(mae < 0.25, "MAE {mae} N");
+    let within = errors
+        .iter()
+        .zip(&sigmas)
+        .filter(|(e, s)| **e <= 2.0 * **s)
+        .count();
+    eprintln!(
+        "rig lsa at 30 s: insertion force MAE {mae:.3} N ({errors:.3?}), 1-sigma {sigmas:.3?}, \
+         {within} of 12 within 2 sigma"
+    );
+    assert!(mae < 0.2, "MAE {mae} N");
+    assert!(within >= 10, "{within} of 12 errors within 2 sigma");
 }

@@ -65,11 +65,15 @@ impl OutputState {
 /// One frame's estimate as the output takes it.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Measurement {
-    /// Forces in N, the estimator's 1-sigma of the insertion force if any.
+    /// Forces in N, the estimator's 1-sigma of the insertion force if any,
+    /// and the part of it that repeats from frame to frame (the contact
+    /// model's, [`super::ForceEstimate::model_sigma_n`]): the filter
+    /// averages the rest and carries this into the output's 1-sigma.
     Estimate {
         insertion_force_n: f64,
         axial_force_n: f64,
         sigma_n: Option<f64>,
+        model_sigma_n: f64,
     },
     /// No estimate, and why.
     Rejected(String),
@@ -92,13 +96,15 @@ struct Track {
     t_s: f64,
     /// Insertion and axial force, N.
     x_n: [f64; 2],
-    /// Variance of the insertion force, N^2.
+    /// Variance of the insertion force, N^2 (what the frames average).
     p_n2: f64,
+    /// The newest trusted frame's model variance, N^2 (what they do not).
+    model_n2: f64,
     last_trusted_t_s: f64,
 }
 
-/// A gated or starting frame: time, forces, variance.
-type Pending = (f64, [f64; 2], f64);
+/// A gated or starting frame: time, forces, variance, model variance.
+type Pending = (f64, [f64; 2], f64, f64);
 
 /// The filter with its state.
 #[derive(Debug, Clone, Default)]
@@ -135,9 +141,16 @@ impl SafeOutput {
                 insertion_force_n,
                 axial_force_n,
                 sigma_n,
+                model_sigma_n,
             } => {
                 let z = [insertion_force_n, axial_force_n];
-                let r = sigma_n.unwrap_or(0.0).max(o.measurement_floor_n).powi(2);
+                let model_n2 = if model_sigma_n.is_finite() {
+                    model_sigma_n.max(0.0).powi(2)
+                } else {
+                    0.0
+                };
+                let r =
+                    (sigma_n.unwrap_or(0.0).powi(2) - model_n2).max(o.measurement_floor_n.powi(2));
                 match self.track.as_mut() {
                     Some(track) => {
                         let s = track.p_n2 + r;
@@ -149,11 +162,12 @@ impl SafeOutput {
                                 *x += gain * (z - *x);
                             }
                             track.p_n2 *= 1.0 - gain;
+                            track.model_n2 = model_n2;
                             track.last_trusted_t_s = t_s;
                             self.pending.clear();
                             return self.tracking();
                         }
-                        if self.confirm(t_s, z, r) {
+                        if self.confirm(t_s, z, r, model_n2) {
                             return self.tracking();
                         }
                         format!(
@@ -163,7 +177,7 @@ impl SafeOutput {
                         )
                     }
                     None => {
-                        if self.confirm(t_s, z, r) {
+                        if self.confirm(t_s, z, r, model_n2) {
                             return self.tracking();
                         }
                         format!(
@@ -181,17 +195,17 @@ impl SafeOutput {
     /// Adds a frame the track does not explain; when the last
     /// `confirm_frames` agree with one another, the track starts again at
     /// the newest (true).
-    fn confirm(&mut self, t_s: f64, z: [f64; 2], r: f64) -> bool {
+    fn confirm(&mut self, t_s: f64, z: [f64; 2], r: f64, model_n2: f64) -> bool {
         let o = self.options;
         let q2 = o.process_n_per_sqrt_s * o.process_n_per_sqrt_s;
-        let agrees = self.pending.last().is_none_or(|&(t, x, p)| {
+        let agrees = self.pending.last().is_none_or(|&(t, x, p, _)| {
             let s = p + r + q2 * (t_s - t).max(0.0);
             (z[0] - x[0]).abs().max((z[1] - x[1]).abs()) <= o.gate_sigma * s.sqrt()
         });
         if !agrees {
             self.pending.clear();
         }
-        self.pending.push((t_s, z, r));
+        self.pending.push((t_s, z, r, model_n2));
         if self.pending.len() < o.confirm_frames.max(1) {
             return false;
         }
@@ -199,6 +213,7 @@ impl SafeOutput {
             t_s,
             x_n: z,
             p_n2: r,
+            model_n2,
             last_trusted_t_s: t_s,
         });
         self.pending.clear();
@@ -210,7 +225,7 @@ impl SafeOutput {
         SafeForce {
             insertion_force_n: track.x_n[0],
             axial_force_n: track.x_n[1],
-            sigma_n: track.p_n2.sqrt(),
+            sigma_n: (track.p_n2 + track.model_n2).sqrt(),
             state: OutputState::Tracking,
             reason: None,
         }
@@ -244,7 +259,7 @@ impl SafeOutput {
         SafeForce {
             insertion_force_n: scale * track.x_n[0],
             axial_force_n: scale * track.x_n[1],
-            sigma_n: track.p_n2.sqrt(),
+            sigma_n: (track.p_n2 + track.model_n2).sqrt(),
             state,
             reason: Some(reason),
         }
@@ -262,7 +277,40 @@ mod tests {
             insertion_force_n: force_n,
             axial_force_n: force_n,
             sigma_n: Some(0.02),
+            model_sigma_n: 0.0,
         }
+    }
+
+    /// The contact model's share of a frame's 1-sigma repeats from frame to
+    /// frame: a second of frames averages the rest down, not it. Frames of
+    /// 0.2 N 1-sigma of which 0.15 N is the model's: the output's 1-sigma
+    /// settles between 0.15 N and 0.2 N (without the share it would fall
+    /// with the square root of the frames averaged, below 0.15 N).
+    #[test]
+    fn the_contact_models_share_of_sigma_is_not_averaged_away() {
+        let sigma_of = |model_sigma_n: f64| {
+            let mut out = SafeOutput::default();
+            let mut last = None;
+            for k in 0..30 {
+                let y = out.update(
+                    k as f64 * DT,
+                    Measurement::Estimate {
+                        insertion_force_n: 0.6,
+                        axial_force_n: 0.5,
+                        sigma_n: Some(0.2),
+                        model_sigma_n,
+                    },
+                );
+                if k >= 2 {
+                    assert_eq!(y.state, OutputState::Tracking, "frame {k}: {y:?}");
+                }
+                last = Some(y.sigma_n);
+            }
+            last.unwrap()
+        };
+        let with_share = sigma_of(0.15);
+        assert!((0.15..0.2).contains(&with_share), "{with_share} N");
+        assert!(sigma_of(0.0) < 0.15, "{} N", sigma_of(0.0));
     }
 
     /// A slow ramp with one frame 5 N off: the output never leaves the
@@ -357,12 +405,12 @@ mod tests {
         #![proptest_config(proptest::prelude::ProptestConfig::with_cases(256))]
 
         /// Whatever the frames say (forces of 0-10 N, refusals anywhere,
-        /// any sigma), the output is finite, never negative and never above
+        /// any sigma and model share), the output is finite, never negative and never above
         /// the largest force any frame gave.
         #[test]
         fn the_output_stays_within_what_the_frames_said(
             frames in proptest::collection::vec(
-                (proptest::option::of((0.0f64..10.0, proptest::option::of(0.0f64..1.0))), 0.001f64..0.2),
+                (proptest::option::of((0.0f64..10.0, proptest::option::of(0.0f64..1.0), 0.0f64..0.5)), 0.001f64..0.2),
                 1..120,
             )
         ) {
@@ -371,9 +419,9 @@ mod tests {
             for (frame, dt) in frames {
                 t += dt;
                 let measurement = match frame {
-                    Some((force, sigma_n)) => {
+                    Some((force, sigma_n, model_sigma_n)) => {
                         largest = largest.max(force);
-                        Measurement::Estimate { insertion_force_n: force, axial_force_n: force, sigma_n }
+                        Measurement::Estimate { insertion_force_n: force, axial_force_n: force, sigma_n, model_sigma_n }
                     }
                     None => Measurement::Rejected("refused".into()),
                 };

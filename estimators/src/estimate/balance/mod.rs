@@ -70,9 +70,9 @@ use reference::{loaded_rod, Reference};
 use search::{bic_price, rest_onset, select, Start};
 
 /// Visible length per contact the search may add beyond `max_contacts`,
-/// mm: a catheter through the rig's phantom touches its walls about every
-/// 70 mm.
-pub const MM_PER_CONTACT: f64 = 60.0;
+/// mm: a catheter through the rig's phantom touches its walls every 35-70
+/// mm (the iliac and abdominal contacts are the closest).
+pub const MM_PER_CONTACT: f64 = 50.0;
 
 /// The longest onset of the contacts from the port, mm (see
 /// [`BalanceOptions::for_length`]).
@@ -147,7 +147,7 @@ impl BalanceOptions {
 
     /// These settings for a visible catheter of `length_mm`: a contact more
     /// allowed per [`MM_PER_CONTACT`] beyond `max_contacts` of them
-    /// (catheters up to 240 mm keep the default four), and the contacts'
+    /// (catheters up to 200 mm keep the default four), and the contacts'
     /// onset and separation no longer than `s_min_mm` and
     /// `min_separation_mm` (on a short catheter they stay in s: a tenth of
     /// 500 mm starts the balance past the iliac contacts 35-70 mm from the

@@ -628,9 +628,12 @@ fn expected_misses(sigmas_mm: &[f64], limit_mm: f64) -> f64 {
 }
 
 /// A long insertion touches more walls than a short segment: up to
-/// 240 mm the search keeps its four contacts, beyond one per 60 mm (the
+/// 200 mm the search keeps its four contacts, beyond one per 50 mm (the
 /// rig's left-subclavian run has 7 on 540 mm; capped at four balance read
-/// its last 30 s at 0.59 N MAE, with the cap 0.24 N over the whole run).
+/// its last 30 s at 0.59 N MAE, with the cap 0.24 N over the whole run;
+/// the rig's six contacts on 280 mm, 35-70 mm apart, need one per 50 mm:
+/// one per 60 mm read the nine runs of seeds 1, 7, 11 at 0.191 N mean MAE,
+/// one per 50 mm at 0.178 N).
 /// The contacts' onset and separation stay in s up to 250 mm and 300 mm,
 /// then hold at 25 mm and 30 mm: on ten rig runs (seeds 1, 2, 7, 11, the
 /// three scenarios) a tenth of the length read 0.23-0.25 N MAE, these
@@ -640,9 +643,10 @@ fn a_long_catheter_may_have_more_contacts_than_a_short_one() {
     let options = BalanceOptions::new(EI, 0.034);
     for (length_mm, cap, s_min, separation) in [
         (60.0, 4, 0.1, 0.1),
-        (240.0, 4, 0.1, 0.1),
-        (300.0, 5, 25.0 / 300.0, 0.1),
-        (540.0, 9, 25.0 / 540.0, 30.0 / 540.0),
+        (200.0, 4, 0.1, 0.1),
+        (240.0, 5, 0.1, 0.1),
+        (300.0, 6, 25.0 / 300.0, 0.1),
+        (540.0, 11, 25.0 / 540.0, 30.0 / 540.0),
     ] {
         let adapted = options.for_length(length_mm);
         assert_eq!(adapted.max_contacts, cap, "{length_mm} mm");
