@@ -11,6 +11,8 @@
 //! - [`estimate`]: force estimators (`balance`, `steerable`).
 //! - [`synthetic`]: loaded catheters from the forward rod for tests and benches.
 //! - [`vessels`]: a vessel tree (tube network) and its lumen's clearance.
+//! - [`metrics`]: procedure metrics of a force series (mean, max, FIT,
+//!   peaks, minimum detectable force, MAE, MA10) and the Wilcoxon test.
 //!
 //! See ARCHITECTURE.md for the data flow they slot into.
 
@@ -22,6 +24,7 @@ pub mod banded;
 pub mod beam_fem;
 pub mod catheter;
 pub mod estimate;
+pub mod metrics;
 pub mod rod;
 pub mod shape;
 pub mod stiffness;
