@@ -122,6 +122,19 @@ pub enum Command {
     /// tip, pairs the two views and triangulates. Prints one frames line
     /// {"t", "points": [[x,y,z] mm, port first]} that `fit` reads.
     Triangulate(commands::triangulate::TriangulateArgs),
+    /// Procedure metrics of a force series (thesis Sec. 3.3.3, 4.3.4).
+    ///
+    /// `metrics --input E.jsonl [--reference R.jsonl]`: mean (N), max (N),
+    /// fit (force impact over time, N*s), peaks (major peaks: at least 0.1 N
+    /// high, risen and fallen by 0.1 N), f_min (minimum detectable force: the
+    /// smallest estimate within 5 % of a reference above 0.1 N, N) and mae (N)
+    /// against the reference aligned by timestamp, and `ma10` with the same
+    /// for the 10-sample trailing moving average; JSON, or `--format table`.
+    /// `metrics compare --estimate E1 E2 ... --reference R1 R2 ...`: each
+    /// metric's mean and SD across the repetitions for estimate and
+    /// reference, and the Wilcoxon signed-rank test between them
+    /// (`wilcoxon: {statistic, p}`; exact below 50 untied pairs).
+    Metrics(commands::metrics::MetricsArgs),
 }
 
 /// Parses the command line and runs the subcommand. Every failure is one
@@ -145,6 +158,7 @@ pub fn main() -> ExitCode {
         Command::Micarp(args) => commands::micarp::run(args),
         Command::Calibrate(args) => commands::calibrate::run(args),
         Command::Triangulate(args) => commands::triangulate::run(args),
+        Command::Metrics(args) => commands::metrics::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -199,6 +199,32 @@ pub struct ForceMetrics {
     pub mae: Option<f64>,
 }
 
+impl ForceMetrics {
+    /// Each metric's name (as serialised) and unit.
+    pub const UNITS: [(&'static str, &'static str); 6] = [
+        ("mean", "N"),
+        ("max", "N"),
+        ("fit", "N*s"),
+        ("peaks", "count"),
+        ("f_min", "N"),
+        ("mae", "N"),
+    ];
+
+    /// The metric called `name` (see [`Self::UNITS`]), None when it has no
+    /// value (or no such metric).
+    pub fn value(&self, name: &str) -> Option<f64> {
+        match name {
+            "mean" => Some(self.mean),
+            "max" => Some(self.max),
+            "fit" => Some(self.fit),
+            "peaks" => Some(self.peaks as f64),
+            "f_min" => self.f_min,
+            "mae" => self.mae,
+            _ => None,
+        }
+    }
+}
+
 /// A series' metrics raw and as its MA10, with the alignment to its
 /// reference.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]

@@ -75,10 +75,12 @@ pub fn signed_rank(x: &[f64], y: &[f64]) -> SignedRank {
         tie_term += t * t * t - t;
         i = j;
     }
+    // (+ 0.0: an empty float sum is -0.0.)
     let w_plus: f64 = (0..n)
         .filter(|&k| differences[k] > 0.0)
         .map(|k| ranks[k])
-        .sum();
+        .sum::<f64>()
+        + 0.0;
     let total = (n * (n + 1)) as f64 / 2.0;
     let statistic = w_plus.min(total - w_plus);
     let (p, method) = if n < EXACT_BELOW && tie_term == 0.0 {

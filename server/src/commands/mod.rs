@@ -7,6 +7,7 @@ pub mod calibrate;
 pub mod catheter;
 pub mod estimate;
 pub mod fit;
+pub mod metrics;
 pub mod micarp;
 pub mod serve;
 pub mod simulate;
