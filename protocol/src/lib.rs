@@ -20,6 +20,14 @@ pub const ROBOT_TARGET_PATH: &str = "/api/v1/robot/target";
 /// REST: `POST` (no body) to release the insertion interlock, the
 /// operator's explicit action; refused (409) while its cause persists.
 pub const ROBOT_RESUME_PATH: &str = "/api/v1/robot/resume";
+/// REST: `GET` the robot's limits and state ([`RobotInfo`]).
+pub const ROBOT_PATH: &str = "/api/v1/robot";
+/// REST: `GET` every device plugin's [`DeviceState`]; `/{id}` one.
+pub const DEVICES_PATH: &str = "/api/v1/devices";
+/// REST: `GET` the catheter library ([`CatheterEntry`]); `/{id}` one.
+pub const CATHETERS_PATH: &str = "/api/v1/catheters";
+/// REST: `GET` the OpenAPI 3.1 document of every REST endpoint.
+pub const OPENAPI_PATH: &str = "/api/v1/openapi.json";
 
 /// One message on `/api/v1/stream`: the pipeline's latest state.
 ///
@@ -27,6 +35,7 @@ pub const ROBOT_RESUME_PATH: &str = "/api/v1/robot/resume";
 /// send; a slow client skips snapshots (visible as gaps in `seq`) and never
 /// receives a backlog.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct Snapshot {
     /// [`STREAM_SCHEMA_VERSION`] of the server that sent it.
     pub schema: u32,
@@ -58,6 +67,7 @@ pub struct Snapshot {
 /// trusted value (the newest frame was not trusted), `decaying` to zero
 /// after a hold, or `no_estimate`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct EstimateStatus {
     pub state: String,
     /// Why the output is not tracking: the frame's rejection or the gate.
@@ -71,6 +81,7 @@ pub struct EstimateStatus {
 
 /// The patient robot: where its encoders are and where it is going.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct RobotSnapshot {
     /// Encoder insertion, mm.
     pub insertion_mm: f64,
@@ -88,8 +99,11 @@ pub struct RobotSnapshot {
     pub held: Option<String>,
 }
 
-/// A position target for the robot (REST body of [`ROBOT_TARGET_PATH`]).
+/// A position target for the robot (REST body of [`ROBOT_TARGET_PATH`];
+/// unknown fields are refused).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(deny_unknown_fields)]
 pub struct RobotTarget {
     /// Insertion, mm (0 to the catheter's length).
     pub insertion_mm: f64,
@@ -99,6 +113,7 @@ pub struct RobotTarget {
 
 /// The surgeon's catheter rotation as MiCarp measures it.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct WristState {
     /// Board time of the sample, s.
     pub t_s: f64,
@@ -114,6 +129,7 @@ pub struct WristState {
 
 /// The catheter in use, as the console shows it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct CatheterInfo {
     /// Library id or file name.
     pub id: String,
@@ -130,6 +146,7 @@ pub const FORCE_WINDOW_S: f64 = 10.0;
 
 /// The catheter shape of one frame.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct ShapeSnapshot {
     /// Id of the shape-sensor plugin that produced the frame.
     pub source: String,
@@ -154,6 +171,7 @@ pub const FITTED_SAMPLES: usize = 101;
 
 /// The centerline fitted to one frame (estimators::shape).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct FittedShape {
     /// "bezier" (published single curve) or "composite".
     pub model: String,
@@ -175,6 +193,7 @@ pub struct FittedShape {
 
 /// Where a force series comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum ForceSource {
     /// Measured by a reference sensor, or recorded ground truth replayed.
@@ -185,6 +204,7 @@ pub enum ForceSource {
 
 /// A named insertion-force time series.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct ForceSeries {
     /// Stable id, e.g. `reference` or `balance`.
     pub id: String,
@@ -197,6 +217,7 @@ pub struct ForceSeries {
 
 /// One insertion-force sample (sign conventions as in docs/formats.md).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct ForceSample {
     /// Server time of the sample, s (continuous across replay loops).
     pub t_s: f64,
@@ -209,6 +230,7 @@ pub struct ForceSample {
 
 /// What kind of device a plugin drives.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum DeviceKind {
     ShapeSensor,
@@ -220,6 +242,7 @@ pub enum DeviceKind {
 
 /// Connection status of a device plugin.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum DeviceStatus {
     /// Started, no sample yet.
@@ -234,6 +257,7 @@ pub enum DeviceStatus {
 
 /// Health of one device plugin.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct DeviceState {
     /// Stable id, e.g. `replay`.
     pub id: String,
@@ -255,6 +279,7 @@ pub struct DeviceState {
 
 /// Body of `GET /api/v1/health`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct Health {
     /// Server crate version.
     pub version: String,
@@ -269,10 +294,40 @@ pub struct Health {
     pub estimate: Option<EstimateStatus>,
 }
 
-/// Error body of every REST endpoint.
+/// Error body of every REST endpoint: what is wrong, and the field of the
+/// request it concerns when one does.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct ApiError {
     pub error: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub field: Option<String>,
+}
+
+/// Body of `GET /api/v1/robot`: the patient robot, its limits and state.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct RobotInfo {
+    /// Whether the console drives it (`serve --rig interactive`).
+    pub interactive: bool,
+    /// The insertion a target may ask for, mm.
+    pub min_insertion_mm: f64,
+    pub max_insertion_mm: f64,
+    /// The rotation a target may ask for, deg (either way).
+    pub max_rotation_deg: f64,
+    /// Encoders, target and interlock; None until the robot reports.
+    pub state: Option<RobotSnapshot>,
+}
+
+/// One catheter of the library, as `GET /api/v1/catheters` lists it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct CatheterEntry {
+    /// The catheter's mechanics as the estimators use them.
+    #[serde(flatten)]
+    pub info: CatheterInfo,
+    /// Whether the server's estimators use it now.
+    pub in_use: bool,
 }
 
 #[cfg(test)]

@@ -2,22 +2,24 @@
 
 use crate::pipeline::{DeviceRegistry, Published};
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
-use axum::extract::State;
+use axum::extract::{Path as AxumPath, State};
 use axum::http::{header, HeaderValue, StatusCode};
 use axum::response::{IntoResponse, Response};
-use axum::routing::{any, get, post};
+use axum::routing::any;
 use axum::{Json, Router};
 use futures_util::{SinkExt, StreamExt};
 use protocol::{
-    ApiError, CatheterInfo, DeviceStatus, Health, RobotTarget, HEALTH_PATH, ROBOT_RESUME_PATH,
-    ROBOT_TARGET_PATH, STREAM_PATH,
+    ApiError, CatheterEntry, CatheterInfo, DeviceState, DeviceStatus, Health, RobotInfo,
+    RobotTarget, Snapshot, OPENAPI_PATH,
 };
 use std::path::Path;
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 use std::time::{Duration, Instant};
 use tokio::sync::watch;
 use tower_http::services::ServeDir;
 use tower_http::set_header::SetResponseHeaderLayer;
+use utoipa::OpenApi as _;
+use utoipa_axum::{router::OpenApiRouter, routes};
 
 /// A client whose socket accepts nothing for this long is disconnected, so a
 /// vanished browser does not hold a task forever. Shorter stalls only make
@@ -37,13 +39,48 @@ pub struct AppState {
     pub robot: Option<devices::robot::controls::RobotControls>,
 }
 
+/// The REST API's OpenAPI document: every route below, from the handlers'
+/// annotations (`GET /api/v1/openapi.json` serves it).
+#[derive(utoipa::OpenApi)]
+#[openapi(info(
+    title = "CathSense",
+    description = "Image-based catheter force estimation and haptic feedback: \
+                   health, devices, catheters, the patient robot and the live \
+                   websocket stream. Every error is JSON {\"error\", \"field\"?}: \
+                   400 malformed, 404 unknown, 409 not in this state, 422 out of range."
+))]
+struct ApiDoc;
+
+/// The API routes and their OpenAPI document.
+fn api() -> (Router<AppState>, utoipa::openapi::OpenApi) {
+    OpenApiRouter::with_openapi(ApiDoc::openapi())
+        .routes(routes!(health))
+        .routes(routes!(stream))
+        .routes(routes!(robot_info))
+        .routes(routes!(robot_target))
+        .routes(routes!(robot_resume))
+        .routes(routes!(devices))
+        .routes(routes!(device))
+        .routes(routes!(catheters))
+        .routes(routes!(catheter))
+        .routes(routes!(openapi_json))
+        .split_for_parts()
+}
+
+/// The OpenAPI document, built once.
+pub fn openapi() -> &'static utoipa::openapi::OpenApi {
+    static DOCUMENT: OnceLock<utoipa::openapi::OpenApi> = OnceLock::new();
+    DOCUMENT.get_or_init(|| {
+        let mut document = api().1;
+        document.info.version = env!("CARGO_PKG_VERSION").to_string();
+        document
+    })
+}
+
 pub fn router(state: AppState, static_dir: &Path) -> Router {
     let console = ServeDir::new(static_dir);
-    Router::new()
-        .route(HEALTH_PATH, get(health))
-        .route(STREAM_PATH, get(stream))
-        .route(ROBOT_TARGET_PATH, post(robot_target))
-        .route(ROBOT_RESUME_PATH, post(robot_resume))
+    api()
+        .0
         .route("/api/{*rest}", any(api_not_found))
         .fallback_service(console)
         // The console bundle is rebuilt in place; never serve a stale one.
@@ -54,6 +91,9 @@ pub fn router(state: AppState, static_dir: &Path) -> Router {
         .with_state(state)
 }
 
+/// The server's version, uptime, devices, catheter and live estimate.
+#[utoipa::path(get, path = "/api/v1/health", tag = "status",
+    responses((status = 200, description = "the server's state", body = Health)))]
 async fn health(State(state): State<AppState>) -> Json<Health> {
     let devices = state.devices.states(Instant::now());
     let connected_devices = devices
@@ -70,54 +110,175 @@ async fn health(State(state): State<AppState>) -> Json<Health> {
     })
 }
 
-fn api_error(status: StatusCode, error: String) -> Response {
-    (status, Json(ApiError { error })).into_response()
+/// This document (OpenAPI 3.1).
+#[utoipa::path(get, path = "/api/v1/openapi.json", tag = "status",
+    responses((status = 200, description = "the OpenAPI document of every REST endpoint")))]
+async fn openapi_json() -> Json<&'static utoipa::openapi::OpenApi> {
+    Json(openapi())
 }
 
-/// `POST /api/v1/robot/target {"insertion_mm", "rotation_deg"}`: the robot
-/// moves there (within its velocity limits), through the interlock; on the
-/// rig in interactive mode only.
+/// A JSON error `{"error", "field"?}` with `status`.
+fn api_error(status: StatusCode, error: impl Into<String>, field: Option<&str>) -> Response {
+    (
+        status,
+        Json(ApiError {
+            error: error.into(),
+            field: field.map(str::to_string),
+        }),
+    )
+        .into_response()
+}
+
+fn no_robot() -> Response {
+    api_error(
+        StatusCode::CONFLICT,
+        "no robot: serve on the simulated rig, or with --robot PORT",
+        None,
+    )
+}
+
+/// Every device plugin's state.
+#[utoipa::path(get, path = "/api/v1/devices", tag = "devices",
+    responses((status = 200, description = "every device plugin, connected or not", body = [DeviceState])))]
+async fn devices(State(state): State<AppState>) -> Json<Vec<DeviceState>> {
+    Json(state.devices.states(Instant::now()))
+}
+
+/// One device plugin's state.
+#[utoipa::path(get, path = "/api/v1/devices/{id}", tag = "devices",
+    params(("id" = String, Path, description = "the plugin's id, as `/api/v1/devices` lists it")),
+    responses(
+        (status = 200, description = "the device", body = DeviceState),
+        (status = 404, description = "no such device", body = ApiError)))]
+async fn device(State(state): State<AppState>, AxumPath(id): AxumPath<String>) -> Response {
+    let all = state.devices.states(Instant::now());
+    match all.iter().find(|d| d.id == id) {
+        Some(d) => Json(d.clone()).into_response(),
+        None => api_error(
+            StatusCode::NOT_FOUND,
+            format!(
+                "no device `{id}`; devices: {}",
+                all.iter()
+                    .map(|d| d.id.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+            Some("id"),
+        ),
+    }
+}
+
+/// The catheter library: the built-in catheters and those saved with
+/// `cathsense catheter identify --save`.
+#[utoipa::path(get, path = "/api/v1/catheters", tag = "catheters",
+    responses((status = 200, description = "every catheter the server can load by id", body = [CatheterEntry])))]
+async fn catheters(State(state): State<AppState>) -> Json<Vec<CatheterEntry>> {
+    let entries = crate::inputs::catheter_ids()
+        .into_iter()
+        .filter_map(|id| crate::inputs::library_catheter(&id).ok())
+        .map(|c| catheter_entry(&state, &c))
+        .collect();
+    Json(entries)
+}
+
+/// One catheter of the library.
+#[utoipa::path(get, path = "/api/v1/catheters/{id}", tag = "catheters",
+    params(("id" = String, Path, description = "a library id, as `/api/v1/catheters` lists it")),
+    responses(
+        (status = 200, description = "the catheter", body = CatheterEntry),
+        (status = 404, description = "no such catheter", body = ApiError),
+        (status = 422, description = "the library's file for it is not a valid catheter", body = ApiError)))]
+async fn catheter(State(state): State<AppState>, AxumPath(id): AxumPath<String>) -> Response {
+    if !crate::inputs::catheter_ids().contains(&id) {
+        return api_error(
+            StatusCode::NOT_FOUND,
+            format!(
+                "no catheter `{id}`; catheters: {}",
+                crate::inputs::catheter_ids().join(", ")
+            ),
+            Some("id"),
+        );
+    }
+    match crate::inputs::library_catheter(&id) {
+        Ok(c) => Json(catheter_entry(&state, &c)).into_response(),
+        Err(e) => api_error(StatusCode::UNPROCESSABLE_ENTITY, e, Some("id")),
+    }
+}
+
+fn catheter_entry(state: &AppState, catheter: &estimators::catheter::Catheter) -> CatheterEntry {
+    let info = crate::inputs::catheter_info(catheter);
+    CatheterEntry {
+        in_use: info.id == state.catheter.id,
+        info,
+    }
+}
+
+/// The patient robot: its limits, encoders, target and interlock.
+#[utoipa::path(get, path = "/api/v1/robot", tag = "robot",
+    responses(
+        (status = 200, description = "the robot", body = RobotInfo),
+        (status = 409, description = "no robot in this configuration", body = ApiError)))]
+async fn robot_info(State(state): State<AppState>) -> Response {
+    let Some(rig) = &state.robot else {
+        return no_robot();
+    };
+    Json(RobotInfo {
+        interactive: rig.interactive,
+        min_insertion_mm: MIN_TARGET_INSERTION_MM,
+        max_insertion_mm: rig.max_insertion_mm,
+        max_rotation_deg: devices::robot::controls::MAX_ROTATION_DEG,
+        state: crate::pipeline::robot_snapshot(rig),
+    })
+    .into_response()
+}
+
+/// The shortest insertion a target may ask for, mm: the catheter stays
+/// through the introducer.
+const MIN_TARGET_INSERTION_MM: f64 = 10.0;
+
+/// Moves the robot to a target (within its velocity limits), through the
+/// interlock; on the rig in interactive mode only.
+#[utoipa::path(post, path = "/api/v1/robot/target", tag = "robot",
+    request_body = RobotTarget,
+    responses(
+        (status = 200, description = "the target accepted", body = RobotTarget),
+        (status = 400, description = "not a target: malformed JSON, a missing, unknown or non-numeric field", body = ApiError),
+        (status = 409, description = "no robot, or a scripted rig", body = ApiError),
+        (status = 422, description = "a field out of range", body = ApiError)))]
 async fn robot_target(State(state): State<AppState>, body: axum::body::Bytes) -> Response {
     let Some(rig) = &state.robot else {
-        return api_error(
-            StatusCode::CONFLICT,
-            "no robot: serve on the simulated rig, or with --robot PORT".into(),
-        );
+        return no_robot();
     };
     if !rig.interactive {
         return api_error(
             StatusCode::CONFLICT,
-            "the rig runs a scripted scenario; start `cathsense serve --rig interactive` to drive it".into(),
+            "the rig runs a scripted scenario; start `cathsense serve --rig interactive` to drive it",
+            None,
         );
     }
-    let target: RobotTarget = match serde_json::from_slice(&body) {
+    let target = match parse_target(&body) {
         Ok(t) => t,
-        Err(e) => {
-            return api_error(
-                StatusCode::BAD_REQUEST,
-                format!("body must be {{\"insertion_mm\": mm, \"rotation_deg\": deg}}: {e}"),
-            )
-        }
+        Err((error, field)) => return api_error(StatusCode::BAD_REQUEST, error, field.as_deref()),
     };
-    if !(target.insertion_mm.is_finite()
-        && (10.0..=rig.max_insertion_mm).contains(&target.insertion_mm))
-    {
+    if !(MIN_TARGET_INSERTION_MM..=rig.max_insertion_mm).contains(&target.insertion_mm) {
         return api_error(
             StatusCode::UNPROCESSABLE_ENTITY,
             format!(
-                "insertion_mm: {} mm is outside [10, {}] mm",
+                "insertion_mm: {} mm is outside [{MIN_TARGET_INSERTION_MM}, {}] mm",
                 target.insertion_mm, rig.max_insertion_mm
             ),
+            Some("insertion_mm"),
         );
     }
     let max_rotation_deg = devices::robot::controls::MAX_ROTATION_DEG;
-    if !(target.rotation_deg.is_finite() && target.rotation_deg.abs() <= max_rotation_deg) {
+    if target.rotation_deg.abs() > max_rotation_deg {
         return api_error(
             StatusCode::UNPROCESSABLE_ENTITY,
             format!(
                 "rotation_deg: {} deg is outside [-{max_rotation_deg}, {max_rotation_deg}] deg",
                 target.rotation_deg
             ),
+            Some("rotation_deg"),
         );
     }
     rig.target.set(devices::robot::controls::RobotCommand {
@@ -127,14 +288,48 @@ async fn robot_target(State(state): State<AppState>, body: axum::body::Bytes) ->
     Json(target).into_response()
 }
 
-/// `POST /api/v1/robot/resume`: the operator releases the insertion
-/// interlock; refused while its cause persists.
+/// A [`RobotTarget`] from a request body, or why not and the field: an
+/// object with exactly `insertion_mm` and `rotation_deg`, finite numbers.
+fn parse_target(body: &[u8]) -> Result<RobotTarget, (String, Option<String>)> {
+    const SHAPE: &str = "body must be {\"insertion_mm\": mm, \"rotation_deg\": deg}";
+    let value: serde_json::Value =
+        serde_json::from_slice(body).map_err(|e| (format!("{SHAPE}: {e}"), None))?;
+    let Some(object) = value.as_object() else {
+        return Err((format!("{SHAPE}: not a JSON object"), None));
+    };
+    if let Some(unknown) = object
+        .keys()
+        .find(|k| !matches!(k.as_str(), "insertion_mm" | "rotation_deg"))
+    {
+        return Err((
+            format!("{unknown}: unknown field; {SHAPE}"),
+            Some(unknown.clone()),
+        ));
+    }
+    let number = |name: &str| match object.get(name) {
+        None => Err((format!("{name}: missing; {SHAPE}"), Some(name.to_string()))),
+        Some(v) => v.as_f64().filter(|x| x.is_finite()).ok_or_else(|| {
+            (
+                format!("{name}: {v} is not a finite number"),
+                Some(name.to_string()),
+            )
+        }),
+    };
+    Ok(RobotTarget {
+        insertion_mm: number("insertion_mm")?,
+        rotation_deg: number("rotation_deg")?,
+    })
+}
+
+/// Releases the insertion interlock (the operator's explicit action);
+/// refused while its cause persists.
+#[utoipa::path(post, path = "/api/v1/robot/resume", tag = "robot",
+    responses(
+        (status = 200, description = "insertion released"),
+        (status = 409, description = "no robot, or the cause of the hold persists", body = ApiError)))]
 async fn robot_resume(State(state): State<AppState>) -> Response {
     let Some(rig) = &state.robot else {
-        return api_error(
-            StatusCode::CONFLICT,
-            "no robot: serve on the simulated rig, or with --robot PORT".into(),
-        );
+        return no_robot();
     };
     let result = rig.safety.lock().expect("safety lock").resume();
     match result {
@@ -142,20 +337,23 @@ async fn robot_resume(State(state): State<AppState>) -> Response {
         Err(cause) => api_error(
             StatusCode::CONFLICT,
             format!("insertion stays held: {cause}"),
+            None,
         ),
     }
 }
 
 async fn api_not_found(uri: axum::http::Uri) -> Response {
-    (
+    api_error(
         StatusCode::NOT_FOUND,
-        Json(ApiError {
-            error: format!("no such endpoint: {}", uri.path()),
-        }),
+        format!("no such endpoint: {} (see {OPENAPI_PATH})", uri.path()),
+        None,
     )
-        .into_response()
 }
 
+/// The live stream: a websocket of JSON snapshots (shape, forces, devices,
+/// robot, the rendered estimate), the newest each time one is published.
+#[utoipa::path(get, path = "/api/v1/stream", tag = "status",
+    responses((status = 101, description = "websocket upgrade; each text message a Snapshot", body = Snapshot)))]
 async fn stream(ws: WebSocketUpgrade, State(state): State<AppState>) -> Response {
     let snapshots = state.snapshots.clone();
     ws.on_upgrade(move |socket| send_snapshots(socket, snapshots))
@@ -198,5 +396,220 @@ async fn send_snapshots(socket: WebSocket, mut snapshots: watch::Receiver<Arc<Pu
                 Some(Ok(_)) => {}
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use axum::body::Body;
+    use axum::http::Request;
+    use tower::ServiceExt;
+
+    fn state(robot: Option<devices::robot::controls::RobotControls>) -> AppState {
+        let (_snapshots_tx, snapshots) = watch::channel(Arc::new(Published {
+            seq: 0,
+            json: "{}".into(),
+        }));
+        let (_estimates_tx, estimates) = watch::channel(None);
+        AppState {
+            started: Instant::now(),
+            devices: DeviceRegistry::new(Vec::new()),
+            catheter: crate::inputs::catheter_info(
+                &estimators::catheter::Catheter::builtin(estimators::catheter::RUNWAY_6FR).unwrap(),
+            ),
+            snapshots,
+            estimates,
+            robot,
+        }
+    }
+
+    fn interactive_robot() -> devices::robot::controls::RobotControls {
+        devices::robot::controls::RobotControls::new(
+            2.0,
+            true,
+            devices::robot::controls::RobotCommand {
+                insertion_mm: 40.0,
+                rotation_deg: 0.0,
+            },
+            600.0,
+        )
+    }
+
+    async fn call(
+        state: AppState,
+        method: &str,
+        path: &str,
+        body: &str,
+    ) -> (StatusCode, serde_json::Value) {
+        let dir = tempfile::tempdir().unwrap();
+        let response = router(state, dir.path())
+            .oneshot(
+                Request::builder()
+                    .method(method)
+                    .uri(path)
+                    .body(Body::from(body.to_string()))
+                    .unwrap(),
+            )
+            .await
+            .unwrap();
+        let status = response.status();
+        let bytes = axum::body::to_bytes(response.into_body(), 1 << 20)
+            .await
+            .unwrap();
+        (
+            status,
+            serde_json::from_slice(&bytes).unwrap_or(serde_json::Value::Null),
+        )
+    }
+
+    /// Every route is in the OpenAPI document, and every path the document
+    /// lists is served by its handler (not the API's catch-all 404).
+    #[tokio::test]
+    async fn the_openapi_document_covers_every_route() {
+        let document = openapi();
+        let paths: Vec<&String> = document.paths.paths.keys().collect();
+        for route in [
+            protocol::HEALTH_PATH,
+            protocol::STREAM_PATH,
+            protocol::ROBOT_PATH,
+            protocol::ROBOT_TARGET_PATH,
+            protocol::ROBOT_RESUME_PATH,
+            protocol::DEVICES_PATH,
+            "/api/v1/devices/{id}",
+            protocol::CATHETERS_PATH,
+            "/api/v1/catheters/{id}",
+            protocol::OPENAPI_PATH,
+        ] {
+            assert!(
+                paths.iter().any(|p| *p == route),
+                "{route} not in {paths:?}"
+            );
+        }
+        for (path, item) in &document.paths.paths {
+            let concrete = path.replace("{id}", "runway-6fr");
+            for (method, present) in [("GET", item.get.is_some()), ("POST", item.post.is_some())] {
+                if !present {
+                    continue;
+                }
+                let (_, body) =
+                    call(state(Some(interactive_robot())), method, &concrete, "{}").await;
+                let error = body["error"].as_str().unwrap_or("");
+                assert!(
+                    !error.starts_with("no such endpoint"),
+                    "{method} {path}: {body}"
+                );
+            }
+        }
+        let (status, body) = call(state(None), "GET", "/api/v1/nothing", "").await;
+        assert_eq!(status, StatusCode::NOT_FOUND);
+        assert!(
+            body["error"].as_str().unwrap().contains("openapi.json"),
+            "{body}"
+        );
+        let (status, body) = call(state(None), "GET", protocol::OPENAPI_PATH, "").await;
+        assert_eq!(status, StatusCode::OK);
+        assert!(
+            body["openapi"].as_str().unwrap().starts_with("3.1"),
+            "{}",
+            body["openapi"]
+        );
+    }
+
+    /// Out of range is 422 naming the field; malformed, unknown or missing
+    /// fields are 400 naming it where there is one; a good target is taken.
+    #[tokio::test]
+    async fn robot_targets_are_bounded_and_errors_name_their_field() {
+        for (body, status, field) in [
+            (
+                r#"{"insertion_mm": 50, "rotation_deg": 1e308}"#,
+                StatusCode::UNPROCESSABLE_ENTITY,
+                Some("rotation_deg"),
+            ),
+            (
+                r#"{"insertion_mm": 5000, "rotation_deg": 0}"#,
+                StatusCode::UNPROCESSABLE_ENTITY,
+                Some("insertion_mm"),
+            ),
+            (
+                r#"{"insertion_mm": 50, "rotation_deg": 0, "speed": 9}"#,
+                StatusCode::BAD_REQUEST,
+                Some("speed"),
+            ),
+            (
+                r#"{"insertion_mm": 50}"#,
+                StatusCode::BAD_REQUEST,
+                Some("rotation_deg"),
+            ),
+            (
+                r#"{"insertion_mm": "far", "rotation_deg": 0}"#,
+                StatusCode::BAD_REQUEST,
+                Some("insertion_mm"),
+            ),
+            (
+                r#"{"insertion_mm": 50, "rotation_deg": 1e400}"#,
+                StatusCode::BAD_REQUEST,
+                None,
+            ),
+            ("[50, 0]", StatusCode::BAD_REQUEST, None),
+        ] {
+            let (got, json) = call(
+                state(Some(interactive_robot())),
+                "POST",
+                protocol::ROBOT_TARGET_PATH,
+                body,
+            )
+            .await;
+            assert_eq!(got, status, "{body}: {json}");
+            assert_eq!(json["field"].as_str(), field, "{body}: {json}");
+            assert!(json["error"].is_string(), "{body}: {json}");
+        }
+        let (got, json) = call(
+            state(Some(interactive_robot())),
+            "POST",
+            protocol::ROBOT_TARGET_PATH,
+            r#"{"insertion_mm": 80, "rotation_deg": -30}"#,
+        )
+        .await;
+        assert_eq!(got, StatusCode::OK, "{json}");
+        assert_eq!(json["insertion_mm"], 80.0);
+        let (got, _) = call(state(None), "POST", protocol::ROBOT_TARGET_PATH, "{}").await;
+        assert_eq!(got, StatusCode::CONFLICT);
+    }
+
+    /// The library lists the built-in catheter, marks the one in use and
+    /// answers an unknown id (or a path) with 404 naming `id`.
+    #[tokio::test]
+    async fn catheters_and_devices_are_listed_and_unknown_ids_are_404() {
+        let (status, list) = call(state(None), "GET", protocol::CATHETERS_PATH, "").await;
+        assert_eq!(status, StatusCode::OK);
+        let runway = list
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|c| c["id"] == "runway-6fr")
+            .expect("the built-in catheter");
+        assert_eq!(runway["in_use"], true);
+        assert!(runway["bending_stiffness_nmm2"].as_f64().unwrap() > 0.0);
+        for path in [
+            "/api/v1/catheters/nope",
+            "/api/v1/catheters/..%2Fetc%2Fpasswd",
+            "/api/v1/devices/nope",
+        ] {
+            let (status, body) = call(state(None), "GET", path, "").await;
+            assert_eq!(status, StatusCode::NOT_FOUND, "{path}: {body}");
+            assert_eq!(body["field"], "id", "{path}: {body}");
+        }
+        let (status, body) = call(state(None), "GET", protocol::DEVICES_PATH, "").await;
+        assert_eq!((status, body), (StatusCode::OK, serde_json::json!([])));
+        let (status, body) = call(
+            state(Some(interactive_robot())),
+            "GET",
+            protocol::ROBOT_PATH,
+            "",
+        )
+        .await;
+        assert_eq!(status, StatusCode::OK, "{body}");
+        assert_eq!(body["max_insertion_mm"], 600.0);
     }
 }

@@ -35,6 +35,39 @@ fn load_catheter_text(spec: &str) -> Result<Catheter, String> {
     Catheter::from_json(spec, &text).map_err(|e| format!("{spec}: {e}"))
 }
 
+/// Every id a catheter loads by: the built-in ones, then the library's.
+pub fn catheter_ids() -> Vec<String> {
+    let mut ids: Vec<String> = catheter::builtin_ids()
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    for id in library_ids(catheter_library_dir().as_deref()) {
+        if is_library_id(&id) && !ids.contains(&id) {
+            ids.push(id);
+        }
+    }
+    ids
+}
+
+/// A catheter by id (built in or in the library; never a path).
+pub fn library_catheter(id: &str) -> Result<Catheter, String> {
+    if !is_library_id(id) {
+        return Err(format!("`{id}` is not a catheter id"));
+    }
+    load_catheter_text(id)
+}
+
+/// What the console and the API show of a catheter.
+pub fn catheter_info(catheter: &Catheter) -> protocol::CatheterInfo {
+    protocol::CatheterInfo {
+        id: catheter.id.clone(),
+        length_mm: catheter.length_mm,
+        outer_diameter_mm: catheter.outer_diameter_mm,
+        bending_stiffness_nmm2: catheter.bending_stiffness_nmm2(),
+        stiffness_rel_uncertainty: catheter.stiffness_rel_uncertainty,
+    }
+}
+
 /// The catheter library, where `cathsense catheter identify --save ID`
 /// writes ID.json: `$CATHSENSE_CATHETERS`, else
 /// `$XDG_DATA_HOME/cathsense/catheters`, else

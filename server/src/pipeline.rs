@@ -461,23 +461,7 @@ impl Pipeline {
                     increment_deg: a.increment_deg,
                     valid: a.valid,
                 }),
-            robot: self.robot.as_ref().and_then(|controls| {
-                let (at, target) = (*controls.robot.lock().expect("robot lock"))?;
-                Some(RobotSnapshot {
-                    insertion_mm: at.insertion_mm,
-                    rotation_deg: at.rotation_deg,
-                    target_insertion_mm: target.insertion_mm,
-                    target_rotation_deg: target.rotation_deg,
-                    interactive: controls.interactive,
-                    held: controls
-                        .safety
-                        .lock()
-                        .expect("safety lock")
-                        .interlock
-                        .held()
-                        .map(|h| h.to_string()),
-                })
-            }),
+            robot: self.robot.as_ref().and_then(robot_snapshot),
             estimate_status: self.estimates.borrow().as_ref().map(LiveEstimate::to_wire),
         }
     }
@@ -552,6 +536,26 @@ fn display_points(points_mm: &[[f64; 3]]) -> Vec<[f64; 3]> {
         shown.push(points_mm[points_mm.len() - 1]);
     }
     shown
+}
+
+/// The robot's encoders, target and interlock as the stream and the REST API
+/// show them; None until the robot reports.
+pub fn robot_snapshot(controls: &devices::robot::controls::RobotControls) -> Option<RobotSnapshot> {
+    let (at, target) = (*controls.robot.lock().expect("robot lock"))?;
+    Some(RobotSnapshot {
+        insertion_mm: at.insertion_mm,
+        rotation_deg: at.rotation_deg,
+        target_insertion_mm: target.insertion_mm,
+        target_rotation_deg: target.rotation_deg,
+        interactive: controls.interactive,
+        held: controls
+            .safety
+            .lock()
+            .expect("safety lock")
+            .interlock
+            .held()
+            .map(|h| h.to_string()),
+    })
 }
 
 #[cfg(test)]

@@ -12,7 +12,6 @@ use devices::replay::FrameReplay;
 use devices::robot::controls::RobotControls;
 use devices::shape_sensor::ShapeSensor;
 use estimators::catheter::Catheter;
-use protocol::CatheterInfo;
 use sim::rig::plugin::{RigPlugin, RigSettings};
 use sim::rig::wrist::SharedRotation;
 use std::io::Write;
@@ -304,16 +303,6 @@ fn live_friction(given: Option<f64>, rig_present: bool) -> f64 {
     })
 }
 
-fn catheter_info(catheter: &Catheter) -> CatheterInfo {
-    CatheterInfo {
-        id: catheter.id.clone(),
-        length_mm: catheter.length_mm,
-        outer_diameter_mm: catheter.outer_diameter_mm,
-        bending_stiffness_nmm2: catheter.bending_stiffness_nmm2(),
-        stiffness_rel_uncertainty: catheter.stiffness_rel_uncertainty,
-    }
-}
-
 async fn serve(
     args: ServeArgs,
     catheter: Catheter,
@@ -376,7 +365,7 @@ async fn serve(
     }
     let devices = DeviceRegistry::new(plugins.health.clone());
     let robot_controls = plugins.robot.clone();
-    let info = catheter_info(&catheter);
+    let info = crate::inputs::catheter_info(&catheter);
     let mut pipeline = Pipeline::new(started, info.clone(), devices.clone())
         .with_estimator(args.estimator)
         .with_friction(live_friction(args.friction, rig_present));
