@@ -612,4 +612,38 @@ mod tests {
         assert_eq!(status, StatusCode::OK, "{body}");
         assert_eq!(body["max_insertion_mm"], 600.0);
     }
+
+    proptest::proptest! {
+        /// Any body is refused with a JSON error naming what it can, or
+        /// taken; a taken target is finite and within the robot's range.
+        #[test]
+        fn no_robot_target_body_panics_or_escapes_its_bounds(
+            text in "\\PC{0,120}",
+            insertion in proptest::num::f64::ANY,
+            rotation in proptest::num::f64::ANY,
+        ) {
+            let runtime = tokio::runtime::Builder::new_current_thread().build().unwrap();
+            let numbers = format!(r#"{{"insertion_mm": {insertion:e}, "rotation_deg": {rotation:e}}}"#);
+            for body in [text.as_str(), numbers.as_str()] {
+                let (status, json) = runtime.block_on(call(
+                    state(Some(interactive_robot())),
+                    "POST",
+                    protocol::ROBOT_TARGET_PATH,
+                    body,
+                ));
+                if status == StatusCode::OK {
+                    let i = json["insertion_mm"].as_f64().unwrap();
+                    let r = json["rotation_deg"].as_f64().unwrap();
+                    proptest::prop_assert!((MIN_TARGET_INSERTION_MM..=600.0).contains(&i), "{}", json);
+                    proptest::prop_assert!(r.abs() <= devices::robot::controls::MAX_ROTATION_DEG, "{}", json);
+                } else {
+                    proptest::prop_assert!(
+                        matches!(status, StatusCode::BAD_REQUEST | StatusCode::UNPROCESSABLE_ENTITY),
+                        "{}: {} {}", body, status, json
+                    );
+                    proptest::prop_assert!(json["error"].is_string(), "{}", json);
+                }
+            }
+        }
+    }
 }
