@@ -54,6 +54,8 @@ pub fn run_cathsense(args: &[&str]) -> std::process::Output {
     Command::new(cathsense_bin())
         .args(args)
         .current_dir(workspace_root())
+        // Never the user's own store.
+        .env("CATHSENSE_STORE", artifacts_dir().join("cli.store.sqlite"))
         .output()
         .expect("run cathsense")
 }
@@ -103,9 +105,22 @@ impl Server {
         } else {
             &["--frames", "data/sample-insertion.frames.jsonl"]
         };
+        // A store of its own unless the test gives one (never the user's).
+        let store = artifacts_dir().join(format!("{name}.store.sqlite"));
+        if !extra.contains(&"--store") {
+            for suffix in ["", "-wal", "-shm"] {
+                let _ = std::fs::remove_file(format!("{}{suffix}", store.display()));
+            }
+        }
+        let store_args: Vec<String> = if extra.contains(&"--store") {
+            Vec::new()
+        } else {
+            vec!["--store".into(), store.display().to_string()]
+        };
         let mut child = Command::new(cathsense_bin())
             .args(["serve", "--addr", "127.0.0.1:0"])
             .args(source)
+            .args(&store_args)
             .args(extra)
             .current_dir(workspace_root())
             .env("CATHSENSE_LOG", "info")

@@ -87,3 +87,51 @@ fn a_missing_or_malformed_frames_file_names_file_line_and_field() {
         "{err}"
     );
 }
+
+/// `token add` prints a token once, `token list` shows it without the
+/// secret, `token revoke` removes it; `serve` on a non-loopback address
+/// refuses to start while no token exists, naming `cathsense token add`.
+#[test]
+fn tokens_are_managed_from_the_command_line_and_guard_a_public_address() {
+    let store = e2e::artifacts_dir().join("tokens-cli.store.sqlite");
+    for suffix in ["", "-wal", "-shm"] {
+        let _ = std::fs::remove_file(format!("{}{suffix}", store.display()));
+    }
+    let store = store.display().to_string();
+    let (code, err) = stderr_of(&["serve", "--addr", "0.0.0.0:0", "--store", &store]);
+    assert_eq!(code, 1, "{err}");
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(
+        err.contains("cathsense token add") && err.contains("0.0.0.0"),
+        "{err}"
+    );
+
+    let added = run_cathsense(&[
+        "token", "add", "--role", "observer", "--name", "viewer", "--store", &store,
+    ]);
+    e2e::assert_success(&added);
+    let token = String::from_utf8_lossy(&added.stdout).trim().to_string();
+    assert!(token.starts_with("cst_") && token.len() > 40, "{token}");
+    let listed = run_cathsense(&["token", "list", "--store", &store]);
+    e2e::assert_success(&listed);
+    let listed = String::from_utf8_lossy(&listed.stdout).into_owned();
+    assert!(
+        listed.contains("\"viewer\"") && listed.contains("\"observer\""),
+        "{listed}"
+    );
+    assert!(
+        !listed.contains(&token),
+        "the secret is never listed: {listed}"
+    );
+    let (code, err) = stderr_of(&[
+        "token", "add", "--role", "operator", "--name", "viewer", "--store", &store,
+    ]);
+    assert_eq!(code, 1);
+    assert!(err.contains("exists"), "{err}");
+    e2e::assert_success(&run_cathsense(&[
+        "token", "revoke", "viewer", "--store", &store,
+    ]));
+    let (code, err) = stderr_of(&["token", "revoke", "viewer", "--store", &store]);
+    assert_eq!(code, 1);
+    assert!(err.contains("no token named `viewer`"), "{err}");
+}

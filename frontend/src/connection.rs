@@ -154,7 +154,20 @@ fn now_ms() -> Option<f64> {
     Some(web_sys::window()?.performance()?.now())
 }
 
-/// `ws://host/api/v1/stream` (or `wss://` behind TLS) for the page's host.
+/// The API token the console was opened with (`http://host/?token=TOKEN`):
+/// sent on the websocket and every request once the server has tokens.
+pub(crate) fn page_token() -> Option<String> {
+    let search = web_sys::window()?.location().search().ok()?;
+    search
+        .trim_start_matches('?')
+        .split('&')
+        .find_map(|pair| pair.strip_prefix("token="))
+        .filter(|t| !t.is_empty())
+        .map(str::to_string)
+}
+
+/// `ws://host/api/v1/stream` (or `wss://` behind TLS) for the page's host,
+/// with the page's token.
 fn stream_url() -> String {
     let location = web_sys::window().map(|w| w.location());
     let host = location
@@ -164,8 +177,9 @@ fn stream_url() -> String {
     let secure = location
         .and_then(|l| l.protocol().ok())
         .is_some_and(|p| p == "https:");
+    let token = page_token().map_or(String::new(), |t| format!("?token={t}"));
     format!(
-        "{}://{host}{STREAM_PATH}",
+        "{}://{host}{STREAM_PATH}{token}",
         if secure { "wss" } else { "ws" }
     )
 }

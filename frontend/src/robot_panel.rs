@@ -27,6 +27,13 @@ fn post(path: &str, body: &str) {
     init.set_body(&JsValue::from_str(body));
     let headers = js_sys::Object::new();
     let _ = js_sys::Reflect::set(&headers, &"Content-Type".into(), &"application/json".into());
+    if let Some(token) = crate::connection::page_token() {
+        let _ = js_sys::Reflect::set(
+            &headers,
+            &"Authorization".into(),
+            &format!("Bearer {token}").into(),
+        );
+    }
     init.set_headers(&headers);
     let _ = window.fetch_with_str_and_init(path, &init);
 }

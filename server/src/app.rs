@@ -13,7 +13,7 @@ use protocol::{
     RobotTarget, Snapshot, OPENAPI_PATH,
 };
 use std::path::Path;
-use std::sync::{Arc, OnceLock};
+use std::sync::{Arc, Mutex, OnceLock};
 use std::time::{Duration, Instant};
 use tokio::sync::watch;
 use tower_http::services::ServeDir;
@@ -37,12 +37,15 @@ pub struct AppState {
     pub estimates: watch::Receiver<Option<crate::pipeline::LiveEstimate>>,
     /// The patient robot: the rig's, or one on a serial port (`--robot`).
     pub robot: Option<devices::robot::controls::RobotControls>,
+    /// The store the API's tokens are checked against; None: no tokens
+    /// (loopback clients only).
+    pub store: Option<Arc<Mutex<crate::store::Store>>>,
 }
 
 /// The REST API's OpenAPI document: every route below, from the handlers'
 /// annotations (`GET /api/v1/openapi.json` serves it).
 #[derive(utoipa::OpenApi)]
-#[openapi(info(
+#[openapi(modifiers(&BearerAuth), security(("bearer" = [])), info(
     title = "CathSense",
     description = "Image-based catheter force estimation and haptic feedback: \
                    health, devices, catheters, the patient robot and the live \
@@ -50,6 +53,23 @@ pub struct AppState {
                    400 malformed, 404 unknown, 409 not in this state, 422 out of range."
 ))]
 struct ApiDoc;
+
+/// The document's security scheme: `Authorization: Bearer TOKEN` (tokens
+/// from `cathsense token add`; none needed from loopback while none exist).
+struct BearerAuth;
+
+impl utoipa::Modify for BearerAuth {
+    fn modify(&self, openapi: &mut utoipa::openapi::OpenApi) {
+        use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
+        openapi
+            .components
+            .get_or_insert_with(Default::default)
+            .add_security_scheme(
+                "bearer",
+                SecurityScheme::Http(HttpBuilder::new().scheme(HttpAuthScheme::Bearer).build()),
+            );
+    }
+}
 
 /// The API routes and their OpenAPI document.
 fn api() -> (Router<AppState>, utoipa::openapi::OpenApi) {
@@ -82,6 +102,10 @@ pub fn router(state: AppState, static_dir: &Path) -> Router {
     api()
         .0
         .route("/api/{*rest}", any(api_not_found))
+        .route_layer(axum::middleware::from_fn_with_state(
+            state.clone(),
+            authorize,
+        ))
         .fallback_service(console)
         // The console bundle is rebuilt in place; never serve a stale one.
         .layer(SetResponseHeaderLayer::overriding(
@@ -89,6 +113,122 @@ pub fn router(state: AppState, static_dir: &Path) -> Router {
             HeaderValue::from_static("no-cache"),
         ))
         .with_state(state)
+}
+
+/// The token cookie the console's login sets (the websocket may carry it).
+pub const TOKEN_COOKIE: &str = "cathsense_token";
+
+/// Who may call the API. With tokens in the store: every request carries
+/// one (`Authorization: Bearer`, else a `token` query parameter or the
+/// [`TOKEN_COOKIE`]), 401 without or with an unknown one; an observer may
+/// only read (403 otherwise). Without tokens only loopback clients are
+/// served (403). Every change of state is logged with the token's name.
+async fn authorize(
+    State(state): State<AppState>,
+    request: axum::extract::Request,
+    next: axum::middleware::Next,
+) -> Response {
+    let reads = matches!(
+        *request.method(),
+        axum::http::Method::GET | axum::http::Method::HEAD
+    );
+    let loopback = request
+        .extensions()
+        .get::<axum::extract::ConnectInfo<std::net::SocketAddr>>()
+        .is_none_or(|peer| peer.0.ip().is_loopback());
+    let checked = state.store.as_ref().map(|store| {
+        let store = store.lock().expect("store lock");
+        match store.has_tokens() {
+            Ok(false) => Ok(None),
+            Ok(true) => match presented_token(&request) {
+                None => Err(api_error(
+                    StatusCode::UNAUTHORIZED,
+                    "this server needs a token: `Authorization: Bearer TOKEN` (the websocket: \
+                     `?token=TOKEN`); an operator creates one with `cathsense token add`",
+                    None,
+                )),
+                Some(token) => match store.authenticate(&token) {
+                    Ok(Some(who)) => Ok(Some(who)),
+                    Ok(None) => Err(api_error(
+                        StatusCode::UNAUTHORIZED,
+                        "unknown or revoked token",
+                        None,
+                    )),
+                    Err(e) => Err(api_error(
+                        StatusCode::INTERNAL_SERVER_ERROR,
+                        e.to_string(),
+                        None,
+                    )),
+                },
+            },
+            Err(e) => Err(api_error(
+                StatusCode::INTERNAL_SERVER_ERROR,
+                e.to_string(),
+                None,
+            )),
+        }
+    });
+    let who = match checked {
+        Some(Err(response)) => return response,
+        Some(Ok(who)) => who,
+        None => None,
+    };
+    match &who {
+        None if !loopback => {
+            return api_error(
+                StatusCode::FORBIDDEN,
+                "no API tokens exist: only loopback clients are served; create one with \
+                 `cathsense token add --role operator --name NAME`",
+                None,
+            )
+        }
+        Some((name, crate::store::Role::Observer)) if !reads => {
+            return api_error(
+                StatusCode::FORBIDDEN,
+                format!("`{name}` is an observer: it may read, not change"),
+                None,
+            )
+        }
+        _ => {}
+    }
+    if !reads {
+        let by = who
+            .as_ref()
+            .map_or("a loopback client (no tokens)", |(n, _)| n.as_str());
+        tracing::info!("{} {} by {by}", request.method(), request.uri().path());
+    }
+    next.run(request).await
+}
+
+/// The token a request carries: `Authorization: Bearer`, else the `token`
+/// query parameter, else the console's cookie.
+fn presented_token(request: &axum::extract::Request) -> Option<String> {
+    let headers = request.headers();
+    if let Some(bearer) = headers
+        .get(header::AUTHORIZATION)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.strip_prefix("Bearer "))
+    {
+        return Some(bearer.trim().to_string());
+    }
+    if let Some(query) = request.uri().query() {
+        if let Some(token) = query
+            .split('&')
+            .find_map(|pair| pair.strip_prefix("token="))
+        {
+            return Some(token.to_string());
+        }
+    }
+    headers
+        .get_all(header::COOKIE)
+        .iter()
+        .filter_map(|v| v.to_str().ok())
+        .flat_map(|v| v.split(';'))
+        .find_map(|c| {
+            c.trim()
+                .strip_prefix(&format!("{TOKEN_COOKIE}="))
+                .map(str::to_string)
+        })
 }
 
 /// The server's version, uptime, devices, catheter and live estimate.
@@ -421,6 +561,7 @@ mod tests {
             snapshots,
             estimates,
             robot,
+            store: None,
         }
     }
 
@@ -575,6 +716,171 @@ mod tests {
         assert_eq!(json["insertion_mm"], 80.0);
         let (got, _) = call(state(None), "POST", protocol::ROBOT_TARGET_PATH, "{}").await;
         assert_eq!(got, StatusCode::CONFLICT);
+    }
+
+    async fn call_as(
+        state: AppState,
+        method: &str,
+        path: &str,
+        body: &str,
+        token: Option<&str>,
+        peer: Option<&str>,
+    ) -> StatusCode {
+        let dir = tempfile::tempdir().unwrap();
+        let mut request = Request::builder().method(method).uri(path);
+        if let Some(token) = token {
+            request = request.header(header::AUTHORIZATION, format!("Bearer {token}"));
+        }
+        let mut request = request.body(Body::from(body.to_string())).unwrap();
+        if let Some(peer) = peer {
+            request
+                .extensions_mut()
+                .insert(axum::extract::ConnectInfo::<std::net::SocketAddr>(
+                    peer.parse().unwrap(),
+                ));
+        }
+        router(state, dir.path())
+            .oneshot(request)
+            .await
+            .unwrap()
+            .status()
+    }
+
+    /// Without tokens only loopback clients are served; once one exists a
+    /// request needs one (401), an observer reads and changes nothing
+    /// (403), an operator moves the robot; the websocket takes `?token=`.
+    #[tokio::test]
+    async fn tokens_and_roles_gate_the_api() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = crate::store::Store::open(&dir.path().join("s.sqlite")).unwrap();
+        let with_store = |store: &Arc<Mutex<crate::store::Store>>| AppState {
+            store: Some(store.clone()),
+            ..state(Some(interactive_robot()))
+        };
+        let store = Arc::new(Mutex::new(store));
+        let target = r#"{"insertion_mm": 60, "rotation_deg": 0}"#;
+        let health = protocol::HEALTH_PATH;
+        let post = protocol::ROBOT_TARGET_PATH;
+        assert_eq!(
+            call_as(
+                with_store(&store),
+                "GET",
+                health,
+                "",
+                None,
+                Some("127.0.0.1:5000")
+            )
+            .await,
+            StatusCode::OK
+        );
+        assert_eq!(
+            call_as(
+                with_store(&store),
+                "GET",
+                health,
+                "",
+                None,
+                Some("10.1.2.3:5000")
+            )
+            .await,
+            StatusCode::FORBIDDEN
+        );
+        let (operator, observer) = {
+            let s = store.lock().unwrap();
+            (
+                s.add_token("robot-script", crate::store::Role::Operator)
+                    .unwrap(),
+                s.add_token("viewer", crate::store::Role::Observer).unwrap(),
+            )
+        };
+        assert_eq!(
+            call_as(with_store(&store), "GET", health, "", None, None).await,
+            StatusCode::UNAUTHORIZED
+        );
+        assert_eq!(
+            call_as(
+                with_store(&store),
+                "GET",
+                health,
+                "",
+                Some("cst_nope"),
+                None
+            )
+            .await,
+            StatusCode::UNAUTHORIZED
+        );
+        assert_eq!(
+            call_as(
+                with_store(&store),
+                "GET",
+                health,
+                "",
+                Some(&observer),
+                Some("10.1.2.3:5000")
+            )
+            .await,
+            StatusCode::OK
+        );
+        for (method, path) in [("POST", post), ("POST", protocol::ROBOT_RESUME_PATH)] {
+            assert_eq!(
+                call_as(
+                    with_store(&store),
+                    method,
+                    path,
+                    target,
+                    Some(&observer),
+                    None
+                )
+                .await,
+                StatusCode::FORBIDDEN,
+                "{path}"
+            );
+        }
+        assert_eq!(
+            call_as(
+                with_store(&store),
+                "POST",
+                post,
+                target,
+                Some(&operator),
+                None
+            )
+            .await,
+            StatusCode::OK
+        );
+        // The stream without upgrade headers: past the gate it is refused
+        // by the websocket extractor, before it with 401.
+        let stream = format!("{}?token={observer}", protocol::STREAM_PATH);
+        let through = call_as(with_store(&store), "GET", &stream, "", None, None).await;
+        assert!(
+            through != StatusCode::UNAUTHORIZED && through != StatusCode::FORBIDDEN,
+            "{through}"
+        );
+        assert_eq!(
+            call_as(
+                with_store(&store),
+                "GET",
+                protocol::STREAM_PATH,
+                "",
+                None,
+                None
+            )
+            .await,
+            StatusCode::UNAUTHORIZED
+        );
+        store.lock().unwrap().revoke("robot-script").unwrap();
+        assert_eq!(
+            call_as(
+                with_store(&store),
+                "POST",
+                post,
+                target,
+                Some(&operator),
+                None
+            )
+            .await,
+            StatusCode::UNAUTHORIZED
+        );
     }
 
     /// The library lists the built-in catheter, marks the one in use and

@@ -135,6 +135,15 @@ pub enum Command {
     /// reference, and the Wilcoxon signed-rank test between them
     /// (`wilcoxon: {statistic, p}`; exact below 50 untied pairs).
     Metrics(commands::metrics::MetricsArgs),
+    /// The REST API's access tokens (kept as SHA-256 hashes in the store).
+    ///
+    /// `token add --role operator|observer --name NAME` prints a new token
+    /// once; `token list` shows names, roles and creation times; `token
+    /// revoke NAME`. Requests carry `Authorization: Bearer TOKEN` (the
+    /// websocket: `?token=TOKEN`). Once a token exists every API request
+    /// needs one; observers read and change nothing (403). With none, `serve`
+    /// accepts only loopback clients and refuses a non-loopback --addr.
+    Token(commands::token::TokenArgs),
 }
 
 /// Parses the command line and runs the subcommand. Every failure is one
@@ -159,6 +168,7 @@ pub fn main() -> ExitCode {
         Command::Calibrate(args) => commands::calibrate::run(args),
         Command::Triangulate(args) => commands::triangulate::run(args),
         Command::Metrics(args) => commands::metrics::run(args),
+        Command::Token(args) => commands::token::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

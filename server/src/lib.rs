@@ -23,3 +23,4 @@ pub mod inputs;
 pub mod pipeline;
 pub mod plugins;
 pub mod simulators;
+pub mod store;

@@ -12,5 +12,6 @@ pub mod micarp;
 pub mod serve;
 pub mod simulate;
 pub mod simulate_device;
+pub mod token;
 pub mod tormag;
 pub mod triangulate;

@@ -50,9 +50,16 @@ impl RigMode {
 #[derive(Debug, Args)]
 pub struct ServeArgs {
     /// Address to listen on; port 0 picks a free port (the chosen address is
-    /// printed on stdout as `cathsense listening on http://...`).
+    /// printed on stdout as `cathsense listening on http://...`). A
+    /// non-loopback address needs an API token (`cathsense token add`).
     #[arg(long, default_value = "127.0.0.1:8080", value_name = "IP:PORT")]
     pub addr: SocketAddr,
+
+    /// The session store, holding the API's tokens (default:
+    /// $CATHSENSE_STORE, else ~/.local/share/cathsense/store.sqlite; printed
+    /// at start).
+    #[arg(long, value_name = "FILE")]
+    pub store: Option<PathBuf>,
 
     /// Frames file to replay instead of the simulated rig: one JSON object
     /// per line, {"t": s, "points": [[x,y,z] mm, port first],
@@ -195,6 +202,8 @@ pub fn run(args: ServeArgs) -> crate::error::Result<()> {
         )
         .into());
     }
+    // Who may call the API is settled before any device starts.
+    let store = open_store(&args)?;
     let (sensor, rig) = shape_sensor(&args, &catheter)?;
     if !args.static_dir.join("index.html").is_file() {
         return Err(format!(
@@ -213,7 +222,7 @@ pub fn run(args: ServeArgs) -> crate::error::Result<()> {
         .enable_all()
         .build()
         .map_err(|e| format!("cannot start the async runtime: {e}"))?;
-    runtime.block_on(serve(args, catheter, sensor, rig))
+    runtime.block_on(serve(args, catheter, sensor, rig, store))
 }
 
 /// `--catheter`, else the catheter file beside a replayed frames file, else
@@ -308,6 +317,7 @@ async fn serve(
     catheter: Catheter,
     sensor: Box<dyn ShapeSensor>,
     rig: Option<(SharedRotation, RobotControls)>,
+    (store, has_tokens): (crate::store::Store, bool),
 ) -> crate::error::Result<()> {
     let started = Instant::now();
     let listener = tokio::net::TcpListener::bind(args.addr)
@@ -400,6 +410,7 @@ async fn serve(
     sensor.spawn(reading_tx);
     tokio::spawn(pipeline.run(reading_rx, snapshot_tx));
 
+    report_store(&store, has_tokens);
     let state = AppState {
         started,
         devices,
@@ -407,6 +418,7 @@ async fn serve(
         snapshots: snapshot_rx,
         estimates,
         robot: robot_controls,
+        store: Some(Arc::new(std::sync::Mutex::new(store))),
     };
     let app = app::router(state, &args.static_dir);
     // The one line on stdout: tests and scripts read the chosen port here.
@@ -422,10 +434,44 @@ async fn serve(
             tracing::warn!("cannot bound a connection's send buffer: {e}");
         }
     });
-    axum::serve(listener, app)
-        .with_graceful_shutdown(shutdown_signal())
-        .await
-        .map_err(|e| format!("server failed: {e}").into())
+    axum::serve(
+        listener,
+        app.into_make_service_with_connect_info::<std::net::SocketAddr>(),
+    )
+    .with_graceful_shutdown(shutdown_signal())
+    .await
+    .map_err(|e| format!("server failed: {e}").into())
+}
+
+/// The session store `--store` names (or the default), open, and whether it
+/// holds API tokens; refuses a non-loopback `--addr` while it holds none.
+fn open_store(args: &ServeArgs) -> crate::error::Result<(crate::store::Store, bool)> {
+    let path = super::token::store_path(args.store.clone())?;
+    let store = crate::store::Store::open(&path).map_err(|e| e.to_string())?;
+    let has_tokens = store.has_tokens().map_err(|e| e.to_string())?;
+    if !has_tokens && !args.addr.ip().is_loopback() {
+        return Err(format!(
+            "--addr {} is not a loopback address and {} holds no API tokens: anyone who \
+             reaches the port could move the robot; create one with `cathsense token add \
+             --role operator --name NAME --store {}`, or serve on 127.0.0.1",
+            args.addr,
+            path.display(),
+            path.display()
+        )
+        .into());
+    }
+    Ok((store, has_tokens))
+}
+
+/// Says where the store is and who may call the API.
+fn report_store(store: &crate::store::Store, has_tokens: bool) {
+    eprintln!("cathsense: store {}", store.path().display());
+    if !has_tokens {
+        eprintln!(
+            "cathsense: no API tokens: accepting loopback clients only \
+             (`cathsense token add` creates one)"
+        );
+    }
 }
 
 pub async fn shutdown_signal() {
