@@ -1,4 +1,4 @@
-//! A minimal HTTP/1.1 client (GET, and POST of JSON) over a real TCP
+//! A minimal HTTP/1.1 client (GET, POST of JSON, any method) over a real TCP
 //! connection: enough for the JSON endpoints and static files on loopback.
 
 use std::net::SocketAddr;
@@ -33,6 +33,21 @@ pub async fn get(addr: SocketAddr, path: &str) -> std::io::Result<Response> {
 pub async fn post_json(addr: SocketAddr, path: &str, body: &str) -> std::io::Result<Response> {
     let request = format!(
         "POST {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\nContent-Type: application/json\r\nContent-Length: {}\r\n\r\n{body}",
+        body.len()
+    );
+    exchange(addr, request).await
+}
+
+/// Sends `method` to `path` with an optional JSON body and reads the whole
+/// response.
+pub async fn request(
+    addr: SocketAddr,
+    method: &str,
+    path: &str,
+    body: &str,
+) -> std::io::Result<Response> {
+    let request = format!(
+        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\nContent-Type: application/json\r\nContent-Length: {}\r\n\r\n{body}",
         body.len()
     );
     exchange(addr, request).await

@@ -26,6 +26,10 @@ pub const ROBOT_PATH: &str = "/api/v1/robot";
 pub const DEVICES_PATH: &str = "/api/v1/devices";
 /// REST: `GET` the catheter library ([`CatheterEntry`]); `/{id}` one.
 pub const CATHETERS_PATH: &str = "/api/v1/catheters";
+/// REST: `POST` a [`SessionStart`] to record a session, `GET` the
+/// sessions ([`SessionInfo`]); `/{id}`, `/{id}/stop`, `/{id}/events`,
+/// `/{id}/metrics`, `/{id}/export`.
+pub const SESSIONS_PATH: &str = "/api/v1/sessions";
 /// REST: `GET` the OpenAPI 3.1 document of every REST endpoint.
 pub const OPENAPI_PATH: &str = "/api/v1/openapi.json";
 
@@ -328,6 +332,65 @@ pub struct CatheterEntry {
     pub info: CatheterInfo,
     /// Whether the server's estimators use it now.
     pub in_use: bool,
+}
+
+/// Body of `POST /api/v1/sessions` (unknown fields refused).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(deny_unknown_fields)]
+pub struct SessionStart {
+    /// A name for the list (default: the start time).
+    #[serde(default)]
+    pub name: Option<String>,
+}
+
+/// Body of `POST /api/v1/sessions/{id}/events` (unknown fields refused).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(deny_unknown_fields)]
+pub struct SessionEvent {
+    /// What happened ("contrast injected", "tip at the arch"), 1-200
+    /// characters.
+    pub label: String,
+}
+
+/// A recorded session as `GET /api/v1/sessions` lists it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct SessionInfo {
+    pub id: i64,
+    pub name: String,
+    /// Start, seconds since the Unix epoch.
+    pub started_unix_s: f64,
+    /// From start to stop (or to the last frame kept), s.
+    pub duration_s: f64,
+    /// Frames recorded.
+    pub frames: u64,
+    /// `recording`, `complete`, or `incomplete` (the server stopped while
+    /// recording: everything up to its last second is kept).
+    pub state: String,
+}
+
+/// An annotation of a session, at `t_s` seconds from its start.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct SessionAnnotation {
+    pub t_s: f64,
+    pub label: String,
+}
+
+/// Body of `GET /api/v1/sessions/{id}`: the session, its annotations and
+/// what it was recorded with (software version, catheter, estimator).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct SessionDetail {
+    #[serde(flatten)]
+    pub info: SessionInfo,
+    pub events: Vec<SessionAnnotation>,
+    pub software_version: String,
+    /// The configuration it was recorded with, as JSON.
+    #[cfg_attr(feature = "openapi", schema(value_type = Object))]
+    pub config: serde_json::Value,
 }
 
 #[cfg(test)]

@@ -1,6 +1,7 @@
 //! The axum application: console files, REST API, snapshot websocket.
 
 use crate::pipeline::{DeviceRegistry, Published};
+use crate::sessions_api;
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
 use axum::extract::{Path as AxumPath, State};
 use axum::http::{header, HeaderValue, StatusCode};
@@ -37,9 +38,13 @@ pub struct AppState {
     pub estimates: watch::Receiver<Option<crate::pipeline::LiveEstimate>>,
     /// The patient robot: the rig's, or one on a serial port (`--robot`).
     pub robot: Option<devices::robot::controls::RobotControls>,
-    /// The store the API's tokens are checked against; None: no tokens
-    /// (loopback clients only).
+    /// The store the API's tokens are checked against and sessions are
+    /// kept in; None: no tokens (loopback clients only), no sessions.
     pub store: Option<Arc<Mutex<crate::store::Store>>>,
+    /// The session recording's writer (with a store).
+    pub recorder: Option<crate::recorder::Recorder>,
+    /// What a session is recorded with (catheter, estimator, source), JSON.
+    pub session_config: serde_json::Value,
 }
 
 /// The REST API's OpenAPI document: every route below, from the handlers'
@@ -84,6 +89,12 @@ fn api() -> (Router<AppState>, utoipa::openapi::OpenApi) {
         .routes(routes!(catheters))
         .routes(routes!(catheter))
         .routes(routes!(openapi_json))
+        .routes(routes!(sessions_api::start, sessions_api::list))
+        .routes(routes!(sessions_api::detail, sessions_api::delete))
+        .routes(routes!(sessions_api::stop))
+        .routes(routes!(sessions_api::event))
+        .routes(routes!(sessions_api::metrics))
+        .routes(routes!(sessions_api::export))
         .split_for_parts()
 }
 
@@ -258,7 +269,11 @@ async fn openapi_json() -> Json<&'static utoipa::openapi::OpenApi> {
 }
 
 /// A JSON error `{"error", "field"?}` with `status`.
-fn api_error(status: StatusCode, error: impl Into<String>, field: Option<&str>) -> Response {
+pub(crate) fn api_error(
+    status: StatusCode,
+    error: impl Into<String>,
+    field: Option<&str>,
+) -> Response {
     (
         status,
         Json(ApiError {
@@ -562,6 +577,8 @@ mod tests {
             estimates,
             robot,
             store: None,
+            recorder: None,
+            session_config: serde_json::Value::Null,
         }
     }
 
@@ -621,6 +638,12 @@ mod tests {
             protocol::CATHETERS_PATH,
             "/api/v1/catheters/{id}",
             protocol::OPENAPI_PATH,
+            protocol::SESSIONS_PATH,
+            "/api/v1/sessions/{id}",
+            "/api/v1/sessions/{id}/stop",
+            "/api/v1/sessions/{id}/events",
+            "/api/v1/sessions/{id}/metrics",
+            "/api/v1/sessions/{id}/export",
         ] {
             assert!(
                 paths.iter().any(|p| *p == route),
@@ -628,7 +651,12 @@ mod tests {
             );
         }
         for (path, item) in &document.paths.paths {
-            let concrete = path.replace("{id}", "runway-6fr");
+            let id = if path.starts_with(protocol::SESSIONS_PATH) {
+                "1"
+            } else {
+                "runway-6fr"
+            };
+            let concrete = path.replace("{id}", id);
             for (method, present) in [("GET", item.get.is_some()), ("POST", item.post.is_some())] {
                 if !present {
                     continue;

@@ -22,5 +22,7 @@ pub mod error;
 pub mod inputs;
 pub mod pipeline;
 pub mod plugins;
+pub mod recorder;
+pub mod sessions_api;
 pub mod simulators;
 pub mod store;

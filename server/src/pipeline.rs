@@ -10,6 +10,7 @@
 //! websocket client sends the newest JSON text without re-encoding it and a
 //! slow client skips snapshots without holding anyone back.
 
+use crate::store::sessions::FrameRow;
 use axum::extract::ws::Utf8Bytes;
 use devices::health::DeviceHealth;
 use devices::input::Frame;
@@ -157,6 +158,8 @@ pub struct Pipeline {
     /// Admission, the fit's warm start, plausibility and the safe output
     /// (gated, held, decayed) of every frame.
     path: FramePath,
+    /// The session recording, when the server has a store.
+    recorder: Option<crate::recorder::Recorder>,
 }
 
 /// What the haptic devices and the interlock act on after each frame: the
@@ -222,6 +225,7 @@ impl Pipeline {
             estimates: watch::channel(None).0,
             external_reference: None,
             path: FramePath::new(),
+            recorder: None,
         }
     }
 
@@ -275,6 +279,12 @@ impl Pipeline {
         readings: watch::Receiver<Option<devices::reference::netft::ForceReading>>,
     ) -> Pipeline {
         self.external_reference = Some((label, readings));
+        self
+    }
+
+    /// Records every frame into the running session, if any.
+    pub fn with_recorder(mut self, recorder: crate::recorder::Recorder) -> Pipeline {
+        self.recorder = Some(recorder);
         self
     }
 
@@ -333,6 +343,8 @@ impl Pipeline {
             reason: safe.reason,
             frame_insertion_force_n: estimate.as_ref().ok().map(|e| e.insertion_force_n),
         }));
+        let recorded_estimate = self.recorder.as_ref().map(|_| estimate_json(&estimate));
+        let frame_insertion_force_n = estimate.as_ref().ok().map(|e| e.insertion_force_n);
         let fit_error = match (&fit, estimate) {
             (None, Err(reason)) => Some(reason),
             _ => None,
@@ -347,6 +359,7 @@ impl Pipeline {
             fit,
             fit_error,
         });
+        let mut reference_n = None;
         if let Some((label, rx)) = &self.external_reference {
             // The sensor's newest reading, if it is fresh: time-aligned with
             // this frame to within the sensor's sample interval.
@@ -355,6 +368,7 @@ impl Pipeline {
                 reading.filter(|r| r.received_at.elapsed() < EXTERNAL_REFERENCE_MAX_AGE)
             {
                 self.reference.label = label;
+                reference_n = Some(r.force_n.norm());
                 self.reference.push(ForceSample {
                     t_s,
                     insertion_force_n: r.force_n.norm(),
@@ -363,6 +377,7 @@ impl Pipeline {
                 });
             }
         } else if let Some(truth) = &reading.reference {
+            reference_n = Some(truth.insertion_force_n);
             self.reference.label = if reading.source_id == sim::rig::plugin::RIG_CAMERAS_ID {
                 "reference sensor (simulated Mini40 under the phantom)"
             } else {
@@ -372,6 +387,22 @@ impl Pipeline {
                 t_s,
                 insertion_force_n: truth.insertion_force_n,
                 axial_force_n: truth.axial_force_n,
+            });
+        }
+        if let (Some(recorder), Some(estimate)) = (&self.recorder, recorded_estimate) {
+            let inserted_length_mm = self.inserted_length_mm(frame);
+            recorder.record(|t_s| FrameRow {
+                t_s,
+                frame_t_s: frame.t_s,
+                points_mm: serde_json::to_string(&frame.points_mm).unwrap_or_default(),
+                inserted_length_mm,
+                estimate,
+                frame_insertion_force_n,
+                rendered_insertion_force_n: safe.insertion_force_n,
+                rendered_axial_force_n: safe.axial_force_n,
+                rendered_uncertainty_n: safe.sigma_n,
+                rendered_state: safe.state.as_str().to_string(),
+                reference_insertion_force_n: reference_n,
             });
         }
     }
@@ -536,6 +567,27 @@ fn display_points(points_mm: &[[f64; 3]]) -> Vec<[f64; 3]> {
         shown.push(points_mm[points_mm.len() - 1]);
     }
     shown
+}
+
+/// A frame's estimate as a session records it: the forces, contacts and
+/// 1-sigma, or why there is none.
+fn estimate_json(estimate: &Result<ForceEstimate, String>) -> String {
+    let v = |v: &nalgebra::Vector3<f64>| [v.x, v.y, v.z];
+    match estimate {
+        Ok(e) => serde_json::json!({
+            "valid": true,
+            "insertion_force": e.insertion_force_n,
+            "axial_force": e.axial_force_n,
+            "base_force": v(&e.base_force_n),
+            "contacts": e.contacts.iter().map(|c| serde_json::json!({
+                "s": c.s, "position": v(&c.position_mm), "force": v(&c.force_n),
+            })).collect::<Vec<_>>(),
+            "friction": v(&e.friction_n),
+            "uncertainty": e.uncertainty_n,
+        }),
+        Err(reason) => serde_json::json!({"valid": false, "reason": reason}),
+    }
+    .to_string()
 }
 
 /// The robot's encoders, target and interlock as the stream and the REST API

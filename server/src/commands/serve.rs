@@ -403,6 +403,29 @@ async fn serve(
             true,
         ));
     }
+    let interrupted = store.recover_interrupted().map_err(|e| e.to_string())?;
+    if interrupted > 0 {
+        tracing::warn!(
+            "{interrupted} session(s) left recording by a stopped server are now incomplete"
+        );
+    }
+    let recorder = crate::recorder::Recorder::spawn(store.path())?;
+    let pipeline = pipeline.with_recorder(recorder.clone());
+    let session_config = serde_json::json!({
+        "catheter": &info,
+        "estimator": args.estimator.name(),
+        "source": if let Some(frames) = &args.frames {
+            format!("frames {}", frames.display())
+        } else if let Some(stereo) = &args.stereo {
+            format!("stereo {}", stereo.display())
+        } else {
+            format!("simulated rig, scenario {}", args.rig.unwrap_or(DEFAULT_RIG_MODE).as_str())
+        },
+        "vessel_model": args.vessels.as_ref().map(|p| p.display().to_string())
+            .or_else(|| (rig_present && !args.no_vessels).then(|| "the rig's registered phantom".to_string())),
+        "friction_mu": live_friction(args.friction, rig_present),
+        "force_limit_n": args.force_limit,
+    });
     let (mut pipeline, _operated) = plugins.attach(pipeline);
     let estimates = pipeline.estimates();
     let (snapshot_tx, snapshot_rx) = watch::channel(Arc::new(pipeline.publish(started)));
@@ -419,6 +442,8 @@ async fn serve(
         estimates,
         robot: robot_controls,
         store: Some(Arc::new(std::sync::Mutex::new(store))),
+        recorder: Some(recorder),
+        session_config,
     };
     let app = app::router(state, &args.static_dir);
     // The one line on stdout: tests and scripts read the chosen port here.

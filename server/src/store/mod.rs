@@ -1,5 +1,5 @@
-//! The session store: one SQLite file (WAL) holding the API's tokens and,
-//! as the sessions issue lands, the recorded sessions. Its schema is
+//! The session store: one SQLite file (WAL) holding the API's tokens and
+//! the recorded sessions (`sessions`). Its schema is
 //! versioned (`PRAGMA user_version`); each migration runs once, in order,
 //! in a transaction, and a file written by a newer CathSense is refused.
 //!
@@ -12,18 +12,53 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 use subtle::ConstantTimeEq;
 
+pub mod sessions;
+
 /// The schema this build reads and writes.
-pub const SCHEMA_VERSION: i64 = 1;
+pub const SCHEMA_VERSION: i64 = 2;
 
 /// The migrations, the k-th bringing the schema from version k to k + 1.
-const MIGRATIONS: [&str; 1] = ["
+const MIGRATIONS: [&str; 2] = [
+    "
     CREATE TABLE tokens (
         name TEXT PRIMARY KEY,
         role TEXT NOT NULL CHECK (role IN ('operator', 'observer')),
         sha256 BLOB NOT NULL,
         created_unix_s REAL NOT NULL
     );
-"];
+    ",
+    "
+    CREATE TABLE sessions (
+        id INTEGER PRIMARY KEY,
+        name TEXT NOT NULL,
+        started_unix_s REAL NOT NULL,
+        stopped_unix_s REAL,
+        state TEXT NOT NULL CHECK (state IN ('recording', 'complete', 'incomplete')),
+        software_version TEXT NOT NULL,
+        config TEXT NOT NULL
+    );
+    CREATE TABLE frames (
+        session_id INTEGER NOT NULL REFERENCES sessions(id) ON DELETE CASCADE,
+        t_s REAL NOT NULL,
+        frame_t_s REAL NOT NULL,
+        points_mm TEXT NOT NULL,
+        inserted_length_mm REAL,
+        estimate TEXT NOT NULL,
+        frame_insertion_force_n REAL,
+        rendered_insertion_force_n REAL NOT NULL,
+        rendered_axial_force_n REAL NOT NULL,
+        rendered_uncertainty_n REAL NOT NULL,
+        rendered_state TEXT NOT NULL,
+        reference_insertion_force_n REAL
+    );
+    CREATE INDEX frames_by_session ON frames (session_id, t_s);
+    CREATE TABLE events (
+        session_id INTEGER NOT NULL REFERENCES sessions(id) ON DELETE CASCADE,
+        t_s REAL NOT NULL,
+        label TEXT NOT NULL
+    );
+    ",
+];
 
 /// How long a writer waits for another's lock before failing, so two
 /// servers (or a server and `cathsense token`) can share one store.
@@ -84,6 +119,14 @@ pub enum StoreError {
     NoToken(String),
     #[error("a token name is 1-64 letters, digits, `-`, `_` or `.`, got `{0}`")]
     TokenName(String),
+    #[error("session {0} is recording: stop it first")]
+    Recording(i64),
+    #[error("no session {0}")]
+    NoSession(i64),
+    #[error("session {0} is {1}, not recording")]
+    NotRecording(i64, String),
+    #[error("session {0} is recording: stop it before deleting it")]
+    StillRecording(i64),
 }
 
 impl Store {
@@ -118,6 +161,7 @@ impl Store {
             .busy_timeout(BUSY_TIMEOUT)
             .and_then(|()| connection.pragma_update(None, "journal_mode", "WAL"))
             .and_then(|()| connection.pragma_update(None, "synchronous", "NORMAL"))
+            .and_then(|()| connection.pragma_update(None, "foreign_keys", "ON"))
             .map_err(|e| fail(format!("not a CathSense store: {e}")))?;
         let version: i64 = connection
             .pragma_query_value(None, "user_version", |row| row.get(0))

@@ -1,0 +1,166 @@
+//! Sessions recorded by the real server into a real SQLite file: start,
+//! annotate, stop, list, read, metrics, export, delete; and a server killed
+//! with SIGKILL mid-session leaves it `incomplete`, readable, with all but
+//! its last second.
+
+use e2e::{http, Server};
+use std::time::Duration;
+
+fn json(response: &http::Response) -> serde_json::Value {
+    serde_json::from_slice(&response.body)
+        .unwrap_or_else(|e| panic!("not JSON ({e}): {}", response.text()))
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_session_is_recorded_annotated_measured_exported_and_deleted() {
+    let server = Server::start("sessions", &[]);
+    let addr = server.addr;
+    let started = http::post_json(addr, "/api/v1/sessions", r#"{"name": "bench run 1"}"#)
+        .await
+        .unwrap();
+    assert_eq!(started.status, 201, "{}", started.text());
+    let id = json(&started)["id"].as_i64().unwrap();
+    let again = http::post_json(addr, "/api/v1/sessions", "{}")
+        .await
+        .unwrap();
+    assert_eq!(again.status, 409, "one session at a time: {}", again.text());
+    let unknown = http::post_json(addr, "/api/v1/sessions", r#"{"nmae": "x"}"#)
+        .await
+        .unwrap();
+    assert_eq!(unknown.status, 400);
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    let event = http::post_json(
+        addr,
+        &format!("/api/v1/sessions/{id}/events"),
+        r#"{"label": "tip at the arch"}"#,
+    )
+    .await
+    .unwrap();
+    assert_eq!(event.status, 201, "{}", event.text());
+    let empty = http::post_json(
+        addr,
+        &format!("/api/v1/sessions/{id}/events"),
+        r#"{"label": " "}"#,
+    )
+    .await
+    .unwrap();
+    assert_eq!(
+        (empty.status, json(&empty)["field"].as_str()),
+        (422, Some("label"))
+    );
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    let stopped = http::post_json(addr, &format!("/api/v1/sessions/{id}/stop"), "")
+        .await
+        .unwrap();
+    assert_eq!(stopped.status, 200, "{}", stopped.text());
+    let stopped = json(&stopped);
+    assert_eq!(stopped["state"], "complete");
+    let frames = stopped["frames"].as_u64().unwrap();
+    // 3 s of a 30 Hz replay.
+    assert!((60..=110).contains(&frames), "{frames} frames in 3 s");
+    assert!(
+        (stopped["duration_s"].as_f64().unwrap() - 3.0).abs() < 0.5,
+        "{stopped}"
+    );
+
+    let list = json(&http::get(addr, "/api/v1/sessions").await.unwrap());
+    assert_eq!(list[0]["id"], id);
+    assert_eq!(list[0]["name"], "bench run 1");
+    let detail = json(
+        &http::get(addr, &format!("/api/v1/sessions/{id}"))
+            .await
+            .unwrap(),
+    );
+    assert_eq!(detail["events"][0]["label"], "tip at the arch");
+    assert!(
+        detail["events"][0]["t_s"].as_f64().unwrap() > 1.0,
+        "{detail}"
+    );
+    assert_eq!(
+        detail["config"]["catheter"]["id"],
+        "data/sample-insertion.catheter.json"
+    );
+    assert_eq!(detail["software_version"], env!("CARGO_PKG_VERSION"));
+
+    let metrics = json(
+        &http::get(addr, &format!("/api/v1/sessions/{id}/metrics"))
+            .await
+            .unwrap(),
+    );
+    let rendered = &metrics["rendered"];
+    assert!(rendered["mae"].as_f64().unwrap() < 0.05, "{metrics}");
+    assert!(rendered["fit"].as_f64().unwrap() > 0.0, "{metrics}");
+    assert!(rendered["ma10"]["mean"].is_number(), "{metrics}");
+    assert!(
+        metrics["reference"]["mean"].as_f64().unwrap() > 0.0,
+        "{metrics}"
+    );
+    assert_eq!(metrics["units"]["fit"], "N*s");
+
+    let jsonl = http::get(addr, &format!("/api/v1/sessions/{id}/export?format=jsonl"))
+        .await
+        .unwrap();
+    assert_eq!(jsonl.status, 200);
+    let lines: Vec<serde_json::Value> = jsonl
+        .text()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len() as u64, frames);
+    assert!(lines[10]["points_mm"].as_array().unwrap().len() > 10);
+    assert!(lines[10]["estimate"]["valid"].is_boolean());
+    let csv = http::get(addr, &format!("/api/v1/sessions/{id}/export?format=csv"))
+        .await
+        .unwrap();
+    assert!(csv.text().starts_with("t_s,frame_t_s,"), "{}", csv.text());
+    assert_eq!(csv.text().lines().count() as u64, frames + 1);
+    let mcap = http::get(addr, &format!("/api/v1/sessions/{id}/export?format=xml"))
+        .await
+        .unwrap();
+    assert_eq!(
+        (mcap.status, json(&mcap)["field"].as_str()),
+        (422, Some("format"))
+    );
+
+    let deleted = http::request(addr, "DELETE", &format!("/api/v1/sessions/{id}"), "")
+        .await
+        .unwrap();
+    assert_eq!(deleted.status, 204);
+    let gone = http::get(addr, &format!("/api/v1/sessions/{id}"))
+        .await
+        .unwrap();
+    assert_eq!(gone.status, 404);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_server_killed_mid_session_leaves_it_incomplete_and_readable() {
+    let store = e2e::artifacts_dir().join("sessions-kill.store.sqlite");
+    for suffix in ["", "-wal", "-shm"] {
+        let _ = std::fs::remove_file(format!("{}{suffix}", store.display()));
+    }
+    let store = store.display().to_string();
+    let server = Server::start("sessions-kill", &["--store", &store]);
+    let started = http::post_json(server.addr, "/api/v1/sessions", "{}")
+        .await
+        .unwrap();
+    assert_eq!(started.status, 201, "{}", started.text());
+    let id = json(&started)["id"].as_i64().unwrap();
+    tokio::time::sleep(Duration::from_millis(3000)).await;
+    drop(server); // SIGKILL
+    let server = Server::start("sessions-kill-after", &["--store", &store]);
+    let list = json(&http::get(server.addr, "/api/v1/sessions").await.unwrap());
+    let session = &list[0];
+    assert_eq!(session["id"], id);
+    assert_eq!(session["state"], "incomplete", "{list}");
+    let frames = session["frames"].as_u64().unwrap();
+    // 3 s at 30 Hz, less at most the last second (and the first frame's wait).
+    assert!(frames >= 55, "{frames} frames kept of about 90");
+    let export = http::get(server.addr, &format!("/api/v1/sessions/{id}/export"))
+        .await
+        .unwrap();
+    assert_eq!(export.text().lines().count() as u64, frames);
+    let next = http::post_json(server.addr, "/api/v1/sessions", "{}")
+        .await
+        .unwrap();
+    assert_eq!(next.status, 201, "a new session starts: {}", next.text());
+}
