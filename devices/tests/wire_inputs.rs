@@ -11,22 +11,8 @@ use devices::reference::netft::{RdtRecord, RdtRequest};
 use devices::robot::wire as csr1;
 use devices::tormag::dc_motor::wire as dcm1;
 use devices::tormag::wire as tmg1;
+use estimators::synthetic::corrupted_text as corrupted;
 use proptest::prelude::*;
-
-/// A valid line with one character replaced, inserted or removed.
-fn corrupted(line: &str, at: usize, with: char, how: u8) -> String {
-    let mut chars: Vec<char> = line.chars().collect();
-    let at = at % (chars.len() + 1);
-    match how % 3 {
-        0 if at < chars.len() => chars[at] = with,
-        1 => chars.insert(at, with),
-        _ if at < chars.len() => {
-            chars.remove(at);
-        }
-        _ => chars.push(with),
-    }
-    chars.into_iter().collect()
-}
 
 fn finite_mm() -> impl Strategy<Value = f64> {
     -2000.0f64..2000.0

@@ -248,3 +248,20 @@ pub fn steerable_section(
     )?;
     Ok((rod, acting[0].force_n))
 }
+
+/// `text` with one character replaced, inserted or removed (at `at` modulo
+/// its length; `how` modulo 3 picks which): a single corruption of a valid
+/// message, for the fuzz tests of every parser.
+pub fn corrupted_text(text: &str, at: usize, with: char, how: u8) -> String {
+    let mut chars: Vec<char> = text.chars().collect();
+    let at = at % (chars.len() + 1);
+    match how % 3 {
+        0 if at < chars.len() => chars[at] = with,
+        1 => chars.insert(at, with),
+        _ if at < chars.len() => {
+            chars.remove(at);
+        }
+        _ => chars.push(with),
+    }
+    chars.into_iter().collect()
+}

@@ -3,6 +3,7 @@
 //! physical. `PROPTEST_CASES=N` runs them longer.
 
 use estimators::catheter::Catheter;
+use estimators::synthetic::corrupted_text as corrupted;
 use estimators::vessels::VesselTree;
 use proptest::prelude::*;
 
@@ -11,21 +12,6 @@ const CATHETER: &str = include_str!("../../data/sample-insertion.catheter.json")
 
 /// The rig's phantom, a valid vessel model.
 const PHANTOM: &str = include_str!("../../devices/sim/phantoms/thesis-aorta.json");
-
-/// `text` with one character replaced, inserted or removed.
-fn corrupted(text: &str, at: usize, with: char, how: u8) -> String {
-    let mut chars: Vec<char> = text.chars().collect();
-    let at = at % (chars.len() + 1);
-    match how % 3 {
-        0 if at < chars.len() => chars[at] = with,
-        1 => chars.insert(at, with),
-        _ if at < chars.len() => {
-            chars.remove(at);
-        }
-        _ => chars.push(with),
-    }
-    chars.into_iter().collect()
-}
 
 proptest! {
     #[test]

@@ -781,36 +781,26 @@ mod tests {
     async fn tokens_and_roles_gate_the_api() {
         let dir = tempfile::tempdir().unwrap();
         let store = crate::store::Store::open(&dir.path().join("s.sqlite")).unwrap();
-        let with_store = |store: &Arc<Mutex<crate::store::Store>>| AppState {
-            store: Some(store.clone()),
-            ..state(Some(interactive_robot()))
-        };
         let store = Arc::new(Mutex::new(store));
-        let target = r#"{"insertion_mm": 60, "rotation_deg": 0}"#;
-        let health = protocol::HEALTH_PATH;
-        let post = protocol::ROBOT_TARGET_PATH;
+        let gated = |method: &'static str,
+                     path: String,
+                     token: Option<String>,
+                     peer: Option<&'static str>| {
+            let state = AppState {
+                store: Some(store.clone()),
+                ..state(Some(interactive_robot()))
+            };
+            async move {
+                let body = r#"{"insertion_mm": 60, "rotation_deg": 0}"#;
+                call_as(state, method, &path, body, token.as_deref(), peer).await
+            }
+        };
+        let health = || protocol::HEALTH_PATH.to_string();
+        let target = || protocol::ROBOT_TARGET_PATH.to_string();
+        let (local, remote) = (Some("127.0.0.1:5000"), Some("10.1.2.3:5000"));
+        assert_eq!(gated("GET", health(), None, local).await, StatusCode::OK);
         assert_eq!(
-            call_as(
-                with_store(&store),
-                "GET",
-                health,
-                "",
-                None,
-                Some("127.0.0.1:5000")
-            )
-            .await,
-            StatusCode::OK
-        );
-        assert_eq!(
-            call_as(
-                with_store(&store),
-                "GET",
-                health,
-                "",
-                None,
-                Some("10.1.2.3:5000")
-            )
-            .await,
+            gated("GET", health(), None, remote).await,
             StatusCode::FORBIDDEN
         );
         let (operator, observer) = {
@@ -821,92 +811,48 @@ mod tests {
                 s.add_token("viewer", crate::store::Role::Observer).unwrap(),
             )
         };
-        assert_eq!(
-            call_as(with_store(&store), "GET", health, "", None, None).await,
-            StatusCode::UNAUTHORIZED
-        );
-        assert_eq!(
-            call_as(
-                with_store(&store),
+        let (op, ob) = (Some(operator), Some(observer.clone()));
+        let stream = format!("{}?token={observer}", protocol::STREAM_PATH);
+        for (method, path, token, peer, expected) in [
+            ("GET", health(), None, None, StatusCode::UNAUTHORIZED),
+            (
                 "GET",
-                health,
-                "",
-                Some("cst_nope"),
-                None
-            )
-            .await,
-            StatusCode::UNAUTHORIZED
-        );
-        assert_eq!(
-            call_as(
-                with_store(&store),
-                "GET",
-                health,
-                "",
-                Some(&observer),
-                Some("10.1.2.3:5000")
-            )
-            .await,
-            StatusCode::OK
-        );
-        for (method, path) in [("POST", post), ("POST", protocol::ROBOT_RESUME_PATH)] {
-            assert_eq!(
-                call_as(
-                    with_store(&store),
-                    method,
-                    path,
-                    target,
-                    Some(&observer),
-                    None
-                )
-                .await,
-                StatusCode::FORBIDDEN,
-                "{path}"
-            );
-        }
-        assert_eq!(
-            call_as(
-                with_store(&store),
+                health(),
+                Some("cst_nope".to_string()),
+                None,
+                StatusCode::UNAUTHORIZED,
+            ),
+            ("GET", health(), ob.clone(), remote, StatusCode::OK),
+            ("POST", target(), ob.clone(), None, StatusCode::FORBIDDEN),
+            (
                 "POST",
-                post,
-                target,
-                Some(&operator),
-                None
-            )
-            .await,
-            StatusCode::OK
-        );
+                protocol::ROBOT_RESUME_PATH.to_string(),
+                ob.clone(),
+                None,
+                StatusCode::FORBIDDEN,
+            ),
+            ("POST", target(), op.clone(), None, StatusCode::OK),
+            (
+                "GET",
+                protocol::STREAM_PATH.to_string(),
+                None,
+                None,
+                StatusCode::UNAUTHORIZED,
+            ),
+        ] {
+            let got = gated(method, path.clone(), token, peer).await;
+            assert_eq!(got, expected, "{method} {path}");
+        }
         // The stream without upgrade headers: past the gate it is refused
         // by the websocket extractor, before it with 401.
-        let stream = format!("{}?token={observer}", protocol::STREAM_PATH);
-        let through = call_as(with_store(&store), "GET", &stream, "", None, None).await;
+        let through = gated("GET", stream, None, None).await;
         assert!(
             through != StatusCode::UNAUTHORIZED && through != StatusCode::FORBIDDEN,
             "{through}"
         );
-        assert_eq!(
-            call_as(
-                with_store(&store),
-                "GET",
-                protocol::STREAM_PATH,
-                "",
-                None,
-                None
-            )
-            .await,
-            StatusCode::UNAUTHORIZED
-        );
         store.lock().unwrap().revoke("robot-script").unwrap();
         assert_eq!(
-            call_as(
-                with_store(&store),
-                "POST",
-                post,
-                target,
-                Some(&operator),
-                None
-            )
-            .await,
+            gated("POST", target(), op, None).await,
             StatusCode::UNAUTHORIZED
         );
     }

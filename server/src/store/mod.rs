@@ -232,9 +232,18 @@ impl Store {
 
     /// Every token, by name.
     pub fn tokens(&self) -> Result<Vec<TokenInfo>, StoreError> {
+        Ok(self
+            .token_rows()?
+            .into_iter()
+            .map(|(info, _)| info)
+            .collect())
+    }
+
+    /// Every token with its SHA-256, by name.
+    fn token_rows(&self) -> Result<Vec<(TokenInfo, Vec<u8>)>, StoreError> {
         let mut statement = self
             .connection
-            .prepare("SELECT name, role, created_unix_s FROM tokens ORDER BY name")
+            .prepare_cached("SELECT name, role, created_unix_s, sha256 FROM tokens ORDER BY name")
             .map_err(|e| self.failed(e))?;
         let rows = statement
             .query_map([], |row| {
@@ -242,18 +251,20 @@ impl Store {
                     row.get::<_, String>(0)?,
                     row.get::<_, String>(1)?,
                     row.get::<_, f64>(2)?,
+                    row.get::<_, Vec<u8>>(3)?,
                 ))
             })
             .map_err(|e| self.failed(e))?;
         let mut tokens = Vec::new();
         for row in rows {
-            let (name, role, created_unix_s) = row.map_err(|e| self.failed(e))?;
+            let (name, role, created_unix_s, hash) = row.map_err(|e| self.failed(e))?;
             if let Some(role) = Role::parse(&role) {
-                tokens.push(TokenInfo {
+                let info = TokenInfo {
                     name,
                     role,
                     created_unix_s,
-                });
+                };
+                tokens.push((info, hash));
             }
         }
         Ok(tokens)
@@ -284,25 +295,11 @@ impl Store {
     /// SHA-256 compared with every stored hash in constant time.
     pub fn authenticate(&self, presented: &str) -> Result<Option<(String, Role)>, StoreError> {
         let digest = sha256(presented);
-        let mut statement = self
-            .connection
-            .prepare_cached("SELECT name, role, sha256 FROM tokens")
-            .map_err(|e| self.failed(e))?;
-        let rows = statement
-            .query_map([], |row| {
-                Ok((
-                    row.get::<_, String>(0)?,
-                    row.get::<_, String>(1)?,
-                    row.get::<_, Vec<u8>>(2)?,
-                ))
-            })
-            .map_err(|e| self.failed(e))?;
         let mut found = None;
-        for row in rows {
-            let (name, role, hash) = row.map_err(|e| self.failed(e))?;
+        for (info, hash) in self.token_rows()? {
             let equal: bool = hash.as_slice().ct_eq(digest.as_slice()).into();
             if equal && found.is_none() {
-                found = Role::parse(&role).map(|r| (name, r));
+                found = Some((info.name, info.role));
             }
         }
         Ok(found)
