@@ -164,3 +164,43 @@ async fn a_server_killed_mid_session_leaves_it_incomplete_and_readable() {
         .unwrap();
     assert_eq!(next.status, 201, "a new session starts: {}", next.text());
 }
+
+/// `PUT /api/v1/estimator` switches the live method: the stream's estimate
+/// series is then icord's; bad values are refused naming the field.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn switching_the_estimator_over_rest_changes_the_stream() {
+    let server = Server::start("estimator-switch", &[]);
+    let addr = server.addr;
+    let current = json(&http::get(addr, "/api/v1/estimator").await.unwrap());
+    assert_eq!(current["method"], "balance", "{current}");
+    for (body, status, field) in [
+        (r#"{"method": "magic"}"#, 422, "method"),
+        (r#"{"friction_mu": 7}"#, 422, "friction_mu"),
+        (r#"{"vessels": true}"#, 409, "vessels"),
+        (r#"{"methd": "icord"}"#, 400, "methd"),
+    ] {
+        let r = http::request(addr, "PUT", "/api/v1/estimator", body)
+            .await
+            .unwrap();
+        assert_eq!(r.status, status, "{body}: {}", r.text());
+        assert_eq!(json(&r)["field"], field, "{body}");
+    }
+    let switched = http::request(
+        addr,
+        "PUT",
+        "/api/v1/estimator",
+        r#"{"method": "icord", "friction_mu": 0.1}"#,
+    )
+    .await
+    .unwrap();
+    assert_eq!(switched.status, 200, "{}", switched.text());
+    assert_eq!(json(&switched)["method"], "icord");
+    let series = e2e::newest_in_stream(&server, Duration::from_secs(3), |s| {
+        s.forces
+            .iter()
+            .find(|f| f.source == protocol::ForceSource::Estimate)
+            .map(|f| f.id.clone())
+    })
+    .await;
+    assert_eq!(series.as_deref(), Some("icord"));
+}

@@ -30,6 +30,9 @@ pub const CATHETERS_PATH: &str = "/api/v1/catheters";
 /// sessions ([`SessionInfo`]); `/{id}`, `/{id}/stop`, `/{id}/events`,
 /// `/{id}/metrics`, `/{id}/export`.
 pub const SESSIONS_PATH: &str = "/api/v1/sessions";
+/// REST: `GET` the live estimator's [`EstimatorSettings`], `PUT` an
+/// [`EstimatorUpdate`].
+pub const ESTIMATOR_PATH: &str = "/api/v1/estimator";
 /// REST: `GET` the OpenAPI 3.1 document of every REST endpoint.
 pub const OPENAPI_PATH: &str = "/api/v1/openapi.json";
 
@@ -391,6 +394,36 @@ pub struct SessionDetail {
     /// The configuration it was recorded with, as JSON.
     #[cfg_attr(feature = "openapi", schema(value_type = Object))]
     pub config: serde_json::Value,
+}
+
+/// The live estimator as `GET /api/v1/estimator` shows it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct EstimatorSettings {
+    /// `balance` (the default), `icord` or `ifem`.
+    pub method: String,
+    /// Kinetic friction coefficient of the contacts (0: frictionless).
+    pub friction_mu: f64,
+    /// Whether balance uses the registered vessel model (when one is
+    /// loaded: `vessel_model`).
+    pub vessels: bool,
+    /// The vessel model loaded at start, if any (read-only).
+    pub vessel_model: Option<String>,
+    /// The port's pose prior given at start, if any (read-only).
+    pub port_prior: Option<String>,
+}
+
+/// Body of `PUT /api/v1/estimator`: the settings to change (unknown fields
+/// refused). A change takes effect on the next frame; the safe output holds
+/// through the step until three frames agree.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(deny_unknown_fields)]
+pub struct EstimatorUpdate {
+    pub method: Option<String>,
+    /// 0-1.
+    pub friction_mu: Option<f64>,
+    pub vessels: Option<bool>,
 }
 
 #[cfg(test)]

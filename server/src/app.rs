@@ -10,8 +10,8 @@ use axum::routing::any;
 use axum::{Json, Router};
 use futures_util::{SinkExt, StreamExt};
 use protocol::{
-    ApiError, CatheterEntry, CatheterInfo, DeviceState, DeviceStatus, Health, RobotInfo,
-    RobotTarget, Snapshot, OPENAPI_PATH,
+    ApiError, CatheterEntry, CatheterInfo, DeviceState, DeviceStatus, EstimatorSettings,
+    EstimatorUpdate, Health, RobotInfo, RobotTarget, Snapshot, OPENAPI_PATH,
 };
 use std::path::Path;
 use std::sync::{Arc, Mutex, OnceLock};
@@ -45,6 +45,8 @@ pub struct AppState {
     pub recorder: Option<crate::recorder::Recorder>,
     /// What a session is recorded with (catheter, estimator, source), JSON.
     pub session_config: serde_json::Value,
+    /// The live estimator's settings; the pipeline applies what is sent.
+    pub estimator: Option<Arc<watch::Sender<EstimatorSettings>>>,
 }
 
 /// The REST API's OpenAPI document: every route below, from the handlers'
@@ -89,6 +91,7 @@ fn api() -> (Router<AppState>, utoipa::openapi::OpenApi) {
         .routes(routes!(catheters))
         .routes(routes!(catheter))
         .routes(routes!(openapi_json))
+        .routes(routes!(estimator_get, estimator_put))
         .routes(routes!(sessions_api::start, sessions_api::list))
         .routes(routes!(sessions_api::detail, sessions_api::delete))
         .routes(routes!(sessions_api::stop))
@@ -284,6 +287,27 @@ pub(crate) fn api_error(
         .into_response()
 }
 
+/// A JSON body of type T, or 400 naming the field serde names.
+pub(crate) fn parse_body<T: serde::de::DeserializeOwned>(
+    body: &[u8],
+    shape: &str,
+) -> Result<T, Response> {
+    let body = if body.iter().all(u8::is_ascii_whitespace) {
+        b"{}".as_slice()
+    } else {
+        body
+    };
+    serde_json::from_slice(body).map_err(|e| {
+        let text = e.to_string();
+        let field = text.split('`').nth(1).map(str::to_string);
+        api_error(
+            StatusCode::BAD_REQUEST,
+            format!("body must be {shape}: {text}"),
+            field.as_deref(),
+        )
+    })
+}
+
 fn no_robot() -> Response {
     api_error(
         StatusCode::CONFLICT,
@@ -366,6 +390,79 @@ fn catheter_entry(state: &AppState, catheter: &estimators::catheter::Catheter) -
         in_use: info.id == state.catheter.id,
         info,
     }
+}
+
+fn no_estimator() -> Response {
+    api_error(
+        StatusCode::CONFLICT,
+        "this server runs no live estimator",
+        None,
+    )
+}
+
+/// The live estimator: method, friction, vessel model, port prior.
+#[utoipa::path(get, path = "/api/v1/estimator", tag = "estimator",
+    responses(
+        (status = 200, description = "the settings", body = EstimatorSettings),
+        (status = 409, description = "no live estimator", body = ApiError)))]
+async fn estimator_get(State(state): State<AppState>) -> Response {
+    match &state.estimator {
+        Some(settings) => Json(settings.borrow().clone()).into_response(),
+        None => no_estimator(),
+    }
+}
+
+/// Changes the live estimator from the next frame on (the safe output
+/// holds through the step until three frames agree).
+#[utoipa::path(put, path = "/api/v1/estimator", tag = "estimator",
+    request_body = EstimatorUpdate,
+    responses(
+        (status = 200, description = "the settings now", body = EstimatorSettings),
+        (status = 400, description = "malformed body or an unknown field", body = ApiError),
+        (status = 409, description = "the vessel model asked for is not loaded", body = ApiError),
+        (status = 422, description = "an unknown method or a friction outside [0, 1]", body = ApiError)))]
+async fn estimator_put(State(state): State<AppState>, body: axum::body::Bytes) -> Response {
+    let Some(settings) = &state.estimator else {
+        return no_estimator();
+    };
+    let update: EstimatorUpdate =
+        match parse_body(&body, "{\"method\"?, \"friction_mu\"?, \"vessels\"?}") {
+            Ok(u) => u,
+            Err(response) => return response,
+        };
+    let mut next = settings.borrow().clone();
+    if let Some(method) = update.method {
+        if crate::pipeline::LiveEstimator::parse(&method).is_none() {
+            return api_error(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                format!("method: `{method}`: give balance, icord or ifem"),
+                Some("method"),
+            );
+        }
+        next.method = method;
+    }
+    if let Some(mu) = update.friction_mu {
+        if !(mu.is_finite() && (0.0..=1.0).contains(&mu)) {
+            return api_error(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                format!("friction_mu: {mu} is outside [0, 1]"),
+                Some("friction_mu"),
+            );
+        }
+        next.friction_mu = mu;
+    }
+    if let Some(vessels) = update.vessels {
+        if vessels && next.vessel_model.is_none() {
+            return api_error(
+                StatusCode::CONFLICT,
+                "vessels: no vessel model is loaded (serve --vessels FILE)",
+                Some("vessels"),
+            );
+        }
+        next.vessels = vessels;
+    }
+    settings.send_replace(next.clone());
+    Json(next).into_response()
 }
 
 /// The patient robot: its limits, encoders, target and interlock.
@@ -579,6 +676,7 @@ mod tests {
             store: None,
             recorder: None,
             session_config: serde_json::Value::Null,
+            estimator: None,
         }
     }
 
@@ -638,6 +736,7 @@ mod tests {
             protocol::CATHETERS_PATH,
             "/api/v1/catheters/{id}",
             protocol::OPENAPI_PATH,
+            protocol::ESTIMATOR_PATH,
             protocol::SESSIONS_PATH,
             "/api/v1/sessions/{id}",
             "/api/v1/sessions/{id}/stop",

@@ -73,6 +73,17 @@ pub enum LiveEstimator {
 }
 
 impl LiveEstimator {
+    /// The estimator called `name` (`balance`, `icord`, `ifem`).
+    pub fn parse(name: &str) -> Option<LiveEstimator> {
+        [
+            LiveEstimator::Balance,
+            LiveEstimator::Icord,
+            LiveEstimator::Ifem,
+        ]
+        .into_iter()
+        .find(|e| e.name() == name)
+    }
+
     pub fn name(self) -> &'static str {
         match self {
             LiveEstimator::Balance => "balance",
@@ -160,6 +171,11 @@ pub struct Pipeline {
     path: FramePath,
     /// The session recording, when the server has a store.
     recorder: Option<crate::recorder::Recorder>,
+    /// Settings changed over the API (`PUT /api/v1/estimator`), applied
+    /// before the next frame.
+    settings: Option<watch::Receiver<protocol::EstimatorSettings>>,
+    /// The vessel model while the API has it switched off.
+    parked_anatomy: Option<estimators::estimate::anatomy::Anatomy>,
 }
 
 /// What the haptic devices and the interlock act on after each frame: the
@@ -226,6 +242,8 @@ impl Pipeline {
             external_reference: None,
             path: FramePath::new(),
             recorder: None,
+            settings: None,
+            parked_anatomy: None,
         }
     }
 
@@ -282,6 +300,53 @@ impl Pipeline {
         self
     }
 
+    /// The live estimator's settings as they stand (for `GET
+    /// /api/v1/estimator`).
+    pub fn estimator_settings(&self) -> protocol::EstimatorSettings {
+        protocol::EstimatorSettings {
+            method: self.estimate.id.to_string(),
+            friction_mu: self.session.friction_mu.unwrap_or(0.0),
+            vessels: self.session.anatomy.is_some(),
+            vessel_model: None,
+            port_prior: None,
+        }
+    }
+
+    /// Applies the settings `settings` carries whenever they change.
+    pub fn with_settings(
+        mut self,
+        settings: watch::Receiver<protocol::EstimatorSettings>,
+    ) -> Pipeline {
+        self.settings = Some(settings);
+        self
+    }
+
+    /// Applies changed settings: the method (its series renamed), the
+    /// friction, the vessel model on or off (parked, not dropped).
+    fn apply_settings(&mut self) {
+        let Some(rx) = self.settings.as_mut() else {
+            return;
+        };
+        if !rx.has_changed().unwrap_or(false) {
+            return;
+        }
+        let wanted = rx.borrow_and_update().clone();
+        if let Some(estimator) = LiveEstimator::parse(&wanted.method) {
+            if self.estimate.id != estimator.name() {
+                tracing::info!("live estimator now {}", estimator.name());
+                self.session.method = estimator.method();
+                self.estimate.id = estimator.name();
+                self.estimate.label = estimator.label();
+            }
+        }
+        self.session.friction_mu = (wanted.friction_mu > 0.0).then_some(wanted.friction_mu);
+        match (wanted.vessels, self.session.anatomy.is_some()) {
+            (false, true) => self.parked_anatomy = self.session.anatomy.take(),
+            (true, false) => self.session.anatomy = self.parked_anatomy.take(),
+            _ => {}
+        }
+    }
+
     /// Records every frame into the running session, if any.
     pub fn with_recorder(mut self, recorder: crate::recorder::Recorder) -> Pipeline {
         self.recorder = Some(recorder);
@@ -300,6 +365,7 @@ impl Pipeline {
 
     /// Takes in one reading (the newest the sensor had).
     pub fn ingest(&mut self, reading: &Reading) {
+        self.apply_settings();
         let t_s = reading
             .delivered_at
             .saturating_duration_since(self.started)

@@ -1,7 +1,7 @@
 //! The sessions' REST endpoints: start, stop, annotate, list, read, the
 //! metrics (`estimators::metrics`) and export of a recorded session, delete.
 
-use crate::app::{api_error, AppState};
+use crate::app::{api_error, parse_body as parse, AppState};
 use crate::store::sessions::FrameRow;
 use crate::store::StoreError;
 use axum::extract::{Path, Query, State};
@@ -32,24 +32,6 @@ fn no_store() -> Response {
         "this server records no sessions (it has no store)",
         None,
     )
-}
-
-/// A JSON body of type T, or 400 naming the field serde names.
-fn parse<T: serde::de::DeserializeOwned>(body: &[u8], shape: &str) -> Result<T, Response> {
-    let body = if body.iter().all(u8::is_ascii_whitespace) {
-        b"{}".as_slice()
-    } else {
-        body
-    };
-    serde_json::from_slice(body).map_err(|e| {
-        let text = e.to_string();
-        let field = text.split('`').nth(1).map(str::to_string);
-        api_error(
-            StatusCode::BAD_REQUEST,
-            format!("body must be {shape}: {text}"),
-            field.as_deref(),
-        )
-    })
 }
 
 /// Starts recording a session (one at a time).

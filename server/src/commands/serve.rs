@@ -426,6 +426,13 @@ async fn serve(
         "friction_mu": live_friction(args.friction, rig_present),
         "force_limit_n": args.force_limit,
     });
+    let settings = protocol::EstimatorSettings {
+        vessel_model: session_config["vessel_model"].as_str().map(str::to_string),
+        port_prior: args.port.port.map(|p| format!("{p:?}")),
+        ..pipeline.estimator_settings()
+    };
+    let (settings_tx, settings_rx) = watch::channel(settings);
+    let pipeline = pipeline.with_settings(settings_rx);
     let (mut pipeline, _operated) = plugins.attach(pipeline);
     let estimates = pipeline.estimates();
     let (snapshot_tx, snapshot_rx) = watch::channel(Arc::new(pipeline.publish(started)));
@@ -444,6 +451,7 @@ async fn serve(
         store: Some(Arc::new(std::sync::Mutex::new(store))),
         recorder: Some(recorder),
         session_config,
+        estimator: Some(Arc::new(settings_tx)),
     };
     let app = app::router(state, &args.static_dir);
     // The one line on stdout: tests and scripts read the chosen port here.
