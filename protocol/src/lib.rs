@@ -33,6 +33,9 @@ pub const SESSIONS_PATH: &str = "/api/v1/sessions";
 /// REST: `GET` the live estimator's [`EstimatorSettings`], `PUT` an
 /// [`EstimatorUpdate`].
 pub const ESTIMATOR_PATH: &str = "/api/v1/estimator";
+/// REST: `GET` the haptic rendering's [`HapticsSettings`], `PUT` a
+/// [`HapticsUpdate`].
+pub const HAPTICS_PATH: &str = "/api/v1/haptics";
 /// REST: `GET` the OpenAPI 3.1 document of every REST endpoint.
 pub const OPENAPI_PATH: &str = "/api/v1/openapi.json";
 
@@ -424,6 +427,31 @@ pub struct EstimatorUpdate {
     /// 0-1.
     pub friction_mu: Option<f64>,
     pub vessels: Option<bool>,
+}
+
+/// How the haptic devices render the force (`GET /api/v1/haptics`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct HapticsSettings {
+    /// Off: every device at its fall-back (TorMag's lowest force, the DC
+    /// motor's zero).
+    pub enabled: bool,
+    /// Rendered force per estimated axial force (0-2).
+    pub gain: f64,
+    /// Largest force rendered, N (0-10].
+    pub force_limit_n: f64,
+    /// The haptic devices running (read-only).
+    pub devices: Vec<String>,
+}
+
+/// Body of `PUT /api/v1/haptics` (unknown fields refused).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(deny_unknown_fields)]
+pub struct HapticsUpdate {
+    pub enabled: Option<bool>,
+    pub gain: Option<f64>,
+    pub force_limit_n: Option<f64>,
 }
 
 #[cfg(test)]

@@ -11,7 +11,8 @@ use axum::{Json, Router};
 use futures_util::{SinkExt, StreamExt};
 use protocol::{
     ApiError, CatheterEntry, CatheterInfo, DeviceState, DeviceStatus, EstimatorSettings,
-    EstimatorUpdate, Health, RobotInfo, RobotTarget, Snapshot, OPENAPI_PATH,
+    EstimatorUpdate, HapticsSettings, HapticsUpdate, Health, RobotInfo, RobotTarget, Snapshot,
+    OPENAPI_PATH,
 };
 use std::path::Path;
 use std::sync::{Arc, Mutex, OnceLock};
@@ -47,6 +48,8 @@ pub struct AppState {
     pub session_config: serde_json::Value,
     /// The live estimator's settings; the pipeline applies what is sent.
     pub estimator: Option<Arc<watch::Sender<EstimatorSettings>>>,
+    /// How the haptic renderers render; they apply what is sent.
+    pub haptics: Option<Arc<watch::Sender<HapticsSettings>>>,
 }
 
 /// The REST API's OpenAPI document: every route below, from the handlers'
@@ -92,6 +95,7 @@ fn api() -> (Router<AppState>, utoipa::openapi::OpenApi) {
         .routes(routes!(catheter))
         .routes(routes!(openapi_json))
         .routes(routes!(estimator_get, estimator_put))
+        .routes(routes!(haptics_get, haptics_put))
         .routes(routes!(sessions_api::start, sessions_api::list))
         .routes(routes!(sessions_api::detail, sessions_api::delete))
         .routes(routes!(sessions_api::stop))
@@ -465,6 +469,76 @@ async fn estimator_put(State(state): State<AppState>, body: axum::body::Bytes) -
     Json(next).into_response()
 }
 
+/// The haptic devices running and how they render.
+fn haptics_now(state: &AppState, settings: &watch::Sender<HapticsSettings>) -> HapticsSettings {
+    HapticsSettings {
+        devices: state
+            .devices
+            .states(Instant::now())
+            .into_iter()
+            .filter(|d| d.kind == protocol::DeviceKind::HapticBrake)
+            .map(|d| d.id)
+            .collect(),
+        ..settings.borrow().clone()
+    }
+}
+
+/// How the haptic devices render the force: on or off, gain, limit.
+#[utoipa::path(get, path = "/api/v1/haptics", tag = "haptics",
+    responses(
+        (status = 200, description = "the settings and the devices", body = HapticsSettings),
+        (status = 409, description = "no haptic rendering", body = ApiError)))]
+async fn haptics_get(State(state): State<AppState>) -> Response {
+    match &state.haptics {
+        Some(settings) => Json(haptics_now(&state, settings)).into_response(),
+        None => api_error(StatusCode::CONFLICT, "this server renders no haptics", None),
+    }
+}
+
+/// Changes the haptic rendering at once (every device's next set-point).
+#[utoipa::path(put, path = "/api/v1/haptics", tag = "haptics",
+    request_body = HapticsUpdate,
+    responses(
+        (status = 200, description = "the settings now", body = HapticsSettings),
+        (status = 400, description = "malformed body or an unknown field", body = ApiError),
+        (status = 422, description = "a gain outside [0, 2] or a limit outside (0, 10] N", body = ApiError)))]
+async fn haptics_put(State(state): State<AppState>, body: axum::body::Bytes) -> Response {
+    let Some(settings) = &state.haptics else {
+        return api_error(StatusCode::CONFLICT, "this server renders no haptics", None);
+    };
+    let update: HapticsUpdate =
+        match parse_body(&body, "{\"enabled\"?, \"gain\"?, \"force_limit_n\"?}") {
+            Ok(u) => u,
+            Err(response) => return response,
+        };
+    let mut next = settings.borrow().clone();
+    if let Some(gain) = update.gain {
+        if !(gain.is_finite() && (0.0..=2.0).contains(&gain)) {
+            return api_error(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                format!("gain: {gain} is outside [0, 2]"),
+                Some("gain"),
+            );
+        }
+        next.gain = gain;
+    }
+    if let Some(limit) = update.force_limit_n {
+        if !(limit.is_finite() && limit > 0.0 && limit <= 10.0) {
+            return api_error(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                format!("force_limit_n: {limit} N is outside (0, 10] N"),
+                Some("force_limit_n"),
+            );
+        }
+        next.force_limit_n = limit;
+    }
+    if let Some(enabled) = update.enabled {
+        next.enabled = enabled;
+    }
+    settings.send_replace(next);
+    Json(haptics_now(&state, settings)).into_response()
+}
+
 /// The patient robot: its limits, encoders, target and interlock.
 #[utoipa::path(get, path = "/api/v1/robot", tag = "robot",
     responses(
@@ -677,6 +751,7 @@ mod tests {
             recorder: None,
             session_config: serde_json::Value::Null,
             estimator: None,
+            haptics: None,
         }
     }
 
@@ -737,6 +812,7 @@ mod tests {
             "/api/v1/catheters/{id}",
             protocol::OPENAPI_PATH,
             protocol::ESTIMATOR_PATH,
+            protocol::HAPTICS_PATH,
             protocol::SESSIONS_PATH,
             "/api/v1/sessions/{id}",
             "/api/v1/sessions/{id}/stop",
@@ -954,6 +1030,62 @@ mod tests {
             gated("POST", target(), op, None).await,
             StatusCode::UNAUTHORIZED
         );
+    }
+
+    /// Haptics settings change within their ranges and refuse the rest
+    /// naming the field; the renderers' channel carries the change.
+    #[tokio::test]
+    async fn haptics_settings_are_validated_and_reach_the_renderers() {
+        let sender = Arc::new(watch::channel(crate::actuation::default_haptics()).0);
+        let mut rendered = sender.subscribe();
+        let with = || AppState {
+            haptics: Some(sender.clone()),
+            ..state(None)
+        };
+        for (body, status, field) in [
+            (
+                r#"{"gain": 3}"#,
+                StatusCode::UNPROCESSABLE_ENTITY,
+                Some("gain"),
+            ),
+            (
+                r#"{"force_limit_n": 0}"#,
+                StatusCode::UNPROCESSABLE_ENTITY,
+                Some("force_limit_n"),
+            ),
+            (
+                r#"{"force_limit_n": 1e308}"#,
+                StatusCode::UNPROCESSABLE_ENTITY,
+                Some("force_limit_n"),
+            ),
+            (
+                r#"{"enable": false}"#,
+                StatusCode::BAD_REQUEST,
+                Some("enable"),
+            ),
+            ("[", StatusCode::BAD_REQUEST, None),
+        ] {
+            let (got, json) = call(with(), "PUT", protocol::HAPTICS_PATH, body).await;
+            assert_eq!(got, status, "{body}: {json}");
+            assert_eq!(json["field"].as_str(), field, "{body}: {json}");
+        }
+        assert!(
+            !rendered.has_changed().unwrap(),
+            "a refused change reaches nothing"
+        );
+        let (got, json) = call(
+            with(),
+            "PUT",
+            protocol::HAPTICS_PATH,
+            r#"{"gain": 0.5, "enabled": false}"#,
+        )
+        .await;
+        assert_eq!(got, StatusCode::OK, "{json}");
+        assert!(rendered.has_changed().unwrap());
+        let now = rendered.borrow_and_update().clone();
+        assert_eq!((now.gain, now.enabled), (0.5, false));
+        let (got, json) = call(with(), "GET", protocol::HAPTICS_PATH, "").await;
+        assert_eq!((got, json["gain"].as_f64()), (StatusCode::OK, Some(0.5)));
     }
 
     /// The library lists the built-in catheter, marks the one in use and

@@ -31,6 +31,8 @@ pub struct Plugins {
     reference: Option<(&'static str, watch::Receiver<Option<ForceReading>>)>,
     /// A robot driven on its own port, kept alive until the server stops.
     operated: Option<OperatedRobot>,
+    /// How the haptic renderers render (`PUT /api/v1/haptics`).
+    pub haptics_settings: Option<Arc<watch::Sender<protocol::HapticsSettings>>>,
 }
 
 impl Plugins {
@@ -135,11 +137,16 @@ impl Plugins {
     /// reference sensor into its snapshots; the haptic renderers and the
     /// interlock onto its published estimates. Returns the pipeline and
     /// what must stay alive while it runs.
-    pub fn attach(self, mut pipeline: Pipeline) -> (Pipeline, Option<OperatedRobot>) {
+    pub fn attach(mut self, mut pipeline: Pipeline) -> (Pipeline, Option<OperatedRobot>) {
+        let settings = self
+            .haptics_settings
+            .get_or_insert_with(|| Arc::new(watch::channel(crate::actuation::default_haptics()).0))
+            .clone();
         for haptic in self.haptics {
             tokio::spawn(crate::actuation::render_haptics(
                 haptic,
                 pipeline.estimates(),
+                settings.subscribe(),
             ));
         }
         if let Some(controls) = &self.robot {

@@ -433,6 +433,8 @@ async fn serve(
     };
     let (settings_tx, settings_rx) = watch::channel(settings);
     let pipeline = pipeline.with_settings(settings_rx);
+    let haptics = Arc::new(watch::channel(crate::actuation::default_haptics()).0);
+    plugins.haptics_settings = Some(haptics.clone());
     let (mut pipeline, _operated) = plugins.attach(pipeline);
     let estimates = pipeline.estimates();
     let (snapshot_tx, snapshot_rx) = watch::channel(Arc::new(pipeline.publish(started)));
@@ -452,6 +454,7 @@ async fn serve(
         recorder: Some(recorder),
         session_config,
         estimator: Some(Arc::new(settings_tx)),
+        haptics: Some(haptics),
     };
     let app = app::router(state, &args.static_dir);
     // The one line on stdout: tests and scripts read the chosen port here.
