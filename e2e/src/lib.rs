@@ -124,6 +124,11 @@ impl Server {
             .args(extra)
             .current_dir(workspace_root())
             .env("CATHSENSE_LOG", "info")
+            // A catheter library of its own (never the user's).
+            .env(
+                "CATHSENSE_CATHETERS",
+                artifacts_dir().join(format!("{name}.catheters")),
+            )
             .stdout(Stdio::piped())
             .stderr(log)
             .spawn()

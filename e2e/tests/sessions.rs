@@ -204,3 +204,47 @@ async fn switching_the_estimator_over_rest_changes_the_stream() {
     .await;
     assert_eq!(series.as_deref(), Some("icord"));
 }
+
+/// `POST /api/v1/catheters` adds a checked catheter to the library (then
+/// listed and loadable by id); bad values are 422 naming the field, an
+/// existing id 409.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_catheter_is_added_over_rest_checked_field_by_field() {
+    let _ = std::fs::remove_dir_all(e2e::artifacts_dir().join("catheter-add.catheters"));
+    let server = Server::start("catheter-add", &[]);
+    let addr = server.addr;
+    let good = r#"{"id": "lab-5fr", "length": 1000, "outer_diameter": 1.7, "inner_diameter": 1.2,
+                   "youngs_modulus": 1500, "poisson": 0.4, "density": 1.1e-6}"#;
+    for (body, status, field) in [
+        (
+            good.replace("1.7", "-1").as_str().to_owned(),
+            422,
+            "outer_diameter",
+        ),
+        (
+            good.replace("\"poisson\": 0.4,", "").to_owned(),
+            400,
+            "poisson",
+        ),
+        (good.replace("lab-5fr", "../x").to_owned(), 422, "id"),
+        (good.replace("density", "densty").to_owned(), 400, "densty"),
+    ] {
+        let r = http::post_json(addr, "/api/v1/catheters", &body)
+            .await
+            .unwrap();
+        assert_eq!(r.status, status, "{body}: {}", r.text());
+        assert_eq!(json(&r)["field"], field, "{body}: {}", r.text());
+    }
+    let added = http::post_json(addr, "/api/v1/catheters", good)
+        .await
+        .unwrap();
+    assert_eq!(added.status, 201, "{}", added.text());
+    assert!(json(&added)["bending_stiffness_nmm2"].as_f64().unwrap() > 0.0);
+    let again = http::post_json(addr, "/api/v1/catheters", good)
+        .await
+        .unwrap();
+    assert_eq!(again.status, 409);
+    let one = http::get(addr, "/api/v1/catheters/lab-5fr").await.unwrap();
+    assert_eq!(one.status, 200, "{}", one.text());
+    assert_eq!(json(&one)["length_mm"], 1000.0);
+}

@@ -50,6 +50,41 @@ pub struct AppState {
     pub estimator: Option<Arc<watch::Sender<EstimatorSettings>>>,
     /// How the haptic renderers render; they apply what is sent.
     pub haptics: Option<Arc<watch::Sender<HapticsSettings>>>,
+    /// The robot targets' rate limit ([`TARGETS_PER_S`]).
+    pub target_budget: Arc<Mutex<TokenBucket>>,
+}
+
+/// Robot targets accepted per second, sustained (a burst of as many).
+pub const TARGETS_PER_S: f64 = 20.0;
+
+/// A token bucket: `rate` per second, at most `rate` held.
+#[derive(Debug)]
+pub struct TokenBucket {
+    tokens: f64,
+    rate: f64,
+    at: Instant,
+}
+
+impl TokenBucket {
+    pub fn new(rate: f64) -> TokenBucket {
+        TokenBucket {
+            tokens: rate,
+            rate,
+            at: Instant::now(),
+        }
+    }
+
+    /// Takes a token if one is there.
+    pub fn take(&mut self, now: Instant) -> bool {
+        let elapsed = now.saturating_duration_since(self.at).as_secs_f64();
+        self.tokens = (self.tokens + elapsed * self.rate).min(self.rate);
+        self.at = now;
+        let taken = self.tokens >= 1.0;
+        if taken {
+            self.tokens -= 1.0;
+        }
+        taken
+    }
 }
 
 /// The REST API's OpenAPI document: every route below, from the handlers'
@@ -91,7 +126,7 @@ fn api() -> (Router<AppState>, utoipa::openapi::OpenApi) {
         .routes(routes!(robot_resume))
         .routes(routes!(devices))
         .routes(routes!(device))
-        .routes(routes!(catheters))
+        .routes(routes!(catheters, catheter_add))
         .routes(routes!(catheter))
         .routes(routes!(openapi_json))
         .routes(routes!(estimator_get, estimator_put))
@@ -364,6 +399,75 @@ async fn catheters(State(state): State<AppState>) -> Json<Vec<CatheterEntry>> {
     Json(entries)
 }
 
+/// Adds a catheter to the library: `id` and the catheter file's fields
+/// (docs/formats.md: length, outer_diameter, inner_diameter,
+/// youngs_modulus, poisson, density, stiffness_rel_uncertainty?), each
+/// checked.
+#[utoipa::path(post, path = "/api/v1/catheters", tag = "catheters",
+    request_body(content = Object, description = "{\"id\", \"length\" mm, \"outer_diameter\" mm, \"inner_diameter\" mm, \"youngs_modulus\" MPa, \"poisson\", \"density\" kg/mm^3, \"stiffness_rel_uncertainty\"?}"),
+    responses(
+        (status = 201, description = "added", body = CatheterEntry),
+        (status = 400, description = "malformed body, a missing or unknown field", body = ApiError),
+        (status = 409, description = "the id exists", body = ApiError),
+        (status = 422, description = "a value out of range, or an id that is not a library id", body = ApiError)))]
+async fn catheter_add(State(state): State<AppState>, body: axum::body::Bytes) -> Response {
+    let mut object: serde_json::Map<String, serde_json::Value> =
+        match parse_body(&body, "a catheter: {\"id\", \"length\", ...}") {
+            Ok(o) => o,
+            Err(response) => return response,
+        };
+    let Some(id) = object
+        .remove("id")
+        .and_then(|v| v.as_str().map(str::to_string))
+    else {
+        return api_error(StatusCode::BAD_REQUEST, "id: missing (a text)", Some("id"));
+    };
+    if !crate::inputs::is_library_id(&id) {
+        return api_error(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            format!("id: `{id}` is not a library id (letters, digits, -, _, .)"),
+            Some("id"),
+        );
+    }
+    if crate::inputs::catheter_ids().contains(&id) {
+        return api_error(
+            StatusCode::CONFLICT,
+            format!("id: `{id}` exists"),
+            Some("id"),
+        );
+    }
+    let text = serde_json::Value::Object(object).to_string();
+    let catheter = match estimators::catheter::Catheter::from_json(&id, &text) {
+        Ok(c) => c,
+        Err(estimators::catheter::CatheterError::Field { field, problem }) => {
+            return api_error(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                format!("{field}: {problem}"),
+                Some(field),
+            )
+        }
+        Err(e) => {
+            let text = e.to_string();
+            let field = text.split('`').nth(1).map(str::to_string);
+            return api_error(StatusCode::BAD_REQUEST, text, field.as_deref());
+        }
+    };
+    let Some(dir) = crate::inputs::catheter_library_dir() else {
+        return api_error(
+            StatusCode::CONFLICT,
+            "no catheter library: set CATHSENSE_CATHETERS (or HOME)",
+            None,
+        );
+    };
+    match crate::inputs::save_to_library(&dir, &id, &catheter) {
+        Ok(path) => {
+            tracing::info!("catheter `{id}` added to {}", path.display());
+            (StatusCode::CREATED, Json(catheter_entry(&state, &catheter))).into_response()
+        }
+        Err(e) => api_error(StatusCode::INTERNAL_SERVER_ERROR, e, None),
+    }
+}
+
 /// One catheter of the library.
 #[utoipa::path(get, path = "/api/v1/catheters/{id}", tag = "catheters",
     params(("id" = String, Path, description = "a library id, as `/api/v1/catheters` lists it")),
@@ -570,7 +674,8 @@ const MIN_TARGET_INSERTION_MM: f64 = 10.0;
         (status = 200, description = "the target accepted", body = RobotTarget),
         (status = 400, description = "not a target: malformed JSON, a missing, unknown or non-numeric field", body = ApiError),
         (status = 409, description = "no robot, or a scripted rig", body = ApiError),
-        (status = 422, description = "a field out of range", body = ApiError)))]
+        (status = 422, description = "a field out of range", body = ApiError),
+        (status = 429, description = "more than 20 targets per second", body = ApiError)))]
 async fn robot_target(State(state): State<AppState>, body: axum::body::Bytes) -> Response {
     let Some(rig) = &state.robot else {
         return no_robot();
@@ -579,6 +684,18 @@ async fn robot_target(State(state): State<AppState>, body: axum::body::Bytes) ->
         return api_error(
             StatusCode::CONFLICT,
             "the rig runs a scripted scenario; start `cathsense serve --rig interactive` to drive it",
+            None,
+        );
+    }
+    if !state
+        .target_budget
+        .lock()
+        .expect("budget lock")
+        .take(Instant::now())
+    {
+        return api_error(
+            StatusCode::TOO_MANY_REQUESTS,
+            format!("more than {TARGETS_PER_S} robot targets per second: slow down"),
             None,
         );
     }
@@ -752,6 +869,7 @@ mod tests {
             session_config: serde_json::Value::Null,
             estimator: None,
             haptics: None,
+            target_budget: Arc::new(Mutex::new(TokenBucket::new(TARGETS_PER_S))),
         }
     }
 
@@ -1086,6 +1204,21 @@ mod tests {
         assert_eq!((now.gain, now.enabled), (0.5, false));
         let (got, json) = call(with(), "GET", protocol::HAPTICS_PATH, "").await;
         assert_eq!((got, json["gain"].as_f64()), (StatusCode::OK, Some(0.5)));
+    }
+
+    /// Targets beyond 20 a second are refused with 429; the budget refills.
+    #[test]
+    fn robot_targets_are_rate_limited() {
+        let mut bucket = TokenBucket::new(TARGETS_PER_S);
+        let start = Instant::now();
+        let taken = (0..30).filter(|_| bucket.take(start)).count();
+        assert_eq!(taken, 20);
+        assert!(!bucket.take(start));
+        assert!(
+            bucket.take(start + Duration::from_millis(60)),
+            "one back after 50 ms"
+        );
+        assert!(!bucket.take(start + Duration::from_millis(60)));
     }
 
     /// The library lists the built-in catheter, marks the one in use and

@@ -57,6 +57,27 @@ pub fn library_catheter(id: &str) -> Result<Catheter, String> {
     load_catheter_text(id)
 }
 
+/// Writes `catheter` into the library `dir` as `id` (beside, then renamed:
+/// a crash never leaves half a file); returns the file.
+pub fn save_to_library(
+    dir: &Path,
+    id: &str,
+    catheter: &Catheter,
+) -> Result<std::path::PathBuf, String> {
+    if !is_library_id(id) {
+        return Err(format!(
+            "`{id}` is not a library id (letters, digits, -, _, .)"
+        ));
+    }
+    std::fs::create_dir_all(&dir).map_err(|e| format!("{}: cannot create: {e}", dir.display()))?;
+    let path = dir.join(format!("{id}.json"));
+    let partial = dir.join(format!(".{id}.json.partial"));
+    std::fs::write(&partial, catheter.to_file_json())
+        .and_then(|_| std::fs::rename(&partial, &path))
+        .map_err(|e| format!("{}: cannot write: {e}", path.display()))?;
+    Ok(path)
+}
+
 /// What the console and the API show of a catheter.
 pub fn catheter_info(catheter: &Catheter) -> protocol::CatheterInfo {
     protocol::CatheterInfo {

@@ -102,15 +102,7 @@ pub fn run(args: CatheterArgs) -> crate::error::Result<()> {
             out["catheter"] =
                 serde_json::from_str(&catheter.to_file_json()).map_err(|e| e.to_string())?;
             if let Some(id) = &save {
-                let dir = library_dir(library)?;
-                std::fs::create_dir_all(&dir)
-                    .map_err(|e| format!("{}: cannot create: {e}", dir.display()))?;
-                let path = dir.join(format!("{id}.json"));
-                // Write beside and rename: a crash never leaves half a file.
-                let partial = dir.join(format!(".{id}.json.partial"));
-                std::fs::write(&partial, catheter.to_file_json())
-                    .and_then(|_| std::fs::rename(&partial, &path))
-                    .map_err(|e| format!("{}: cannot write: {e}", path.display()))?;
+                let path = crate::inputs::save_to_library(&library_dir(library)?, id, &catheter)?;
                 out["saved"] = serde_json::json!(path.display().to_string());
                 eprintln!(
                     "saved `{id}` (EI {:.1} N*mm^2 +- {:.1} %) to {}",

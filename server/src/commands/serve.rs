@@ -455,6 +455,9 @@ async fn serve(
         session_config,
         estimator: Some(Arc::new(settings_tx)),
         haptics: Some(haptics),
+        target_budget: Arc::new(std::sync::Mutex::new(app::TokenBucket::new(
+            app::TARGETS_PER_S,
+        ))),
     };
     let app = app::router(state, &args.static_dir);
     // The one line on stdout: tests and scripts read the chosen port here.
