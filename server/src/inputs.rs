@@ -69,7 +69,7 @@ pub fn save_to_library(
             "`{id}` is not a library id (letters, digits, -, _, .)"
         ));
     }
-    std::fs::create_dir_all(&dir).map_err(|e| format!("{}: cannot create: {e}", dir.display()))?;
+    std::fs::create_dir_all(dir).map_err(|e| format!("{}: cannot create: {e}", dir.display()))?;
     let path = dir.join(format!("{id}.json"));
     let partial = dir.join(format!(".{id}.json.partial"));
     std::fs::write(&partial, catheter.to_file_json())
