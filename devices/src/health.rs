@@ -8,6 +8,13 @@ use std::time::{Duration, Instant};
 /// Window over which the sample rate is measured.
 const RATE_WINDOW: Duration = Duration::from_secs(2);
 
+/// A device whose input is refused at least [`FAULT_ERRORS`] times within
+/// this window, more often than it delivers, is in fault (a flood of
+/// garbage, a device talking another protocol): reported at once, cleared
+/// when good samples outnumber the refusals again.
+pub const FAULT_WINDOW: Duration = Duration::from_millis(500);
+pub const FAULT_ERRORS: usize = 5;
+
 /// Health of one device plugin, updated by the plugin's task and read by the
 /// server whenever it publishes device states.
 #[derive(Debug)]
@@ -28,6 +35,7 @@ struct Inner {
     sample_count: u64,
     error_count: u64,
     recent_samples: VecDeque<Instant>,
+    recent_errors: VecDeque<Instant>,
 }
 
 impl DeviceHealth {
@@ -43,6 +51,7 @@ impl DeviceHealth {
                 sample_count: 0,
                 error_count: 0,
                 recent_samples: VecDeque::new(),
+                recent_errors: VecDeque::new(),
             }),
         })
     }
@@ -73,11 +82,21 @@ impl DeviceHealth {
         }
     }
 
-    /// Something went wrong; the device stays in its current status.
+    /// Something went wrong; the device stays in its current status unless
+    /// errors come faster than samples (see [`FAULT_WINDOW`]).
     pub fn record_error(&self, detail: impl Into<String>) {
+        let now = Instant::now();
         let mut inner = self.lock();
         inner.error_count += 1;
         inner.detail = detail.into();
+        inner.recent_errors.push_back(now);
+        while inner
+            .recent_errors
+            .front()
+            .is_some_and(|&t| now.duration_since(t) > FAULT_WINDOW)
+        {
+            inner.recent_errors.pop_front();
+        }
     }
 
     pub fn set_status(&self, status: DeviceStatus, detail: impl Into<String>) {
@@ -98,6 +117,18 @@ impl DeviceHealth {
             detail = format!(
                 "no sample for {:.0} ms",
                 age.unwrap_or_default().as_secs_f64() * 1e3
+            );
+        }
+        let within = |t: &Instant| now.saturating_duration_since(*t) <= FAULT_WINDOW;
+        let errors = inner.recent_errors.iter().filter(|t| within(t)).count();
+        let samples = inner.recent_samples.iter().filter(|t| within(t)).count();
+        if errors >= FAULT_ERRORS && errors > samples {
+            status = DeviceStatus::Fault;
+            detail = format!(
+                "refusing its input: {errors} errors and {samples} samples in the last {} ms \
+                 (last: {})",
+                FAULT_WINDOW.as_millis(),
+                inner.detail
             );
         }
         let recent: Vec<Instant> = inner
@@ -128,6 +159,30 @@ impl DeviceHealth {
 
 #[cfg(test)]
 mod tests {
+
+    /// A flood of refused input is a fault at once; good samples clear it.
+    #[test]
+    fn errors_faster_than_samples_are_a_fault_until_samples_win() {
+        let health = DeviceHealth::new("x", DeviceKind::WristSensor, "x", Duration::from_secs(1));
+        let start = Instant::now();
+        health.record_sample(start);
+        for _ in 0..FAULT_ERRORS - 1 {
+            health.record_error("bad magic");
+        }
+        assert_ne!(health.state(Instant::now()).status, DeviceStatus::Fault);
+        health.record_error("bad magic");
+        let state = health.state(Instant::now());
+        assert_eq!(state.status, DeviceStatus::Fault, "{state:?}");
+        assert!(state.detail.contains("bad magic"), "{}", state.detail);
+        for _ in 0..2 * FAULT_ERRORS {
+            health.record_sample(Instant::now());
+        }
+        assert_eq!(health.state(Instant::now()).status, DeviceStatus::Connected);
+        // Old errors leave the window.
+        let later = Instant::now() + 2 * FAULT_WINDOW;
+        assert_ne!(health.state(later).status, DeviceStatus::Fault);
+    }
+
     use super::*;
 
     #[test]

@@ -186,3 +186,104 @@ async fn serve_streams_the_wrist_state_from_udp_datagrams() {
     assert_eq!(micarp.error_count, 0, "{micarp:?}");
     assert!(micarp.sample_count >= 250, "{micarp:?}");
 }
+
+/// A flood of garbage on the MiCarp port is reported as the wrist sensor's
+/// fault within 500 ms, its plugin backs off, and the stream goes on at the
+/// frames' rate; good datagrams clear the fault.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_flooding_wrist_sensor_is_a_fault_that_slows_nothing_else() {
+    use devices::micarp::wire::encode_pair;
+    let dir = tempfile::tempdir().unwrap();
+    let band = Wristband::default();
+    let calibration =
+        devices::micarp::calibration::calibrate(&calibration_recording(&band, 31)).unwrap();
+    let calib = dir.path().join("micarp.json");
+    std::fs::write(&calib, serde_json::to_string(&calibration).unwrap()).unwrap();
+    let port = std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let udp = format!("127.0.0.1:{port}");
+    let server = e2e::Server::start(
+        "serve_micarp_flood",
+        &[
+            "--micarp-udp",
+            &udp,
+            "--micarp-calibration",
+            calib.to_str().unwrap(),
+        ],
+    );
+    let flooding = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(true));
+    let flood = {
+        let (udp, flooding) = (udp.clone(), flooding.clone());
+        std::thread::spawn(move || {
+            let socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+            let mut sent = 0u64;
+            while flooding.load(std::sync::atomic::Ordering::Relaxed) {
+                let garbage = [(sent % 251) as u8; 44];
+                let _ = socket.send_to(&garbage, &udp);
+                sent += 1;
+            }
+            sent
+        })
+    };
+    let started = std::time::Instant::now();
+    let fault_after = e2e::newest_in_stream(&server, std::time::Duration::from_millis(600), |s| {
+        s.devices
+            .iter()
+            .any(|d| d.id == "micarp" && d.status == protocol::DeviceStatus::Fault)
+            .then(|| started.elapsed())
+    })
+    .await;
+    assert!(
+        fault_after.is_some(),
+        "no fault reported within 600 ms of the flood"
+    );
+    // The stream's rate during the flood.
+    let (mut socket, _) = tokio_tungstenite::connect_async(server.ws_url(protocol::STREAM_PATH))
+        .await
+        .unwrap();
+    let count = {
+        use futures_util::StreamExt;
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(2);
+        let mut n = 0;
+        while let Ok(Some(_)) = tokio::time::timeout_at(deadline.into(), socket.next()).await {
+            n += 1;
+        }
+        n
+    };
+    flooding.store(false, std::sync::atomic::Ordering::Relaxed);
+    let sent = flood.join().unwrap();
+    assert!(sent > 10_000, "flooded with {sent} datagrams");
+    assert!(
+        count >= 50,
+        "{count} snapshots in 2 s of the flood (30 Hz frames)"
+    );
+    // Good datagrams clear the fault.
+    let session = simulate(
+        &Wristband {
+            false_zero_rate: 0.0,
+            ..band
+        },
+        &|t| (0.0, wobble(t, 2.0)),
+        &|_| true,
+        1.0,
+        33,
+    );
+    let socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    for (i, s) in session.iter().enumerate() {
+        for datagram in encode_pair(s, i as u32, 0) {
+            socket.send_to(&datagram, &udp).unwrap();
+        }
+        std::thread::sleep(std::time::Duration::from_secs_f64(1.0 / 150.0));
+    }
+    let status = e2e::newest_in_stream(&server, std::time::Duration::from_millis(300), |s| {
+        s.devices
+            .iter()
+            .find(|d| d.id == "micarp")
+            .map(|d| d.status)
+    })
+    .await;
+    assert_eq!(status, Some(protocol::DeviceStatus::Connected));
+}

@@ -38,6 +38,12 @@ pub enum Rejected {
 }
 
 /// Counts of what the receiver refused.
+
+/// Refused datagrams in a row after which the plugin backs off for
+/// [`FLOOD_BACKOFF`] (its health reports the fault meanwhile).
+const FLOOD_DATAGRAMS: u32 = 256;
+const FLOOD_BACKOFF: Duration = Duration::from_millis(50);
+
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct ReceiverStats {
     pub paired: u64,
@@ -168,7 +174,14 @@ impl MicarpPlugin {
     pub async fn run(mut self, out: watch::Sender<Option<AngleSample>>) {
         let mut pairing = Pairing::default();
         let mut buffer = [0u8; 512];
+        let mut refused_in_a_row = 0u32;
         while !out.is_closed() {
+            if refused_in_a_row >= FLOOD_DATAGRAMS {
+                // A flood of garbage: back off (the kernel drops what
+                // arrives meanwhile) so that it costs the server little.
+                refused_in_a_row = 0;
+                tokio::time::sleep(FLOOD_BACKOFF).await;
+            }
             let received = tokio::time::timeout(
                 Duration::from_millis(200),
                 self.socket.recv_from(&mut buffer),
@@ -177,14 +190,17 @@ impl MicarpPlugin {
             let Ok(Ok((n, _))) = received else { continue };
             match pairing.accept(&buffer[..n]) {
                 Ok(Some(sample)) => {
+                    refused_in_a_row = 0;
                     let angle = self.tracker.update(&sample);
                     self.health.record_sample(Instant::now());
                     out.send_replace(Some(angle));
                 }
-                Ok(None) => {}
-                Err(reason) => self
-                    .health
-                    .record_error(format!("datagram refused: {reason:?}")),
+                Ok(None) => refused_in_a_row = 0,
+                Err(reason) => {
+                    refused_in_a_row += 1;
+                    self.health
+                        .record_error(format!("datagram refused: {reason:?}"));
+                }
             }
             *self.stats.lock().unwrap_or_else(|p| p.into_inner()) = pairing.stats;
         }
