@@ -37,13 +37,12 @@ pub enum Rejected {
     Stale,
 }
 
-/// Counts of what the receiver refused.
-
 /// Refused datagrams in a row after which the plugin backs off for
 /// [`FLOOD_BACKOFF`] (its health reports the fault meanwhile).
 const FLOOD_DATAGRAMS: u32 = 256;
 const FLOOD_BACKOFF: Duration = Duration::from_millis(50);
 
+/// Counts of what the receiver refused.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct ReceiverStats {
     pub paired: u64,
