@@ -82,8 +82,9 @@ impl DeviceHealth {
         }
     }
 
-    /// Something went wrong; the device stays in its current status unless
-    /// errors come faster than samples (see [`FAULT_WINDOW`]).
+    /// Input the device should not have sent (malformed, another
+    /// protocol); the device stays in its current status unless such errors
+    /// come faster than samples (see [`FAULT_WINDOW`]).
     pub fn record_error(&self, detail: impl Into<String>) {
         let now = Instant::now();
         let mut inner = self.lock();
@@ -97,6 +98,14 @@ impl DeviceHealth {
         {
             inner.recent_errors.pop_front();
         }
+    }
+
+    /// Well-formed input the plugin did not use (a duplicate or late
+    /// datagram, as UDP delivers them): counted, never a fault.
+    pub fn record_discard(&self, detail: impl Into<String>) {
+        let mut inner = self.lock();
+        inner.error_count += 1;
+        inner.detail = detail.into();
     }
 
     pub fn set_status(&self, status: DeviceStatus, detail: impl Into<String>) {

@@ -195,11 +195,14 @@ impl MicarpPlugin {
                     out.send_replace(Some(angle));
                 }
                 Ok(None) => refused_in_a_row = 0,
-                Err(reason) => {
+                Err(reason @ Rejected::Malformed(_)) => {
                     refused_in_a_row += 1;
                     self.health
                         .record_error(format!("datagram refused: {reason:?}"));
                 }
+                Err(reason) => self
+                    .health
+                    .record_discard(format!("datagram not used: {reason:?}")),
             }
             *self.stats.lock().unwrap_or_else(|p| p.into_inner()) = pairing.stats;
         }
