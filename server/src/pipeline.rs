@@ -457,6 +457,13 @@ impl Pipeline {
         }
         if let (Some(recorder), Some(estimate)) = (&self.recorder, recorded_estimate) {
             let inserted_length_mm = self.inserted_length_mm(frame);
+            let robot = self.robot.as_ref().and_then(robot_snapshot);
+            let wrist = self.wrist.as_ref().and_then(|rx| *rx.borrow()).map(|a| {
+                serde_json::json!({"angle_deg": a.angle_deg, "grasp": a.grasp,
+                    "increment_deg": a.increment_deg, "valid": a.valid})
+            });
+            let devices = (robot.is_some() || wrist.is_some())
+                .then(|| serde_json::json!({"robot": robot, "wrist": wrist}).to_string());
             recorder.record(|t_s| FrameRow {
                 t_s,
                 frame_t_s: frame.t_s,
@@ -469,6 +476,7 @@ impl Pipeline {
                 rendered_uncertainty_n: safe.sigma_n,
                 rendered_state: safe.state.as_str().to_string(),
                 reference_insertion_force_n: reference_n,
+                devices,
             });
         }
     }

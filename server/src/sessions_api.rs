@@ -311,6 +311,7 @@ pub async fn export(
                     "state": r.rendered_state,
                 },
                 "reference_insertion_force_n": r.reference_insertion_force_n,
+                "devices": r.devices.as_deref().and_then(|d| serde_json::from_str::<serde_json::Value>(d).ok()),
             });
             out.push_str(&line.to_string());
             out.push('\n');

@@ -15,10 +15,10 @@ use subtle::ConstantTimeEq;
 pub mod sessions;
 
 /// The schema this build reads and writes.
-pub const SCHEMA_VERSION: i64 = 2;
+pub const SCHEMA_VERSION: i64 = 3;
 
 /// The migrations, the k-th bringing the schema from version k to k + 1.
-const MIGRATIONS: [&str; 2] = [
+const MIGRATIONS: [&str; 3] = [
     "
     CREATE TABLE tokens (
         name TEXT PRIMARY KEY,
@@ -57,6 +57,11 @@ const MIGRATIONS: [&str; 2] = [
         t_s REAL NOT NULL,
         label TEXT NOT NULL
     );
+    ",
+    // The devices beside each frame: the robot's encoders, target and
+    // interlock, the wrist sensor's rotation (JSON; NULL before schema 3).
+    "
+    ALTER TABLE frames ADD COLUMN devices TEXT;
     ",
 ];
 
@@ -370,6 +375,37 @@ mod tests {
             store.revoke("viewer"),
             Err(StoreError::NoToken(_))
         ));
+    }
+
+    /// A store of an older schema is migrated in place, its rows kept.
+    #[test]
+    fn an_older_store_is_migrated_keeping_its_sessions() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("old.sqlite");
+        {
+            let mut connection = Connection::open(&path).unwrap();
+            let transaction = connection.transaction().unwrap();
+            for migration in &MIGRATIONS[..2] {
+                transaction.execute_batch(migration).unwrap();
+            }
+            transaction.pragma_update(None, "user_version", 2).unwrap();
+            transaction
+                .execute(
+                    "INSERT INTO sessions (name, started_unix_s, state, software_version, config)
+                     VALUES ('before', 1.0, 'complete', '0.0.9', '{}')",
+                    [],
+                )
+                .unwrap();
+            transaction.commit().unwrap();
+        }
+        let store = Store::open(&path).unwrap();
+        let version: i64 = store
+            .connection
+            .pragma_query_value(None, "user_version", |r| r.get(0))
+            .unwrap();
+        assert_eq!(version, SCHEMA_VERSION);
+        let sessions = store.sessions().unwrap();
+        assert_eq!((sessions.len(), sessions[0].name.as_str()), (1, "before"));
     }
 
     /// A store of a newer schema is refused, naming the file and both

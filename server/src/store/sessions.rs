@@ -24,6 +24,8 @@ pub struct FrameRow {
     pub rendered_state: String,
     /// The reference sensor's insertion force, N, when there is one.
     pub reference_insertion_force_n: Option<f64>,
+    /// The devices beside the frame (robot, wrist), as JSON, if any.
+    pub devices: Option<String>,
 }
 
 const INFO: &str = "SELECT s.id, s.name, s.started_unix_s, s.stopped_unix_s, s.state,
@@ -210,8 +212,8 @@ impl Store {
                     "INSERT INTO frames (session_id, t_s, frame_t_s, points_mm, inserted_length_mm,
                         estimate, frame_insertion_force_n, rendered_insertion_force_n,
                         rendered_axial_force_n, rendered_uncertainty_n, rendered_state,
-                        reference_insertion_force_n)
-                     VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12)",
+                        reference_insertion_force_n, devices)
+                     VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13)",
                 )
                 .map_err(fail)?;
             for r in rows {
@@ -229,6 +231,7 @@ impl Store {
                         r.rendered_uncertainty_n,
                         r.rendered_state,
                         r.reference_insertion_force_n,
+                        r.devices,
                     ])
                     .map_err(fail)?;
             }
@@ -243,7 +246,7 @@ impl Store {
             .prepare(
                 "SELECT t_s, frame_t_s, points_mm, inserted_length_mm, estimate,
                     frame_insertion_force_n, rendered_insertion_force_n, rendered_axial_force_n,
-                    rendered_uncertainty_n, rendered_state, reference_insertion_force_n
+                    rendered_uncertainty_n, rendered_state, reference_insertion_force_n, devices
                  FROM frames WHERE session_id = ?1 ORDER BY t_s",
             )
             .map_err(|e| self.failed(e))?;
@@ -261,6 +264,7 @@ impl Store {
                     rendered_uncertainty_n: row.get(8)?,
                     rendered_state: row.get(9)?,
                     reference_insertion_force_n: row.get(10)?,
+                    devices: row.get(11)?,
                 })
             })
             .map_err(|e| self.failed(e))?;
