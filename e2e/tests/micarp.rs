@@ -116,10 +116,10 @@ fn calibrate_then_angles_tracks_a_grasped_roll() {
     );
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn serve_streams_the_wrist_state_from_udp_datagrams() {
-    use devices::micarp::wire::encode_pair;
-    use futures_util::StreamExt;
+/// `serve` on the sample replay with the MiCarp plugin on a free UDP port,
+/// calibrated for the default wristband: the server, the port's address and
+/// the band.
+fn serve_with_micarp(name: &str) -> (e2e::Server, String, Wristband) {
     let dir = tempfile::tempdir().unwrap();
     let band = Wristband::default();
     let calibration =
@@ -133,7 +133,7 @@ async fn serve_streams_the_wrist_state_from_udp_datagrams() {
         .port();
     let udp = format!("127.0.0.1:{port}");
     let server = e2e::Server::start(
-        "serve_micarp",
+        name,
         &[
             "--micarp-udp",
             &udp,
@@ -141,6 +141,14 @@ async fn serve_streams_the_wrist_state_from_udp_datagrams() {
             calib.to_str().unwrap(),
         ],
     );
+    (server, udp, band)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn serve_streams_the_wrist_state_from_udp_datagrams() {
+    use devices::micarp::wire::encode_pair;
+    use futures_util::StreamExt;
+    let (server, udp, band) = serve_with_micarp("serve_micarp");
 
     // The wristband rolls 60 deg while grasped, streamed at its own rate.
     let roll = |t: f64| smooth_step(t, 0.3, 1.0, 60f64.to_radians());
@@ -193,27 +201,7 @@ async fn serve_streams_the_wrist_state_from_udp_datagrams() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_flooding_wrist_sensor_is_a_fault_that_slows_nothing_else() {
     use devices::micarp::wire::encode_pair;
-    let dir = tempfile::tempdir().unwrap();
-    let band = Wristband::default();
-    let calibration =
-        devices::micarp::calibration::calibrate(&calibration_recording(&band, 31)).unwrap();
-    let calib = dir.path().join("micarp.json");
-    std::fs::write(&calib, serde_json::to_string(&calibration).unwrap()).unwrap();
-    let port = std::net::UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
-    let udp = format!("127.0.0.1:{port}");
-    let server = e2e::Server::start(
-        "serve_micarp_flood",
-        &[
-            "--micarp-udp",
-            &udp,
-            "--micarp-calibration",
-            calib.to_str().unwrap(),
-        ],
-    );
+    let (server, udp, band) = serve_with_micarp("serve_micarp_flood");
     let flooding = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(true));
     let flood = {
         let (udp, flooding) = (udp.clone(), flooding.clone());
