@@ -72,14 +72,7 @@ impl DeviceHealth {
         let mut inner = self.lock();
         inner.status = DeviceStatus::Connected;
         inner.sample_count += 1;
-        inner.recent_samples.push_back(at);
-        while inner
-            .recent_samples
-            .front()
-            .is_some_and(|&t| at.duration_since(t) > RATE_WINDOW)
-        {
-            inner.recent_samples.pop_front();
-        }
+        push_within(&mut inner.recent_samples, at, RATE_WINDOW);
     }
 
     /// Input the device should not have sent (malformed, another
@@ -90,14 +83,7 @@ impl DeviceHealth {
         let mut inner = self.lock();
         inner.error_count += 1;
         inner.detail = detail.into();
-        inner.recent_errors.push_back(now);
-        while inner
-            .recent_errors
-            .front()
-            .is_some_and(|&t| now.duration_since(t) > FAULT_WINDOW)
-        {
-            inner.recent_errors.pop_front();
-        }
+        push_within(&mut inner.recent_errors, now, FAULT_WINDOW);
     }
 
     /// Well-formed input the plugin did not use (a duplicate or late
@@ -163,6 +149,17 @@ impl DeviceHealth {
             last_sample_age_ms: age.map(|a| a.as_secs_f64() * 1e3),
             error_count: inner.error_count,
         }
+    }
+}
+
+/// Appends `at` to `times`, dropping those more than `window` before it.
+fn push_within(times: &mut VecDeque<Instant>, at: Instant, window: Duration) {
+    times.push_back(at);
+    while times
+        .front()
+        .is_some_and(|&t| at.duration_since(t) > window)
+    {
+        times.pop_front();
     }
 }
 

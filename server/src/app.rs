@@ -338,13 +338,18 @@ pub(crate) fn parse_body<T: serde::de::DeserializeOwned>(
     };
     serde_json::from_slice(body).map_err(|e| {
         let text = e.to_string();
-        let field = text.split('`').nth(1).map(str::to_string);
         api_error(
             StatusCode::BAD_REQUEST,
             format!("body must be {shape}: {text}"),
-            field.as_deref(),
+            named_field(&text),
         )
     })
+}
+
+/// The field a serde message names (``unknown field `x` ``, ``missing field
+/// `x` ``), if it names one.
+fn named_field(message: &str) -> Option<&str> {
+    message.split('`').nth(1)
 }
 
 fn no_robot() -> Response {
@@ -448,8 +453,7 @@ async fn catheter_add(State(state): State<AppState>, body: axum::body::Bytes) ->
         }
         Err(e) => {
             let text = e.to_string();
-            let field = text.split('`').nth(1).map(str::to_string);
-            return api_error(StatusCode::BAD_REQUEST, text, field.as_deref());
+            return api_error(StatusCode::BAD_REQUEST, &text, named_field(&text));
         }
     };
     let Some(dir) = crate::inputs::catheter_library_dir() else {

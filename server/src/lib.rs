@@ -19,6 +19,7 @@ pub mod args;
 pub mod cli;
 pub mod commands;
 pub mod error;
+pub mod estimate_fields;
 pub mod inputs;
 pub mod pipeline;
 pub mod plugins;

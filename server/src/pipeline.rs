@@ -409,7 +409,12 @@ impl Pipeline {
             reason: safe.reason,
             frame_insertion_force_n: estimate.as_ref().ok().map(|e| e.insertion_force_n),
         }));
-        let recorded_estimate = self.recorder.as_ref().map(|_| estimate_json(&estimate));
+        // Serialised only while a session records (not on every live frame).
+        let recorded_estimate = self
+            .recorder
+            .as_ref()
+            .filter(|r| r.active().is_some())
+            .map(|_| crate::estimate_fields::estimate_json(&estimate));
         let frame_insertion_force_n = estimate.as_ref().ok().map(|e| e.insertion_force_n);
         let fit_error = match (&fit, estimate) {
             (None, Err(reason)) => Some(reason),
@@ -641,27 +646,6 @@ fn display_points(points_mm: &[[f64; 3]]) -> Vec<[f64; 3]> {
         shown.push(points_mm[points_mm.len() - 1]);
     }
     shown
-}
-
-/// A frame's estimate as a session records it: the forces, contacts and
-/// 1-sigma, or why there is none.
-fn estimate_json(estimate: &Result<ForceEstimate, String>) -> String {
-    let v = |v: &nalgebra::Vector3<f64>| [v.x, v.y, v.z];
-    match estimate {
-        Ok(e) => serde_json::json!({
-            "valid": true,
-            "insertion_force": e.insertion_force_n,
-            "axial_force": e.axial_force_n,
-            "base_force": v(&e.base_force_n),
-            "contacts": e.contacts.iter().map(|c| serde_json::json!({
-                "s": c.s, "position": v(&c.position_mm), "force": v(&c.force_n),
-            })).collect::<Vec<_>>(),
-            "friction": v(&e.friction_n),
-            "uncertainty": e.uncertainty_n,
-        }),
-        Err(reason) => serde_json::json!({"valid": false, "reason": reason}),
-    }
-    .to_string()
 }
 
 /// The robot's encoders, target and interlock as the stream and the REST API

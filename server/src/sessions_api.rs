@@ -238,7 +238,7 @@ pub async fn metrics(State(state): State<AppState>, Path(id): Path<i64>) -> Resp
         "rendered": report(&rendered),
         "frames": report(&own),
         "reference": reference.as_ref().map(|r| metrics::metrics(r, None, DEFAULT_MAX_GAP_S)),
-        "units": metrics::ForceMetrics::UNITS.iter().map(|(k, u)| (k.to_string(), serde_json::json!(u))).collect::<serde_json::Map<_, _>>(),
+        "units": crate::commands::metrics::units(),
     }))
     .into_response()
 }

@@ -2,6 +2,7 @@
 //! frame (sign conventions in docs/formats.md and `estimators::estimate`).
 
 use crate::args::{parse_friction, parse_tip_curve, PortArgs};
+use crate::estimate_fields::EstimateFields;
 use crate::inputs;
 use clap::Args;
 use devices::input::Frame;
@@ -207,34 +208,12 @@ pub fn reproduction_note(method: &str) -> Option<&'static str> {
 }
 
 #[derive(Debug, Serialize)]
-struct ContactLine {
-    s: f64,
-    position: [f64; 3],
-    force: [f64; 3],
-}
-
-#[derive(Debug, Serialize)]
 pub(crate) struct EstimateLine {
     t: f64,
     valid: bool,
     method: &'static str,
-    /// N
-    insertion_force: f64,
-    /// N, signed
-    axial_force: f64,
-    /// N
-    base_force: [f64; 3],
-    /// N*mm
-    base_moment: [f64; 3],
-    contacts: Vec<ContactLine>,
-    /// N
-    tip_force: [f64; 3],
-    /// N
-    friction: [f64; 3],
-    /// RMS moment-balance misfit, N*mm
-    residual: f64,
-    /// N, 1 sigma
-    uncertainty: Option<f64>,
+    #[serde(flatten)]
+    estimate: EstimateFields,
     elapsed_ms: f64,
     /// Set for labelled reproductions of the thesis (the -published methods).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -282,10 +261,6 @@ impl From<SafeForce> for RenderedLine {
     }
 }
 
-fn v3(v: &nalgebra::Vector3<f64>) -> [f64; 3] {
-    [0, 1, 2].map(|k| (v[k] * 1e6).round() / 1e6)
-}
-
 fn line(
     t: f64,
     method: &'static str,
@@ -298,23 +273,7 @@ fn line(
         t,
         valid: true,
         method,
-        insertion_force: e.insertion_force_n,
-        axial_force: e.axial_force_n,
-        base_force: v3(&e.base_force_n),
-        base_moment: v3(&e.base_moment_nmm),
-        contacts: e
-            .contacts
-            .iter()
-            .map(|c| ContactLine {
-                s: c.s,
-                position: v3(&c.position_mm),
-                force: v3(&c.force_n),
-            })
-            .collect(),
-        tip_force: v3(&e.tip_force_n),
-        friction: v3(&e.friction_n),
-        residual: e.residual_nmm,
-        uncertainty: e.uncertainty_n,
+        estimate: EstimateFields::from(e),
         elapsed_ms,
         reproduction: reproduction_note(method),
         reversed,
@@ -393,7 +352,9 @@ impl OutputLine {
     /// The frame's own insertion force and its 1-sigma, N, if estimated.
     pub(crate) fn estimate_n(&self) -> Option<(f64, Option<f64>)> {
         match self {
-            OutputLine::Estimated(line) => Some((line.insertion_force, line.uncertainty)),
+            OutputLine::Estimated(line) => {
+                Some((line.estimate.insertion_force, line.estimate.uncertainty))
+            }
             OutputLine::Invalid(_) => None,
         }
     }

@@ -123,7 +123,8 @@ fn check_gap(args: &SeriesArgs) -> Result<()> {
     Ok(())
 }
 
-fn units() -> Value {
+/// Each metric's unit, as the JSON outputs list it.
+pub(crate) fn units() -> Value {
     Value::Object(
         UNITS
             .iter()

@@ -391,11 +391,18 @@ async fn serve(
         pipeline = pipeline.with_port(prior);
     }
     let vessels = match &args.vessels {
-        Some(path) => Some(crate::inputs::load_vessels(path)?),
-        None if rig_present && !args.no_vessels => Some(sim::rig::plugin::registered_vessels()),
+        Some(path) => Some((
+            crate::inputs::load_vessels(path)?,
+            path.display().to_string(),
+        )),
+        None if rig_present && !args.no_vessels => Some((
+            sim::rig::plugin::registered_vessels(),
+            "the rig's registered phantom".to_string(),
+        )),
         None => None,
     };
-    if let Some(tree) = vessels {
+    let vessel_model = vessels.as_ref().map(|(_, source)| source.clone());
+    if let Some((tree, _)) = vessels {
         tracing::info!(vessels = tree.spec.vessels.len(), "vessel model");
         pipeline = pipeline.with_anatomy(estimators::estimate::anatomy::Anatomy::declared(
             tree,
@@ -421,13 +428,12 @@ async fn serve(
         } else {
             format!("simulated rig, scenario {}", args.rig.unwrap_or(DEFAULT_RIG_MODE).as_str())
         },
-        "vessel_model": args.vessels.as_ref().map(|p| p.display().to_string())
-            .or_else(|| (rig_present && !args.no_vessels).then(|| "the rig's registered phantom".to_string())),
+        "vessel_model": &vessel_model,
         "friction_mu": live_friction(args.friction, rig_present),
         "force_limit_n": args.force_limit,
     });
     let settings = protocol::EstimatorSettings {
-        vessel_model: session_config["vessel_model"].as_str().map(str::to_string),
+        vessel_model,
         port_prior: args.port.port.map(|p| format!("{p:?}")),
         ..pipeline.estimator_settings()
     };
