@@ -15,6 +15,13 @@ const RATE_WINDOW: Duration = Duration::from_secs(2);
 pub const FAULT_WINDOW: Duration = Duration::from_millis(500);
 pub const FAULT_ERRORS: usize = 5;
 
+/// A link lost at least [`STORM_LINKS`] times within this window (a device
+/// resetting, a cable at the edge of contact) is in fault: a reconnect
+/// storm, reported from the loss that makes it one until the window is
+/// clear.
+pub const STORM_WINDOW: Duration = Duration::from_secs(10);
+pub const STORM_LINKS: usize = 3;
+
 /// Health of one device plugin, updated by the plugin's task and read by the
 /// server whenever it publishes device states.
 #[derive(Debug)]
@@ -36,6 +43,7 @@ struct Inner {
     error_count: u64,
     recent_samples: VecDeque<Instant>,
     recent_errors: VecDeque<Instant>,
+    recent_link_losses: VecDeque<Instant>,
 }
 
 impl DeviceHealth {
@@ -52,6 +60,7 @@ impl DeviceHealth {
                 error_count: 0,
                 recent_samples: VecDeque::new(),
                 recent_errors: VecDeque::new(),
+                recent_link_losses: VecDeque::new(),
             }),
         })
     }
@@ -94,6 +103,18 @@ impl DeviceHealth {
         inner.detail = detail.into();
     }
 
+    /// The device's link was lost (a serial port that failed, a device that
+    /// hung up): counted as an error, disconnected, and a fault while such
+    /// losses come in a storm (see [`STORM_WINDOW`]).
+    pub fn record_link_lost(&self, detail: impl Into<String>) {
+        let now = Instant::now();
+        let mut inner = self.lock();
+        inner.error_count += 1;
+        inner.status = DeviceStatus::Disconnected;
+        inner.detail = detail.into();
+        push_within(&mut inner.recent_link_losses, now, STORM_WINDOW);
+    }
+
     pub fn set_status(&self, status: DeviceStatus, detail: impl Into<String>) {
         let mut inner = self.lock();
         inner.status = status;
@@ -123,6 +144,19 @@ impl DeviceHealth {
                 "refusing its input: {errors} errors and {samples} samples in the last {} ms \
                  (last: {})",
                 FAULT_WINDOW.as_millis(),
+                inner.detail
+            );
+        }
+        let losses = inner
+            .recent_link_losses
+            .iter()
+            .filter(|t| now.saturating_duration_since(**t) <= STORM_WINDOW)
+            .count();
+        if losses >= STORM_LINKS {
+            status = DeviceStatus::Fault;
+            detail = format!(
+                "reconnect storm: link lost {losses} times in the last {} s (last: {})",
+                STORM_WINDOW.as_secs(),
                 inner.detail
             );
         }
@@ -190,6 +224,26 @@ mod tests {
     }
 
     use super::*;
+
+    /// Links lost in a storm are a fault from the loss that makes it one,
+    /// whatever arrives between them, until the window is clear.
+    #[test]
+    fn links_lost_in_a_storm_are_a_fault_until_the_window_clears() {
+        let health = DeviceHealth::new("x", DeviceKind::PatientRobot, "x", Duration::from_secs(1));
+        for _ in 0..STORM_LINKS - 1 {
+            health.record_link_lost("EIO");
+            health.record_sample(Instant::now());
+        }
+        assert_eq!(health.state(Instant::now()).status, DeviceStatus::Connected);
+        health.record_link_lost("EIO");
+        health.record_sample(Instant::now());
+        let state = health.state(Instant::now());
+        assert_eq!(state.status, DeviceStatus::Fault, "{state:?}");
+        assert!(state.detail.contains("reconnect storm"), "{}", state.detail);
+        assert_eq!(state.error_count, STORM_LINKS as u64);
+        let later = Instant::now() + STORM_WINDOW + Duration::from_millis(10);
+        assert_ne!(health.state(later).status, DeviceStatus::Fault);
+    }
 
     #[test]
     fn rate_age_and_staleness_follow_the_samples() {

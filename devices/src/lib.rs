@@ -8,6 +8,7 @@
 //! simulator are the `sim` crate.
 //!
 //! - [`health`]: a plugin's status, rate, sample age and error count.
+//! - [`file_checks`]: checks of the numbers in calibration files.
 //! - [`input`]: line- and field-precise parsing of the JSON Lines file
 //!   contracts (frames, ground truth).
 //! - [`shape_sensor`]: the plugin trait every shape source implements.
@@ -20,6 +21,7 @@
 //! - [`micarp`]: the MiCarp wrist sensor's datagrams, calibration, rotation.
 //! - [`reference`]: the reference force sensor (Net F/T over RDT, CSV).
 
+pub mod file_checks;
 pub mod health;
 pub mod input;
 pub mod micarp;

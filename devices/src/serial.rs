@@ -154,10 +154,16 @@ pub fn unframe<'a>(protocol: &str, text: &'a str) -> Result<Vec<&'a str>, LineEr
     Ok(parts.collect())
 }
 
+/// A link that stayed up this long was healthy: its loss starts the
+/// backoff from its shortest again.
+const HEALTHY_LINK: std::time::Duration = std::time::Duration::from_secs(5);
+
 /// Runs a line-oriented device link until `stop`: opens `path` (retrying
 /// with backoff, 0.1 s doubling to 1.6 s, while it cannot be opened or after
-/// it fails), writes what `outgoing` returns, and hands every received line
-/// to `on_line`. Status changes go to `health`.
+/// it fails; a link that was up for [`HEALTHY_LINK`] starts again at 0.1
+/// s), writes what `outgoing` returns, and hands every received line to
+/// `on_line`. Status changes go to `health`; lost links are counted there,
+/// so a reconnect storm is reported as a fault.
 pub fn run_line_link(
     path: &Path,
     health: &crate::health::DeviceHealth,
@@ -192,6 +198,7 @@ pub fn run_line_link(
             DeviceStatus::Connecting,
             format!("opened {}", path.display()),
         );
+        let opened = std::time::Instant::now();
         let mut pending = Vec::new();
         let mut buffer = [0u8; 512];
         let result: io::Result<()> = (|| loop {
@@ -218,14 +225,116 @@ pub fn run_line_link(
             }
         })();
         if let Err(e) = result {
-            health.set_status(
-                DeviceStatus::Disconnected,
-                format!("{}: {e}; reconnecting", path.display()),
-            );
+            if opened.elapsed() >= HEALTHY_LINK {
+                backoff = Duration::from_millis(100);
+            }
+            health.record_link_lost(format!(
+                "{}: {e}; reconnecting in {:.1} s",
+                path.display(),
+                backoff.as_secs_f64()
+            ));
             std::thread::sleep(backoff);
             backoff = (backoff * 2).min(Duration::from_millis(1600));
-        } else {
-            backoff = Duration::from_millis(100);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::health::{DeviceHealth, STORM_LINKS};
+    use protocol::{DeviceKind, DeviceStatus};
+    use std::io::Write;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::Arc;
+    use std::time::{Duration, Instant};
+
+    /// A device that hangs up moments after every connection (through a
+    /// symlink re-pointed at a fresh pseudo-terminal, as udev re-creates a
+    /// replugged port): the link backs off instead of spinning, reports a
+    /// reconnect storm as a fault within 500 ms of the loss that makes it
+    /// one, and a healthy device on its own link meanwhile keeps its rate.
+    #[test]
+    fn a_reconnect_storm_is_a_fault_backed_off_and_isolated() {
+        let dir = tempfile::tempdir().unwrap();
+        let link = dir.path().join("robot");
+        let stop = Arc::new(AtomicBool::new(false));
+        let stormy = DeviceHealth::new(
+            "stormy",
+            DeviceKind::PatientRobot,
+            "stormy",
+            Duration::from_secs(1),
+        );
+        let healthy = DeviceHealth::new(
+            "healthy",
+            DeviceKind::PatientRobot,
+            "healthy",
+            Duration::from_secs(1),
+        );
+        let mut pty = PseudoTerminal::open().unwrap();
+        std::os::unix::fs::symlink(&pty.path, &link).unwrap();
+        let mut steady = PseudoTerminal::open().unwrap();
+        let links: Vec<_> = [
+            (link.clone(), stormy.clone()),
+            (steady.path.clone(), healthy.clone()),
+        ]
+        .into_iter()
+        .map(|(path, health)| {
+            let stop = stop.clone();
+            std::thread::spawn(move || {
+                run_line_link(&path, &health, &stop, Vec::new, |_| {
+                    health.record_sample(Instant::now())
+                })
+            })
+        })
+        .collect();
+        let started = Instant::now();
+        let (mut storm_at, mut fault_at) = (None, None);
+        let mut healthy_samples = 0;
+        while started.elapsed() < Duration::from_secs(4) {
+            // The storm: each connection is cut within 20 ms.
+            std::thread::sleep(Duration::from_millis(20));
+            let next = PseudoTerminal::open().unwrap();
+            let tmp = dir.path().join("robot.new");
+            std::os::unix::fs::symlink(&next.path, &tmp).unwrap();
+            std::fs::rename(&tmp, &link).unwrap();
+            let _ = pty.master.write_all(b"hello\n");
+            pty = next;
+            steady.master.write_all(b"$OK*00\n").unwrap();
+            let state = stormy.state(Instant::now());
+            if storm_at.is_none() && state.error_count >= STORM_LINKS as u64 {
+                storm_at = Some(Instant::now());
+            }
+            if fault_at.is_none() && state.status == DeviceStatus::Fault {
+                fault_at = Some(Instant::now());
+            }
+            healthy_samples = healthy.state(Instant::now()).sample_count;
+        }
+        stop.store(true, Ordering::Relaxed);
+        drop(pty);
+        for l in links {
+            l.join().unwrap();
+        }
+        let state = stormy.state(Instant::now());
+        let storm_at = storm_at.expect("the storm lost links");
+        let fault_at = fault_at.expect("the storm is reported as a fault");
+        assert!(
+            fault_at.saturating_duration_since(storm_at) <= Duration::from_millis(500),
+            "fault {:?} after the storm's third loss",
+            fault_at.saturating_duration_since(storm_at)
+        );
+        // 0.1 + 0.2 + 0.4 + 0.8 + 1.6 s of backoff: at most 7 links in 4 s,
+        // where reconnecting at once would make about 200.
+        assert!(
+            state.error_count <= 7,
+            "{} links lost in 4 s",
+            state.error_count
+        );
+        assert!(state.detail.contains("reconnect storm"), "{}", state.detail);
+        // The healthy device got nearly every line meanwhile (one per 20 ms).
+        assert!(
+            healthy_samples >= 150,
+            "{healthy_samples} lines from the healthy device"
+        );
     }
 }

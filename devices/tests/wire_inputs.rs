@@ -5,6 +5,7 @@
 //! devices --test wire_inputs` runs them long.
 
 use devices::input::{parse_frames, parse_imu, parse_truth};
+use devices::micarp::calibration::MicarpCalibration;
 use devices::micarp::wire::{BoardSample, DATAGRAM_LEN};
 use devices::reference::csv;
 use devices::reference::netft::{RdtRecord, RdtRequest};
@@ -152,6 +153,27 @@ proptest! {
                 prop_assert!(frame.t_s.is_finite());
                 prop_assert!(frame.points_mm.iter().flatten().all(|c| c.is_finite()));
             }
+        }
+    }
+
+    /// The MiCarp calibration file: arbitrary text and corrupted valid
+    /// files never panic; an accepted one has a rotation, a unit axis and a
+    /// grasp threshold below the released voltage.
+    #[test]
+    fn micarp_calibration_files(text in "\\PC{0,200}", at in any::<usize>(), with in any::<char>(), how in any::<u8>()) {
+        let _ = MicarpCalibration::from_json("m", &text);
+        let (c, s) = (0.8, 0.6);
+        let valid = format!(
+            "{{\"r_1_from_2\": [[1, 0, 0], [0, {c}, -{s}], [0, {s}, {c}]], \"catheter_axis\": [1, 0, 0], \
+             \"accel_offset1_g\": [0.01, 0, -0.02], \"accel_offset2_g\": [0, 0.01, 0], \
+             \"gyro_bias1\": [0.001, 0, 0], \"gyro_bias2\": null, \"released_v\": 2.4, \
+             \"grasp_threshold_v\": 1.2, \"alignment_rms_deg\": 0.8, \"samples_used\": 900}}"
+        );
+        prop_assert!(MicarpCalibration::from_json("m", &valid).is_ok());
+        if let Ok(m) = MicarpCalibration::from_json("m", &corrupted(&valid, at, with, how)) {
+            prop_assert!(m.grasp_threshold_v > 0.0 && m.grasp_threshold_v < m.released_v);
+            let axis = m.catheter_axis;
+            prop_assert!(((axis[0] * axis[0] + axis[1] * axis[1] + axis[2] * axis[2]).sqrt() - 1.0).abs() < 1e-3);
         }
     }
 }

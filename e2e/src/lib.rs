@@ -6,7 +6,7 @@
 //! does) or the path in `CATHSENSE_BIN`.
 
 pub mod cdp;
-pub mod http;
+pub use server::http_client as http;
 pub mod scenes;
 
 use std::io::{BufRead, BufReader};

@@ -218,3 +218,67 @@ async fn console_buttons_drive_the_rig_in_interactive_mode() {
     let problems = page.console_problems();
     assert!(problems.is_empty(), "browser console: {problems:?}");
 }
+
+/// On a server with tokens the console sends the browser to its login page;
+/// a wrong token is refused there with the server's reason, an observer's
+/// token logs in (an HttpOnly cookie) and the console goes live on it,
+/// while the observer's cookie still may not move the robot.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_server_with_tokens_is_entered_through_the_login_page() {
+    let store = artifacts_dir().join("console_login.store.sqlite");
+    for suffix in ["", "-wal", "-shm"] {
+        let _ = std::fs::remove_file(format!("{}{suffix}", store.display()));
+    }
+    let store = store.display().to_string();
+    let added = e2e::run_cathsense(&[
+        "token", "add", "--role", "observer", "--name", "viewer", "--store", &store,
+    ]);
+    e2e::assert_success(&added);
+    let token = String::from_utf8_lossy(&added.stdout).trim().to_string();
+    let server = Server::start("console_login", &["--store", &store]);
+    let browser = Browser::launch("console_login").await;
+    let page = browser.new_page().await;
+    page.navigate(&server.http_url("/")).await;
+    page.wait_for(
+        "location.pathname === '/login.html' && !!document.querySelector('#login-form')",
+        Duration::from_secs(15),
+    )
+    .await;
+    let submit = |value: &str| {
+        format!(
+            "document.querySelector('#token').value = {}; document.querySelector('#login-submit').click()",
+            serde_json::json!(value)
+        )
+    };
+    page.eval(&submit("cst_not-a-token")).await.unwrap();
+    page.wait_for(
+        "(document.querySelector('#login-message')?.textContent || '').includes('unknown or revoked token')",
+        Duration::from_secs(5),
+    )
+    .await;
+    page.eval(&submit(&token)).await.unwrap();
+    page.wait_for(
+        "location.pathname === '/' && document.querySelector('#conn-state')?.dataset.state === 'live'",
+        Duration::from_secs(30),
+    )
+    .await;
+    page.wait_for(&format!("{PLOT_SAMPLES} > 5"), Duration::from_secs(15))
+        .await;
+    // The cookie is the observer's: reading works, changing does not.
+    let status = page
+        .eval("fetch('/api/v1/robot/resume', {method: 'POST'}).then(r => r.status)")
+        .await
+        .unwrap();
+    assert_eq!(status, serde_json::json!(403));
+    let cookie_visible = page
+        .eval("document.cookie.includes('cathsense_token')")
+        .await
+        .unwrap();
+    assert_eq!(
+        cookie_visible,
+        serde_json::json!(false),
+        "the cookie is HttpOnly"
+    );
+    let png = page.screenshot_png().await;
+    std::fs::write(artifacts_dir().join("console_login.png"), &png).unwrap();
+}

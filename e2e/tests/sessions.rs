@@ -114,11 +114,46 @@ async fn a_session_is_recorded_annotated_measured_exported_and_deleted() {
         .unwrap();
     assert!(csv.text().starts_with("t_s,frame_t_s,"), "{}", csv.text());
     assert_eq!(csv.text().lines().count() as u64, frames + 1);
-    let mcap = http::get(addr, &format!("/api/v1/sessions/{id}/export?format=xml"))
+    // MCAP for Foxglove, read back with the mcap crate's reader.
+    let mcap = http::get(addr, &format!("/api/v1/sessions/{id}/export?format=mcap"))
+        .await
+        .unwrap();
+    assert_eq!(mcap.status, 200);
+    assert_eq!(mcap.header("content-type"), Some("application/x-mcap"));
+    let mut per_topic = std::collections::BTreeMap::<String, u64>::new();
+    let mut widest_m: f64 = 0.0;
+    for message in mcap::MessageStream::new(&mcap.body).expect("an MCAP file") {
+        let message = message.expect("a readable message");
+        let schema = message
+            .channel
+            .schema
+            .as_ref()
+            .expect("every channel has a schema");
+        assert_eq!(schema.encoding, "jsonschema");
+        *per_topic.entry(message.channel.topic.clone()).or_default() += 1;
+        if message.channel.topic == "/catheter" {
+            assert_eq!(schema.name, "foxglove.SceneUpdate");
+            let update: serde_json::Value = serde_json::from_slice(&message.data).unwrap();
+            for p in update["entities"][0]["lines"][0]["points"]
+                .as_array()
+                .unwrap()
+            {
+                widest_m = widest_m.max(p["x"].as_f64().unwrap().abs());
+            }
+        }
+    }
+    assert_eq!(per_topic["/forces"], frames, "{per_topic:?}");
+    assert!(per_topic["/catheter"] >= frames - 2, "{per_topic:?}");
+    assert!(per_topic["/tf"] >= frames - 2, "{per_topic:?}");
+    assert!(
+        widest_m > 0.01 && widest_m < 1.0,
+        "positions in metres: {widest_m}"
+    );
+    let unknown = http::get(addr, &format!("/api/v1/sessions/{id}/export?format=xml"))
         .await
         .unwrap();
     assert_eq!(
-        (mcap.status, json(&mcap)["field"].as_str()),
+        (unknown.status, json(&unknown)["field"].as_str()),
         (422, Some("format"))
     );
 
@@ -247,4 +282,89 @@ async fn a_catheter_is_added_over_rest_checked_field_by_field() {
     let one = http::get(addr, "/api/v1/catheters/lab-5fr").await.unwrap();
     assert_eq!(one.status, 200, "{}", one.text());
     assert_eq!(json(&one)["length_mm"], 1000.0);
+}
+
+/// `reanalyze` re-estimates a recorded session with another method from
+/// what it recorded (while the server goes on running on the same store),
+/// stores the analysis beside the recording (listed in the session's
+/// detail), and a second run skips what is done.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_recorded_session_is_reanalysed_with_another_method() {
+    let store = e2e::artifacts_dir().join("sessions-reanalyze.store.sqlite");
+    for suffix in ["", "-wal", "-shm"] {
+        let _ = std::fs::remove_file(format!("{}{suffix}", store.display()));
+    }
+    let store = store.display().to_string();
+    let server = Server::start("sessions-reanalyze", &["--store", &store]);
+    let started = http::post_json(server.addr, "/api/v1/sessions", "{}")
+        .await
+        .unwrap();
+    let id = json(&started)["id"].as_i64().unwrap();
+    tokio::time::sleep(Duration::from_millis(2500)).await;
+    let stopped = http::post_json(server.addr, &format!("/api/v1/sessions/{id}/stop"), "")
+        .await
+        .unwrap();
+    let frames = json(&stopped)["frames"].as_u64().unwrap();
+    assert!(frames > 40, "{frames} frames recorded");
+    let id_text = id.to_string();
+    let args = [
+        "reanalyze",
+        "--store",
+        &store,
+        "--session",
+        &id_text,
+        "--method",
+        "icord",
+        "--json",
+    ];
+    // The command blocks this test's thread; the server is a process of its own.
+    let first = e2e::run_cathsense(&args);
+    e2e::assert_success(&first);
+    let outcome = &e2e::json_lines(&first.stdout)[0];
+    assert_eq!(outcome["result"], "analysed", "{outcome}");
+    assert_eq!(
+        outcome["analysis"]["frames"].as_u64(),
+        Some(frames),
+        "{outcome}"
+    );
+    assert_eq!(outcome["analysis"]["method"], "icord");
+    // The sample insertion read again by icord, against the recorded
+    // reference: within the clinical requirement, as balance live.
+    let mae = outcome["rendered_mae_n"].as_f64().unwrap();
+    let recorded = outcome["recorded_mae_n"].as_f64().unwrap();
+    assert!(
+        mae < 0.1 && recorded < 0.1,
+        "icord {mae} N, recorded {recorded} N"
+    );
+    let detail = json(
+        &http::get(server.addr, &format!("/api/v1/sessions/{id}"))
+            .await
+            .unwrap(),
+    );
+    assert_eq!(detail["analyses"][0]["method"], "icord", "{detail}");
+    let args = [
+        "reanalyze",
+        "--store",
+        &store,
+        "--session",
+        &id_text,
+        "--method",
+        "icord",
+        "--json",
+    ];
+    let second = e2e::run_cathsense(&args);
+    e2e::assert_success(&second);
+    assert_eq!(e2e::json_lines(&second.stdout)[0]["result"], "skipped");
+    let args = [
+        "reanalyze",
+        "--store",
+        &store,
+        "--session",
+        "999",
+        "--method",
+        "balance",
+    ];
+    let unknown = e2e::run_cathsense(&args);
+    assert_eq!(unknown.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&unknown.stdout).contains("no session 999"));
 }

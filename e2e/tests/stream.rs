@@ -266,6 +266,40 @@ async fn a_client_that_stops_reading_skips_snapshots_and_slows_no_one() {
     );
 }
 
+/// A client that reads nothing for longer than the server's send timeout
+/// (10 s) is dropped: once it reads again it gets what the kernel buffered,
+/// then the end of the stream, and the server says why in its log.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_client_that_reads_nothing_for_ten_seconds_is_dropped() {
+    let server = Server::start("stream_dropped_client", &[]);
+    let socket = tokio::net::TcpSocket::new_v4().unwrap();
+    socket.set_recv_buffer_size(4096).unwrap();
+    let tcp = socket.connect(server.addr).await.unwrap();
+    let (mut stalled, _) = tokio_tungstenite::client_async(server.ws_url(STREAM_PATH), tcp)
+        .await
+        .unwrap();
+    assert!(!read_for(&mut stalled, Duration::from_millis(300))
+        .await
+        .is_empty());
+    tokio::time::sleep(Duration::from_secs(13)).await;
+    let deadline = Instant::now() + Duration::from_secs(5);
+    let ended = loop {
+        match tokio::time::timeout_at(deadline.into(), stalled.next()).await {
+            Err(_) => break false,
+            Ok(None) | Ok(Some(Err(_))) | Ok(Some(Ok(Message::Close(_)))) => break true,
+            Ok(Some(Ok(_))) => continue,
+        }
+    };
+    assert!(ended, "the stalled client was not dropped");
+    let log =
+        std::fs::read_to_string(e2e::artifacts_dir().join("stream_dropped_client.server.log"))
+            .unwrap();
+    assert!(
+        log.contains("dropping a websocket client that read nothing"),
+        "{log}"
+    );
+}
+
 /// `serve --estimator icord`: the live estimate is icord's, named after it,
 /// within the clinical requirement against the replayed reference.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -397,6 +397,25 @@ pub struct SessionDetail {
     /// The configuration it was recorded with, as JSON.
     #[cfg_attr(feature = "openapi", schema(value_type = Object))]
     pub config: serde_json::Value,
+    /// Its re-analyses (`cathsense reanalyze`), oldest first.
+    #[serde(default)]
+    pub analyses: Vec<AnalysisInfo>,
+}
+
+/// A re-analysis of a recorded session: another method or catheter run over
+/// its recorded frames, stored beside the original.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct AnalysisInfo {
+    pub id: i64,
+    pub session_id: i64,
+    pub method: String,
+    /// The catheter assumed: a library id or a file name.
+    pub catheter: String,
+    pub software_version: String,
+    /// When it was stored, seconds since the Unix epoch.
+    pub created_unix_s: f64,
+    pub frames: u64,
 }
 
 /// The live estimator as `GET /api/v1/estimator` shows it.
@@ -452,6 +471,28 @@ pub struct HapticsUpdate {
     pub enabled: Option<bool>,
     pub gain: Option<f64>,
     pub force_limit_n: Option<f64>,
+}
+
+/// Path of the console's login: `POST {"token"}` sets the token cookie.
+pub const LOGIN_PATH: &str = "/api/v1/login";
+/// Path of the console's logout: clears the token cookie.
+pub const LOGOUT_PATH: &str = "/api/v1/logout";
+
+/// Body of `POST /api/v1/login` (unknown fields refused).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(deny_unknown_fields)]
+pub struct Login {
+    /// A token from `cathsense token add`.
+    pub token: String,
+}
+
+/// Who a login or a token is: its name and `operator` or `observer`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct Identity {
+    pub name: String,
+    pub role: String,
 }
 
 #[cfg(test)]

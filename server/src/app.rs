@@ -137,6 +137,8 @@ fn api() -> (Router<AppState>, utoipa::openapi::OpenApi) {
         .routes(routes!(sessions_api::event))
         .routes(routes!(sessions_api::metrics))
         .routes(routes!(sessions_api::export))
+        .routes(routes!(login))
+        .routes(routes!(logout))
         .split_for_parts()
 }
 
@@ -181,6 +183,10 @@ async fn authorize(
     request: axum::extract::Request,
     next: axum::middleware::Next,
 ) -> Response {
+    // The login checks the token it is given; a logout only clears a cookie.
+    if [protocol::LOGIN_PATH, protocol::LOGOUT_PATH].contains(&request.uri().path()) {
+        return next.run(request).await;
+    }
     let reads = matches!(
         *request.method(),
         axum::http::Method::GET | axum::http::Method::HEAD
@@ -251,6 +257,77 @@ async fn authorize(
         tracing::info!("{} {} by {by}", request.method(), request.uri().path());
     }
     next.run(request).await
+}
+
+/// The console's login: checks the token and sets it as an HttpOnly,
+/// same-site cookie, which the console's requests and websocket then carry.
+#[utoipa::path(post, path = "/api/v1/login", tag = "access",
+    request_body = protocol::Login,
+    responses(
+        (status = 200, description = "logged in: the token's name and role; sets the cookie", body = protocol::Identity),
+        (status = 400, description = "malformed body or an unknown field", body = ApiError),
+        (status = 401, description = "unknown or revoked token", body = ApiError),
+        (status = 409, description = "this server has no tokens (loopback clients need none)", body = ApiError)))]
+async fn login(State(state): State<AppState>, body: axum::body::Bytes) -> Response {
+    let login: protocol::Login = match parse_body(&body, "{\"token\"}") {
+        Ok(login) => login,
+        Err(response) => return response,
+    };
+    let Some(store) = &state.store else {
+        return api_error(StatusCode::CONFLICT, "this server keeps no tokens", None);
+    };
+    let found = {
+        let store = store.lock().expect("store lock");
+        store.has_tokens().and_then(|has| {
+            has.then(|| store.authenticate(login.token.trim()))
+                .transpose()
+                .map(Option::flatten)
+                .map(|who| (has, who))
+        })
+    };
+    match found {
+        Ok((false, _)) => api_error(
+            StatusCode::CONFLICT,
+            "no API tokens exist: loopback clients need none; create one with `cathsense token \
+             add --role operator --name NAME`",
+            None,
+        ),
+        Ok((true, None)) => api_error(
+            StatusCode::UNAUTHORIZED,
+            "unknown or revoked token",
+            Some("token"),
+        ),
+        Ok((true, Some((name, role)))) => {
+            tracing::info!("console login by {name} ({})", role.as_str());
+            let cookie = format!(
+                "{TOKEN_COOKIE}={}; Path=/; HttpOnly; SameSite=Strict",
+                login.token.trim()
+            );
+            (
+                [(header::SET_COOKIE, cookie)],
+                Json(protocol::Identity {
+                    name,
+                    role: role.as_str().to_string(),
+                }),
+            )
+                .into_response()
+        }
+        Err(e) => api_error(StatusCode::INTERNAL_SERVER_ERROR, e.to_string(), None),
+    }
+}
+
+/// The console's logout: clears the token cookie.
+#[utoipa::path(post, path = "/api/v1/logout", tag = "access",
+    responses((status = 204, description = "the cookie is cleared")))]
+async fn logout() -> Response {
+    (
+        StatusCode::NO_CONTENT,
+        [(
+            header::SET_COOKIE,
+            format!("{TOKEN_COOKIE}=; Path=/; HttpOnly; SameSite=Strict; Max-Age=0"),
+        )],
+    )
+        .into_response()
 }
 
 /// The token a request carries: `Authorization: Bearer`, else the `token`

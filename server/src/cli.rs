@@ -144,6 +144,12 @@ pub enum Command {
     /// needs one; observers read and change nothing (403). With none, `serve`
     /// accepts only loopback clients and refuses a non-loopback --addr.
     Token(commands::token::TokenArgs),
+    /// Re-estimate recorded sessions with another method or catheter, as the
+    /// live pipeline would have, from what each recorded (points, catheter,
+    /// tip curve, friction, vessel model); each result is stored beside the
+    /// original. `--session ID` (repeatable) or `--all`; sessions run in
+    /// parallel; running it again finishes an interrupted run.
+    Reanalyze(commands::reanalyze::ReanalyzeArgs),
 }
 
 /// Parses the command line and runs the subcommand. Every failure is one
@@ -169,6 +175,7 @@ pub fn main() -> ExitCode {
         Command::Triangulate(args) => commands::triangulate::run(args),
         Command::Metrics(args) => commands::metrics::run(args),
         Command::Token(args) => commands::token::run(args),
+        Command::Reanalyze(args) => commands::reanalyze::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

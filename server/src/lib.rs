@@ -12,6 +12,11 @@
 //! - [`plugins`]: the device plugins `serve` wires to the pipeline.
 //! - [`simulators`]: the simulated rig's wristband and TorMag, from `sim`.
 //! - [`inputs`]: catheters and input streams shared by the subcommands.
+//! - [`http_client`]: a minimal HTTP/1.1 client for `bench soak` and the
+//!   end-to-end tests.
+//! - [`mcap_export`]: a recorded session as MCAP for Foxglove.
+//! - [`load`]: websocket and REST load on a running `serve` (`bench soak`,
+//!   the end-to-end load tests).
 
 pub mod actuation;
 pub mod app;
@@ -20,7 +25,10 @@ pub mod cli;
 pub mod commands;
 pub mod error;
 pub mod estimate_fields;
+pub mod http_client;
 pub mod inputs;
+pub mod load;
+pub mod mcap_export;
 pub mod pipeline;
 pub mod plugins;
 pub mod recorder;

@@ -259,7 +259,7 @@ impl Pipeline {
     /// The catheter's pre-curved tip, for the balance (its rest curvature
     /// is not a load).
     pub fn with_tip_curve(mut self, curve: estimators::catheter::TipCurve) -> Pipeline {
-        self.session.balance.tip_curve = Some(curve);
+        self.session.tip_curve = Some(curve);
         self
     }
 
@@ -497,6 +497,9 @@ impl Pipeline {
             Ok(fitted) => fitted,
             Err(reason) => return (None, Err(reason)),
         };
+        if let Some(reason) = self.session.refusal() {
+            return (Some(fit), Err(reason));
+        }
         let inserted_length_mm = self.inserted_length_mm(frame);
         let estimate = self.session.estimate(&shape, t_s, None, inserted_length_mm);
         (Some(fit), Ok(estimate))

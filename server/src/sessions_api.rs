@@ -246,16 +246,49 @@ pub async fn metrics(State(state): State<AppState>, Path(id): Path<i64>) -> Resp
 /// `?format=`: `jsonl` (default) or `csv`.
 #[derive(serde::Deserialize, utoipa::IntoParams)]
 pub struct ExportQuery {
-    /// jsonl (one frame per line, everything recorded) or csv (the forces).
+    /// jsonl (one frame per line, everything recorded), csv (the forces) or
+    /// mcap (for Foxglove: the catheter, transforms, forces, devices, events).
     format: Option<String>,
 }
 
-/// The session's frames: every recorded field as JSON Lines, or the forces
-/// as CSV.
+/// The session as MCAP (`mcap_export`): the catheter, transforms, forces,
+/// devices and annotations, for Foxglove.
+fn mcap_response(state: &AppState, id: i64, rows: &[FrameRow]) -> Response {
+    let Some(store) = &state.store else {
+        return no_store();
+    };
+    let detail = store.lock().expect("store lock").session(id);
+    let detail = match detail {
+        Ok(Some(d)) => d,
+        Ok(None) => return store_error(StoreError::NoSession(id)),
+        Err(e) => return store_error(e),
+    };
+    match crate::mcap_export::to_bytes(&detail, rows) {
+        Ok(bytes) => (
+            [
+                (header::CONTENT_TYPE, "application/x-mcap".to_string()),
+                (
+                    header::CONTENT_DISPOSITION,
+                    format!("attachment; filename=\"session-{id}.mcap\""),
+                ),
+            ],
+            bytes,
+        )
+            .into_response(),
+        Err(e) => api_error(
+            StatusCode::INTERNAL_SERVER_ERROR,
+            format!("cannot write the MCAP export: {e}"),
+            None,
+        ),
+    }
+}
+
+/// The session's frames: every recorded field as JSON Lines, the forces
+/// as CSV, or everything as MCAP for Foxglove.
 #[utoipa::path(get, path = "/api/v1/sessions/{id}/export", tag = "sessions",
     params(("id" = i64, Path, description = "the session"), ExportQuery),
     responses(
-        (status = 200, description = "the frames, application/x-ndjson or text/csv"),
+        (status = 200, description = "the frames, application/x-ndjson, text/csv or application/x-mcap"),
         (status = 404, description = "no such session", body = ApiError),
         (status = 422, description = "an unknown format", body = ApiError)))]
 pub async fn export(
@@ -264,10 +297,10 @@ pub async fn export(
     Query(query): Query<ExportQuery>,
 ) -> Response {
     let format = query.format.unwrap_or_else(|| "jsonl".into());
-    if !matches!(format.as_str(), "jsonl" | "csv") {
+    if !matches!(format.as_str(), "jsonl" | "csv" | "mcap") {
         return api_error(
             StatusCode::UNPROCESSABLE_ENTITY,
-            format!("format: `{format}`: give jsonl or csv (MCAP export is not built yet)"),
+            format!("format: `{format}`: give jsonl, csv or mcap"),
             Some("format"),
         );
     }
@@ -275,6 +308,9 @@ pub async fn export(
         Ok(rows) => rows,
         Err(response) => return response,
     };
+    if format == "mcap" {
+        return mcap_response(&state, id, &rows);
+    }
     let mut out = String::new();
     if format == "csv" {
         out.push_str(

@@ -34,6 +34,60 @@ pub struct MicarpCalibration {
     pub samples_used: usize,
 }
 
+impl MicarpCalibration {
+    /// Parses and checks a calibration file (`micarp calibrate`'s output):
+    /// errors name the file and the line (malformed JSON) or the field (a
+    /// value that cannot be a calibration).
+    pub fn from_json(file: &str, text: &str) -> Result<MicarpCalibration, String> {
+        let c: MicarpCalibration = serde_json::from_str(text)
+            .map_err(|e| format!("{file}:{}: not a MiCarp calibration: {e}", e.line()))?;
+        c.check().map_err(|e| format!("{file}: {e}"))?;
+        Ok(c)
+    }
+
+    /// The values are a calibration: a proper rotation, a unit axis, finite
+    /// offsets within 1 g, a positive released voltage above the threshold.
+    fn check(&self) -> Result<(), String> {
+        use crate::file_checks::{finite, positive, rotation};
+        rotation("r_1_from_2", &self.r_1_from_2)?;
+        finite("catheter_axis", &self.catheter_axis)?;
+        let norm = v(&self.catheter_axis).norm();
+        if (norm - 1.0).abs() > 1e-3 {
+            return Err(format!(
+                "field `catheter_axis`: must be a unit vector, its norm is {norm}"
+            ));
+        }
+        for (field, offset) in [
+            ("accel_offset1_g", &self.accel_offset1_g),
+            ("accel_offset2_g", &self.accel_offset2_g),
+        ] {
+            finite(field, offset)?;
+            if v(offset).norm() > 1.0 {
+                return Err(format!(
+                    "field `{field}`: an offset above 1 g is not a zero-g offset"
+                ));
+            }
+        }
+        for (field, bias) in [
+            ("gyro_bias1", &self.gyro_bias1),
+            ("gyro_bias2", &self.gyro_bias2),
+        ] {
+            if let Some(bias) = bias {
+                finite(field, bias)?;
+            }
+        }
+        positive("released_v", self.released_v, "volts")?;
+        positive("grasp_threshold_v", self.grasp_threshold_v, "volts")?;
+        if self.grasp_threshold_v >= self.released_v {
+            return Err(format!(
+                "field `grasp_threshold_v`: {} V must be below released_v ({} V)",
+                self.grasp_threshold_v, self.released_v
+            ));
+        }
+        finite("alignment_rms_deg", &[self.alignment_rms_deg])
+    }
+}
+
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum CalibrationError {
     #[error("only {0} quasi-static samples with gravity in several directions: move the wristband through its range")]

@@ -97,13 +97,67 @@ impl StereoCalibration {
     pub fn load(path: &Path) -> Result<StereoCalibration, CalibrationError> {
         let text = std::fs::read_to_string(path)
             .map_err(|e| CalibrationError::File(format!("{}: cannot read: {e}", path.display())))?;
-        serde_json::from_str(&text).map_err(|e| {
+        StereoCalibration::from_json(&path.display().to_string(), &text)
+    }
+
+    /// Parses and checks a calibration (`calibrate`'s output): errors name
+    /// the file and the line (malformed JSON) or the field (a value no
+    /// camera has).
+    pub fn from_json(file: &str, text: &str) -> Result<StereoCalibration, CalibrationError> {
+        let c: StereoCalibration = serde_json::from_str(text).map_err(|e| {
             CalibrationError::File(format!(
-                "{}:{}: not a stereo calibration: {e}",
-                path.display(),
+                "{file}:{}: not a stereo calibration: {e}",
                 e.line()
             ))
-        })
+        })?;
+        c.check()
+            .map_err(|e| CalibrationError::File(format!("{file}: {e}")))?;
+        Ok(c)
+    }
+
+    /// Both cameras are cameras (positive size and focal lengths, finite
+    /// centre, distortion and pose, a rotation) at distinct centres, Psi is
+    /// finite and the board has a size.
+    fn check(&self) -> Result<(), String> {
+        use devices::file_checks::{finite, positive, rotation};
+        for (name, camera) in [("left", &self.left), ("right", &self.right)] {
+            let field = |f: &str| format!("{name}.{f}");
+            for (f, size) in [
+                ("width_px", camera.width_px),
+                ("height_px", camera.height_px),
+            ] {
+                if !(1..=100_000).contains(&size) {
+                    return Err(format!(
+                        "field `{}`: {size} px is not an image size",
+                        field(f)
+                    ));
+                }
+            }
+            positive(&field("fx_px"), camera.fx_px, "pixels")?;
+            positive(&field("fy_px"), camera.fy_px, "pixels")?;
+            finite(&field("cx_px"), &[camera.cx_px, camera.cy_px])?;
+            finite(&field("distortion"), &camera.distortion)?;
+            rotation(
+                &field("rotation_world_to_camera"),
+                &camera.rotation_world_to_camera,
+            )?;
+            finite(&field("translation_mm"), &camera.translation_mm)?;
+        }
+        let baseline_mm = (self.left.centre_mm() - self.right.centre_mm()).norm();
+        if baseline_mm.is_nan() || baseline_mm < 1e-3 {
+            return Err(format!(
+                "fields `left` and `right`: the cameras are at the same place (baseline {baseline_mm} mm)"
+            ));
+        }
+        finite("psi.psi", self.psi.psi.as_flattened())?;
+        positive("board.square_mm", self.board.square_mm, "mm")?;
+        if self.board.inner_corners.iter().any(|&n| n < 2) {
+            return Err(format!(
+                "field `board.inner_corners`: {:?} has fewer than 2 corners along a side",
+                self.board.inner_corners
+            ));
+        }
+        Ok(())
     }
 }
 

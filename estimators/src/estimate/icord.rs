@@ -74,6 +74,10 @@ pub struct IcordOptions {
     /// Kinetic friction along the material velocity (needs the previous
     /// frame); None: frictionless contacts.
     pub friction: Option<Friction>,
+    /// A pre-curved tip: its rest moment (two free components over its
+    /// length, as in `balance`) is projected out of the balance, so the
+    /// rest curvature is not read as a couple of loads at the tip.
+    pub tip_curve: Option<crate::catheter::TipCurve>,
 }
 
 impl IcordOptions {
@@ -94,6 +98,7 @@ impl IcordOptions {
             seed: 1,
             tip_moment_nmm: None,
             friction: None,
+            tip_curve: None,
         }
     }
 }
@@ -129,6 +134,10 @@ struct Model<'a> {
     port: Vector3<f64>,
     /// Whether the loads carry friction (the third component).
     friction: bool,
+    /// Orthonormal columns of a pre-curved tip's rest moment, projected out
+    /// of every load column (variable projection of the two nuisance
+    /// components); the balance's rhs is projected once.
+    rest: Option<DMatrix<f64>>,
 }
 
 impl Model<'_> {
@@ -164,6 +173,9 @@ impl Model<'_> {
                 columns[(2 * row, c)] = m.dot(&st.d2);
                 columns[(2 * row + 1, c)] = m.dot(&st.d3);
             }
+        }
+        if let Some(q) = &self.rest {
+            columns -= q * (q.transpose() * &columns);
         }
         let about_port = |c: usize| moment[0][c] - self.port.cross(&force[0][c]);
         GaussianColumns {
@@ -361,7 +373,7 @@ fn swarm(
 pub fn estimate(shape: &Shape, options: &IcordOptions) -> ForceEstimate {
     let tip_moment = options.tip_moment_nmm.unwrap_or_else(Vector3::zeros);
     let j = options.evaluations.max(4);
-    let balance = Balance::measure(
+    let mut balance = Balance::measure(
         shape,
         options.ei_nmm2,
         &tip_moment,
@@ -369,6 +381,16 @@ pub fn estimate(shape: &Shape, options: &IcordOptions) -> ForceEstimate {
         options.s_max,
         j,
     );
+    // The rest columns are disjoint indicators: normalised, orthonormal.
+    let rest = balance.rest_columns(shape, options.tip_curve).map(|mut r| {
+        for mut column in r.column_iter_mut() {
+            column.unscale_mut(column.norm());
+        }
+        r
+    });
+    if let Some(q) = &rest {
+        balance.rhs -= q * (q.transpose() * &balance.rhs);
+    }
     let q = options.quadrature.max(8);
     let h = (1.0 - options.s_min) / q as f64;
     let mut nodes = Nodes {
@@ -396,6 +418,7 @@ pub fn estimate(shape: &Shape, options: &IcordOptions) -> ForceEstimate {
         spread: options.spread,
         port: shape.sample(0.0).position_mm,
         friction: options.friction.is_some(),
+        rest,
     };
     // Loci at least one spread above s_min: a Gaussian lower than that lies
     // mostly where no station sees it, and its magnitude is unbounded.

@@ -6,6 +6,7 @@
 //! moment and uncertainty from fitted loads.
 
 use super::{Contact, ForceEstimate};
+use crate::catheter::TipCurve;
 use crate::shape::{FittedModel, Shape};
 use nalgebra::{DMatrix, DVector, Vector3};
 
@@ -48,6 +49,30 @@ pub(crate) struct Balance {
 }
 
 impl Balance {
+    /// Where a pre-curved tip's rest curvature starts, in s, when it spans
+    /// two or more of the stations (see [`Balance::rest_columns`]).
+    pub fn rest_onset(&self, shape: &Shape, tip_curve: Option<TipCurve>) -> Option<f64> {
+        tip_curve.and_then(|curve| {
+            let from_s = 1.0 - curve.length_mm / shape.length_mm();
+            let on_curve = self.stations.iter().filter(|st| st.s >= from_s).count();
+            (on_curve >= 2).then_some(from_s)
+        })
+    }
+
+    /// A pre-curved tip's rest moment EI u0 over its distal length, in an
+    /// unknown plane: two free components (2 J rows; the fitted frame turns
+    /// little along a planar curve). A curve over fewer than two stations
+    /// bends nothing they see (its integrated columns vanish, and projecting
+    /// their arbitrary direction out would remove signal): left out.
+    pub fn rest_columns(&self, shape: &Shape, tip_curve: Option<TipCurve>) -> Option<DMatrix<f64>> {
+        self.rest_onset(shape, tip_curve).map(|from_s| {
+            DMatrix::from_fn(self.rows(), 2, |r, c| {
+                let station = &self.stations[r / 2];
+                f64::from(station.s >= from_s && r % 2 == c)
+            })
+        })
+    }
+
     /// J stations evenly over [s_min, s_max]: m = EI (u2 d2 + u3 d3) less
     /// the tip moment's components.
     pub fn measure(

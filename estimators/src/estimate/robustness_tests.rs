@@ -222,7 +222,7 @@ fn a_long_insertion_through_the_rig_images_is_read_to_a_fifth_of_a_newton_within
         catheter.stiffness_rel_uncertainty,
     );
     session.friction_mu = Some(0.28);
-    session.balance.tip_curve = Some(crate::catheter::TipCurve {
+    session.tip_curve = Some(crate::catheter::TipCurve {
         length_mm: 30.0,
         angle_deg: 60.0,
     });

@@ -48,6 +48,9 @@ pub struct Session {
     pub ifem: IfemOptions,
     /// Kinetic friction coefficient; None: frictionless contacts.
     pub friction_mu: Option<f64>,
+    /// A pre-curved tip (its rest curvature is not a load), for every
+    /// method; None: straight at rest.
+    pub tip_curve: Option<crate::catheter::TipCurve>,
     /// What balance knows of the port's pose (free by default; pooling is
     /// off by default: a fitted centerline's proximal end is biased by how
     /// the catheter bends, and on the simulated rig's sparse image points
@@ -72,6 +75,7 @@ impl Session {
             icord: IcordOptions::new(ei_nmm2, ei_rel_uncertainty),
             ifem: IfemOptions::new(ei_nmm2, ei_rel_uncertainty),
             friction_mu: None,
+            tip_curve: None,
             port_source: PortSource::Free,
             anatomy: None,
             port: PortPool::new(),
@@ -84,6 +88,18 @@ impl Session {
     /// frame; `inserted_length_mm`: the frame's inserted length (the
     /// robot's encoder), which gives the insertion rate of the friction's
     /// material velocity (else the fitted lengths do, with their noise).
+    /// Why this session's method cannot read its catheter's frames, if it
+    /// cannot: ifem's beam is straight at rest, so a pre-curved tip's rest
+    /// shape would read as loads (several newtons on the rig's insertions);
+    /// such frames are refused, never estimated.
+    pub fn refusal(&self) -> Option<String> {
+        (self.method == SessionMethod::Ifem && self.tip_curve.is_some()).then(|| {
+            "ifem models a catheter straight at rest and this one has a pre-curved tip: \
+             balance or icord read it"
+                .to_string()
+        })
+    }
+
     pub fn estimate(
         &mut self,
         shape: &Shape,
@@ -105,6 +121,7 @@ impl Session {
                 let mut options = self.balance.clone();
                 options.tip_moment_nmm = tip_moment_nmm;
                 options.friction = friction;
+                options.tip_curve = self.tip_curve;
                 if let Some(anatomy) = &mut self.anatomy {
                     anatomy.observe(shape);
                     options.sites = anatomy.sites(shape);
@@ -122,6 +139,7 @@ impl Session {
                 let mut options = self.icord.clone();
                 options.tip_moment_nmm = tip_moment_nmm;
                 options.friction = friction;
+                options.tip_curve = self.tip_curve;
                 icord::estimate(shape, &options)
             }
             SessionMethod::Ifem => {
@@ -176,6 +194,34 @@ mod tests {
     use crate::synthetic::{loaded_catheter, STEREO_NOISE_MM};
 
     const EI: f64 = 715.7;
+
+    /// ifem refuses a pre-curved catheter's frames; the methods that model
+    /// the rest curvature, and ifem on a straight catheter, do not.
+    #[test]
+    fn only_ifem_refuses_a_pre_curved_tip() {
+        let curve = crate::catheter::TipCurve {
+            length_mm: 30.0,
+            angle_deg: 60.0,
+        };
+        for method in [
+            SessionMethod::Balance,
+            SessionMethod::Icord,
+            SessionMethod::Ifem,
+        ] {
+            let mut session = Session::new(method, EI, 0.034);
+            assert_eq!(session.refusal(), None, "{method:?} straight");
+            session.tip_curve = Some(curve);
+            let refused = session.refusal();
+            assert_eq!(
+                refused.is_some(),
+                method == SessionMethod::Ifem,
+                "{method:?}"
+            );
+        }
+        let mut ifem = Session::new(SessionMethod::Ifem, EI, 0.034);
+        ifem.tip_curve = Some(curve);
+        assert!(ifem.refusal().unwrap().contains("pre-curved tip"));
+    }
 
     #[test]
     fn a_session_pools_the_port_and_without_it_is_plain_balance() {

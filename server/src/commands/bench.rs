@@ -31,6 +31,9 @@ pub enum BenchTarget {
     /// `simulate` runs (`--run DIR`, repeatable) estimated as `estimate
     /// --run` does, against their truth.
     Runs,
+    /// `serve` on a rig scenario for `--minutes` under load (websocket
+    /// clients, REST, a session recording); fails if its memory grows.
+    Soak,
 }
 
 #[derive(Debug, Clone, Args)]
@@ -79,6 +82,15 @@ pub struct BenchArgs {
         value_name = "METHOD,..."
     )]
     pub methods: Vec<super::estimate::Method>,
+    /// `bench soak`: how long, minutes.
+    #[arg(long, default_value_t = 10.0, value_name = "MIN")]
+    pub minutes: f64,
+    /// `bench soak`: the rig scenario `serve` runs.
+    #[arg(long, default_value = "aa", value_name = "NAME")]
+    pub scenario: String,
+    /// `bench soak`: websocket clients reading at full rate.
+    #[arg(long, default_value_t = 20, value_name = "N")]
+    pub clients: usize,
 }
 
 /// Accuracy and latency of one method on one case set.
@@ -333,6 +345,14 @@ fn sample_cases(
 }
 
 pub fn run(args: BenchArgs) -> crate::error::Result<()> {
+    if args.target == BenchTarget::Soak {
+        let options = super::bench_soak::SoakOptions {
+            minutes: args.minutes,
+            scenario: args.scenario,
+            clients: args.clients,
+        };
+        return super::bench_soak::run(options, args.json, args.markdown.as_deref());
+    }
     if args.target == BenchTarget::Runs {
         return super::bench_runs::run(
             &args.runs,

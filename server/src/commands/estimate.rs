@@ -146,23 +146,6 @@ fn apply_run(args: &mut EstimateArgs, dir: &std::path::Path) -> Result<(), crate
     Ok(())
 }
 
-/// The vessel model of `--vessels` over a session, for a catheter of outer
-/// radius `radius_mm`.
-fn load_anatomy(
-    args: &EstimateArgs,
-    radius_mm: f64,
-) -> crate::error::Result<Option<estimators::estimate::anatomy::Anatomy>> {
-    let Some(path) = &args.vessels else {
-        return Ok(None);
-    };
-    let tree = inputs::load_vessels(path)?;
-    Ok(Some(estimators::estimate::anatomy::Anatomy::declared(
-        tree,
-        radius_mm,
-        !args.vessels_as_registered,
-    )))
-}
-
 /// The force estimators `estimate` runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Method {
@@ -362,12 +345,21 @@ impl OutputLine {
     /// The rendered insertion force and its 1-sigma, N, unless there is no
     /// output yet.
     pub(crate) fn rendered_n(&self) -> Option<(f64, f64)> {
-        let rendered = match self {
-            OutputLine::Estimated(line) => &line.rendered,
-            OutputLine::Invalid(line) => &line.rendered,
-        };
+        let rendered = self.rendered();
         (rendered.state != OutputState::NoEstimate.as_str())
             .then_some((rendered.insertion_force, rendered.uncertainty))
+    }
+
+    /// The safe output's state after this frame (`tracking`, `held`, ...).
+    pub(crate) fn rendered_state(&self) -> &'static str {
+        self.rendered().state
+    }
+
+    fn rendered(&self) -> &RenderedLine {
+        match self {
+            OutputLine::Estimated(line) => &line.rendered,
+            OutputLine::Invalid(line) => &line.rendered,
+        }
     }
 }
 
@@ -408,6 +400,20 @@ pub(crate) struct FrameEstimator {
 
 impl FrameEstimator {
     pub(crate) fn new(args: &EstimateArgs) -> crate::error::Result<FrameEstimator> {
+        let vessels = args
+            .vessels
+            .as_deref()
+            .map(inputs::load_vessels)
+            .transpose()?;
+        FrameEstimator::with_vessels(args, vessels)
+    }
+
+    /// [`FrameEstimator::new`] with the vessel model given, not read from
+    /// `args.vessels` (a recorded session carries its own).
+    pub(crate) fn with_vessels(
+        args: &EstimateArgs,
+        vessels: Option<estimators::vessels::VesselTree>,
+    ) -> crate::error::Result<FrameEstimator> {
         let method = args.method.as_str();
         let catheter = inputs::load_catheter(&args.catheter)?;
         let options = BalanceOptions::new(
@@ -426,8 +432,14 @@ impl FrameEstimator {
             None if args.pool_port => PortSource::Pooled,
             None => PortSource::Free,
         };
-        session.balance.tip_curve = args.tip_curve;
-        session.anatomy = load_anatomy(args, 0.5 * catheter.outer_diameter_mm)?;
+        session.tip_curve = args.tip_curve;
+        session.anatomy = vessels.map(|tree| {
+            estimators::estimate::anatomy::Anatomy::declared(
+                tree,
+                0.5 * catheter.outer_diameter_mm,
+                !args.vessels_as_registered,
+            )
+        });
         Ok(FrameEstimator {
             method,
             catheter,
@@ -487,12 +499,17 @@ impl FrameEstimator {
                 ifem_published::estimate(shape, &PublishedIfemOptions::new(ei_nmm2))
             }
             // balance, icord, ifem: with their history.
-            (_, tip_moment) => self.session.estimate(
-                shape,
-                frame.t_s,
-                tip_moment.map(|m| bending_plane(shape).normal * m),
-                frame.inserted_length_mm,
-            ),
+            (_, tip_moment) => {
+                if let Some(reason) = self.session.refusal() {
+                    return Err(reason);
+                }
+                self.session.estimate(
+                    shape,
+                    frame.t_s,
+                    tip_moment.map(|m| bending_plane(shape).normal * m),
+                    frame.inserted_length_mm,
+                )
+            }
         })
     }
 }

@@ -90,13 +90,8 @@ pub fn run(args: MicarpArgs) -> crate::error::Result<()> {
         } => {
             let text = std::fs::read_to_string(&calibration)
                 .map_err(|e| format!("{}: cannot read: {e}", calibration.display()))?;
-            let calibration: MicarpCalibration = serde_json::from_str(&text).map_err(|e| {
-                format!(
-                    "{}:{}: not a MiCarp calibration: {e}",
-                    calibration.display(),
-                    e.line()
-                )
-            })?;
+            let calibration =
+                MicarpCalibration::from_json(&calibration.display().to_string(), &text)?;
             let mut out = std::io::BufWriter::new(std::io::stdout().lock());
             let mut tracker = RotationTracker::new(&calibration);
             let mut published = match method {

@@ -3,12 +3,14 @@
 
 pub mod bench;
 pub mod bench_runs;
+pub mod bench_soak;
 pub mod calibrate;
 pub mod catheter;
 pub mod estimate;
 pub mod fit;
 pub mod metrics;
 pub mod micarp;
+pub mod reanalyze;
 pub mod serve;
 pub mod simulate;
 pub mod simulate_device;

@@ -187,6 +187,7 @@ const SEND_BUFFER_BYTES: usize = 64 * 1024;
 
 /// Runs `cathsense serve`; errors are one-line messages for the operator.
 pub fn run(args: ServeArgs) -> crate::error::Result<()> {
+    limit_malloc_arenas();
     let catheter = crate::inputs::load_catheter(&catheter_spec(&args))?;
     let on_rig = args.frames.is_none() && args.stereo.is_none();
     if args.robot.is_some() && on_rig {
@@ -223,6 +224,19 @@ pub fn run(args: ServeArgs) -> crate::error::Result<()> {
         .build()
         .map_err(|e| format!("cannot start the async runtime: {e}"))?;
     runtime.block_on(serve(args, catheter, sensor, rig, store))
+}
+
+/// glibc gives each allocating thread an arena of its own, up to eight per
+/// core, and the server's threads (runtime workers, devices, rig, recorder)
+/// then fragment their memory over hours; two arenas keep its resident
+/// memory flat under load (`cathsense bench soak`).
+fn limit_malloc_arenas() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: mallopt only sets an allocator parameter; called before any
+    // of the server's threads start.
+    unsafe {
+        libc::mallopt(libc::M_ARENA_MAX, 2);
+    }
 }
 
 /// `--catheter`, else the catheter file beside a replayed frames file, else
@@ -338,13 +352,7 @@ async fn serve(
     if let (Some(addr), Some(path)) = (args.micarp_udp, &args.micarp_calibration) {
         let text = std::fs::read_to_string(path)
             .map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
-        let calibration: MicarpCalibration = serde_json::from_str(&text).map_err(|e| {
-            format!(
-                "{}:{}: not a MiCarp calibration: {e}",
-                path.display(),
-                e.line()
-            )
-        })?;
+        let calibration = MicarpCalibration::from_json(&path.display().to_string(), &text)?;
         let local = plugins.micarp(addr, &calibration).await?;
         tracing::info!("MiCarp on udp {local}");
     }
@@ -379,10 +387,11 @@ async fn serve(
     let mut pipeline = Pipeline::new(started, info.clone(), devices.clone())
         .with_estimator(args.estimator)
         .with_friction(live_friction(args.friction, rig_present));
-    if rig_present {
-        // The simulated rig's catheter has a pre-curved tip: the live
-        // balance is told, so its rest curvature is not read as a load.
-        pipeline = pipeline.with_tip_curve(sim::rig::plugin::SCENARIO_TIP);
+    // The simulated rig's catheter has a pre-curved tip: the live
+    // estimator is told, so its rest curvature is not read as a load.
+    let tip_curve = rig_present.then_some(sim::rig::plugin::SCENARIO_TIP);
+    if let Some(curve) = tip_curve {
+        pipeline = pipeline.with_tip_curve(curve);
     }
     // The port's pose when given; the rig's phantom port is not the
     // default (a fitted end bent by the tip point on the silhouette's cap,
@@ -402,6 +411,8 @@ async fn serve(
         None => None,
     };
     let vessel_model = vessels.as_ref().map(|(_, source)| source.clone());
+    // A session keeps the vessel model itself, so it can be re-analysed.
+    let vessel_spec = vessels.as_ref().map(|(tree, _)| tree.spec.clone());
     if let Some((tree, _)) = vessels {
         tracing::info!(vessels = tree.spec.vessels.len(), "vessel model");
         pipeline = pipeline.with_anatomy(estimators::estimate::anatomy::Anatomy::declared(
@@ -429,6 +440,8 @@ async fn serve(
             format!("simulated rig, scenario {}", args.rig.unwrap_or(DEFAULT_RIG_MODE).as_str())
         },
         "vessel_model": &vessel_model,
+        "vessels": &vessel_spec,
+        "tip_curve": &tip_curve,
         "friction_mu": live_friction(args.friction, rig_present),
         "force_limit_n": args.force_limit,
     });

@@ -12,13 +12,14 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 use subtle::ConstantTimeEq;
 
+pub mod analyses;
 pub mod sessions;
 
 /// The schema this build reads and writes.
-pub const SCHEMA_VERSION: i64 = 3;
+pub const SCHEMA_VERSION: i64 = 4;
 
 /// The migrations, the k-th bringing the schema from version k to k + 1.
-const MIGRATIONS: [&str; 3] = [
+const MIGRATIONS: [&str; 4] = [
     "
     CREATE TABLE tokens (
         name TEXT PRIMARY KEY,
@@ -62,6 +63,29 @@ const MIGRATIONS: [&str; 3] = [
     // interlock, the wrist sensor's rotation (JSON; NULL before schema 3).
     "
     ALTER TABLE frames ADD COLUMN devices TEXT;
+    ",
+    // Re-analyses of a session (`cathsense reanalyze`): a method and
+    // catheter over its recorded frames, written whole in one transaction.
+    "
+    CREATE TABLE analyses (
+        id INTEGER PRIMARY KEY,
+        session_id INTEGER NOT NULL REFERENCES sessions(id) ON DELETE CASCADE,
+        method TEXT NOT NULL,
+        catheter TEXT NOT NULL,
+        software_version TEXT NOT NULL,
+        created_unix_s REAL NOT NULL,
+        UNIQUE (session_id, method, catheter)
+    );
+    CREATE TABLE analysis_frames (
+        analysis_id INTEGER NOT NULL REFERENCES analyses(id) ON DELETE CASCADE,
+        t_s REAL NOT NULL,
+        estimate TEXT NOT NULL,
+        frame_insertion_force_n REAL,
+        rendered_insertion_force_n REAL NOT NULL,
+        rendered_uncertainty_n REAL NOT NULL,
+        rendered_state TEXT NOT NULL
+    );
+    CREATE INDEX analysis_frames_by_analysis ON analysis_frames (analysis_id, t_s);
     ",
 ];
 

@@ -182,6 +182,7 @@ impl Store {
             events,
             software_version,
             config: serde_json::from_str(&config).unwrap_or(serde_json::Value::Null),
+            analyses: self.analyses(id)?,
         }))
     }
 

@@ -67,7 +67,7 @@ use least_squares::{solve, stacked, NormalEquations};
 use nalgebra::{DMatrix, DVector, Matrix3, Rotation3, Vector3};
 use noise::{noise_covariance_mm2, position_samples, row_variance_mm2};
 use reference::{loaded_rod, Reference};
-use search::{bic_price, rest_onset, select, Start};
+use search::{bic_price, select, Start};
 
 /// Visible length per contact the search may add beyond `max_contacts`,
 /// mm: a catheter through the rig's phantom touches its walls every 35-70
@@ -290,7 +290,7 @@ pub fn estimate_with_port(
     // A pre-curved tip's onset (its rest moment is estimated with the loads
     // and carried into the rod). The stations from s_min are as dense, so
     // it spans two of theirs too.
-    let rest_from_s = rest_onset(shape, options, &from_port.balance);
+    let rest_from_s = from_port.balance.rest_onset(shape, options.tip_curve);
     let against_points = rest_from_s.is_none();
     // The balance runs from the port when the misfit is the points' (the
     // fit's least certain ends do not enter it) or a prior holds the port;

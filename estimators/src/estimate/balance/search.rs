@@ -95,38 +95,6 @@ pub(super) enum Start<'a> {
     Validate(&'a [f64]),
 }
 
-/// A pre-curved tip's rest moment EI u0 over its distal length, in an
-/// unknown plane: two free components (2 J rows; the fitted frame turns
-/// little along a planar curve). A curve over fewer than two stations
-/// bends nothing they see (its integrated columns vanish, and projecting
-/// their arbitrary direction out would remove signal): left out.
-pub(super) fn rest_columns(
-    shape: &Shape,
-    options: &BalanceOptions,
-    balance: &Balance,
-) -> Option<DMatrix<f64>> {
-    rest_onset(shape, options, balance).map(|from_s| {
-        DMatrix::from_fn(balance.rows(), 2, |r, c| {
-            let station = &balance.stations[r / 2];
-            f64::from(station.s >= from_s && r % 2 == c)
-        })
-    })
-}
-
-/// Where a pre-curved tip's rest curvature starts, in s, when it spans
-/// two or more of `balance`'s stations (see [`rest_columns`]).
-pub(super) fn rest_onset(
-    shape: &Shape,
-    options: &BalanceOptions,
-    balance: &Balance,
-) -> Option<f64> {
-    options.tip_curve.and_then(|curve| {
-        let from_s = 1.0 - curve.length_mm / shape.length_mm();
-        let on_curve = balance.stations.iter().filter(|st| st.s >= from_s).count();
-        (on_curve >= 2).then_some(from_s)
-    })
-}
-
 /// The BIC price of a contact in chi-square units: ln(observations) per
 /// parameter, two normal components (three coordinates per point).
 pub(super) fn bic_price(shape: &Shape) -> f64 {
@@ -565,7 +533,7 @@ pub(super) fn select(
     let s_from = balance.stations[0].s;
     let s_max = balance.stations[j - 1].s;
     let variance = row_variance_mm2(shape, j);
-    let rest = rest_columns(shape, options, balance);
+    let rest = balance.rest_columns(shape, options.tip_curve);
     let metric = PositionMetric::new(
         balance,
         shape.length_mm() * (s_max - s_from),

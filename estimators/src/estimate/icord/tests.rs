@@ -87,3 +87,51 @@ fn the_same_seed_gives_the_same_estimate_and_unloaded_shapes_give_near_zero() {
         e.insertion_force_n
     );
 }
+
+/// A pre-curved tip at rest, told: its rest curvature is projected out and
+/// icord reads no load, in any plane. Untold, it reads the curvature as a
+/// couple of loads at the tip whose friction adds (the rig's insertions at
+/// 50-100 mm read several newtons from it).
+#[test]
+fn a_pre_curved_tip_at_rest_is_no_load_when_told() {
+    let curve = crate::catheter::TipCurve {
+        length_mm: 30.0,
+        angle_deg: 60.0,
+    };
+    let kappa = curve.curvature_per_mm();
+    for plane_deg in [0.0f64, 70.0, 200.0] {
+        let normal = Vector3::new(
+            0.0,
+            plane_deg.to_radians().cos(),
+            plane_deg.to_radians().sin(),
+        );
+        let points: Vec<[f64; 3]> = (0..400)
+            .map(|j| {
+                let s = 80.0 * j as f64 / 399.0;
+                let p = if s <= 50.0 {
+                    Vector3::x() * s
+                } else {
+                    let phi = kappa * (s - 50.0);
+                    Vector3::x() * (50.0 + phi.sin() / kappa) + normal * ((1.0 - phi.cos()) / kappa)
+                };
+                [p.x, p.y, p.z]
+            })
+            .collect();
+        let shape = fit(&points, &FitOptions::default()).unwrap();
+        let mut options = IcordOptions::new(EI, 0.034);
+        let naive = estimate(&shape, &options);
+        options.tip_curve = Some(curve);
+        let told = estimate(&shape, &options);
+        assert!(
+            told.insertion_force_n < 0.03,
+            "plane {plane_deg} deg: {} N from the rest shape ({:?})",
+            told.insertion_force_n,
+            told.contacts
+        );
+        assert!(
+            naive.contacts.len() >= 2,
+            "plane {plane_deg} deg: the untold rest curvature needs loads ({:?})",
+            naive.contacts
+        );
+    }
+}
