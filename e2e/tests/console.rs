@@ -282,3 +282,75 @@ async fn a_server_with_tokens_is_entered_through_the_login_page() {
     let png = page.screenshot_png().await;
     std::fs::write(artifacts_dir().join("console_login.png"), &png).unwrap();
 }
+
+/// `cathsense report` on a recorded session: the page opens in Chromium
+/// with its metrics table and both plots drawn (screenshot as artifact).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_recorded_session_reports_to_a_page_whose_plots_render() {
+    let store = artifacts_dir().join("report.store.sqlite");
+    for suffix in ["", "-wal", "-shm"] {
+        let _ = std::fs::remove_file(format!("{}{suffix}", store.display()));
+    }
+    let store = store.display().to_string();
+    let server = Server::start("report", &["--store", &store]);
+    let started =
+        e2e::http::post_json(server.addr, "/api/v1/sessions", r#"{"name": "report run"}"#)
+            .await
+            .unwrap();
+    let id: serde_json::Value = serde_json::from_slice(&started.body).unwrap();
+    let id = id["id"].as_i64().unwrap().to_string();
+    tokio::time::sleep(Duration::from_millis(2500)).await;
+    let stop = e2e::http::post_json(server.addr, &format!("/api/v1/sessions/{id}/stop"), "")
+        .await
+        .unwrap();
+    assert_eq!(stop.status, 200);
+    let out = artifacts_dir().join("report");
+    let out_text = out.display().to_string();
+    let written = e2e::run_cathsense(&[
+        "report",
+        "--session",
+        &id,
+        "--store",
+        &store,
+        "--out",
+        &out_text,
+    ]);
+    e2e::assert_success(&written);
+    let browser = Browser::launch("report").await;
+    let page = browser.new_page().await;
+    page.navigate(&format!("file://{}", out.join("index.html").display()))
+        .await;
+    page.wait_for(
+        "document.querySelectorAll('svg').length === 2",
+        Duration::from_secs(10),
+    )
+    .await;
+    let drawn = page
+        .eval(
+            "[...document.querySelectorAll('figure svg')].map(s => { const r = s.getBoundingClientRect(); \
+             return [r.width, r.height, s.querySelectorAll('polyline, path, circle, rect').length]; })",
+        )
+        .await
+        .unwrap();
+    for plot in drawn.as_array().unwrap() {
+        let [w, h, marks] = [0, 1, 2].map(|k| plot[k].as_f64().unwrap());
+        assert!(
+            w > 300.0 && h > 200.0 && marks > 10.0,
+            "a plot drawn: {plot}"
+        );
+    }
+    let table = page
+        .eval("document.querySelector('#metrics').innerText")
+        .await
+        .unwrap();
+    let table = table.as_str().unwrap();
+    assert!(
+        table.contains("Mean absolute error MAE") && table.contains("N*s"),
+        "{table}"
+    );
+    std::fs::write(
+        artifacts_dir().join("report.png"),
+        page.screenshot_png().await,
+    )
+    .unwrap();
+}

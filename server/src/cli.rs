@@ -150,6 +150,11 @@ pub enum Command {
     /// original. `--session ID` (repeatable) or `--all`; sessions run in
     /// parallel; running it again finishes an interrupted run.
     Reanalyze(commands::reanalyze::ReanalyzeArgs),
+    /// A procedure as a page to keep: `--session ID` (from the store) or
+    /// `--run DIR` (a `simulate` run, estimated) to DIR/index.html with the
+    /// procedure metrics as the thesis's Table 4.4, the force over time and
+    /// the rendered force's phase portrait against what TorMag renders.
+    Report(commands::report::ReportArgs),
 }
 
 /// Parses the command line and runs the subcommand. Every failure is one
@@ -176,6 +181,7 @@ pub fn main() -> ExitCode {
         Command::Metrics(args) => commands::metrics::run(args),
         Command::Token(args) => commands::token::run(args),
         Command::Reanalyze(args) => commands::reanalyze::run(args),
+        Command::Report(args) => commands::report::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

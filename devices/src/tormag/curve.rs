@@ -108,6 +108,21 @@ impl TorqueCurve {
         x.max(f64::MIN_POSITIVE).powf(-1.0 / self.exponent)
     }
 
+    /// The forces on the catheter the brake can render, lowest and highest,
+    /// N (its torque range at the largest and smallest separation).
+    pub fn force_range_n(&self) -> (f64, f64) {
+        let (t_min, t_max) = self.torque_range_mnm();
+        (
+            self.force_for_torque_n(t_min),
+            self.force_for_torque_n(t_max),
+        )
+    }
+
+    /// Force on the catheter for a torque on the roller, N.
+    pub fn force_for_torque_n(&self, torque_mnm: f64) -> f64 {
+        2.0 * torque_mnm / self.roller_diameter_mm
+    }
+
     /// Torque on the roller for a force on the catheter, mNm (N*mm).
     pub fn torque_for_force_mnm(&self, force_n: f64) -> f64 {
         self.roller_diameter_mm * force_n / 2.0
@@ -117,7 +132,7 @@ impl TorqueCurve {
     pub fn plan(&self, force_n: f64) -> Plan {
         let torque = self.torque_for_force_mnm(force_n);
         let (t_min, t_max) = self.torque_range_mnm();
-        let to_force = |t: f64| 2.0 * t / self.roller_diameter_mm;
+        let to_force = |t: f64| self.force_for_torque_n(t);
         let (separation_mm, reason) = if torque < t_min {
             (
                 self.separation_max_mm,

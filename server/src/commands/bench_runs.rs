@@ -100,15 +100,8 @@ pub fn bench_run(dir: &Path, method: Method, no_vessels: bool) -> crate::error::
     };
     let mut estimator = FrameEstimator::new(&args)?;
     let (mut own, mut rendered, mut invalid) = (Vec::new(), Vec::new(), 0);
-    for (k, frame) in frames.iter().enumerate() {
+    for frame in &frames {
         let line = estimator.frame(frame);
-        eprint!(
-            "\rcathsense: {} {} frame {}/{}",
-            dir.display(),
-            method.as_str(),
-            k + 1,
-            frames.len()
-        );
         let Some(truth_n) = truth_at(frame.t_s) else {
             continue;
         };
@@ -120,7 +113,6 @@ pub fn bench_run(dir: &Path, method: Method, no_vessels: bool) -> crate::error::
             rendered.push((force_n - truth_n, Some(sigma_n)));
         }
     }
-    eprintln!();
     Ok(RunReport {
         run: dir.display().to_string(),
         scenario: run_json["scenario"].as_str().unwrap_or("?").to_string(),
@@ -234,16 +226,35 @@ pub fn run(
             "bench runs needs at least one --run DIR (a `cathsense simulate` output)".into(),
         );
     }
-    let mut reports = Vec::new();
+    // Every (run, method) in parallel across cores, reported in order.
+    let mut jobs = Vec::new();
     for dir in runs {
         for &method in methods {
-            reports.push(bench_run(dir, method, false)?);
+            jobs.push((dir, method, false));
             // Balance reads the vessel model: and without it.
             if matches!(method, Method::Balance) && dir.join("vessels.json").exists() {
-                reports.push(bench_run(dir, method, true)?);
+                jobs.push((dir, method, true));
             }
         }
     }
+    let bar = indicatif::ProgressBar::new(jobs.len() as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "bench runs {bar:30} {pos}/{len} estimated, {elapsed}",
+        )
+        .expect("a valid template"),
+    );
+    let reports: Vec<RunReport> = {
+        use rayon::prelude::*;
+        jobs.par_iter()
+            .map(|&(dir, method, no_vessels)| {
+                let report = bench_run(dir, method, no_vessels);
+                bar.inc(1);
+                report
+            })
+            .collect::<crate::error::Result<_>>()?
+    };
+    bar.finish_and_clear();
     if let Some(path) = markdown {
         std::fs::write(path, runs_markdown(&reports))
             .map_err(|e| format!("{}: cannot write: {e}", path.display()))?;

@@ -11,6 +11,7 @@ pub mod fit;
 pub mod metrics;
 pub mod micarp;
 pub mod reanalyze;
+pub mod report;
 pub mod serve;
 pub mod simulate;
 pub mod simulate_device;
