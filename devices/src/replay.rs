@@ -45,6 +45,7 @@ pub struct FrameReplay {
     loop_period_s: f64,
     shape_health: Arc<DeviceHealth>,
     reference_health: Option<Arc<DeviceHealth>>,
+    controls: ReplayControls,
 }
 
 impl FrameReplay {
@@ -117,6 +118,7 @@ impl FrameReplay {
             )
         });
         Ok(FrameReplay {
+            controls: ReplayControls::new(loop_period_s),
             frames: frames.into_iter().map(Arc::new).collect(),
             truth: truth.map(|(_, records)| records),
             loop_period_s,
@@ -141,49 +143,178 @@ impl FrameReplay {
             .collect()
     }
 
-    /// Delivers the frames at their timestamps into `out`, looping, until
-    /// every receiver is gone. Only the latest frame is kept: a slow consumer
-    /// drops frames, it never queues them.
+    /// A handle on the replay's speed, pause and seek, and its playhead.
+    pub fn controls(&self) -> ReplayControls {
+        self.controls.clone()
+    }
+
+    /// Delivers the frames at their timestamps into `out` (scaled by the
+    /// speed, paused, moved by a seek: [`ReplayControls`]), looping, until
+    /// every receiver is gone. Only the latest frame is kept: a slow
+    /// consumer drops frames, it never queues them.
     pub async fn run(self, out: watch::Sender<Option<Reading>>) {
         let t0 = self.frames[0].t_s;
-        let mut clock_start = Instant::now();
+        let offset = |k: usize| self.frames[k].t_s - t0;
+        let mut settings_rx = self.controls.settings.subscribe();
+        let mut settings = *settings_rx.borrow_and_update();
+        // The playhead: `base_s` into the pass at `clock`, advancing at the
+        // speed while playing (it goes negative by a pass at each loop, so
+        // the first frame of the next pass is due one period on).
+        let (mut base_s, mut clock) = (0.0, Instant::now());
+        let position = |base_s: f64, clock: Instant, settings: &PlaySettings| {
+            base_s
+                + f64::from(u8::from(settings.playing))
+                    * settings.speed
+                    * clock.elapsed().as_secs_f64()
+        };
         let mut frame_count = 0u64;
+        let mut k = 0;
         for health in self.health() {
             health.set_status(DeviceStatus::Connecting, "");
         }
-        for pass in 0u64.. {
-            for (k, frame) in self.frames.iter().enumerate() {
-                let offset_s = pass as f64 * self.loop_period_s + (frame.t_s - t0);
-                let mut deadline = clock_start + Duration::from_secs_f64(offset_s);
-                let now = Instant::now();
-                if now > deadline + MAX_LAG {
-                    tracing::warn!(
-                        lag_ms = (now - deadline).as_secs_f64() * 1e3,
-                        "replay fell behind its schedule; restarting its clock"
-                    );
-                    clock_start += now - deadline;
-                    deadline = now;
+        loop {
+            let far = Instant::now() + Duration::from_secs(3600);
+            let mut deadline = if settings.playing {
+                clock + Duration::from_secs_f64(((offset(k) - base_s) / settings.speed).max(0.0))
+            } else {
+                far
+            };
+            let now = Instant::now();
+            if settings.playing && now > deadline + MAX_LAG {
+                tracing::warn!(
+                    lag_ms = (now - deadline).as_secs_f64() * 1e3,
+                    "replay fell behind its schedule; restarting its clock"
+                );
+                (base_s, clock, deadline) = (offset(k), now, now);
+            }
+            tokio::select! {
+                _ = tokio::time::sleep_until(deadline.into()) => {
+                    frame_count += 1;
+                    let delivered_at = Instant::now();
+                    let reference = self.truth.as_ref().map(|records| records[k].clone());
+                    out.send_replace(Some(Reading {
+                        source_id: REPLAY_ID,
+                        frame: self.frames[k].clone(),
+                        reference,
+                        frame_count,
+                        delivered_at,
+                    }));
+                    self.controls.set_position(offset(k));
+                    self.shape_health.record_sample(delivered_at);
+                    if let Some(health) = &self.reference_health {
+                        health.record_sample(delivered_at);
+                    }
+                    k += 1;
+                    if k == self.frames.len() {
+                        k = 0;
+                        base_s -= self.loop_period_s;
+                    }
+                    if out.is_closed() {
+                        return;
+                    }
                 }
-                tokio::time::sleep_until(deadline.into()).await;
-                frame_count += 1;
-                let delivered_at = Instant::now();
-                let reference = self.truth.as_ref().map(|records| records[k].clone());
-                out.send_replace(Some(Reading {
-                    source_id: REPLAY_ID,
-                    frame: frame.clone(),
-                    reference,
-                    frame_count,
-                    delivered_at,
-                }));
-                self.shape_health.record_sample(delivered_at);
-                if let Some(health) = &self.reference_health {
-                    health.record_sample(delivered_at);
-                }
-                if out.is_closed() {
-                    return;
+                changed = settings_rx.changed() => {
+                    if changed.is_err() {
+                        return;
+                    }
+                    let next = *settings_rx.borrow_and_update();
+                    base_s = if next.seek_count != settings.seek_count {
+                        let to = next.seek_s.clamp(0.0, self.loop_period_s);
+                        k = (0..self.frames.len())
+                            .find(|&j| offset(j) >= to - 1e-9)
+                            .unwrap_or(0);
+                        self.controls.set_position(to);
+                        to
+                    } else {
+                        position(base_s, clock, &settings)
+                    };
+                    clock = Instant::now();
+                    settings = next;
+                    if out.is_closed() {
+                        return;
+                    }
                 }
             }
         }
+    }
+}
+
+/// How a replay plays: its speed and pause, and seeks (each a new count
+/// with its target).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlaySettings {
+    /// Recorded seconds per second, within [`SPEED_RANGE`].
+    pub speed: f64,
+    pub playing: bool,
+    pub seek_count: u64,
+    /// Where the latest seek moved the playhead, s from the first frame.
+    pub seek_s: f64,
+}
+
+/// The speeds a replay plays at, recorded seconds per second.
+pub const SPEED_RANGE: (f64, f64) = (0.1, 10.0);
+
+/// A handle on a replay: change its speed, pause it, seek; read its
+/// playhead.
+#[derive(Debug, Clone)]
+pub struct ReplayControls {
+    settings: Arc<watch::Sender<PlaySettings>>,
+    position_bits: Arc<std::sync::atomic::AtomicU64>,
+    /// One pass, s.
+    pub duration_s: f64,
+}
+
+impl ReplayControls {
+    fn new(duration_s: f64) -> ReplayControls {
+        ReplayControls {
+            settings: Arc::new(
+                watch::channel(PlaySettings {
+                    speed: 1.0,
+                    playing: true,
+                    seek_count: 0,
+                    seek_s: 0.0,
+                })
+                .0,
+            ),
+            position_bits: Arc::new(std::sync::atomic::AtomicU64::new(0f64.to_bits())),
+            duration_s,
+        }
+    }
+
+    pub fn settings(&self) -> PlaySettings {
+        *self.settings.borrow()
+    }
+
+    /// The newest frame shown, s from the first frame.
+    pub fn position_s(&self) -> f64 {
+        f64::from_bits(
+            self.position_bits
+                .load(std::sync::atomic::Ordering::Relaxed),
+        )
+    }
+
+    fn set_position(&self, s: f64) {
+        self.position_bits
+            .store(s.to_bits(), std::sync::atomic::Ordering::Relaxed);
+    }
+
+    /// Plays at `speed` (clamped to [`SPEED_RANGE`]).
+    pub fn set_speed(&self, speed: f64) {
+        let speed = speed.clamp(SPEED_RANGE.0, SPEED_RANGE.1);
+        self.settings.send_modify(|s| s.speed = speed);
+    }
+
+    pub fn set_playing(&self, playing: bool) {
+        self.settings.send_modify(|s| s.playing = playing);
+    }
+
+    /// Moves the playhead to `s` (clamped to the pass).
+    pub fn seek(&self, s: f64) {
+        let s = s.clamp(0.0, self.duration_s);
+        self.settings.send_modify(|p| {
+            p.seek_count += 1;
+            p.seek_s = s;
+        });
     }
 }
 
@@ -238,6 +369,46 @@ mod tests {
             shifted.unwrap_err().to_string(),
             "g:2: field `t`: 0.2 s does not match frame 2 of f at 0.1 s"
         );
+    }
+
+    /// Twice the speed delivers the frames in half the time; a pause
+    /// delivers nothing; a seek goes on from the frame at its target.
+    #[tokio::test]
+    async fn speed_pause_and_seek_move_the_playhead() {
+        let frames: Vec<Frame> = (0..50).map(|k| frame(k as f64 * 0.02)).collect();
+        let replay = FrameReplay::new("f", frames, None).unwrap();
+        let controls = replay.controls();
+        controls.set_speed(2.0);
+        let (tx, mut rx) = watch::channel(None);
+        let task = tokio::spawn(replay.run(tx));
+        let start = Instant::now();
+        let mut last = 0.0;
+        while last < 0.4 - 1e-9 {
+            rx.changed().await.unwrap();
+            last = rx.borrow_and_update().as_ref().unwrap().frame.t_s;
+        }
+        let elapsed = start.elapsed().as_secs_f64();
+        assert!(
+            (0.19..0.35).contains(&elapsed),
+            "0.4 s of frames took {elapsed} s at speed 2"
+        );
+        controls.set_playing(false);
+        tokio::time::sleep(Duration::from_millis(50)).await;
+        let paused_at = rx.borrow_and_update().as_ref().unwrap().frame_count;
+        tokio::time::sleep(Duration::from_millis(200)).await;
+        assert_eq!(
+            rx.borrow().as_ref().unwrap().frame_count,
+            paused_at,
+            "paused"
+        );
+        controls.seek(0.8);
+        controls.set_playing(true);
+        rx.changed().await.unwrap();
+        let t = rx.borrow_and_update().as_ref().unwrap().frame.t_s;
+        assert!((t - 0.8).abs() < 1e-9, "after the seek: frame at {t} s");
+        assert!((controls.position_s() - 0.8).abs() < 0.05);
+        drop(rx);
+        task.await.unwrap();
     }
 
     #[test]

@@ -99,7 +99,7 @@ impl Server {
         // serve's own default).
         let source: &[&str] = if extra
             .iter()
-            .any(|a| ["--frames", "--stereo", "--rig"].contains(a))
+            .any(|a| ["--frames", "--stereo", "--rig", "--replay"].contains(a))
         {
             &[]
         } else {

@@ -40,6 +40,13 @@ async fn console_goes_live_and_updates_without_errors() {
         Duration::from_secs(15),
     )
     .await;
+    // The frames are a file's, replayed: the header says so.
+    page.wait_for(
+        "(document.querySelector('#replay-badge')?.textContent || '').startsWith('replay ') && \
+         (document.querySelector('#replay-badge')?.title || '').includes('sample-insertion.frames.jsonl')",
+        Duration::from_secs(5),
+    )
+    .await;
 
     // The 3D view redraws with new snapshots: its sequence number and pixels change.
     let seq_1 = page.eval(CANVAS_SEQ).await.unwrap().as_f64().unwrap();

@@ -368,3 +368,103 @@ async fn a_recorded_session_is_reanalysed_with_another_method() {
     assert_eq!(unknown.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&unknown.stdout).contains("no session 999"));
 }
+
+/// `serve --replay SESSION` streams a recorded session as if live: the
+/// recorded frames at their recorded times with the recorded reference,
+/// `replay` in every snapshot; speed, pause and seek over REST, checked
+/// field by field.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_recorded_session_replays_as_if_live_with_speed_and_seek() {
+    let store = e2e::artifacts_dir().join("sessions-replay.store.sqlite");
+    for suffix in ["", "-wal", "-shm"] {
+        let _ = std::fs::remove_file(format!("{}{suffix}", store.display()));
+    }
+    let store = store.display().to_string();
+    let live = Server::start("sessions-replay-record", &["--store", &store]);
+    let started = http::post_json(live.addr, "/api/v1/sessions", r#"{"name": "to replay"}"#)
+        .await
+        .unwrap();
+    let id = json(&started)["id"].as_i64().unwrap();
+    tokio::time::sleep(Duration::from_millis(3000)).await;
+    http::post_json(live.addr, &format!("/api/v1/sessions/{id}/stop"), "")
+        .await
+        .unwrap();
+    // The harness's server replays the sample frames file: a replay too.
+    let file = json(&http::get(live.addr, protocol::REPLAY_PATH).await.unwrap());
+    assert_eq!(file["session_id"], serde_json::Value::Null, "{file}");
+    assert!(
+        file["source"].as_str().unwrap().ends_with(".frames.jsonl"),
+        "{file}"
+    );
+    let recorded = http::get(live.addr, &format!("/api/v1/sessions/{id}/export"))
+        .await
+        .unwrap();
+    let recorded: Vec<serde_json::Value> = recorded
+        .text()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    drop(live);
+
+    let id_text = id.to_string();
+    let server = Server::start(
+        "sessions-replay",
+        &["--store", &store, "--replay", &id_text],
+    );
+    let snapshots = e2e::newest_in_stream(&server, Duration::from_secs(2), |s| Some(vec![s]))
+        .await
+        .expect("snapshots");
+    let snapshot = &snapshots[0];
+    let replay = snapshot.replay.as_ref().expect("a replay says so");
+    assert_eq!(replay.session_id, Some(id));
+    assert!(replay.source.contains("to replay"), "{replay:?}");
+    // The frame shown is a recorded one: its time and points as recorded.
+    let shape = snapshot.shape.as_ref().expect("a shape");
+    let frame = recorded
+        .iter()
+        .find(|r| (r["t_s"].as_f64().unwrap() - shape.frame_time_s).abs() < 1e-9)
+        .unwrap_or_else(|| panic!("frame at {} s is not a recorded one", shape.frame_time_s));
+    let first = &frame["points_mm"][0];
+    for axis in 0..3 {
+        assert!((first[axis].as_f64().unwrap() - shape.centerline_mm[0][axis]).abs() < 1e-9);
+    }
+    assert!(
+        snapshot.forces.iter().any(|s| s.id == "reference"),
+        "the recorded reference is the reference"
+    );
+    // Speed: 2 recorded seconds a second.
+    let put = |body: &'static str| http::request(server.addr, "PUT", protocol::REPLAY_PATH, body);
+    let before = json(&http::get(server.addr, protocol::REPLAY_PATH).await.unwrap());
+    let answer = put(r#"{"speed": 2.0, "position_s": 0.0}"#).await.unwrap();
+    assert_eq!(answer.status, 200, "{}", answer.text());
+    tokio::time::sleep(Duration::from_millis(1000)).await;
+    let after = json(&http::get(server.addr, protocol::REPLAY_PATH).await.unwrap());
+    let advanced = after["position_s"].as_f64().unwrap();
+    let duration = after["duration_s"].as_f64().unwrap();
+    assert!(duration > 2.5, "{after}");
+    assert!(
+        (1.6..2.4).contains(&advanced),
+        "seek to 0 then 1 s at speed 2 reached {advanced} s ({before} -> {after})"
+    );
+    // Pause holds the playhead.
+    put(r#"{"playing": false}"#).await.unwrap();
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    let held =
+        json(&http::get(server.addr, protocol::REPLAY_PATH).await.unwrap())["position_s"].as_f64();
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let still =
+        json(&http::get(server.addr, protocol::REPLAY_PATH).await.unwrap())["position_s"].as_f64();
+    assert_eq!(held, still, "paused");
+    let fast = put(r#"{"speed": 50}"#).await.unwrap();
+    assert_eq!(
+        (fast.status, json(&fast)["field"].as_str()),
+        (422, Some("speed"))
+    );
+    let far = put(r#"{"position_s": 1e9}"#).await.unwrap();
+    assert_eq!(
+        (far.status, json(&far)["field"].as_str()),
+        (422, Some("position_s"))
+    );
+    let unknown = put(r#"{"rate": 2}"#).await.unwrap();
+    assert_eq!(unknown.status, 400);
+}

@@ -63,9 +63,21 @@ fn LinkBadge(connection: Connection) -> impl IntoView {
     let state = connection.state;
     let rate = connection.rate_hz;
     let snapshot = connection.snapshot;
+    // Not live: a recorded session or a frames file, replayed.
+    let replay = move || snapshot.with(|s| s.as_ref().and_then(|s| s.replay.clone()));
     view! {
         <span id="conn-state" class=move || format!("badge link-{}", state.get().css()) data-state=move || state.get().css()>
             {move || state.get().label()}
+        </span>
+        <span id="replay-badge" class="badge replay" class:absent=move || replay().is_none()
+            title=move || replay().map(|r| format!("replaying {}", r.source)).unwrap_or_default()>
+            {move || replay().map(|r| format!(
+                "replay {:.1} / {:.1} s · ×{:.1}{}",
+                r.position_s,
+                r.duration_s,
+                r.speed,
+                if r.playing { "" } else { " · paused" }
+            )).unwrap_or_default()}
         </span>
         <span class="link-stats" id="link-stats">
             {move || match state.get() {

@@ -71,6 +71,40 @@ pub struct Snapshot {
     /// not the newest frame's estimate when it is not.
     #[serde(default)]
     pub estimate_status: Option<EstimateStatus>,
+    /// Set when the frames are a replay (a recorded session or a frames
+    /// file), not live: where it is and how it plays.
+    #[serde(default)]
+    pub replay: Option<ReplayState>,
+}
+
+/// Path of the replay's controls: `GET` its state, `PUT` a [`ReplayUpdate`].
+pub const REPLAY_PATH: &str = "/api/v1/replay";
+
+/// A replay's state: what it replays, its playhead and how it plays.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct ReplayState {
+    /// What is replayed (`session 3: name`, or the frames file).
+    pub source: String,
+    /// The recorded session replayed, if it is one.
+    pub session_id: Option<i64>,
+    /// The newest frame shown, s from the first; one pass lasts `duration_s`.
+    pub position_s: f64,
+    pub duration_s: f64,
+    /// Recorded seconds per second.
+    pub speed: f64,
+    pub playing: bool,
+}
+
+/// Body of `PUT /api/v1/replay` (unknown fields refused): speed in
+/// [0.1, 10], a seek to `position_s` within [0, duration_s], play or pause.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(deny_unknown_fields)]
+pub struct ReplayUpdate {
+    pub speed: Option<f64>,
+    pub position_s: Option<f64>,
+    pub playing: Option<bool>,
 }
 
 /// The rendered force's state: `tracking` the estimates, `held` at the last
@@ -573,6 +607,14 @@ mod tests {
                 insertion_force_n: 0.4,
                 uncertainty_n: 0.05,
                 frame_insertion_force_n: None,
+            }),
+            replay: Some(ReplayState {
+                source: "session 3: bench run".into(),
+                session_id: Some(3),
+                position_s: 12.5,
+                duration_s: 40.0,
+                speed: 2.0,
+                playing: true,
             }),
         };
         let json = serde_json::to_string(&snapshot).unwrap();

@@ -52,6 +52,8 @@ pub struct AppState {
     pub haptics: Option<Arc<watch::Sender<HapticsSettings>>>,
     /// The robot targets' rate limit ([`TARGETS_PER_S`]).
     pub target_budget: Arc<Mutex<TokenBucket>>,
+    /// The replay the frames come from, when they are not live.
+    pub replay: Option<crate::pipeline::Replay>,
 }
 
 /// Robot targets accepted per second, sustained (a burst of as many).
@@ -137,6 +139,7 @@ fn api() -> (Router<AppState>, utoipa::openapi::OpenApi) {
         .routes(routes!(sessions_api::event))
         .routes(routes!(sessions_api::metrics))
         .routes(routes!(sessions_api::export))
+        .routes(routes!(replay_get, replay_put))
         .routes(routes!(login))
         .routes(routes!(logout))
         .split_for_parts()
@@ -257,6 +260,75 @@ async fn authorize(
         tracing::info!("{} {} by {by}", request.method(), request.uri().path());
     }
     next.run(request).await
+}
+
+/// The replay's state: what it replays, where, how fast.
+#[utoipa::path(get, path = "/api/v1/replay", tag = "replay",
+    responses(
+        (status = 200, description = "the replay", body = protocol::ReplayState),
+        (status = 409, description = "the frames are live, not a replay", body = ApiError)))]
+async fn replay_get(State(state): State<AppState>) -> Response {
+    match &state.replay {
+        Some(replay) => Json(replay.state()).into_response(),
+        None => not_replaying(),
+    }
+}
+
+fn not_replaying() -> Response {
+    api_error(
+        StatusCode::CONFLICT,
+        "the frames are live, not a replay (`serve --replay SESSION` or `--frames FILE`)",
+        None,
+    )
+}
+
+/// Changes how the replay plays: its speed, a seek, play or pause.
+#[utoipa::path(put, path = "/api/v1/replay", tag = "replay",
+    request_body = protocol::ReplayUpdate,
+    responses(
+        (status = 200, description = "the replay now", body = protocol::ReplayState),
+        (status = 400, description = "malformed body or an unknown field", body = ApiError),
+        (status = 409, description = "the frames are live, not a replay", body = ApiError),
+        (status = 422, description = "a speed outside [0.1, 10] or a position outside the replay", body = ApiError)))]
+async fn replay_put(State(state): State<AppState>, body: axum::body::Bytes) -> Response {
+    let Some(replay) = &state.replay else {
+        return not_replaying();
+    };
+    let update: protocol::ReplayUpdate =
+        match parse_body(&body, "{\"speed\"?, \"position_s\"?, \"playing\"?}") {
+            Ok(u) => u,
+            Err(response) => return response,
+        };
+    let (lo, hi) = devices::replay::SPEED_RANGE;
+    if let Some(speed) = update.speed {
+        if !(speed.is_finite() && (lo..=hi).contains(&speed)) {
+            return api_error(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                format!("speed: {speed} is outside [{lo}, {hi}] recorded s per s"),
+                Some("speed"),
+            );
+        }
+    }
+    let duration = replay.controls.duration_s;
+    if let Some(at) = update.position_s {
+        if !(at.is_finite() && (0.0..=duration).contains(&at)) {
+            return api_error(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                format!("position_s: {at} s is outside the replay's [0, {duration:.3}] s"),
+                Some("position_s"),
+            );
+        }
+    }
+    if let Some(speed) = update.speed {
+        replay.controls.set_speed(speed);
+    }
+    if let Some(at) = update.position_s {
+        replay.controls.seek(at);
+    }
+    if let Some(playing) = update.playing {
+        replay.controls.set_playing(playing);
+    }
+    Json(replay.state()).into_response()
 }
 
 /// The console's login: checks the token and sets it as an HttpOnly,
@@ -951,6 +1023,7 @@ mod tests {
             estimator: None,
             haptics: None,
             target_budget: Arc::new(Mutex::new(TokenBucket::new(TARGETS_PER_S))),
+            replay: None,
         }
     }
 

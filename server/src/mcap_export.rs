@@ -401,6 +401,7 @@ mod tests {
             rendered_uncertainty_n: 0.05,
             rendered_state: "tracking".into(),
             reference_insertion_force_n: Some(force + 0.01),
+            reference_axial_force_n: Some(0.5 * force),
             devices: Some(r#"{"robot":{"insertion_mm":30.0}}"#.into()),
         }
     }

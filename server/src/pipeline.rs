@@ -176,6 +176,31 @@ pub struct Pipeline {
     settings: Option<watch::Receiver<protocol::EstimatorSettings>>,
     /// The vessel model while the API has it switched off.
     parked_anatomy: Option<estimators::estimate::anatomy::Anatomy>,
+    /// The replay the frames come from, when they are not live.
+    replay: Option<Replay>,
+}
+
+/// A replay's controls with what it replays, shown in every snapshot and
+/// driven by `GET|PUT /api/v1/replay`.
+#[derive(Debug, Clone)]
+pub struct Replay {
+    pub controls: devices::replay::ReplayControls,
+    pub source: String,
+    pub session_id: Option<i64>,
+}
+
+impl Replay {
+    pub fn state(&self) -> protocol::ReplayState {
+        let settings = self.controls.settings();
+        protocol::ReplayState {
+            source: self.source.clone(),
+            session_id: self.session_id,
+            position_s: self.controls.position_s(),
+            duration_s: self.controls.duration_s,
+            speed: settings.speed,
+            playing: settings.playing,
+        }
+    }
 }
 
 /// What the haptic devices and the interlock act on after each frame: the
@@ -244,7 +269,14 @@ impl Pipeline {
             recorder: None,
             settings: None,
             parked_anatomy: None,
+            replay: None,
         }
+    }
+
+    /// The frames are `replay`'s: every snapshot says so.
+    pub fn with_replay(mut self, replay: Replay) -> Pipeline {
+        self.replay = Some(replay);
+        self
     }
 
     /// Estimates with `estimator` instead of balance (its series is named
@@ -430,7 +462,7 @@ impl Pipeline {
             fit,
             fit_error,
         });
-        let mut reference_n = None;
+        let mut reference_n: Option<(f64, f64)> = None;
         if let Some((label, rx)) = &self.external_reference {
             // The sensor's newest reading, if it is fresh: time-aligned with
             // this frame to within the sensor's sample interval.
@@ -439,7 +471,7 @@ impl Pipeline {
                 reading.filter(|r| r.received_at.elapsed() < EXTERNAL_REFERENCE_MAX_AGE)
             {
                 self.reference.label = label;
-                reference_n = Some(r.force_n.norm());
+                reference_n = Some((r.force_n.norm(), r.force_n.z));
                 self.reference.push(ForceSample {
                     t_s,
                     insertion_force_n: r.force_n.norm(),
@@ -448,7 +480,7 @@ impl Pipeline {
                 });
             }
         } else if let Some(truth) = &reading.reference {
-            reference_n = Some(truth.insertion_force_n);
+            reference_n = Some((truth.insertion_force_n, truth.axial_force_n));
             self.reference.label = if reading.source_id == sim::rig::plugin::RIG_CAMERAS_ID {
                 "reference sensor (simulated Mini40 under the phantom)"
             } else {
@@ -480,7 +512,8 @@ impl Pipeline {
                 rendered_axial_force_n: safe.axial_force_n,
                 rendered_uncertainty_n: safe.sigma_n,
                 rendered_state: safe.state.as_str().to_string(),
-                reference_insertion_force_n: reference_n,
+                reference_insertion_force_n: reference_n.map(|r| r.0),
+                reference_axial_force_n: reference_n.map(|r| r.1),
                 devices,
             });
         }
@@ -576,6 +609,7 @@ impl Pipeline {
                 }),
             robot: self.robot.as_ref().and_then(robot_snapshot),
             estimate_status: self.estimates.borrow().as_ref().map(LiveEstimate::to_wire),
+            replay: self.replay.as_ref().map(Replay::state),
         }
     }
 

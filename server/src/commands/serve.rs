@@ -67,6 +67,12 @@ pub struct ServeArgs {
     /// data/sample-insertion.frames.jsonl).
     #[arg(long, value_name = "FILE", conflicts_with = "rig")]
     pub frames: Option<PathBuf>,
+    /// A recorded session of the store to stream as if live: its frames at
+    /// their recorded times through the live pipeline, its reference sensor
+    /// as the reference; speed, pause and seek over `PUT /api/v1/replay`;
+    /// every snapshot carries `replay`.
+    #[arg(long, value_name = "SESSION", conflicts_with_all = ["frames", "rig", "stereo", "truth", "no_truth"])]
+    pub replay: Option<i64>,
 
     /// Scenario of the simulated rig, the default shape source: lsa, bca or
     /// aa, repeated with a new seed after each arrival; or interactive, where
@@ -189,7 +195,7 @@ const SEND_BUFFER_BYTES: usize = 64 * 1024;
 pub fn run(args: ServeArgs) -> crate::error::Result<()> {
     limit_malloc_arenas();
     let catheter = crate::inputs::load_catheter(&catheter_spec(&args))?;
-    let on_rig = args.frames.is_none() && args.stereo.is_none();
+    let on_rig = args.frames.is_none() && args.stereo.is_none() && args.replay.is_none();
     if args.robot.is_some() && on_rig {
         return Err(
             "--robot drives a robot of its own, with --frames or --stereo; the simulated rig has its own robot"
@@ -205,7 +211,7 @@ pub fn run(args: ServeArgs) -> crate::error::Result<()> {
     }
     // Who may call the API is settled before any device starts.
     let store = open_store(&args)?;
-    let (sensor, rig) = shape_sensor(&args, &catheter)?;
+    let (sensor, rig, replay) = shape_sensor(&args, &catheter, &store.0)?;
     if !args.static_dir.join("index.html").is_file() {
         return Err(format!(
             "{}: no index.html: is --static-dir the repository's static/ folder?",
@@ -223,7 +229,7 @@ pub fn run(args: ServeArgs) -> crate::error::Result<()> {
         .enable_all()
         .build()
         .map_err(|e| format!("cannot start the async runtime: {e}"))?;
-    runtime.block_on(serve(args, catheter, sensor, rig, store))
+    runtime.block_on(serve(args, catheter, (sensor, rig, replay), store))
 }
 
 /// glibc gives each allocating thread an arena of its own, up to eight per
@@ -266,17 +272,26 @@ const DEFAULT_RIG_MODE: RigMode = RigMode::Aa;
 /// The shape source: the stereo plugin with `--stereo`, the frames replay
 /// with `--frames` (its ground truth as the reference force sensor), else
 /// the simulated rig.
-/// The shape sensor, and the rig's catheter rotation when it is the rig.
+/// The shape sensor, the rig's catheter rotation when it is the rig, and
+/// the replay's controls when it replays.
 type ShapeSource = (
     Box<dyn ShapeSensor>,
     Option<(SharedRotation, RobotControls)>,
+    Option<crate::pipeline::Replay>,
 );
 
-fn shape_sensor(args: &ServeArgs, catheter: &Catheter) -> Result<ShapeSource, String> {
+fn shape_sensor(
+    args: &ServeArgs,
+    catheter: &Catheter,
+    store: &crate::store::Store,
+) -> Result<ShapeSource, String> {
+    if let Some(id) = args.replay {
+        return session_replay(store, id);
+    }
     if let Some(config) = &args.stereo {
         let plugin = StereoPlugin::load(config)?;
         tracing::info!("stereo shape sensor from {}", config.display());
-        return Ok((Box::new(plugin), None));
+        return Ok((Box::new(plugin), None, None));
     }
     let Some(frames) = &args.frames else {
         let scenario = args.rig.unwrap_or(DEFAULT_RIG_MODE).as_str();
@@ -287,7 +302,7 @@ fn shape_sensor(args: &ServeArgs, catheter: &Catheter) -> Result<ShapeSource, St
         tracing::info!(scenario, "simulated rig");
         let plugin = RigPlugin::new(settings);
         let handles = (plugin.rotation(), plugin.controls());
-        return Ok((Box::new(plugin), Some(handles)));
+        return Ok((Box::new(plugin), Some(handles), None));
     };
     let truth = truth_path(args, frames);
     let replay = FrameReplay::load(frames, truth.as_deref()).map_err(|e| e.to_string())?;
@@ -298,7 +313,67 @@ fn shape_sensor(args: &ServeArgs, catheter: &Catheter) -> Result<ShapeSource, St
         "replaying {}",
         frames.display()
     );
-    Ok((Box::new(replay), None))
+    let controls = crate::pipeline::Replay {
+        controls: replay.controls(),
+        source: frames.display().to_string(),
+        session_id: None,
+    };
+    Ok((Box::new(replay), None, Some(controls)))
+}
+
+/// Recorded session `id` as a replay: its frames at their recorded times,
+/// its reference sensor's forces as the reference when every frame has one.
+fn session_replay(store: &crate::store::Store, id: i64) -> Result<ShapeSource, String> {
+    let detail = store
+        .session(id)
+        .map_err(|e| e.to_string())?
+        .ok_or(format!(
+            "--replay {id}: no session {id} in {}",
+            store.path().display()
+        ))?;
+    let rows = store.frames(id).map_err(|e| e.to_string())?;
+    if rows.is_empty() {
+        return Err(format!("--replay {id}: session {id} recorded no frames"));
+    }
+    let mut frames = Vec::with_capacity(rows.len());
+    for row in &rows {
+        let points_mm = serde_json::from_str(&row.points_mm)
+            .map_err(|e| format!("--replay {id}: frame at {} s: points: {e}", row.t_s))?;
+        frames.push(devices::input::Frame {
+            t_s: row.t_s,
+            points_mm,
+            inserted_length_mm: row.inserted_length_mm,
+            tip_moment_nmm: None,
+        });
+    }
+    let truth: Option<Vec<devices::input::TruthRecord>> = rows
+        .iter()
+        .map(|r| {
+            let insertion = r.reference_insertion_force_n?;
+            // Sessions before schema 5 kept no axial component.
+            let axial = r.reference_axial_force_n.unwrap_or(0.0);
+            Some(devices::input::TruthRecord {
+                t_s: r.t_s,
+                insertion_force_n: insertion,
+                base_force_n: [insertion, 0.0, 0.0],
+                axial_force_n: axial,
+            })
+        })
+        .collect();
+    let source = format!("session {id}: {}", detail.info.name);
+    let replay = FrameReplay::new(
+        &source,
+        frames,
+        truth.map(|t| (format!("{source} reference"), t)),
+    )
+    .map_err(|e| e.to_string())?;
+    tracing::info!(frames = rows.len(), "replaying {source}");
+    let controls = crate::pipeline::Replay {
+        controls: replay.controls(),
+        source,
+        session_id: Some(id),
+    };
+    Ok((Box::new(replay), None, Some(controls)))
 }
 
 /// `--truth`, or NAME.truth.jsonl beside NAME.frames.jsonl unless `--no-truth`.
@@ -329,8 +404,7 @@ fn live_friction(given: Option<f64>, rig_present: bool) -> f64 {
 async fn serve(
     args: ServeArgs,
     catheter: Catheter,
-    sensor: Box<dyn ShapeSensor>,
-    rig: Option<(SharedRotation, RobotControls)>,
+    (sensor, rig, replay): ShapeSource,
     (store, has_tokens): (crate::store::Store, bool),
 ) -> crate::error::Result<()> {
     let started = Instant::now();
@@ -387,6 +461,9 @@ async fn serve(
     let mut pipeline = Pipeline::new(started, info.clone(), devices.clone())
         .with_estimator(args.estimator)
         .with_friction(live_friction(args.friction, rig_present));
+    if let Some(replay) = &replay {
+        pipeline = pipeline.with_replay(replay.clone());
+    }
     // The simulated rig's catheter has a pre-curved tip: the live
     // estimator is told, so its rest curvature is not read as a load.
     let tip_curve = rig_present.then_some(sim::rig::plugin::SCENARIO_TIP);
@@ -477,6 +554,7 @@ async fn serve(
         target_budget: Arc::new(std::sync::Mutex::new(app::TokenBucket::new(
             app::TARGETS_PER_S,
         ))),
+        replay,
     };
     let app = app::router(state, &args.static_dir);
     // The one line on stdout: tests and scripts read the chosen port here.

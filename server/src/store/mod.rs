@@ -16,10 +16,10 @@ pub mod analyses;
 pub mod sessions;
 
 /// The schema this build reads and writes.
-pub const SCHEMA_VERSION: i64 = 4;
+pub const SCHEMA_VERSION: i64 = 5;
 
 /// The migrations, the k-th bringing the schema from version k to k + 1.
-const MIGRATIONS: [&str; 4] = [
+const MIGRATIONS: [&str; 5] = [
     "
     CREATE TABLE tokens (
         name TEXT PRIMARY KEY,
@@ -86,6 +86,11 @@ const MIGRATIONS: [&str; 4] = [
         rendered_state TEXT NOT NULL
     );
     CREATE INDEX analysis_frames_by_analysis ON analysis_frames (analysis_id, t_s);
+    ",
+    // The reference sensor's axial component beside its insertion force
+    // (a replayed session shows both; NULL before schema 5).
+    "
+    ALTER TABLE frames ADD COLUMN reference_axial_force_n REAL;
     ",
 ];
 

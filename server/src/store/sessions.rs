@@ -22,8 +22,10 @@ pub struct FrameRow {
     pub rendered_axial_force_n: f64,
     pub rendered_uncertainty_n: f64,
     pub rendered_state: String,
-    /// The reference sensor's insertion force, N, when there is one.
+    /// The reference sensor's insertion force and axial component, N, when
+    /// there is one (the axial from schema 5).
     pub reference_insertion_force_n: Option<f64>,
+    pub reference_axial_force_n: Option<f64>,
     /// The devices beside the frame (robot, wrist), as JSON, if any.
     pub devices: Option<String>,
 }
@@ -213,8 +215,8 @@ impl Store {
                     "INSERT INTO frames (session_id, t_s, frame_t_s, points_mm, inserted_length_mm,
                         estimate, frame_insertion_force_n, rendered_insertion_force_n,
                         rendered_axial_force_n, rendered_uncertainty_n, rendered_state,
-                        reference_insertion_force_n, devices)
-                     VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13)",
+                        reference_insertion_force_n, devices, reference_axial_force_n)
+                     VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14)",
                 )
                 .map_err(fail)?;
             for r in rows {
@@ -233,6 +235,7 @@ impl Store {
                         r.rendered_state,
                         r.reference_insertion_force_n,
                         r.devices,
+                        r.reference_axial_force_n,
                     ])
                     .map_err(fail)?;
             }
@@ -247,7 +250,8 @@ impl Store {
             .prepare(
                 "SELECT t_s, frame_t_s, points_mm, inserted_length_mm, estimate,
                     frame_insertion_force_n, rendered_insertion_force_n, rendered_axial_force_n,
-                    rendered_uncertainty_n, rendered_state, reference_insertion_force_n, devices
+                    rendered_uncertainty_n, rendered_state, reference_insertion_force_n, devices,
+                    reference_axial_force_n
                  FROM frames WHERE session_id = ?1 ORDER BY t_s",
             )
             .map_err(|e| self.failed(e))?;
@@ -266,6 +270,7 @@ impl Store {
                     rendered_state: row.get(9)?,
                     reference_insertion_force_n: row.get(10)?,
                     devices: row.get(11)?,
+                    reference_axial_force_n: row.get(12)?,
                 })
             })
             .map_err(|e| self.failed(e))?;
