@@ -34,6 +34,9 @@ pub enum BenchTarget {
     /// `serve` on a rig scenario for `--minutes` under load (websocket
     /// clients, REST, a session recording); fails if its memory grows.
     Soak,
+    /// `serve` on a rig scenario for `--seconds`: the force rendered in the
+    /// hand, as the stream shows it, against the rig's reference sensor.
+    Live,
 }
 
 #[derive(Debug, Clone, Args)]
@@ -85,9 +88,12 @@ pub struct BenchArgs {
     /// `bench soak`: how long, minutes.
     #[arg(long, default_value_t = 10.0, value_name = "MIN")]
     pub minutes: f64,
-    /// `bench soak`: the rig scenario `serve` runs.
+    /// `bench soak` and `bench live`: the rig scenario `serve` runs.
     #[arg(long, default_value = "aa", value_name = "NAME")]
     pub scenario: String,
+    /// `bench live`: how long to read the stream, s (after 3 s to settle).
+    #[arg(long, default_value_t = 60.0, value_name = "S")]
+    pub seconds: f64,
     /// `bench soak`: websocket clients reading at full rate.
     #[arg(long, default_value_t = 20, value_name = "N")]
     pub clients: usize,
@@ -352,6 +358,14 @@ pub fn run(args: BenchArgs) -> crate::error::Result<()> {
             clients: args.clients,
         };
         return super::bench_soak::run(options, args.json, args.markdown.as_deref());
+    }
+    if args.target == BenchTarget::Live {
+        return super::bench_live::run(
+            &args.scenario,
+            args.seconds,
+            args.json,
+            args.markdown.as_deref(),
+        );
     }
     if args.target == BenchTarget::Runs {
         return super::bench_runs::run(

@@ -98,9 +98,9 @@ fn slope(points: &[(f64, f64)]) -> f64 {
 }
 
 /// `serve` as a child process, killed on drop, its log beside its store.
-struct Served {
+pub(super) struct Served {
     child: Child,
-    addr: SocketAddr,
+    pub addr: SocketAddr,
 }
 
 impl Drop for Served {
@@ -110,7 +110,9 @@ impl Drop for Served {
     }
 }
 
-fn start_serve(scenario: &str, dir: &Path) -> Result<Served, String> {
+/// Starts `serve --rig SCENARIO` with a store and catheter library in `dir`
+/// and waits for its address.
+pub(super) fn start_serve(scenario: &str, dir: &Path) -> Result<Served, String> {
     let exe = std::env::current_exe().map_err(|e| format!("cannot find cathsense: {e}"))?;
     let log_path = dir.join("serve.log");
     let log = std::fs::File::create(&log_path)
@@ -325,20 +327,25 @@ fn report_markdown(r: &SoakReport) -> String {
     )
 }
 
+/// `--scenario` names a rig scenario.
+pub(super) fn check_scenario(scenario: &str) -> Result<(), String> {
+    if sim::rig::scenario::SCENARIOS.contains(&scenario) {
+        Ok(())
+    } else {
+        Err(format!(
+            "--scenario must be one of {}, got {scenario:?}",
+            sim::rig::scenario::SCENARIOS.join(", "),
+        ))
+    }
+}
+
 /// `bench soak`: runs, prints (table or JSON), writes the Markdown if
 /// asked, and fails when memory grew.
 pub fn run(options: SoakOptions, json: bool, markdown: Option<&Path>) -> crate::error::Result<()> {
     if !(options.minutes > 0.0 && options.minutes <= 24.0 * 60.0) {
         return Err(format!("--minutes must be in (0, 1440], got {}", options.minutes).into());
     }
-    if !sim::rig::scenario::SCENARIOS.contains(&options.scenario.as_str()) {
-        return Err(format!(
-            "--scenario must be one of {}, got {:?}",
-            sim::rig::scenario::SCENARIOS.join(", "),
-            options.scenario
-        )
-        .into());
-    }
+    check_scenario(&options.scenario)?;
     if options.clients == 0 || options.clients > 200 {
         return Err(format!("--clients must be in 1..=200, got {}", options.clients).into());
     }

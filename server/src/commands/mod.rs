@@ -2,6 +2,7 @@
 //! run.
 
 pub mod bench;
+pub mod bench_live;
 pub mod bench_runs;
 pub mod bench_soak;
 pub mod calibrate;

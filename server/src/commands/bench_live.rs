@@ -1,0 +1,190 @@
+//! `cathsense bench live`: what the default console shows, measured as a
+//! user would: `serve` on a rig scenario for a while, its websocket stream
+//! read, and the force rendered in the hand set against the rig's reference
+//! sensor frame by frame: MAE, p95, the largest error, and how often the
+//! hand felt more than 0.5 N above the reference (a spike).
+
+use super::bench_soak::{start_serve, Served};
+use futures_util::StreamExt;
+use protocol::{ForceSource, Snapshot};
+use serde::Serialize;
+use std::path::Path;
+use std::time::{Duration, Instant};
+use tokio_tungstenite::tungstenite::Message;
+
+/// The first seconds are left out: the rig's catheter at the port, the
+/// estimator's first frames.
+const SETTLE: Duration = Duration::from_secs(3);
+
+/// The rendered force against the reference over the stream, N.
+#[derive(Debug, Serialize)]
+pub struct LiveReport {
+    pub scenario: String,
+    pub seconds: f64,
+    /// Frames with both a rendered force and a reference sample.
+    pub frames: usize,
+    pub mae_n: f64,
+    pub p95_n: f64,
+    pub max_error_n: f64,
+    /// Frames whose rendered force was more than 0.5 N above the reference.
+    pub above_reference_by_half_newton: usize,
+    pub reference_mean_n: f64,
+    pub reference_max_n: f64,
+}
+
+/// One frame's (rendered, reference) insertion force from a snapshot: the
+/// newest sample of each series when both are of that frame.
+fn pair(snapshot: &Snapshot) -> Option<(u64, f64, f64)> {
+    let newest = |source: ForceSource| {
+        snapshot
+            .forces
+            .iter()
+            .find(|s| s.source == source)
+            .and_then(|s| s.samples.last().copied())
+    };
+    let (estimate, reference) = (
+        newest(ForceSource::Estimate)?,
+        newest(ForceSource::Reference)?,
+    );
+    let frame = snapshot.shape.as_ref()?.frame_count;
+    ((estimate.t_s - reference.t_s).abs() < 1e-9).then_some((
+        frame,
+        estimate.insertion_force_n,
+        reference.insertion_force_n,
+    ))
+}
+
+fn summarize(scenario: &str, seconds: f64, pairs: &[(f64, f64)]) -> LiveReport {
+    let mut errors: Vec<f64> = pairs.iter().map(|(r, f)| (r - f).abs()).collect();
+    errors.sort_by(f64::total_cmp);
+    let n = errors.len().max(1) as f64;
+    LiveReport {
+        scenario: scenario.to_string(),
+        seconds,
+        frames: pairs.len(),
+        mae_n: errors.iter().sum::<f64>() / n,
+        p95_n: errors
+            .get(((0.95 * errors.len() as f64) as usize).min(errors.len().saturating_sub(1)))
+            .copied()
+            .unwrap_or(f64::NAN),
+        max_error_n: errors.last().copied().unwrap_or(f64::NAN),
+        above_reference_by_half_newton: pairs.iter().filter(|(r, f)| r - f > 0.5).count(),
+        reference_mean_n: pairs.iter().map(|p| p.1).sum::<f64>() / n,
+        reference_max_n: pairs.iter().map(|p| p.1).fold(0.0, f64::max),
+    }
+}
+
+async fn measure(served: &Served, scenario: &str, seconds: f64) -> Result<LiveReport, String> {
+    let url = format!("ws://{}{}", served.addr, protocol::STREAM_PATH);
+    let (mut socket, _) = tokio_tungstenite::connect_async(url)
+        .await
+        .map_err(|e| format!("websocket: {e}"))?;
+    let started = Instant::now();
+    let deadline = started + SETTLE + Duration::from_secs_f64(seconds);
+    let bar = indicatif::ProgressBar::new(seconds.ceil() as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("bench live {bar:30} {pos}/{len} s, {msg}")
+            .expect("a valid template"),
+    );
+    let (mut pairs, mut last_frame) = (Vec::new(), 0);
+    while let Ok(Some(message)) = tokio::time::timeout_at(deadline.into(), socket.next()).await {
+        let Ok(Message::Text(text)) = message else {
+            continue;
+        };
+        let snapshot: Snapshot =
+            serde_json::from_str(&text).map_err(|e| format!("a snapshot off its schema: {e}"))?;
+        if started.elapsed() < SETTLE {
+            continue;
+        }
+        if let Some((frame, rendered, reference)) = pair(&snapshot) {
+            if frame != last_frame {
+                last_frame = frame;
+                pairs.push((rendered, reference));
+            }
+        }
+        bar.set_position((started.elapsed() - SETTLE).as_secs());
+        bar.set_message(format!("{} frames", pairs.len()));
+    }
+    bar.finish_and_clear();
+    if pairs.is_empty() {
+        return Err("no frame had both a rendered force and a reference sample".into());
+    }
+    Ok(summarize(scenario, seconds, &pairs))
+}
+
+fn markdown(r: &LiveReport) -> String {
+    format!(
+        "| scenario | seconds | frames | MAE (N) | p95 (N) | max (N) | > +0.5 N | reference mean (N) | reference max (N) |\n\
+         |---|---:|---:|---:|---:|---:|---:|---:|---:|\n\
+         | {} | {:.0} | {} | {:.3} | {:.3} | {:.3} | {} | {:.3} | {:.3} |\n",
+        r.scenario,
+        r.seconds,
+        r.frames,
+        r.mae_n,
+        r.p95_n,
+        r.max_error_n,
+        r.above_reference_by_half_newton,
+        r.reference_mean_n,
+        r.reference_max_n
+    )
+}
+
+/// `bench live`: runs, prints (a Markdown table or JSON), writes the table
+/// if asked.
+pub fn run(
+    scenario: &str,
+    seconds: f64,
+    json: bool,
+    out: Option<&Path>,
+) -> crate::error::Result<()> {
+    super::bench_soak::check_scenario(scenario)?;
+    if !(seconds.is_finite() && seconds > 0.0 && seconds <= 3600.0) {
+        return Err(format!("--seconds must be in (0, 3600], got {seconds}").into());
+    }
+    let dir = std::env::temp_dir().join(format!("cathsense-live-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .map_err(|e| format!("cannot start the async runtime: {e}"))?;
+    let served = start_serve(scenario, &dir)?;
+    let report = runtime.block_on(measure(&served, scenario, seconds));
+    drop(served);
+    let report = report.map_err(|e| {
+        format!(
+            "{e} (the server's log: {})",
+            dir.join("serve.log").display()
+        )
+    })?;
+    let _ = std::fs::remove_dir_all(&dir);
+    let md = markdown(&report);
+    if json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&report).expect("serialisable")
+        );
+    } else {
+        print!("{md}");
+    }
+    if let Some(path) = out {
+        std::fs::write(path, &md).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn errors_and_spikes_are_counted_against_the_reference() {
+        let pairs = [(0.5, 0.5), (0.7, 0.5), (1.2, 0.6), (0.4, 0.6)];
+        let r = summarize("aa", 1.0, &pairs);
+        assert_eq!(r.frames, 4);
+        assert!((r.mae_n - (0.0 + 0.2 + 0.6 + 0.2) / 4.0).abs() < 1e-12);
+        assert!((r.max_error_n - 0.6).abs() < 1e-12);
+        assert_eq!(r.above_reference_by_half_newton, 1);
+        assert!((r.reference_max_n - 0.6).abs() < 1e-12);
+    }
+}
