@@ -361,3 +361,60 @@ async fn a_recorded_session_reports_to_a_page_whose_plots_render() {
     )
     .unwrap();
 }
+
+/// The default console (the rig's aortic-arch run) in Chromium for 20 s:
+/// the force rendered in the hand follows the rig's reference sensor, with
+/// no spike (when this was filed the stream showed a comb of 4-6 N spikes
+/// over a reference below 2 N; `cathsense bench live` measures a minute).
+/// The screenshot is an artifact.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn on_the_default_rig_the_rendered_force_follows_the_reference_without_spikes() {
+    use futures_util::StreamExt;
+    let server = Server::start("console_rig", &["--rig", "aa"]);
+    let browser = Browser::launch("console_rig").await;
+    let page = browser.new_page().await;
+    page.navigate(&server.http_url("/")).await;
+    let (mut socket, _) = tokio_tungstenite::connect_async(server.ws_url(protocol::STREAM_PATH))
+        .await
+        .unwrap();
+    let settle = std::time::Instant::now() + Duration::from_secs(3);
+    let deadline = settle + Duration::from_secs(20);
+    let (mut pairs, mut last_frame) = (Vec::new(), 0);
+    while let Ok(Some(Ok(message))) = tokio::time::timeout_at(deadline.into(), socket.next()).await
+    {
+        let tokio_tungstenite::tungstenite::Message::Text(text) = message else {
+            continue;
+        };
+        let snapshot: protocol::Snapshot = serde_json::from_str(&text).unwrap();
+        if std::time::Instant::now() < settle {
+            continue;
+        }
+        if let Some((frame, rendered, reference)) =
+            server::load::rendered_against_reference(&snapshot)
+        {
+            if frame != last_frame {
+                last_frame = frame;
+                pairs.push((rendered, reference));
+            }
+        }
+    }
+    assert!(pairs.len() > 300, "{} frames in 20 s", pairs.len());
+    let mae = pairs.iter().map(|(r, f)| (r - f).abs()).sum::<f64>() / pairs.len() as f64;
+    let worst = pairs
+        .iter()
+        .map(|(r, f)| r - f)
+        .fold(f64::NEG_INFINITY, f64::max);
+    eprintln!(
+        "default rig, 20 s: {} frames, MAE {mae:.3} N, largest excess {worst:.3} N",
+        pairs.len()
+    );
+    assert!(mae < 0.3, "MAE {mae} N against the reference");
+    assert!(worst < 1.5, "the hand felt {worst} N above the reference");
+    page.wait_for(&format!("{PLOT_SAMPLES} > 100"), Duration::from_secs(5))
+        .await;
+    std::fs::write(
+        artifacts_dir().join("console_rig.png"),
+        page.screenshot_png().await,
+    )
+    .unwrap();
+}

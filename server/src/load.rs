@@ -116,6 +116,29 @@ pub async fn under_load(
     load
 }
 
+/// One frame's (frame count, rendered, reference) insertion force, N, from
+/// a snapshot: the newest sample of each series when both are of that
+/// frame (the plotted estimate series is the force rendered in the hand).
+pub fn rendered_against_reference(snapshot: &protocol::Snapshot) -> Option<(u64, f64, f64)> {
+    let newest = |source: protocol::ForceSource| {
+        snapshot
+            .forces
+            .iter()
+            .find(|s| s.source == source)
+            .and_then(|s| s.samples.last().copied())
+    };
+    let (estimate, reference) = (
+        newest(protocol::ForceSource::Estimate)?,
+        newest(protocol::ForceSource::Reference)?,
+    );
+    let frame = snapshot.shape.as_ref()?.frame_count;
+    ((estimate.t_s - reference.t_s).abs() < 1e-9).then_some((
+        frame,
+        estimate.insertion_force_n,
+        reference.insertion_force_n,
+    ))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -5,8 +5,9 @@
 //! hand felt more than 0.5 N above the reference (a spike).
 
 use super::bench_soak::{start_serve, Served};
+use crate::load::rendered_against_reference;
 use futures_util::StreamExt;
-use protocol::{ForceSource, Snapshot};
+use protocol::Snapshot;
 use serde::Serialize;
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -30,28 +31,6 @@ pub struct LiveReport {
     pub above_reference_by_half_newton: usize,
     pub reference_mean_n: f64,
     pub reference_max_n: f64,
-}
-
-/// One frame's (rendered, reference) insertion force from a snapshot: the
-/// newest sample of each series when both are of that frame.
-fn pair(snapshot: &Snapshot) -> Option<(u64, f64, f64)> {
-    let newest = |source: ForceSource| {
-        snapshot
-            .forces
-            .iter()
-            .find(|s| s.source == source)
-            .and_then(|s| s.samples.last().copied())
-    };
-    let (estimate, reference) = (
-        newest(ForceSource::Estimate)?,
-        newest(ForceSource::Reference)?,
-    );
-    let frame = snapshot.shape.as_ref()?.frame_count;
-    ((estimate.t_s - reference.t_s).abs() < 1e-9).then_some((
-        frame,
-        estimate.insertion_force_n,
-        reference.insertion_force_n,
-    ))
 }
 
 fn summarize(scenario: &str, seconds: f64, pairs: &[(f64, f64)]) -> LiveReport {
@@ -96,7 +75,7 @@ async fn measure(served: &Served, scenario: &str, seconds: f64) -> Result<LiveRe
         if started.elapsed() < SETTLE {
             continue;
         }
-        if let Some((frame, rendered, reference)) = pair(&snapshot) {
+        if let Some((frame, rendered, reference)) = rendered_against_reference(&snapshot) {
             if frame != last_frame {
                 last_frame = frame;
                 pairs.push((rendered, reference));
@@ -114,18 +93,26 @@ async fn measure(served: &Served, scenario: &str, seconds: f64) -> Result<LiveRe
 
 fn markdown(r: &LiveReport) -> String {
     format!(
-        "| scenario | seconds | frames | MAE (N) | p95 (N) | max (N) | > +0.5 N | reference mean (N) | reference max (N) |\n\
+        "# Validation: the default console, live\n\n\
+         Written by `cathsense bench live --seconds {seconds:.0} --scenario {scenario} --markdown FILE` \
+         (cathsense {version}): `serve` on the simulated rig, its websocket stream read as the console \
+         reads it after {settle} s to settle, and the force rendered in the hand (the plotted estimate) \
+         set against the rig's reference sensor (its simulated Mini40) frame by frame. \
+         \"> +0.5 N\" counts frames where the hand felt more than 0.5 N above the reference.\n\n\
+         | scenario | seconds | frames | MAE (N) | p95 (N) | max (N) | > +0.5 N | reference mean (N) | reference max (N) |\n\
          |---|---:|---:|---:|---:|---:|---:|---:|---:|\n\
-         | {} | {:.0} | {} | {:.3} | {:.3} | {:.3} | {} | {:.3} | {:.3} |\n",
-        r.scenario,
-        r.seconds,
-        r.frames,
-        r.mae_n,
-        r.p95_n,
-        r.max_error_n,
-        r.above_reference_by_half_newton,
-        r.reference_mean_n,
-        r.reference_max_n
+         | {scenario} | {seconds:.0} | {frames} | {mae:.3} | {p95:.3} | {max:.3} | {spikes} | {ref_mean:.3} | {ref_max:.3} |\n",
+        seconds = r.seconds,
+        scenario = r.scenario,
+        version = env!("CARGO_PKG_VERSION"),
+        settle = SETTLE.as_secs(),
+        frames = r.frames,
+        mae = r.mae_n,
+        p95 = r.p95_n,
+        max = r.max_error_n,
+        spikes = r.above_reference_by_half_newton,
+        ref_mean = r.reference_mean_n,
+        ref_max = r.reference_max_n,
     )
 }
 
