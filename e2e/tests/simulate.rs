@@ -57,7 +57,7 @@ fn records_frames_truth_reference_images_and_a_plot_that_agree() {
     assert!(
         out.join("images/left_00000.png").exists() && out.join("images/right_00089.png").exists()
     );
-    assert!(out.join("force_trace.png").exists());
+    assert!(out.join("force_trace.svg").exists());
     let description: serde_json::Value = serde_json::from_slice(&read("run.json")).unwrap();
     assert_eq!(description["scenario"], "aa");
     assert_eq!(description["seed"], 3);

@@ -73,7 +73,7 @@ pub enum Command {
     /// simulated ATI Mini40 under the phantom, N), images/ with --images,
     /// run.json (phantom with its port pose and sources, catheter, cameras, seed, timings, the
     /// drawn registration error), vessels.json (the vessel model a lab would have: the phantom as
-    /// registered with that error, in the phantom's format) and force_trace.png. Deterministic
+    /// registered with that error, in the phantom's format) and force_trace.svg. Deterministic
     /// for a given seed.
     Simulate(commands::simulate::SimulateArgs),
     /// TorMag haptic brake tools (thesis Ch. 7).

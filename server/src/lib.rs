@@ -9,6 +9,8 @@
 //! - [`actuation`]: the haptic devices and the interlock, subscribed to
 //!   the pipeline's estimates.
 //! - [`app`]: the axum router: static console, REST, `/api/v1/stream`.
+//! - [`plots`]: SVG plots (plotters) for reports and runs; [`progress`]:
+//!   progress of long work on stderr.
 //! - [`plugins`]: the device plugins `serve` wires to the pipeline.
 //! - [`simulators`]: the simulated rig's wristband and TorMag, from `sim`.
 //! - [`inputs`]: catheters and input streams shared by the subcommands.
@@ -30,7 +32,9 @@ pub mod inputs;
 pub mod load;
 pub mod mcap_export;
 pub mod pipeline;
+pub mod plots;
 pub mod plugins;
+pub mod progress;
 pub mod recorder;
 pub mod sessions_api;
 pub mod simulators;

@@ -177,8 +177,9 @@ fn forward_rod_cases(
 ) -> Result<MethodReport, String> {
     let (mut errors, mut times, mut with_fit) = (Vec::new(), Vec::new(), Vec::new());
     let (mut hits, mut loci) = (0usize, 0usize);
+    let progress = crate::progress::Progress::new(method, args.cases as u64, "forward-rod cases");
     for (k, spec) in random_specs(args.seed, args.cases, 60.0).iter().enumerate() {
-        eprint!("\rcathsense: {method} case {}/{}", k + 1, args.cases);
+        progress.set_position(k as u64 + 1);
         let case = forward_rod_frame(ei, spec, args.seed + k as u64)?;
         let started = Instant::now();
         let shape = fit(&case.points_mm, &FitOptions::default()).map_err(|e| e.to_string())?;
@@ -199,7 +200,7 @@ fn forward_rod_cases(
             );
         }
     }
-    eprintln!();
+    progress.finish();
     Ok(report(
         method,
         format!(
@@ -251,11 +252,12 @@ fn pushed_cases(
 ) -> Result<MethodReport, String> {
     let (mut errors, mut times, mut with_fit) = (Vec::new(), Vec::new(), Vec::new());
     let (length, advance, dt) = (60.0, 1.0, 0.05);
+    let progress = crate::progress::Progress::new(method, args.cases as u64, "pushed cases");
     for (k, spec) in random_specs(args.seed, args.cases, length)
         .iter()
         .enumerate()
     {
-        eprint!("\rcathsense: {method} pushed case {}/{}", k + 1, args.cases);
+        progress.set_position(k as u64 + 1);
         let case = pushed_catheter(
             length,
             ei,
@@ -284,7 +286,7 @@ fn pushed_cases(
             e.uncertainty_n,
         ));
     }
-    eprintln!();
+    progress.finish();
     Ok(report(
         method,
         format!(

@@ -60,11 +60,7 @@ async fn measure(served: &Served, scenario: &str, seconds: f64) -> Result<LiveRe
         .map_err(|e| format!("websocket: {e}"))?;
     let started = Instant::now();
     let deadline = started + SETTLE + Duration::from_secs_f64(seconds);
-    let bar = indicatif::ProgressBar::new(seconds.ceil() as u64);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("bench live {bar:30} {pos}/{len} s, {msg}")
-            .expect("a valid template"),
-    );
+    let bar = crate::progress::Progress::new("bench live", seconds.ceil() as u64, "s");
     let (mut pairs, mut last_frame) = (Vec::new(), 0);
     while let Ok(Some(message)) = tokio::time::timeout_at(deadline.into(), socket.next()).await {
         let Ok(Message::Text(text)) = message else {
@@ -84,7 +80,7 @@ async fn measure(served: &Served, scenario: &str, seconds: f64) -> Result<LiveRe
         bar.set_position((started.elapsed() - SETTLE).as_secs());
         bar.set_message(format!("{} frames", pairs.len()));
     }
-    bar.finish_and_clear();
+    bar.finish();
     if pairs.is_empty() {
         return Err("no frame had both a rendered force and a reference sample".into());
     }

@@ -237,13 +237,7 @@ pub fn run(
             }
         }
     }
-    let bar = indicatif::ProgressBar::new(jobs.len() as u64);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "bench runs {bar:30} {pos}/{len} estimated, {elapsed}",
-        )
-        .expect("a valid template"),
-    );
+    let bar = crate::progress::Progress::new("bench runs", jobs.len() as u64, "estimations");
     let reports: Vec<RunReport> = {
         use rayon::prelude::*;
         jobs.par_iter()
@@ -254,7 +248,7 @@ pub fn run(
             })
             .collect::<crate::error::Result<_>>()?
     };
-    bar.finish_and_clear();
+    bar.finish();
     if let Some(path) = markdown {
         std::fs::write(path, runs_markdown(&reports))
             .map_err(|e| format!("{}: cannot write: {e}", path.display()))?;

@@ -6,7 +6,6 @@
 
 use crate::http_client;
 use crate::load::{under_load, Load};
-use indicatif::{ProgressBar, ProgressStyle};
 use protocol::SessionInfo;
 use serde::Serialize;
 use std::io::{BufRead, BufReader};
@@ -177,13 +176,7 @@ pub async fn soak(options: &SoakOptions, dir: &Path) -> Result<SoakReport, Strin
         .map_err(|e| format!("the session's answer: {e}"))?
         .id;
     let windows = ((options.minutes * 60.0 / WINDOW.as_secs_f64()).ceil() as u64).max(3);
-    let bar = ProgressBar::new(windows);
-    bar.set_style(
-        ProgressStyle::with_template(
-            "soak {bar:30} {pos}/{len} windows, {elapsed}/{duration} {msg}",
-        )
-        .expect("a valid template"),
-    );
+    let bar = crate::progress::Progress::new("soak", windows, "windows");
     let mut samples = vec![RssSample {
         t_s: 0.0,
         rss_mib: rss_mib(pid)?,
@@ -200,7 +193,7 @@ pub async fn soak(options: &SoakOptions, dir: &Path) -> Result<SoakReport, Strin
         )
         .await;
         if let Some(broken) = load.broken.first() {
-            bar.abandon();
+            bar.finish();
             return Err(format!("a client failed during the soak: {broken}"));
         }
         let rss = rss_mib(pid)?;
@@ -213,14 +206,6 @@ pub async fn soak(options: &SoakOptions, dir: &Path) -> Result<SoakReport, Strin
             load.frames as f64 / WINDOW.as_secs_f64()
         ));
         bar.inc(1);
-        // Without a terminal the bar is hidden: a line a minute instead.
-        if bar.is_hidden() && bar.position().is_multiple_of(6) {
-            eprintln!(
-                "soak: {} of {windows} windows, {rss:.1} MiB, {:.1} frames/s",
-                bar.position(),
-                load.frames as f64 / WINDOW.as_secs_f64()
-            );
-        }
         loads.push(load);
     }
     bar.finish();

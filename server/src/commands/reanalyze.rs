@@ -7,10 +7,10 @@
 //! a progress bar; an interrupted run is resumed by running it again.
 
 use super::estimate::{EstimateArgs, FrameEstimator, Method};
+use crate::progress::Progress;
 use crate::store::analyses::{AnalysisFrame, AnalysisInfo};
 use crate::store::Store;
 use clap::Args;
-use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -123,7 +123,7 @@ fn mae(pairs: impl Iterator<Item = (f64, f64)>) -> Option<f64> {
 }
 
 /// Re-analyses one session, or says why not.
-fn reanalyze(path: &Path, id: i64, args: &ReanalyzeArgs, bar: &ProgressBar) -> Outcome {
+fn reanalyze(path: &Path, id: i64, args: &ReanalyzeArgs, bar: &Progress) -> Outcome {
     let run = || -> Result<Outcome, String> {
         let mut store = Store::open(path).map_err(|e| e.to_string())?;
         let detail = store
@@ -222,16 +222,12 @@ pub fn run(args: ReanalyzeArgs) -> crate::error::Result<()> {
         .filter(|s| ids.contains(&s.id))
         .map(|s| s.frames)
         .sum();
-    let bar = ProgressBar::new(frames);
-    bar.set_style(
-        ProgressStyle::with_template("reanalyze {bar:30} {pos}/{len} frames, {per_sec}, eta {eta}")
-            .expect("a valid template"),
-    );
+    let bar = Progress::new("reanalyze", frames, "frames");
     let mut outcomes: Vec<Outcome> = ids
         .par_iter()
         .map(|&id| reanalyze(&path, id, &args, &bar))
         .collect();
-    bar.finish_and_clear();
+    bar.finish();
     outcomes.sort_by_key(|o| o.session);
     let n = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.3}"));
     if args.json {

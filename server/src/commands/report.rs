@@ -7,10 +7,11 @@
 //! with plotters; every number carries its unit.
 
 use super::estimate::{resolve_run, EstimateArgs, FrameEstimator, Method};
+use crate::plots::{self, Line};
 use crate::store::Store;
 use clap::Args;
 use estimators::metrics::{self, ForceMetrics, Series, SeriesReport, DEFAULT_MAX_GAP_S};
-use plotters::prelude::*;
+use plotters::style::RGBColor;
 use std::path::PathBuf;
 
 #[derive(Debug, Args)]
@@ -115,11 +116,7 @@ fn from_run(args: &ReportArgs, dir: &std::path::Path) -> Result<Procedure, Strin
     )
     .map_err(|e| e.to_string())?;
     let mut estimator = FrameEstimator::new(&estimate_args).map_err(|e| e.to_string())?;
-    let bar = indicatif::ProgressBar::new(frames.len() as u64);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("report: estimating {bar:30} {pos}/{len} frames")
-            .expect("a valid template"),
-    );
+    let bar = crate::progress::Progress::new("report", frames.len() as u64, "frames");
     let (mut own, mut rendered) = (Vec::new(), Vec::new());
     for frame in &frames {
         let line = estimator.frame(frame);
@@ -131,7 +128,7 @@ fn from_run(args: &ReportArgs, dir: &std::path::Path) -> Result<Procedure, Strin
         }
         bar.inc(1);
     }
-    bar.finish_and_clear();
+    bar.finish();
     let reference_path = dir.join("reference.jsonl");
     let reference = match std::fs::read_to_string(&reference_path) {
         Ok(text) => {
@@ -186,87 +183,44 @@ fn renderable() -> Renderable {
     }
 }
 
-type Plot = Result<String, String>;
-
-fn plotting<E: std::fmt::Debug>(e: E) -> String {
-    format!("cannot draw the plot: {e:?}")
-}
-
 /// Force over time: estimate, its MA10, the rendered force and the reference.
-fn force_plot(p: &Procedure) -> Plot {
-    let mut svg = String::new();
-    {
-        let root = SVGBackend::with_string(&mut svg, (900, 360)).into_drawing_area();
-        root.fill(&WHITE).map_err(plotting)?;
-        let all = [Some(&p.estimate), Some(&p.rendered), p.reference.as_ref()];
-        let (mut t_max, mut f_max) = (1e-3, 0.1);
-        for s in all.iter().flatten() {
-            t_max = s.t_s().iter().copied().fold(t_max, f64::max);
-            f_max = s.force_n().iter().copied().fold(f_max, f64::max);
-        }
-        let mut chart = ChartBuilder::on(&root)
-            .caption("Insertion force", ("sans-serif", 18))
-            .margin(12)
-            .x_label_area_size(36)
-            .y_label_area_size(52)
-            .build_cartesian_2d(0.0..t_max, 0.0..1.1 * f_max)
-            .map_err(plotting)?;
-        chart
-            .configure_mesh()
-            .x_desc("time (s)")
-            .y_desc("force (N)")
-            .draw()
-            .map_err(plotting)?;
-        let line = |s: &Series| -> Vec<(f64, f64)> {
-            s.t_s()
-                .iter()
-                .copied()
-                .zip(s.force_n().iter().copied())
-                .collect()
-        };
-        let ma10 = p.estimate.ma10();
-        let estimate_color = RGBColor(240, 160, 60);
-        let mut draw =
-            |points: Vec<(f64, f64)>, style: ShapeStyle, label: &str| -> Result<(), String> {
-                chart
-                    .draw_series(LineSeries::new(points, style))
-                    .map_err(plotting)?
-                    .label(label)
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], style));
-                Ok(())
-            };
-        draw(
-            line(&p.estimate),
-            estimate_color.mix(0.45).stroke_width(1),
-            "estimate (raw)",
-        )?;
-        draw(
-            line(&ma10),
-            estimate_color.stroke_width(2),
-            "estimate (MA10)",
-        )?;
-        draw(
-            line(&p.rendered),
-            RGBColor(200, 60, 60).stroke_width(1),
+fn force_plot(p: &Procedure) -> Result<String, String> {
+    let points = |s: &Series| -> Vec<(f64, f64)> {
+        s.t_s()
+            .iter()
+            .copied()
+            .zip(s.force_n().iter().copied())
+            .collect()
+    };
+    let estimate = RGBColor(240, 160, 60);
+    let line = |label: &str, s: &Series, color, width, faint| Line {
+        label: label.to_string(),
+        points: points(s),
+        color,
+        width,
+        faint,
+    };
+    let mut lines = vec![
+        line("estimate (raw)", &p.estimate, estimate, 1, true),
+        line("estimate (MA10)", &p.estimate.ma10(), estimate, 2, false),
+        line(
             "rendered in the hand",
-        )?;
-        if let Some(reference) = &p.reference {
-            draw(
-                line(reference),
-                RGBColor(60, 120, 220).stroke_width(2),
-                "reference sensor",
-            )?;
-        }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .position(SeriesLabelPosition::UpperLeft)
-            .draw()
-            .map_err(plotting)?;
-        root.present().map_err(plotting)?;
+            &p.rendered,
+            RGBColor(200, 60, 60),
+            1,
+            false,
+        ),
+    ];
+    if let Some(reference) = &p.reference {
+        lines.push(line(
+            "reference sensor",
+            reference,
+            RGBColor(60, 120, 220),
+            2,
+            false,
+        ));
     }
-    Ok(svg)
+    plots::force_over_time("Insertion force", &lines, (900, 360))
 }
 
 /// The rendered force's rate by central differences, N/s.
@@ -290,65 +244,21 @@ fn phase_plot(p: &Procedure, box_: &Renderable) -> Result<(String, f64), String>
         })
         .count() as f64
         / points.len().max(1) as f64;
-    let f_hi = points.iter().map(|p| p.0).fold(box_.force_n.1, f64::max) * 1.1;
-    let r_lo = points
-        .iter()
-        .map(|p| p.1)
-        .fold(box_.rate_n_per_s.0, f64::min)
-        * 1.1;
-    let r_hi = points
-        .iter()
-        .map(|p| p.1)
-        .fold(box_.rate_n_per_s.1, f64::max)
-        * 1.1;
-    let mut svg = String::new();
-    {
-        let root = SVGBackend::with_string(&mut svg, (560, 420)).into_drawing_area();
-        root.fill(&WHITE).map_err(plotting)?;
-        let mut chart = ChartBuilder::on(&root)
-            .caption("Rendered force: phase portrait", ("sans-serif", 18))
-            .margin(12)
-            .x_label_area_size(36)
-            .y_label_area_size(52)
-            .build_cartesian_2d(0.0..f_hi, r_lo..r_hi)
-            .map_err(plotting)?;
-        chart
-            .configure_mesh()
-            .x_desc("force (N)")
-            .y_desc("force rate (N/s)")
-            .draw()
-            .map_err(plotting)?;
-        let green = RGBColor(60, 170, 90);
-        chart
-            .draw_series(std::iter::once(Rectangle::new(
-                [
-                    (box_.force_n.0, box_.rate_n_per_s.0),
-                    (box_.force_n.1, box_.rate_n_per_s.1),
-                ],
-                green.mix(0.18).filled(),
-            )))
-            .map_err(plotting)?
-            .label("TorMag renders (force range, ramps)")
-            .legend(move |(x, y)| {
-                Rectangle::new([(x, y - 5), (x + 16, y + 5)], green.mix(0.4).filled())
-            });
-        chart
-            .draw_series(
-                points
-                    .iter()
-                    .map(|&(f, r)| Circle::new((f, r), 2, RGBColor(200, 60, 60).mix(0.5).filled())),
-            )
-            .map_err(plotting)?
-            .label("rendered force, each frame")
-            .legend(|(x, y)| Circle::new((x + 8, y), 3, RGBColor(200, 60, 60).filled()));
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
-            .map_err(plotting)?;
-        root.present().map_err(plotting)?;
-    }
+    let svg = plots::scatter_over_region(
+        &plots::Scatter {
+            title: "Rendered force: phase portrait",
+            x_desc: "force (N)",
+            y_desc: "force rate (N/s)",
+            points: &points,
+            points_label: "rendered force, each frame",
+            region: (
+                (box_.force_n.0, box_.rate_n_per_s.0),
+                (box_.force_n.1, box_.rate_n_per_s.1),
+            ),
+            region_label: "TorMag renders (force range, ramps)",
+        },
+        (560, 420),
+    )?;
     Ok((svg, inside))
 }
 

@@ -8,8 +8,7 @@ use crate::args::Scenario;
 use crate::inputs::load_catheter;
 use clap::Args;
 use nalgebra::Vector3;
-use opencv::core::{Mat, Point, Scalar, Vector, CV_8UC3};
-use opencv::imgproc;
+use opencv::core::Vector;
 use serde_json::json;
 use sim::rig::cameras::RigCameras;
 use sim::rig::catheter_sim::{Friction, SimState};
@@ -18,7 +17,7 @@ use sim::rig::plugin::RigSettings;
 use sim::rig::registration::{self, RegistrationError};
 use sim::rig::scenario::RunFrame;
 use std::fs::{self, File};
-use std::io::{BufWriter, IsTerminal, Write};
+use std::io::{BufWriter, Write};
 use std::path::Path;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -136,7 +135,7 @@ pub fn run(args: SimulateArgs) -> crate::error::Result<()> {
     let mut truth_out = create("truth.jsonl")?;
     let mut reference_out = create("reference.jsonl")?;
     let total_frames = (args.duration * args.rate).ceil() as usize;
-    let progress = std::io::stderr().is_terminal();
+    let progress = crate::progress::Progress::new("simulate", total_frames as u64, "frames");
     let mut trace = Vec::new();
     let mut failures: Vec<String> = Vec::new();
     let mut sim_ms = Vec::new();
@@ -223,20 +222,13 @@ pub fn run(args: SimulateArgs) -> crate::error::Result<()> {
             frame.reference_n.norm(),
         ));
         previous = Some(frame.state.centerline_mm.clone());
-        if progress && (k % 10 == 0 || k + 1 == total_frames) {
-            let done = (k + 1) as f64 / total_frames as f64;
-            let bar = (done * 30.0) as usize;
-            eprint!(
-                "\r[{}{}] {:3.0}%  t {:6.1}/{:.0} s  inserted {:5.1} mm  force {:5.2} N ",
-                "#".repeat(bar),
-                " ".repeat(30 - bar),
-                done * 100.0,
-                frame.t_s,
-                args.duration,
-                frame.state.inserted_mm,
-                frame.state.base_force_n.norm()
-            );
-        }
+        progress.set_message(format!(
+            "t {:.1} s, inserted {:.1} mm, force {:.2} N",
+            frame.t_s,
+            frame.state.inserted_mm,
+            frame.state.base_force_n.norm()
+        ));
+        progress.set_position(k as u64 + 1);
         if scenario.operator.arrived() {
             hold_frames += 1;
             // Hold at the target for one second, then stop.
@@ -245,14 +237,12 @@ pub fn run(args: SimulateArgs) -> crate::error::Result<()> {
             }
         }
     }
-    if progress {
-        eprintln!();
-    }
+    progress.finish();
     for w in [&mut frames_out, &mut truth_out, &mut reference_out] {
         w.flush().map_err(|e| e.to_string())?;
     }
-    let plot_name = "force_trace.png";
-    plot_trace(&out.join(plot_name), &trace, args.scenario.as_str()).map_err(|e| e.to_string())?;
+    let plot_name = "force_trace.svg";
+    plot_trace(&out.join(plot_name), &trace, args.scenario.as_str())?;
     let stats = |v: &mut Vec<f64>| {
         v.sort_by(f64::total_cmp);
         json!({"median": round4(percentile(v, 0.5)), "p95": round4(percentile(v, 0.95))})
@@ -418,88 +408,29 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
     sorted[((sorted.len() - 1) as f64 * q).round() as usize]
 }
 
-/// Insertion force (truth) and the reference sensor over time, N vs s.
-fn plot_trace(path: &Path, trace: &[(f64, f64, f64)], scenario: &str) -> opencv::Result<()> {
-    let (w, h) = (1200, 500);
-    let (left, right, top, bottom) = (80, 30, 40, 60);
-    let mut image = Mat::new_rows_cols_with_default(h, w, CV_8UC3, Scalar::all(255.0))?;
-    let t_max = trace.last().map(|t| t.0).unwrap_or(1.0).max(1e-3);
-    let f_max = trace
-        .iter()
-        .map(|t| t.1.max(t.2))
-        .fold(0.5f64, f64::max)
-        .ceil()
-        .max(1.0);
-    let x = |t: f64| left + ((w - left - right) as f64 * t / t_max) as i32;
-    let y = |f: f64| h - bottom - ((h - top - bottom) as f64 * f / f_max) as i32;
-    let black = Scalar::all(0.0);
-    let grey = Scalar::all(200.0);
-    let text = |image: &mut Mat, label: &str, at: Point, scale: f64| {
-        imgproc::put_text(
-            image,
-            label,
-            at,
-            imgproc::FONT_HERSHEY_SIMPLEX,
-            scale,
-            Scalar::all(0.0),
-            1,
-            imgproc::LINE_AA,
-            false,
-        )
+/// Insertion force (truth) and the reference sensor over time, N vs s,
+/// as SVG.
+fn plot_trace(path: &Path, trace: &[(f64, f64, f64)], scenario: &str) -> Result<(), String> {
+    use crate::plots::{force_over_time, Line};
+    use plotters::style::RGBColor;
+    let line = |label: &str, pick: fn(&(f64, f64, f64)) -> f64, color| Line {
+        label: label.to_string(),
+        points: trace.iter().map(|t| (t.0, pick(t))).collect(),
+        color,
+        width: 2,
+        faint: false,
     };
-    for k in 0..=(f_max * 2.0) as i32 {
-        let f = k as f64 * 0.5;
-        imgproc::line(
-            &mut image,
-            Point::new(left, y(f)),
-            Point::new(w - right, y(f)),
-            grey,
-            1,
-            imgproc::LINE_8,
-            0,
-        )?;
-        text(
-            &mut image,
-            &format!("{f:.1}"),
-            Point::new(20, y(f) + 5),
-            0.45,
-        )?;
-    }
-    let step = if t_max > 60.0 { 10.0 } else { 5.0 };
-    let mut t = 0.0;
-    while t <= t_max {
-        text(
-            &mut image,
-            &format!("{t:.0}"),
-            Point::new(x(t) - 8, h - bottom + 20),
-            0.45,
-        )?;
-        t += step;
-    }
-    imgproc::rectangle_points(
-        &mut image,
-        Point::new(left, top),
-        Point::new(w - right, h - bottom),
-        black,
-        1,
-        imgproc::LINE_8,
-        0,
+    let svg = force_over_time(
+        &format!("Simulated cannulation ({scenario})"),
+        &[
+            line(
+                "insertion force |n0| (truth)",
+                |t| t.1,
+                RGBColor(200, 60, 60),
+            ),
+            line("reference sensor (Mini40)", |t| t.2, RGBColor(60, 120, 220)),
+        ],
+        (1200, 500),
     )?;
-    for (series, colour) in [
-        (2usize, Scalar::new(40.0, 160.0, 40.0, 0.0)),
-        (1, Scalar::new(200.0, 60.0, 20.0, 0.0)),
-    ] {
-        let points: Vector<Point> = trace
-            .iter()
-            .map(|p| Point::new(x(p.0), y(if series == 1 { p.1 } else { p.2 })))
-            .collect();
-        let mut curves = Vector::<Vector<Point>>::new();
-        curves.push(points);
-        imgproc::polylines(&mut image, &curves, false, colour, 1, imgproc::LINE_AA, 0)?;
-    }
-    let title = format!("simulated rig, scenario {scenario}: insertion force (blue: rig truth |base force|, green: Mini40 reference), N vs s");
-    text(&mut image, &title, Point::new(left, 25), 0.5)?;
-    text(&mut image, "time (s)", Point::new(w / 2 - 30, h - 15), 0.5)?;
-    opencv::imgcodecs::imwrite(path, &image, &Vector::new())?;
-    Ok(())
+    fs::write(path, svg).map_err(|e| format!("{}: cannot write: {e}", path.display()))
 }
