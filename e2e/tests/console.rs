@@ -418,3 +418,55 @@ async fn on_the_default_rig_the_rendered_force_follows_the_reference_without_spi
     )
     .unwrap();
 }
+
+/// The console's session panel: record a named session, annotate it, stop
+/// it; the store has it, complete, with its annotation.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_session_is_recorded_annotated_and_stopped_from_the_console() {
+    let server = Server::start("console_session", &[]);
+    let browser = Browser::launch("console_session").await;
+    let page = browser.new_page().await;
+    page.navigate(&server.http_url("/")).await;
+    page.wait_for(
+        "document.querySelector('#conn-state')?.dataset.state === 'live' && !!document.querySelector('#session-start')",
+        Duration::from_secs(30),
+    )
+    .await;
+    page.eval("document.querySelector('#session-name').value = 'from the console'; document.querySelector('#session-start').click()")
+        .await
+        .unwrap();
+    page.wait_for(
+        "(document.querySelector('#session-state')?.textContent || '').startsWith('recording session')",
+        Duration::from_secs(5),
+    )
+    .await;
+    tokio::time::sleep(Duration::from_millis(800)).await;
+    page.eval("document.querySelector('#session-label').value = 'tip at the arch'; document.querySelector('#session-annotate').click()")
+        .await
+        .unwrap();
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    page.eval("document.querySelector('#session-stop').click()")
+        .await
+        .unwrap();
+    page.wait_for(
+        "document.querySelector('#session-state')?.textContent === 'not recording'",
+        Duration::from_secs(5),
+    )
+    .await;
+    let list = e2e::http::get(server.addr, "/api/v1/sessions")
+        .await
+        .unwrap();
+    let list: serde_json::Value = serde_json::from_slice(&list.body).unwrap();
+    let session = &list[0];
+    assert_eq!(session["name"], "from the console", "{list}");
+    assert_eq!(session["state"], "complete", "{list}");
+    assert!(session["frames"].as_u64().unwrap() > 20, "{list}");
+    let id = session["id"].as_i64().unwrap();
+    let detail = e2e::http::get(server.addr, &format!("/api/v1/sessions/{id}"))
+        .await
+        .unwrap();
+    let detail: serde_json::Value = serde_json::from_slice(&detail.body).unwrap();
+    assert_eq!(detail["events"][0]["label"], "tip at the arch", "{detail}");
+    let problems = page.console_problems();
+    assert!(problems.is_empty(), "browser console: {problems:?}");
+}

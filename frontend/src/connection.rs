@@ -154,6 +154,28 @@ fn now_ms() -> Option<f64> {
     Some(web_sys::window()?.performance()?.now())
 }
 
+/// A JSON POST to the server with the page's token, fire and forget: the
+/// stream shows what it changed.
+pub(crate) fn post(path: &str, body: &str) {
+    let Some(window) = web_sys::window() else {
+        return;
+    };
+    let init = web_sys::RequestInit::new();
+    init.set_method("POST");
+    init.set_body(&wasm_bindgen::JsValue::from_str(body));
+    let headers = js_sys::Object::new();
+    let _ = js_sys::Reflect::set(&headers, &"Content-Type".into(), &"application/json".into());
+    if let Some(token) = page_token() {
+        let _ = js_sys::Reflect::set(
+            &headers,
+            &"Authorization".into(),
+            &format!("Bearer {token}").into(),
+        );
+    }
+    init.set_headers(&headers);
+    let _ = window.fetch_with_str_and_init(path, &init);
+}
+
 /// The API token the console was opened with (`http://host/?token=TOKEN`):
 /// sent on the websocket and every request once the server has tokens.
 pub(crate) fn page_token() -> Option<String> {

@@ -13,6 +13,7 @@ mod devices_panel;
 mod force_plot;
 mod format;
 mod robot_panel;
+mod session_panel;
 mod shape_view;
 
 use connection::{Connection, LinkState};
@@ -45,6 +46,8 @@ fn App() -> impl IntoView {
             <section class="panel side">
                 <h2>"Live values"</h2>
                 <Readouts snapshot/>
+                <h2>"Session"</h2>
+                <session_panel::SessionPanel snapshot/>
                 <h2>"Patient robot"</h2>
                 <robot_panel::RobotPanel snapshot/>
                 <h2>"Devices"</h2>

@@ -1,9 +1,9 @@
 //! The patient robot: where it is and where it is going; in interactive mode
 //! (`serve --rig interactive`) buttons jog it through the REST API.
 
+use crate::connection::post;
 use leptos::prelude::*;
 use protocol::{RobotTarget, Snapshot, ROBOT_RESUME_PATH, ROBOT_TARGET_PATH};
-use wasm_bindgen::JsValue;
 
 /// Insertion and rotation steps of one button press.
 const STEP_MM: f64 = 5.0;
@@ -15,27 +15,6 @@ fn send(target: RobotTarget) {
     if let Ok(body) = serde_json::to_string(&target) {
         post(ROBOT_TARGET_PATH, &body);
     }
-}
-
-/// A JSON POST to the server, fire and forget.
-fn post(path: &str, body: &str) {
-    let Some(window) = web_sys::window() else {
-        return;
-    };
-    let init = web_sys::RequestInit::new();
-    init.set_method("POST");
-    init.set_body(&JsValue::from_str(body));
-    let headers = js_sys::Object::new();
-    let _ = js_sys::Reflect::set(&headers, &"Content-Type".into(), &"application/json".into());
-    if let Some(token) = crate::connection::page_token() {
-        let _ = js_sys::Reflect::set(
-            &headers,
-            &"Authorization".into(),
-            &format!("Bearer {token}").into(),
-        );
-    }
-    init.set_headers(&headers);
-    let _ = window.fetch_with_str_and_init(path, &init);
 }
 
 #[component]

@@ -75,6 +75,17 @@ pub struct Snapshot {
     /// file), not live: where it is and how it plays.
     #[serde(default)]
     pub replay: Option<ReplayState>,
+    /// The session recording now, if any.
+    #[serde(default)]
+    pub recording: Option<RecordingState>,
+}
+
+/// The session being recorded: its id and how long it has run, s.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct RecordingState {
+    pub session_id: i64,
+    pub elapsed_s: f64,
 }
 
 /// Path of the replay's controls: `GET` its state, `PUT` a [`ReplayUpdate`].
@@ -615,6 +626,10 @@ mod tests {
                 duration_s: 40.0,
                 speed: 2.0,
                 playing: true,
+            }),
+            recording: Some(RecordingState {
+                session_id: 3,
+                elapsed_s: 4.5,
             }),
         };
         let json = serde_json::to_string(&snapshot).unwrap();

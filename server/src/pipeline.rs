@@ -610,6 +610,12 @@ impl Pipeline {
             robot: self.robot.as_ref().and_then(robot_snapshot),
             estimate_status: self.estimates.borrow().as_ref().map(LiveEstimate::to_wire),
             replay: self.replay.as_ref().map(Replay::state),
+            recording: self.recorder.as_ref().and_then(|r| r.active()).map(
+                |(session_id, elapsed_s)| protocol::RecordingState {
+                    session_id,
+                    elapsed_s,
+                },
+            ),
         }
     }
 
