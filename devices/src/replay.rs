@@ -30,6 +30,9 @@ pub struct Reading {
     pub frame_count: u64,
     /// When the frame was delivered.
     pub delivered_at: Instant,
+    /// When its images were captured (the sensing before delivery:
+    /// segmentation and triangulation; a replayed frame's is its delivery).
+    pub captured_at: Instant,
 }
 
 /// Device id of the replayed shape sensor.
@@ -198,6 +201,7 @@ impl FrameReplay {
                         reference,
                         frame_count,
                         delivered_at,
+                        captured_at: delivered_at,
                     }));
                     self.controls.set_position(offset(k));
                     self.shape_health.record_sample(delivered_at);

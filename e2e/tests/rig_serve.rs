@@ -31,6 +31,18 @@ async fn serve_runs_the_simulated_rig_by_default_with_its_reference_force() {
     }
     let snapshot = last.expect("snapshots arrive");
     assert!(shapes > 60, "only {shapes} shapes in 8 s");
+    // Each frame's time through the server: the rig's images sensed (the
+    // real stereo pipeline), fitted, estimated, then published.
+    let timing = snapshot.timing.expect("stage times in the stream");
+    assert!(
+        timing.sensing_ms > 0.0 && timing.fit_ms > 0.0 && timing.estimate_ms > 0.0,
+        "{timing:?}"
+    );
+    assert!(
+        timing.capture_to_publish_ms
+            >= timing.sensing_ms + timing.fit_ms + timing.estimate_ms - 1e-6,
+        "{timing:?}"
+    );
     let ids: Vec<&str> = snapshot.devices.iter().map(|d| d.id.as_str()).collect();
     assert!(
         ids.contains(&"rig-cameras") && ids.contains(&"rig-reference"),

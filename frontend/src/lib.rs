@@ -85,9 +85,13 @@ fn LinkBadge(connection: Connection) -> impl IntoView {
         <span class="link-stats" id="link-stats">
             {move || match state.get() {
                 LinkState::Live => format!(
-                    "{:.1} Hz · seq {}",
+                    "{:.1} Hz · seq {}{}",
                     rate.get(),
-                    snapshot.with(|s| s.as_ref().map_or(0, |s| s.seq))
+                    snapshot.with(|s| s.as_ref().map_or(0, |s| s.seq)),
+                    snapshot.with(|s| s.as_ref().and_then(|s| s.timing).map_or(String::new(), |t| format!(
+                        " · capture→publish {:.0} ms (fit {:.1}, estimate {:.1})",
+                        t.capture_to_publish_ms, t.fit_ms, t.estimate_ms
+                    )))
                 ),
                 _ => String::new(),
             }}

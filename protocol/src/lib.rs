@@ -78,6 +78,21 @@ pub struct Snapshot {
     /// The session recording now, if any.
     #[serde(default)]
     pub recording: Option<RecordingState>,
+    /// Where the newest frame's time went, ms.
+    #[serde(default)]
+    pub timing: Option<StageTiming>,
+}
+
+/// The newest frame's path through the server, ms: sensing (segmentation
+/// and triangulation of its images; 0 for a replayed frame), the shape fit,
+/// the estimate, and from the images' capture to this snapshot's publication.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct StageTiming {
+    pub sensing_ms: f64,
+    pub fit_ms: f64,
+    pub estimate_ms: f64,
+    pub capture_to_publish_ms: f64,
 }
 
 /// The session being recorded: its id and how long it has run, s.
@@ -630,6 +645,12 @@ mod tests {
             recording: Some(RecordingState {
                 session_id: 3,
                 elapsed_s: 4.5,
+            }),
+            timing: Some(StageTiming {
+                sensing_ms: 9.5,
+                fit_ms: 2.0,
+                estimate_ms: 4.5,
+                capture_to_publish_ms: 17.0,
             }),
         };
         let json = serde_json::to_string(&snapshot).unwrap();

@@ -178,6 +178,10 @@ pub struct Pipeline {
     parked_anatomy: Option<estimators::estimate::anatomy::Anatomy>,
     /// The replay the frames come from, when they are not live.
     replay: Option<Replay>,
+    /// The newest frame's stage times and when its images were captured.
+    timing: Option<(protocol::StageTiming, Instant)>,
+    /// The fit's and the estimate's time on the frame in hand, ms.
+    stage_ms: (f64, f64),
 }
 
 /// A replay's controls with what it replays, shown in every snapshot and
@@ -270,6 +274,8 @@ impl Pipeline {
             settings: None,
             parked_anatomy: None,
             replay: None,
+            timing: None,
+            stage_ms: (0.0, 0.0),
         }
     }
 
@@ -423,6 +429,19 @@ impl Pipeline {
                 Err(format!("internal error in the estimator: {what}")),
             )
         });
+        self.timing = Some((
+            protocol::StageTiming {
+                sensing_ms: reading
+                    .delivered_at
+                    .saturating_duration_since(reading.captured_at)
+                    .as_secs_f64()
+                    * 1e3,
+                fit_ms: self.stage_ms.0,
+                estimate_ms: self.stage_ms.1,
+                capture_to_publish_ms: 0.0,
+            },
+            reading.captured_at,
+        ));
         let (estimate, safe) = self.path.finish(t_s, estimate);
         // The plotted estimate is what the hand feels.
         if safe.state != OutputState::NoEstimate {
@@ -526,16 +545,32 @@ impl Pipeline {
         frame: &Frame,
         t_s: f64,
     ) -> (Option<FittedShape>, Result<ForceEstimate, String>) {
-        let (shape, fit) = match self.fit(frame, t_s) {
+        let fitting = Instant::now();
+        self.stage_ms = (0.0, 0.0);
+        let fitted = self.fit(frame, t_s);
+        self.stage_ms.0 = fitting.elapsed().as_secs_f64() * 1e3;
+        let (shape, fit) = match fitted {
             Ok(fitted) => fitted,
             Err(reason) => return (None, Err(reason)),
         };
+        let estimating = Instant::now();
+        let estimate = self.estimate_fitted(frame, t_s, &shape);
+        self.stage_ms.1 = estimating.elapsed().as_secs_f64() * 1e3;
+        (Some(fit), estimate)
+    }
+
+    /// The estimate of an admitted, fitted frame, or why there is none.
+    fn estimate_fitted(
+        &mut self,
+        frame: &Frame,
+        t_s: f64,
+        shape: &estimators::shape::Shape,
+    ) -> Result<ForceEstimate, String> {
         if let Some(reason) = self.session.refusal() {
-            return (Some(fit), Err(reason));
+            return Err(reason);
         }
         let inserted_length_mm = self.inserted_length_mm(frame);
-        let estimate = self.session.estimate(&shape, t_s, None, inserted_length_mm);
-        (Some(fit), Ok(estimate))
+        Ok(self.session.estimate(shape, t_s, None, inserted_length_mm))
     }
 
     /// The frame's inserted length, or the robot encoder's insertion for a
@@ -610,6 +645,11 @@ impl Pipeline {
             robot: self.robot.as_ref().and_then(robot_snapshot),
             estimate_status: self.estimates.borrow().as_ref().map(LiveEstimate::to_wire),
             replay: self.replay.as_ref().map(Replay::state),
+            timing: self.timing.map(|(mut timing, captured_at)| {
+                timing.capture_to_publish_ms =
+                    now.saturating_duration_since(captured_at).as_secs_f64() * 1e3;
+                timing
+            }),
             recording: self.recorder.as_ref().and_then(|r| r.active()).map(
                 |(session_id, elapsed_s)| protocol::RecordingState {
                     session_id,
@@ -744,6 +784,7 @@ mod tests {
             }),
             frame_count: count,
             delivered_at: started + Duration::from_secs_f64(t_s),
+            captured_at: started + Duration::from_secs_f64(t_s),
         }
     }
 

@@ -202,6 +202,7 @@ impl StereoPlugin {
                                 std::thread::sleep(wait);
                             }
                         }
+                        let captured_at = Instant::now();
                         match self.sensor.frame(&pair) {
                             Ok(frame) => {
                                 frame_count += 1;
@@ -212,6 +213,7 @@ impl StereoPlugin {
                                     reference: None,
                                     frame_count,
                                     delivered_at,
+                                    captured_at,
                                 }));
                                 self.health.record_sample(delivered_at);
                             }

@@ -31,9 +31,33 @@ pub struct LiveReport {
     pub above_reference_by_half_newton: usize,
     pub reference_mean_n: f64,
     pub reference_max_n: f64,
+    /// Medians over the frames, ms: sensing (segmentation and
+    /// triangulation), fit, estimate, and capture to publication (with its
+    /// 95th percentile).
+    pub sensing_ms_median: f64,
+    pub fit_ms_median: f64,
+    pub estimate_ms_median: f64,
+    pub capture_to_publish_ms_median: f64,
+    pub capture_to_publish_ms_p95: f64,
 }
 
-fn summarize(scenario: &str, seconds: f64, pairs: &[(f64, f64)]) -> LiveReport {
+fn quantile(values: &[f64], q: f64) -> f64 {
+    let mut v = values.to_vec();
+    v.sort_by(f64::total_cmp);
+    v.get(((q * v.len() as f64) as usize).min(v.len().saturating_sub(1)))
+        .copied()
+        .unwrap_or(f64::NAN)
+}
+
+fn summarize(
+    scenario: &str,
+    seconds: f64,
+    pairs: &[(f64, f64)],
+    timings: &[protocol::StageTiming],
+) -> LiveReport {
+    let stage = |pick: fn(&protocol::StageTiming) -> f64, q: f64| {
+        quantile(&timings.iter().map(pick).collect::<Vec<_>>(), q)
+    };
     let mut errors: Vec<f64> = pairs.iter().map(|(r, f)| (r - f).abs()).collect();
     errors.sort_by(f64::total_cmp);
     let n = errors.len().max(1) as f64;
@@ -50,6 +74,11 @@ fn summarize(scenario: &str, seconds: f64, pairs: &[(f64, f64)]) -> LiveReport {
         above_reference_by_half_newton: pairs.iter().filter(|(r, f)| r - f > 0.5).count(),
         reference_mean_n: pairs.iter().map(|p| p.1).sum::<f64>() / n,
         reference_max_n: pairs.iter().map(|p| p.1).fold(0.0, f64::max),
+        sensing_ms_median: stage(|t| t.sensing_ms, 0.5),
+        fit_ms_median: stage(|t| t.fit_ms, 0.5),
+        estimate_ms_median: stage(|t| t.estimate_ms, 0.5),
+        capture_to_publish_ms_median: stage(|t| t.capture_to_publish_ms, 0.5),
+        capture_to_publish_ms_p95: stage(|t| t.capture_to_publish_ms, 0.95),
     }
 }
 
@@ -61,7 +90,7 @@ async fn measure(served: &Served, scenario: &str, seconds: f64) -> Result<LiveRe
     let started = Instant::now();
     let deadline = started + SETTLE + Duration::from_secs_f64(seconds);
     let bar = crate::progress::Progress::new("bench live", seconds.ceil() as u64, "s");
-    let (mut pairs, mut last_frame) = (Vec::new(), 0);
+    let (mut pairs, mut timings, mut last_frame) = (Vec::new(), Vec::new(), 0);
     while let Ok(Some(message)) = tokio::time::timeout_at(deadline.into(), socket.next()).await {
         let Ok(Message::Text(text)) = message else {
             continue;
@@ -75,6 +104,7 @@ async fn measure(served: &Served, scenario: &str, seconds: f64) -> Result<LiveRe
             if frame != last_frame {
                 last_frame = frame;
                 pairs.push((rendered, reference));
+                timings.extend(snapshot.timing);
             }
         }
         bar.set_position((started.elapsed() - SETTLE).as_secs());
@@ -84,7 +114,7 @@ async fn measure(served: &Served, scenario: &str, seconds: f64) -> Result<LiveRe
     if pairs.is_empty() {
         return Err("no frame had both a rendered force and a reference sample".into());
     }
-    Ok(summarize(scenario, seconds, &pairs))
+    Ok(summarize(scenario, seconds, &pairs, &timings))
 }
 
 fn markdown(r: &LiveReport) -> String {
@@ -97,7 +127,10 @@ fn markdown(r: &LiveReport) -> String {
          \"> +0.5 N\" counts frames where the hand felt more than 0.5 N above the reference.\n\n\
          | scenario | seconds | frames | MAE (N) | p95 (N) | max (N) | > +0.5 N | reference mean (N) | reference max (N) |\n\
          |---|---:|---:|---:|---:|---:|---:|---:|---:|\n\
-         | {scenario} | {seconds:.0} | {frames} | {mae:.3} | {p95:.3} | {max:.3} | {spikes} | {ref_mean:.3} | {ref_max:.3} |\n",
+         | {scenario} | {seconds:.0} | {frames} | {mae:.3} | {p95:.3} | {max:.3} | {spikes} | {ref_mean:.3} | {ref_max:.3} |\n\n\
+         Where each frame's time went (the snapshot's `timing`), medians, ms: sensing (segmentation and \
+         triangulation) {sensing:.1}, fit {fit:.1}, estimate {estimate:.1}; capture to publication \
+         {c2p:.1} (95th percentile {c2p95:.1}).\n",
         seconds = r.seconds,
         scenario = r.scenario,
         version = env!("CARGO_PKG_VERSION"),
@@ -109,6 +142,11 @@ fn markdown(r: &LiveReport) -> String {
         spikes = r.above_reference_by_half_newton,
         ref_mean = r.reference_mean_n,
         ref_max = r.reference_max_n,
+        sensing = r.sensing_ms_median,
+        fit = r.fit_ms_median,
+        estimate = r.estimate_ms_median,
+        c2p = r.capture_to_publish_ms_median,
+        c2p95 = r.capture_to_publish_ms_p95,
     )
 }
 
@@ -163,7 +201,15 @@ mod tests {
     #[test]
     fn errors_and_spikes_are_counted_against_the_reference() {
         let pairs = [(0.5, 0.5), (0.7, 0.5), (1.2, 0.6), (0.4, 0.6)];
-        let r = summarize("aa", 1.0, &pairs);
+        let timing = |ms: f64| protocol::StageTiming {
+            sensing_ms: ms,
+            fit_ms: 1.0,
+            estimate_ms: 2.0,
+            capture_to_publish_ms: 3.0 * ms,
+        };
+        let r = summarize("aa", 1.0, &pairs, &[timing(1.0), timing(2.0), timing(3.0)]);
+        assert_eq!(r.sensing_ms_median, 2.0);
+        assert_eq!(r.capture_to_publish_ms_p95, 9.0);
         assert_eq!(r.frames, 4);
         assert!((r.mae_n - (0.0 + 0.2 + 0.6 + 0.2) / 4.0).abs() < 1e-12);
         assert!((r.max_error_n - 0.6).abs() < 1e-12);

@@ -350,9 +350,14 @@ impl RigPlugin {
                     self.settings.catheter.outer_diameter_mm,
                     seed.wrapping_mul(1_000_003).wrapping_add(frame_count),
                 );
+                // The rig renders ahead of time and delivers each frame when
+                // it is due; as a camera pipeline its latency is the sensing
+                // (segmentation and triangulation), timed here.
+                let sensing_started = Instant::now();
                 let sensed = rendered
                     .map_err(|e| e.to_string())
                     .and_then(|pair| sensor.frame(&pair).map_err(|e| e.to_string()));
+                let sensing = sensing_started.elapsed();
                 // Real time: the frame is due `t_s` after the clock started.
                 let mut deadline = clock_start + Duration::from_secs_f64(t_s);
                 let now = Instant::now();
@@ -380,6 +385,7 @@ impl RigPlugin {
                             }),
                             frame_count,
                             delivered_at,
+                            captured_at: delivered_at - sensing,
                         }));
                         self.cameras_health.record_sample(delivered_at);
                         self.reference_health.record_sample(delivered_at);
