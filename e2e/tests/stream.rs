@@ -419,3 +419,96 @@ async fn poisoned_frames_are_held_over_and_the_stream_goes_on() {
     let health: Health = serde_json::from_slice(&health.body).unwrap();
     assert!(health.estimate.is_some(), "{health:?}");
 }
+
+/// A Foxglove WebSocket client (`foxglove.websocket.v1`): serverInfo, the
+/// advertised channels with their schemas, and once subscribed, binary
+/// message data (opcode 1, subscription id, log time) carrying the
+/// catheter in metres and the forces.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_foxglove_client_subscribes_and_decodes_the_live_channels() {
+    use futures_util::SinkExt;
+    use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+    let server = Server::start("stream_foxglove", &[]);
+    let mut request = server
+        .ws_url("/api/v1/foxglove")
+        .into_client_request()
+        .unwrap();
+    request.headers_mut().insert(
+        "Sec-WebSocket-Protocol",
+        "foxglove.websocket.v1".parse().unwrap(),
+    );
+    let (mut socket, response) = tokio_tungstenite::connect_async(request).await.unwrap();
+    assert_eq!(
+        response
+            .headers()
+            .get("sec-websocket-protocol")
+            .and_then(|v| v.to_str().ok()),
+        Some("foxglove.websocket.v1")
+    );
+    let mut text = Vec::new();
+    while text.len() < 2 {
+        if let Some(Ok(Message::Text(t))) = socket.next().await {
+            text.push(serde_json::from_str::<serde_json::Value>(&t).unwrap());
+        }
+    }
+    assert_eq!(text[0]["op"], "serverInfo");
+    assert_eq!(text[1]["op"], "advertise");
+    let channels = text[1]["channels"].as_array().unwrap();
+    let id_of = |topic: &str| {
+        channels
+            .iter()
+            .find(|c| c["topic"] == topic)
+            .unwrap_or_else(|| panic!("{topic} advertised: {channels:?}"))["id"]
+            .as_u64()
+            .unwrap()
+    };
+    let scene = channels.iter().find(|c| c["topic"] == "/catheter").unwrap();
+    assert_eq!(scene["schemaName"], "foxglove.SceneUpdate");
+    assert_eq!(scene["schemaEncoding"], "jsonschema");
+    let subscribe = serde_json::json!({"op": "subscribe", "subscriptions": [
+        {"id": 10, "channelId": id_of("/catheter")},
+        {"id": 11, "channelId": id_of("/forces")},
+    ]});
+    socket
+        .send(Message::Text(subscribe.to_string().into()))
+        .await
+        .unwrap();
+    let (mut scenes, mut forces) = (0, 0);
+    let deadline = Instant::now() + Duration::from_secs(3);
+    while let Ok(Some(Ok(message))) = tokio::time::timeout_at(deadline.into(), socket.next()).await
+    {
+        let Message::Binary(frame) = message else {
+            continue;
+        };
+        assert_eq!(frame[0], 1, "message data");
+        let subscription = u32::from_le_bytes(frame[1..5].try_into().unwrap());
+        let log_time_ns = u64::from_le_bytes(frame[5..13].try_into().unwrap());
+        assert!(
+            log_time_ns > 1_600_000_000 * 1_000_000_000,
+            "Unix time in ns"
+        );
+        let payload: serde_json::Value = serde_json::from_slice(&frame[13..]).unwrap();
+        match subscription {
+            10 => {
+                scenes += 1;
+                let points = payload["entities"][0]["lines"][0]["points"]
+                    .as_array()
+                    .unwrap();
+                let x = points.last().unwrap()["x"].as_f64().unwrap();
+                assert!(x.abs() < 1.0 && points.len() > 10, "metres: {x}");
+            }
+            11 => {
+                forces += 1;
+                assert!(
+                    payload["rendered_insertion_force_n"].is_number(),
+                    "{payload}"
+                );
+            }
+            other => panic!("a message for subscription {other}, never made"),
+        }
+    }
+    assert!(
+        scenes > 30 && forces > 30,
+        "{scenes} scenes, {forces} forces in 3 s"
+    );
+}

@@ -123,6 +123,7 @@ fn api() -> (Router<AppState>, utoipa::openapi::OpenApi) {
     OpenApiRouter::with_openapi(ApiDoc::openapi())
         .routes(routes!(health))
         .routes(routes!(stream))
+        .routes(routes!(foxglove))
         .routes(routes!(robot_info))
         .routes(routes!(robot_target))
         .routes(routes!(robot_resume))
@@ -955,6 +956,18 @@ async fn stream(ws: WebSocketUpgrade, State(state): State<AppState>) -> Response
     ws.on_upgrade(move |socket| send_snapshots(socket, snapshots))
 }
 
+/// The live stream in the Foxglove WebSocket protocol (subprotocol
+/// `foxglove.websocket.v1` or `foxglove.sdk.v1`; `server::foxglove`): open
+/// it in Foxglove as a "Foxglove WebSocket" connection.
+#[utoipa::path(get, path = "/api/v1/foxglove", tag = "status",
+    responses((status = 101, description = "websocket upgrade: serverInfo, advertise of the MCAP export's channels, then binary message data for each subscription")))]
+async fn foxglove(ws: WebSocketUpgrade, State(state): State<AppState>) -> Response {
+    let snapshots = state.snapshots.clone();
+    let diameter_m = state.catheter.outer_diameter_mm * 1e-3;
+    ws.protocols(crate::foxglove::SUBPROTOCOLS)
+        .on_upgrade(move |socket| crate::foxglove::serve_client(socket, snapshots, diameter_m))
+}
+
 /// Sends the current snapshot, then the newest one each time it changes.
 /// While a send is pending the client simply misses the snapshots published
 /// meanwhile: the watch channel holds only the latest.
@@ -1006,6 +1019,7 @@ mod tests {
         let (_snapshots_tx, snapshots) = watch::channel(Arc::new(Published {
             seq: 0,
             json: "{}".into(),
+            snapshot: None,
         }));
         let (_estimates_tx, estimates) = watch::channel(None);
         AppState {

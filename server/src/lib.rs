@@ -16,7 +16,8 @@
 //! - [`inputs`]: catheters and input streams shared by the subcommands.
 //! - [`http_client`]: a minimal HTTP/1.1 client for `bench soak` and the
 //!   end-to-end tests.
-//! - [`mcap_export`]: a recorded session as MCAP for Foxglove.
+//! - [`mcap_export`]: a recorded session as MCAP for Foxglove; [`foxglove`]:
+//!   the live stream in the Foxglove WebSocket protocol.
 //! - [`load`]: websocket and REST load on a running `serve` (`bench soak`,
 //!   the end-to-end load tests).
 
@@ -27,6 +28,7 @@ pub mod cli;
 pub mod commands;
 pub mod error;
 pub mod estimate_fields;
+pub mod foxglove;
 pub mod http_client;
 pub mod inputs;
 pub mod load;

@@ -187,9 +187,26 @@ mod schema {
     }
 }
 
+/// Every channel, topic and JSON Schema, in the order their ids are given
+/// (from 1), the same in the MCAP export and the Foxglove stream.
+pub fn channels() -> [(&'static str, Value); 5] {
+    [
+        (CATHETER_TOPIC, schema::scene_update()),
+        (TRANSFORMS_TOPIC, schema::frame_transforms()),
+        (FORCES_TOPIC, schema::forces()),
+        (DEVICES_TOPIC, schema::devices()),
+        (EVENTS_TOPIC, schema::event()),
+    ]
+}
+
+/// A time as Foxglove's {sec, nsec}, from seconds since the Unix epoch.
+pub fn stamp(unix_s: f64) -> Value {
+    time(unix_s)
+}
+
 /// The catheter of one frame: its points as a line strip, the estimate's
 /// contact forces as arrows from their loci.
-fn scene_update(
+pub fn scene_update(
     stamp: &Value,
     points_mm: &[[f64; 3]],
     contacts: &[(Vector3<f64>, Vector3<f64>)],
@@ -241,7 +258,7 @@ fn scene_update(
 }
 
 /// World to the port frame: at the first point, x along the catheter.
-fn port_transform(stamp: &Value, points_mm: &[[f64; 3]]) -> Option<Value> {
+pub fn port_transform(stamp: &Value, points_mm: &[[f64; 3]]) -> Option<Value> {
     let p = |k: usize| Vector3::new(points_mm[k][0], points_mm[k][1], points_mm[k][2]);
     let first = p(0);
     let ahead = (1..points_mm.len())
@@ -287,16 +304,13 @@ pub fn write<W: Write + Seek>(
         .profile("")
         .library(format!("cathsense {}", env!("CARGO_PKG_VERSION")));
     let mut writer = mcap::Writer::with_options(out, options)?;
-    let mut channel = |topic: &str, schema: Value| -> Result<u16, mcap::McapError> {
+    let mut ids = Vec::new();
+    for (topic, schema) in channels() {
         let name = schema["title"].as_str().unwrap_or(topic).to_string();
         let id = writer.add_schema(&name, "jsonschema", schema.to_string().as_bytes())?;
-        writer.add_channel(id, topic, "json", &BTreeMap::new())
-    };
-    let catheter = channel(CATHETER_TOPIC, schema::scene_update())?;
-    let transforms = channel(TRANSFORMS_TOPIC, schema::frame_transforms())?;
-    let forces = channel(FORCES_TOPIC, schema::forces())?;
-    let devices = channel(DEVICES_TOPIC, schema::devices())?;
-    let events = channel(EVENTS_TOPIC, schema::event())?;
+        ids.push(writer.add_channel(id, topic, "json", &BTreeMap::new())?);
+    }
+    let [catheter, transforms, forces, devices, events] = [ids[0], ids[1], ids[2], ids[3], ids[4]];
     let diameter_m = session.config["catheter"]["outer_diameter_mm"]
         .as_f64()
         .unwrap_or(2.0)

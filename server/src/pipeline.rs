@@ -43,6 +43,9 @@ pub struct Published {
     pub seq: u64,
     /// The snapshot's JSON text, shared by every client.
     pub json: Utf8Bytes,
+    /// The snapshot itself, for streams in other formats (Foxglove); None
+    /// before the first.
+    pub snapshot: Option<Snapshot>,
 }
 
 /// The devices every snapshot and health report lists.
@@ -667,6 +670,7 @@ impl Pipeline {
         Published {
             seq: snapshot.seq,
             json: Utf8Bytes::from(json),
+            snapshot: Some(snapshot),
         }
     }
 
