@@ -81,6 +81,20 @@ pub struct Snapshot {
     /// Where the newest frame's time went, ms.
     #[serde(default)]
     pub timing: Option<StageTiming>,
+    /// The newest frame's estimated contacts (empty when it had no
+    /// estimate): locus, and force on the catheter.
+    #[serde(default)]
+    pub contacts: Vec<ContactState>,
+}
+
+/// One estimated contact: normalised arc length `s`, where (mm, world
+/// frame) and the force on the catheter there (N).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct ContactState {
+    pub s: f64,
+    pub position_mm: [f64; 3],
+    pub force_n: [f64; 3],
 }
 
 /// The newest frame's path through the server, ms: sensing (segmentation
@@ -652,6 +666,11 @@ mod tests {
                 estimate_ms: 4.5,
                 capture_to_publish_ms: 17.0,
             }),
+            contacts: vec![ContactState {
+                s: 1.0,
+                position_mm: [1.0, 2.0, 3.0],
+                force_n: [0.0, 0.1, 0.0],
+            }],
         };
         let json = serde_json::to_string(&snapshot).unwrap();
         assert!(json.contains("\"kind\":\"shape_sensor\""), "{json}");

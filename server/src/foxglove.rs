@@ -70,10 +70,15 @@ fn channel_id(topic: &str) -> u64 {
 fn messages(snapshot: &Snapshot, diameter_m: f64) -> Vec<(u64, Value)> {
     let stamp = mcap_export::stamp(unix_s());
     let mut out = Vec::new();
+    let contacts: Vec<(nalgebra::Vector3<f64>, nalgebra::Vector3<f64>)> = snapshot
+        .contacts
+        .iter()
+        .map(|c| (c.position_mm.into(), c.force_n.into()))
+        .collect();
     if let Some(shape) = &snapshot.shape {
         out.push((
             channel_id(CATHETER_TOPIC),
-            mcap_export::scene_update(&stamp, &shape.centerline_mm, &[], diameter_m),
+            mcap_export::scene_update(&stamp, &shape.centerline_mm, &contacts, diameter_m),
         ));
         if let Some(tf) = mcap_export::port_transform(&stamp, &shape.centerline_mm) {
             out.push((channel_id(TRANSFORMS_TOPIC), tf));

@@ -14,6 +14,7 @@
 //! - [`plugins`]: the device plugins `serve` wires to the pipeline.
 //! - [`simulators`]: the simulated rig's wristband and TorMag, from `sim`.
 //! - [`inputs`]: catheters and input streams shared by the subcommands.
+//! - [`igtl`]: OpenIGTLink for 3D Slicer (`serve --igtl`).
 //! - [`http_client`]: a minimal HTTP/1.1 client for `bench soak` and the
 //!   end-to-end tests.
 //! - [`mcap_export`]: a recorded session as MCAP for Foxglove; [`foxglove`]:
@@ -30,6 +31,7 @@ pub mod error;
 pub mod estimate_fields;
 pub mod foxglove;
 pub mod http_client;
+pub mod igtl;
 pub mod inputs;
 pub mod load;
 pub mod mcap_export;

@@ -185,6 +185,8 @@ pub struct Pipeline {
     timing: Option<(protocol::StageTiming, Instant)>,
     /// The fit's and the estimate's time on the frame in hand, ms.
     stage_ms: (f64, f64),
+    /// The newest frame's estimated contacts.
+    contacts: Vec<protocol::ContactState>,
 }
 
 /// A replay's controls with what it replays, shown in every snapshot and
@@ -279,6 +281,7 @@ impl Pipeline {
             replay: None,
             timing: None,
             stage_ms: (0.0, 0.0),
+            contacts: Vec::new(),
         }
     }
 
@@ -446,6 +449,16 @@ impl Pipeline {
             reading.captured_at,
         ));
         let (estimate, safe) = self.path.finish(t_s, estimate);
+        self.contacts = estimate.as_ref().map_or(Vec::new(), |e| {
+            e.contacts
+                .iter()
+                .map(|c| protocol::ContactState {
+                    s: c.s,
+                    position_mm: c.position_mm.into(),
+                    force_n: c.force_n.into(),
+                })
+                .collect()
+        });
         // The plotted estimate is what the hand feels.
         if safe.state != OutputState::NoEstimate {
             self.estimate.push(ForceSample {
@@ -648,6 +661,7 @@ impl Pipeline {
             robot: self.robot.as_ref().and_then(robot_snapshot),
             estimate_status: self.estimates.borrow().as_ref().map(LiveEstimate::to_wire),
             replay: self.replay.as_ref().map(Replay::state),
+            contacts: self.contacts.clone(),
             timing: self.timing.map(|(mut timing, captured_at)| {
                 timing.capture_to_publish_ms =
                     now.saturating_duration_since(captured_at).as_secs_f64() * 1e3;

@@ -54,6 +54,12 @@ pub struct ServeArgs {
     /// non-loopback address needs an API token (`cathsense token add`).
     #[arg(long, default_value = "127.0.0.1:8080", value_name = "IP:PORT")]
     pub addr: SocketAddr,
+    /// Also serve OpenIGTLink for 3D Slicer on IP:PORT (the usual port is
+    /// 18944): the tip pose as TRANSFORM, the centerline as POLYDATA, the
+    /// contacts as POINT, for each frame. Off by default; without API
+    /// tokens only a loopback address.
+    #[arg(long, value_name = "IP:PORT")]
+    pub igtl: Option<SocketAddr>,
 
     /// The session store, holding the API's tokens (default:
     /// $CATHSENSE_STORE, else ~/.local/share/cathsense/store.sqlite; printed
@@ -556,6 +562,20 @@ async fn serve(
         ))),
         replay,
     };
+    if let Some(addr) = args.igtl {
+        if !has_tokens && !addr.ip().is_loopback() {
+            return Err(format!(
+                "--igtl {addr} is not a loopback address and the store holds no API tokens; \
+                 create one with `cathsense token add` or serve on 127.0.0.1"
+            )
+            .into());
+        }
+        let listener = crate::igtl::bind(addr).await?;
+        let bound = listener.local_addr().map_err(|e| e.to_string())?;
+        tracing::info!("OpenIGTLink on {bound}");
+        eprintln!("cathsense: OpenIGTLink on {bound}");
+        tokio::spawn(crate::igtl::serve(listener, state.snapshots.clone()));
+    }
     let app = app::router(state, &args.static_dir);
     // The one line on stdout: tests and scripts read the chosen port here.
     println!("cathsense listening on http://{local}");
