@@ -12,6 +12,12 @@ pub trait ShapeSensor: Send + 'static {
     /// Health of every device this plugin drives, for the devices panel.
     fn health(&self) -> Vec<Arc<DeviceHealth>>;
 
+    /// The cameras' calibration the frames are reconstructed with, as JSON
+    /// (kept in a recorded session's configuration); None without cameras.
+    fn calibration(&self) -> Option<serde_json::Value> {
+        None
+    }
+
     /// Starts delivering readings into `out` until every receiver is gone.
     /// Blocking plugins (OpenCV capture) run on a blocking thread.
     fn spawn(self: Box<Self>, out: watch::Sender<Option<Reading>>) -> tokio::task::JoinHandle<()>;

@@ -228,3 +228,33 @@ async fn the_default_console_renders_no_spikes_against_the_reference() {
     assert!(max < 1.5, "max error {max} N");
     assert!(mae < 0.4, "MAE {mae} N");
 }
+
+/// A session recorded on the rig keeps the cameras' calibration its frames
+/// were reconstructed with, the vessel model and the tip curve.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_session_on_the_rig_records_its_calibration_and_anatomy() {
+    let server = Server::start("rig_session", &["--rig", "aa"]);
+    let started = e2e::http::post_json(server.addr, "/api/v1/sessions", "{}")
+        .await
+        .unwrap();
+    assert_eq!(started.status, 201, "{}", started.text());
+    let id = serde_json::from_slice::<serde_json::Value>(&started.body).unwrap()["id"]
+        .as_i64()
+        .unwrap();
+    let detail = e2e::http::get(server.addr, &format!("/api/v1/sessions/{id}"))
+        .await
+        .unwrap();
+    let detail: serde_json::Value = serde_json::from_slice(&detail.body).unwrap();
+    let config = &detail["config"];
+    for side in ["left", "right"] {
+        assert!(
+            config["calibration"][side]["fx_px"].as_f64().unwrap() > 100.0,
+            "{config}"
+        );
+    }
+    assert!(
+        config["vessels"]["vessels"].as_array().unwrap().len() > 3,
+        "{config}"
+    );
+    assert_eq!(config["tip_curve"]["angle_deg"], 60.0, "{config}");
+}

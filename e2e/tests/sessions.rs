@@ -287,7 +287,7 @@ async fn a_catheter_is_added_over_rest_checked_field_by_field() {
 /// `reanalyze` re-estimates a recorded session with another method from
 /// what it recorded (while the server goes on running on the same store),
 /// stores the analysis beside the recording (listed in the session's
-/// detail), and a second run skips what is done.
+/// detail), two sessions at once, and a second run skips what is done.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_recorded_session_is_reanalysed_with_another_method() {
     let store = e2e::artifacts_dir().join("sessions-reanalyze.store.sqlite");
@@ -306,13 +306,25 @@ async fn a_recorded_session_is_reanalysed_with_another_method() {
         .unwrap();
     let frames = json(&stopped)["frames"].as_u64().unwrap();
     assert!(frames > 40, "{frames} frames recorded");
+    // A second session: the two are re-analysed at once (rayon).
+    let second_started = http::post_json(server.addr, "/api/v1/sessions", "{}")
+        .await
+        .unwrap();
+    let second_id = json(&second_started)["id"].as_i64().unwrap();
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    http::post_json(
+        server.addr,
+        &format!("/api/v1/sessions/{second_id}/stop"),
+        "",
+    )
+    .await
+    .unwrap();
     let id_text = id.to_string();
     let args = [
         "reanalyze",
         "--store",
         &store,
-        "--session",
-        &id_text,
+        "--all",
         "--method",
         "icord",
         "--json",
@@ -320,7 +332,13 @@ async fn a_recorded_session_is_reanalysed_with_another_method() {
     // The command blocks this test's thread; the server is a process of its own.
     let first = e2e::run_cathsense(&args);
     e2e::assert_success(&first);
-    let outcome = &e2e::json_lines(&first.stdout)[0];
+    let outcomes = e2e::json_lines(&first.stdout);
+    assert_eq!(outcomes.len(), 2, "{outcomes:?}");
+    assert!(
+        outcomes.iter().all(|o| o["result"] == "analysed"),
+        "{outcomes:?}"
+    );
+    let outcome = outcomes.iter().find(|o| o["session"] == id).unwrap();
     assert_eq!(outcome["result"], "analysed", "{outcome}");
     assert_eq!(
         outcome["analysis"]["frames"].as_u64(),

@@ -242,6 +242,14 @@ impl ShapeSensor for StereoPlugin {
         vec![self.health.clone()]
     }
 
+    fn calibration(&self) -> Option<serde_json::Value> {
+        let s = &self.sensor;
+        Some(serde_json::json!({
+            "left": s.left, "right": s.right, "psi": s.psi,
+            "ports_px": s.ports_px, "model": format!("{:?}", s.model),
+        }))
+    }
+
     fn spawn(self: Box<Self>, out: watch::Sender<Option<Reading>>) -> tokio::task::JoinHandle<()> {
         tokio::task::spawn_blocking(move || self.run_blocking(out))
     }

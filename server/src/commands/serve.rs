@@ -421,6 +421,7 @@ async fn serve(
         .local_addr()
         .map_err(|e| format!("cannot read the bound address: {e}"))?;
 
+    let calibration = sensor.calibration();
     let mut plugins = Plugins::new(sensor.health());
     let rig_present = rig.is_some();
     if let Some((rotation, controls)) = rig {
@@ -525,6 +526,7 @@ async fn serve(
         "vessel_model": &vessel_model,
         "vessels": &vessel_spec,
         "tip_curve": &tip_curve,
+        "calibration": &calibration,
         "friction_mu": live_friction(args.friction, rig_present),
         "force_limit_n": args.force_limit,
     });

@@ -417,6 +417,22 @@ impl ShapeSensor for RigPlugin {
         ]
     }
 
+    /// The rig's cameras as the stereo pipeline models them (its
+    /// calibration is exact: the simulated cameras are pinholes).
+    fn calibration(&self) -> Option<serde_json::Value> {
+        let cameras = RigCameras::new(
+            &self.phantom,
+            self.settings.width_px,
+            self.settings.height_px,
+            self.settings.seed,
+        )
+        .ok()?;
+        Some(serde_json::json!({
+            "left": cameras.left, "right": cameras.right, "psi": cameras.psi,
+            "ports_px": cameras.ports_px, "model": "pinhole (the rig's exact cameras)",
+        }))
+    }
+
     fn spawn(self: Box<Self>, out: watch::Sender<Option<Reading>>) -> tokio::task::JoinHandle<()> {
         tokio::task::spawn_blocking(move || self.run_blocking(out))
     }
