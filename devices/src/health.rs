@@ -44,6 +44,8 @@ struct Inner {
     recent_samples: VecDeque<Instant>,
     recent_errors: VecDeque<Instant>,
     recent_link_losses: VecDeque<Instant>,
+    /// Paused on purpose (a replay): connected, never stale.
+    paused: bool,
 }
 
 impl DeviceHealth {
@@ -61,6 +63,7 @@ impl DeviceHealth {
                 recent_samples: VecDeque::new(),
                 recent_errors: VecDeque::new(),
                 recent_link_losses: VecDeque::new(),
+                paused: false,
             }),
         })
     }
@@ -115,6 +118,12 @@ impl DeviceHealth {
         push_within(&mut inner.recent_link_losses, now, STORM_WINDOW);
     }
 
+    /// Paused on purpose (a replay the operator paused): shown connected and
+    /// `paused`, its silence not a fault.
+    pub fn set_paused(&self, paused: bool) {
+        self.lock().paused = paused;
+    }
+
     pub fn set_status(&self, status: DeviceStatus, detail: impl Into<String>) {
         let mut inner = self.lock();
         inner.status = status;
@@ -128,7 +137,10 @@ impl DeviceHealth {
         let age = last.map(|t| now.saturating_duration_since(t));
         let mut status = inner.status;
         let mut detail = inner.detail.clone();
-        if status == DeviceStatus::Connected && age.is_some_and(|a| a > self.stale_after) {
+        if inner.paused {
+            status = DeviceStatus::Connected;
+            detail = "paused".into();
+        } else if status == DeviceStatus::Connected && age.is_some_and(|a| a > self.stale_after) {
             status = DeviceStatus::Disconnected;
             detail = format!(
                 "no sample for {:.0} ms",

@@ -234,6 +234,9 @@ impl FrameReplay {
                     };
                     clock = Instant::now();
                     settings = next;
+                    for health in self.health() {
+                        health.set_paused(!settings.playing);
+                    }
                     if out.is_closed() {
                         return;
                     }

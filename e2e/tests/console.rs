@@ -470,3 +470,78 @@ async fn a_session_is_recorded_annotated_and_stopped_from_the_console() {
     let problems = page.console_problems();
     assert!(problems.is_empty(), "browser console: {problems:?}");
 }
+
+/// The replay's timeline in the console: pause, scrub to 1 s, double the
+/// speed; the server's replay follows (`GET /api/v1/replay`).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_replay_timeline_pauses_seeks_and_changes_speed() {
+    let server = Server::start("console_replay", &[]);
+    let browser = Browser::launch("console_replay").await;
+    let page = browser.new_page().await;
+    page.navigate(&server.http_url("/")).await;
+    page.wait_for(
+        "!!document.querySelector('#replay-timeline')",
+        Duration::from_secs(30),
+    )
+    .await;
+    let replay = || async {
+        let r = e2e::http::get(server.addr, protocol::REPLAY_PATH)
+            .await
+            .unwrap();
+        serde_json::from_slice::<serde_json::Value>(&r.body).unwrap()
+    };
+    page.eval("document.querySelector('#replay-play').click()")
+        .await
+        .unwrap();
+    page.wait_for(
+        "(document.querySelector('#replay-play')?.textContent || '').includes('play')",
+        Duration::from_secs(5),
+    )
+    .await;
+    assert_eq!(replay().await["playing"], false);
+    page.eval(
+        "(() => { const t = document.querySelector('#replay-timeline'); t.value = '1'; \
+         t.dispatchEvent(new Event('change')); \
+         const s = document.querySelector('#replay-speed'); s.value = '2'; \
+         s.dispatchEvent(new Event('change')); })()",
+    )
+    .await
+    .unwrap();
+    tokio::time::sleep(Duration::from_millis(400)).await;
+    let state = replay().await;
+    assert!(
+        (state["position_s"].as_f64().unwrap() - 1.0).abs() < 0.05,
+        "{state}"
+    );
+    assert_eq!(state["speed"], 2.0, "{state}");
+    page.wait_for(
+        "(document.querySelector('#replay-position')?.textContent || '').startsWith('1.0 /')",
+        Duration::from_secs(5),
+    )
+    .await;
+    // Paused on purpose is not a fault: the replay device stays connected.
+    tokio::time::sleep(Duration::from_millis(1200)).await;
+    let health = e2e::http::get(server.addr, protocol::HEALTH_PATH)
+        .await
+        .unwrap();
+    let health: serde_json::Value = serde_json::from_slice(&health.body).unwrap();
+    let device = health["devices"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|d| d["id"] == "replay")
+        .unwrap()
+        .clone();
+    assert_eq!(
+        (device["status"].as_str(), device["detail"].as_str()),
+        (Some("connected"), Some("paused")),
+        "{device}"
+    );
+    std::fs::write(
+        artifacts_dir().join("console_replay.png"),
+        page.screenshot_png().await,
+    )
+    .unwrap();
+    let problems = page.console_problems();
+    assert!(problems.is_empty(), "browser console: {problems:?}");
+}

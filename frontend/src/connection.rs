@@ -157,11 +157,17 @@ fn now_ms() -> Option<f64> {
 /// A JSON POST to the server with the page's token, fire and forget: the
 /// stream shows what it changed.
 pub(crate) fn post(path: &str, body: &str) {
+    request("POST", path, body);
+}
+
+/// A JSON request with `method` (POST, PUT) and the page's token, fire and
+/// forget.
+pub(crate) fn request(method: &str, path: &str, body: &str) {
     let Some(window) = web_sys::window() else {
         return;
     };
     let init = web_sys::RequestInit::new();
-    init.set_method("POST");
+    init.set_method(method);
     init.set_body(&wasm_bindgen::JsValue::from_str(body));
     let headers = js_sys::Object::new();
     let _ = js_sys::Reflect::set(&headers, &"Content-Type".into(), &"application/json".into());

@@ -12,6 +12,7 @@ mod connection;
 mod devices_panel;
 mod force_plot;
 mod format;
+mod replay_panel;
 mod robot_panel;
 mod session_panel;
 mod shape_view;
@@ -46,6 +47,7 @@ fn App() -> impl IntoView {
             <section class="panel side">
                 <h2>"Live values"</h2>
                 <Readouts snapshot/>
+                <replay_panel::ReplayPanel snapshot/>
                 <h2>"Session"</h2>
                 <session_panel::SessionPanel snapshot/>
                 <h2>"Patient robot"</h2>
