@@ -230,7 +230,8 @@ async fn the_default_console_renders_no_spikes_against_the_reference() {
 }
 
 /// A session recorded on the rig keeps the cameras' calibration its frames
-/// were reconstructed with, the vessel model and the tip curve.
+/// were reconstructed with, the vessel model and the tip curve, and records
+/// the haptic device's state beside each frame.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_session_on_the_rig_records_its_calibration_and_anatomy() {
     let server = Server::start("rig_session", &["--rig", "aa"]);
@@ -257,4 +258,15 @@ async fn a_session_on_the_rig_records_its_calibration_and_anatomy() {
         "{config}"
     );
     assert_eq!(config["tip_curve"]["angle_deg"], 60.0, "{config}");
+    // Beside each frame: the robot, the wrist and TorMag's own state.
+    tokio::time::sleep(std::time::Duration::from_millis(1500)).await;
+    let export = e2e::http::get(server.addr, &format!("/api/v1/sessions/{id}/export"))
+        .await
+        .unwrap();
+    let last: serde_json::Value =
+        serde_json::from_str(export.text().lines().last().expect("frames recorded")).unwrap();
+    let tormag = &last["devices"]["haptics"]["tormag"];
+    assert!(tormag["separation_mm"].as_f64().unwrap() > 0.0, "{last}");
+    assert!(tormag["rendering_force_n"].is_number(), "{last}");
+    assert!(last["devices"]["robot"].is_object(), "{last}");
 }

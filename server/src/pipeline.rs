@@ -187,6 +187,8 @@ pub struct Pipeline {
     stage_ms: (f64, f64),
     /// The newest frame's estimated contacts.
     contacts: Vec<protocol::ContactState>,
+    /// Readers of the haptic devices' newest state, recorded beside frames.
+    haptic_samplers: Vec<devices::tormag::plugin::HapticSampler>,
 }
 
 /// A replay's controls with what it replays, shown in every snapshot and
@@ -282,7 +284,17 @@ impl Pipeline {
             timing: None,
             stage_ms: (0.0, 0.0),
             contacts: Vec::new(),
+            haptic_samplers: Vec::new(),
         }
+    }
+
+    /// Records the haptic devices' newest state beside every frame.
+    pub fn with_haptic_samplers(
+        mut self,
+        samplers: Vec<devices::tormag::plugin::HapticSampler>,
+    ) -> Pipeline {
+        self.haptic_samplers = samplers;
+        self
     }
 
     /// The frames are `replay`'s: every snapshot says so.
@@ -534,8 +546,14 @@ impl Pipeline {
                 serde_json::json!({"angle_deg": a.angle_deg, "grasp": a.grasp,
                     "increment_deg": a.increment_deg, "valid": a.valid})
             });
-            let devices = (robot.is_some() || wrist.is_some())
-                .then(|| serde_json::json!({"robot": robot, "wrist": wrist}).to_string());
+            let haptics: serde_json::Map<String, serde_json::Value> = self
+                .haptic_samplers
+                .iter()
+                .filter_map(|s| s.read())
+                .collect();
+            let devices = (robot.is_some() || wrist.is_some() || !haptics.is_empty()).then(|| {
+                serde_json::json!({"robot": robot, "wrist": wrist, "haptics": haptics}).to_string()
+            });
             recorder.record(|t_s| FrameRow {
                 t_s,
                 frame_t_s: frame.t_s,

@@ -25,6 +25,8 @@ pub struct Plugins {
     pub wrist: Option<watch::Receiver<Option<AngleSample>>>,
     /// The haptic renderers, fed with the published estimates.
     haptics: Vec<Box<dyn Haptic>>,
+    /// Readers of each haptic device's newest state, for the recorder.
+    pub haptic_samplers: Vec<devices::tormag::plugin::HapticSampler>,
     /// The patient robot, gated by the published estimates.
     pub robot: Option<RobotControls>,
     /// A reference force sensor of its own, with its label.
@@ -70,6 +72,7 @@ impl Plugins {
     /// TorMag on the serial port at `port` (protocol TMG1).
     pub fn tormag(&mut self, port: PathBuf) {
         let handle = devices::tormag::plugin::spawn(port, HapticSettings::default());
+        self.haptic_samplers.push(handle.sampler());
         self.haptic(handle.health.clone(), Box::new(handle));
     }
 
@@ -80,6 +83,7 @@ impl Plugins {
             devices::tormag::dc_motor::DcMotor::thesis(),
             HapticSettings::default(),
         );
+        self.haptic_samplers.push(handle.sampler());
         self.haptic(handle.health.clone(), Box::new(handle));
     }
 

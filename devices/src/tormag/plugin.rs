@@ -239,6 +239,50 @@ impl<S> Drop for HapticHandle<S> {
 
 pub type TorMagHandle = HapticHandle<TorMagState>;
 
+/// A haptic device's newest state as a recorded sample (JSON, units in the
+/// keys).
+pub trait HapticSample {
+    fn sample_json(&self) -> serde_json::Value;
+}
+
+impl HapticSample for TorMagState {
+    fn sample_json(&self) -> serde_json::Value {
+        serde_json::json!({
+            "separation_mm": self.separation_mm,
+            "torque_mnm": self.torque_mnm,
+            "measured_force_n": self.measured_force_n,
+            "rendering_force_n": self.rendering_force_n,
+            "flags": self.flags,
+        })
+    }
+}
+
+/// Reads a haptic plugin's newest sample: its device id and state.
+pub struct HapticSampler(Box<dyn Fn() -> Option<(String, serde_json::Value)> + Send + Sync>);
+
+impl HapticSampler {
+    pub fn read(&self) -> Option<(String, serde_json::Value)> {
+        (self.0)()
+    }
+}
+
+impl std::fmt::Debug for HapticSampler {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("HapticSampler")
+    }
+}
+
+impl<S: HapticSample + Send + Sync + 'static> HapticHandle<S> {
+    /// A reader of the device's newest state, for recording beside frames.
+    pub fn sampler(&self) -> HapticSampler {
+        let state = self.state.clone();
+        let id = self.health.id().to_string();
+        HapticSampler(Box::new(move || {
+            Some((id.clone(), state.borrow().as_ref()?.sample_json()))
+        }))
+    }
+}
+
 /// Starts the plugin on the serial port at `path`.
 pub fn spawn(path: PathBuf, settings: HapticSettings) -> TorMagHandle {
     let health = DeviceHealth::new(

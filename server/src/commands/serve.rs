@@ -536,7 +536,9 @@ async fn serve(
         ..pipeline.estimator_settings()
     };
     let (settings_tx, settings_rx) = watch::channel(settings);
-    let pipeline = pipeline.with_settings(settings_rx);
+    let pipeline = pipeline
+        .with_settings(settings_rx)
+        .with_haptic_samplers(std::mem::take(&mut plugins.haptic_samplers));
     let haptics = Arc::new(watch::channel(crate::actuation::default_haptics()).0);
     plugins.haptics_settings = Some(haptics.clone());
     let (mut pipeline, _operated) = plugins.attach(pipeline);

@@ -75,6 +75,18 @@ pub struct DcMotorState {
     pub received_at: Instant,
 }
 
+impl crate::tormag::plugin::HapticSample for DcMotorState {
+    fn sample_json(&self) -> serde_json::Value {
+        serde_json::json!({
+            "current_a": self.current_a,
+            "measured_force_n": self.force_n,
+            "rendering_force_n": self.rendering_force_n,
+            "roller_speed_rad_s": self.roller_speed_rad_s,
+            "flags": self.flags,
+        })
+    }
+}
+
 pub const DC_MOTOR_ID: &str = "dc-motor";
 
 pub type DcMotorHandle = HapticHandle<DcMotorState>;
