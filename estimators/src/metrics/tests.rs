@@ -107,3 +107,29 @@ fn bad_series_are_refused_naming_the_sample() {
     assert_eq!(Series::new(vec![], vec![]), Err(MetricsError::Empty));
     assert!(Series::new(vec![0.0], vec![]).is_err());
 }
+
+/// A constant force: its value as mean and max, value times duration as
+/// FIT, no peak, its MA10 itself, no error against itself.
+#[test]
+fn a_constant_series_is_its_value_everywhere() {
+    let t: Vec<f64> = (0..50).map(|k| k as f64 * 0.1).collect();
+    let s = series(&t, &[0.4; 50]);
+    let m = metrics(&s, Some(&s), DEFAULT_MAX_GAP_S);
+    assert!((m.mean - 0.4).abs() < 1e-15 && m.max == 0.4);
+    assert!((m.fit - 0.4 * 4.9).abs() < 1e-12, "{}", m.fit);
+    assert_eq!(m.peaks, 0);
+    assert_eq!(m.mae, Some(0.0));
+    assert!(s.ma10().force_n().iter().all(|&f| (f - 0.4).abs() < 1e-15));
+}
+
+/// Unevenly sampled: FIT by trapezoids over the actual intervals, by hand:
+/// (0.2 + 0.4) / 2 * 0.5 + (0.4 + 1.0) / 2 * 0.1 + (1.0 + 0.0) / 2 * 1.4
+/// = 0.15 + 0.07 + 0.7 = 0.92 N*s; the mean is of the samples.
+#[test]
+fn uneven_samples_integrate_over_their_own_intervals() {
+    let s = series(&[0.0, 0.5, 0.6, 2.0], &[0.2, 0.4, 1.0, 0.0]);
+    let m = metrics(&s, None, DEFAULT_MAX_GAP_S);
+    assert!((m.fit - 0.92).abs() < 1e-12, "{}", m.fit);
+    assert!((m.mean - 0.4).abs() < 1e-12);
+    assert_eq!(m.max, 1.0);
+}
