@@ -440,11 +440,21 @@ async fn a_session_is_recorded_annotated_and_stopped_from_the_console() {
         Duration::from_secs(5),
     )
     .await;
-    tokio::time::sleep(Duration::from_millis(800)).await;
+    // The running session's metrics, from the sessions API.
+    page.wait_for(
+        "/^\\d+\\.\\d{3} N$/.test(document.querySelector('#metrics-mae')?.textContent || '')",
+        Duration::from_secs(8),
+    )
+    .await;
     page.eval("document.querySelector('#session-label').value = 'tip at the arch'; document.querySelector('#session-annotate').click()")
         .await
         .unwrap();
     tokio::time::sleep(Duration::from_millis(500)).await;
+    std::fs::write(
+        artifacts_dir().join("console_session.png"),
+        page.screenshot_png().await,
+    )
+    .unwrap();
     page.eval("document.querySelector('#session-stop').click()")
         .await
         .unwrap();

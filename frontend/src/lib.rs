@@ -12,6 +12,7 @@ mod connection;
 mod devices_panel;
 mod force_plot;
 mod format;
+mod metrics_panel;
 mod replay_panel;
 mod robot_panel;
 mod session_panel;
@@ -50,6 +51,7 @@ fn App() -> impl IntoView {
                 <replay_panel::ReplayPanel snapshot/>
                 <h2>"Session"</h2>
                 <session_panel::SessionPanel snapshot/>
+                <metrics_panel::MetricsPanel snapshot/>
                 <h2>"Patient robot"</h2>
                 <robot_panel::RobotPanel snapshot/>
                 <h2>"Devices"</h2>
