@@ -328,7 +328,7 @@ async fn a_recorded_session_reports_to_a_page_whose_plots_render() {
     page.navigate(&format!("file://{}", out.join("index.html").display()))
         .await;
     page.wait_for(
-        "document.querySelectorAll('svg').length === 2",
+        "document.readyState === 'complete' && document.querySelectorAll('figure svg').length === 2 && document.querySelectorAll('#phase-plot circle').length > 10",
         Duration::from_secs(10),
     )
     .await;
