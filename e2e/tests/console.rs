@@ -555,3 +555,33 @@ async fn the_replay_timeline_pauses_seeks_and_changes_speed() {
     let problems = page.console_problems();
     assert!(problems.is_empty(), "browser console: {problems:?}");
 }
+
+/// The rig's force crossing the interlock's limit raises an alarm in
+/// `#alarms`; the operator acknowledges it and it stays listed,
+/// acknowledged, while the force stays above the limit.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_alarm_is_raised_when_the_force_crosses_the_limit_and_acknowledged() {
+    let server = Server::start("console_alarm", &["--rig", "aa", "--force-limit", "0.3"]);
+    let browser = Browser::launch("console_alarm").await;
+    let page = browser.new_page().await;
+    page.navigate(&server.http_url("/")).await;
+    let interlock = "[...document.querySelectorAll('#alarms li')].find(li => li.textContent.startsWith('insertion held'))";
+    page.wait_for(
+        &format!("({interlock})?.className === 'alarm'"),
+        Duration::from_secs(30),
+    )
+    .await;
+    page.eval("document.querySelector('#alarms-ack').click()")
+        .await
+        .unwrap();
+    page.wait_for(
+        &format!("({interlock})?.className === 'acknowledged'"),
+        Duration::from_secs(5),
+    )
+    .await;
+    std::fs::write(
+        artifacts_dir().join("console_alarm.png"),
+        page.screenshot_png().await,
+    )
+    .unwrap();
+}

@@ -8,6 +8,7 @@
 //! events (websocket messages, mouse, timers). Drawing uses the 2D canvas
 //! (no WebGL), so it runs in headless Chromium without a GPU.
 
+mod alarms_panel;
 mod connection;
 mod devices_panel;
 mod force_plot;
@@ -46,6 +47,8 @@ fn App() -> impl IntoView {
                 <shape_view::ShapeView snapshot/>
             </section>
             <section class="panel side">
+                <h2>"Alarms"</h2>
+                <alarms_panel::AlarmsPanel snapshot/>
                 <h2>"Live values"</h2>
                 <Readouts snapshot/>
                 <replay_panel::ReplayPanel snapshot/>
