@@ -28,6 +28,20 @@ where
     out
 }
 
+/// A stream client with a tiny receive buffer, so that the server's send to
+/// it blocks soon after it stops reading.
+async fn stalling_client(
+    server: &Server,
+) -> tokio_tungstenite::WebSocketStream<tokio::net::TcpStream> {
+    let socket = tokio::net::TcpSocket::new_v4().unwrap();
+    socket.set_recv_buffer_size(4096).unwrap();
+    let tcp = socket.connect(server.addr).await.unwrap();
+    tokio_tungstenite::client_async(server.ws_url(STREAM_PATH), tcp)
+        .await
+        .unwrap()
+        .0
+}
+
 fn rate_hz(arrivals: &[Instant]) -> f64 {
     let span = arrivals
         .last()
@@ -206,14 +220,7 @@ async fn snapshots_follow_the_schema_at_25_hz_or_more() {
 async fn a_client_that_stops_reading_skips_snapshots_and_slows_no_one() {
     let server = Server::start("stream_slow_client", &[]);
 
-    // The stalled client: a tiny receive buffer so the server's send to it
-    // blocks soon after it stops reading.
-    let socket = tokio::net::TcpSocket::new_v4().unwrap();
-    socket.set_recv_buffer_size(4096).unwrap();
-    let tcp = socket.connect(server.addr).await.unwrap();
-    let (mut stalled, _) = tokio_tungstenite::client_async(server.ws_url(STREAM_PATH), tcp)
-        .await
-        .unwrap();
+    let mut stalled = stalling_client(&server).await;
     let first = read_for(&mut stalled, Duration::from_millis(300)).await;
     let last_seq_before = first
         .last()
@@ -272,12 +279,7 @@ async fn a_client_that_stops_reading_skips_snapshots_and_slows_no_one() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_client_that_reads_nothing_for_ten_seconds_is_dropped() {
     let server = Server::start("stream_dropped_client", &[]);
-    let socket = tokio::net::TcpSocket::new_v4().unwrap();
-    socket.set_recv_buffer_size(4096).unwrap();
-    let tcp = socket.connect(server.addr).await.unwrap();
-    let (mut stalled, _) = tokio_tungstenite::client_async(server.ws_url(STREAM_PATH), tcp)
-        .await
-        .unwrap();
+    let mut stalled = stalling_client(&server).await;
     assert!(!read_for(&mut stalled, Duration::from_millis(300))
         .await
         .is_empty());

@@ -249,6 +249,38 @@ pub fn steerable_section(
     Ok((rod, acting[0].force_n))
 }
 
+/// `points` points of a catheter at rest, unloaded: straight along x for
+/// `straight_mm` from the origin, then its pre-curved tip, a circular arc
+/// of `curve`, bending in the plane that holds x and the direction
+/// `plane_deg` about x from +y.
+pub fn pre_curved_at_rest(
+    straight_mm: f64,
+    curve: crate::catheter::TipCurve,
+    plane_deg: f64,
+    points: usize,
+) -> Vec<[f64; 3]> {
+    let kappa = curve.curvature_per_mm();
+    let normal = Vector3::new(
+        0.0,
+        plane_deg.to_radians().cos(),
+        plane_deg.to_radians().sin(),
+    );
+    let length_mm = straight_mm + curve.length_mm;
+    (0..points)
+        .map(|j| {
+            let s = length_mm * j as f64 / (points - 1) as f64;
+            let p = if s <= straight_mm {
+                Vector3::x() * s
+            } else {
+                let phi = kappa * (s - straight_mm);
+                Vector3::x() * (straight_mm + phi.sin() / kappa)
+                    + normal * ((1.0 - phi.cos()) / kappa)
+            };
+            [p.x, p.y, p.z]
+        })
+        .collect()
+}
+
 /// `text` with one character replaced, inserted or removed (at `at` modulo
 /// its length; `how` modulo 3 picks which): a single corruption of a valid
 /// message, for the fuzz tests of every parser.

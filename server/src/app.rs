@@ -351,12 +351,12 @@ async fn login(State(state): State<AppState>, body: axum::body::Bytes) -> Respon
     };
     let found = {
         let store = store.lock().expect("store lock");
-        store.has_tokens().and_then(|has| {
-            has.then(|| store.authenticate(login.token.trim()))
-                .transpose()
-                .map(Option::flatten)
-                .map(|who| (has, who))
-        })
+        match store.has_tokens() {
+            Ok(true) => store
+                .authenticate(login.token.trim())
+                .map(|who| (true, who)),
+            other => other.map(|has| (has, None)),
+        }
     };
     match found {
         Ok((false, _)) => api_error(

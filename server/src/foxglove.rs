@@ -23,12 +23,6 @@ pub const SUBPROTOCOLS: [&str; 2] = ["foxglove.websocket.v1", "foxglove.sdk.v1"]
 /// Opcode of a binary message-data frame.
 const MESSAGE_DATA: u8 = 1;
 
-fn unix_s() -> f64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0.0, |d| d.as_secs_f64())
-}
-
 /// `serverInfo` and `advertise`, the first two messages of a connection.
 fn hello() -> [String; 2] {
     let info = json!({
@@ -36,7 +30,7 @@ fn hello() -> [String; 2] {
         "name": format!("cathsense {}", env!("CARGO_PKG_VERSION")),
         "capabilities": [],
         "metadata": {"units": "lengths m, forces N"},
-        "sessionId": format!("{:.0}", unix_s() * 1e3),
+        "sessionId": format!("{:.0}", crate::clock::now_unix_s() * 1e3),
     });
     let channels: Vec<Value> = mcap_export::channels()
         .into_iter()
@@ -58,17 +52,17 @@ fn hello() -> [String; 2] {
     ]
 }
 
-/// The channel id of `topic` (its place in `mcap_export::channels`, from 1).
+/// The channel id of `topic` (its place in `mcap_export::TOPICS`, from 1).
 fn channel_id(topic: &str) -> u64 {
-    mcap_export::channels()
+    mcap_export::TOPICS
         .iter()
-        .position(|(t, _)| *t == topic)
+        .position(|t| *t == topic)
         .map_or(0, |k| k as u64 + 1)
 }
 
 /// The messages of one snapshot, by channel id.
 fn messages(snapshot: &Snapshot, diameter_m: f64) -> Vec<(u64, Value)> {
-    let stamp = mcap_export::stamp(unix_s());
+    let stamp = mcap_export::stamp(crate::clock::now_unix_s());
     let mut out = Vec::new();
     let contacts: Vec<(nalgebra::Vector3<f64>, nalgebra::Vector3<f64>)> = snapshot
         .contacts
@@ -171,7 +165,7 @@ pub async fn serve_client(
                 }
                 let published = snapshots.borrow_and_update().clone();
                 let Some(snapshot) = &published.snapshot else { continue };
-                let log_time_ns = (unix_s() * 1e9) as u64;
+                let log_time_ns = (crate::clock::now_unix_s() * 1e9) as u64;
                 for (channel, message) in messages(snapshot, diameter_m) {
                     let payload = message.to_string();
                     for (&id, _) in subscriptions.iter().filter(|(_, c)| **c == channel) {

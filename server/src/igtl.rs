@@ -140,8 +140,7 @@ pub fn messages(snapshot: &Snapshot, unix_s: f64) -> Vec<Vec<u8>> {
         .map(|p| Vector3::from(*p))
         .find(|p| (tip - p).norm() > 1.0)
         .unwrap_or(tip - Vector3::x());
-    let rotation = UnitQuaternion::rotation_between(&Vector3::x(), &(tip - before))
-        .unwrap_or_else(UnitQuaternion::identity);
+    let rotation = crate::mcap_export::x_to(&(tip - before));
     vec![
         message(
             "TRANSFORM",
@@ -164,12 +163,6 @@ pub fn messages(snapshot: &Snapshot, unix_s: f64) -> Vec<Vec<u8>> {
     ]
 }
 
-fn unix_s() -> f64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0.0, |d| d.as_secs_f64())
-}
-
 /// Serves OpenIGTLink on `listener` until the process stops: every client
 /// gets each new snapshot's messages, latest only; a client that stops
 /// reading is dropped.
@@ -187,7 +180,7 @@ pub async fn serve(listener: tokio::net::TcpListener, snapshots: watch::Receiver
                 let Some(snapshot) = &published.snapshot else {
                     continue;
                 };
-                let bytes: Vec<u8> = messages(snapshot, unix_s()).concat();
+                let bytes: Vec<u8> = messages(snapshot, crate::clock::now_unix_s()).concat();
                 match tokio::time::timeout(SEND_TIMEOUT, stream.write_all(&bytes)).await {
                     Ok(Ok(())) => {}
                     _ => break,

@@ -1,6 +1,7 @@
 //! The CathSense server: pipeline orchestration, websocket stream, REST API,
 //! and the `cathsense` command line.
 //!
+//! - [`clock`]: wall-clock time for stamped records and messages.
 //! - [`cli`]: the top level of the command line (clap) and its error exit.
 //! - [`commands`]: one module per subcommand, its arguments and its run.
 //! - [`args`]: argument parsers shared by several subcommands.
@@ -26,6 +27,7 @@ pub mod actuation;
 pub mod app;
 pub mod args;
 pub mod cli;
+pub mod clock;
 pub mod commands;
 pub mod error;
 pub mod estimate_fields;

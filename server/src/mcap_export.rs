@@ -38,7 +38,7 @@ fn quaternion(q: &UnitQuaternion<f64>) -> Value {
 }
 
 /// The rotation taking +x to `direction` (identity for a zero vector).
-fn x_to(direction: &Vector3<f64>) -> UnitQuaternion<f64> {
+pub fn x_to(direction: &Vector3<f64>) -> UnitQuaternion<f64> {
     UnitQuaternion::rotation_between(&Vector3::x(), direction).unwrap_or_else(|| {
         if direction.x < 0.0 {
             UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI)
@@ -187,15 +187,24 @@ mod schema {
     }
 }
 
-/// Every channel, topic and JSON Schema, in the order their ids are given
-/// (from 1), the same in the MCAP export and the Foxglove stream.
+/// The channels' topics, in the order their ids are given (from 1), the
+/// same in the MCAP export and the Foxglove stream.
+pub const TOPICS: [&str; 5] = [
+    CATHETER_TOPIC,
+    TRANSFORMS_TOPIC,
+    FORCES_TOPIC,
+    DEVICES_TOPIC,
+    EVENTS_TOPIC,
+];
+
+/// Every channel: its topic ([`TOPICS`]' order) and JSON Schema.
 pub fn channels() -> [(&'static str, Value); 5] {
     [
-        (CATHETER_TOPIC, schema::scene_update()),
-        (TRANSFORMS_TOPIC, schema::frame_transforms()),
-        (FORCES_TOPIC, schema::forces()),
-        (DEVICES_TOPIC, schema::devices()),
-        (EVENTS_TOPIC, schema::event()),
+        (TOPICS[0], schema::scene_update()),
+        (TOPICS[1], schema::frame_transforms()),
+        (TOPICS[2], schema::forces()),
+        (TOPICS[3], schema::devices()),
+        (TOPICS[4], schema::event()),
     ]
 }
 
@@ -293,6 +302,11 @@ fn contacts_of(estimate: &Value) -> Vec<(Vector3<f64>, Vector3<f64>)> {
         .unwrap_or_default()
 }
 
+/// An annotation as its `/events` message.
+fn event_message(event: &protocol::SessionAnnotation) -> Value {
+    json!({"t_s": event.t_s, "label": event.label})
+}
+
 /// Writes `session` and its `rows` as MCAP into `out`.
 pub fn write<W: Write + Seek>(
     out: W,
@@ -334,12 +348,7 @@ pub fn write<W: Write + Seek>(
     let mut annotations = session.events.iter().peekable();
     for row in rows {
         while let Some(event) = annotations.next_if(|e| e.t_s <= row.t_s) {
-            put(
-                &mut writer,
-                events,
-                event.t_s,
-                &json!({"t_s": event.t_s, "label": event.label}),
-            )?;
+            put(&mut writer, events, event.t_s, &event_message(event))?;
         }
         let stamp = time(start + row.t_s);
         let points: Vec<[f64; 3]> = serde_json::from_str(&row.points_mm).unwrap_or_default();
@@ -379,12 +388,7 @@ pub fn write<W: Write + Seek>(
         }
     }
     for event in annotations {
-        put(
-            &mut writer,
-            events,
-            event.t_s,
-            &json!({"t_s": event.t_s, "label": event.label}),
-        )?;
+        put(&mut writer, events, event.t_s, &event_message(event))?;
     }
     writer.finish()?;
     Ok(writer.into_inner())

@@ -183,8 +183,6 @@ pub struct Pipeline {
     replay: Option<Replay>,
     /// The newest frame's stage times and when its images were captured.
     timing: Option<(protocol::StageTiming, Instant)>,
-    /// The fit's and the estimate's time on the frame in hand, ms.
-    stage_ms: (f64, f64),
     /// The newest frame's estimated contacts.
     contacts: Vec<protocol::ContactState>,
     /// Readers of the haptic devices' newest state, recorded beside frames.
@@ -282,7 +280,6 @@ impl Pipeline {
             parked_anatomy: None,
             replay: None,
             timing: None,
-            stage_ms: (0.0, 0.0),
             contacts: Vec::new(),
             haptic_samplers: Vec::new(),
         }
@@ -429,24 +426,26 @@ impl Pipeline {
         let frame = &reading.frame;
         // A panic in the fit or an estimator on a frame nothing foresaw
         // loses that frame, not the pipeline.
-        let (fit, estimate) = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-            self.fit_and_estimate(frame, t_s)
-        }))
-        .unwrap_or_else(|panic| {
-            let what = panic
-                .downcast_ref::<&str>()
-                .map(|s| s.to_string())
-                .or_else(|| panic.downcast_ref::<String>().cloned())
-                .unwrap_or_default();
-            tracing::error!(
-                "the estimator failed on frame {}: {what}",
-                reading.frame_count
-            );
-            (
-                None,
-                Err(format!("internal error in the estimator: {what}")),
-            )
-        });
+        let (fit, estimate, (fit_ms, estimate_ms)) =
+            std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                self.fit_and_estimate(frame, t_s)
+            }))
+            .unwrap_or_else(|panic| {
+                let what = panic
+                    .downcast_ref::<&str>()
+                    .map(|s| s.to_string())
+                    .or_else(|| panic.downcast_ref::<String>().cloned())
+                    .unwrap_or_default();
+                tracing::error!(
+                    "the estimator failed on frame {}: {what}",
+                    reading.frame_count
+                );
+                (
+                    None,
+                    Err(format!("internal error in the estimator: {what}")),
+                    (0.0, 0.0),
+                )
+            });
         self.timing = Some((
             protocol::StageTiming {
                 sensing_ms: reading
@@ -454,8 +453,8 @@ impl Pipeline {
                     .saturating_duration_since(reading.captured_at)
                     .as_secs_f64()
                     * 1e3,
-                fit_ms: self.stage_ms.0,
-                estimate_ms: self.stage_ms.1,
+                fit_ms,
+                estimate_ms,
                 capture_to_publish_ms: 0.0,
             },
             reading.captured_at,
@@ -572,25 +571,29 @@ impl Pipeline {
         }
     }
 
-    /// The frame admitted, fitted and estimated: the fit (if any) and the
-    /// estimate or why there is none.
+    /// The frame admitted, fitted and estimated: the fit (if any), the
+    /// estimate or why there is none, and the fit's and the estimate's
+    /// time, ms.
     fn fit_and_estimate(
         &mut self,
         frame: &Frame,
         t_s: f64,
-    ) -> (Option<FittedShape>, Result<ForceEstimate, String>) {
+    ) -> (
+        Option<FittedShape>,
+        Result<ForceEstimate, String>,
+        (f64, f64),
+    ) {
+        let ms = |since: Instant| since.elapsed().as_secs_f64() * 1e3;
         let fitting = Instant::now();
-        self.stage_ms = (0.0, 0.0);
         let fitted = self.fit(frame, t_s);
-        self.stage_ms.0 = fitting.elapsed().as_secs_f64() * 1e3;
+        let fit_ms = ms(fitting);
         let (shape, fit) = match fitted {
             Ok(fitted) => fitted,
-            Err(reason) => return (None, Err(reason)),
+            Err(reason) => return (None, Err(reason), (fit_ms, 0.0)),
         };
         let estimating = Instant::now();
         let estimate = self.estimate_fitted(frame, t_s, &shape);
-        self.stage_ms.1 = estimating.elapsed().as_secs_f64() * 1e3;
-        (Some(fit), estimate)
+        (Some(fit), estimate, (fit_ms, ms(estimating)))
     }
 
     /// The estimate of an admitted, fitted frame, or why there is none.

@@ -4,7 +4,7 @@
 //! sensor frame by frame: MAE, p95, the largest error, and how often the
 //! hand felt more than 0.5 N above the reference (a spike).
 
-use super::bench_soak::{start_serve, Served};
+use super::bench_soak::{finish_scratch, print_report, runtime, scratch_dir, start_serve, Served};
 use crate::load::rendered_against_reference;
 use futures_util::StreamExt;
 use protocol::Snapshot;
@@ -162,35 +162,13 @@ pub fn run(
     if !(seconds.is_finite() && seconds > 0.0 && seconds <= 3600.0) {
         return Err(format!("--seconds must be in (0, 3600], got {seconds}").into());
     }
-    let dir = std::env::temp_dir().join(format!("cathsense-live-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .map_err(|e| format!("cannot start the async runtime: {e}"))?;
-    let served = start_serve(scenario, &dir)?;
-    let report = runtime.block_on(measure(&served, scenario, seconds));
-    drop(served);
-    let report = report.map_err(|e| {
-        format!(
-            "{e} (the server's log: {})",
-            dir.join("serve.log").display()
-        )
-    })?;
-    let _ = std::fs::remove_dir_all(&dir);
-    let md = markdown(&report);
-    if json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&report).expect("serialisable")
-        );
-    } else {
-        print!("{md}");
-    }
-    if let Some(path) = out {
-        std::fs::write(path, &md).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
-    }
+    let dir = scratch_dir("live")?;
+    let measured = (|| {
+        let served = start_serve(scenario, &dir)?;
+        runtime()?.block_on(measure(&served, scenario, seconds))
+    })();
+    let report = finish_scratch(&dir, measured)?;
+    print_report(&report, &markdown(&report), json, out)?;
     Ok(())
 }
 

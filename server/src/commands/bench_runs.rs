@@ -4,7 +4,7 @@
 //! and the force the hand would feel (the safe output), with the share of
 //! errors within two reported sigma.
 
-use super::estimate::{resolve_run, EstimateArgs, FrameEstimator, Method};
+use super::estimate::{EstimateArgs, FrameEstimator, Method};
 use crate::error::Error;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -62,20 +62,7 @@ fn stats(errors_and_sigma: &[(f64, Option<f64>)]) -> ErrorStats {
 /// Estimates `dir` with `method` (without DIR/vessels.json when
 /// `no_vessels`) and scores it against DIR/truth.jsonl.
 pub fn bench_run(dir: &Path, method: Method, no_vessels: bool) -> crate::error::Result<RunReport> {
-    let mut args = EstimateArgs {
-        method,
-        catheter: String::new(),
-        friction: 0.0,
-        pool_port: false,
-        port: Default::default(),
-        tip_curve: None,
-        input: String::new(),
-        run: Some(dir.to_path_buf()),
-        vessels: None,
-        no_vessels,
-        vessels_as_registered: false,
-    };
-    resolve_run(&mut args)?;
+    let args = EstimateArgs::for_run(dir, method, no_vessels)?;
     let run_path = dir.join("run.json");
     let run_json: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(&run_path)

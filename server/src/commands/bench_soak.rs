@@ -312,6 +312,62 @@ fn report_markdown(r: &SoakReport) -> String {
     )
 }
 
+/// A scratch directory for a benchmarked `serve`'s store, catheter library
+/// and log: `$TMPDIR/cathsense-NAME-PID`.
+pub(super) fn scratch_dir(name: &str) -> Result<PathBuf, String> {
+    let dir = std::env::temp_dir().join(format!("cathsense-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+    Ok(dir)
+}
+
+/// The scratch directory removed after a measurement that worked; kept,
+/// and its server log named, after one that failed.
+pub(super) fn finish_scratch<T>(dir: &Path, result: Result<T, String>) -> Result<T, String> {
+    match result {
+        Ok(value) => {
+            let _ = std::fs::remove_dir_all(dir);
+            Ok(value)
+        }
+        Err(e) => Err(format!(
+            "{e} (the server's log: {})",
+            dir.join("serve.log").display()
+        )),
+    }
+}
+
+/// The measuring clients' runtime: two workers, as many as the machine's
+/// cores.
+pub(super) fn runtime() -> Result<tokio::runtime::Runtime, String> {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .map_err(|e| format!("cannot start the async runtime: {e}"))
+}
+
+/// Prints a bench report as JSON or its Markdown, and writes the Markdown
+/// to `out` if given.
+pub(super) fn print_report(
+    report: &impl Serialize,
+    markdown: &str,
+    json: bool,
+    out: Option<&Path>,
+) -> Result<(), String> {
+    if json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(report).expect("serialisable")
+        );
+    } else {
+        print!("{markdown}");
+    }
+    if let Some(path) = out {
+        std::fs::write(path, markdown)
+            .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+    }
+    Ok(())
+}
+
 /// `--scenario` names a rig scenario.
 pub(super) fn check_scenario(scenario: &str) -> Result<(), String> {
     if sim::rig::scenario::SCENARIOS.contains(&scenario) {
@@ -334,39 +390,9 @@ pub fn run(options: SoakOptions, json: bool, markdown: Option<&Path>) -> crate::
     if options.clients == 0 || options.clients > 200 {
         return Err(format!("--clients must be in 1..=200, got {}", options.clients).into());
     }
-    let dir: PathBuf = std::env::temp_dir().join(format!("cathsense-soak-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .map_err(|e| format!("cannot start the async runtime: {e}"))?;
-    let result = runtime.block_on(soak(&options, &dir));
-    let report = match result {
-        Ok(report) => {
-            let _ = std::fs::remove_dir_all(&dir);
-            report
-        }
-        Err(e) => {
-            return Err(format!(
-                "{e} (the server's log: {})",
-                dir.join("serve.log").display()
-            )
-            .into())
-        }
-    };
-    let md = report_markdown(&report);
-    if json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&report).expect("serialisable")
-        );
-    } else {
-        print!("{md}");
-    }
-    if let Some(path) = markdown {
-        std::fs::write(path, &md).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
-    }
+    let dir = scratch_dir("soak")?;
+    let report = finish_scratch(&dir, runtime()?.block_on(soak(&options, &dir)))?;
+    print_report(&report, &report_markdown(&report), json, markdown)?;
     if report.passed {
         Ok(())
     } else {

@@ -363,6 +363,32 @@ impl OutputLine {
     }
 }
 
+impl EstimateArgs {
+    /// What `estimate --run DIR --method METHOD [--no-vessels]` stands
+    /// for, resolved (said on stderr).
+    pub(crate) fn for_run(
+        dir: &std::path::Path,
+        method: Method,
+        no_vessels: bool,
+    ) -> crate::error::Result<EstimateArgs> {
+        let mut args = EstimateArgs {
+            method,
+            catheter: String::new(),
+            friction: 0.0,
+            pool_port: false,
+            port: Default::default(),
+            tip_curve: None,
+            input: String::new(),
+            run: Some(dir.to_path_buf()),
+            vessels: None,
+            no_vessels,
+            vessels_as_registered: false,
+        };
+        resolve_run(&mut args)?;
+        Ok(args)
+    }
+}
+
 /// `--run DIR` resolved into the arguments it stands for (said on stderr).
 pub(crate) fn resolve_run(args: &mut EstimateArgs) -> crate::error::Result<()> {
     if let Some(dir) = args.run.clone() {

@@ -6,7 +6,7 @@
 //! TorMag can render (its force range and its ramps). Plots are SVG drawn
 //! with plotters; every number carries its unit.
 
-use super::estimate::{resolve_run, EstimateArgs, FrameEstimator, Method};
+use super::estimate::{EstimateArgs, FrameEstimator, Method};
 use crate::plots::{self, Line};
 use crate::store::Store;
 use clap::Args;
@@ -95,20 +95,8 @@ fn from_session(args: &ReportArgs, id: i64) -> Result<Procedure, String> {
 }
 
 fn from_run(args: &ReportArgs, dir: &std::path::Path) -> Result<Procedure, String> {
-    let mut estimate_args = EstimateArgs {
-        method: args.method,
-        catheter: String::new(),
-        friction: 0.0,
-        pool_port: false,
-        port: Default::default(),
-        tip_curve: None,
-        input: String::new(),
-        run: Some(dir.to_path_buf()),
-        vessels: None,
-        no_vessels: false,
-        vessels_as_registered: false,
-    };
-    resolve_run(&mut estimate_args).map_err(|e| e.to_string())?;
+    let estimate_args =
+        EstimateArgs::for_run(dir, args.method, false).map_err(|e| e.to_string())?;
     let frames_path = dir.join("frames.jsonl");
     let frames = devices::input::parse_frames(
         &frames_path.display().to_string(),

@@ -4,8 +4,8 @@
 //! re-analysis leaves nothing half done and a second run redoes only the
 //! sessions it had not finished.
 
-use super::sessions::now_unix_s;
 use super::{Store, StoreError};
+use crate::clock::now_unix_s;
 pub use protocol::AnalysisInfo;
 use rusqlite::{params, OptionalExtension};
 

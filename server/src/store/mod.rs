@@ -246,9 +246,7 @@ impl Store {
         }
         let secret: [u8; 32] = rand::random();
         let token = format!("cst_{}", hex(&secret));
-        let created = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0.0, |d| d.as_secs_f64());
+        let created = crate::clock::now_unix_s();
         let inserted = self.connection.execute(
             "INSERT INTO tokens (name, role, sha256, created_unix_s) VALUES (?1, ?2, ?3, ?4)",
             params![name, role.as_str(), sha256(&token).to_vec(), created],

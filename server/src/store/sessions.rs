@@ -1,6 +1,7 @@
 //! Recorded sessions in the store: their rows, frames and annotations.
 
 use super::{Store, StoreError};
+use crate::clock::now_unix_s;
 use protocol::{SessionAnnotation, SessionDetail, SessionInfo};
 use rusqlite::{params, OptionalExtension};
 
@@ -47,12 +48,6 @@ fn info_row(row: &rusqlite::Row) -> rusqlite::Result<SessionInfo> {
         frames: row.get::<_, i64>(5)?.max(0) as u64,
         state: row.get(4)?,
     })
-}
-
-pub(crate) fn now_unix_s() -> f64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0.0, |d| d.as_secs_f64())
 }
 
 impl Store {

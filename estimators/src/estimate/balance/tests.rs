@@ -356,25 +356,8 @@ fn a_pre_curved_tip_at_rest_is_not_a_load() {
         length_mm: 30.0,
         angle_deg: 60.0,
     };
-    let kappa = curve.curvature_per_mm();
     for plane_deg in [0.0f64, 70.0, 200.0] {
-        let normal = Vector3::new(
-            0.0,
-            plane_deg.to_radians().cos(),
-            plane_deg.to_radians().sin(),
-        );
-        let points: Vec<[f64; 3]> = (0..400)
-            .map(|j| {
-                let s = 60.0 * j as f64 / 399.0;
-                let p = if s <= 30.0 {
-                    Vector3::x() * s
-                } else {
-                    let phi = kappa * (s - 30.0);
-                    Vector3::x() * (30.0 + phi.sin() / kappa) + normal * ((1.0 - phi.cos()) / kappa)
-                };
-                [p.x, p.y, p.z]
-            })
-            .collect();
+        let points = crate::synthetic::pre_curved_at_rest(30.0, curve, plane_deg, 400);
         let shape = fit(&points, &FitOptions::default()).unwrap();
         let mut options = BalanceOptions::new(EI, 0.034);
         let naive = estimate(&shape, &options);

@@ -98,25 +98,8 @@ fn a_pre_curved_tip_at_rest_is_no_load_when_told() {
         length_mm: 30.0,
         angle_deg: 60.0,
     };
-    let kappa = curve.curvature_per_mm();
     for plane_deg in [0.0f64, 70.0, 200.0] {
-        let normal = Vector3::new(
-            0.0,
-            plane_deg.to_radians().cos(),
-            plane_deg.to_radians().sin(),
-        );
-        let points: Vec<[f64; 3]> = (0..400)
-            .map(|j| {
-                let s = 80.0 * j as f64 / 399.0;
-                let p = if s <= 50.0 {
-                    Vector3::x() * s
-                } else {
-                    let phi = kappa * (s - 50.0);
-                    Vector3::x() * (50.0 + phi.sin() / kappa) + normal * ((1.0 - phi.cos()) / kappa)
-                };
-                [p.x, p.y, p.z]
-            })
-            .collect();
+        let points = crate::synthetic::pre_curved_at_rest(50.0, curve, plane_deg, 400);
         let shape = fit(&points, &FitOptions::default()).unwrap();
         let mut options = IcordOptions::new(EI, 0.034);
         let naive = estimate(&shape, &options);
