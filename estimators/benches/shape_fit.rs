@@ -1,6 +1,7 @@
-//! Time per frame of the shape fit: the sample insertion's 200-point frames
-//! and a 400-point, 400 mm tortuous catheter with stereo noise (the issue's
-//! budget case), for each centerline model.
+//! Time per frame of the shape fit: the sample insertion's 200-point frames,
+//! a 400-point, 400 mm tortuous catheter and a 400-point, 600 mm catheter
+//! seen whole (the console's length budget), with stereo noise, for each
+//! centerline model.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use estimators::shape::{fit, CurveModel, FitOptions};
@@ -11,12 +12,21 @@ use std::hint::black_box;
 /// 400 points 1 mm apart along x of a 3D curve with bends of 45-70 mm scale,
 /// with per-axis noise 0.21 / 0.07 / 0.35 mm.
 fn tortuous_frame() -> Vec<[f64; 3]> {
-    let mut rng = rand::rngs::StdRng::seed_from_u64(1);
+    noisy_frame(400, 0.88, 1)
+}
+
+/// 400 points 1.5 mm apart along x, the same bends: a 600 mm catheter.
+fn long_frame() -> Vec<[f64; 3]> {
+    noisy_frame(400, 1.32, 2)
+}
+
+fn noisy_frame(points: usize, step_mm: f64, seed: u64) -> Vec<[f64; 3]> {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
     let sigma = [0.21, 0.07, 0.35];
     let normal = Normal::new(0.0, 1.0).unwrap();
-    (0..400)
+    (0..points)
         .map(|j| {
-            let t = j as f64 * 0.88;
+            let t = j as f64 * step_mm;
             let p = [t, 30.0 * (t / 45.0).sin(), 25.0 * (1.0 - (t / 70.0).cos())];
             [0, 1, 2].map(|k| p[k] + sigma[k] * normal.sample(&mut rng))
         })
@@ -37,6 +47,7 @@ fn bench_fit(c: &mut Criterion) {
     let mut group = c.benchmark_group("shape_fit");
     let (sample, inserted) = sample_frame();
     let tortuous = tortuous_frame();
+    let long = long_frame();
     for (name, model) in [
         ("auto", CurveModel::Auto),
         ("bezier", CurveModel::Bezier),
@@ -59,6 +70,11 @@ fn bench_fit(c: &mut Criterion) {
         group.bench_with_input(
             BenchmarkId::new("tortuous_400pts", name),
             &tortuous,
+            |b, points| b.iter(|| fit(black_box(points), &options).unwrap()),
+        );
+        group.bench_with_input(
+            BenchmarkId::new("long_600mm_400pts", name),
+            &long,
             |b, points| b.iter(|| fit(black_box(points), &options).unwrap()),
         );
     }

@@ -38,6 +38,41 @@ impl BandedSymmetric {
         self.band[k] = value;
     }
 
+    /// A(i, j) += value (and A(j, i), the same entry).
+    pub fn add(&mut self, i: usize, j: usize, value: f64) {
+        let (i, j) = if i >= j { (i, j) } else { (j, i) };
+        let k = self.index(i, j);
+        self.band[k] += value;
+    }
+
+    /// A x.
+    pub fn multiply(&self, x: &[f64]) -> Vec<f64> {
+        let (n, b) = (self.n, self.b);
+        let mut y = vec![0.0; n];
+        for i in 0..n {
+            let diagonal = self.band[self.index(i, i)];
+            y[i] += diagonal * x[i];
+            for j in i.saturating_sub(b)..i {
+                let v = self.band[self.index(i, j)];
+                y[i] += v * x[j];
+                y[j] += v * x[i];
+            }
+        }
+        y
+    }
+
+    /// A + weight B, for B of no wider band.
+    pub fn plus_scaled(&self, weight: f64, other: &BandedSymmetric) -> BandedSymmetric {
+        assert!(other.n == self.n && other.b <= self.b, "bands disagree");
+        let mut sum = self.clone();
+        for i in 0..self.n {
+            for j in i.saturating_sub(other.b)..=i {
+                sum.add(i, j, weight * other.get(i, j));
+            }
+        }
+        sum
+    }
+
     pub fn add_diagonal(&mut self, shift: f64) {
         for i in 0..self.n {
             let k = self.index(i, i);
@@ -96,6 +131,41 @@ impl BandedSymmetric {
         }
         y
     }
+
+    /// The band of A^-1 (entries |i - j| <= b) with `self` = L from
+    /// [`BandedSymmetric::cholesky`], by the Takahashi recursion
+    /// Z_ij = delta_ij / L_ii^2 - sum_{k > i} L_ki Z_kj / L_ii, in O(n b^2):
+    /// what a trace tr(A^-1 G) for a G of the same band needs.
+    pub fn cholesky_inverse_band(&self) -> BandedSymmetric {
+        let (n, b) = (self.n, self.b);
+        let mut z = BandedSymmetric::zeros(n, b);
+        for i in (0..n).rev() {
+            let last = (i + b).min(n - 1);
+            let l_ii = self.band[self.index(i, i)];
+            for j in (i..=last).rev() {
+                let mut v = if i == j { 1.0 / l_ii } else { 0.0 };
+                for k in i + 1..=last {
+                    v -= self.band[self.index(k, i)] * z.get(k, j);
+                }
+                z.set(j, i, v / l_ii);
+            }
+        }
+        z
+    }
+
+    /// tr(self other) for two symmetric matrices of the same order, each
+    /// entry of `other` outside `self`'s band taken as zero.
+    pub fn trace_of_product(&self, other: &BandedSymmetric) -> f64 {
+        let b = self.b.min(other.b);
+        (0..self.n)
+            .map(|i| {
+                let off: f64 = (i.saturating_sub(b)..i)
+                    .map(|j| self.get(i, j) * other.get(i, j))
+                    .sum();
+                self.get(i, i) * other.get(i, i) + 2.0 * off
+            })
+            .sum()
+    }
 }
 
 #[cfg(test)]
@@ -122,10 +192,34 @@ mod tests {
         }
         let rhs: Vec<f64> = (0..n).map(|i| (i as f64).sin()).collect();
         let x = a.cholesky().unwrap().cholesky_solve(&rhs);
-        let expected = dense.cholesky().unwrap().solve(&DVector::from_vec(rhs));
+        let expected = dense
+            .clone()
+            .cholesky()
+            .unwrap()
+            .solve(&DVector::from_vec(rhs.clone()));
         for i in 0..n {
             assert!((x[i] - expected[i]).abs() < 1e-12, "{i}");
         }
+        let inverse = dense.clone().try_inverse().unwrap();
+        let band = a.cholesky().unwrap().cholesky_inverse_band();
+        for i in 0..n {
+            for j in i.saturating_sub(b)..=i {
+                assert!(
+                    (band.get(i, j) - inverse[(i, j)]).abs() < 1e-12,
+                    "({i}, {j})"
+                );
+            }
+        }
+        let product = a.multiply(&rhs);
+        let expected_product = &dense * DVector::from_vec(rhs.clone());
+        for i in 0..n {
+            assert!(
+                (product[i] - expected_product[i]).abs() < 1e-12,
+                "A x at {i}"
+            );
+        }
+        let trace = band.trace_of_product(&a);
+        assert!((trace - n as f64).abs() < 1e-9, "tr(A^-1 A) = {trace}");
         let mut indefinite = a.clone();
         indefinite.add_diagonal(-100.0);
         assert!(indefinite.cholesky().is_none());

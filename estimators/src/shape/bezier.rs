@@ -74,17 +74,61 @@ fn de_casteljau(points: &[Vector3<f64>], u: f64) -> Vector3<f64> {
 }
 
 impl ParametricCurve for Bezier {
+    /// One scalar Bernstein triangle to degree n gives the bases of degrees
+    /// n - 3 .. n on the way; each derivative is its hodograph's points
+    /// weighted by the basis of its degree (a tenth of de Casteljau's work
+    /// on four point sets).
     fn derivatives(&self, u: f64) -> CurveDerivatives {
+        let n = self.degree();
+        if n > MAX_DEGREE {
+            return CurveDerivatives {
+                position: de_casteljau(&self.control_points_mm, u),
+                d1: de_casteljau(&self.derivatives[0], u),
+                d2: de_casteljau(&self.derivatives[1], u),
+                d3: de_casteljau(&self.derivatives[2], u),
+            };
+        }
+        let mut basis = [0.0; MAX_DEGREE + 1];
+        let mut out = [Vector3::zeros(); 4];
+        let v = 1.0 - u;
+        basis[0] = 1.0;
+        let weigh = |basis: &[f64], points: &[Vector3<f64>]| -> Vector3<f64> {
+            points
+                .iter()
+                .zip(basis)
+                .fold(Vector3::zeros(), |sum, (p, &b)| sum + p * b)
+        };
+        // Degree j's basis after step j; derivative k uses degree n - k (a
+        // Bezier of degree n < k has a zero k-th derivative: one zero point).
+        for j in 0..=n {
+            if j > 0 {
+                let mut saved = 0.0;
+                for i in 0..j {
+                    let temp = basis[i];
+                    basis[i] = saved + v * temp;
+                    saved = u * temp;
+                }
+                basis[j] = saved;
+            }
+            let k = n - j;
+            if k <= 3 {
+                let points = if k == 0 {
+                    &self.control_points_mm
+                } else {
+                    &self.derivatives[k - 1]
+                };
+                out[k] = weigh(&basis[..=j], points);
+            }
+        }
         CurveDerivatives {
-            position: de_casteljau(&self.control_points_mm, u),
-            d1: de_casteljau(&self.derivatives[0], u),
-            d2: de_casteljau(&self.derivatives[1], u),
-            d3: de_casteljau(&self.derivatives[2], u),
+            position: out[0],
+            d1: out[1],
+            d2: out[2],
+            d3: out[3],
         }
     }
 }
 
-/// Bernstein basis b_{i,n}(u), i = 0..=n (Eq. 48), by the stable recurrence.
 pub fn bernstein(n: usize, u: f64) -> Vec<f64> {
     let mut b = vec![0.0; n + 1];
     b[0] = 1.0;
@@ -111,9 +155,12 @@ pub fn fit(points: &[Vector3<f64>], params: &[f64], degree: usize) -> Result<Bez
             got: m,
         });
     }
-    let basis = DMatrix::from_fn(m, degree + 1, |row, col| {
-        bernstein(degree, params[row])[col]
-    });
+    let mut basis = DMatrix::zeros(m, degree + 1);
+    for (row, &u) in params.iter().enumerate() {
+        for (col, b) in bernstein(degree, u).into_iter().enumerate() {
+            basis[(row, col)] = b;
+        }
+    }
     let rhs = DMatrix::from_fn(m, 3, |row, col| points[row][col]);
     let solution = super::lstsq::solve_qr(basis, rhs).ok_or(ShapeError::IllConditioned)?;
     Ok(Bezier::new(
@@ -142,6 +189,38 @@ mod tests {
             assert!((d.d1 - Vector3::new(1.0, 2.0 * u, 3.0 * u * u)).norm() < 1e-13);
             assert!((d.d2 - Vector3::new(0.0, 2.0, 6.0 * u)).norm() < 1e-13);
             assert!((d.d3 - Vector3::new(0.0, 0.0, 6.0)).norm() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn derivatives_by_the_bernstein_triangle_match_de_casteljau() {
+        for n in 0..=MAX_DEGREE {
+            let points: Vec<Vector3<f64>> = (0..=n)
+                .map(|i| {
+                    let x = i as f64;
+                    Vector3::new(30.0 * x, 40.0 * (0.7 * x).sin(), 25.0 * (0.3 * x).cos())
+                })
+                .collect();
+            let curve = Bezier::new(points);
+            for &u in &[0.0, 0.17, 0.5, 0.83, 1.0] {
+                let d = curve.derivatives(u);
+                let expected = [
+                    de_casteljau(&curve.control_points_mm, u),
+                    de_casteljau(&curve.derivatives[0], u),
+                    de_casteljau(&curve.derivatives[1], u),
+                    de_casteljau(&curve.derivatives[2], u),
+                ];
+                for (k, (got, want)) in [d.position, d.d1, d.d2, d.d3]
+                    .iter()
+                    .zip(&expected)
+                    .enumerate()
+                {
+                    assert!(
+                        (got - want).norm() <= 1e-10 * want.norm().max(1.0),
+                        "degree {n}, u {u}, derivative {k}: {got} vs {want}"
+                    );
+                }
+            }
         }
     }
 

@@ -8,14 +8,16 @@
 //! principle against the noise estimated from the points (see
 //! [`fit_penalized`]).
 //!
-//! Numerics: one Householder QR of the basis matrix B = Q R, then the
-//! symmetric eigen-decomposition R^-T P R^-1 = U diag(e) U^T (Demmler-Reinsch),
-//! after which the fit, its residual and the hat-matrix trace are O(k) for
-//! every smoothing weight (no normal-equation inverse).
+//! Numerics: the basis is banded (a point touches six consecutive basis
+//! functions), so the normal equations B^T B and the penalty are banded
+//! too; each smoothing weight tried costs one banded Cholesky, its solve and
+//! the band of the inverse (the hat-matrix trace), O(k) for k coefficients,
+//! instead of a dense QR and eigen-decomposition of order k^3.
 
 use super::curve::{CurveDerivatives, ParametricCurve};
 use super::ShapeError;
-use nalgebra::{DMatrix, Vector3};
+use crate::banded::BandedSymmetric;
+use nalgebra::Vector3;
 
 /// Degree of the composite curve.
 pub const DEGREE: usize = 5;
@@ -29,6 +31,10 @@ pub struct BSpline {
     /// Knot vector; the curve is defined on [knots[degree], knots[n + 1]] = [0, 1].
     knots: Vec<f64>,
     pub control_points_mm: Vec<Vector3<f64>>,
+    /// The curve on each knot span as a polynomial in the span's local
+    /// t in [0, 1]: coefficients of t^0 .. t^degree (Taylor at the span's
+    /// start), so an evaluation is one Horner pass per derivative.
+    pieces: Vec<[Vector3<f64>; MAX_DEGREE + 1]>,
 }
 
 impl BSpline {
@@ -50,10 +56,38 @@ impl BSpline {
             control_points_mm.len() + degree + 1,
             "knots and control points disagree"
         );
+        assert!(degree <= MAX_DEGREE, "degree {degree} above {MAX_DEGREE}");
+        let n_ctrl = control_points_mm.len();
+        let pieces = (degree..n_ctrl)
+            .map(|span| {
+                let (start, width) = (knots[span], knots[span + 1] - knots[span]);
+                let mut piece = [Vector3::zeros(); MAX_DEGREE + 1];
+                if width <= 0.0 {
+                    return piece;
+                }
+                let ders = basis_derivatives(&knots, degree, span, start, degree);
+                let mut factor = 1.0; // width^k / k!
+                for (k, (coefficient, row)) in
+                    piece.iter_mut().zip(&ders).take(degree + 1).enumerate()
+                {
+                    if k > 0 {
+                        factor *= width / k as f64;
+                    }
+                    *coefficient = row
+                        .iter()
+                        .take(degree + 1)
+                        .zip(&control_points_mm[span - degree..=span])
+                        .fold(Vector3::zeros(), |sum, (&b, p)| sum + p * b)
+                        * factor;
+                }
+                piece
+            })
+            .collect();
         BSpline {
             degree,
             knots,
             control_points_mm,
+            pieces,
         }
     }
 
@@ -90,10 +124,10 @@ fn find_span(knots: &[f64], degree: usize, n_ctrl: usize, u: f64) -> usize {
 
 /// Highest degree the fixed-size evaluation arrays hold.
 const MAX_DEGREE: usize = DEGREE;
-/// Highest derivative evaluated.
-const MAX_DERIVATIVE: usize = 3;
+/// Highest derivative evaluated (all of a quintic's, for its pieces).
+const MAX_DERIVATIVE: usize = MAX_DEGREE;
 
-/// Nonzero basis functions and their derivatives up to `nder` (<= 3) at u
+/// Nonzero basis functions and their derivatives up to `nder` (<= 5) at u
 /// (Piegl & Tiller, The NURBS Book, A2.3), allocation-free:
 /// out[k][j] = d^k N_{span-p+j} / du^k.
 fn basis_derivatives(
@@ -170,11 +204,29 @@ impl ParametricCurve for BSpline {
     fn derivatives(&self, u: f64) -> CurveDerivatives {
         let u = u.clamp(0.0, 1.0);
         let span = self.span(u);
-        let ders = basis_derivatives(&self.knots, self.degree, span, u, 3);
+        let (start, width) = (self.knots[span], self.knots[span + 1] - self.knots[span]);
+        let piece = &self.pieces[span - self.degree];
+        let t = if width > 0.0 {
+            (u - start) / width
+        } else {
+            0.0
+        };
+        // Horner on the piece and its t-derivatives, then d/du = d/dt / width.
+        let p = self.degree;
         let mut out = [Vector3::zeros(); 4];
-        for (k, row) in ders.iter().enumerate() {
-            for (j, &b) in row.iter().take(self.degree + 1).enumerate() {
-                out[k] += self.control_points_mm[span - self.degree + j] * b;
+        let mut scale = 1.0;
+        for (k, value) in out.iter_mut().enumerate() {
+            if k > p {
+                break;
+            }
+            let falling = |i: usize| (i + 1 - k..=i).map(|x| x as f64).product::<f64>();
+            let mut sum = piece[p] * falling(p);
+            for i in (k..p).rev() {
+                sum = sum * t + piece[i] * falling(i);
+            }
+            *value = sum * scale;
+            if width > 0.0 {
+                scale /= width;
             }
         }
         CurveDerivatives {
@@ -221,75 +273,97 @@ pub fn fit_penalized(
             got: m,
         });
     }
-    // Basis matrix, m x k (banded, stored dense: k is at most a few hundred).
-    let mut basis = DMatrix::zeros(m, k);
-    for (row, &u) in params.iter().enumerate() {
+    // Normal equations, banded (each point touches degree + 1 consecutive
+    // basis functions): G = B^T B, g = B^T (y - mean), |y - mean|^2. The
+    // mean is taken out so the residual's cancellation is of the catheter's
+    // extent, not its distance from the origin (constants are in the
+    // penalty's null space and the basis sums to one: the fit is the same).
+    let mean = points.iter().sum::<Vector3<f64>>() / m as f64;
+    let mut gram = BandedSymmetric::zeros(k, degree);
+    let mut moments = [vec![0.0; k], vec![0.0; k], vec![0.0; k]];
+    let mut y_norm2 = 0.0;
+    for (p, &u) in points.iter().zip(params) {
         let span = find_span(&knots, degree, k, u);
-        let values = basis_derivatives(&knots, degree, span, u, 0);
-        for (j, &b) in values[0].iter().take(degree + 1).enumerate() {
-            basis[(row, span - degree + j)] = b;
+        let values = basis_derivatives(&knots, degree, span, u, 0)[0];
+        let first = span - degree;
+        let y = p - mean;
+        y_norm2 += y.norm_squared();
+        for a in 0..=degree {
+            for b in 0..=a {
+                gram.add(first + a, first + b, values[a] * values[b]);
+            }
+            for (c, moment) in moments.iter_mut().enumerate() {
+                moment[first + a] += values[a] * y[c];
+            }
         }
     }
-    let y = DMatrix::from_fn(m, 3, |row, col| points[row][col]);
-    let y_norm2 = y.norm_squared();
+    // A knot span without data leaves G singular: refuse, and let the
+    // caller choose fewer segments. (G's Cholesky diagonal is |diag R| of
+    // the basis matrix's QR.)
+    let gram_factor = gram.cholesky().ok_or(ShapeError::IllConditioned)?;
+    let pivot_scale = (0..k).map(|i| gram_factor.get(i, i)).fold(0.0, f64::max);
+    if (0..k).any(|i| gram_factor.get(i, i) <= 1e-10 * pivot_scale) {
+        return Err(ShapeError::IllConditioned);
+    }
 
     // Difference penalty P = D^T D (order 4), scaled so that it approximates
     // the integral of |c''''(u)|^2 (a q-th difference of coefficients is
     // about h^q c^(q)).
     let q = PENALTY_ORDER;
-    let mut d = DMatrix::zeros(k - q, k);
     let binomial = [1.0, -4.0, 6.0, -4.0, 1.0];
     let h = 1.0 / segments as f64;
     let scale = h.powi(-(q as i32)) * h.sqrt();
-    for row in 0..k - q {
-        for (j, b) in binomial.iter().enumerate() {
-            d[(row, row + j)] = b * scale;
-        }
-    }
-    let penalty = d.transpose() * &d;
-
-    let qr = basis.qr();
-    let r = qr.r();
-    let r_scale = (0..k).map(|i| r[(i, i)].abs()).fold(0.0, f64::max);
-    // A knot span without data leaves R singular: refuse, and let the caller
-    // choose fewer segments.
-    if (0..k).any(|i| r[(i, i)].abs() <= 1e-10 * r_scale) {
-        return Err(ShapeError::IllConditioned);
-    }
-    let mut qty = y.clone();
-    qr.q_tr_mul(&mut qty);
-    let qty = qty.rows(0, k).into_owned();
-    let r_inv = r
-        .solve_upper_triangular(&DMatrix::identity(k, k))
-        .ok_or(ShapeError::IllConditioned)?;
-    let s = r_inv.transpose() * &penalty * &r_inv;
-    let s = (&s + s.transpose()) * 0.5;
-    let eigen = nalgebra::SymmetricEigen::new(s);
-    let e = eigen.eigenvalues.map(|x| x.max(0.0));
-    let z = eigen.eigenvectors.transpose() * &qty; // k x 3
-    let base_rss = (y_norm2 - qty.norm_squared()).max(0.0);
-
-    let evaluate = |lambda: f64| -> (f64, f64, f64) {
-        let mut rss = base_rss;
-        let mut trace = 0.0;
-        for i in 0..k {
-            let shrink = 1.0 / (1.0 + lambda * e[i]);
-            trace += shrink;
-            let residual_factor = lambda * e[i] * shrink;
-            for c in 0..3 {
-                rss += (residual_factor * z[(i, c)]).powi(2);
+    let mut penalty = BandedSymmetric::zeros(k, degree);
+    for row in 0..k.saturating_sub(q) {
+        for a in 0..=q {
+            for b in 0..=a {
+                penalty.add(row + a, row + b, binomial[a] * binomial[b] * scale * scale);
             }
         }
-        let n_obs = 3.0 * m as f64;
-        let denom = (n_obs - 3.0 * trace).max(1e-12);
-        // (GCV score, kept for diagnostics and tests.)
-        (n_obs * rss / (denom * denom), rss, trace)
+    }
+
+    // One smoothing weight: coefficients c = A^-1 g (A = G + lambda P), RSS
+    // |y|^2 - 2 c.g + c^T G c, hat trace tr(A^-1 G) from A^-1's band.
+    struct Trial {
+        coefficients: [Vec<f64>; 3],
+        rss: f64,
+        trace: f64,
+    }
+    let solve = |lambda: f64| -> Option<Trial> {
+        let factor = gram.plus_scaled(lambda, &penalty).cholesky()?;
+        let coefficients = moments.clone().map(|g| factor.cholesky_solve(&g));
+        let mut rss = y_norm2;
+        for (c, g) in coefficients.iter().zip(&moments) {
+            let fitted = gram.multiply(c);
+            rss += c
+                .iter()
+                .zip(g.iter().zip(&fitted))
+                .map(|(ci, (gi, fi))| ci * (fi - 2.0 * gi))
+                .sum::<f64>();
+        }
+        let trace = factor.cholesky_inverse_band().trace_of_product(&gram);
+        Some(Trial {
+            coefficients,
+            rss: rss.max(0.0),
+            trace,
+        })
+    };
+    let n_obs = 3.0 * m as f64;
+    let evaluate = |lambda: f64| -> (f64, f64, f64) {
+        match solve(lambda) {
+            Some(t) => {
+                let denom = (n_obs - 3.0 * t.trace).max(1e-12);
+                // (GCV score, kept for diagnostics and tests.)
+                (n_obs * t.rss / (denom * denom), t.rss, t.trace)
+            }
+            None => (f64::INFINITY, f64::INFINITY, 0.0),
+        }
     };
     let excess = |lambda: f64| {
         let (_, rss, trace) = evaluate(lambda);
-        rss - (3.0 * m as f64 - 3.0 * trace) * noise_mm * noise_mm
+        rss - (n_obs - 3.0 * trace) * noise_mm * noise_mm
     };
-    let (mut lo, mut hi) = (1e-16f64, 1e8f64);
+    let (lo, hi) = (1e-16f64, 1e8f64);
     let lambda = if excess(lo) >= 0.0 {
         // Not even the unpenalised spline comes down to the noise: the
         // noise estimate (third differences: the white part) is below what
@@ -303,27 +377,15 @@ pub fn fit_penalized(
     } else if excess(hi) <= 0.0 {
         hi
     } else {
-        for _ in 0..60 {
-            let mid = (lo * hi).sqrt();
-            if excess(mid) > 0.0 {
-                hi = mid;
-            } else {
-                lo = mid;
-            }
-        }
-        lo
+        discrepancy_root(excess, lo, hi, 1e-9 * n_obs * noise_mm * noise_mm)
     };
-    let (_, rss, trace) = evaluate(lambda);
-    let shrunk = DMatrix::from_fn(k, 3, |i, c| z[(i, c)] / (1.0 + lambda * e[i]));
-    let coefficients = &r_inv * (&eigen.eigenvectors * shrunk);
+    let Trial {
+        coefficients,
+        rss,
+        trace,
+    } = solve(lambda).ok_or(ShapeError::IllConditioned)?;
     let control_points_mm = (0..k)
-        .map(|i| {
-            Vector3::new(
-                coefficients[(i, 0)],
-                coefficients[(i, 1)],
-                coefficients[(i, 2)],
-            )
-        })
+        .map(|i| mean + Vector3::new(coefficients[0][i], coefficients[1][i], coefficients[2][i]))
         .collect();
     Ok(PenalizedFit {
         curve: BSpline::new(degree, knots, control_points_mm),
@@ -331,6 +393,55 @@ pub fn fit_penalized(
         effective_dof: trace,
         rss_mm2: rss,
     })
+}
+
+/// The largest lambda in [lo, hi] with `excess(lambda)` <= 0 (to a relative
+/// 1e-6, or within `tolerance` of 0), for an excess that rises with lambda
+/// and is <= 0 at lo, > 0 at hi: bisection on log lambda down to a bracket
+/// of 4 (flat ends), then false position with the Illinois weighting
+/// (superlinear: a dozen evaluations instead of bisection's 26).
+fn discrepancy_root(excess: impl Fn(f64) -> f64, lo: f64, hi: f64, tolerance: f64) -> f64 {
+    let (mut a, mut b) = (lo.ln(), hi.ln());
+    let (mut fa, mut fb) = (excess(lo), excess(hi));
+    while b - a > 4.0 {
+        let mid = 0.5 * (a + b);
+        let f = excess(mid.exp());
+        if f > 0.0 {
+            (b, fb) = (mid, f);
+        } else {
+            (a, fa) = (mid, f);
+        }
+    }
+    let mut kept = 0i8; // which end the last steps kept: -1 a, +1 b
+    for _ in 0..100 {
+        if b - a <= 1e-6 {
+            break;
+        }
+        let secant = (a * fb - b * fa) / (fb - fa);
+        let c = if secant > a && secant < b {
+            secant
+        } else {
+            0.5 * (a + b)
+        };
+        let fc = excess(c.exp());
+        if fc.abs() <= tolerance {
+            return c.exp();
+        }
+        if fc > 0.0 {
+            (b, fb) = (c, fc);
+            if kept == -1 {
+                fa *= 0.5;
+            }
+            kept = -1;
+        } else {
+            (a, fa) = (c, fc);
+            if kept == 1 {
+                fb *= 0.5;
+            }
+            kept = 1;
+        }
+    }
+    a.exp()
 }
 
 /// The smoothing weight in [lo, hi] of least GCV score: a log-spaced grid
@@ -378,6 +489,40 @@ mod tests {
             );
             assert!(((plus.d1 - minus.d1) / (2.0 * h) - d.d2).norm() < 1e-5 * d.d2.norm().max(1.0));
             assert!(((plus.d2 - minus.d2) / (2.0 * h) - d.d3).norm() < 1e-4 * d.d3.norm().max(1.0));
+        }
+    }
+
+    /// The curve evaluated from its per-span polynomials agrees with the
+    /// basis functions' sum (Piegl & Tiller) and its derivatives.
+    #[test]
+    fn pieces_match_the_basis_functions() {
+        for segments in [1, 3, 7] {
+            let knots = BSpline::uniform_knots(5, segments);
+            let ctrl: Vec<Vector3<f64>> = (0..segments + 5)
+                .map(|i| {
+                    Vector3::new(
+                        40.0 * i as f64,
+                        (i as f64 * 0.7).sin(),
+                        (i as f64 * 0.3).cos(),
+                    )
+                })
+                .collect();
+            let curve = BSpline::new(5, knots.clone(), ctrl.clone());
+            for i in 0..=40 {
+                let u = i as f64 / 40.0;
+                let span = find_span(&knots, 5, ctrl.len(), u);
+                let ders = basis_derivatives(&knots, 5, span, u, 3);
+                let d = curve.derivatives(u);
+                for (k, got) in [d.position, d.d1, d.d2, d.d3].iter().enumerate() {
+                    let want = (0..=5).fold(Vector3::zeros(), |sum: Vector3<f64>, j| {
+                        sum + ctrl[span - 5 + j] * ders[k][j]
+                    });
+                    assert!(
+                        (got - want).norm() <= 1e-9 * want.norm().max(1.0),
+                        "segments {segments}, u {u}, derivative {k}: {got} vs {want}"
+                    );
+                }
+            }
         }
     }
 

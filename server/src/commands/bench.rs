@@ -175,14 +175,35 @@ fn forward_rod_cases(
     ei: f64,
     args: &BenchArgs,
 ) -> Result<MethodReport, String> {
+    let frames = random_specs(args.seed, args.cases, 60.0)
+        .iter()
+        .enumerate()
+        .map(|(k, spec)| forward_rod_frame(ei, spec, args.seed + k as u64))
+        .collect::<Result<Vec<_>, _>>()?;
+    let label = format!(
+        "{} forward-rod frames, 1-3 contacts, stereo noise",
+        args.cases
+    );
+    rod_cases(method, estimate, &frames, label)
+}
+
+/// `method` on forward-rod frames: the insertion force against their truth,
+/// the loci found within 5 % of the length, the times with and without the
+/// fit.
+fn rod_cases(
+    method: &'static str,
+    estimate: Estimator,
+    frames: &[LoadedCatheter],
+    label: String,
+) -> Result<MethodReport, String> {
     let (mut errors, mut times, mut with_fit) = (Vec::new(), Vec::new(), Vec::new());
     let (mut hits, mut loci) = (0usize, 0usize);
-    let progress = crate::progress::Progress::new(method, args.cases as u64, "forward-rod cases");
-    for (k, spec) in random_specs(args.seed, args.cases, 60.0).iter().enumerate() {
+    let progress = crate::progress::Progress::new(method, frames.len() as u64, "forward-rod cases");
+    for (k, case) in frames.iter().enumerate() {
         progress.set_position(k as u64 + 1);
-        let case = forward_rod_frame(ei, spec, args.seed + k as u64)?;
         let started = Instant::now();
-        let shape = fit(&case.points_mm, &FitOptions::default()).map_err(|e| e.to_string())?;
+        let shape = fit(&case.points_mm, &FitOptions::default())
+            .map_err(|e| format!("{label}, frame {k}: {e}"))?;
         let estimating = Instant::now();
         let e = estimate(&shape);
         times.push(ms(estimating));
@@ -203,15 +224,61 @@ fn forward_rod_cases(
     progress.finish();
     Ok(report(
         method,
-        format!(
-            "{} forward-rod frames, 1-3 contacts, stereo noise",
-            args.cases
-        ),
+        label,
         &errors,
         times,
         with_fit,
         Some(hits as f64 / loci.max(1) as f64),
     ))
+}
+
+/// Visible lengths of the long-catheter frames, mm.
+const LONG_LENGTHS_MM: [f64; 4] = [250.0, 400.0, 600.0, 1000.0];
+
+/// Long catheters seen whole: `args.cases` forward-rod frames spread over
+/// [`LONG_LENGTHS_MM`], clamped at the port, 1-3 loads in the distal 70 %
+/// scaled by (60 mm / L)^2 so they bend the catheter as the 60 mm set's
+/// loads bend theirs (a free rod of 1 m under 0.5 N curls past what the
+/// forward rod solves), 400 points with stereo noise. With their label.
+fn long_frames(
+    ei: f64,
+    args: &BenchArgs,
+    lengths_mm: &[f64],
+) -> Result<(Vec<LoadedCatheter>, String), String> {
+    let per_length = args.cases.div_ceil(LONG_LENGTHS_MM.len()).max(1);
+    let mut frames = Vec::new();
+    for &length_mm in lengths_mm {
+        let scale = (60.0 / length_mm).powi(2);
+        for (k, spec) in random_specs(args.seed, per_length, length_mm)
+            .into_iter()
+            .enumerate()
+        {
+            let spec: Vec<LoadSpec> = spec
+                .into_iter()
+                .map(|(s, f, phi)| (s, f * scale, phi))
+                .collect();
+            let seed = args.seed + k as u64 + length_mm as u64;
+            frames.push(
+                loaded_catheter(length_mm, ei, &spec, Some(STEREO_NOISE_MM), 400, seed)
+                    .map_err(|e| format!("long frame {length_mm} mm #{k}: {e}"))?,
+            );
+        }
+    }
+    let mean_truth =
+        frames.iter().map(|f| f.base_force_n().norm()).sum::<f64>() / frames.len().max(1) as f64;
+    let lengths = match lengths_mm {
+        [one] => format!("{one} mm"),
+        _ => format!(
+            "{}-{} mm",
+            lengths_mm.first().copied().unwrap_or_default(),
+            lengths_mm.last().copied().unwrap_or_default()
+        ),
+    };
+    let label = format!(
+        "{} long forward-rod frames, {lengths} seen whole, 1-3 contacts scaled by (60 mm / L)^2 (mean truth {mean_truth:.4} N), stereo noise, port free",
+        frames.len()
+    );
+    Ok((frames, label))
 }
 
 /// The forward rod under `spec` on a 60 mm segment, 400 points with
@@ -451,6 +518,13 @@ pub fn run(args: BenchArgs) -> crate::error::Result<()> {
         reports.push(free(forward_rod_cases(method, estimate, ei, &args)?));
         reports.extend(sample_cases(method, estimate, &args)?.map(free));
     }
+    let (long, label) = long_frames(ei, &args, &LONG_LENGTHS_MM)?;
+    for (method, estimate) in [("balance", balance), ("icord", icord), ("ifem", ifem)] {
+        reports.push(rod_cases(method, estimate, &long, label.clone())?);
+    }
+    // The console's length budget: fit plus estimate at 600 mm.
+    let (at_600, label) = long_frames(ei, &args, &[600.0])?;
+    reports.push(rod_cases("balance", balance, &at_600, label)?);
     for (method, session_method) in [
         ("balance", SessionMethod::Balance),
         ("icord", SessionMethod::Icord),
@@ -605,6 +679,12 @@ fn validation_markdown(reports: &[MethodReport], args: &BenchArgs) -> String {
          60 mm segment of a RunWay 6Fr clamped at the origin, solved by the \
          forward Kirchhoff rod (`estimators::rod`), sampled at 400 points \
          with the stereo calibration's noise (0.21 / 0.07 / 0.35 mm RMS).\n\
+         - **long forward-rod frames**: the same loads on catheters of \
+         250, 400, 600 and 1000 mm seen whole, scaled by (60 mm / L)^2 so they \
+         bend them as much as the 60 mm segment (a 1 m catheter free in space \
+         under 0.5 N curls past what the forward rod solves: in a vessel the \
+         walls hold it), 400 points with the stereo noise, the port free; the \
+         600 mm row is the console's length budget for fit plus estimate.\n\
          - **sample insertion**: `data/sample-insertion.*`, 90 recorded \
          frames with their truth (see `data/README.md`).\n\
          - **pushed frames**: the forward-rod frames inserted 1 mm per 50 ms \
