@@ -215,8 +215,10 @@ impl Drop for SimulatedDevice {
     }
 }
 
-/// Reads the server's stream for `wait` and returns the newest value `pick`
-/// finds in a snapshot (e.g. the robot state or one force series).
+/// Reads the server's stream (every topic, the forces as increments, as
+/// the console reads it) for `wait` and returns the newest value `pick`
+/// finds in a snapshot (e.g. the robot state or one force series), each
+/// snapshot's force window rebuilt from the increments.
 pub async fn newest_in_stream<T>(
     server: &Server,
     wait: Duration,
@@ -224,15 +226,22 @@ pub async fn newest_in_stream<T>(
 ) -> Option<T> {
     use futures_util::StreamExt;
     use tokio_tungstenite::tungstenite::Message;
-    let (mut socket, _) = tokio_tungstenite::connect_async(server.ws_url(protocol::STREAM_PATH))
+    let url = server.ws_url(&format!(
+        "{}?topics={}",
+        protocol::STREAM_PATH,
+        protocol::Topics::all().to_query()
+    ));
+    let (mut socket, _) = tokio_tungstenite::connect_async(url)
         .await
         .expect("websocket");
     let deadline = std::time::Instant::now() + wait;
     let mut last = None;
+    let mut window = protocol::ForceWindow::default();
     while let Ok(Some(message)) = tokio::time::timeout_at(deadline.into(), socket.next()).await {
         if let Ok(Message::Text(text)) = message {
-            let snapshot: protocol::Snapshot =
+            let mut snapshot: protocol::Snapshot =
                 serde_json::from_str(&text).expect("snapshot schema");
+            window.complete(&mut snapshot);
             last = pick(snapshot).or(last);
         }
     }

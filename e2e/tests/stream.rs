@@ -2,7 +2,10 @@
 
 use e2e::{http, Server};
 use futures_util::StreamExt;
-use protocol::{DeviceStatus, Health, Snapshot, HEALTH_PATH, STREAM_PATH, STREAM_SCHEMA_VERSION};
+use protocol::{
+    DeviceStatus, ForceWindow, Health, Snapshot, Topics, HEALTH_PATH, STREAM_PATH,
+    STREAM_SCHEMA_VERSION,
+};
 use std::time::{Duration, Instant};
 use tokio_tungstenite::tungstenite::Message;
 
@@ -513,4 +516,130 @@ async fn a_foxglove_client_subscribes_and_decodes_the_live_channels() {
         scenes > 30 && forces > 30,
         "{scenes} scenes, {forces} forces in 3 s"
     );
+}
+
+/// Reads the raw text messages of `socket` for `window`.
+async fn texts_for<S>(socket: &mut S, window: Duration) -> Vec<String>
+where
+    S: futures_util::Stream<Item = Result<Message, tokio_tungstenite::tungstenite::Error>> + Unpin,
+{
+    let deadline = Instant::now() + window;
+    let mut out = Vec::new();
+    while let Ok(Some(message)) = tokio::time::timeout_at(deadline.into(), socket.next()).await {
+        if let Message::Text(text) = message.expect("websocket read") {
+            out.push(text.to_string());
+        }
+    }
+    out
+}
+
+/// On the longest rig scenario, a console client (every topic, the forces
+/// as increments) receives at most 250 kB/s; its force window rebuilt
+/// from the increments is the one a client of whole snapshots receives;
+/// a client that names no topics gets whole snapshots of the default ones;
+/// an unknown topic is refused, named.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_console_client_receives_at_most_250_kb_per_second() {
+    let server = Server::start("stream_bytes", &["--rig", "aa"]);
+    let console_path = format!("{STREAM_PATH}?topics={}", Topics::all().to_query());
+    let (mut console, _) = tokio_tungstenite::connect_async(server.ws_url(&console_path))
+        .await
+        .unwrap();
+    let (mut whole, _) = tokio_tungstenite::connect_async(server.ws_url(STREAM_PATH))
+        .await
+        .unwrap();
+    // The rig's first frames (its stereo pipeline starting), then measure
+    // both clients over the same span.
+    let (console_warmup, _) = tokio::join!(
+        texts_for(&mut console, Duration::from_secs(3)),
+        texts_for(&mut whole, Duration::from_secs(3))
+    );
+    let span = Duration::from_secs(8);
+    let (console_texts, whole_texts) =
+        tokio::join!(texts_for(&mut console, span), texts_for(&mut whole, span));
+    let bytes: usize = console_texts.iter().map(String::len).sum();
+    let rate_kb_s = bytes as f64 / span.as_secs_f64() / 1e3;
+    let whole_kb_s =
+        whole_texts.iter().map(String::len).sum::<usize>() as f64 / span.as_secs_f64() / 1e3;
+    println!(
+        "console client: {} messages, {rate_kb_s:.0} kB/s; whole snapshots: {} messages, {whole_kb_s:.0} kB/s",
+        console_texts.len(),
+        whole_texts.len()
+    );
+    assert!(
+        console_texts.len() as f64 >= 25.0 * span.as_secs_f64(),
+        "only {} messages in {span:?}",
+        console_texts.len()
+    );
+    assert!(rate_kb_s <= 250.0, "{rate_kb_s:.0} kB/s");
+
+    let parse = |t: &String| -> Snapshot { serde_json::from_str(t).expect("schema") };
+    let mut window = ForceWindow::default();
+    let mut rebuilt = std::collections::HashMap::new();
+    let mut increments = 0;
+    for text in console_warmup.iter().chain(&console_texts) {
+        let mut snapshot = parse(text);
+        increments += usize::from(snapshot.forces_increment);
+        window.complete(&mut snapshot);
+        rebuilt.insert(snapshot.seq, snapshot.forces);
+    }
+    assert!(
+        increments > console_texts.len() / 2,
+        "{increments} increments"
+    );
+    assert!(
+        console_texts.iter().all(|t| parse(t).shape.is_some()),
+        "the shape topic"
+    );
+    let mut compared = 0;
+    for text in &whole_texts {
+        let snapshot = parse(text);
+        assert!(!snapshot.forces_increment);
+        assert!(snapshot.recording.is_none() && snapshot.replay.is_none());
+        assert!(!snapshot.devices.is_empty() && snapshot.shape.is_some());
+        let Some(forces) = rebuilt.get(&snapshot.seq) else {
+            continue;
+        };
+        compared += 1;
+        assert_eq!(forces.len(), snapshot.forces.len(), "seq {}", snapshot.seq);
+        for (mine, theirs) in forces.iter().zip(&snapshot.forces) {
+            assert_eq!(mine.id, theirs.id);
+            // The same samples (the window's first may differ by one at
+            // the millisecond rounding of its edge).
+            let n = mine.samples.len().min(theirs.samples.len());
+            assert!(
+                mine.samples.len().abs_diff(theirs.samples.len()) <= 1,
+                "seq {}, series {}: rebuilt {} samples ({:?} .. {:?}), whole {} ({:?} .. {:?})",
+                snapshot.seq,
+                mine.id,
+                mine.samples.len(),
+                mine.samples.first().map(|s| s.t_s),
+                mine.samples.last().map(|s| s.t_s),
+                theirs.samples.len(),
+                theirs.samples.first().map(|s| s.t_s),
+                theirs.samples.last().map(|s| s.t_s),
+            );
+            assert_eq!(
+                mine.samples[mine.samples.len() - n..],
+                theirs.samples[theirs.samples.len() - n..],
+                "seq {}, series {}",
+                snapshot.seq,
+                mine.id
+            );
+        }
+    }
+    assert!(compared > 100, "only {compared} snapshots in common");
+
+    let refused = tokio_tungstenite::connect_async(
+        server.ws_url(&format!("{STREAM_PATH}?topics=shape,camera")),
+    )
+    .await;
+    let Err(tokio_tungstenite::tungstenite::Error::Http(response)) = refused else {
+        panic!("an unknown topic was not refused");
+    };
+    assert_eq!(response.status(), 400);
+    let body = String::from_utf8_lossy(response.body().as_deref().unwrap_or_default()).to_string();
+    let error: protocol::ApiError = serde_json::from_str(&body).expect("a JSON error");
+    assert!(error.error.contains("\"camera\""), "{body}");
+    assert_eq!(error.field.as_deref(), Some("topics"));
 }

@@ -1,7 +1,7 @@
 //! The websocket link to `/api/v1/stream`, reconnecting with backoff.
 
 use leptos::prelude::*;
-use protocol::{Snapshot, STREAM_PATH, STREAM_SCHEMA_VERSION};
+use protocol::{ForceWindow, Snapshot, Topics, STREAM_PATH, STREAM_SCHEMA_VERSION};
 use std::collections::VecDeque;
 use wasm_bindgen::prelude::*;
 use wasm_bindgen::JsCast;
@@ -47,6 +47,8 @@ pub struct Connection {
     pub rate_hz: RwSignal<f64>,
     arrivals_ms: StoredValue<VecDeque<f64>>,
     backoff_ms: StoredValue<i32>,
+    /// The force window rebuilt from the stream's increments.
+    forces: StoredValue<ForceWindow>,
 }
 
 impl Connection {
@@ -58,6 +60,7 @@ impl Connection {
             rate_hz: RwSignal::new(0.0),
             arrivals_ms: StoredValue::new(VecDeque::new()),
             backoff_ms: StoredValue::new(FIRST_BACKOFF_MS),
+            forces: StoredValue::new(ForceWindow::default()),
         };
         connection.connect();
         connection
@@ -87,8 +90,9 @@ impl Connection {
                     return;
                 };
                 match serde_json::from_str::<Snapshot>(&text) {
-                    Ok(snapshot) if snapshot.schema == STREAM_SCHEMA_VERSION => {
+                    Ok(mut snapshot) if snapshot.schema == STREAM_SCHEMA_VERSION => {
                         this.note_arrival();
+                        this.forces.update_value(|w| w.complete(&mut snapshot));
                         this.snapshot.set(Some(snapshot));
                     }
                     Ok(snapshot) => web_sys::console::warn_1(
@@ -205,9 +209,11 @@ fn stream_url() -> String {
     let secure = location
         .and_then(|l| l.protocol().ok())
         .is_some_and(|p| p == "https:");
-    let token = page_token().map_or(String::new(), |t| format!("?token={t}"));
+    let token = page_token().map_or(String::new(), |t| format!("&token={t}"));
+    // Every topic the console shows; the forces then come as increments.
     format!(
-        "{}://{host}{STREAM_PATH}{token}",
-        if secure { "wss" } else { "ws" }
+        "{}://{host}{STREAM_PATH}?topics={}{token}",
+        if secure { "wss" } else { "ws" },
+        Topics::all().to_query()
     )
 }

@@ -8,7 +8,7 @@
 use serde::{Deserialize, Serialize};
 
 /// Version of the websocket snapshot schema; bumped on incompatible changes.
-pub const STREAM_SCHEMA_VERSION: u32 = 1;
+pub const STREAM_SCHEMA_VERSION: u32 = 2;
 
 /// Path of the snapshot websocket.
 pub const STREAM_PATH: &str = "/api/v1/stream";
@@ -43,7 +43,11 @@ pub const OPENAPI_PATH: &str = "/api/v1/openapi.json";
 ///
 /// Each client receives the newest snapshot available when it is ready to
 /// send; a slow client skips snapshots (visible as gaps in `seq`) and never
-/// receives a backlog.
+/// receives a backlog. A client chooses what it receives with
+/// `?topics=` ([`Topic`]); the fields of topics it did not choose are empty.
+/// The forces come once: the first message (and any after a gap in `seq`)
+/// carries the whole window, the others only the samples since the
+/// previous `seq` (`forces_increment`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct Snapshot {
@@ -56,8 +60,14 @@ pub struct Snapshot {
     /// The shape that this snapshot shows, if any frame has arrived yet.
     pub shape: Option<ShapeSnapshot>,
     /// Force time series, newest sample last; windowed to
-    /// [`FORCE_WINDOW_S`] seconds of `server_time_s`.
+    /// [`FORCE_WINDOW_S`] seconds of `server_time_s`, or, when
+    /// `forces_increment`, only the samples after snapshot `seq - 1`'s.
     pub forces: Vec<ForceSeries>,
+    /// `forces` holds only the samples since the previous snapshot (this
+    /// client received `seq - 1`): append them to the series of the same
+    /// `id` and drop what falls out of the window. False: the whole window.
+    #[serde(default)]
+    pub forces_increment: bool,
     /// Every device plugin the server runs, connected or not.
     pub devices: Vec<DeviceState>,
     /// The catheter the estimators assume.
@@ -85,6 +95,202 @@ pub struct Snapshot {
     /// estimate): locus, and force on the catheter.
     #[serde(default)]
     pub contacts: Vec<ContactState>,
+}
+
+/// What a stream client may subscribe to (`?topics=shape,forces,...`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Topic {
+    /// `shape`, `contacts`, `catheter`.
+    Shape,
+    /// `forces`, `estimate_status`, `timing`.
+    Forces,
+    /// `devices`, `wrist`, `robot`.
+    Devices,
+    /// `estimate_status` (held, invalid), `robot` (the interlock) and the
+    /// faulted `devices` (every device with [`Topic::Devices`]).
+    Alarms,
+    /// `recording`, `replay`.
+    Session,
+}
+
+impl Topic {
+    pub const ALL: [Topic; 5] = [
+        Topic::Shape,
+        Topic::Forces,
+        Topic::Devices,
+        Topic::Alarms,
+        Topic::Session,
+    ];
+    /// What a client that names no topics receives.
+    pub const DEFAULT: [Topic; 4] = [Topic::Shape, Topic::Forces, Topic::Devices, Topic::Alarms];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Topic::Shape => "shape",
+            Topic::Forces => "forces",
+            Topic::Devices => "devices",
+            Topic::Alarms => "alarms",
+            Topic::Session => "session",
+        }
+    }
+
+    fn bit(self) -> u8 {
+        1 << (self as u8)
+    }
+}
+
+/// A set of [`Topic`]s.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct Topics(u8);
+
+impl Topics {
+    pub fn all() -> Topics {
+        Topics::of(&Topic::ALL)
+    }
+
+    pub fn of(topics: &[Topic]) -> Topics {
+        Topics(topics.iter().fold(0, |bits, t| bits | t.bit()))
+    }
+
+    pub fn contains(self, topic: Topic) -> bool {
+        self.0 & topic.bit() != 0
+    }
+
+    /// Parses a comma-separated list (`shape,forces`); an empty list is
+    /// [`Topic::DEFAULT`]. The error names the unknown topic and the known ones.
+    pub fn parse(list: &str) -> Result<Topics, String> {
+        let names: Vec<&str> = list
+            .split(',')
+            .map(str::trim)
+            .filter(|n| !n.is_empty())
+            .collect();
+        if names.is_empty() {
+            return Ok(Topics::of(&Topic::DEFAULT));
+        }
+        let mut topics = Vec::new();
+        for name in names {
+            let topic = Topic::ALL
+                .into_iter()
+                .find(|t| t.name() == name)
+                .ok_or_else(|| {
+                    let known: Vec<&str> = Topic::ALL.iter().map(|t| t.name()).collect();
+                    format!("unknown topic {name:?} (topics: {})", known.join(", "))
+                })?;
+            topics.push(topic);
+        }
+        Ok(Topics::of(&topics))
+    }
+
+    /// The comma-separated list [`Topics::parse`] reads.
+    pub fn to_query(self) -> String {
+        Topic::ALL
+            .iter()
+            .filter(|t| self.contains(**t))
+            .map(|t| t.name())
+            .collect::<Vec<_>>()
+            .join(",")
+    }
+}
+
+impl Snapshot {
+    /// This snapshot as a client subscribed to `topics` receives it: the
+    /// fields of the others emptied.
+    pub fn for_topics(&self, topics: Topics) -> Snapshot {
+        let mut out = self.clone();
+        if !topics.contains(Topic::Shape) {
+            out.shape = None;
+            out.contacts.clear();
+        }
+        if !topics.contains(Topic::Forces) {
+            out.forces.clear();
+            out.timing = None;
+            if !topics.contains(Topic::Alarms) {
+                out.estimate_status = None;
+            }
+        }
+        if !topics.contains(Topic::Devices) {
+            out.wrist = None;
+            if topics.contains(Topic::Alarms) {
+                out.devices.retain(|d| d.status == DeviceStatus::Fault);
+            } else {
+                out.devices.clear();
+                out.robot = None;
+            }
+        }
+        if !topics.contains(Topic::Session) {
+            out.recording = None;
+            out.replay = None;
+        }
+        out
+    }
+
+    /// Each force series' id and newest sample time, s.
+    pub fn newest_force_times_s(&self) -> Vec<(String, f64)> {
+        self.forces
+            .iter()
+            .filter_map(|f| Some((f.id.clone(), f.samples.last()?.t_s)))
+            .collect()
+    }
+
+    /// Keeps of each force series only the samples after the previous
+    /// snapshot's newest of the same id (`previous_newest_s`, from
+    /// [`Snapshot::newest_force_times_s`]; all of a series it lacks) and
+    /// marks the snapshot an increment.
+    pub fn forces_since(&mut self, previous_newest_s: &[(String, f64)]) {
+        for series in &mut self.forces {
+            let newest = previous_newest_s
+                .iter()
+                .find(|(id, _)| *id == series.id)
+                .map(|(_, t)| *t);
+            if let Some(newest) = newest {
+                series.samples.retain(|s| s.t_s > newest);
+            }
+        }
+        self.forces_increment = true;
+    }
+
+    /// Appends an increment's force samples to the client's window of each
+    /// series and drops those more than [`FORCE_WINDOW_S`] older than the
+    /// series' newest (the server's rule).
+    pub fn merge_forces(window: &mut Vec<ForceSeries>, increment: Vec<ForceSeries>) {
+        for series in increment {
+            match window.iter_mut().find(|w| w.id == series.id) {
+                Some(w) => {
+                    w.label = series.label;
+                    w.source = series.source;
+                    w.samples.extend(series.samples);
+                }
+                None => window.push(series),
+            }
+        }
+        for w in window.iter_mut() {
+            if let Some(newest) = w.samples.last().map(|s| s.t_s) {
+                w.samples.retain(|s| newest - s.t_s <= FORCE_WINDOW_S);
+            }
+        }
+    }
+}
+
+/// What a stream client keeps of the forces: the window, rebuilt from the
+/// increments.
+#[derive(Debug, Clone, Default)]
+pub struct ForceWindow {
+    forces: Vec<ForceSeries>,
+}
+
+impl ForceWindow {
+    /// Completes `snapshot`'s forces: an increment is merged into the
+    /// window and the snapshot given the window; a whole window replaces it.
+    pub fn complete(&mut self, snapshot: &mut Snapshot) {
+        if snapshot.forces_increment {
+            Snapshot::merge_forces(&mut self.forces, std::mem::take(&mut snapshot.forces));
+            snapshot.forces = self.forces.clone();
+            snapshot.forces_increment = false;
+        } else {
+            self.forces = snapshot.forces.clone();
+        }
+    }
 }
 
 /// One estimated contact: normalised arc length `s`, where (mm, world
@@ -573,9 +779,8 @@ pub struct Identity {
 mod tests {
     use super::*;
 
-    #[test]
-    fn snapshot_round_trips_through_json_with_snake_case_enums() {
-        let snapshot = Snapshot {
+    fn sample_snapshot() -> Snapshot {
+        Snapshot {
             schema: STREAM_SCHEMA_VERSION,
             seq: 7,
             server_time_s: 1.5,
@@ -598,6 +803,7 @@ mod tests {
                 }),
                 fit_error: None,
             }),
+            forces_increment: false,
             forces: vec![ForceSeries {
                 id: "reference".into(),
                 label: "reference".into(),
@@ -671,7 +877,12 @@ mod tests {
                 position_mm: [1.0, 2.0, 3.0],
                 force_n: [0.0, 0.1, 0.0],
             }],
-        };
+        }
+    }
+
+    #[test]
+    fn snapshot_round_trips_through_json_with_snake_case_enums() {
+        let snapshot = sample_snapshot();
         let json = serde_json::to_string(&snapshot).unwrap();
         assert!(json.contains("\"kind\":\"shape_sensor\""), "{json}");
         assert!(json.contains("\"status\":\"connected\""), "{json}");
@@ -684,5 +895,74 @@ mod tests {
         without.remove("robot");
         let back: Snapshot = serde_json::from_value(without.into()).unwrap();
         assert_eq!(back.robot, None);
+    }
+
+    #[test]
+    fn topics_parse_from_a_list_and_name_an_unknown_one() {
+        assert_eq!(Topics::parse("").unwrap(), Topics::of(&Topic::DEFAULT));
+        let chosen = Topics::parse("forces, session").unwrap();
+        assert!(chosen.contains(Topic::Forces) && chosen.contains(Topic::Session));
+        assert!(!chosen.contains(Topic::Shape));
+        assert_eq!(Topics::parse(&chosen.to_query()).unwrap(), chosen);
+        let error = Topics::parse("shape,camera").unwrap_err();
+        assert!(
+            error.contains("\"camera\"") && error.contains("session"),
+            "{error}"
+        );
+    }
+
+    #[test]
+    fn a_client_receives_only_its_topics() {
+        let mut snapshot = sample_snapshot();
+        let forces_only = snapshot.for_topics(Topics::of(&[Topic::Forces]));
+        assert!(forces_only.shape.is_none() && forces_only.contacts.is_empty());
+        assert!(forces_only.devices.is_empty() && forces_only.robot.is_none());
+        assert!(forces_only.recording.is_none() && forces_only.replay.is_none());
+        assert_eq!(forces_only.forces, snapshot.forces);
+        assert!(forces_only.estimate_status.is_some() && forces_only.timing.is_some());
+        // Alarms without devices: the interlock, the held estimate, and
+        // only the faulted devices.
+        snapshot.devices.push(DeviceState {
+            id: "tormag".into(),
+            status: DeviceStatus::Fault,
+            ..snapshot.devices[0].clone()
+        });
+        let alarms = snapshot.for_topics(Topics::of(&[Topic::Alarms]));
+        assert_eq!(alarms.devices.len(), 1);
+        assert_eq!(alarms.devices[0].id, "tormag");
+        assert!(alarms.robot.is_some() && alarms.estimate_status.is_some());
+        assert!(alarms.forces.is_empty() && alarms.wrist.is_none());
+        assert_eq!(snapshot.for_topics(Topics::all()), snapshot);
+    }
+
+    #[test]
+    fn increments_rebuild_the_window() {
+        let sample = |t_s: f64| ForceSample {
+            t_s,
+            insertion_force_n: t_s * 0.01,
+            axial_force_n: 0.0,
+        };
+        let series = |id: &str, from: usize, to: usize| ForceSeries {
+            id: id.into(),
+            label: id.into(),
+            source: ForceSource::Estimate,
+            samples: (from..=to).map(|k| sample(k as f64 * 0.5)).collect(),
+        };
+        // The server's windows at two times: [0, 10] s, then [1.5, 11.5] s
+        // with a series that was not there before.
+        let mut first = sample_snapshot();
+        first.forces = vec![series("balance", 0, 20)];
+        let mut second = sample_snapshot();
+        second.forces = vec![series("balance", 3, 23), series("icord", 22, 23)];
+        let mut increment = second.clone();
+        increment.forces_since(&first.newest_force_times_s());
+        assert!(increment.forces_increment);
+        assert_eq!(increment.forces[0].samples.len(), 3, "21, 22, 23");
+        assert_eq!(increment.forces[1].samples.len(), 2, "a new series whole");
+        let mut window = ForceWindow::default();
+        window.complete(&mut first.clone());
+        window.complete(&mut increment);
+        assert!(!increment.forces_increment);
+        assert_eq!(increment.forces, second.forces);
     }
 }

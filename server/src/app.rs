@@ -12,7 +12,7 @@ use futures_util::{SinkExt, StreamExt};
 use protocol::{
     ApiError, CatheterEntry, CatheterInfo, DeviceState, DeviceStatus, EstimatorSettings,
     EstimatorUpdate, HapticsSettings, HapticsUpdate, Health, RobotInfo, RobotTarget, Snapshot,
-    OPENAPI_PATH,
+    Topics, OPENAPI_PATH,
 };
 use std::path::Path;
 use std::sync::{Arc, Mutex, OnceLock};
@@ -947,13 +947,37 @@ async fn api_not_found(uri: axum::http::Uri) -> Response {
     )
 }
 
+/// `?topics=` of the live stream.
+#[derive(Debug, serde::Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
+struct StreamQuery {
+    /// Comma-separated topics: shape, forces, devices, alarms, session.
+    /// Without it: shape, forces, devices and alarms, each message whole
+    /// (its whole force window); with it, the force window comes once and
+    /// then as increments (`forces_increment`).
+    topics: Option<String>,
+}
+
 /// The live stream: a websocket of JSON snapshots (shape, forces, devices,
-/// robot, the rendered estimate), the newest each time one is published.
-#[utoipa::path(get, path = "/api/v1/stream", tag = "status",
-    responses((status = 101, description = "websocket upgrade; each text message a Snapshot", body = Snapshot)))]
-async fn stream(ws: WebSocketUpgrade, State(state): State<AppState>) -> Response {
+/// robot, the rendered estimate), the newest each time one is published;
+/// `?topics=` chooses what they carry, and then the forces come whole
+/// first, as increments after (a client that names no topics gets every
+/// message whole, so the simplest client keeps working).
+#[utoipa::path(get, path = "/api/v1/stream", tag = "status", params(StreamQuery),
+    responses((status = 101, description = "websocket upgrade; each text message a Snapshot", body = Snapshot),
+              (status = 400, description = "an unknown topic", body = ApiError)))]
+async fn stream(
+    ws: WebSocketUpgrade,
+    State(state): State<AppState>,
+    axum::extract::Query(query): axum::extract::Query<StreamQuery>,
+) -> Response {
+    let topics = match Topics::parse(query.topics.as_deref().unwrap_or("")) {
+        Ok(topics) => topics,
+        Err(e) => return api_error(StatusCode::BAD_REQUEST, e, Some("topics")),
+    };
+    let increments = query.topics.is_some();
     let snapshots = state.snapshots.clone();
-    ws.on_upgrade(move |socket| send_snapshots(socket, snapshots))
+    ws.on_upgrade(move |socket| send_snapshots(socket, snapshots, topics, increments))
 }
 
 /// The live stream in the Foxglove WebSocket protocol (subprotocol
@@ -970,19 +994,24 @@ async fn foxglove(ws: WebSocketUpgrade, State(state): State<AppState>) -> Respon
 
 /// Sends the current snapshot, then the newest one each time it changes.
 /// While a send is pending the client simply misses the snapshots published
-/// meanwhile: the watch channel holds only the latest.
-async fn send_snapshots(socket: WebSocket, mut snapshots: watch::Receiver<Arc<Published>>) {
+/// meanwhile: the watch channel holds only the latest. With `increments`
+/// the forces go as increments while the client has every `seq`, whole
+/// after a gap.
+async fn send_snapshots(
+    socket: WebSocket,
+    mut snapshots: watch::Receiver<Arc<Published>>,
+    topics: Topics,
+    increments: bool,
+) {
     let (mut sink, mut incoming) = socket.split();
     let mut next = Some(snapshots.borrow_and_update().clone());
+    let mut last_sent: Option<u64> = None;
     loop {
         if let Some(published) = next.take() {
-            match tokio::time::timeout(
-                SEND_TIMEOUT,
-                sink.send(Message::Text(published.json.clone())),
-            )
-            .await
-            {
-                Ok(Ok(())) => {}
+            let increment = increments && last_sent.is_some_and(|seq| seq + 1 == published.seq);
+            let text = published.encoded(topics, increment);
+            match tokio::time::timeout(SEND_TIMEOUT, sink.send(Message::Text(text))).await {
+                Ok(Ok(())) => last_sent = Some(published.seq),
                 Ok(Err(_)) => return,
                 Err(_) => {
                     tracing::info!(
@@ -1016,11 +1045,8 @@ mod tests {
     use tower::ServiceExt;
 
     fn state(robot: Option<devices::robot::controls::RobotControls>) -> AppState {
-        let (_snapshots_tx, snapshots) = watch::channel(Arc::new(Published {
-            seq: 0,
-            json: "{}".into(),
-            snapshot: None,
-        }));
+        let (_snapshots_tx, snapshots) =
+            watch::channel(Arc::new(Published::new(0, None, Vec::new())));
         let (_estimates_tx, estimates) = watch::channel(None);
         AppState {
             started: Instant::now(),

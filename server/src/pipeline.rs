@@ -23,7 +23,7 @@ use estimators::estimate::ForceEstimate;
 use estimators::shape::{FitOptions, Shape};
 use protocol::{
     CatheterInfo, DeviceState, EstimateStatus, FittedShape, ForceSample, ForceSeries, ForceSource,
-    RobotSnapshot, ShapeSnapshot, Snapshot, WristState, FITTED_SAMPLES, FORCE_WINDOW_S,
+    RobotSnapshot, ShapeSnapshot, Snapshot, Topics, WristState, FITTED_SAMPLES, FORCE_WINDOW_S,
     STREAM_SCHEMA_VERSION,
 };
 use std::collections::VecDeque;
@@ -37,15 +37,97 @@ const EXTERNAL_REFERENCE_MAX_AGE: Duration = Duration::from_millis(200);
 /// Without new frames, device states are still republished this often.
 const IDLE_PUBLISH_INTERVAL: Duration = Duration::from_millis(500);
 
-/// A snapshot as sent on the wire.
-#[derive(Debug, Clone)]
+/// A snapshot as sent on the wire: encoded once per variant (the topics
+/// a client chose, the force window or its increment), shared by every
+/// client that asks for the same.
+#[derive(Debug)]
 pub struct Published {
     pub seq: u64,
-    /// The snapshot's JSON text, shared by every client.
-    pub json: Utf8Bytes,
     /// The snapshot itself, for streams in other formats (Foxglove); None
     /// before the first.
     pub snapshot: Option<Snapshot>,
+    /// The newest force sample's time per series of snapshot `seq - 1`:
+    /// where this one's increment starts.
+    previous_newest_s: Vec<(String, f64)>,
+    variants: std::sync::Mutex<Vec<(Topics, bool, Utf8Bytes)>>,
+}
+
+impl Published {
+    pub fn new(
+        seq: u64,
+        snapshot: Option<Snapshot>,
+        previous_newest_s: Vec<(String, f64)>,
+    ) -> Published {
+        Published {
+            seq,
+            snapshot,
+            previous_newest_s,
+            variants: std::sync::Mutex::new(Vec::new()),
+        }
+    }
+
+    /// The JSON text for a client subscribed to `topics`: with the forces
+    /// since snapshot `seq - 1` when `increment` (the client has it), else
+    /// the whole window. Numbers are rounded to what they mean on a
+    /// display (see [`round_for_wire`]).
+    pub fn encoded(&self, topics: Topics, increment: bool) -> Utf8Bytes {
+        let Some(snapshot) = &self.snapshot else {
+            return Utf8Bytes::from_static("{}");
+        };
+        let mut variants = self.variants.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some((_, _, text)) = variants.iter().find(|v| v.0 == topics && v.1 == increment) {
+            return text.clone();
+        }
+        let mut wire = snapshot.for_topics(topics);
+        if increment {
+            wire.forces_since(&self.previous_newest_s);
+        }
+        round_for_wire(&mut wire);
+        let text = Utf8Bytes::from(
+            serde_json::to_string(&wire)
+                .expect("snapshots contain only finite numbers and strings"),
+        );
+        variants.push((topics, increment, text.clone()));
+        text
+    }
+}
+
+/// Positions to 0.01 mm (the points' noise is tens of times that),
+/// curvature to 1e-6 / mm, forces to 0.1 mN, times to 1 ms, device rates
+/// to 0.01 Hz and ages to 0.1 ms: a third of the text of full-precision
+/// numbers, nothing a display or a client's statistics can see.
+fn round_for_wire(snapshot: &mut Snapshot) {
+    // x * per_unit rounded, divided back: the nearest double to the
+    // decimal, which JSON prints as that decimal.
+    let round = |x: &mut f64, per_unit: f64| *x = (*x * per_unit).round() / per_unit;
+    let point = |p: &mut [f64; 3]| p.iter_mut().for_each(|x| round(x, 100.0));
+    if let Some(shape) = &mut snapshot.shape {
+        shape.centerline_mm.iter_mut().for_each(point);
+        if let Some(fit) = &mut shape.fit {
+            fit.centerline_mm.iter_mut().for_each(point);
+            fit.curvature_per_mm.iter_mut().for_each(|k| round(k, 1e6));
+        }
+    }
+    for series in &mut snapshot.forces {
+        for sample in &mut series.samples {
+            round(&mut sample.t_s, 1e3);
+            round(&mut sample.insertion_force_n, 1e4);
+            round(&mut sample.axial_force_n, 1e4);
+        }
+    }
+    for contact in &mut snapshot.contacts {
+        point(&mut contact.position_mm);
+        contact.force_n.iter_mut().for_each(|f| round(f, 1e4));
+        round(&mut contact.s, 1e4);
+    }
+    for device in &mut snapshot.devices {
+        if let Some(rate) = &mut device.sample_rate_hz {
+            round(rate, 100.0);
+        }
+        if let Some(age) = &mut device.last_sample_age_ms {
+            round(age, 10.0);
+        }
+    }
 }
 
 /// The devices every snapshot and health report lists.
@@ -148,6 +230,8 @@ impl WindowedSeries {
 pub struct Pipeline {
     started: Instant,
     seq: u64,
+    /// The last published snapshot's newest force sample per series.
+    published_newest_s: Vec<(String, f64)>,
     catheter: CatheterInfo,
     devices: DeviceRegistry,
     shape: Option<ShapeSnapshot>,
@@ -254,6 +338,7 @@ impl Pipeline {
         Pipeline {
             started,
             seq: 0,
+            published_newest_s: Vec::new(),
             catheter,
             devices,
             shape: None,
@@ -666,6 +751,7 @@ impl Pipeline {
             server_time_s: now.saturating_duration_since(self.started).as_secs_f64(),
             shape: self.shape.clone(),
             forces,
+            forces_increment: false,
             devices: self.devices.states(now),
             catheter: self.catheter.clone(),
             wrist: self
@@ -697,16 +783,13 @@ impl Pipeline {
         }
     }
 
-    /// Serialises the next snapshot for the wire.
+    /// The next snapshot for the wire (encoded per client variant on
+    /// first use).
     pub fn publish(&mut self, now: Instant) -> Published {
         let snapshot = self.snapshot(now);
-        let json = serde_json::to_string(&snapshot)
-            .expect("snapshots contain only finite numbers and strings");
-        Published {
-            seq: snapshot.seq,
-            json: Utf8Bytes::from(json),
-            snapshot: Some(snapshot),
-        }
+        let newest_s = snapshot.newest_force_times_s();
+        let previous = std::mem::replace(&mut self.published_newest_s, newest_s);
+        Published::new(snapshot.seq, Some(snapshot), previous)
     }
 
     /// Runs until the process stops: one snapshot per new reading, and one
@@ -754,7 +837,7 @@ impl Pipeline {
 
 /// Most raw points a snapshot shows (the fitted centerline is the shape;
 /// these are for the eye).
-const DISPLAY_POINTS: usize = 2000;
+const DISPLAY_POINTS: usize = 100;
 
 /// A frame's points as the snapshot shows them: every k-th when there are
 /// more than [`DISPLAY_POINTS`], the last always.
@@ -867,7 +950,8 @@ mod tests {
 
         let published = pipeline.publish(started + Duration::from_secs(15));
         assert_eq!(published.seq, 3);
-        let back: Snapshot = serde_json::from_str(published.json.as_str()).unwrap();
+        let back: Snapshot =
+            serde_json::from_str(published.encoded(Topics::all(), false).as_str()).unwrap();
         assert_eq!(back.seq, 3);
     }
 
