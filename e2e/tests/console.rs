@@ -412,12 +412,55 @@ async fn on_the_default_rig_the_rendered_force_follows_the_reference_without_spi
     assert!(worst < 1.5, "the hand felt {worst} N above the reference");
     page.wait_for(&format!("{PLOT_SAMPLES} > 100"), Duration::from_secs(5))
         .await;
+    // The interlock's limit is drawn, and the legend stays inside the plot.
+    page.wait_for(
+        "!!document.querySelector('#force-limit')",
+        Duration::from_secs(5),
+    )
+    .await;
+    let overflow = page.eval(LEGEND_OVERFLOW).await.unwrap();
+    assert_eq!(
+        overflow,
+        serde_json::json!([]),
+        "legend entries outside the plot"
+    );
     std::fs::write(
         artifacts_dir().join("console_rig.png"),
         page.screenshot_png().await,
     )
     .unwrap();
+    // On a 1366x768 screen the shape, the force plot and the alarms are
+    // above the fold.
+    page.call(
+        "Emulation.setDeviceMetricsOverride",
+        serde_json::json!({"width": 1366, "height": 768, "deviceScaleFactor": 1, "mobile": false}),
+    )
+    .await
+    .unwrap();
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let below = page.eval(BELOW_THE_FOLD).await.unwrap();
+    std::fs::write(
+        artifacts_dir().join("console_rig_1366x768.png"),
+        page.screenshot_png().await,
+    )
+    .unwrap();
+    assert_eq!(below, serde_json::json!([]), "below the fold at 1366x768");
+    let overflow = page.eval(LEGEND_OVERFLOW).await.unwrap();
+    assert_eq!(
+        overflow,
+        serde_json::json!([]),
+        "legend outside the plot at 1366x768"
+    );
 }
+
+/// The force plot's legend entries whose box leaves the plot's.
+const LEGEND_OVERFLOW: &str = "(() => { const plot = document.querySelector('#force-plot').getBoundingClientRect(); \
+    return [...document.querySelectorAll('#force-plot text.legend')].filter(t => { const b = t.getBoundingClientRect(); \
+    return b.left < plot.left - 0.5 || b.right > plot.right + 0.5 || b.top < plot.top - 0.5 || b.bottom > plot.bottom + 0.5; }).map(t => t.textContent); })()";
+
+/// The panels an operator watches whose bottom is below the window's.
+const BELOW_THE_FOLD: &str = "['#shape-view', '#force-plot', '#alarms'].filter(id => { const e = document.querySelector(id); \
+    return !e || e.getBoundingClientRect().bottom > window.innerHeight; })";
 
 /// The console's session panel: record a named session, annotate it, stop
 /// it; the store has it, complete, with its annotation.

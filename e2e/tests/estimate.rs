@@ -335,10 +335,25 @@ fn bench_estimators_reports_accuracy_and_latency_per_method() {
             .expect("balance reports a sigma");
         assert!((0.0..=1.0).contains(&share), "{report}");
     }
+    let steerable = reports
+        .iter()
+        .find(|r| r["method"] == "steerable")
+        .expect("a steerable row");
     assert!(
-        reports[18]["within_2_sigma"].is_null(),
+        steerable["within_2_sigma"].is_null(),
         "steerable reports none"
     );
+    // The long catheters' rows, each length's frame estimated.
+    let long: Vec<&serde_json::Value> = reports
+        .iter()
+        .filter(|r| {
+            r["cases"]
+                .as_str()
+                .is_some_and(|c| c.contains("250-1000 mm"))
+        })
+        .collect();
+    assert_eq!(long.len(), 3, "balance, icord, ifem on the long frames");
+    assert!(long.iter().all(|r| r["count"] == 4), "{long:?}");
     // The validation doc has one table row per report, with the same MAE.
     let doc = std::fs::read_to_string(&markdown).unwrap();
     let rows: Vec<&str> = doc

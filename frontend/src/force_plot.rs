@@ -25,8 +25,9 @@ struct Axes {
 }
 
 impl Axes {
-    fn fit(series: &[ForceSeries], now_s: f64) -> Axes {
-        let (mut lo, mut hi) = (0.0f64, MIN_FORCE_SPAN_N);
+    /// The window's samples, and the alarm limit when there is one.
+    fn fit(series: &[ForceSeries], now_s: f64, limit_n: Option<f64>) -> Axes {
+        let (mut lo, mut hi) = (0.0f64, MIN_FORCE_SPAN_N.max(limit_n.unwrap_or(0.0)));
         for sample in series.iter().flat_map(|s| &s.samples) {
             lo = lo.min(sample.insertion_force_n.min(sample.axial_force_n));
             hi = hi.max(sample.insertion_force_n.max(sample.axial_force_n));
@@ -68,6 +69,15 @@ fn path(series: &ForceSeries, axes: &Axes, value: fn(&protocol::ForceSample) -> 
     d
 }
 
+/// The legend's name of a series: "reference", or "estimate (method)"
+/// (the full label is the entry's tooltip).
+fn short_label(series: &ForceSeries) -> String {
+    match series.source {
+        ForceSource::Reference => "reference".into(),
+        ForceSource::Estimate => format!("estimate ({})", series.id),
+    }
+}
+
 fn color(series: &ForceSeries) -> &'static str {
     match series.source {
         ForceSource::Reference => "#7fd1ff",
@@ -80,8 +90,11 @@ pub fn ForcePlot(snapshot: RwSignal<Option<Snapshot>>) -> impl IntoView {
     let data = move || {
         snapshot.with(|s| {
             s.as_ref()
-                .map(|s| (s.forces.clone(), s.server_time_s))
-                .unwrap_or_else(|| (vec![], FORCE_WINDOW_S))
+                .map(|s| {
+                    let limit = s.robot.as_ref().and_then(|r| r.force_limit_n);
+                    (s.forces.clone(), s.server_time_s, limit)
+                })
+                .unwrap_or_else(|| (vec![], FORCE_WINDOW_S, None))
         })
     };
     let sample_count = move || {
@@ -96,8 +109,8 @@ pub fn ForcePlot(snapshot: RwSignal<Option<Snapshot>>) -> impl IntoView {
         <svg id="force-plot" class="force-plot" viewBox=format!("0 0 {WIDTH} {HEIGHT}")
              preserveAspectRatio="none" data-samples=sample_count>
             {move || {
-                let (series, now_s) = data();
-                let axes = Axes::fit(&series, now_s);
+                let (series, now_s, limit_n) = data();
+                let axes = Axes::fit(&series, now_s, limit_n);
                 let f_step = tick_step(axes.f_max_n - axes.f_min_n, 4.0);
                 let mut force_ticks = Vec::new();
                 let mut f = (axes.f_min_n / f_step).ceil() * f_step;
@@ -132,15 +145,33 @@ pub fn ForcePlot(snapshot: RwSignal<Option<Snapshot>>) -> impl IntoView {
                               stroke=stroke fill="none" stroke-width="1.2" stroke-dasharray="5 4" opacity="0.8"/>
                     }
                 }).collect_view();
+                // One short entry per series (label and newest value), then
+                // the key of the line styles: it fits the panel at any width.
                 let legend = series.iter().enumerate().map(|(k, s)| {
                     let y = TOP + 14.0 + 16.0 * k as f64;
                     let last = s.samples.last().map(|x| newtons(x.insertion_force_n)).unwrap_or_default();
                     view! {
-                        <text class="legend" x=LEFT + 10.0 y=y fill=color(s)>
-                            {format!("{} — |base force| {last} (solid), axial (dashed)", s.label)}
+                        <text class="legend" data-series=s.id.clone() x=LEFT + 10.0 y=y fill=color(s)>
+                            <title>{s.label.clone()}</title>
+                            {format!("{} {last}", short_label(s))}
                         </text>
                     }
                 }).collect_view();
+                let key = (!series.is_empty()).then(|| view! {
+                    <text class="legend key" x=LEFT + 10.0 y=TOP + 14.0 + 16.0 * series.len() as f64 fill="#8a96a3">
+                        "solid |base force| · dashed axial"
+                    </text>
+                });
+                let threshold = limit_n.map(|limit| {
+                    let y = axes.y(limit);
+                    view! {
+                        <line id="force-limit" class="threshold" x1=LEFT x2=WIDTH - RIGHT y1=y y2=y
+                              stroke="#ff5c5c" stroke-width="1.2" stroke-dasharray="2 3"/>
+                        <text class="legend threshold-label" x=WIDTH - RIGHT - 6.0 y=y - 4.0 text-anchor="end" fill="#ff5c5c">
+                            {format!("interlock limit {}", newtons(limit))}
+                        </text>
+                    }
+                });
                 let empty = series.is_empty().then(|| view! {
                     <text class="legend" x=WIDTH / 2.0 y=HEIGHT / 2.0 text-anchor="middle">"no force source yet"</text>
                 });
@@ -151,8 +182,10 @@ pub fn ForcePlot(snapshot: RwSignal<Option<Snapshot>>) -> impl IntoView {
                     <line class="axis" x1=LEFT x2=WIDTH - RIGHT y1=axes.y(0.0) y2=axes.y(0.0)/>
                     <text class="axis-label" x=14.0 y=HEIGHT / 2.0 transform=format!("rotate(-90 14 {})", HEIGHT / 2.0) text-anchor="middle">"force (N)"</text>
                     <text class="axis-label" x=WIDTH - RIGHT y=HEIGHT - 4.0 text-anchor="end">"server time (s)"</text>
+                    {threshold}
                     {curves}
                     {legend}
+                    {key}
                     {empty}
                 }
             }}

@@ -387,6 +387,10 @@ pub struct RobotSnapshot {
     /// and rotation stay allowed; resume with [`ROBOT_RESUME_PATH`]).
     #[serde(default)]
     pub held: Option<String>,
+    /// The interlock's force limit, N: insertion holds above it (`serve
+    /// --force-limit`); the console draws it on the force plot.
+    #[serde(default)]
+    pub force_limit_n: Option<f64>,
 }
 
 /// A position target for the robot (REST body of [`ROBOT_TARGET_PATH`];
@@ -846,6 +850,7 @@ mod tests {
                 target_rotation_deg: -30.0,
                 interactive: true,
                 held: Some("estimated force 2.60 N above the 2.50 N limit".into()),
+                force_limit_n: Some(2.5),
             }),
             estimate_status: Some(EstimateStatus {
                 state: "held".into(),

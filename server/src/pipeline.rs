@@ -857,19 +857,15 @@ fn display_points(points_mm: &[[f64; 3]]) -> Vec<[f64; 3]> {
 /// show them; None until the robot reports.
 pub fn robot_snapshot(controls: &devices::robot::controls::RobotControls) -> Option<RobotSnapshot> {
     let (at, target) = (*controls.robot.lock().expect("robot lock"))?;
+    let safety = controls.safety.lock().expect("safety lock");
     Some(RobotSnapshot {
         insertion_mm: at.insertion_mm,
         rotation_deg: at.rotation_deg,
         target_insertion_mm: target.insertion_mm,
         target_rotation_deg: target.rotation_deg,
         interactive: controls.interactive,
-        held: controls
-            .safety
-            .lock()
-            .expect("safety lock")
-            .interlock
-            .held()
-            .map(|h| h.to_string()),
+        held: safety.interlock.held().map(|h| h.to_string()),
+        force_limit_n: Some(safety.interlock.force_limit_n),
     })
 }
 
