@@ -247,7 +247,9 @@ async fn a_server_with_tokens_is_entered_through_the_login_page() {
     let page = browser.new_page().await;
     page.navigate(&server.http_url("/")).await;
     page.wait_for(
-        "location.pathname === '/login.html' && !!document.querySelector('#login-form')",
+        // Loaded whole: the form's handler is attached (a click before
+        // would submit the form natively and reload the page).
+        "location.pathname === '/login.html' && !!document.querySelector('#login-form') && document.readyState === 'complete'",
         Duration::from_secs(15),
     )
     .await;
@@ -260,7 +262,7 @@ async fn a_server_with_tokens_is_entered_through_the_login_page() {
     page.eval(&submit("cst_not-a-token")).await.unwrap();
     page.wait_for(
         "(document.querySelector('#login-message')?.textContent || '').includes('unknown or revoked token')",
-        Duration::from_secs(5),
+        Duration::from_secs(15),
     )
     .await;
     page.eval(&submit(&token)).await.unwrap();
@@ -614,12 +616,14 @@ async fn an_alarm_is_raised_when_the_force_crosses_the_limit_and_acknowledged() 
         Duration::from_secs(30),
     )
     .await;
-    page.eval("document.querySelector('#alarms-ack').click()")
-        .await
-        .unwrap();
+    // Acknowledge it (again if it cleared and came back before the click:
+    // the force hovers about the limit while the scripted operator resumes).
     page.wait_for(
-        &format!("({interlock})?.className === 'acknowledged'"),
-        Duration::from_secs(5),
+        &format!(
+            "(() => {{ const alarm = {interlock}; const ack = document.querySelector('#alarms-ack'); \
+             if (alarm?.className === 'alarm' && ack) ack.click(); return alarm?.className === 'acknowledged'; }})()"
+        ),
+        Duration::from_secs(30),
     )
     .await;
     std::fs::write(
