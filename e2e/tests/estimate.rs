@@ -398,7 +398,7 @@ fn bench_estimators_reports_accuracy_and_latency_per_method() {
         ]
     );
     // Each through a session on pushed frames, with friction and without.
-    for (k, report) in reports.iter().enumerate().skip(12).take(6) {
+    for (k, report) in reports.iter().enumerate().skip(16).take(6) {
         let cases = report["cases"].as_str().unwrap();
         let expected = if k % 2 == 0 {
             "friction modelled"
