@@ -455,7 +455,7 @@ fn bench_estimators_reports_accuracy_and_latency_per_method() {
             reports[k]
         );
     }
-    assert_eq!(reports[18]["count"], 12);
+    assert_eq!(steerable["count"], 12);
 }
 
 #[test]
