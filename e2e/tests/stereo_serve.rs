@@ -59,8 +59,9 @@ async fn stereo_images_become_a_live_fitted_shape() {
             continue;
         };
         assert_eq!(shape.source, "stereo");
+        // The stream thins a frame's points to 100 for the eye.
         assert!(
-            shape.centerline_mm.len() > 200,
+            (90..=101).contains(&shape.centerline_mm.len()),
             "{} points",
             shape.centerline_mm.len()
         );
