@@ -249,27 +249,6 @@ impl Snapshot {
         }
         self.forces_increment = true;
     }
-
-    /// Appends an increment's force samples to the client's window of each
-    /// series and drops those more than [`FORCE_WINDOW_S`] older than the
-    /// series' newest (the server's rule).
-    pub fn merge_forces(window: &mut Vec<ForceSeries>, increment: Vec<ForceSeries>) {
-        for series in increment {
-            match window.iter_mut().find(|w| w.id == series.id) {
-                Some(w) => {
-                    w.label = series.label;
-                    w.source = series.source;
-                    w.samples.extend(series.samples);
-                }
-                None => window.push(series),
-            }
-        }
-        for w in window.iter_mut() {
-            if let Some(newest) = w.samples.last().map(|s| s.t_s) {
-                w.samples.retain(|s| newest - s.t_s <= FORCE_WINDOW_S);
-            }
-        }
-    }
 }
 
 /// What a stream client keeps of the forces: the window, rebuilt from the
@@ -284,11 +263,32 @@ impl ForceWindow {
     /// window and the snapshot given the window; a whole window replaces it.
     pub fn complete(&mut self, snapshot: &mut Snapshot) {
         if snapshot.forces_increment {
-            Snapshot::merge_forces(&mut self.forces, std::mem::take(&mut snapshot.forces));
+            self.merge(std::mem::take(&mut snapshot.forces));
             snapshot.forces = self.forces.clone();
             snapshot.forces_increment = false;
         } else {
             self.forces = snapshot.forces.clone();
+        }
+    }
+
+    /// Appends an increment's force samples to the window of each series
+    /// and drops those more than [`FORCE_WINDOW_S`] older than the
+    /// series' newest (the server's rule).
+    fn merge(&mut self, increment: Vec<ForceSeries>) {
+        for series in increment {
+            match self.forces.iter_mut().find(|w| w.id == series.id) {
+                Some(w) => {
+                    w.label = series.label;
+                    w.source = series.source;
+                    w.samples.extend(series.samples);
+                }
+                None => self.forces.push(series),
+            }
+        }
+        for w in &mut self.forces {
+            if let Some(newest) = w.samples.last().map(|s| s.t_s) {
+                w.samples.retain(|s| newest - s.t_s <= FORCE_WINDOW_S);
+            }
         }
     }
 }

@@ -90,7 +90,6 @@ impl ParametricCurve for Bezier {
         }
         let mut basis = [0.0; MAX_DEGREE + 1];
         let mut out = [Vector3::zeros(); 4];
-        let v = 1.0 - u;
         basis[0] = 1.0;
         let weigh = |basis: &[f64], points: &[Vector3<f64>]| -> Vector3<f64> {
             points
@@ -102,13 +101,7 @@ impl ParametricCurve for Bezier {
         // Bezier of degree n < k has a zero k-th derivative: one zero point).
         for j in 0..=n {
             if j > 0 {
-                let mut saved = 0.0;
-                for i in 0..j {
-                    let temp = basis[i];
-                    basis[i] = saved + v * temp;
-                    saved = u * temp;
-                }
-                basis[j] = saved;
+                raise_degree(&mut basis[..=j], u);
             }
             let k = n - j;
             if k <= 3 {
@@ -132,17 +125,24 @@ impl ParametricCurve for Bezier {
 pub fn bernstein(n: usize, u: f64) -> Vec<f64> {
     let mut b = vec![0.0; n + 1];
     b[0] = 1.0;
-    let v = 1.0 - u;
     for j in 1..=n {
-        let mut saved = 0.0;
-        for i in 0..j {
-            let temp = b[i];
-            b[i] = saved + v * temp;
-            saved = u * temp;
-        }
-        b[j] = saved;
+        raise_degree(&mut b[..=j], u);
     }
     b
+}
+
+/// One step of the Bernstein triangle: `basis[..j]` holds the degree
+/// j - 1 basis at u, `basis` (length j + 1) becomes degree j's.
+fn raise_degree(basis: &mut [f64], u: f64) {
+    let j = basis.len() - 1;
+    let v = 1.0 - u;
+    let mut saved = 0.0;
+    for i in 0..j {
+        let temp = basis[i];
+        basis[i] = saved + v * temp;
+        saved = u * temp;
+    }
+    basis[j] = saved;
 }
 
 /// Least-squares Bezier of `degree` through `points` at parameters `params`
