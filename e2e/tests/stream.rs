@@ -102,8 +102,9 @@ async fn snapshots_follow_the_schema_at_25_hz_or_more() {
             .shape
             .as_ref()
             .expect("the replay delivers a shape");
-        // The sample insertion: 200 points, port at the origin, 50-80 mm.
-        assert_eq!(shape.centerline_mm.len(), 200);
+        // The sample insertion: 200 points, shown as every second and the
+        // last (the stream thins to 100), port at the origin, 50-80 mm.
+        assert_eq!(shape.centerline_mm.len(), 101);
         assert_eq!(shape.centerline_mm[0], [0.0, 0.0, 0.0]);
         let length = shape.inserted_length_mm.unwrap();
         assert!(
