@@ -86,12 +86,19 @@ impl Recorder {
     }
 
     /// Hands a frame (made by `row` from the seconds since the session's
-    /// start) to the writer if a session records; never waits.
+    /// start) to the writer if a session records; never waits on the writer.
+    /// The session lock is held through the hand-over, so every frame of a
+    /// session is in the channel before [`Self::end`]'s flush.
     pub fn record(&self, row: impl FnOnce(f64) -> FrameRow) {
-        let Some((id, t_s)) = self.active() else {
+        let active = self.active.lock().expect("recorder lock");
+        let Some((id, started)) = *active else {
             return;
         };
-        if self.tx.try_send(Message::Frame(id, row(t_s))).is_err() {
+        let sent = self
+            .tx
+            .try_send(Message::Frame(id, row(started.elapsed().as_secs_f64())));
+        drop(active);
+        if sent.is_err() {
             let dropped = self.dropped.fetch_add(1, Ordering::Relaxed) + 1;
             if dropped.is_power_of_two() {
                 tracing::warn!("session writer behind: {dropped} frames not recorded");
