@@ -632,3 +632,63 @@ async fn an_alarm_is_raised_when_the_force_crosses_the_limit_and_acknowledged() 
     )
     .unwrap();
 }
+
+/// The console's estimator panel: it shows the live method, and choosing
+/// icord switches the pipeline (`GET /api/v1/estimator`) and the stream's
+/// estimate series, whose legend then names it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn switching_the_method_from_the_console_changes_the_stream() {
+    let server = Server::start("console_method", &[]);
+    let browser = Browser::launch("console_method").await;
+    let page = browser.new_page().await;
+    page.navigate(&server.http_url("/")).await;
+    page.wait_for(
+        "document.querySelector('#conn-state')?.dataset.state === 'live' \
+         && document.querySelector('#estimator-method')?.value === 'balance' \
+         && (document.querySelector('#estimator-state')?.textContent || '').includes('friction')",
+        Duration::from_secs(30),
+    )
+    .await;
+    page.eval(
+        "(() => { const s = document.querySelector('#estimator-method'); s.value = 'icord'; \
+         s.dispatchEvent(new Event('change', { bubbles: true })); })()",
+    )
+    .await
+    .unwrap();
+    let deadline = std::time::Instant::now() + Duration::from_secs(5);
+    loop {
+        let now = e2e::http::get(server.addr, "/api/v1/estimator")
+            .await
+            .unwrap();
+        let now: serde_json::Value = serde_json::from_slice(&now.body).unwrap();
+        if now["method"] == "icord" {
+            break;
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the pipeline did not switch to icord: {now}"
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    let series = e2e::newest_in_stream(&server, Duration::from_secs(5), |s| {
+        s.forces
+            .iter()
+            .find(|f| f.source == protocol::ForceSource::Estimate && f.id == "icord")
+            .map(|f| f.id.clone())
+    })
+    .await;
+    assert_eq!(series.as_deref(), Some("icord"));
+    page.wait_for(
+        "document.querySelector('#estimator-method')?.value === 'icord' \
+         && (document.querySelector('#force-plot')?.textContent || '').includes('icord')",
+        Duration::from_secs(10),
+    )
+    .await;
+    std::fs::write(
+        artifacts_dir().join("console_method.png"),
+        page.screenshot_png().await,
+    )
+    .unwrap();
+    let problems = page.console_problems();
+    assert!(problems.is_empty(), "browser console: {problems:?}");
+}

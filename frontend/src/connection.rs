@@ -167,14 +167,21 @@ pub(crate) fn post(path: &str, body: &str) {
 /// A JSON request with `method` (POST, PUT) and the page's token, fire and
 /// forget.
 pub(crate) fn request(method: &str, path: &str, body: &str) {
-    let Some(window) = web_sys::window() else {
-        return;
-    };
+    if let Some((window, init)) = request_init(method, Some(body)) {
+        let _ = window.fetch_with_str_and_init(path, &init);
+    }
+}
+
+/// A request with `method`, an optional JSON body and the page's token.
+fn request_init(method: &str, body: Option<&str>) -> Option<(web_sys::Window, web_sys::RequestInit)> {
+    let window = web_sys::window()?;
     let init = web_sys::RequestInit::new();
     init.set_method(method);
-    init.set_body(&wasm_bindgen::JsValue::from_str(body));
     let headers = js_sys::Object::new();
-    let _ = js_sys::Reflect::set(&headers, &"Content-Type".into(), &"application/json".into());
+    if let Some(body) = body {
+        init.set_body(&wasm_bindgen::JsValue::from_str(body));
+        let _ = js_sys::Reflect::set(&headers, &"Content-Type".into(), &"application/json".into());
+    }
     if let Some(token) = page_token() {
         let _ = js_sys::Reflect::set(
             &headers,
@@ -183,7 +190,37 @@ pub(crate) fn request(method: &str, path: &str, body: &str) {
         );
     }
     init.set_headers(&headers);
-    let _ = window.fetch_with_str_and_init(path, &init);
+    Some((window, init))
+}
+
+/// A request whose answer matters: its JSON body, or the server's error
+/// (`{"error"}`) or the failure, as one line.
+pub(crate) async fn fetch_json(
+    method: &str,
+    path: &str,
+    body: Option<&str>,
+) -> Result<serde_json::Value, String> {
+    use wasm_bindgen_futures::JsFuture;
+    let (window, init) = request_init(method, body).ok_or("no window")?;
+    let response = JsFuture::from(window.fetch_with_str_and_init(path, &init))
+        .await
+        .map_err(|_| format!("{method} {path}: no answer"))?;
+    let response: web_sys::Response = response.dyn_into().map_err(|_| "not a response")?;
+    let status = response.status();
+    let text = match response.text() {
+        Ok(promise) => JsFuture::from(promise).await.ok().and_then(|t| t.as_string()),
+        Err(_) => None,
+    }
+    .unwrap_or_default();
+    let json: Option<serde_json::Value> = serde_json::from_str(&text).ok();
+    if !response.ok() {
+        let reason = json
+            .as_ref()
+            .and_then(|j| j["error"].as_str().map(str::to_string))
+            .unwrap_or_else(|| format!("HTTP {status}"));
+        return Err(reason);
+    }
+    json.ok_or_else(|| format!("{method} {path}: not JSON"))
 }
 
 /// The API token the console was opened with (`http://host/?token=TOKEN`):

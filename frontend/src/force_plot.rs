@@ -78,10 +78,14 @@ fn short_label(series: &ForceSeries) -> String {
     }
 }
 
+/// A series' colour: the reference's, or its estimator's (one colour per
+/// method, so a comparison or a switch of method reads at a glance).
 fn color(series: &ForceSeries) -> &'static str {
-    match series.source {
-        ForceSource::Reference => "#7fd1ff",
-        ForceSource::Estimate => "#ffb454",
+    match (series.source, series.id.as_str()) {
+        (ForceSource::Reference, _) => "#7fd1ff",
+        (ForceSource::Estimate, "icord") => "#d2a8ff",
+        (ForceSource::Estimate, "ifem") => "#7ee787",
+        (ForceSource::Estimate, _) => "#ffb454",
     }
 }
 

@@ -11,6 +11,7 @@
 mod alarms_panel;
 mod connection;
 mod devices_panel;
+mod estimator_panel;
 mod force_plot;
 mod format;
 mod metrics_panel;
@@ -49,6 +50,8 @@ fn App() -> impl IntoView {
             <section class="panel side">
                 <h2>"Alarms"</h2>
                 <alarms_panel::AlarmsPanel snapshot/>
+                <h2>"Estimator"</h2>
+                <estimator_panel::EstimatorPanel/>
                 <h2>"Live values"</h2>
                 <Readouts snapshot/>
                 <replay_panel::ReplayPanel snapshot/>

@@ -5,36 +5,9 @@
 
 use leptos::prelude::*;
 use protocol::Snapshot;
-use wasm_bindgen::JsCast;
-use wasm_bindgen_futures::JsFuture;
 
 /// How often the metrics are fetched while recording, ms.
 const REFRESH_MS: u64 = 2000;
-
-/// GETs `path` with the page's token; its body as JSON.
-async fn get_json(path: String) -> Option<serde_json::Value> {
-    let window = web_sys::window()?;
-    let init = web_sys::RequestInit::new();
-    init.set_method("GET");
-    if let Some(token) = crate::connection::page_token() {
-        let headers = js_sys::Object::new();
-        let _ = js_sys::Reflect::set(
-            &headers,
-            &"Authorization".into(),
-            &format!("Bearer {token}").into(),
-        );
-        init.set_headers(&headers);
-    }
-    let response = JsFuture::from(window.fetch_with_str_and_init(&path, &init))
-        .await
-        .ok()?;
-    let response: web_sys::Response = response.dyn_into().ok()?;
-    if !response.ok() {
-        return None;
-    }
-    let text = JsFuture::from(response.text().ok()?).await.ok()?;
-    serde_json::from_str(&text.as_string()?).ok()
-}
 
 #[component]
 pub fn MetricsPanel(snapshot: RwSignal<Option<Snapshot>>) -> impl IntoView {
@@ -44,9 +17,8 @@ pub fn MetricsPanel(snapshot: RwSignal<Option<Snapshot>>) -> impl IntoView {
         move || {
             if let Some(r) = recording() {
                 leptos::task::spawn_local(async move {
-                    if let Some(m) =
-                        get_json(format!("/api/v1/sessions/{}/metrics", r.session_id)).await
-                    {
+                    let path = format!("/api/v1/sessions/{}/metrics", r.session_id);
+                    if let Ok(m) = crate::connection::fetch_json("GET", &path, None).await {
                         metrics.set(Some(m));
                     }
                 });

@@ -6,6 +6,15 @@
 //! by `confirm_frames` consecutive frames that agree with one another is real
 //! (stick-slip) and is taken; the filter itself is causal, without lag
 //! beyond its gain's smoothing.
+//!
+//! A frame's own 1-sigma is taken only as a floor of its variance: the
+//! frame-to-frame scatter of the estimates is learnt from the innovations
+//! of the trusted frames (their mean square less the track's own variance,
+//! over the last `scatter_memory_frames`: an adaptive measurement noise),
+//! so the filter averages as many frames as the estimator's actual scatter
+//! asks for, and its 1-sigma says what the output's error is. At the
+//! defaults and a scatter of 0.2 N the gain settles near 0.15 a frame: the
+//! output lags a ramp by about 7 frames (0.2 s at 30 frames/s).
 
 /// How the output follows the estimates.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -14,6 +23,9 @@ pub struct SafeOutputOptions {
     pub process_n_per_sqrt_s: f64,
     /// Floor of a frame's 1-sigma, N: no estimator's own is taken tighter.
     pub measurement_floor_n: f64,
+    /// Trusted frames the learnt scatter remembers (the weight of the
+    /// newest innovation is its inverse); 0: the frames' own 1-sigma only.
+    pub scatter_memory_frames: f64,
     /// Innovation gate, in sigma of the innovation.
     pub gate_sigma: f64,
     /// Consecutive gated frames, agreeing with one another, that are a real
@@ -28,8 +40,9 @@ pub struct SafeOutputOptions {
 impl Default for SafeOutputOptions {
     fn default() -> SafeOutputOptions {
         SafeOutputOptions {
-            process_n_per_sqrt_s: 0.5,
+            process_n_per_sqrt_s: 0.2,
             measurement_floor_n: 0.05,
+            scatter_memory_frames: 50.0,
             gate_sigma: 4.0,
             confirm_frames: 3,
             hold_s: 0.25,
@@ -112,6 +125,9 @@ pub struct SafeOutput {
     pub options: SafeOutputOptions,
     track: Option<Track>,
     pending: Vec<Pending>,
+    /// The learnt variance of a frame's insertion force about the track,
+    /// N^2 (None: no trusted frame yet).
+    scatter_n2: Option<f64>,
 }
 
 impl SafeOutput {
@@ -120,6 +136,7 @@ impl SafeOutput {
             options,
             track: None,
             pending: Vec::new(),
+            scatter_n2: None,
         }
     }
 
@@ -149,14 +166,23 @@ impl SafeOutput {
                 } else {
                     0.0
                 };
-                let r =
-                    (sigma_n.unwrap_or(0.0).powi(2) - model_n2).max(o.measurement_floor_n.powi(2));
+                let r = (sigma_n.unwrap_or(0.0).powi(2) - model_n2)
+                    .max(o.measurement_floor_n.powi(2))
+                    .max(self.scatter_n2.unwrap_or(0.0));
                 match self.track.as_mut() {
                     Some(track) => {
                         let s = track.p_n2 + r;
                         let worst = (z[0] - track.x_n[0]).abs().max((z[1] - track.x_n[1]).abs());
                         let k_sigma = worst / s.sqrt();
                         if k_sigma <= o.gate_sigma {
+                            if o.scatter_memory_frames > 0.0 {
+                                let excess = ((z[0] - track.x_n[0]).powi(2) - track.p_n2).max(0.0);
+                                let weight = 1.0 / o.scatter_memory_frames.max(1.0);
+                                self.scatter_n2 = Some(match self.scatter_n2 {
+                                    Some(v) => v + weight * (excess - v),
+                                    None => excess,
+                                });
+                            }
                             let gain = track.p_n2 / s;
                             for (x, z) in track.x_n.iter_mut().zip(z) {
                                 *x += gain * (z - *x);
@@ -388,6 +414,56 @@ mod tests {
         let y = out.update(100.0 * DT, estimate(6.0));
         assert_eq!(y.state, OutputState::NoEstimate);
         assert_eq!(y.insertion_force_n, 0.0);
+    }
+
+    /// Frames that scatter four times more than their 1-sigma says (a
+    /// constant 0.7 N read with 0.2 N of noise, each frame claiming 0.05 N):
+    /// the learnt scatter makes the output average them and its 1-sigma
+    /// cover its error (a little more than a Gaussian 95 %: the filter
+    /// allows for a force that wanders, this one does not); taking the
+    /// frames at their word does neither.
+    #[test]
+    fn the_frames_scatter_is_learnt_and_averaged() {
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, Normal};
+        let run = |scatter_memory_frames: f64| {
+            let mut out = SafeOutput::new(SafeOutputOptions {
+                scatter_memory_frames,
+                ..SafeOutputOptions::default()
+            });
+            let noise = Normal::new(0.0f64, 0.2).unwrap();
+            let mut rng = rand::rngs::StdRng::seed_from_u64(3);
+            let (mut squared, mut covered, mut counted) = (0.0, 0, 0);
+            for k in 0..3000 {
+                let z: f64 = (0.7 + noise.sample(&mut rng)).max(0.0);
+                let y = out.update(
+                    k as f64 * DT,
+                    Measurement::Estimate {
+                        insertion_force_n: z,
+                        axial_force_n: z,
+                        sigma_n: Some(0.05),
+                        model_sigma_n: 0.0,
+                    },
+                );
+                if k >= 300 && y.state == OutputState::Tracking {
+                    let error = y.insertion_force_n - 0.7;
+                    squared += error * error;
+                    covered += usize::from(error.abs() <= 2.0 * y.sigma_n);
+                    counted += 1;
+                }
+            }
+            assert!(counted > 2000, "{counted} frames tracked");
+            (
+                (squared / counted as f64).sqrt(),
+                covered as f64 / counted as f64,
+            )
+        };
+        let (learnt_rms, learnt_cover) = run(50.0);
+        let (told_rms, told_cover) = run(0.0);
+        assert!(learnt_rms < 0.09, "learnt: {learnt_rms} N RMS");
+        assert!(told_rms > learnt_rms * 1.15, "told {told_rms}, learnt {learnt_rms} N RMS");
+        assert!((0.9..=0.995).contains(&learnt_cover), "learnt: {learnt_cover} within 2 sigma");
+        assert!(told_cover < 0.7, "told: {told_cover} within 2 sigma");
     }
 
     /// Alternating wild frames never agree: no output starts from them.

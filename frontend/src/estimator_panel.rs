@@ -1,0 +1,82 @@
+//! The live estimator (`#estimator`): the method reading the frames, its
+//! friction and vessel model (`GET /api/v1/estimator`); choosing another
+//! method PUTs it, and the pipeline switches on its next frame (the safe
+//! output holding through the step). The server's answer is what is shown.
+
+use leptos::prelude::*;
+use protocol::{EstimatorSettings, EstimatorUpdate};
+
+/// The methods the live pipeline runs, with what each is.
+const METHODS: [(&str, &str); 3] = [
+    ("balance", "balance · moment balance"),
+    ("icord", "icord · Cosserat rod"),
+    ("ifem", "ifem · beam FEM"),
+];
+
+/// Sends `body` (None: reads) and shows the settings the server answers
+/// with, or its error.
+fn exchange(
+    body: Option<String>,
+    settings: RwSignal<Option<EstimatorSettings>>,
+    error: RwSignal<Option<String>>,
+) {
+    leptos::task::spawn_local(async move {
+        let method = if body.is_some() { "PUT" } else { "GET" };
+        let answer = crate::connection::fetch_json(method, "/api/v1/estimator", body.as_deref())
+            .await
+            .and_then(|v| serde_json::from_value(v).map_err(|e| e.to_string()));
+        match answer {
+            Ok(now) => {
+                settings.set(Some(now));
+                error.set(None);
+            }
+            Err(e) => error.set(Some(e)),
+        }
+    });
+}
+
+/// One line of what the estimator runs with.
+fn describe(s: &EstimatorSettings) -> String {
+    let friction = if s.friction_mu > 0.0 {
+        format!("kinetic friction μ {:.2}", s.friction_mu)
+    } else {
+        "frictionless contacts".to_string()
+    };
+    let vessels = match (&s.vessel_model, s.vessels) {
+        (None, _) => "no vessel model".to_string(),
+        (Some(model), true) => format!("vessel model {model}"),
+        (Some(_), false) => "vessel model off".to_string(),
+    };
+    format!("{friction} · {vessels}")
+}
+
+#[component]
+pub fn EstimatorPanel() -> impl IntoView {
+    let settings = RwSignal::new(None::<EstimatorSettings>);
+    let error = RwSignal::new(None::<String>);
+    exchange(None, settings, error);
+    let choose = move |event| {
+        let update = EstimatorUpdate {
+            method: Some(event_target_value(&event)),
+            ..EstimatorUpdate::default()
+        };
+        exchange(serde_json::to_string(&update).ok(), settings, error);
+    };
+    let current = move || settings.with(|s| s.as_ref().map(|s| s.method.clone()));
+    view! {
+        <Show when=move || settings.with(Option::is_some) fallback=move || view! {
+            <p class="muted" id="estimator-state">{move || error.get().unwrap_or_else(|| "reading the estimator…".into())}</p>
+        }>
+            <div class="estimator" id="estimator">
+                <label for="estimator-method">"method "</label>
+                <select id="estimator-method" on:change=choose prop:value=move || current().unwrap_or_default()>
+                    {METHODS.iter().map(|(id, label)| view! {
+                        <option value=*id selected=move || current().as_deref() == Some(*id)>{*label}</option>
+                    }).collect_view()}
+                </select>
+                <p class="muted" id="estimator-state">{move || settings.with(|s| s.as_ref().map(describe).unwrap_or_default())}</p>
+                <p class="error" id="estimator-error" class:absent=move || error.with(Option::is_none)>{move || error.get().unwrap_or_default()}</p>
+            </div>
+        </Show>
+    }
+}
