@@ -173,7 +173,10 @@ pub(crate) fn request(method: &str, path: &str, body: &str) {
 }
 
 /// A request with `method`, an optional JSON body and the page's token.
-fn request_init(method: &str, body: Option<&str>) -> Option<(web_sys::Window, web_sys::RequestInit)> {
+fn request_init(
+    method: &str,
+    body: Option<&str>,
+) -> Option<(web_sys::Window, web_sys::RequestInit)> {
     let window = web_sys::window()?;
     let init = web_sys::RequestInit::new();
     init.set_method(method);
@@ -208,7 +211,10 @@ pub(crate) async fn fetch_json(
     let response: web_sys::Response = response.dyn_into().map_err(|_| "not a response")?;
     let status = response.status();
     let text = match response.text() {
-        Ok(promise) => JsFuture::from(promise).await.ok().and_then(|t| t.as_string()),
+        Ok(promise) => JsFuture::from(promise)
+            .await
+            .ok()
+            .and_then(|t| t.as_string()),
         Err(_) => None,
     }
     .unwrap_or_default();

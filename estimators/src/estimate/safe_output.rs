@@ -461,8 +461,14 @@ mod tests {
         let (learnt_rms, learnt_cover) = run(50.0);
         let (told_rms, told_cover) = run(0.0);
         assert!(learnt_rms < 0.09, "learnt: {learnt_rms} N RMS");
-        assert!(told_rms > learnt_rms * 1.15, "told {told_rms}, learnt {learnt_rms} N RMS");
-        assert!((0.9..=0.995).contains(&learnt_cover), "learnt: {learnt_cover} within 2 sigma");
+        assert!(
+            told_rms > learnt_rms * 1.15,
+            "told {told_rms}, learnt {learnt_rms} N RMS"
+        );
+        assert!(
+            (0.9..=0.995).contains(&learnt_cover),
+            "learnt: {learnt_cover} within 2 sigma"
+        );
         assert!(told_cover < 0.7, "told: {told_cover} within 2 sigma");
     }
 

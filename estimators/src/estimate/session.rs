@@ -59,6 +59,11 @@ pub struct Session {
     /// A registered vessel model (balance): contacts only where a wall is
     /// in reach, along its normal; None: anywhere.
     pub anatomy: Option<Anatomy>,
+    /// Balance starts its search from the previous frame's contacts too
+    /// (on by default: contacts persist while the catheter slides past).
+    pub track_contacts: bool,
+    /// Where the previous frame's contacts were (world frame, mm).
+    previous_contacts_mm: Vec<Vector3<f64>>,
     port: PortPool,
     /// The previous frame: its time (s), shape and inserted length (mm).
     previous: Option<(f64, Shape, Option<f64>)>,
@@ -78,6 +83,8 @@ impl Session {
             tip_curve: None,
             port_source: PortSource::Free,
             anatomy: None,
+            track_contacts: true,
+            previous_contacts_mm: Vec::new(),
             port: PortPool::new(),
             previous: None,
         }
@@ -126,14 +133,20 @@ impl Session {
                     anatomy.observe(shape);
                     options.sites = anatomy.sites(shape);
                 }
-                match self.port_source {
+                options.previous_contacts_mm = std::mem::take(&mut self.previous_contacts_mm);
+                let estimate = match self.port_source {
                     PortSource::Free => balance::estimate(shape, &options),
                     PortSource::Calibrated(prior) => {
                         options.port = Some(prior);
                         balance::estimate(shape, &options)
                     }
                     PortSource::Pooled => self.pooled_balance(shape, options),
+                };
+                if self.track_contacts {
+                    self.previous_contacts_mm =
+                        estimate.contacts.iter().map(|c| c.position_mm).collect();
                 }
+                estimate
             }
             SessionMethod::Icord => {
                 let mut options = self.icord.clone();

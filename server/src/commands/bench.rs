@@ -460,20 +460,23 @@ pub fn run(args: BenchArgs) -> crate::error::Result<()> {
     // port. On the forward-rod set the pool first settles on
     // `port::SETTLED_FRAMES` frames of other loads through the same clamp
     // (a session's first second); the sample insertion pools its own first
-    // frames, read with the port free meanwhile.
-    let pooled_session = || {
+    // frames, read with the port free meanwhile. The forward-rod frames are
+    // unrelated cases, so no frame's contacts start the next one's search;
+    // the sample insertion's frames follow one another and do.
+    let pooled_session = |track_contacts: bool| {
         let mut session =
             Session::new(SessionMethod::Balance, ei, runway.stiffness_rel_uncertainty);
         session.port_source = PortSource::Pooled;
+        session.track_contacts = track_contacts;
         session
     };
-    let session = RefCell::new(pooled_session());
+    let session = RefCell::new(pooled_session(false));
     settle_port_pool(&mut session.borrow_mut(), ei, args.seed)?;
     let pooled: Estimator = &|shape| session.borrow_mut().estimate(shape, 0.0, None, None);
     let mut rod = forward_rod_cases("balance", pooled, ei, &args)?;
     rod.cases += ", port pooled (settled)";
     reports.push(rod);
-    *session.borrow_mut() = pooled_session();
+    *session.borrow_mut() = pooled_session(true);
     if let Some(mut sample) = sample_cases("balance", pooled, &args)? {
         sample.cases += &format!(
             ", port pooled (from frame {})",

@@ -44,6 +44,12 @@
 //!    (`Selection::locus_columns`: with the forces' alone it was half the
 //!    error's spread), and add the stiffness's relative uncertainty.
 //!
+//! In a session the first pass also runs from the previous frame's contacts,
+//! moved to where the catheter is now (`BalanceOptions::previous_contacts_mm`:
+//! a wall stays put while the catheter slides past it), and the set with
+//! the better score is kept: a frame whose greedy search would miss a
+//! contact the last frame had finds it again.
+//!
 //! Contacts are normal forces, plus, when the previous frame is known
 //! (`BalanceOptions::friction`), kinetic friction mu |f_n| against the
 //! material velocity (`estimate::friction`), iterated with the normal
@@ -122,6 +128,10 @@ pub struct BalanceOptions {
     /// fitted catheter, and its normal (see [`ContactSites::force_axes`]);
     /// None: a contact may be anywhere, in any normal direction.
     pub sites: Option<ContactSites>,
+    /// Where the previous frame's contacts were (world frame, mm): a wall
+    /// stays where it is while the catheter slides past it, so the search
+    /// also starts from there (see [`estimate`]); empty: from none only.
+    pub previous_contacts_mm: Vec<Vector3<f64>>,
 }
 
 impl BalanceOptions {
@@ -142,6 +152,7 @@ impl BalanceOptions {
             port: None,
             tip_curve: None,
             sites: None,
+            previous_contacts_mm: Vec::new(),
         }
     }
 
@@ -312,7 +323,14 @@ pub fn estimate_with_port(
     // noise units, plus the BIC price of their contacts.
     let price = bic_price(shape);
     let score = |rss: f64, contacts: usize| rss / variance + price * contacts as f64;
-    let first = select(shape, options, &fit, points.as_ref(), Start::Unloaded);
+    let mut first = select(shape, options, &fit, points.as_ref(), Start::Unloaded);
+    let tracked = tracked_loci(shape, options);
+    if !tracked.is_empty() {
+        let warm = select(shape, options, &fit, points.as_ref(), Start::Warm(&tracked));
+        if score(warm.rss, warm.loci.len()) < score(first.rss, first.loci.len()) {
+            first = warm;
+        }
+    }
     let unloaded_score = score(first.unloaded_rss, 0);
     let mut model_port = model_base(&fit, &first);
     let mut selection = first;
@@ -433,6 +451,42 @@ pub fn estimate_with_port(
         &tip_moment,
     );
     (estimate, model_port)
+}
+
+/// A previous contact further than this from the catheter is not one it
+/// still touches, mm (the catheter moves a fraction of a millimetre
+/// between frames).
+const TRACK_REACH_MM: f64 = 5.0;
+
+/// The previous frame's contacts where the catheter is now: for each, the
+/// arc length of the centerline's nearest sample (2 mm apart) within
+/// [`TRACK_REACH_MM`], in the search's range, one per contact separation.
+fn tracked_loci(shape: &Shape, options: &BalanceOptions) -> Vec<f64> {
+    if options.previous_contacts_mm.is_empty() {
+        return Vec::new();
+    }
+    let n = ((shape.length_mm() / 2.0).ceil() as usize).clamp(16, 2000);
+    let samples: Vec<(f64, Vector3<f64>)> = (0..=n)
+        .map(|k| k as f64 / n as f64)
+        .filter(|&s| s >= options.s_min)
+        .map(|s| (s, shape.sample_near(s).position_mm))
+        .collect();
+    let mut loci: Vec<f64> = options
+        .previous_contacts_mm
+        .iter()
+        .filter_map(|p| {
+            samples
+                .iter()
+                .map(|(s, x)| (*s, (x - p).norm()))
+                .filter(|(_, d)| *d <= TRACK_REACH_MM)
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+                .map(|(s, _)| s)
+        })
+        .collect();
+    loci.sort_by(f64::total_cmp);
+    loci.dedup_by(|b, a| *b - *a < options.min_separation);
+    loci.truncate(options.max_contacts);
+    loci
 }
 
 /// The moments (2 J rows of the fitted centerline's balance, N*mm) of

@@ -89,8 +89,12 @@ pub(super) fn refine_loci(
 pub(super) enum Start<'a> {
     /// From no contacts.
     Unloaded,
-    /// From these loci, refined, then adding and removing contacts.
+    /// From these loci, refined, then removing contacts (about a loaded
+    /// rod: adding there never paid).
     From(&'a [f64]),
+    /// From these loci (the previous frame's contacts), refined, then
+    /// adding and removing contacts as from none.
+    Warm(&'a [f64]),
     /// These loci, refined, only: their RSS about this reference.
     Validate(&'a [f64]),
 }
@@ -235,7 +239,7 @@ impl<'p, 'a> Search<'p, 'a> {
         self.start_rss = (!matches!(start, Start::Unloaded)).then_some(self.unloaded_rss);
         let (start_loci, search) = match start {
             Start::Unloaded => (&[][..], true),
-            Start::From(l) => (l, true),
+            Start::From(l) | Start::Warm(l) => (l, true),
             Start::Validate(l) => (l, false),
         };
         if !start_loci.is_empty() {
@@ -552,7 +556,7 @@ pub(super) fn select(
     }
     // From a set the search only refines and removes (adding about a
     // loaded rod never paid on the forward-rod frames).
-    if matches!(start, Start::Unloaded | Start::From(&[])) {
+    if matches!(start, Start::Unloaded | Start::From(&[]) | Start::Warm(_)) {
         search.add_greedily();
     }
     search.exchange();

@@ -243,6 +243,8 @@ fn pooled_acceptance_frames(warmup: usize, noise_seed: u64, count: usize) -> (Ve
     use crate::estimate::session::{PortSource, Session, SessionMethod};
     let mut session = Session::new(SessionMethod::Balance, EI, 0.034);
     session.port_source = PortSource::Pooled;
+    // Unrelated frames: none's contacts say where the next one's are.
+    session.track_contacts = false;
     for (k, spec) in random_specs(7, warmup, 60.0).iter().enumerate() {
         let case = loaded_case(60.0, spec, Some(STEREO_NOISE_MM), 300 + k as u64);
         let shape = fit(&case.points, &FitOptions::default()).unwrap();
@@ -640,4 +642,62 @@ fn a_long_catheter_may_have_more_contacts_than_a_short_one() {
         );
     }
     assert_eq!(options.for_length(f64::NAN), options);
+}
+
+/// The previous frame's contacts, where the catheter still is, start the
+/// search: each maps to the arc length nearest it (a contact 10 mm off the
+/// catheter to none), and a search started from the true contacts reads
+/// the acceptance frames no worse than one from none (it keeps whichever
+/// set the points support better).
+#[test]
+fn the_previous_frames_contacts_start_the_search() {
+    let (mut cold, mut warm) = (Vec::new(), Vec::new());
+    for (case_index, spec) in random_specs(42, 12, 60.0).iter().enumerate() {
+        let case = loaded_case(60.0, spec, Some(STEREO_NOISE_MM), 100 + case_index as u64);
+        let shape = fit(&case.points, &FitOptions::default()).unwrap();
+        let mut options = BalanceOptions::new(EI, 0.034).for_length(case.length_mm);
+        let truth = true_base_force(&case).norm();
+        cold.push((estimate(&shape, &options).insertion_force_n - truth).abs());
+        let on_rod: Vec<(f64, Vector3<f64>)> = case
+            .loads
+            .iter()
+            .map(|l| {
+                (
+                    l.s_mm / case.length_mm,
+                    shape.sample(l.s_mm / case.length_mm).position_mm,
+                )
+            })
+            .collect();
+        options.previous_contacts_mm = on_rod.iter().map(|(_, x)| *x).collect();
+        let loci = tracked_loci(&shape, &options);
+        let expected: Vec<f64> = on_rod
+            .iter()
+            .map(|(s, _)| *s)
+            .filter(|&s| s >= options.s_min)
+            .collect();
+        assert!(loci.len() <= expected.len(), "{loci:?} from {expected:?}");
+        for s in &loci {
+            assert!(
+                expected
+                    .iter()
+                    .any(|e| (e - s).abs() * case.length_mm <= 1.5),
+                "case {case_index}: locus {s} not near {expected:?}"
+            );
+        }
+        warm.push((estimate(&shape, &options).insertion_force_n - truth).abs());
+        // Off the catheter: nothing to track.
+        options.previous_contacts_mm = on_rod
+            .iter()
+            .map(|(s, x)| x + shape.sample(*s).frame.d2 * 10.0)
+            .collect();
+        assert!(tracked_loci(&shape, &options).is_empty());
+    }
+    let mae = |e: &[f64]| e.iter().sum::<f64>() / e.len() as f64;
+    eprintln!("cold MAE {:.4} N, warm {:.4} N", mae(&cold), mae(&warm));
+    assert!(
+        mae(&warm) <= mae(&cold) + 1e-3,
+        "warm {} N, cold {} N",
+        mae(&warm),
+        mae(&cold)
+    );
 }
