@@ -66,6 +66,13 @@ async fn console_goes_live_and_updates_without_errors() {
         path_2.as_str().unwrap().starts_with('M'),
         "force path: {path_2}"
     );
+    // The rendered estimate's 1-sigma band (closed) and its MA10.
+    page.wait_for(
+        "(document.querySelector('#force-plot path.band')?.getAttribute('d') || '').endsWith('Z') && \
+         (document.querySelector('#force-plot path.ma10')?.getAttribute('d') || '').startsWith('M')",
+        Duration::from_secs(5),
+    )
+    .await;
 
     // Drag orbits the camera (8 mrad per pixel), the wheel zooms, a
     // double-click resets; the view keeps drawing new frames meanwhile.

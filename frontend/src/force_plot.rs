@@ -1,5 +1,7 @@
 //! Scrolling insertion-force plot (SVG): the last
-//! [`protocol::FORCE_WINDOW_S`] seconds of every force series, N over s.
+//! [`protocol::FORCE_WINDOW_S`] seconds of every force series, N over s;
+//! each with its 1-sigma band where the series states one, the estimate
+//! with its moving average over [`MA_SAMPLES`] samples too.
 
 use crate::format::{newtons, tick_step};
 use leptos::prelude::*;
@@ -14,6 +16,9 @@ const BOTTOM: f64 = 30.0;
 /// The force axis spans at least this much, N (the thesis's requirement is
 /// 0-2 N; quiet phases should not blow noise up to full height).
 const MIN_FORCE_SPAN_N: f64 = 0.25;
+/// Samples of the estimate's moving average (MA10: the thesis's smoothed
+/// force, a third of a second at 30 frames/s).
+const MA_SAMPLES: usize = 10;
 
 /// Axis ranges of the current window.
 #[derive(Clone, Copy)]
@@ -29,8 +34,9 @@ impl Axes {
     fn fit(series: &[ForceSeries], now_s: f64, limit_n: Option<f64>) -> Axes {
         let (mut lo, mut hi) = (0.0f64, MIN_FORCE_SPAN_N.max(limit_n.unwrap_or(0.0)));
         for sample in series.iter().flat_map(|s| &s.samples) {
+            let upper = sample.insertion_force_n + sample.sigma_n.unwrap_or(0.0);
             lo = lo.min(sample.insertion_force_n.min(sample.axial_force_n));
-            hi = hi.max(sample.insertion_force_n.max(sample.axial_force_n));
+            hi = hi.max(upper.max(sample.axial_force_n));
         }
         let pad = 0.08 * (hi - lo);
         // The window scrolls with server time once it has filled; before
@@ -52,6 +58,55 @@ impl Axes {
         HEIGHT
             - BOTTOM
             - (f_n - self.f_min_n) / (self.f_max_n - self.f_min_n) * (HEIGHT - TOP - BOTTOM)
+    }
+}
+
+/// SVG path data of the insertion force's 1-sigma band (closed: the upper
+/// edge forward, the lower, never below zero, back), clipped to the
+/// window; None when the series states no sigma there.
+fn band(series: &ForceSeries, axes: &Axes) -> Option<String> {
+    let shown: Vec<(f64, f64, f64)> = series
+        .samples
+        .iter()
+        .filter(|s| s.t_s >= axes.t_min_s)
+        .filter_map(|s| s.sigma_n.map(|sigma| (s.t_s, s.insertion_force_n, sigma)))
+        .collect();
+    if shown.len() < 2 {
+        return None;
+    }
+    let mut d = String::new();
+    for (k, (t, f, sigma)) in shown.iter().enumerate() {
+        let command = if k == 0 { 'M' } else { 'L' };
+        d.push_str(&format!("{command}{:.1},{:.1} ", axes.x(*t), axes.y(f + sigma)));
+    }
+    for (t, f, sigma) in shown.iter().rev() {
+        d.push_str(&format!("L{:.1},{:.1} ", axes.x(*t), axes.y((f - sigma).max(0.0))));
+    }
+    d.push('Z');
+    Some(d)
+}
+
+/// The series' insertion force averaged over its last [`MA_SAMPLES`]
+/// samples (fewer at the start), as a series of its own.
+fn moving_average(series: &ForceSeries) -> ForceSeries {
+    let forces: Vec<f64> = series.samples.iter().map(|s| s.insertion_force_n).collect();
+    let samples = series
+        .samples
+        .iter()
+        .enumerate()
+        .map(|(k, s)| {
+            let from = (k + 1).saturating_sub(MA_SAMPLES);
+            let window = &forces[from..=k];
+            protocol::ForceSample {
+                insertion_force_n: window.iter().sum::<f64>() / window.len() as f64,
+                sigma_n: None,
+                ..*s
+            }
+        })
+        .collect();
+    ForceSeries {
+        samples,
+        ..series.clone()
     }
 }
 
@@ -140,6 +195,19 @@ pub fn ForcePlot(snapshot: RwSignal<Option<Snapshot>>) -> impl IntoView {
                         <text class="tick" x=x y=HEIGHT - BOTTOM + 16.0 text-anchor="middle">{format!("{t:.0}")}</text>
                     }
                 }).collect_view();
+                let bands = series.iter().filter_map(|s| {
+                    let d = band(s, &axes)?;
+                    Some(view! {
+                        <path class="band" data-series=s.id.clone() d=d fill=color(s) fill-opacity="0.16" stroke="none"/>
+                    })
+                }).collect_view();
+                let averages = series.iter().filter(|s| s.source == ForceSource::Estimate).map(|s| {
+                    let average = moving_average(s);
+                    view! {
+                        <path class="curve ma10" data-series=s.id.clone() d=path(&average, &axes, |x| x.insertion_force_n)
+                              stroke=color(s) fill="none" stroke-width="1.4" stroke-dasharray="1 3" stroke-linecap="round"/>
+                    }
+                }).collect_view();
                 let curves = series.iter().map(|s| {
                     let stroke = color(s);
                     view! {
@@ -163,7 +231,7 @@ pub fn ForcePlot(snapshot: RwSignal<Option<Snapshot>>) -> impl IntoView {
                 }).collect_view();
                 let key = (!series.is_empty()).then(|| view! {
                     <text class="legend key" x=LEFT + 10.0 y=TOP + 14.0 + 16.0 * series.len() as f64 fill="#8a96a3">
-                        "solid |base force| · dashed axial"
+                        "solid |base force| · dashed axial · band 1σ · dotted MA10"
                     </text>
                 });
                 let threshold = limit_n.map(|limit| {
@@ -187,7 +255,9 @@ pub fn ForcePlot(snapshot: RwSignal<Option<Snapshot>>) -> impl IntoView {
                     <text class="axis-label" x=14.0 y=HEIGHT / 2.0 transform=format!("rotate(-90 14 {})", HEIGHT / 2.0) text-anchor="middle">"force (N)"</text>
                     <text class="axis-label" x=WIDTH - RIGHT y=HEIGHT - 4.0 text-anchor="end">"server time (s)"</text>
                     {threshold}
+                    {bands}
                     {curves}
+                    {averages}
                     {legend}
                     {key}
                     {empty}

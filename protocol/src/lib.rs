@@ -520,6 +520,10 @@ pub struct ForceSample {
     /// Component of that force along the port tangent d1, N; positive when
     /// the vessel resists insertion.
     pub axial_force_n: f64,
+    /// 1-sigma of the insertion force, N, where the source states one (the
+    /// rendered estimate's; a reference sensor's is not sent).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sigma_n: Option<f64>,
 }
 
 /// What kind of device a plugin drives.
@@ -816,6 +820,7 @@ mod tests {
                     t_s: 1.5,
                     insertion_force_n: 0.19,
                     axial_force_n: -0.01,
+                    sigma_n: Some(0.02),
                 }],
             }],
             devices: vec![DeviceState {
@@ -946,6 +951,7 @@ mod tests {
             t_s,
             insertion_force_n: t_s * 0.01,
             axial_force_n: 0.0,
+            sigma_n: None,
         };
         let series = |id: &str, from: usize, to: usize| ForceSeries {
             id: id.into(),

@@ -113,6 +113,9 @@ fn round_for_wire(snapshot: &mut Snapshot) {
             round(&mut sample.t_s, 1e3);
             round(&mut sample.insertion_force_n, 1e4);
             round(&mut sample.axial_force_n, 1e4);
+            if let Some(sigma) = &mut sample.sigma_n {
+                round(sigma, 1e4);
+            }
         }
     }
     for contact in &mut snapshot.contacts {
@@ -561,6 +564,7 @@ impl Pipeline {
                 t_s,
                 insertion_force_n: safe.insertion_force_n,
                 axial_force_n: safe.axial_force_n,
+                sigma_n: Some(safe.sigma_n),
             });
         }
         self.estimates.send_replace(Some(LiveEstimate {
@@ -608,6 +612,7 @@ impl Pipeline {
                     insertion_force_n: r.force_n.norm(),
                     // The sensor's own z axis (vertical, under the phantom).
                     axial_force_n: r.force_n.z,
+                    sigma_n: None,
                 });
             }
         } else if let Some(truth) = &reading.reference {
@@ -621,6 +626,7 @@ impl Pipeline {
                 t_s,
                 insertion_force_n: truth.insertion_force_n,
                 axial_force_n: truth.axial_force_n,
+                sigma_n: None,
             });
         }
         if let (Some(recorder), Some(estimate)) = (&self.recorder, recorded_estimate) {
