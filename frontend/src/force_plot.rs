@@ -77,10 +77,18 @@ fn band(series: &ForceSeries, axes: &Axes) -> Option<String> {
     let mut d = String::new();
     for (k, (t, f, sigma)) in shown.iter().enumerate() {
         let command = if k == 0 { 'M' } else { 'L' };
-        d.push_str(&format!("{command}{:.1},{:.1} ", axes.x(*t), axes.y(f + sigma)));
+        d.push_str(&format!(
+            "{command}{:.1},{:.1} ",
+            axes.x(*t),
+            axes.y(f + sigma)
+        ));
     }
     for (t, f, sigma) in shown.iter().rev() {
-        d.push_str(&format!("L{:.1},{:.1} ", axes.x(*t), axes.y((f - sigma).max(0.0))));
+        d.push_str(&format!(
+            "L{:.1},{:.1} ",
+            axes.x(*t),
+            axes.y((f - sigma).max(0.0))
+        ));
     }
     d.push('Z');
     Some(d)
