@@ -90,6 +90,9 @@ impl Browser {
                 "--disable-sync",
                 "--disable-extensions",
                 "--window-size=1400,900",
+                // The console's alarm beeps without a click first (an
+                // operator's browser has had one: the login, a button).
+                "--autoplay-policy=no-user-gesture-required",
                 "--remote-debugging-port=0",
             ])
             .arg(format!("--user-data-dir={}", profile.path().display()))

@@ -407,7 +407,9 @@ async fn on_the_default_rig_the_rendered_force_follows_the_reference_without_spi
             }
         }
     }
-    assert!(pairs.len() > 300, "{} frames in 20 s", pairs.len());
+    // Enough frames for the error's statistics (the debug build estimates
+    // the rig's long catheter at 10-15 frames/s; speed is `bench live`'s).
+    assert!(pairs.len() > 150, "{} frames in 20 s", pairs.len());
     let mae = pairs.iter().map(|(r, f)| (r - f).abs()).sum::<f64>() / pairs.len() as f64;
     let worst = pairs
         .iter()
@@ -608,6 +610,20 @@ async fn the_replay_timeline_pauses_seeks_and_changes_speed() {
     assert!(problems.is_empty(), "browser console: {problems:?}");
 }
 
+/// Acknowledges the alarm the expression `alarm` finds in `#alarms`, again
+/// if it cleared and came back before the click, until it reads
+/// acknowledged.
+async fn acknowledge(page: &e2e::cdp::Page, alarm: &str, within: Duration) {
+    page.wait_for(
+        &format!(
+            "(() => {{ const alarm = {alarm}; const ack = document.querySelector('#alarms-ack'); \
+             if (alarm?.className === 'alarm' && ack) ack.click(); return alarm?.className === 'acknowledged'; }})()"
+        ),
+        within,
+    )
+    .await;
+}
+
 /// The rig's force crossing the interlock's limit raises an alarm in
 /// `#alarms`; the operator acknowledges it and it stays listed,
 /// acknowledged, while the force stays above the limit.
@@ -623,16 +639,8 @@ async fn an_alarm_is_raised_when_the_force_crosses_the_limit_and_acknowledged() 
         Duration::from_secs(30),
     )
     .await;
-    // Acknowledge it (again if it cleared and came back before the click:
-    // the force hovers about the limit while the scripted operator resumes).
-    page.wait_for(
-        &format!(
-            "(() => {{ const alarm = {interlock}; const ack = document.querySelector('#alarms-ack'); \
-             if (alarm?.className === 'alarm' && ack) ack.click(); return alarm?.className === 'acknowledged'; }})()"
-        ),
-        Duration::from_secs(30),
-    )
-    .await;
+    // The force hovers about the limit while the scripted operator resumes.
+    acknowledge(&page, interlock, Duration::from_secs(30)).await;
     std::fs::write(
         artifacts_dir().join("console_alarm.png"),
         page.screenshot_png().await,
@@ -696,6 +704,57 @@ async fn switching_the_method_from_the_console_changes_the_stream() {
         page.screenshot_png().await,
     )
     .unwrap();
+    let problems = page.console_problems();
+    assert!(problems.is_empty(), "browser console: {problems:?}");
+}
+
+/// The operator's alarm limit (`#alarm-limit`): set below the sample's
+/// force, the rendered force above it raises an alarm that beeps until it
+/// is acknowledged; the plot draws the limit, and the browser keeps it
+/// across a reload.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_operators_alarm_limit_raises_a_force_alarm_that_beeps() {
+    let server = Server::start("console_alarm_limit", &[]);
+    let browser = Browser::launch("console_alarm_limit").await;
+    let page = browser.new_page().await;
+    page.navigate(&server.http_url("/")).await;
+    page.wait_for(
+        "document.querySelector('#conn-state')?.dataset.state === 'live' && \
+         document.querySelector('#alarm-limit')?.value === '1.50'",
+        Duration::from_secs(30),
+    )
+    .await;
+    page.eval(
+        "(() => { const i = document.querySelector('#alarm-limit'); i.value = '0.05'; \
+         i.dispatchEvent(new Event('change', { bubbles: true })); })()",
+    )
+    .await
+    .unwrap();
+    let force = "[...document.querySelectorAll('#alarms li')].find(li => li.textContent.includes('above the alarm limit 0.050 N'))";
+    page.wait_for(
+        &format!("({force})?.className === 'alarm' && (document.querySelector('#alarm-limit-line + text')?.textContent || '') === 'alarm 0.050 N'"),
+        Duration::from_secs(15),
+    )
+    .await;
+    // Heard: the console beeps while an alarm is unacknowledged.
+    page.wait_for(
+        "Number(document.querySelector('#alarms')?.dataset.beeps || 0) >= 1",
+        Duration::from_secs(6),
+    )
+    .await;
+    acknowledge(&page, force, Duration::from_secs(15)).await;
+    std::fs::write(
+        artifacts_dir().join("console_alarm_limit.png"),
+        page.screenshot_png().await,
+    )
+    .unwrap();
+    page.navigate(&server.http_url("/")).await;
+    page.wait_for(
+        "document.querySelector('#conn-state')?.dataset.state === 'live' && \
+         document.querySelector('#alarm-limit')?.value === '0.05'",
+        Duration::from_secs(30),
+    )
+    .await;
     let problems = page.console_problems();
     assert!(problems.is_empty(), "browser console: {problems:?}");
 }

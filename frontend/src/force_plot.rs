@@ -153,7 +153,10 @@ fn color(series: &ForceSeries) -> &'static str {
 }
 
 #[component]
-pub fn ForcePlot(snapshot: RwSignal<Option<Snapshot>>) -> impl IntoView {
+pub fn ForcePlot(
+    snapshot: RwSignal<Option<Snapshot>>,
+    alarm_limit_n: RwSignal<f64>,
+) -> impl IntoView {
     let data = move || {
         snapshot.with(|s| {
             s.as_ref()
@@ -177,7 +180,8 @@ pub fn ForcePlot(snapshot: RwSignal<Option<Snapshot>>) -> impl IntoView {
              preserveAspectRatio="none" data-samples=sample_count>
             {move || {
                 let (series, now_s, limit_n) = data();
-                let axes = Axes::fit(&series, now_s, limit_n);
+                let alarm_n = alarm_limit_n.get();
+                let axes = Axes::fit(&series, now_s, Some(limit_n.unwrap_or(0.0).max(alarm_n)));
                 let f_step = tick_step(axes.f_max_n - axes.f_min_n, 4.0);
                 let mut force_ticks = Vec::new();
                 let mut f = (axes.f_min_n / f_step).ceil() * f_step;
@@ -252,6 +256,16 @@ pub fn ForcePlot(snapshot: RwSignal<Option<Snapshot>>) -> impl IntoView {
                         </text>
                     }
                 });
+                let alarm = {
+                    let y = axes.y(alarm_n);
+                    view! {
+                        <line id="alarm-limit-line" class="threshold" x1=LEFT x2=WIDTH - RIGHT y1=y y2=y
+                              stroke="#d29922" stroke-width="1" stroke-dasharray="6 3"/>
+                        <text class="legend threshold-label" x=WIDTH / 2.0 y=y - 4.0 text-anchor="middle" fill="#d29922">
+                            {format!("alarm {}", newtons(alarm_n))}
+                        </text>
+                    }
+                };
                 let empty = series.is_empty().then(|| view! {
                     <text class="legend" x=WIDTH / 2.0 y=HEIGHT / 2.0 text-anchor="middle">"no force source yet"</text>
                 });
@@ -263,6 +277,7 @@ pub fn ForcePlot(snapshot: RwSignal<Option<Snapshot>>) -> impl IntoView {
                     <text class="axis-label" x=14.0 y=HEIGHT / 2.0 transform=format!("rotate(-90 14 {})", HEIGHT / 2.0) text-anchor="middle">"force (N)"</text>
                     <text class="axis-label" x=WIDTH - RIGHT y=HEIGHT - 4.0 text-anchor="end">"server time (s)"</text>
                     {threshold}
+                    {alarm}
                     {bands}
                     {curves}
                     {averages}

@@ -35,6 +35,7 @@ pub fn start() {
 fn App() -> impl IntoView {
     let connection = Connection::open();
     let snapshot = connection.snapshot;
+    let alarm_limit_n = RwSignal::new(alarms_panel::stored_limit_n());
     view! {
         <header class="topbar">
             <h1>"CathSense"</h1>
@@ -49,7 +50,7 @@ fn App() -> impl IntoView {
             </section>
             <section class="panel side">
                 <h2>"Alarms"</h2>
-                <alarms_panel::AlarmsPanel snapshot/>
+                <alarms_panel::AlarmsPanel snapshot limit_n=alarm_limit_n/>
                 <h2>"Estimator"</h2>
                 <estimator_panel::EstimatorPanel/>
                 <h2>"Live values"</h2>
@@ -65,7 +66,7 @@ fn App() -> impl IntoView {
             </section>
             <section class="panel plot-panel">
                 <h2>"Insertion force " <span class="unit">"(N over s)"</span></h2>
-                <force_plot::ForcePlot snapshot/>
+                <force_plot::ForcePlot snapshot alarm_limit_n/>
             </section>
         </main>
     }
