@@ -758,3 +758,80 @@ async fn the_operators_alarm_limit_raises_a_force_alarm_that_beeps() {
     let problems = page.console_problems();
     assert!(problems.is_empty(), "browser console: {problems:?}");
 }
+
+/// The keyboard shortcuts work the controls they name: `2` switches the
+/// estimator to icord, `p` pauses the replay, `m` mutes the alarm sound,
+/// `a` acknowledges an alarm; a key typed into a field is the field's.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn keyboard_shortcuts_work_the_controls_they_name() {
+    let server = Server::start("console_keys", &[]);
+    let browser = Browser::launch("console_keys").await;
+    let page = browser.new_page().await;
+    page.navigate(&server.http_url("/")).await;
+    page.wait_for(
+        "document.querySelector('#conn-state')?.dataset.state === 'live' && \
+         document.querySelector('#estimator-method')?.value === 'balance' && \
+         !!document.querySelector('#replay-play')",
+        Duration::from_secs(30),
+    )
+    .await;
+    let press = |key: &str| {
+        format!("document.body.dispatchEvent(new KeyboardEvent('keydown', {{ key: '{key}', bubbles: true }}))")
+    };
+    // Typed into the session's name field, a digit is text, not a method.
+    page.eval(
+        "(() => { const f = document.querySelector('#session-name'); f.focus(); \
+         f.dispatchEvent(new KeyboardEvent('keydown', { key: '2', bubbles: true })); })()",
+    )
+    .await
+    .unwrap();
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let get = |path: &'static str| {
+        let addr = server.addr;
+        async move {
+            let r = e2e::http::get(addr, path).await.unwrap();
+            serde_json::from_slice::<serde_json::Value>(&r.body).unwrap()
+        }
+    };
+    assert_eq!(get("/api/v1/estimator").await["method"], "balance");
+    page.eval(&press("2")).await.unwrap();
+    page.wait_for(
+        "document.querySelector('#estimator-method')?.value === 'icord'",
+        Duration::from_secs(5),
+    )
+    .await;
+    assert_eq!(get("/api/v1/estimator").await["method"], "icord");
+    page.eval(&press("p")).await.unwrap();
+    page.wait_for(
+        "(document.querySelector('#replay-badge')?.textContent || '').includes('paused')",
+        Duration::from_secs(5),
+    )
+    .await;
+    assert_eq!(get("/api/v1/replay").await["playing"], false);
+    page.eval(&press("m")).await.unwrap();
+    page.wait_for(
+        "document.querySelector('#alarm-sound')?.checked === false",
+        Duration::from_secs(2),
+    )
+    .await;
+    // An alarm (the limit below the force), acknowledged by `a`.
+    page.eval(&press("p")).await.unwrap();
+    page.eval(
+        "(() => { const i = document.querySelector('#alarm-limit'); i.value = '0.05'; \
+         i.dispatchEvent(new Event('change', { bubbles: true })); })()",
+    )
+    .await
+    .unwrap();
+    let force = "[...document.querySelectorAll('#alarms li')].find(li => li.textContent.includes('above the alarm limit'))";
+    page.wait_for(
+        &format!(
+            "(() => {{ const alarm = {force}; if (alarm?.className === 'alarm') {press_a}; \
+             return alarm?.className === 'acknowledged'; }})()",
+            press_a = press("a")
+        ),
+        Duration::from_secs(15),
+    )
+    .await;
+    let problems = page.console_problems();
+    assert!(problems.is_empty(), "browser console: {problems:?}");
+}

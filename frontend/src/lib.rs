@@ -19,6 +19,7 @@ mod replay_panel;
 mod robot_panel;
 mod session_panel;
 mod shape_view;
+mod shortcuts;
 
 use connection::{Connection, LinkState};
 use leptos::prelude::*;
@@ -36,6 +37,7 @@ fn App() -> impl IntoView {
     let connection = Connection::open();
     let snapshot = connection.snapshot;
     let alarm_limit_n = RwSignal::new(alarms_panel::stored_limit_n());
+    shortcuts::install();
     view! {
         <header class="topbar">
             <h1>"CathSense"</h1>
@@ -63,6 +65,12 @@ fn App() -> impl IntoView {
                 <robot_panel::RobotPanel snapshot/>
                 <h2>"Devices"</h2>
                 <devices_panel::DevicesPanel snapshot/>
+                <h2>"Keyboard"</h2>
+                <dl class="readouts shortcuts" id="shortcuts">
+                    {shortcuts::SHORTCUTS.iter().map(|(key, what)| view! {
+                        <dt><kbd>{*key}</kbd></dt><dd>{*what}</dd>
+                    }).collect_view()}
+                </dl>
             </section>
             <section class="panel plot-panel">
                 <h2>"Insertion force " <span class="unit">"(N over s)"</span></h2>
