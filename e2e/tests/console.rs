@@ -563,14 +563,8 @@ async fn the_replay_timeline_pauses_seeks_and_changes_speed() {
     )
     .await;
     assert_eq!(replay().await["playing"], false);
-    page.eval(
-        "(() => { const t = document.querySelector('#replay-timeline'); t.value = '1'; \
-         t.dispatchEvent(new Event('change')); \
-         const s = document.querySelector('#replay-speed'); s.value = '2'; \
-         s.dispatchEvent(new Event('change')); })()",
-    )
-    .await
-    .unwrap();
+    set_value(&page, "#replay-timeline", "1").await;
+    set_value(&page, "#replay-speed", "2").await;
     tokio::time::sleep(Duration::from_millis(400)).await;
     let state = replay().await;
     assert!(
@@ -608,6 +602,17 @@ async fn the_replay_timeline_pauses_seeks_and_changes_speed() {
     .unwrap();
     let problems = page.console_problems();
     assert!(problems.is_empty(), "browser console: {problems:?}");
+}
+
+/// Sets the control `selector` to `value` as a pick or an edit would: the
+/// value, then its change event.
+async fn set_value(page: &e2e::cdp::Page, selector: &str, value: &str) {
+    page.eval(&format!(
+        "(() => {{ const c = document.querySelector('{selector}'); c.value = '{value}'; \
+         c.dispatchEvent(new Event('change', {{ bubbles: true }})); }})()"
+    ))
+    .await
+    .unwrap();
 }
 
 /// Acknowledges the alarm the expression `alarm` finds in `#alarms`, again
@@ -664,12 +669,7 @@ async fn switching_the_method_from_the_console_changes_the_stream() {
         Duration::from_secs(30),
     )
     .await;
-    page.eval(
-        "(() => { const s = document.querySelector('#estimator-method'); s.value = 'icord'; \
-         s.dispatchEvent(new Event('change', { bubbles: true })); })()",
-    )
-    .await
-    .unwrap();
+    set_value(&page, "#estimator-method", "icord").await;
     let deadline = std::time::Instant::now() + Duration::from_secs(5);
     loop {
         let now = e2e::http::get(server.addr, "/api/v1/estimator")
@@ -724,12 +724,7 @@ async fn the_operators_alarm_limit_raises_a_force_alarm_that_beeps() {
         Duration::from_secs(30),
     )
     .await;
-    page.eval(
-        "(() => { const i = document.querySelector('#alarm-limit'); i.value = '0.05'; \
-         i.dispatchEvent(new Event('change', { bubbles: true })); })()",
-    )
-    .await
-    .unwrap();
+    set_value(&page, "#alarm-limit", "0.05").await;
     let force = "[...document.querySelectorAll('#alarms li')].find(li => li.textContent.includes('above the alarm limit 0.050 N'))";
     page.wait_for(
         &format!("({force})?.className === 'alarm' && (document.querySelector('#alarm-limit-line + text')?.textContent || '') === 'alarm 0.050 N'"),
@@ -816,12 +811,7 @@ async fn keyboard_shortcuts_work_the_controls_they_name() {
     .await;
     // An alarm (the limit below the force), acknowledged by `a`.
     page.eval(&press("p")).await.unwrap();
-    page.eval(
-        "(() => { const i = document.querySelector('#alarm-limit'); i.value = '0.05'; \
-         i.dispatchEvent(new Event('change', { bubbles: true })); })()",
-    )
-    .await
-    .unwrap();
+    set_value(&page, "#alarm-limit", "0.05").await;
     let force = "[...document.querySelectorAll('#alarms li')].find(li => li.textContent.includes('above the alarm limit'))";
     page.wait_for(
         &format!(
