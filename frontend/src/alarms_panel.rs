@@ -22,14 +22,25 @@ const BEEP_EVERY_MS: u64 = 2000;
 const LIMIT_KEY: &str = "cathsense.alarm_limit_n";
 const SOUND_KEY: &str = "cathsense.alarm_sound";
 
-fn storage() -> Option<web_sys::Storage> {
-    web_sys::window()?.local_storage().ok()?
+/// What the browser keeps under `key`, if anything.
+fn stored(key: &str) -> Option<String> {
+    web_sys::window()?
+        .local_storage()
+        .ok()??
+        .get_item(key)
+        .ok()?
+}
+
+/// Keeps `value` under `key` in the browser (nothing if it keeps nothing).
+fn store(key: &str, value: &str) {
+    if let Some(storage) = web_sys::window().and_then(|w| w.local_storage().ok().flatten()) {
+        let _ = storage.set_item(key, value);
+    }
 }
 
 /// The alarm limit the operator set in this browser, else the default, N.
 pub fn stored_limit_n() -> f64 {
-    storage()
-        .and_then(|s| s.get_item(LIMIT_KEY).ok()?)
+    stored(LIMIT_KEY)
         .and_then(|v| v.parse::<f64>().ok())
         .filter(|v| v.is_finite() && *v > 0.0)
         .unwrap_or(DEFAULT_ALARM_LIMIT_N)
@@ -126,11 +137,7 @@ pub fn AlarmsPanel(snapshot: RwSignal<Option<Snapshot>>, limit_n: RwSignal<f64>)
     let unacknowledged = move || {
         current.with(|c| acknowledged.with(|a| c.iter().filter(|(k, _)| !a.contains(k)).count()))
     };
-    let sound = RwSignal::new(
-        storage()
-            .and_then(|s| s.get_item(SOUND_KEY).ok()?)
-            .is_none_or(|v| v != "off"),
-    );
+    let sound = RwSignal::new(stored(SOUND_KEY).is_none_or(|v| v != "off"));
     // Beeps issued so far (shown as data-beeps, for the tests).
     let beeps = RwSignal::new(0u64);
     let context = std::cell::RefCell::new(None);
@@ -149,17 +156,13 @@ pub fn AlarmsPanel(snapshot: RwSignal<Option<Snapshot>>, limit_n: RwSignal<f64>)
         if let Ok(v) = event_target_value(&event).parse::<f64>() {
             if v.is_finite() && v > 0.0 {
                 limit_n.set(v);
-                if let Some(s) = storage() {
-                    let _ = s.set_item(LIMIT_KEY, &v.to_string());
-                }
+                store(LIMIT_KEY, &v.to_string());
             }
         }
     };
     let toggle_sound = move |_| {
         sound.update(|on| *on = !*on);
-        if let Some(s) = storage() {
-            let _ = s.set_item(SOUND_KEY, if sound.get_untracked() { "on" } else { "off" });
-        }
+        store(SOUND_KEY, if sound.get_untracked() { "on" } else { "off" });
     };
     view! {
         <div class="alarm-settings">
