@@ -30,9 +30,9 @@ struct Axes {
 }
 
 impl Axes {
-    /// The window's samples, and the alarm limit when there is one.
-    fn fit(series: &[ForceSeries], now_s: f64, limit_n: Option<f64>) -> Axes {
-        let (mut lo, mut hi) = (0.0f64, MIN_FORCE_SPAN_N.max(limit_n.unwrap_or(0.0)));
+    /// The window's samples and the highest limit line drawn, N.
+    fn fit(series: &[ForceSeries], now_s: f64, top_limit_n: f64) -> Axes {
+        let (mut lo, mut hi) = (0.0f64, MIN_FORCE_SPAN_N.max(top_limit_n));
         for sample in series.iter().flat_map(|s| &s.samples) {
             let upper = sample.insertion_force_n + sample.sigma_n.unwrap_or(0.0);
             lo = lo.min(sample.insertion_force_n.min(sample.axial_force_n));
@@ -181,7 +181,7 @@ pub fn ForcePlot(
             {move || {
                 let (series, now_s, limit_n) = data();
                 let alarm_n = alarm_limit_n.get();
-                let axes = Axes::fit(&series, now_s, Some(limit_n.unwrap_or(0.0).max(alarm_n)));
+                let axes = Axes::fit(&series, now_s, limit_n.unwrap_or(0.0).max(alarm_n));
                 let f_step = tick_step(axes.f_max_n - axes.f_min_n, 4.0);
                 let mut force_ticks = Vec::new();
                 let mut f = (axes.f_min_n / f_step).ceil() * f_step;
