@@ -308,6 +308,18 @@ impl Page {
         .unwrap();
     }
 
+    /// Emulates a screen of `width` x `height` CSS pixels (the console is
+    /// checked at 1920x1080 and 1366x768), then lets the page lay out.
+    pub async fn set_size(&self, width: u32, height: u32) {
+        self.call(
+            "Emulation.setDeviceMetricsOverride",
+            json!({"width": width, "height": height, "deviceScaleFactor": 1, "mobile": false}),
+        )
+        .await
+        .unwrap();
+        tokio::time::sleep(std::time::Duration::from_millis(300)).await;
+    }
+
     /// A PNG of the viewport.
     pub async fn screenshot_png(&self) -> Vec<u8> {
         use base64::Engine;

@@ -382,6 +382,7 @@ async fn on_the_default_rig_the_rendered_force_follows_the_reference_without_spi
     let server = Server::start("console_rig", &["--rig", "aa"]);
     let browser = Browser::launch("console_rig").await;
     let page = browser.new_page().await;
+    page.set_size(1920, 1080).await;
     page.navigate(&server.http_url("/")).await;
     let (mut socket, _) = tokio_tungstenite::connect_async(server.ws_url(protocol::STREAM_PATH))
         .await
@@ -435,6 +436,14 @@ async fn on_the_default_rig_the_rendered_force_follows_the_reference_without_spi
         serde_json::json!([]),
         "legend entries outside the plot"
     );
+    // The 3D view draws the rig's registered phantom around the catheter
+    // and the estimated contact forces on it.
+    page.wait_for(
+        "(() => { const v = document.querySelector('#shape-view')?.dataset; \
+         return Number(v?.vessels || 0) >= 5 && Number(v?.contacts || 0) >= 1; })()",
+        Duration::from_secs(10),
+    )
+    .await;
     std::fs::write(
         artifacts_dir().join("console_rig.png"),
         page.screenshot_png().await,
@@ -442,13 +451,7 @@ async fn on_the_default_rig_the_rendered_force_follows_the_reference_without_spi
     .unwrap();
     // On a 1366x768 screen the shape, the force plot and the alarms are
     // above the fold.
-    page.call(
-        "Emulation.setDeviceMetricsOverride",
-        serde_json::json!({"width": 1366, "height": 768, "deviceScaleFactor": 1, "mobile": false}),
-    )
-    .await
-    .unwrap();
-    tokio::time::sleep(Duration::from_millis(500)).await;
+    page.set_size(1366, 768).await;
     let below = page.eval(BELOW_THE_FOLD).await.unwrap();
     std::fs::write(
         artifacts_dir().join("console_rig_1366x768.png"),
@@ -480,6 +483,7 @@ async fn a_session_is_recorded_annotated_and_stopped_from_the_console() {
     let server = Server::start("console_session", &[]);
     let browser = Browser::launch("console_session").await;
     let page = browser.new_page().await;
+    page.set_size(1920, 1080).await;
     page.navigate(&server.http_url("/")).await;
     page.wait_for(
         "document.querySelector('#conn-state')?.dataset.state === 'live' && !!document.querySelector('#session-start')",
@@ -531,6 +535,55 @@ async fn a_session_is_recorded_annotated_and_stopped_from_the_console() {
         .unwrap();
     let detail: serde_json::Value = serde_json::from_slice(&detail.body).unwrap();
     assert_eq!(detail["events"][0]["label"], "tip at the arch", "{detail}");
+    let problems = page.console_problems();
+    assert!(problems.is_empty(), "browser console: {problems:?}");
+    // Off the page before its server goes (its reconnects are not the
+    // replay's problems).
+    page.navigate("about:blank").await;
+    drop(server);
+
+    // The session replayed (`serve --replay`), scrubbed on the console's
+    // timeline, on a 1366x768 screen.
+    let store = artifacts_dir().join("console_session.store.sqlite");
+    let (store, id) = (store.display().to_string(), id.to_string());
+    let replay = Server::start(
+        "console_session_replay",
+        &["--store", &store, "--replay", &id],
+    );
+    let page = browser.new_page().await;
+    page.set_size(1366, 768).await;
+    page.navigate(&replay.http_url("/")).await;
+    page.wait_for(
+        "!!document.querySelector('#replay-timeline') && \
+         (document.querySelector('#replay-position')?.textContent || '').includes('/')",
+        Duration::from_secs(30),
+    )
+    .await;
+    set_value(&page, "#replay-timeline", "1").await;
+    page.wait_for(
+        "/^1\\.\\d \\//.test(document.querySelector('#replay-position')?.textContent || '')",
+        Duration::from_secs(5),
+    )
+    .await;
+    let state = e2e::http::get(replay.addr, protocol::REPLAY_PATH)
+        .await
+        .unwrap();
+    let state: serde_json::Value = serde_json::from_slice(&state.body).unwrap();
+    assert_eq!(state["session_id"].as_i64(), id.parse().ok(), "{state}");
+    assert!(
+        state["source"]
+            .as_str()
+            .unwrap()
+            .contains("from the console"),
+        "{state}"
+    );
+    let below = page.eval(BELOW_THE_FOLD).await.unwrap();
+    std::fs::write(
+        artifacts_dir().join("console_session_replay_1366x768.png"),
+        page.screenshot_png().await,
+    )
+    .unwrap();
+    assert_eq!(below, serde_json::json!([]), "below the fold at 1366x768");
     let problems = page.console_problems();
     assert!(problems.is_empty(), "browser console: {problems:?}");
 }
@@ -661,6 +714,7 @@ async fn switching_the_method_from_the_console_changes_the_stream() {
     let server = Server::start("console_method", &[]);
     let browser = Browser::launch("console_method").await;
     let page = browser.new_page().await;
+    page.set_size(1920, 1080).await;
     page.navigate(&server.http_url("/")).await;
     page.wait_for(
         "document.querySelector('#conn-state')?.dataset.state === 'live' \
@@ -669,43 +723,54 @@ async fn switching_the_method_from_the_console_changes_the_stream() {
         Duration::from_secs(30),
     )
     .await;
-    set_value(&page, "#estimator-method", "icord").await;
+    for (method, (width, height)) in [("icord", (1920, 1080)), ("ifem", (1366, 768))] {
+        page.set_size(width, height).await;
+        switch_method(&server, &page, method).await;
+        std::fs::write(
+            artifacts_dir().join(format!("console_method_{width}x{height}.png")),
+            page.screenshot_png().await,
+        )
+        .unwrap();
+    }
+    let problems = page.console_problems();
+    assert!(problems.is_empty(), "browser console: {problems:?}");
+}
+
+/// Chooses `method` in the console's estimator panel and waits for the
+/// pipeline, the stream's estimate series and the plot's legend to name it.
+async fn switch_method(server: &Server, page: &e2e::cdp::Page, method: &str) {
+    set_value(page, "#estimator-method", method).await;
     let deadline = std::time::Instant::now() + Duration::from_secs(5);
     loop {
         let now = e2e::http::get(server.addr, "/api/v1/estimator")
             .await
             .unwrap();
         let now: serde_json::Value = serde_json::from_slice(&now.body).unwrap();
-        if now["method"] == "icord" {
+        if now["method"] == method {
             break;
         }
         assert!(
             std::time::Instant::now() < deadline,
-            "the pipeline did not switch to icord: {now}"
+            "the pipeline did not switch to {method}: {now}"
         );
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
-    let series = e2e::newest_in_stream(&server, Duration::from_secs(5), |s| {
+    let series = e2e::newest_in_stream(server, Duration::from_secs(5), |s| {
         s.forces
             .iter()
-            .find(|f| f.source == protocol::ForceSource::Estimate && f.id == "icord")
+            .find(|f| f.source == protocol::ForceSource::Estimate && f.id == method)
             .map(|f| f.id.clone())
     })
     .await;
-    assert_eq!(series.as_deref(), Some("icord"));
+    assert_eq!(series.as_deref(), Some(method));
     page.wait_for(
-        "document.querySelector('#estimator-method')?.value === 'icord' \
-         && (document.querySelector('#force-plot')?.textContent || '').includes('icord')",
+        &format!(
+            "document.querySelector('#estimator-method')?.value === '{method}' \
+             && (document.querySelector('#force-plot')?.textContent || '').includes('{method}')"
+        ),
         Duration::from_secs(10),
     )
     .await;
-    std::fs::write(
-        artifacts_dir().join("console_method.png"),
-        page.screenshot_png().await,
-    )
-    .unwrap();
-    let problems = page.console_problems();
-    assert!(problems.is_empty(), "browser console: {problems:?}");
 }
 
 /// The operator's alarm limit (`#alarm-limit`): set below the sample's
@@ -717,6 +782,7 @@ async fn the_operators_alarm_limit_raises_a_force_alarm_that_beeps() {
     let server = Server::start("console_alarm_limit", &[]);
     let browser = Browser::launch("console_alarm_limit").await;
     let page = browser.new_page().await;
+    page.set_size(1920, 1080).await;
     page.navigate(&server.http_url("/")).await;
     page.wait_for(
         "document.querySelector('#conn-state')?.dataset.state === 'live' && \
@@ -724,29 +790,55 @@ async fn the_operators_alarm_limit_raises_a_force_alarm_that_beeps() {
         Duration::from_secs(30),
     )
     .await;
-    set_value(&page, "#alarm-limit", "0.05").await;
-    let force = "[...document.querySelectorAll('#alarms li')].find(li => li.textContent.includes('above the alarm limit 0.050 N'))";
-    page.wait_for(
-        &format!("({force})?.className === 'alarm' && (document.querySelector('#alarm-limit-line + text')?.textContent || '') === 'alarm 0.050 N'"),
-        Duration::from_secs(15),
-    )
-    .await;
-    // Heard: the console beeps while an alarm is unacknowledged.
-    page.wait_for(
-        "Number(document.querySelector('#alarms')?.dataset.beeps || 0) >= 1",
-        Duration::from_secs(6),
-    )
-    .await;
-    acknowledge(&page, force, Duration::from_secs(15)).await;
-    std::fs::write(
-        artifacts_dir().join("console_alarm_limit.png"),
-        page.screenshot_png().await,
-    )
-    .unwrap();
+    for (limit, (width, height)) in [("0.05", (1920, 1080)), ("0.04", (1366, 768))] {
+        page.set_size(width, height).await;
+        // From no force alarm (an acknowledged one stays acknowledged while
+        // it lasts; a recurrence alarms again).
+        set_value(&page, "#alarm-limit", "1.50").await;
+        page.wait_for(
+            "![...document.querySelectorAll('#alarms li')].some(li => li.textContent.includes('above the alarm limit'))",
+            Duration::from_secs(10),
+        )
+        .await;
+        set_value(&page, "#alarm-limit", limit).await;
+        let shown = format!("{:.3} N", limit.parse::<f64>().unwrap());
+        let force = format!(
+            "[...document.querySelectorAll('#alarms li')].find(li => li.textContent.includes('above the alarm limit {shown}'))"
+        );
+        page.wait_for(
+            &format!("({force})?.className === 'alarm' && (document.querySelector('#alarm-limit-line + text')?.textContent || '') === 'alarm {shown}'"),
+            Duration::from_secs(15),
+        )
+        .await;
+        // Heard: the console beeps while an alarm is unacknowledged.
+        let beeps = page
+            .eval("Number(document.querySelector('#alarms')?.dataset.beeps || 0)")
+            .await
+            .unwrap()
+            .as_f64()
+            .unwrap();
+        page.wait_for(
+            &format!("Number(document.querySelector('#alarms')?.dataset.beeps || 0) > {beeps}"),
+            Duration::from_secs(6),
+        )
+        .await;
+        acknowledge(&page, &force, Duration::from_secs(15)).await;
+        let below = page.eval(BELOW_THE_FOLD).await.unwrap();
+        std::fs::write(
+            artifacts_dir().join(format!("console_alarm_limit_{width}x{height}.png")),
+            page.screenshot_png().await,
+        )
+        .unwrap();
+        assert_eq!(
+            below,
+            serde_json::json!([]),
+            "below the fold at {width}x{height}"
+        );
+    }
     page.navigate(&server.http_url("/")).await;
     page.wait_for(
         "document.querySelector('#conn-state')?.dataset.state === 'live' && \
-         document.querySelector('#alarm-limit')?.value === '0.05'",
+         document.querySelector('#alarm-limit')?.value === '0.04'",
         Duration::from_secs(30),
     )
     .await;

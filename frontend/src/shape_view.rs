@@ -3,10 +3,16 @@
 //! double-click to reset). The fitted centerline is drawn as a tube of the
 //! catheter's true outer diameter in the view's scale, shaded by depth, over
 //! the sensor's points (dots); without a fit, the points themselves.
+//! Around it the vessel model the estimator uses (`GET /api/v1/vessels`)
+//! as translucent tubes of their lumen radius; on it each estimated contact
+//! force as an arrow (scale in the corner) and the fit's uncertainty as a
+//! halo of twice its RMS residual; at the port the rendered insertion force
+//! with its 1-sigma.
 
 use leptos::html::Canvas;
 use leptos::prelude::*;
-use protocol::Snapshot;
+use protocol::{Snapshot, VesselModel};
+use std::sync::Arc;
 use wasm_bindgen::JsCast;
 use web_sys::{CanvasRenderingContext2d, HtmlCanvasElement, MouseEvent, WheelEvent};
 
@@ -148,13 +154,27 @@ pub fn ShapeView(snapshot: RwSignal<Option<Snapshot>>) -> impl IntoView {
     let camera = RwSignal::new(Camera::default());
     let bounds = StoredValue::new(None::<Bounds>);
     let drag_from = StoredValue::new(None::<(i32, i32)>);
+    // The vessel model, once, when the estimator has one: it does not
+    // change while the server runs.
+    let vessels = RwSignal::new(None::<Arc<VesselModel>>);
+    leptos::task::spawn_local(async move {
+        use crate::connection::fetch_json;
+        let settings = fetch_json("GET", protocol::ESTIMATOR_PATH, None).await;
+        if settings.is_ok_and(|s| !s["vessel_model"].is_null()) {
+            let answer = fetch_json("GET", protocol::VESSELS_PATH, None).await;
+            if let Some(model) = answer.ok().and_then(|v| serde_json::from_value(v).ok()) {
+                vessels.set(Some(Arc::new(model)));
+            }
+        }
+    });
 
     Effect::new(move |_| {
         let cam = camera.get();
+        let model = vessels.get();
         let Some(canvas) = canvas_ref.get() else {
             return;
         };
-        snapshot.with(|s| draw(&canvas, s.as_ref(), &cam, bounds));
+        snapshot.with(|s| draw(&canvas, s.as_ref(), model.as_deref(), &cam, bounds));
     });
 
     let on_down = move |ev: MouseEvent| drag_from.set_value(Some((ev.client_x(), ev.client_y())));
@@ -198,11 +218,13 @@ fn context(canvas: &HtmlCanvasElement) -> Option<CanvasRenderingContext2d> {
         .ok()
 }
 
-/// Renders one snapshot; records the drawn sequence number in `data-seq` and
-/// the camera (yaw rad, pitch rad, zoom) in `data-camera`.
+/// Renders one snapshot; records the drawn sequence number in `data-seq`,
+/// the camera (yaw rad, pitch rad, zoom) in `data-camera`, and what was
+/// drawn: vessel tubes in `data-vessels`, contact arrows in `data-contacts`.
 fn draw(
     canvas: &HtmlCanvasElement,
     snapshot: Option<&Snapshot>,
+    vessels: Option<&VesselModel>,
     camera: &Camera,
     bounds: StoredValue<Option<Bounds>>,
 ) {
@@ -261,9 +283,17 @@ fn draw(
 
     draw_grid(&ctx, &projection, &view_bounds);
     draw_axes(&ctx, &projection, &points[0], view_bounds.radius_mm());
+    let tubes = vessels.map_or(0, |v| draw_vessels(&ctx, &projection, v));
+    let _ = canvas.set_attribute("data-vessels", &tubes.to_string());
     match shape.fit.as_ref() {
         Some(fit) => {
             draw_points(&ctx, &projection, points);
+            draw_halo(
+                &ctx,
+                &projection,
+                &fit.centerline_mm,
+                snapshot.catheter.outer_diameter_mm + 4.0 * fit.residual_rms_mm,
+            );
             draw_catheter(
                 &ctx,
                 &projection,
@@ -279,6 +309,22 @@ fn draw(
         ),
     }
 
+    let arrows = draw_contacts(&ctx, &projection, snapshot, view_bounds.radius_mm(), css_h);
+    let _ = canvas.set_attribute("data-contacts", &arrows.to_string());
+    if let Some(status) = &snapshot.estimate_status {
+        if let Some(port) = projection.project(&points[0]) {
+            label(
+                &ctx,
+                &format!(
+                    "F = {:.2} ± {:.2} N (1σ, {})",
+                    status.insertion_force_n, status.uncertainty_n, status.state
+                ),
+                port.0 + 8.0,
+                port.1 + 32.0,
+                "#7fd1ae",
+            );
+        }
+    }
     let length = shape
         .inserted_length_mm
         .map_or(String::new(), |l| format!(" · inserted {l:.1} mm"));
@@ -425,6 +471,129 @@ fn draw_catheter(
         ctx.fill();
         label(ctx, "tip", tip.0 + 8.0, tip.1 - 8.0, "#ff6b6b");
     }
+}
+
+/// The vessel model's tubes, translucent, at their lumen radius in the
+/// view's scale; returns how many were drawn.
+fn draw_vessels(
+    ctx: &CanvasRenderingContext2d,
+    projection: &Projection,
+    model: &VesselModel,
+) -> usize {
+    ctx.set_line_cap("round");
+    ctx.set_line_join("round");
+    ctx.set_stroke_style_str("rgba(120, 160, 210, 0.16)");
+    let mut drawn = 0;
+    for tube in &model.vessels {
+        let mut any = false;
+        for pair in tube.points_mm.windows(2) {
+            let (a, b) = (&pair[0], &pair[1]);
+            let (Some(pa), Some(pb)) = (
+                projection.project(&[a[0], a[1], a[2]]),
+                projection.project(&[b[0], b[1], b[2]]),
+            ) else {
+                continue;
+            };
+            let depth = 0.5 * (pa.2 + pb.2);
+            let radius_mm = 0.5 * (a[3] + b[3]);
+            ctx.set_line_width((2.0 * radius_mm * projection.px_per_mm(depth)).max(1.0));
+            ctx.begin_path();
+            ctx.move_to(pa.0, pa.1);
+            ctx.line_to(pb.0, pb.1);
+            ctx.stroke();
+            any = true;
+        }
+        drawn += usize::from(any);
+    }
+    drawn
+}
+
+/// The fit's uncertainty: a faint band `width_mm` wide along the centerline.
+fn draw_halo(
+    ctx: &CanvasRenderingContext2d,
+    projection: &Projection,
+    points: &[[f64; 3]],
+    width_mm: f64,
+) {
+    ctx.set_line_cap("round");
+    ctx.set_stroke_style_str("rgba(255, 200, 90, 0.22)");
+    for pair in points.windows(2) {
+        let (Some(a), Some(b)) = (projection.project(&pair[0]), projection.project(&pair[1]))
+        else {
+            continue;
+        };
+        ctx.set_line_width((width_mm * projection.px_per_mm(0.5 * (a.2 + b.2))).max(4.0));
+        ctx.begin_path();
+        ctx.move_to(a.0, a.1);
+        ctx.line_to(b.0, b.1);
+        ctx.stroke();
+    }
+}
+
+/// Each estimated contact's force on the catheter as an arrow ending at
+/// the contact, a quarter of the view's radius per newton (the scale is
+/// drawn bottom left); returns how many were drawn.
+fn draw_contacts(
+    ctx: &CanvasRenderingContext2d,
+    projection: &Projection,
+    snapshot: &Snapshot,
+    radius_mm: f64,
+    height: f64,
+) -> usize {
+    let mm_per_n = crate::format::tick_step(0.25 * radius_mm, 1.0);
+    let mut drawn = 0;
+    ctx.set_line_width(2.0);
+    for contact in &snapshot.contacts {
+        let [x, y, z] = contact.position_mm;
+        let [fx, fy, fz] = contact.force_n;
+        let tail = [x - fx * mm_per_n, y - fy * mm_per_n, z - fz * mm_per_n];
+        let (Some(head), Some(from)) = (
+            projection.project(&contact.position_mm),
+            projection.project(&tail),
+        ) else {
+            continue;
+        };
+        ctx.set_stroke_style_str("#4cc9f0");
+        ctx.set_fill_style_str("#4cc9f0");
+        arrow(ctx, (from.0, from.1), (head.0, head.1));
+        drawn += 1;
+    }
+    if drawn > 0 {
+        let px = mm_per_n * projection.px_per_mm(projection.distance_mm);
+        let (x0, y0) = (24.0, height - 20.0);
+        ctx.set_stroke_style_str("#4cc9f0");
+        ctx.set_fill_style_str("#4cc9f0");
+        arrow(ctx, (x0, y0), (x0 + px, y0));
+        label(ctx, "contact force: 1 N", x0, y0 - 8.0, "#4cc9f0");
+    }
+    drawn
+}
+
+/// A line from `from` to `to` with a head at `to`, pixels.
+fn arrow(ctx: &CanvasRenderingContext2d, from: (f64, f64), to: (f64, f64)) {
+    let (dx, dy) = (to.0 - from.0, to.1 - from.1);
+    let length = dx.hypot(dy);
+    ctx.begin_path();
+    ctx.move_to(from.0, from.1);
+    ctx.line_to(to.0, to.1);
+    ctx.stroke();
+    if length < 1.0 {
+        return;
+    }
+    let (ux, uy) = (dx / length, dy / length);
+    let head = 8.0_f64.min(0.5 * length);
+    ctx.begin_path();
+    ctx.move_to(to.0, to.1);
+    ctx.line_to(
+        to.0 - head * ux - 0.5 * head * uy,
+        to.1 - head * uy + 0.5 * head * ux,
+    );
+    ctx.line_to(
+        to.0 - head * ux + 0.5 * head * uy,
+        to.1 - head * uy - 0.5 * head * ux,
+    );
+    ctx.close_path();
+    ctx.fill();
 }
 
 /// A scale bar valid at the depth of the view centre.

@@ -33,6 +33,8 @@ pub const SESSIONS_PATH: &str = "/api/v1/sessions";
 /// REST: `GET` the live estimator's [`EstimatorSettings`], `PUT` an
 /// [`EstimatorUpdate`].
 pub const ESTIMATOR_PATH: &str = "/api/v1/estimator";
+/// REST: `GET` the vessel model the live estimator uses ([`VesselModel`]).
+pub const VESSELS_PATH: &str = "/api/v1/vessels";
 /// REST: `GET` the haptic rendering's [`HapticsSettings`], `PUT` a
 /// [`HapticsUpdate`].
 pub const HAPTICS_PATH: &str = "/api/v1/haptics";
@@ -301,6 +303,27 @@ pub struct ContactState {
     pub s: f64,
     pub position_mm: [f64; 3],
     pub force_n: [f64; 3],
+}
+
+/// The vessel model the live estimator uses (`GET /api/v1/vessels`): the
+/// registered tube network the console draws around the catheter.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct VesselModel {
+    /// Where it came from: a file, or the rig's registered phantom.
+    pub source: String,
+    /// The model's name (`vessels.json`'s `name`).
+    pub name: String,
+    pub vessels: Vec<VesselTube>,
+}
+
+/// One tube of a [`VesselModel`]: its centerline points with the lumen's
+/// radius there, `[x, y, z, radius]`, mm, world frame.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct VesselTube {
+    pub name: String,
+    pub points_mm: Vec<[f64; 4]>,
 }
 
 /// The newest frame's path through the server, ms: sensing (segmentation

@@ -54,6 +54,8 @@ pub struct AppState {
     pub target_budget: Arc<Mutex<TokenBucket>>,
     /// The replay the frames come from, when they are not live.
     pub replay: Option<crate::pipeline::Replay>,
+    /// The vessel model the estimator was given, for the console's 3D view.
+    pub vessels: Option<Arc<protocol::VesselModel>>,
 }
 
 /// Robot targets accepted per second, sustained (a burst of as many).
@@ -133,6 +135,7 @@ fn api() -> (Router<AppState>, utoipa::openapi::OpenApi) {
         .routes(routes!(catheter))
         .routes(routes!(openapi_json))
         .routes(routes!(estimator_get, estimator_put))
+        .routes(routes!(vessels))
         .routes(routes!(haptics_get, haptics_put))
         .routes(routes!(sessions_api::start, sessions_api::list))
         .routes(routes!(sessions_api::detail, sessions_api::delete))
@@ -727,6 +730,23 @@ async fn estimator_put(State(state): State<AppState>, body: axum::body::Bytes) -
     Json(next).into_response()
 }
 
+/// The vessel model the live estimator was given (the registered phantom
+/// on the rig, or `serve --vessels FILE`): tubes with their radii, mm.
+#[utoipa::path(get, path = "/api/v1/vessels", tag = "estimator",
+    responses(
+        (status = 200, description = "the vessel model", body = protocol::VesselModel),
+        (status = 404, description = "no vessel model is loaded", body = ApiError)))]
+async fn vessels(State(state): State<AppState>) -> Response {
+    match &state.vessels {
+        Some(model) => Json(model.as_ref().clone()).into_response(),
+        None => api_error(
+            StatusCode::NOT_FOUND,
+            "no vessel model is loaded (serve --vessels FILE, or the rig)",
+            None,
+        ),
+    }
+}
+
 /// The haptic devices running and how they render.
 fn haptics_now(state: &AppState, settings: &watch::Sender<HapticsSettings>) -> HapticsSettings {
     HapticsSettings {
@@ -1064,6 +1084,7 @@ mod tests {
             haptics: None,
             target_budget: Arc::new(Mutex::new(TokenBucket::new(TARGETS_PER_S))),
             replay: None,
+            vessels: None,
         }
     }
 
@@ -1125,6 +1146,7 @@ mod tests {
             protocol::OPENAPI_PATH,
             protocol::ESTIMATOR_PATH,
             protocol::HAPTICS_PATH,
+            protocol::VESSELS_PATH,
             protocol::SESSIONS_PATH,
             "/api/v1/sessions/{id}",
             "/api/v1/sessions/{id}/stop",
@@ -1170,6 +1192,34 @@ mod tests {
             "{}",
             body["openapi"]
         );
+    }
+
+    /// The vessel model is served as the estimator was given it; without
+    /// one the answer is 404 saying how to load one.
+    #[tokio::test]
+    async fn the_vessel_model_is_served_when_one_is_loaded() {
+        let (status, body) = call(state(None), "GET", protocol::VESSELS_PATH, "").await;
+        assert_eq!(status, StatusCode::NOT_FOUND);
+        assert!(
+            body["error"].as_str().unwrap().contains("--vessels"),
+            "{body}"
+        );
+        let model = protocol::VesselModel {
+            source: "phantom.json".into(),
+            name: "tube".into(),
+            vessels: vec![protocol::VesselTube {
+                name: "aorta".into(),
+                points_mm: vec![[0.0, 0.0, 0.0, 10.0], [0.0, 0.0, 100.0, 9.0]],
+            }],
+        };
+        let with = AppState {
+            vessels: Some(Arc::new(model.clone())),
+            ..state(None)
+        };
+        let (status, body) = call(with, "GET", protocol::VESSELS_PATH, "").await;
+        assert_eq!(status, StatusCode::OK);
+        let served: protocol::VesselModel = serde_json::from_value(body).unwrap();
+        assert_eq!(served, model);
     }
 
     /// Out of range is 422 naming the field; malformed, unknown or missing

@@ -495,6 +495,21 @@ async fn serve(
         None => None,
     };
     let vessel_model = vessels.as_ref().map(|(_, source)| source.clone());
+    let vessels_drawn = vessels.as_ref().map(|(tree, source)| {
+        Arc::new(protocol::VesselModel {
+            source: source.clone(),
+            name: tree.spec.name.clone(),
+            vessels: tree
+                .spec
+                .vessels
+                .iter()
+                .map(|v| protocol::VesselTube {
+                    name: v.name.clone(),
+                    points_mm: v.points.clone(),
+                })
+                .collect(),
+        })
+    });
     // A session keeps the vessel model itself, so it can be re-analysed.
     let vessel_spec = vessels.as_ref().map(|(tree, _)| tree.spec.clone());
     if let Some((tree, _)) = vessels {
@@ -565,6 +580,7 @@ async fn serve(
             app::TARGETS_PER_S,
         ))),
         replay,
+        vessels: vessels_drawn,
     };
     if let Some(addr) = args.igtl {
         if !has_tokens && !addr.ip().is_loopback() {
