@@ -33,6 +33,9 @@ pub struct Reading {
     /// When its images were captured (the sensing before delivery:
     /// segmentation and triangulation; a replayed frame's is its delivery).
     pub captured_at: Instant,
+    /// Camera previews made with this frame (a camera sensor makes them
+    /// about once a second; None otherwise).
+    pub previews: Option<Arc<Vec<protocol::CameraPreview>>>,
 }
 
 /// Device id of the replayed shape sensor.
@@ -202,6 +205,7 @@ impl FrameReplay {
                         frame_count,
                         delivered_at,
                         captured_at: delivered_at,
+                        previews: None,
                     }));
                     self.controls.set_position(offset(k));
                     self.shape_health.record_sample(delivered_at);

@@ -444,6 +444,14 @@ async fn on_the_default_rig_the_rendered_force_follows_the_reference_without_spi
         Duration::from_secs(10),
     )
     .await;
+    // The cameras' previews, decoded by the browser, with the segmentation.
+    page.wait_for(
+        "(() => { const l = document.querySelector('#camera-left'), r = document.querySelector('#camera-right'); \
+         return l?.complete && l.naturalWidth === 320 && r?.complete && r.naturalWidth === 320 \
+         && / [1-9][0-9]* px segmented/.test(document.querySelector('#cameras')?.textContent || ''); })()",
+        Duration::from_secs(10),
+    )
+    .await;
     std::fs::write(
         artifacts_dir().join("console_rig.png"),
         page.screenshot_png().await,

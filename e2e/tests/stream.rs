@@ -592,10 +592,27 @@ async fn a_console_client_receives_at_most_250_kb_per_second() {
         console_texts.iter().all(|t| parse(t).shape.is_some()),
         "the shape topic"
     );
+    // The cameras topic: both cameras' previews every two seconds (the
+    // debug build's rig may run slower than real time), in the bytes above.
+    let previews: Vec<protocol::CameraPreview> = console_texts
+        .iter()
+        .flat_map(|t| parse(t).cameras)
+        .collect();
+    assert!(
+        previews.len() >= 4,
+        "{} camera previews in {span:?}",
+        previews.len()
+    );
+    assert!(
+        previews
+            .iter()
+            .all(|p| p.width_px == 320 && p.segmented_px > 0),
+        "previews of the segmented images"
+    );
     let mut compared = 0;
     for text in &whole_texts {
         let snapshot = parse(text);
-        assert!(!snapshot.forces_increment);
+        assert!(!snapshot.forces_increment && snapshot.cameras.is_empty());
         assert!(snapshot.recording.is_none() && snapshot.replay.is_none());
         assert!(!snapshot.devices.is_empty() && snapshot.shape.is_some());
         let Some(forces) = rebuilt.get(&snapshot.seq) else {

@@ -1,14 +1,16 @@
 //! The CathSense console: a leptos client-side-rendered app compiled to
 //! wasm32. It connects to `/api/v1/stream`, keeps the newest
 //! [`protocol::Snapshot`] in a signal and renders it: connection state, a 3D
-//! view of the centerline (orbit and zoom), a scrolling insertion-force plot
-//! and the devices panel.
+//! view of the centerline and the vessels (orbit and zoom), a scrolling
+//! insertion-force plot, the camera previews and the side panels (alarms,
+//! estimator, session, robot, devices).
 //!
 //! wasm constraints: no threads, no blocking; everything is driven by browser
 //! events (websocket messages, mouse, timers). Drawing uses the 2D canvas
 //! (no WebGL), so it runs in headless Chromium without a GPU.
 
 mod alarms_panel;
+mod cameras_panel;
 mod connection;
 mod devices_panel;
 mod estimator_panel;
@@ -75,6 +77,10 @@ fn App() -> impl IntoView {
             <section class="panel plot-panel">
                 <h2>"Insertion force " <span class="unit">"(N over s)"</span></h2>
                 <force_plot::ForcePlot snapshot alarm_limit_n/>
+            </section>
+            <section class="panel cameras-panel">
+                <h2>"Cameras " <span class="unit">"(previews, segmentation in green)"</span></h2>
+                <cameras_panel::CamerasPanel snapshot/>
             </section>
         </main>
     }

@@ -97,6 +97,28 @@ pub struct Snapshot {
     /// estimate): locus, and force on the catheter.
     #[serde(default)]
     pub contacts: Vec<ContactState>,
+    /// New camera previews (subscribers of [`Topic::Cameras`]): only in
+    /// the snapshot after the shape sensor made them, every two seconds;
+    /// keep the last ones shown until the next.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub cameras: Vec<CameraPreview>,
+}
+
+/// One camera's image, downscaled, with the segmented catheter centerline
+/// drawn over it (green) and the port marked: what the stereo pipeline saw.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct CameraPreview {
+    /// `left` or `right`.
+    pub camera: String,
+    /// The frame's time, s (the shape sensor's clock).
+    pub t_s: f64,
+    pub width_px: u32,
+    pub height_px: u32,
+    /// Centerline pixels the segmentation found in the full image.
+    pub segmented_px: usize,
+    /// The JPEG, base64 (a `data:image/jpeg;base64,` URL's payload).
+    pub jpeg_base64: String,
 }
 
 /// What a stream client may subscribe to (`?topics=shape,forces,...`).
@@ -114,15 +136,19 @@ pub enum Topic {
     Alarms,
     /// `recording`, `replay`.
     Session,
+    /// `cameras`: downscaled previews of the camera images with the
+    /// segmentation drawn over them, every two seconds.
+    Cameras,
 }
 
 impl Topic {
-    pub const ALL: [Topic; 5] = [
+    pub const ALL: [Topic; 6] = [
         Topic::Shape,
         Topic::Forces,
         Topic::Devices,
         Topic::Alarms,
         Topic::Session,
+        Topic::Cameras,
     ];
     /// What a client that names no topics receives.
     pub const DEFAULT: [Topic; 4] = [Topic::Shape, Topic::Forces, Topic::Devices, Topic::Alarms];
@@ -134,6 +160,7 @@ impl Topic {
             Topic::Devices => "devices",
             Topic::Alarms => "alarms",
             Topic::Session => "session",
+            Topic::Cameras => "cameras",
         }
     }
 
@@ -223,6 +250,9 @@ impl Snapshot {
         if !topics.contains(Topic::Session) {
             out.recording = None;
             out.replay = None;
+        }
+        if !topics.contains(Topic::Cameras) {
+            out.cameras.clear();
         }
         out
     }

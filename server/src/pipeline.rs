@@ -272,6 +272,8 @@ pub struct Pipeline {
     timing: Option<(protocol::StageTiming, Instant)>,
     /// The newest frame's estimated contacts.
     contacts: Vec<protocol::ContactState>,
+    /// Camera previews not yet in a snapshot (the next one carries them).
+    previews: Option<Arc<Vec<protocol::CameraPreview>>>,
     /// Readers of the haptic devices' newest state, recorded beside frames.
     haptic_samplers: Vec<devices::tormag::plugin::HapticSampler>,
 }
@@ -369,6 +371,7 @@ impl Pipeline {
             replay: None,
             timing: None,
             contacts: Vec::new(),
+            previews: None,
             haptic_samplers: Vec::new(),
         }
     }
@@ -587,6 +590,9 @@ impl Pipeline {
             (None, Err(reason)) => Some(reason),
             _ => None,
         };
+        if let Some(previews) = &reading.previews {
+            self.previews = Some(previews.clone());
+        }
         self.shape = Some(ShapeSnapshot {
             source: reading.source_id.to_string(),
             frame_time_s: frame.t_s,
@@ -775,6 +781,11 @@ impl Pipeline {
             estimate_status: self.estimates.borrow().as_ref().map(LiveEstimate::to_wire),
             replay: self.replay.as_ref().map(Replay::state),
             contacts: self.contacts.clone(),
+            cameras: self
+                .previews
+                .take()
+                .map(|p| p.as_ref().clone())
+                .unwrap_or_default(),
             timing: self.timing.map(|(mut timing, captured_at)| {
                 timing.capture_to_publish_ms =
                     now.saturating_duration_since(captured_at).as_secs_f64() * 1e3;
@@ -909,6 +920,7 @@ mod tests {
             frame_count: count,
             delivered_at: started + Duration::from_secs_f64(t_s),
             captured_at: started + Duration::from_secs_f64(t_s),
+            previews: None,
         }
     }
 

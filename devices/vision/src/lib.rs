@@ -5,6 +5,7 @@
 //! - [`calibrate`]: checkerboard stereo calibration (pinhole and Psi), JSON.
 //! - [`camera`]: the pinhole model (world -> camera -> pixel).
 //! - [`plugin`]: the stereo cameras as a shape-sensor plugin (JSON config).
+//! - [`preview`]: downscaled JPEG previews with the segmentation overlay.
 //! - [`psi`]: the thesis's linear 3 x 5 mapping Psi (Eq. 43-44).
 //! - [`segment`]: catheter mask, skeleton and ordered centerline pixels.
 //! - [`sensor`]: stereo and monoplane shape sensors (images to a `Frame`).
@@ -14,6 +15,7 @@
 pub mod calibrate;
 pub mod camera;
 pub mod plugin;
+pub mod preview;
 pub mod psi;
 pub mod segment;
 pub mod sensor;

@@ -178,6 +178,7 @@ impl StereoPlugin {
     /// Runs on the calling (blocking) thread until every receiver is gone.
     fn run_blocking(mut self, out: watch::Sender<Option<Reading>>) {
         let mut frame_count = 0u64;
+        let mut previews_due = crate::preview::PreviewClock::default();
         let mut time_offset_s = 0.0;
         let mut last_t_s = 0.0;
         while !out.is_closed() {
@@ -206,6 +207,10 @@ impl StereoPlugin {
                         match self.sensor.frame(&pair) {
                             Ok(frame) => {
                                 frame_count += 1;
+                                let previews = previews_due
+                                    .due(pair.t_s)
+                                    .then(|| self.sensor.previews(&pair).ok().map(Arc::new))
+                                    .flatten();
                                 let delivered_at = Instant::now();
                                 out.send_replace(Some(Reading {
                                     source_id: STEREO_ID,
@@ -214,6 +219,7 @@ impl StereoPlugin {
                                     frame_count,
                                     delivered_at,
                                     captured_at,
+                                    previews,
                                 }));
                                 self.health.record_sample(delivered_at);
                             }

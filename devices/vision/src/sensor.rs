@@ -48,6 +48,9 @@ pub struct StereoShapeSensor {
     /// Points per frame, at most.
     pub max_points: usize,
     trackers: [Tracker; 2],
+    /// Each camera's segmented centerline of the last frame, pixels (for
+    /// [`StereoShapeSensor::previews`]).
+    last_paths_px: [Vec<[f64; 2]>; 2],
 }
 
 impl StereoShapeSensor {
@@ -86,7 +89,26 @@ impl StereoShapeSensor {
             params: SegmentationParams::default(),
             max_points: 400,
             trackers: [Tracker::new(), Tracker::new()],
+            last_paths_px: [Vec::new(), Vec::new()],
         }
+    }
+
+    /// Previews of `pair` (the pair [`StereoShapeSensor::frame`] read last)
+    /// with its segmentation drawn over them, for the console.
+    pub fn previews(&self, pair: &StereoPair) -> opencv::Result<Vec<protocol::CameraPreview>> {
+        [(&pair.left, "left"), (&pair.right, "right")]
+            .into_iter()
+            .enumerate()
+            .map(|(k, (image, camera))| {
+                crate::preview::preview(
+                    camera,
+                    pair.t_s,
+                    image,
+                    &self.last_paths_px[k],
+                    self.ports_px[k],
+                )
+            })
+            .collect()
     }
 
     /// The frame of one stereo pair.
@@ -101,6 +123,7 @@ impl StereoShapeSensor {
                 .map_err(|error| SensorError::Segment { camera, error })?;
             paths.push(seg.path_px);
         }
+        self.last_paths_px = [paths[0].clone(), paths[1].clone()];
         let points = match self.model {
             StereoModel::Pinhole => {
                 let cams = (&self.left, &self.right);

@@ -330,6 +330,7 @@ impl RigPlugin {
                 }
             };
             let mut held = 0.0;
+            let mut previews_due = vision::preview::PreviewClock::default();
             loop {
                 let frame = match run.next_frame() {
                     Ok(f) => f,
@@ -354,9 +355,14 @@ impl RigPlugin {
                 // it is due; as a camera pipeline its latency is the sensing
                 // (segmentation and triangulation), timed here.
                 let sensing_started = Instant::now();
-                let sensed = rendered
-                    .map_err(|e| e.to_string())
-                    .and_then(|pair| sensor.frame(&pair).map_err(|e| e.to_string()));
+                let mut previews = None;
+                let sensed = rendered.map_err(|e| e.to_string()).and_then(|pair| {
+                    let frame = sensor.frame(&pair).map_err(|e| e.to_string())?;
+                    if previews_due.due(t_s) {
+                        previews = sensor.previews(&pair).ok().map(Arc::new);
+                    }
+                    Ok(frame)
+                });
                 let sensing = sensing_started.elapsed();
                 // Real time: the frame is due `t_s` after the clock started.
                 let mut deadline = clock_start + Duration::from_secs_f64(t_s);
@@ -386,6 +392,7 @@ impl RigPlugin {
                             frame_count,
                             delivered_at,
                             captured_at: delivered_at - sensing,
+                            previews,
                         }));
                         self.cameras_health.record_sample(delivered_at);
                         self.reference_health.record_sample(delivered_at);
