@@ -940,6 +940,14 @@ mod tests {
                 position_mm: [1.0, 2.0, 3.0],
                 force_n: [0.0, 0.1, 0.0],
             }],
+            cameras: vec![CameraPreview {
+                camera: "left".into(),
+                t_s: 12.0,
+                width_px: 320,
+                height_px: 180,
+                segmented_px: 400,
+                jpeg_base64: "/9j/".into(),
+            }],
         }
     }
 
@@ -983,6 +991,10 @@ mod tests {
         assert!(forces_only.recording.is_none() && forces_only.replay.is_none());
         assert_eq!(forces_only.forces, snapshot.forces);
         assert!(forces_only.estimate_status.is_some() && forces_only.timing.is_some());
+        assert!(forces_only.cameras.is_empty());
+        let cameras = snapshot.for_topics(Topics::of(&[Topic::Cameras]));
+        assert_eq!(cameras.cameras, snapshot.cameras);
+        assert!(cameras.shape.is_none() && cameras.forces.is_empty());
         // Alarms without devices: the interlock, the held estimate, and
         // only the faulted devices.
         snapshot.devices.push(DeviceState {
