@@ -715,10 +715,13 @@ async fn an_alarm_is_raised_when_the_force_crosses_the_limit_and_acknowledged() 
 }
 
 /// The console's estimator panel: it shows the live method, and choosing
-/// icord switches the pipeline (`GET /api/v1/estimator`) and the stream's
-/// estimate series, whose legend then names it.
+/// icord (at 1920x1080), then ifem (at 1366x768) switches the pipeline
+/// (`GET /api/v1/estimator`) and the stream's estimate series, whose legend
+/// then names it; choosing a catheter from the library makes it the one
+/// the estimators assume.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn switching_the_method_from_the_console_changes_the_stream() {
+    let _ = std::fs::remove_dir_all(artifacts_dir().join("console_method.catheters"));
     let server = Server::start("console_method", &[]);
     let browser = Browser::launch("console_method").await;
     let page = browser.new_page().await;
@@ -740,6 +743,31 @@ async fn switching_the_method_from_the_console_changes_the_stream() {
         )
         .unwrap();
     }
+    // The catheter, from the library: one added over REST, chosen in the
+    // panel; the header's catheter and the server's settings follow.
+    let lab = r#"{"id": "lab-5fr", "length": 1000, "outer_diameter": 1.7, "inner_diameter": 1.2,
+                  "youngs_modulus": 1500, "poisson": 0.4, "density": 1.1e-6}"#;
+    let added = e2e::http::post_json(server.addr, "/api/v1/catheters", lab)
+        .await
+        .unwrap();
+    assert_eq!(added.status, 201, "{}", added.text());
+    page.navigate(&server.http_url("/")).await;
+    page.wait_for(
+        "!!document.querySelector('#estimator-catheter option[value=\"lab-5fr\"]')",
+        Duration::from_secs(30),
+    )
+    .await;
+    set_value(&page, "#estimator-catheter", "lab-5fr").await;
+    page.wait_for(
+        "(document.querySelector('#catheter-badge')?.textContent || '').startsWith('catheter lab-5fr')",
+        Duration::from_secs(10),
+    )
+    .await;
+    let now = e2e::http::get(server.addr, "/api/v1/estimator")
+        .await
+        .unwrap();
+    let now: serde_json::Value = serde_json::from_slice(&now.body).unwrap();
+    assert_eq!(now["catheter"]["id"], "lab-5fr", "{now}");
     let problems = page.console_problems();
     assert!(problems.is_empty(), "browser console: {problems:?}");
 }

@@ -282,6 +282,39 @@ async fn a_catheter_is_added_over_rest_checked_field_by_field() {
     let one = http::get(addr, "/api/v1/catheters/lab-5fr").await.unwrap();
     assert_eq!(one.status, 200, "{}", one.text());
     assert_eq!(json(&one)["length_mm"], 1000.0);
+
+    // The live estimator takes it: the stream's catheter, the library's
+    // in-use mark and a session's record follow; an unknown id is 422.
+    let unknown = http::request(addr, "PUT", "/api/v1/estimator", r#"{"catheter": "nope"}"#)
+        .await
+        .unwrap();
+    assert_eq!(unknown.status, 422, "{}", unknown.text());
+    assert_eq!(json(&unknown)["field"], "catheter");
+    let chosen = http::request(
+        addr,
+        "PUT",
+        "/api/v1/estimator",
+        r#"{"catheter": "lab-5fr"}"#,
+    )
+    .await
+    .unwrap();
+    assert_eq!(chosen.status, 200, "{}", chosen.text());
+    let ei = json(&added)["bending_stiffness_nmm2"].as_f64().unwrap();
+    assert_eq!(json(&chosen)["catheter"]["bending_stiffness_nmm2"], ei);
+    let streamed = e2e::newest_in_stream(&server, Duration::from_secs(3), |s| {
+        (s.catheter.id == "lab-5fr").then_some(s.catheter.bending_stiffness_nmm2)
+    })
+    .await;
+    assert_eq!(streamed, Some(ei));
+    let listed = json(&http::get(addr, "/api/v1/catheters").await.unwrap());
+    let in_use: Vec<&str> = listed
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|c| c["in_use"] == true)
+        .map(|c| c["id"].as_str().unwrap())
+        .collect();
+    assert_eq!(in_use, ["lab-5fr"], "{listed}");
 }
 
 /// `reanalyze` re-estimates a recorded session with another method from

@@ -1,10 +1,12 @@
-//! The live estimator (`#estimator`): the method reading the frames, its
-//! friction and vessel model (`GET /api/v1/estimator`); choosing another
-//! method PUTs it, and the pipeline switches on its next frame (the safe
-//! output holding through the step). The server's answer is what is shown.
+//! The live estimator (`#estimator`): the method reading the frames, the
+//! catheter it assumes, its friction and vessel model (`GET
+//! /api/v1/estimator`); choosing another method or catheter (from the
+//! library, `GET /api/v1/catheters`) PUTs it, and the pipeline switches on
+//! its next frame (the safe output holding through the step). The server's
+//! answer is what is shown.
 
 use leptos::prelude::*;
-use protocol::{EstimatorSettings, EstimatorUpdate};
+use protocol::{CatheterEntry, EstimatorSettings, EstimatorUpdate, CATHETERS_PATH};
 
 /// The methods the live pipeline runs, with what each is.
 const METHODS: [(&str, &str); 3] = [
@@ -63,6 +65,25 @@ pub fn EstimatorPanel() -> impl IntoView {
         exchange(serde_json::to_string(&update).ok(), settings, error);
     };
     let current = move || settings.with(|s| s.as_ref().map(|s| s.method.clone()));
+    // The library, read once (a catheter added later shows after a reload).
+    let library = RwSignal::new(Vec::<String>::new());
+    leptos::task::spawn_local(async move {
+        let listed = crate::connection::fetch_json("GET", CATHETERS_PATH, None).await;
+        if let Some(entries) = listed
+            .ok()
+            .and_then(|v| serde_json::from_value::<Vec<CatheterEntry>>(v).ok())
+        {
+            library.set(entries.into_iter().map(|e| e.info.id).collect());
+        }
+    });
+    let choose_catheter = move |event| {
+        let update = EstimatorUpdate {
+            catheter: Some(event_target_value(&event)),
+            ..EstimatorUpdate::default()
+        };
+        exchange(serde_json::to_string(&update).ok(), settings, error);
+    };
+    let catheter = move || settings.with(|s| s.as_ref().map(|s| s.catheter.id.clone()));
     view! {
         <Show when=move || settings.with(Option::is_some) fallback=move || view! {
             <p class="muted" id="estimator-state">{move || error.get().unwrap_or_else(|| "reading the estimator…".into())}</p>
@@ -73,6 +94,20 @@ pub fn EstimatorPanel() -> impl IntoView {
                     {METHODS.iter().map(|(id, label)| view! {
                         <option value=*id selected=move || current().as_deref() == Some(*id)>{*label}</option>
                     }).collect_view()}
+                </select>
+                <label for="estimator-catheter">" catheter "</label>
+                <select id="estimator-catheter" on:change=choose_catheter prop:value=move || catheter().unwrap_or_default()>
+                    {move || {
+                        let mut ids = library.get();
+                        if let Some(id) = catheter().filter(|id| !ids.contains(id)) {
+                            // Started from a file, not the library.
+                            ids.insert(0, id);
+                        }
+                        ids.into_iter().map(|id| {
+                            let shown = id.clone();
+                            view! { <option value=id.clone() selected=move || catheter().as_deref() == Some(id.as_str())>{shown}</option> }
+                        }).collect_view()
+                    }}
                 </select>
                 <p class="muted" id="estimator-state">{move || settings.with(|s| s.as_ref().map(describe).unwrap_or_default())}</p>
                 <p class="error" id="estimator-error" class:absent=move || error.with(Option::is_none)>{move || error.get().unwrap_or_default()}</p>

@@ -127,7 +127,7 @@ fn LinkBadge(connection: Connection) -> impl IntoView {
 #[component]
 fn CatheterBadge(snapshot: RwSignal<Option<Snapshot>>) -> impl IntoView {
     view! {
-        <span class="catheter">
+        <span class="catheter" id="catheter-badge">
             {move || snapshot.with(|s| s.as_ref().map(|s| {
                 let c = &s.catheter;
                 format!(
@@ -148,14 +148,18 @@ fn CatheterBadge(snapshot: RwSignal<Option<Snapshot>>) -> impl IntoView {
 
 #[component]
 fn Readouts(snapshot: RwSignal<Option<Snapshot>>) -> impl IntoView {
-    // Latest sample of the series with this id.
-    // The estimate is whichever estimator the server runs (balance, icord
-    // or ifem); the reference is the sensor's series.
+    // The newest sample of the series of this source: the estimate is
+    // whichever estimator the server runs now (balance, icord or ifem; an
+    // earlier method's series stays in the window until it ages out), the
+    // reference the sensor's series.
     let latest = move |source: protocol::ForceSource| {
         snapshot.with(|s| {
-            s.as_ref()
-                .and_then(|s| s.forces.iter().find(|series| series.source == source))
-                .and_then(|series| series.samples.last().copied())
+            s.as_ref()?
+                .forces
+                .iter()
+                .filter(|series| series.source == source)
+                .filter_map(|series| series.samples.last().copied())
+                .max_by(|a, b| a.t_s.total_cmp(&b.t_s))
         })
     };
     let shape = move |f: fn(&protocol::ShapeSnapshot) -> String| {

@@ -774,6 +774,9 @@ pub struct EstimatorSettings {
     pub vessel_model: Option<String>,
     /// The port's pose prior given at start, if any (read-only).
     pub port_prior: Option<String>,
+    /// The catheter the estimators assume (its stiffness scales every
+    /// force; its diameter bounds the fit's curvature).
+    pub catheter: CatheterInfo,
 }
 
 /// Body of `PUT /api/v1/estimator`: the settings to change (unknown fields
@@ -787,6 +790,9 @@ pub struct EstimatorUpdate {
     /// 0-1.
     pub friction_mu: Option<f64>,
     pub vessels: Option<bool>,
+    /// A catheter library id (`GET /api/v1/catheters`): the catheter now
+    /// in the patient.
+    pub catheter: Option<String>,
 }
 
 /// How the haptic devices render the force (`GET /api/v1/haptics`).

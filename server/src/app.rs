@@ -58,6 +58,16 @@ pub struct AppState {
     pub vessels: Option<Arc<protocol::VesselModel>>,
 }
 
+impl AppState {
+    /// The catheter the estimators assume now (chosen through `PUT
+    /// /api/v1/estimator`, else the one the server started with).
+    pub fn catheter_now(&self) -> CatheterInfo {
+        self.estimator
+            .as_ref()
+            .map_or_else(|| self.catheter.clone(), |s| s.borrow().catheter.clone())
+    }
+}
+
 /// Robot targets accepted per second, sustained (a burst of as many).
 pub const TARGETS_PER_S: f64 = 20.0;
 
@@ -451,7 +461,7 @@ async fn health(State(state): State<AppState>) -> Json<Health> {
         uptime_s: state.started.elapsed().as_secs_f64(),
         devices,
         connected_devices,
-        catheter: state.catheter.clone(),
+        catheter: state.catheter_now(),
         estimate: state.estimates.borrow().as_ref().map(|e| e.to_wire()),
     })
 }
@@ -652,7 +662,7 @@ async fn catheter(State(state): State<AppState>, AxumPath(id): AxumPath<String>)
 fn catheter_entry(state: &AppState, catheter: &estimators::catheter::Catheter) -> CatheterEntry {
     let info = crate::inputs::catheter_info(catheter);
     CatheterEntry {
-        in_use: info.id == state.catheter.id,
+        in_use: info.id == state.catheter_now().id,
         info,
     }
 }
@@ -690,11 +700,13 @@ async fn estimator_put(State(state): State<AppState>, body: axum::body::Bytes) -
     let Some(settings) = &state.estimator else {
         return no_estimator();
     };
-    let update: EstimatorUpdate =
-        match parse_body(&body, "{\"method\"?, \"friction_mu\"?, \"vessels\"?}") {
-            Ok(u) => u,
-            Err(response) => return response,
-        };
+    let update: EstimatorUpdate = match parse_body(
+        &body,
+        "{\"method\"?, \"friction_mu\"?, \"vessels\"?, \"catheter\"?}",
+    ) {
+        Ok(u) => u,
+        Err(response) => return response,
+    };
     let mut next = settings.borrow().clone();
     if let Some(method) = update.method {
         if crate::pipeline::LiveEstimator::parse(&method).is_none() {
@@ -725,6 +737,29 @@ async fn estimator_put(State(state): State<AppState>, body: axum::body::Bytes) -
             );
         }
         next.vessels = vessels;
+    }
+    if let Some(id) = update.catheter {
+        let ids = crate::inputs::catheter_ids();
+        if !ids.contains(&id) {
+            return api_error(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                format!(
+                    "catheter: no `{id}` in the library; catheters: {}",
+                    ids.join(", ")
+                ),
+                Some("catheter"),
+            );
+        }
+        match crate::inputs::library_catheter(&id) {
+            Ok(catheter) => next.catheter = crate::inputs::catheter_info(&catheter),
+            Err(e) => {
+                return api_error(
+                    StatusCode::UNPROCESSABLE_ENTITY,
+                    format!("catheter: {e}"),
+                    Some("catheter"),
+                )
+            }
+        }
     }
     settings.send_replace(next.clone());
     Json(next).into_response()
@@ -1007,7 +1042,7 @@ async fn stream(
     responses((status = 101, description = "websocket upgrade: serverInfo, advertise of the MCAP export's channels, then binary message data for each subscription")))]
 async fn foxglove(ws: WebSocketUpgrade, State(state): State<AppState>) -> Response {
     let snapshots = state.snapshots.clone();
-    let diameter_m = state.catheter.outer_diameter_mm * 1e-3;
+    let diameter_m = state.catheter_now().outer_diameter_mm * 1e-3;
     ws.protocols(crate::foxglove::SUBPROTOCOLS)
         .on_upgrade(move |socket| crate::foxglove::serve_client(socket, snapshots, diameter_m))
 }

@@ -453,6 +453,7 @@ impl Pipeline {
             vessels: self.session.anatomy.is_some(),
             vessel_model: None,
             port_prior: None,
+            catheter: self.catheter.clone(),
         }
     }
 
@@ -466,7 +467,8 @@ impl Pipeline {
     }
 
     /// Applies changed settings: the method (its series renamed), the
-    /// friction, the vessel model on or off (parked, not dropped).
+    /// catheter, the friction, the vessel model on or off (parked, not
+    /// dropped).
     fn apply_settings(&mut self) {
         let Some(rx) = self.settings.as_mut() else {
             return;
@@ -482,6 +484,24 @@ impl Pipeline {
                 self.estimate.id = estimator.name();
                 self.estimate.label = estimator.label();
             }
+        }
+        if wanted.catheter != self.catheter {
+            tracing::info!(
+                "live catheter now {} (EI {:.1} N*mm^2)",
+                wanted.catheter.id,
+                wanted.catheter.bending_stiffness_nmm2
+            );
+            self.session.set_catheter(
+                wanted.catheter.bending_stiffness_nmm2,
+                wanted.catheter.stiffness_rel_uncertainty,
+            );
+            for anatomy in [&mut self.session.anatomy, &mut self.parked_anatomy]
+                .into_iter()
+                .flatten()
+            {
+                anatomy.set_catheter_radius_mm(0.5 * wanted.catheter.outer_diameter_mm);
+            }
+            self.catheter = wanted.catheter.clone();
         }
         self.session.friction_mu = (wanted.friction_mu > 0.0).then_some(wanted.friction_mu);
         match (wanted.vessels, self.session.anatomy.is_some()) {

@@ -49,10 +49,19 @@ pub async fn start(State(state): State<AppState>, body: axum::body::Bytes) -> Re
         Ok(s) => s,
         Err(response) => return response,
     };
+    // What the estimator runs with now (the console may have changed the
+    // method or the catheter since the server started).
+    let mut config = state.session_config.clone();
+    if let (Some(settings), Some(fields)) = (&state.estimator, config.as_object_mut()) {
+        let now = settings.borrow().clone();
+        fields.insert("catheter".into(), serde_json::json!(now.catheter));
+        fields.insert("estimator".into(), serde_json::json!(now.method));
+        fields.insert("friction_mu".into(), serde_json::json!(now.friction_mu));
+    }
     let started = store
         .lock()
         .expect("store lock")
-        .start_session(start.name.as_deref(), &state.session_config);
+        .start_session(start.name.as_deref(), &config);
     match started {
         Ok(info) => {
             recorder.begin(info.id);

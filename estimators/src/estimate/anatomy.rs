@@ -119,6 +119,12 @@ impl Anatomy {
         }
     }
 
+    /// The catheter's radius from now on, mm (another catheter: a wall is
+    /// in reach at its surface).
+    pub fn set_catheter_radius_mm(&mut self, radius_mm: f64) {
+        self.catheter_radius_mm = radius_mm;
+    }
+
     /// `tree` with the registration spread it declares (none declared: taken
     /// as exact), refined or not.
     pub fn declared(tree: VesselTree, catheter_radius_mm: f64, refine: bool) -> Anatomy {

@@ -90,6 +90,24 @@ impl Session {
         }
     }
 
+    /// Another catheter from the next frame on: every method's bending
+    /// stiffness (N*mm^2, relative 1-sigma); the history that belonged to
+    /// the last one (previous frame, contacts) is dropped.
+    pub fn set_catheter(&mut self, ei_nmm2: f64, ei_rel_uncertainty: f64) {
+        for (ei, rel) in [
+            (
+                &mut self.balance.ei_nmm2,
+                &mut self.balance.ei_rel_uncertainty,
+            ),
+            (&mut self.icord.ei_nmm2, &mut self.icord.ei_rel_uncertainty),
+            (&mut self.ifem.ei_nmm2, &mut self.ifem.ei_rel_uncertainty),
+        ] {
+            (*ei, *rel) = (ei_nmm2, ei_rel_uncertainty);
+        }
+        self.previous = None;
+        self.previous_contacts_mm.clear();
+    }
+
     /// Estimates the frame at `t_s` (s) and adds it to the history.
     /// `tip_moment_nmm`: a steerable catheter's known tip moment, world
     /// frame; `inserted_length_mm`: the frame's inserted length (the
