@@ -195,7 +195,7 @@ async fn console_buttons_drive_the_rig_in_interactive_mode() {
         Duration::from_secs(30),
     )
     .await;
-    let insertion = "document.querySelector('#robot-insertion')?.textContent || ''";
+    let insertion = "(document.querySelector('#robot-insertion')?.textContent || '')";
     page.wait_for(
         &format!("{insertion}.startsWith('40.')"),
         Duration::from_secs(10),
@@ -226,6 +226,50 @@ async fn console_buttons_drive_the_rig_in_interactive_mode() {
     .await;
     page.wait_for(
         &format!("{insertion}.startsWith('45.0')"),
+        Duration::from_secs(5),
+    )
+    .await;
+    // A finer step, jogged from the keyboard: up inserts 1 mm, down
+    // retracts 1 mm, right turns 30 degrees.
+    set_value(&page, "#robot-step-mm", "1").await;
+    page.wait_for(
+        "document.querySelector('#robot-insert')?.textContent === 'insert 1 mm ▶'",
+        Duration::from_secs(5),
+    )
+    .await;
+    let press = |key: &str| {
+        format!("document.body.dispatchEvent(new KeyboardEvent('keydown', {{ key: '{key}', bubbles: true }}))")
+    };
+    page.eval(&press("ArrowUp")).await.unwrap();
+    page.wait_for(
+        &format!("{insertion}.includes('→ 46.0 mm')"),
+        Duration::from_secs(5),
+    )
+    .await;
+    let robot = || async {
+        let r = e2e::http::get(server.addr, protocol::ROBOT_PATH)
+            .await
+            .unwrap();
+        serde_json::from_slice::<serde_json::Value>(&r.body).unwrap()["state"].clone()
+    };
+    let before = robot().await;
+    assert!(
+        (before["target_insertion_mm"].as_f64().unwrap() - 46.0).abs() < 1e-9,
+        "{before}"
+    );
+    page.eval(&press("ArrowRight")).await.unwrap();
+    let turned = before["target_rotation_deg"].as_f64().unwrap() + 30.0;
+    let deadline = std::time::Instant::now() + Duration::from_secs(5);
+    while (robot().await["target_rotation_deg"].as_f64().unwrap() - turned).abs() > 1e-9 {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "no turn to {turned} deg"
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    page.eval(&press("ArrowDown")).await.unwrap();
+    page.wait_for(
+        &format!("{insertion}.includes('→ 45.0 mm')"),
         Duration::from_secs(5),
     )
     .await;

@@ -6,11 +6,13 @@ use leptos::prelude::*;
 use wasm_bindgen::JsCast;
 
 /// (key, what it does), in the header's order.
-pub const SHORTCUTS: [(&str, &str); 4] = [
+pub const SHORTCUTS: [(&str, &str); 6] = [
     ("a", "acknowledge alarms"),
     ("m", "alarm sound"),
     ("p", "play / pause replay"),
     ("1 2 3", "balance · icord · ifem"),
+    ("↑ ↓", "robot: insert · retract a step"),
+    ("← → r", "robot: turn a step · resume"),
 ];
 
 /// Clicks the control with this id, if the page shows it.
@@ -62,6 +64,11 @@ pub fn install() {
             "1" => choose_method("balance"),
             "2" => choose_method("icord"),
             "3" => choose_method("ifem"),
+            "ArrowUp" => click("robot-insert"),
+            "ArrowDown" => click("robot-retract"),
+            "ArrowLeft" => click("robot-ccw"),
+            "ArrowRight" => click("robot-cw"),
+            "r" => click("robot-resume"),
             _ => return,
         }
         event.prevent_default();
