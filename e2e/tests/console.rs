@@ -762,7 +762,7 @@ async fn an_alarm_is_raised_when_the_force_crosses_the_limit_and_acknowledged() 
 /// icord (at 1920x1080), then ifem (at 1366x768) switches the pipeline
 /// (`GET /api/v1/estimator`) and the stream's estimate series, whose legend
 /// then names it; choosing a catheter from the library makes it the one
-/// the estimators assume.
+/// the estimators assume; a comparison method is drawn beside the live one.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn switching_the_method_from_the_console_changes_the_stream() {
     let _ = std::fs::remove_dir_all(artifacts_dir().join("console_method.catheters"));
@@ -812,6 +812,19 @@ async fn switching_the_method_from_the_console_changes_the_stream() {
         .unwrap();
     let now: serde_json::Value = serde_json::from_slice(&now.body).unwrap();
     assert_eq!(now["catheter"]["id"], "lab-5fr", "{now}");
+    // Comparison on: balance's rendered force beside ifem's, in the legend.
+    set_value(&page, "#estimator-compare", "balance").await;
+    page.wait_for(
+        "[...document.querySelectorAll('#force-plot text.legend')].some(t => t.textContent.includes('compare (balance)')) \
+         && !!document.querySelector('#force-plot path.comparison')",
+        Duration::from_secs(10),
+    )
+    .await;
+    std::fs::write(
+        artifacts_dir().join("console_compare.png"),
+        page.screenshot_png().await,
+    )
+    .unwrap();
     let problems = page.console_problems();
     assert!(problems.is_empty(), "browser console: {problems:?}");
 }

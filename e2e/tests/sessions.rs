@@ -238,6 +238,57 @@ async fn switching_the_estimator_over_rest_changes_the_stream() {
     })
     .await;
     assert_eq!(series.as_deref(), Some("icord"));
+    // A second method for comparison: beside the live one, never itself.
+    for (body, field) in [
+        (r#"{"compare": "magic"}"#, "compare"),
+        (r#"{"compare": "icord"}"#, "compare"),
+    ] {
+        let r = http::request(addr, "PUT", "/api/v1/estimator", body)
+            .await
+            .unwrap();
+        assert_eq!(r.status, 422, "{body}: {}", r.text());
+        assert_eq!(json(&r)["field"], field, "{body}");
+    }
+    let compared = http::request(
+        addr,
+        "PUT",
+        "/api/v1/estimator",
+        r#"{"compare": "balance"}"#,
+    )
+    .await
+    .unwrap();
+    assert_eq!(compared.status, 200, "{}", compared.text());
+    assert_eq!(json(&compared)["compare"], "balance");
+    let both = e2e::newest_in_stream(&server, Duration::from_secs(3), |s| {
+        let ids: Vec<(protocol::ForceSource, String)> = s
+            .forces
+            .iter()
+            .filter(|f| f.source != protocol::ForceSource::Reference)
+            .map(|f| (f.source, f.id.clone()))
+            .collect();
+        (ids.len() == 2).then_some(ids)
+    })
+    .await;
+    assert_eq!(
+        both,
+        Some(vec![
+            (protocol::ForceSource::Estimate, "icord".to_string()),
+            (
+                protocol::ForceSource::Comparison,
+                "compare:balance".to_string()
+            ),
+        ])
+    );
+    // Switching the live method to the compared one ends the comparison.
+    let switched = http::request(addr, "PUT", "/api/v1/estimator", r#"{"method": "balance"}"#)
+        .await
+        .unwrap();
+    assert_eq!(
+        json(&switched)["compare"],
+        serde_json::Value::Null,
+        "{}",
+        switched.text()
+    );
 }
 
 /// `POST /api/v1/catheters` adds a checked catheter to the library (then

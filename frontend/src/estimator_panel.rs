@@ -84,6 +84,20 @@ pub fn EstimatorPanel() -> impl IntoView {
         exchange(serde_json::to_string(&update).ok(), settings, error);
     };
     let catheter = move || settings.with(|s| s.as_ref().map(|s| s.catheter.id.clone()));
+    let compare = move || {
+        settings.with(|s| {
+            s.as_ref()
+                .and_then(|s| s.compare.clone())
+                .unwrap_or_else(|| "none".into())
+        })
+    };
+    let choose_compare = move |event| {
+        let update = EstimatorUpdate {
+            compare: Some(event_target_value(&event)),
+            ..EstimatorUpdate::default()
+        };
+        exchange(serde_json::to_string(&update).ok(), settings, error);
+    };
     view! {
         <Show when=move || settings.with(Option::is_some) fallback=move || view! {
             <p class="muted" id="estimator-state">{move || error.get().unwrap_or_else(|| "reading the estimator…".into())}</p>
@@ -108,6 +122,14 @@ pub fn EstimatorPanel() -> impl IntoView {
                             view! { <option value=id.clone() selected=move || catheter().as_deref() == Some(id.as_str())>{shown}</option> }
                         }).collect_view()
                     }}
+                </select>
+                <label for="estimator-compare">" compare "</label>
+                <select id="estimator-compare" on:change=choose_compare prop:value=compare>
+                    <option value="none" selected=move || compare() == "none">"none"</option>
+                    {METHODS.iter().map(|(id, _)| view! {
+                        <option value=*id selected=move || compare() == *id
+                            disabled=move || current().as_deref() == Some(*id)>{*id}</option>
+                    }).collect_view()}
                 </select>
                 <p class="muted" id="estimator-state">{move || settings.with(|s| s.as_ref().map(describe).unwrap_or_default())}</p>
                 <p class="error" id="estimator-error" class:absent=move || error.with(Option::is_none)>{move || error.get().unwrap_or_default()}</p>

@@ -138,18 +138,25 @@ fn short_label(series: &ForceSeries) -> String {
     match series.source {
         ForceSource::Reference => "reference".into(),
         ForceSource::Estimate => format!("estimate ({})", series.id),
+        ForceSource::Comparison => format!("compare ({})", method_of(series)),
     }
 }
 
 /// A series' colour: the reference's, or its estimator's (one colour per
 /// method, so a comparison or a switch of method reads at a glance).
 fn color(series: &ForceSeries) -> &'static str {
-    match (series.source, series.id.as_str()) {
+    match (series.source, method_of(series)) {
         (ForceSource::Reference, _) => "#7fd1ff",
-        (ForceSource::Estimate, "icord") => "#d2a8ff",
-        (ForceSource::Estimate, "ifem") => "#7ee787",
-        (ForceSource::Estimate, _) => "#ffb454",
+        (_, "icord") => "#d2a8ff",
+        (_, "ifem") => "#7ee787",
+        (_, _) => "#ffb454",
     }
+}
+
+/// The method an estimate or comparison series comes from (`icord`, or
+/// `compare:icord`).
+fn method_of(series: &ForceSeries) -> &str {
+    series.id.strip_prefix("compare:").unwrap_or(&series.id)
 }
 
 #[component]
@@ -220,7 +227,15 @@ pub fn ForcePlot(
                               stroke=color(s) fill="none" stroke-width="1.4" stroke-dasharray="1 3" stroke-linecap="round"/>
                     }
                 }).collect_view();
-                let curves = series.iter().map(|s| {
+                // A comparison: its |base force| only, thinner (nothing acts
+                // on it).
+                let compared = series.iter().filter(|s| s.source == ForceSource::Comparison).map(|s| {
+                    view! {
+                        <path class="curve comparison" data-series=s.id.clone() d=path(s, &axes, |x| x.insertion_force_n)
+                              stroke=color(s) fill="none" stroke-width="1.3" opacity="0.75"/>
+                    }
+                }).collect_view();
+                let curves = series.iter().filter(|s| s.source != ForceSource::Comparison).map(|s| {
                     let stroke = color(s);
                     view! {
                         <path class="curve insertion" data-series=s.id.clone() d=path(s, &axes, |x| x.insertion_force_n)
@@ -280,6 +295,7 @@ pub fn ForcePlot(
                     {alarm}
                     {bands}
                     {curves}
+                    {compared}
                     {averages}
                     {legend}
                     {key}

@@ -547,6 +547,10 @@ pub enum ForceSource {
     Reference,
     /// Estimated from the catheter shape.
     Estimate,
+    /// Estimated from the same shapes by a second method, for comparison
+    /// (`PUT /api/v1/estimator {"compare"}`; id `compare:METHOD`): what the
+    /// hand would feel with it; nothing acts on it.
+    Comparison,
 }
 
 /// A named insertion-force time series.
@@ -777,6 +781,10 @@ pub struct EstimatorSettings {
     /// The catheter the estimators assume (its stiffness scales every
     /// force; its diameter bounds the fit's curvature).
     pub catheter: CatheterInfo,
+    /// A second method run on the same frames for comparison (its series
+    /// is [`ForceSource::Comparison`]; without the vessel model), if any.
+    #[serde(default)]
+    pub compare: Option<String>,
 }
 
 /// Body of `PUT /api/v1/estimator`: the settings to change (unknown fields
@@ -793,6 +801,9 @@ pub struct EstimatorUpdate {
     /// A catheter library id (`GET /api/v1/catheters`): the catheter now
     /// in the patient.
     pub catheter: Option<String>,
+    /// A second method to run for comparison (`balance`, `icord`, `ifem`;
+    /// not the live one), or `none`.
+    pub compare: Option<String>,
 }
 
 /// How the haptic devices render the force (`GET /api/v1/haptics`).

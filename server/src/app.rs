@@ -695,14 +695,14 @@ async fn estimator_get(State(state): State<AppState>) -> Response {
         (status = 200, description = "the settings now", body = EstimatorSettings),
         (status = 400, description = "malformed body or an unknown field", body = ApiError),
         (status = 409, description = "the vessel model asked for is not loaded", body = ApiError),
-        (status = 422, description = "an unknown method or a friction outside [0, 1]", body = ApiError)))]
+        (status = 422, description = "an unknown method or catheter, a friction outside [0, 1], or a comparison with the live method itself", body = ApiError)))]
 async fn estimator_put(State(state): State<AppState>, body: axum::body::Bytes) -> Response {
     let Some(settings) = &state.estimator else {
         return no_estimator();
     };
     let update: EstimatorUpdate = match parse_body(
         &body,
-        "{\"method\"?, \"friction_mu\"?, \"vessels\"?, \"catheter\"?}",
+        "{\"method\"?, \"friction_mu\"?, \"vessels\"?, \"catheter\"?, \"compare\"?}",
     ) {
         Ok(u) => u,
         Err(response) => return response,
@@ -760,6 +760,32 @@ async fn estimator_put(State(state): State<AppState>, body: axum::body::Bytes) -
                 )
             }
         }
+    }
+    let asked_to_compare = update.compare.is_some();
+    if let Some(compare) = update.compare {
+        next.compare = match compare.as_str() {
+            "none" => None,
+            method if crate::pipeline::LiveEstimator::parse(method).is_none() => {
+                return api_error(
+                    StatusCode::UNPROCESSABLE_ENTITY,
+                    format!("compare: `{method}`: give balance, icord, ifem or none"),
+                    Some("compare"),
+                )
+            }
+            method => Some(method.to_string()),
+        };
+    }
+    // A switch to the compared method ends the comparison; asking to
+    // compare the live method with itself is refused.
+    if next.compare.as_deref() == Some(next.method.as_str()) && !asked_to_compare {
+        next.compare = None;
+    }
+    if next.compare.as_deref() == Some(next.method.as_str()) {
+        return api_error(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            format!("compare: {} is the live method already", next.method),
+            Some("compare"),
+        );
     }
     settings.send_replace(next.clone());
     Json(next).into_response()

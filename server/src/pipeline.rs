@@ -188,11 +188,60 @@ impl LiveEstimator {
         }
     }
 
+    /// The id of its series when it runs for comparison (not the live
+    /// series' id: a client's window may still hold that one).
+    fn comparison_id(self) -> &'static str {
+        match self {
+            LiveEstimator::Balance => "compare:balance",
+            LiveEstimator::Icord => "compare:icord",
+            LiveEstimator::Ifem => "compare:ifem",
+        }
+    }
+
     fn label(self) -> &'static str {
         match self {
             LiveEstimator::Balance => "balance estimate (from the image shape)",
             LiveEstimator::Icord => "icord estimate (from the image shape)",
             LiveEstimator::Ifem => "ifem estimate (from the image shape)",
+        }
+    }
+}
+
+/// A second method on the same fitted frames, with its own history and
+/// safe output (what the hand would feel with it), for the console's plot.
+#[derive(Debug)]
+struct Comparison {
+    estimator: LiveEstimator,
+    session: Session,
+    path: FramePath,
+    series: WindowedSeries,
+    /// This frame's estimate, until the live one's is finished.
+    pending: Option<Result<ForceEstimate, String>>,
+}
+
+impl Comparison {
+    /// `estimator` with what the live session assumes (catheter, friction,
+    /// tip curve, port), without the vessel model.
+    fn new(estimator: LiveEstimator, live: &Session) -> Comparison {
+        let mut session = Session::new(
+            estimator.method(),
+            live.balance.ei_nmm2,
+            live.balance.ei_rel_uncertainty,
+        );
+        session.friction_mu = live.friction_mu;
+        session.tip_curve = live.tip_curve;
+        session.port_source = live.port_source;
+        Comparison {
+            estimator,
+            session,
+            path: FramePath::new(),
+            series: WindowedSeries {
+                id: estimator.comparison_id(),
+                label: estimator.label(),
+                source: ForceSource::Comparison,
+                samples: VecDeque::new(),
+            },
+            pending: None,
         }
     }
 }
@@ -272,6 +321,8 @@ pub struct Pipeline {
     timing: Option<(protocol::StageTiming, Instant)>,
     /// The newest frame's estimated contacts.
     contacts: Vec<protocol::ContactState>,
+    /// A second method for comparison, when one is asked for.
+    comparison: Option<Comparison>,
     /// Camera previews not yet in a snapshot (the next one carries them).
     previews: Option<Arc<Vec<protocol::CameraPreview>>>,
     /// Readers of the haptic devices' newest state, recorded beside frames.
@@ -371,6 +422,7 @@ impl Pipeline {
             replay: None,
             timing: None,
             contacts: Vec::new(),
+            comparison: None,
             previews: None,
             haptic_samplers: Vec::new(),
         }
@@ -454,6 +506,10 @@ impl Pipeline {
             vessel_model: None,
             port_prior: None,
             catheter: self.catheter.clone(),
+            compare: self
+                .comparison
+                .as_ref()
+                .map(|c| c.estimator.name().to_string()),
         }
     }
 
@@ -502,6 +558,23 @@ impl Pipeline {
                 anatomy.set_catheter_radius_mm(0.5 * wanted.catheter.outer_diameter_mm);
             }
             self.catheter = wanted.catheter.clone();
+            if let Some(c) = &mut self.comparison {
+                c.session.set_catheter(
+                    wanted.catheter.bending_stiffness_nmm2,
+                    wanted.catheter.stiffness_rel_uncertainty,
+                );
+            }
+        }
+        let compare = wanted.compare.as_deref().and_then(LiveEstimator::parse);
+        if compare != self.comparison.as_ref().map(|c| c.estimator) {
+            tracing::info!(
+                "comparison estimator now {}",
+                compare.map_or("none", LiveEstimator::name)
+            );
+            self.comparison = compare.map(|e| Comparison::new(e, &self.session));
+        }
+        if let Some(c) = &mut self.comparison {
+            c.session.friction_mu = (wanted.friction_mu > 0.0).then_some(wanted.friction_mu);
         }
         self.session.friction_mu = (wanted.friction_mu > 0.0).then_some(wanted.friction_mu);
         match (wanted.vessels, self.session.anatomy.is_some()) {
@@ -570,6 +643,22 @@ impl Pipeline {
             },
             reading.captured_at,
         ));
+        if let Some(c) = &mut self.comparison {
+            // A frame the fit refused is the comparison's too.
+            let theirs = c
+                .pending
+                .take()
+                .unwrap_or_else(|| Err(estimate.as_ref().err().cloned().unwrap_or_default()));
+            let (_, safe) = c.path.finish(t_s, theirs);
+            if safe.state != OutputState::NoEstimate {
+                c.series.push(ForceSample {
+                    t_s,
+                    insertion_force_n: safe.insertion_force_n,
+                    axial_force_n: safe.axial_force_n,
+                    sigma_n: None,
+                });
+            }
+        }
         let (estimate, safe) = self.path.finish(t_s, estimate);
         self.contacts = estimate.as_ref().map_or(Vec::new(), |e| {
             e.contacts
@@ -710,7 +799,15 @@ impl Pipeline {
         };
         let estimating = Instant::now();
         let estimate = self.estimate_fitted(frame, t_s, &shape);
-        (Some(fit), estimate, (fit_ms, ms(estimating)))
+        let estimate_ms = ms(estimating);
+        let inserted_length_mm = self.inserted_length_mm(frame);
+        if let Some(c) = &mut self.comparison {
+            c.pending = Some(match c.session.refusal() {
+                Some(reason) => Err(reason),
+                None => Ok(c.session.estimate(&shape, t_s, None, inserted_length_mm)),
+            });
+        }
+        (Some(fit), estimate, (fit_ms, estimate_ms))
     }
 
     /// The estimate of an admitted, fitted frame, or why there is none.
@@ -774,6 +871,7 @@ impl Pipeline {
         self.seq += 1;
         let forces = [&self.reference, &self.estimate]
             .into_iter()
+            .chain(self.comparison.as_ref().map(|c| &c.series))
             .filter(|series| !series.samples.is_empty())
             .map(WindowedSeries::to_wire)
             .collect();
@@ -987,6 +1085,81 @@ mod tests {
         let back: Snapshot =
             serde_json::from_str(published.encoded(Topics::all(), false).as_str()).unwrap();
         assert_eq!(back.seq, 3);
+    }
+
+    /// A comparison runs the second method on the same frames through a
+    /// safe output of its own: its series is what a pipeline running that
+    /// method live renders, sample for sample, beside the live method's.
+    #[test]
+    fn a_comparison_series_is_what_the_other_method_renders_live() {
+        let started = Instant::now();
+        let pipeline_with = |method: &str, compare: Option<&str>| {
+            let settings = protocol::EstimatorSettings {
+                method: method.into(),
+                compare: compare.map(str::to_string),
+                ..Pipeline::new(started, catheter(), DeviceRegistry::new(vec![]))
+                    .estimator_settings()
+            };
+            let (tx, mut rx) = watch::channel(settings);
+            rx.mark_changed();
+            let pipeline =
+                Pipeline::new(started, catheter(), DeviceRegistry::new(vec![])).with_settings(rx);
+            (pipeline, tx)
+        };
+        // A catheter bent along an arc (radius 150 mm, 60 mm long) that
+        // bends a little further each frame.
+        let bent = |k: u64| {
+            let t_s = k as f64 / 30.0;
+            let radius_mm = 150.0 - 0.5 * k as f64;
+            let points_mm = (0..60)
+                .map(|i| {
+                    let a = i as f64 / radius_mm;
+                    [radius_mm * (1.0 - a.cos()), 0.0, radius_mm * a.sin()]
+                })
+                .collect();
+            Reading {
+                frame: Arc::new(Frame {
+                    t_s,
+                    points_mm,
+                    inserted_length_mm: Some(60.0),
+                    tip_moment_nmm: None,
+                }),
+                ..reading(started, t_s, 0.0, k + 1)
+            }
+        };
+        let (mut compared, _settings) = pipeline_with("balance", Some("icord"));
+        let (mut icord, _icord_settings) = pipeline_with("icord", None);
+        for k in 0..40 {
+            compared.ingest(&bent(k));
+            icord.ingest(&bent(k));
+        }
+        let now = started + Duration::from_secs(2);
+        let (compared, icord) = (compared.snapshot(now), icord.snapshot(now));
+        let series = |s: &Snapshot, source: ForceSource| {
+            s.forces.iter().find(|f| f.source == source).cloned()
+        };
+        let live = series(&compared, ForceSource::Estimate).expect("the live series");
+        let comparison = series(&compared, ForceSource::Comparison).expect("the comparison");
+        let alone = series(&icord, ForceSource::Estimate).expect("icord live");
+        assert_eq!(
+            (live.id.as_str(), comparison.id.as_str()),
+            ("balance", "compare:icord")
+        );
+        assert!(
+            comparison.samples.len() > 30,
+            "{}",
+            comparison.samples.len()
+        );
+        assert_eq!(comparison.samples.len(), alone.samples.len());
+        for (a, b) in comparison.samples.iter().zip(&alone.samples) {
+            assert_eq!(a.t_s, b.t_s);
+            assert!((a.insertion_force_n - b.insertion_force_n).abs() < 1e-12);
+        }
+        assert!(
+            comparison.samples.last().unwrap().insertion_force_n > 0.01,
+            "a bent catheter carries a load"
+        );
+        assert!(series(&icord, ForceSource::Comparison).is_none());
     }
 
     #[test]
