@@ -742,6 +742,7 @@ async fn an_alarm_is_raised_when_the_force_crosses_the_limit_and_acknowledged() 
     let server = Server::start("console_alarm", &["--rig", "aa", "--force-limit", "0.3"]);
     let browser = Browser::launch("console_alarm").await;
     let page = browser.new_page().await;
+    page.set_size(1920, 1080).await;
     page.navigate(&server.http_url("/")).await;
     let interlock = "[...document.querySelectorAll('#alarms li')].find(li => li.textContent.startsWith('insertion held'))";
     page.wait_for(
@@ -866,13 +867,15 @@ async fn switch_method(server: &Server, page: &e2e::cdp::Page, method: &str) {
     .await;
 }
 
-/// The operator's alarm limit (`#alarm-limit`): set below the sample's
+/// The operator's alarm limit (`#alarm-limit`): set below the rig's
 /// force, the rendered force above it raises an alarm that beeps until it
-/// is acknowledged; the plot draws the limit, and the browser keeps it
-/// across a reload.
+/// is acknowledged, at 1920x1080 and again at 1366x768 (the alarms above
+/// the fold); the plot draws the limit, and the browser keeps it across a
+/// reload.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_operators_alarm_limit_raises_a_force_alarm_that_beeps() {
-    let server = Server::start("console_alarm_limit", &[]);
+    // The rig's force (0.4-0.8 N in its first minute) against the limit.
+    let server = Server::start("console_alarm_limit", &["--rig", "aa"]);
     let browser = Browser::launch("console_alarm_limit").await;
     let page = browser.new_page().await;
     page.set_size(1920, 1080).await;

@@ -204,7 +204,7 @@ pub fn ForcePlot(
                     let y = axes.y(f);
                     view! {
                         <line class="grid" x1=LEFT x2=WIDTH - RIGHT y1=y y2=y/>
-                        <text class="tick" x=LEFT - 6.0 y=y + 4.0 text-anchor="end">{format!("{f:.2}")}</text>
+                        <text class="tick" x=LEFT - 6.0 y=y + 4.0 text-anchor="end">{format!("{:.2}", if f.abs() < 1e-9 { 0.0 } else { f })}</text>
                     }
                 }).collect_view();
                 let grid_t = time_ticks.into_iter().map(|t| {
