@@ -150,6 +150,14 @@ async fn console_goes_live_and_updates_without_errors() {
         .await
         .unwrap();
     assert!(stats.as_str().unwrap().contains(" Hz · seq "), "{stats}");
+    // Capture to screen, live: the server's capture to publication plus
+    // the transit the browser measures, never less than the first.
+    page.wait_for(
+        "(() => { const m = /capture→screen (\\d+) ms \\(publish (\\d+),/.exec(document.querySelector('#link-stats')?.textContent || ''); \
+         return !!m && Number(m[1]) >= Number(m[2]); })()",
+        Duration::from_secs(5),
+    )
+    .await;
 
     let png = page.screenshot_png().await;
     assert!(png.starts_with(b"\x89PNG"), "screenshot is not a PNG");

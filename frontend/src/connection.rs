@@ -45,6 +45,13 @@ pub struct Connection {
     pub snapshot: RwSignal<Option<Snapshot>>,
     /// Snapshots received per second over the last two seconds, Hz.
     pub rate_hz: RwSignal<f64>,
+    /// The newest snapshot's images' capture to the browser's next paint,
+    /// ms: the server's capture to publication plus the transit measured
+    /// here (see [`Connection::transit_ms`]).
+    pub capture_to_screen_ms: RwSignal<Option<f64>>,
+    /// The smallest (browser clock less server clock) seen on this link,
+    /// ms: the two clocks' offset plus the fastest transit.
+    clock_offset_ms: StoredValue<Option<f64>>,
     arrivals_ms: StoredValue<VecDeque<f64>>,
     backoff_ms: StoredValue<i32>,
     /// The force window rebuilt from the stream's increments.
@@ -58,6 +65,8 @@ impl Connection {
             state: RwSignal::new(LinkState::Connecting),
             snapshot: RwSignal::new(None),
             rate_hz: RwSignal::new(0.0),
+            capture_to_screen_ms: RwSignal::new(None),
+            clock_offset_ms: StoredValue::new(None),
             arrivals_ms: StoredValue::new(VecDeque::new()),
             backoff_ms: StoredValue::new(FIRST_BACKOFF_MS),
             forces: StoredValue::new(ForceWindow::default()),
@@ -81,6 +90,8 @@ impl Connection {
             Closure::<dyn FnMut()>::new(move || {
                 this.state.set(LinkState::Live);
                 this.backoff_ms.set_value(FIRST_BACKOFF_MS);
+                // Another server, maybe: its clock starts again.
+                this.clock_offset_ms.set_value(None);
             })
         };
         let on_message = {
@@ -92,8 +103,13 @@ impl Connection {
                 match serde_json::from_str::<Snapshot>(&text) {
                     Ok(mut snapshot) if snapshot.schema == STREAM_SCHEMA_VERSION => {
                         this.note_arrival();
+                        let published_s = snapshot.server_time_s;
+                        let captured = snapshot.timing.map(|t| t.capture_to_publish_ms);
                         this.forces.update_value(|w| w.complete(&mut snapshot));
                         this.snapshot.set(Some(snapshot));
+                        if let Some(captured) = captured {
+                            this.note_screen_latency(published_s, captured);
+                        }
                     }
                     Ok(snapshot) => web_sys::console::warn_1(
                         &format!(
@@ -133,6 +149,36 @@ impl Connection {
         });
         if !matches!(scheduled, Some(Ok(_))) {
             web_sys::console::warn_1(&"cannot schedule a reconnect".into());
+        }
+    }
+
+    /// Publication (server clock `published_s`, s) to now, ms: the
+    /// browser and server clocks are not synchronised, so their offset is
+    /// taken as the smallest difference seen on this link (the fastest
+    /// message's transit counts as none: on a lab network a fraction of a
+    /// millisecond).
+    fn transit_ms(&self, published_s: f64) -> Option<f64> {
+        let difference = now_ms()? - published_s * 1e3;
+        let offset = self
+            .clock_offset_ms
+            .get_value()
+            .map_or(difference, |o| o.min(difference));
+        self.clock_offset_ms.set_value(Some(offset));
+        Some(difference - offset)
+    }
+
+    /// At the browser's next paint (the views drawn), the newest frame's
+    /// capture to screen: `capture_to_publish_ms` plus the transit since.
+    fn note_screen_latency(&self, published_s: f64, capture_to_publish_ms: f64) {
+        let this = self.clone();
+        let at_paint = Closure::once_into_js(move || {
+            if let Some(transit) = this.transit_ms(published_s) {
+                this.capture_to_screen_ms
+                    .set(Some(capture_to_publish_ms + transit));
+            }
+        });
+        if let Some(window) = web_sys::window() {
+            let _ = window.request_animation_frame(at_paint.unchecked_ref());
         }
     }
 

@@ -90,6 +90,7 @@ fn App() -> impl IntoView {
 fn LinkBadge(connection: Connection) -> impl IntoView {
     let state = connection.state;
     let rate = connection.rate_hz;
+    let screen_ms = connection.capture_to_screen_ms;
     let snapshot = connection.snapshot;
     // Not live: a recorded session or a frames file, replayed.
     let replay = move || snapshot.with(|s| s.as_ref().and_then(|s| s.replay.clone()));
@@ -110,11 +111,12 @@ fn LinkBadge(connection: Connection) -> impl IntoView {
         <span class="link-stats" id="link-stats">
             {move || match state.get() {
                 LinkState::Live => format!(
-                    "{:.1} Hz · seq {}{}",
+                    "{:.1} Hz · seq {}{}{}",
                     rate.get(),
                     snapshot.with(|s| s.as_ref().map_or(0, |s| s.seq)),
+                    screen_ms.get().map_or(String::new(), |ms| format!(" · capture→screen {ms:.0} ms")),
                     snapshot.with(|s| s.as_ref().and_then(|s| s.timing).map_or(String::new(), |t| format!(
-                        " · capture→publish {:.0} ms (fit {:.1}, estimate {:.1})",
+                        " (publish {:.0}, fit {:.1}, estimate {:.1})",
                         t.capture_to_publish_ms, t.fit_ms, t.estimate_ms
                     )))
                 ),
