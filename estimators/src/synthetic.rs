@@ -297,3 +297,30 @@ pub fn corrupted_text(text: &str, at: usize, with: char, how: u8) -> String {
     }
     chars.into_iter().collect()
 }
+
+/// `points` (`spacing_mm` apart) with AR(1) noise along the curve:
+/// correlation length `corr_mm`, per-axis stationary RMS [`STEREO_NOISE_MM`].
+/// It looks like shape (a segmentation that wanders along the edge), so no
+/// fit averages it away.
+pub fn correlated_noise(
+    points: &[[f64; 3]],
+    spacing_mm: f64,
+    corr_mm: f64,
+    seed: u64,
+) -> Vec<[f64; 3]> {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    let gauss = Normal::new(0.0, 1.0).unwrap();
+    let rho = (-spacing_mm / corr_mm).exp();
+    let innovation = (1.0 - rho * rho).sqrt();
+    let mut state = [0, 1, 2].map(|k| STEREO_NOISE_MM[k] * gauss.sample(&mut rng));
+    points
+        .iter()
+        .map(|p| {
+            for k in 0..3 {
+                state[k] =
+                    rho * state[k] + innovation * STEREO_NOISE_MM[k] * gauss.sample(&mut rng);
+            }
+            [p[0] + state[0], p[1] + state[1], p[2] + state[2]]
+        })
+        .collect()
+}

@@ -11,8 +11,10 @@
 //!   correlation length and the stereo per-axis RMS): it looks like shape,
 //!   so no fit averages it away; the expectation is an error within twice
 //!   the force its curvature can fake (2 EI sigma / (l^2 L), 0.23 N here)
-//!   beyond the white-noise error: met by `balance` (0.28 N); `icord`
-//!   (3.5 N) and `ifem` (1.3 N) fit the noise's curvature and are reported;
+//!   beyond the white-noise error: met by `balance` (0.13 N, its misfit
+//!   weighed by the residuals' correlation along the curve); `icord`
+//!   (3.2 N) and `ifem` (1.1 N) fit the noise's curvature and are reported;
+//!   on long catheters seen whole it buys no phantom loads (bands below);
 //! - and on points through the simulated rig's images, a long insertion
 //!   (`data/rig-lsa-30s.*`): `balance` within the clinical 0.2 N.
 
@@ -22,12 +24,15 @@ use super::ifem::{self, IfemOptions};
 use super::ForceEstimate;
 use crate::rod::{solve_clamped, PatchLoad, RodLoads, RodProperties};
 use crate::shape::{fit, FitOptions, Shape};
-use crate::synthetic::{loaded_catheter, random_specs, STEREO_NOISE_MM};
+use crate::synthetic::{correlated_noise, loaded_catheter, random_specs, STEREO_NOISE_MM};
 use nalgebra::{Rotation3, Vector3};
-use rand::SeedableRng;
-use rand_distr::{Distribution, Normal};
 
 const EI: f64 = 715.7;
+
+/// Bands of the long correlated-noise frames' error, N (see
+/// `noise_correlated_along_a_long_catheter_buys_no_phantom_loads`).
+const MAE_BAND_N: f64 = 0.08;
+const MAX_BAND_N: f64 = 0.35;
 
 type Method = (&'static str, fn(&Shape, f64) -> ForceEstimate);
 
@@ -127,31 +132,6 @@ fn contact_patches_are_seen_as_their_total_force() {
     }
 }
 
-/// Points with AR(1) noise along the curve (correlation length `corr_mm`,
-/// per-axis stationary RMS `STEREO_NOISE_MM`).
-fn correlated_points(
-    points: &[[f64; 3]],
-    spacing_mm: f64,
-    corr_mm: f64,
-    seed: u64,
-) -> Vec<[f64; 3]> {
-    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
-    let gauss = Normal::new(0.0, 1.0).unwrap();
-    let rho = (-spacing_mm / corr_mm).exp();
-    let innovation = (1.0 - rho * rho).sqrt();
-    let mut state = [0, 1, 2].map(|k| STEREO_NOISE_MM[k] * gauss.sample(&mut rng));
-    points
-        .iter()
-        .map(|p| {
-            for k in 0..3 {
-                state[k] =
-                    rho * state[k] + innovation * STEREO_NOISE_MM[k] * gauss.sample(&mut rng);
-            }
-            [p[0] + state[0], p[1] + state[1], p[2] + state[2]]
-        })
-        .collect()
-}
-
 #[test]
 fn noise_correlated_along_the_curve_stays_within_its_curvature_equivalent_force() {
     let length = 60.0;
@@ -163,7 +143,7 @@ fn noise_correlated_along_the_curve_stays_within_its_curvature_equivalent_force(
         let noisy =
             loaded_catheter(length, EI, spec, Some(STEREO_NOISE_MM), 400, 100 + k as u64).unwrap();
         let truth = clean.base_force_n().norm();
-        let corr = correlated_points(&clean.points_mm, length / 399.0, 5.0, 200 + k as u64);
+        let corr = correlated_noise(&clean.points_mm, length / 399.0, 5.0, 200 + k as u64);
         let white_shape = fit(&noisy.points_mm, &FitOptions::default()).unwrap();
         let corr_shape = fit(&corr, &FitOptions::default()).unwrap();
         for (m, (_, estimate)) in methods().iter().enumerate() {
@@ -257,4 +237,36 @@ fn a_long_insertion_through_the_rig_images_is_read_to_a_fifth_of_a_newton_within
     );
     assert!(mae < 0.2, "MAE {mae} N");
     assert!(within >= 10, "{within} of 12 errors within 2 sigma");
+}
+
+/// Long catheters seen whole (250 and 600 mm, the loads scaled by
+/// (60 mm / L)^2 so they bend them as the 60 mm set's bend theirs) with the
+/// stereo noise correlated over 5 mm along the curve: the noise looks like
+/// shape, and weighed as if white it bought a contact per wiggle (0.13 N
+/// MAE on a 0.008 N mean truth, 16 contacts, up to 0.9 N off; `bench
+/// estimators`'s long rows); weighed by its lag-1 correlation, balance
+/// reads them within the bands below.
+#[test]
+fn noise_correlated_along_a_long_catheter_buys_no_phantom_loads() {
+    let mut errors = Vec::new();
+    for length_mm in [250.0, 600.0] {
+        let scale = (60.0_f64 / length_mm).powi(2);
+        for (k, spec) in random_specs(42, 6, length_mm).into_iter().enumerate() {
+            let spec: Vec<(f64, f64, f64)> = spec
+                .into_iter()
+                .map(|(s, f, p)| (s, f * scale, p))
+                .collect();
+            let seed = 42 + k as u64 + length_mm as u64;
+            let clean = loaded_catheter(length_mm, EI, &spec, None, 400, seed).unwrap();
+            let points = correlated_noise(&clean.points_mm, length_mm / 399.0, 5.0, seed);
+            let shape = fit(&points, &FitOptions::default()).unwrap();
+            let estimate = balance::estimate(&shape, &BalanceOptions::new(EI, 0.0));
+            errors.push((estimate.insertion_force_n - clean.base_force_n().norm()).abs());
+        }
+    }
+    let mae = errors.iter().sum::<f64>() / errors.len() as f64;
+    let max = errors.iter().copied().fold(0.0, f64::max);
+    eprintln!("long catheters, correlated noise: MAE {mae:.4} N, max {max:.4} N ({errors:.4?})");
+    assert!(mae < MAE_BAND_N, "MAE {mae} N");
+    assert!(max < MAX_BAND_N, "max {max} N");
 }

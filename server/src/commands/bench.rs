@@ -14,8 +14,8 @@ use estimators::estimate::session::{PortSource, Session, SessionMethod};
 use estimators::estimate::{steerable, ForceEstimate, PortPrior};
 use estimators::shape::{fit, FitOptions};
 use estimators::synthetic::{
-    loaded_catheter, pushed_catheter, random_specs, steerable_section, LoadSpec, LoadedCatheter,
-    STEREO_NOISE_MM,
+    correlated_noise, loaded_catheter, pushed_catheter, random_specs, steerable_section, LoadSpec,
+    LoadedCatheter, STEREO_NOISE_MM,
 };
 use nalgebra::Vector2;
 use serde::Serialize;
@@ -244,6 +244,7 @@ fn long_frames(
     ei: f64,
     args: &BenchArgs,
     lengths_mm: &[f64],
+    noise: LongNoise,
 ) -> Result<(Vec<LoadedCatheter>, String), String> {
     let per_length = args.cases.div_ceil(LONG_LENGTHS_MM.len()).max(1);
     let mut frames = Vec::new();
@@ -258,10 +259,14 @@ fn long_frames(
                 .map(|(s, f, phi)| (s, f * scale, phi))
                 .collect();
             let seed = args.seed + k as u64 + length_mm as u64;
-            frames.push(
-                loaded_catheter(length_mm, ei, &spec, Some(STEREO_NOISE_MM), 400, seed)
-                    .map_err(|e| format!("long frame {length_mm} mm #{k}: {e}"))?,
-            );
+            let white = matches!(noise, LongNoise::White).then_some(STEREO_NOISE_MM);
+            let mut frame = loaded_catheter(length_mm, ei, &spec, white, 400, seed)
+                .map_err(|e| format!("long frame {length_mm} mm #{k}: {e}"))?;
+            if let LongNoise::Correlated { length_mm: corr_mm } = noise {
+                frame.points_mm =
+                    correlated_noise(&frame.points_mm, length_mm / 399.0, corr_mm, seed);
+            }
+            frames.push(frame);
         }
     }
     let mean_truth =
@@ -274,12 +279,32 @@ fn long_frames(
             lengths_mm.last().copied().unwrap_or_default()
         ),
     };
+    let noise = match noise {
+        LongNoise::White => "stereo noise".to_string(),
+        LongNoise::Correlated { length_mm } => {
+            format!("stereo noise correlated over {length_mm} mm along the curve")
+        }
+    };
     let label = format!(
-        "{} long forward-rod frames, {lengths} seen whole, 1-3 contacts scaled by (60 mm / L)^2 (mean truth {mean_truth:.4} N), stereo noise, port free",
+        "{} long forward-rod frames, {lengths} seen whole, 1-3 contacts scaled by (60 mm / L)^2 (mean truth {mean_truth:.4} N), {noise}, port free",
         frames.len()
     );
     Ok((frames, label))
 }
+
+/// The noise on the long frames' points.
+#[derive(Debug, Clone, Copy)]
+enum LongNoise {
+    /// Independent per point, the stereo calibration's per-axis RMS.
+    White,
+    /// The same RMS, an AR(1) process along the curve with this correlation
+    /// length, mm (a segmentation that wanders along the catheter's edge).
+    Correlated { length_mm: f64 },
+}
+
+/// Correlation length of the long frames' correlated noise, mm: about two
+/// catheter diameters, the scale of a segmentation's wander along an edge.
+const CORRELATION_MM: f64 = 5.0;
 
 /// The forward rod under `spec` on a 60 mm segment, 400 points with
 /// stereo noise seeded by `seed`.
@@ -521,12 +546,19 @@ pub fn run(args: BenchArgs) -> crate::error::Result<()> {
         reports.push(free(forward_rod_cases(method, estimate, ei, &args)?));
         reports.extend(sample_cases(method, estimate, &args)?.map(free));
     }
-    let (long, label) = long_frames(ei, &args, &LONG_LENGTHS_MM)?;
-    for (method, estimate) in [("balance", balance), ("icord", icord), ("ifem", ifem)] {
-        reports.push(rod_cases(method, estimate, &long, label.clone())?);
+    for noise in [
+        LongNoise::White,
+        LongNoise::Correlated {
+            length_mm: CORRELATION_MM,
+        },
+    ] {
+        let (long, label) = long_frames(ei, &args, &LONG_LENGTHS_MM, noise)?;
+        for (method, estimate) in [("balance", balance), ("icord", icord), ("ifem", ifem)] {
+            reports.push(rod_cases(method, estimate, &long, label.clone())?);
+        }
     }
     // The console's length budget: fit plus estimate at 600 mm.
-    let (at_600, label) = long_frames(ei, &args, &[600.0])?;
+    let (at_600, label) = long_frames(ei, &args, &[600.0], LongNoise::White)?;
     reports.push(rod_cases("balance", balance, &at_600, label)?);
     for (method, session_method) in [
         ("balance", SessionMethod::Balance),
@@ -686,7 +718,9 @@ fn validation_markdown(reports: &[MethodReport], args: &BenchArgs) -> String {
          250, 400, 600 and 1000 mm seen whole, scaled by (60 mm / L)^2 so they \
          bend them as much as the 60 mm segment (a 1 m catheter free in space \
          under 0.5 N curls past what the forward rod solves: in a vessel the \
-         walls hold it), 400 points with the stereo noise, the port free; the \
+         walls hold it), 400 points with the stereo noise (white, or \
+         correlated along the curve over 5 mm: an AR(1) process of the same \
+         RMS), the port free; the \
          600 mm row is the console's length budget for fit plus estimate.\n\
          - **sample insertion**: `data/sample-insertion.*`, 90 recorded \
          frames with their truth (see `data/README.md`).\n\
