@@ -352,7 +352,14 @@ fn bench_estimators_reports_accuracy_and_latency_per_method() {
                 .is_some_and(|c| c.contains("250-1000 mm"))
         })
         .collect();
-    assert_eq!(long.len(), 3, "balance, icord, ifem on the long frames");
+    // balance, icord and ifem, with white noise and with noise correlated
+    // along the curve.
+    assert_eq!(long.len(), 6, "{long:?}");
+    let correlated = long
+        .iter()
+        .filter(|r| r["cases"].as_str().unwrap().contains("correlated"))
+        .count();
+    assert_eq!(correlated, 3, "{long:?}");
     assert!(long.iter().all(|r| r["count"] == 4), "{long:?}");
     // The validation doc has one table row per report, with the same MAE.
     let doc = std::fs::read_to_string(&markdown).unwrap();
@@ -388,6 +395,9 @@ fn bench_estimators_reports_accuracy_and_latency_per_method() {
             "icord",
             "ifem",
             "balance",
+            "icord",
+            "ifem",
+            "balance",
             "balance",
             "balance",
             "icord",
@@ -398,9 +408,9 @@ fn bench_estimators_reports_accuracy_and_latency_per_method() {
         ]
     );
     // Each through a session on pushed frames, with friction and without.
-    for (k, report) in reports.iter().enumerate().skip(16).take(6) {
+    for (k, report) in reports.iter().enumerate().skip(19).take(6) {
         let cases = report["cases"].as_str().unwrap();
-        let expected = if k % 2 == 0 {
+        let expected = if k % 2 == 1 {
             "friction modelled"
         } else {
             "frictionless"
