@@ -94,6 +94,10 @@ pub struct BenchArgs {
     /// `bench live`: how long to read the stream, s (after 3 s to settle).
     #[arg(long, default_value_t = 60.0, value_name = "S")]
     pub seconds: f64,
+    /// `bench live`: how many runs, each on a fresh `serve` (the document
+    /// gives each and their spread).
+    #[arg(long, default_value_t = 3, value_name = "N")]
+    pub repeats: usize,
     /// `bench soak`: websocket clients reading at full rate.
     #[arg(long, default_value_t = 20, value_name = "N")]
     pub clients: usize,
@@ -457,6 +461,7 @@ pub fn run(args: BenchArgs) -> crate::error::Result<()> {
         return super::bench_live::run(
             &args.scenario,
             args.seconds,
+            args.repeats,
             args.json,
             args.markdown.as_deref(),
         );

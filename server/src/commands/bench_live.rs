@@ -117,44 +117,78 @@ async fn measure(served: &Served, scenario: &str, seconds: f64) -> Result<LiveRe
     Ok(summarize(scenario, seconds, &pairs, &timings))
 }
 
-fn markdown(r: &LiveReport) -> String {
-    format!(
-        "# Validation: the default console, live\n\n\
-         Written by `cathsense bench live --seconds {seconds:.0} --scenario {scenario} --markdown FILE` \
-         (cathsense {version}): `serve` on the simulated rig, its websocket stream read as the console \
-         reads it after {settle} s to settle, and the force rendered in the hand (the plotted estimate) \
-         set against the rig's reference sensor (its simulated Mini40) frame by frame. \
-         \"> +0.5 N\" counts frames where the hand felt more than 0.5 N above the reference.\n\n\
-         | scenario | seconds | frames | MAE (N) | p95 (N) | max (N) | > +0.5 N | reference mean (N) | reference max (N) |\n\
-         |---|---:|---:|---:|---:|---:|---:|---:|---:|\n\
-         | {scenario} | {seconds:.0} | {frames} | {mae:.3} | {p95:.3} | {max:.3} | {spikes} | {ref_mean:.3} | {ref_max:.3} |\n\n\
-         Where each frame's time went (the snapshot's `timing`), medians, ms: sensing (segmentation and \
-         triangulation) {sensing:.1}, fit {fit:.1}, estimate {estimate:.1}; capture to publication \
-         {c2p:.1} (95th percentile {c2p95:.1}).\n",
-        seconds = r.seconds,
-        scenario = r.scenario,
-        version = env!("CARGO_PKG_VERSION"),
-        settle = SETTLE.as_secs(),
-        frames = r.frames,
-        mae = r.mae_n,
-        p95 = r.p95_n,
-        max = r.max_error_n,
-        spikes = r.above_reference_by_half_newton,
-        ref_mean = r.reference_mean_n,
-        ref_max = r.reference_max_n,
-        sensing = r.sensing_ms_median,
-        fit = r.fit_ms_median,
-        estimate = r.estimate_ms_median,
-        c2p = r.capture_to_publish_ms_median,
-        c2p95 = r.capture_to_publish_ms_p95,
-    )
+/// Mean, smallest and largest of `values`.
+fn spread(values: impl Iterator<Item = f64> + Clone) -> (f64, f64, f64) {
+    let n = values.clone().count().max(1) as f64;
+    let mean = values.clone().sum::<f64>() / n;
+    let low = values.clone().fold(f64::INFINITY, f64::min);
+    let high = values.fold(f64::NEG_INFINITY, f64::max);
+    (mean, low, high)
 }
 
-/// `bench live`: runs, prints (a Markdown table or JSON), writes the table
-/// if asked.
+fn markdown(runs: &[LiveReport]) -> String {
+    let Some(first) = runs.first() else {
+        return String::new();
+    };
+    let mut doc = format!(
+        "# Validation: the default console, live\n\n\
+         Written by `cathsense bench live --seconds {seconds:.0} --scenario {scenario} --repeats {repeats} \
+         --markdown FILE` (cathsense {version}): `serve` on the simulated rig, started afresh for each \
+         run, its websocket stream read as the console reads it after {settle} s to settle, and the \
+         force rendered in the hand (the plotted estimate) set against the rig's reference sensor (its \
+         simulated Mini40) frame by frame. \"> +0.5 N\" counts frames where the hand felt more than \
+         0.5 N above the reference. Runs differ in which camera frames the pipeline keeps up with (the \
+         rig, the server and the reader share the machine's cores); the times are medians over each \
+         run's frames (the snapshot's `timing`), ms: sensing is segmentation and triangulation, \
+         \"capture to publication\" with its 95th percentile.\n\n\
+         | run | seconds | frames | MAE (N) | p95 (N) | max (N) | > +0.5 N | reference mean (N) | \
+         reference max (N) | sensing (ms) | fit (ms) | estimate (ms) | capture to publication (ms) | p95 (ms) |\n\
+         |---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n",
+        seconds = first.seconds,
+        scenario = first.scenario,
+        repeats = runs.len(),
+        version = env!("CARGO_PKG_VERSION"),
+        settle = SETTLE.as_secs(),
+    );
+    for (k, r) in runs.iter().enumerate() {
+        doc += &format!(
+            "| {run} | {seconds:.0} | {frames} | {mae:.3} | {p95:.3} | {max:.3} | {spikes} | {ref_mean:.3} \
+             | {ref_max:.3} | {sensing:.1} | {fit:.1} | {estimate:.1} | {c2p:.1} | {c2p95:.1} |\n",
+            run = k + 1,
+            seconds = r.seconds,
+            frames = r.frames,
+            mae = r.mae_n,
+            p95 = r.p95_n,
+            max = r.max_error_n,
+            spikes = r.above_reference_by_half_newton,
+            ref_mean = r.reference_mean_n,
+            ref_max = r.reference_max_n,
+            sensing = r.sensing_ms_median,
+            fit = r.fit_ms_median,
+            estimate = r.estimate_ms_median,
+            c2p = r.capture_to_publish_ms_median,
+            c2p95 = r.capture_to_publish_ms_p95,
+        );
+    }
+    let (mae, mae_low, mae_high) = spread(runs.iter().map(|r| r.mae_n));
+    let (max, max_low, max_high) = spread(runs.iter().map(|r| r.max_error_n));
+    let (c2p, c2p_low, c2p_high) = spread(runs.iter().map(|r| r.capture_to_publish_ms_median));
+    doc += &format!(
+        "\nOver the {n} runs (mean, smallest and largest): MAE {mae:.3} N ({mae_low:.3}-{mae_high:.3}), \
+         largest error {max:.3} N ({max_low:.3}-{max_high:.3}), median capture to publication \
+         {c2p:.1} ms ({c2p_low:.1}-{c2p_high:.1}).\n",
+        n = runs.len(),
+    );
+    doc
+}
+
+/// `bench live`: runs `repeats` times, each on a fresh `serve`, prints (a
+/// Markdown table or a JSON array, a report per run), writes the table if
+/// asked.
 pub fn run(
     scenario: &str,
     seconds: f64,
+    repeats: usize,
     json: bool,
     out: Option<&Path>,
 ) -> crate::error::Result<()> {
@@ -162,13 +196,19 @@ pub fn run(
     if !(seconds.is_finite() && seconds > 0.0 && seconds <= 3600.0) {
         return Err(format!("--seconds must be in (0, 3600], got {seconds}").into());
     }
-    let dir = scratch_dir("live")?;
-    let measured = (|| {
-        let served = start_serve(scenario, &dir)?;
-        runtime()?.block_on(measure(&served, scenario, seconds))
-    })();
-    let report = finish_scratch(&dir, measured)?;
-    print_report(&report, &markdown(&report), json, out)?;
+    if !(1..=20).contains(&repeats) {
+        return Err(format!("--repeats must be 1 to 20, got {repeats}").into());
+    }
+    let mut runs = Vec::with_capacity(repeats);
+    for _ in 0..repeats {
+        let dir = scratch_dir("live")?;
+        let measured = (|| {
+            let served = start_serve(scenario, &dir)?;
+            runtime()?.block_on(measure(&served, scenario, seconds))
+        })();
+        runs.push(finish_scratch(&dir, measured)?);
+    }
+    print_report(&runs, &markdown(&runs), json, out)?;
     Ok(())
 }
 
@@ -193,5 +233,27 @@ mod tests {
         assert!((r.max_error_n - 0.6).abs() < 1e-12);
         assert_eq!(r.above_reference_by_half_newton, 1);
         assert!((r.reference_max_n - 0.6).abs() < 1e-12);
+    }
+
+    /// A row per run and the spread over them.
+    #[test]
+    fn the_document_has_a_row_per_run_and_their_spread() {
+        let timing = protocol::StageTiming {
+            sensing_ms: 1.0,
+            fit_ms: 1.0,
+            estimate_ms: 2.0,
+            capture_to_publish_ms: 20.0,
+        };
+        let runs = [
+            summarize("aa", 1.0, &[(0.5, 0.4)], &[timing]),
+            summarize("aa", 1.0, &[(0.5, 0.2)], &[timing]),
+        ];
+        let doc = markdown(&runs);
+        assert!(doc.contains("--repeats 2"), "{doc}");
+        let rows = doc
+            .lines()
+            .filter(|l| l.starts_with("| 1 ") || l.starts_with("| 2 "));
+        assert_eq!(rows.count(), 2, "{doc}");
+        assert!(doc.contains("MAE 0.200 N (0.100-0.300)"), "{doc}");
     }
 }
