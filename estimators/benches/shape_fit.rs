@@ -1,6 +1,8 @@
 //! Time per frame of the shape fit: the sample insertion's 200-point frames,
 //! a 400-point, 400 mm tortuous catheter and a 400-point, 600 mm catheter
-//! seen whole (the console's length budget), with stereo noise, for each
+//! seen whole (the console's length budget), with stereo noise, and a frame
+//! of the simulated rig's image points (370 mm inserted: slow image errors
+//! that send the spline's smoothing to cross-validation), for each
 //! centerline model.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
@@ -43,11 +45,23 @@ fn sample_frame() -> (Vec<[f64; 3]>, f64) {
     )
 }
 
+/// The last frame of the rig's 30 s lsa recording (`data/`).
+fn rig_frame() -> (Vec<[f64; 3]>, f64) {
+    let text = include_str!("../../data/rig-lsa-30s.frames.jsonl");
+    let line = text.lines().last().unwrap();
+    let v: serde_json::Value = serde_json::from_str(line).unwrap();
+    (
+        serde_json::from_value(v["points"].clone()).unwrap(),
+        v["inserted_length"].as_f64().unwrap(),
+    )
+}
+
 fn bench_fit(c: &mut Criterion) {
     let mut group = c.benchmark_group("shape_fit");
     let (sample, inserted) = sample_frame();
     let tortuous = tortuous_frame();
     let long = long_frame();
+    let (rig, rig_inserted) = rig_frame();
     for (name, model) in [
         ("auto", CurveModel::Auto),
         ("bezier", CurveModel::Bezier),
@@ -75,6 +89,16 @@ fn bench_fit(c: &mut Criterion) {
         group.bench_with_input(
             BenchmarkId::new("long_600mm_400pts", name),
             &long,
+            |b, points| b.iter(|| fit(black_box(points), &options).unwrap()),
+        );
+        let options = FitOptions {
+            model,
+            inserted_length_mm: Some(rig_inserted),
+            ..FitOptions::default()
+        };
+        group.bench_with_input(
+            BenchmarkId::new(format!("rig_lsa_{}pts", rig.len()), name),
+            &rig,
             |b, points| b.iter(|| fit(black_box(points), &options).unwrap()),
         );
     }

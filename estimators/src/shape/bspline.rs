@@ -445,23 +445,33 @@ fn discrepancy_root(excess: impl Fn(f64) -> f64, lo: f64, hi: f64, tolerance: f6
 }
 
 /// The smoothing weight in [lo, hi] of least GCV score: a log-spaced grid
-/// (GCV can have several minima), then golden-section on log lambda about
-/// the grid's best.
+/// (GCV can have several minima), each point scored once, then
+/// golden-section on log lambda about the grid's best, one new score per
+/// step (each costs a banded factorisation and its inverse band).
 fn gcv_minimum(score: impl Fn(f64) -> f64, lo: f64, hi: f64) -> f64 {
     let (log_lo, log_hi) = (lo.ln(), hi.ln());
     let steps = 48;
     let step = (log_hi - log_lo) / steps as f64;
-    let best = (0..=steps)
-        .map(|i| log_lo + i as f64 * step)
-        .min_by(|a, b| score(a.exp()).total_cmp(&score(b.exp())))
+    let (best, _) = (0..=steps)
+        .map(|i| {
+            let x = log_lo + i as f64 * step;
+            (x, score(x.exp()))
+        })
+        .min_by(|a, b| a.1.total_cmp(&b.1))
         .expect("a grid");
+    let ratio = (5f64.sqrt() - 1.0) / 2.0;
     let (mut a, mut b) = ((best - step).max(log_lo), (best + step).min(log_hi));
+    let (mut x1, mut x2) = (b - ratio * (b - a), a + ratio * (b - a));
+    let (mut f1, mut f2) = (score(x1.exp()), score(x2.exp()));
     for _ in 0..30 {
-        let (x1, x2) = (b - 0.618 * (b - a), a + 0.618 * (b - a));
-        if score(x1.exp()) < score(x2.exp()) {
-            b = x2;
+        if f1 < f2 {
+            (b, x2, f2) = (x2, x1, f1);
+            x1 = b - ratio * (b - a);
+            f1 = score(x1.exp());
         } else {
-            a = x1;
+            (a, x1, f1) = (x1, x2, f2);
+            x2 = a + ratio * (b - a);
+            f2 = score(x2.exp());
         }
     }
     (0.5 * (a + b)).exp()
