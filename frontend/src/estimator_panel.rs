@@ -57,12 +57,14 @@ pub fn EstimatorPanel() -> impl IntoView {
     let settings = RwSignal::new(None::<EstimatorSettings>);
     let error = RwSignal::new(None::<String>);
     exchange(None, settings, error);
+    let put = move |update: EstimatorUpdate| {
+        exchange(serde_json::to_string(&update).ok(), settings, error);
+    };
     let choose = move |event| {
-        let update = EstimatorUpdate {
+        put(EstimatorUpdate {
             method: Some(event_target_value(&event)),
             ..EstimatorUpdate::default()
-        };
-        exchange(serde_json::to_string(&update).ok(), settings, error);
+        })
     };
     let current = move || settings.with(|s| s.as_ref().map(|s| s.method.clone()));
     // The library, read once (a catheter added later shows after a reload).
@@ -77,11 +79,10 @@ pub fn EstimatorPanel() -> impl IntoView {
         }
     });
     let choose_catheter = move |event| {
-        let update = EstimatorUpdate {
+        put(EstimatorUpdate {
             catheter: Some(event_target_value(&event)),
             ..EstimatorUpdate::default()
-        };
-        exchange(serde_json::to_string(&update).ok(), settings, error);
+        })
     };
     let catheter = move || settings.with(|s| s.as_ref().map(|s| s.catheter.id.clone()));
     let compare = move || {
@@ -92,11 +93,10 @@ pub fn EstimatorPanel() -> impl IntoView {
         })
     };
     let choose_compare = move |event| {
-        let update = EstimatorUpdate {
+        put(EstimatorUpdate {
             compare: Some(event_target_value(&event)),
             ..EstimatorUpdate::default()
-        };
-        exchange(serde_json::to_string(&update).ok(), settings, error);
+        })
     };
     view! {
         <Show when=move || settings.with(Option::is_some) fallback=move || view! {

@@ -453,11 +453,12 @@ fn draw_catheter(
         };
         let lightness = 45.0 + 30.0 * nearness;
         ctx.set_stroke_style_str(&format!("hsl(38, 95%, {lightness:.0}%)"));
-        ctx.set_line_width((diameter_mm * projection.px_per_mm(depth)).max(2.0));
-        ctx.begin_path();
-        ctx.move_to(a.0, a.1);
-        ctx.line_to(b.0, b.1);
-        ctx.stroke();
+        stroke_segment(
+            ctx,
+            a,
+            b,
+            (diameter_mm * projection.px_per_mm(depth)).max(2.0),
+        );
     }
     if let Some(Some(port)) = projected.first() {
         ctx.set_fill_style_str("#c9d3dd");
@@ -496,11 +497,12 @@ fn draw_vessels(
             };
             let depth = 0.5 * (pa.2 + pb.2);
             let radius_mm = 0.5 * (a[3] + b[3]);
-            ctx.set_line_width((2.0 * radius_mm * projection.px_per_mm(depth)).max(1.0));
-            ctx.begin_path();
-            ctx.move_to(pa.0, pa.1);
-            ctx.line_to(pb.0, pb.1);
-            ctx.stroke();
+            stroke_segment(
+                ctx,
+                pa,
+                pb,
+                (2.0 * radius_mm * projection.px_per_mm(depth)).max(1.0),
+            );
             any = true;
         }
         drawn += usize::from(any);
@@ -522,12 +524,24 @@ fn draw_halo(
         else {
             continue;
         };
-        ctx.set_line_width((width_mm * projection.px_per_mm(0.5 * (a.2 + b.2))).max(4.0));
-        ctx.begin_path();
-        ctx.move_to(a.0, a.1);
-        ctx.line_to(b.0, b.1);
-        ctx.stroke();
+        let width_px = (width_mm * projection.px_per_mm(0.5 * (a.2 + b.2))).max(4.0);
+        stroke_segment(ctx, a, b, width_px);
     }
+}
+
+/// One projected segment (pixels, depth ignored) stroked `width_px` wide in
+/// the current stroke style.
+fn stroke_segment(
+    ctx: &CanvasRenderingContext2d,
+    a: (f64, f64, f64),
+    b: (f64, f64, f64),
+    width_px: f64,
+) {
+    ctx.set_line_width(width_px);
+    ctx.begin_path();
+    ctx.move_to(a.0, a.1);
+    ctx.line_to(b.0, b.1);
+    ctx.stroke();
 }
 
 /// Each estimated contact's force on the catheter as an arrow ending at

@@ -799,7 +799,7 @@ async fn estimator_put(State(state): State<AppState>, body: axum::body::Bytes) -
         (status = 404, description = "no vessel model is loaded", body = ApiError)))]
 async fn vessels(State(state): State<AppState>) -> Response {
     match &state.vessels {
-        Some(model) => Json(model.as_ref().clone()).into_response(),
+        Some(model) => Json(model.as_ref()).into_response(),
         None => api_error(
             StatusCode::NOT_FOUND,
             "no vessel model is loaded (serve --vessels FILE, or the rig)",

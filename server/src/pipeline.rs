@@ -541,16 +541,21 @@ impl Pipeline {
                 self.estimate.label = estimator.label();
             }
         }
+        let friction_mu = (wanted.friction_mu > 0.0).then_some(wanted.friction_mu);
+        self.session.friction_mu = friction_mu;
         if wanted.catheter != self.catheter {
             tracing::info!(
                 "live catheter now {} (EI {:.1} N*mm^2)",
                 wanted.catheter.id,
                 wanted.catheter.bending_stiffness_nmm2
             );
-            self.session.set_catheter(
-                wanted.catheter.bending_stiffness_nmm2,
-                wanted.catheter.stiffness_rel_uncertainty,
-            );
+            let compared = self.comparison.as_mut().map(|c| &mut c.session);
+            for session in std::iter::once(&mut self.session).chain(compared) {
+                session.set_catheter(
+                    wanted.catheter.bending_stiffness_nmm2,
+                    wanted.catheter.stiffness_rel_uncertainty,
+                );
+            }
             for anatomy in [&mut self.session.anatomy, &mut self.parked_anatomy]
                 .into_iter()
                 .flatten()
@@ -558,12 +563,6 @@ impl Pipeline {
                 anatomy.set_catheter_radius_mm(0.5 * wanted.catheter.outer_diameter_mm);
             }
             self.catheter = wanted.catheter.clone();
-            if let Some(c) = &mut self.comparison {
-                c.session.set_catheter(
-                    wanted.catheter.bending_stiffness_nmm2,
-                    wanted.catheter.stiffness_rel_uncertainty,
-                );
-            }
         }
         let compare = wanted.compare.as_deref().and_then(LiveEstimator::parse);
         if compare != self.comparison.as_ref().map(|c| c.estimator) {
@@ -574,9 +573,8 @@ impl Pipeline {
             self.comparison = compare.map(|e| Comparison::new(e, &self.session));
         }
         if let Some(c) = &mut self.comparison {
-            c.session.friction_mu = (wanted.friction_mu > 0.0).then_some(wanted.friction_mu);
+            c.session.friction_mu = friction_mu;
         }
-        self.session.friction_mu = (wanted.friction_mu > 0.0).then_some(wanted.friction_mu);
         match (wanted.vessels, self.session.anatomy.is_some()) {
             (false, true) => self.parked_anatomy = self.session.anatomy.take(),
             (true, false) => self.session.anatomy = self.parked_anatomy.take(),

@@ -113,7 +113,6 @@ impl StereoShapeSensor {
 
     /// The frame of one stereo pair.
     pub fn frame(&mut self, pair: &StereoPair) -> Result<Frame, SensorError> {
-        let mut paths = Vec::with_capacity(2);
         for (k, (image, camera)) in [(&pair.left, "left"), (&pair.right, "right")]
             .into_iter()
             .enumerate()
@@ -121,9 +120,9 @@ impl StereoShapeSensor {
             let seg = self.trackers[k]
                 .segment(image, &self.references[k], self.ports_px[k], &self.params)
                 .map_err(|error| SensorError::Segment { camera, error })?;
-            paths.push(seg.path_px);
+            self.last_paths_px[k] = seg.path_px;
         }
-        self.last_paths_px = [paths[0].clone(), paths[1].clone()];
+        let paths = &self.last_paths_px;
         let points = match self.model {
             StereoModel::Pinhole => {
                 let cams = (&self.left, &self.right);

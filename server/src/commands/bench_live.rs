@@ -4,6 +4,7 @@
 //! sensor frame by frame: MAE, p95, the largest error, and how often the
 //! hand felt more than 0.5 N above the reference (a spike).
 
+use super::bench_runs::spread;
 use super::bench_soak::{finish_scratch, print_report, runtime, scratch_dir, start_serve, Served};
 use crate::load::rendered_against_reference;
 use futures_util::StreamExt;
@@ -115,15 +116,6 @@ async fn measure(served: &Served, scenario: &str, seconds: f64) -> Result<LiveRe
         return Err("no frame had both a rendered force and a reference sample".into());
     }
     Ok(summarize(scenario, seconds, &pairs, &timings))
-}
-
-/// Mean, smallest and largest of `values`.
-fn spread(values: impl Iterator<Item = f64> + Clone) -> (f64, f64, f64) {
-    let n = values.clone().count().max(1) as f64;
-    let mean = values.clone().sum::<f64>() / n;
-    let low = values.clone().fold(f64::INFINITY, f64::min);
-    let high = values.fold(f64::NEG_INFINITY, f64::max);
-    (mean, low, high)
 }
 
 fn markdown(runs: &[LiveReport]) -> String {

@@ -118,6 +118,15 @@ pub fn bench_run(dir: &Path, method: Method, no_vessels: bool) -> crate::error::
 
 /// The reports as a validation document (Markdown): one row per run and
 /// method, then the spread over the runs of each method.
+/// Mean, smallest and largest of `values` (NaN and infinities for none).
+pub(super) fn spread(values: impl Iterator<Item = f64>) -> (f64, f64, f64) {
+    let (sum, count, low, high) = values.fold(
+        (0.0, 0usize, f64::INFINITY, f64::NEG_INFINITY),
+        |(sum, count, low, high), x| (sum + x, count + 1, low.min(x), high.max(x)),
+    );
+    (sum / count as f64, low, high)
+}
+
 fn runs_markdown(reports: &[RunReport]) -> String {
     use std::fmt::Write;
     let mut md = String::new();
@@ -176,13 +185,7 @@ fn runs_markdown(reports: &[RunReport]) -> String {
     for method in methods {
         let of: Vec<&RunReport> = reports.iter().filter(|r| r.method == method).collect();
         let spread = |value: &dyn Fn(&RunReport) -> f64| {
-            let v: Vec<f64> = of.iter().map(|r| value(r)).collect();
-            let mean = v.iter().sum::<f64>() / v.len() as f64;
-            let (lo, hi) = v
-                .iter()
-                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
-                    (a.min(x), b.max(x))
-                });
+            let (mean, lo, hi) = spread(of.iter().map(|r| value(r)));
             format!("{mean:.3} ({lo:.3}-{hi:.3})")
         };
         let _ = writeln!(
