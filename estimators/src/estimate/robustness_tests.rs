@@ -184,11 +184,13 @@ fn noise_correlated_along_the_curve_stays_within_its_curvature_equivalent_force(
 /// mm inserted, 7 wall contacts, a 0.74 N insertion force that is mostly
 /// friction (the phantom's mu 0.28). Balance as `serve --rig` runs it
 /// (friction 0.28, the pre-curved tip told, the port free) reads them at
-/// 0.16 N MAE; capped at four contacts, and with friction dropped where its
-/// iteration settled slowly, it read 0.59 N; with a contact per 60 mm
-/// instead of 50 mm, 0.21 N. The iliac contact 35 mm from the port is
-/// missed (a load that near a free port moves the misfit by a few
-/// chi-square units): the reported 1-sigma carries the contact model's
+/// 0.198 N MAE; capped at four contacts, and with friction dropped where
+/// its iteration settled slowly, it read 0.59 N; with a contact per 60 mm
+/// instead of 50 mm, 0.21 N. With the balance from s_min instead of 5 mm
+/// past the port this window read 0.16 N, though the full runs read worse
+/// that way (`docs/validation-runs.md`, `docs/validation-diagnoses.md`);
+/// its largest errors are its first two frames. The reported 1-sigma
+/// carries the contact model's
 /// share, and at least 10 of the 12 errors are within twice it (11 are).
 #[test]
 fn a_long_insertion_through_the_rig_images_is_read_to_a_fifth_of_a_newton_within_its_sigma() {

@@ -52,7 +52,7 @@ pub struct EstimateArgs {
     /// first 25 frames, read with the port free, and weighs in as a prior
     /// on every frame after (a port that jumps restarts the pool). A
     /// pre-curved tip (`--tip-curve`) is measured
-    /// against the fit from s_min and gives the pool nothing: read with the
+    /// against the fit 5 mm past the port and gives the pool nothing: read with the
     /// port free. Off by default: the port must not move.
     #[arg(long, conflicts_with = "port")]
     pub pool_port: bool,
@@ -548,8 +548,9 @@ pub fn run(mut args: EstimateArgs) -> crate::error::Result<()> {
     }
     if args.pool_port && args.tip_curve.is_some() && method == "balance" {
         eprintln!(
-            "cathsense: --pool-port: a pre-curved tip is measured against the fit from s_min, \
-             its frames give the pool nothing: they are read with the port free"
+            "cathsense: --pool-port: a pre-curved tip is measured against the fit {} mm past the \
+             port, its frames give the pool nothing: they are read with the port free",
+            estimators::estimate::balance::FIT_END_MM
         );
     }
     let mut estimator = FrameEstimator::new(&args)?;

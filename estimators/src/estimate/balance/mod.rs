@@ -84,6 +84,13 @@ pub const MM_PER_CONTACT: f64 = 50.0;
 /// [`BalanceOptions::for_length`]).
 pub const S_MIN_MM: f64 = 25.0;
 
+/// Where the balance of a pre-curved tip starts, mm from the port, when it
+/// is measured against the fit with the port free: past the fit's first
+/// millimetres, whose curvature is free at the end and hooks there. From
+/// s_min instead, a load just past it (the iliac contact 35 mm from the
+/// port) bends nothing the free pose does not absorb, and is lost.
+pub const FIT_END_MM: f64 = 5.0;
+
 /// The longest smallest distance between two contacts, mm (see
 /// [`BalanceOptions::for_length`]).
 pub const MIN_SEPARATION_MM: f64 = 30.0;
@@ -299,18 +306,19 @@ pub fn estimate_with_port(
     // port).
     let from_port = Reference::fit(shape, ei, &tip_moment, (0.0, s_max), j);
     // A pre-curved tip's onset (its rest moment is estimated with the loads
-    // and carried into the rod). The stations from s_min are as dense, so
+    // and carried into the rod). The stations from FIT_END_MM are as dense, so
     // it spans two of theirs too.
     let rest_from_s = from_port.balance.rest_onset(shape, options.tip_curve);
     let against_points = rest_from_s.is_none();
     // The balance runs from the port when the misfit is the points' (the
     // fit's least certain ends do not enter it) or a prior holds the port;
-    // against the fit with the port free, from s_min (a wild end would
-    // pass for a large load at the port).
+    // against the fit with the port free, from FIT_END_MM (a wild end
+    // would pass for a large load at the port).
     let fit = if against_points || options.port.is_some() {
         from_port
     } else {
-        Reference::fit(shape, ei, &tip_moment, (options.s_min, s_max), j)
+        let start = (FIT_END_MM / shape.length_mm()).min(options.s_min);
+        Reference::fit(shape, ei, &tip_moment, (start, s_max), j)
     };
     let points = if against_points {
         PointOffsets::bin(&fit.balance, shape.point_residuals())
