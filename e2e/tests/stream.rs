@@ -519,6 +519,9 @@ async fn a_foxglove_client_subscribes_and_decodes_the_live_channels() {
     );
 }
 
+/// The simulated rig's camera rate, frames/s.
+const RIG_RATE_HZ: f64 = 30.0;
+
 /// Reads the raw text messages of `socket` for `window`.
 async fn texts_for<S>(socket: &mut S, window: Duration) -> Vec<String>
 where
@@ -567,12 +570,35 @@ async fn a_console_client_receives_at_most_250_kb_per_second() {
         console_texts.len(),
         whole_texts.len()
     );
+    // The parallel tests' servers share the machine's cores, so the rig's
+    // pipeline may keep up with fewer than its 30 frames a second: the
+    // bytes per snapshot (less the camera previews, which are sent every
+    // two seconds whatever the rate) are scaled to the full rate.
+    let n = console_texts.len() as f64;
     assert!(
-        console_texts.len() as f64 >= 25.0 * span.as_secs_f64(),
-        "only {} messages in {span:?}",
-        console_texts.len()
+        n >= 15.0 * span.as_secs_f64(),
+        "only {n} messages in {span:?}"
     );
+    let preview_bytes: usize = console_texts
+        .iter()
+        .map(|t| {
+            let snapshot: Snapshot = serde_json::from_str(t).expect("schema");
+            if snapshot.cameras.is_empty() {
+                0
+            } else {
+                serde_json::to_string(&snapshot.cameras).unwrap().len()
+            }
+        })
+        .sum();
+    let full_rate_kb_s = ((bytes - preview_bytes) as f64 / n * RIG_RATE_HZ
+        + preview_bytes as f64 / span.as_secs_f64())
+        / 1e3;
+    println!("at the rig's full rate: {full_rate_kb_s:.0} kB/s");
     assert!(rate_kb_s <= 250.0, "{rate_kb_s:.0} kB/s");
+    assert!(
+        full_rate_kb_s <= 250.0,
+        "{full_rate_kb_s:.0} kB/s at 30 frames/s"
+    );
 
     let parse = |t: &String| -> Snapshot { serde_json::from_str(t).expect("schema") };
     let mut window = ForceWindow::default();
