@@ -9,6 +9,10 @@ use e2e::Server;
 use server::load::{under_load, Load};
 use std::time::Duration;
 
+/// One load test at a time: each measures what its own server keeps up
+/// with, not what two loaded servers sharing the cores do.
+static ONE_AT_A_TIME: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+
 const CLIENTS: usize = 20;
 const REQUESTS_PER_S: f64 = 50.0;
 const WINDOW: Duration = Duration::from_secs(5);
@@ -68,6 +72,7 @@ fn assert_kept(load: &Load, hz: f64) {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn twenty_clients_and_fifty_requests_a_second_keep_the_stream_at_the_frame_rate() {
+    let _alone = ONE_AT_A_TIME.lock().await;
     let server = Server::start("load", &[]);
     // Let the replay settle (first frames, the estimator's warm start).
     tokio::time::sleep(Duration::from_secs(2)).await;
@@ -77,6 +82,7 @@ async fn twenty_clients_and_fifty_requests_a_second_keep_the_stream_at_the_frame
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_longest_rig_scenario_keeps_its_rate_under_the_same_load() {
+    let _alone = ONE_AT_A_TIME.lock().await;
     // aa (the aortic arch) inserts the most catheter: the longest shapes to
     // fit and estimate, the largest snapshots to send.
     let server = Server::start("load_rig", &["--rig", "aa"]);
