@@ -574,6 +574,7 @@ async fn a_console_client_receives_at_most_250_kb_per_second() {
     // pipeline may keep up with fewer than its 30 frames a second: the
     // bytes per snapshot (less the camera previews, which are sent every
     // two seconds whatever the rate) are scaled to the full rate.
+    let parse = |t: &String| -> Snapshot { serde_json::from_str(t).expect("schema") };
     let n = console_texts.len() as f64;
     assert!(
         n >= 15.0 * span.as_secs_f64(),
@@ -582,7 +583,7 @@ async fn a_console_client_receives_at_most_250_kb_per_second() {
     let preview_bytes: usize = console_texts
         .iter()
         .map(|t| {
-            let snapshot: Snapshot = serde_json::from_str(t).expect("schema");
+            let snapshot = parse(t);
             if snapshot.cameras.is_empty() {
                 0
             } else {
@@ -600,7 +601,6 @@ async fn a_console_client_receives_at_most_250_kb_per_second() {
         "{full_rate_kb_s:.0} kB/s at 30 frames/s"
     );
 
-    let parse = |t: &String| -> Snapshot { serde_json::from_str(t).expect("schema") };
     let mut window = ForceWindow::default();
     let mut rebuilt = std::collections::HashMap::new();
     let mut increments = 0;

@@ -384,6 +384,12 @@ impl LiveEstimate {
     }
 }
 
+/// A declared kinetic friction coefficient as the estimators take it
+/// (0: frictionless contacts).
+fn friction_of(mu: f64) -> Option<f64> {
+    (mu > 0.0).then_some(mu)
+}
+
 impl Pipeline {
     pub fn new(started: Instant, catheter: CatheterInfo, devices: DeviceRegistry) -> Pipeline {
         let session = Session::new(
@@ -475,7 +481,7 @@ impl Pipeline {
     /// Kinetic friction coefficient of the contacts (every live estimator;
     /// 0: frictionless).
     pub fn with_friction(mut self, mu: f64) -> Pipeline {
-        self.session.friction_mu = (mu > 0.0).then_some(mu);
+        self.session.friction_mu = friction_of(mu);
         self
     }
 
@@ -541,7 +547,7 @@ impl Pipeline {
                 self.estimate.label = estimator.label();
             }
         }
-        let friction_mu = (wanted.friction_mu > 0.0).then_some(wanted.friction_mu);
+        let friction_mu = friction_of(wanted.friction_mu);
         self.session.friction_mu = friction_mu;
         if wanted.catheter != self.catheter {
             tracing::info!(

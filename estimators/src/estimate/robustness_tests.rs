@@ -190,8 +190,8 @@ fn noise_correlated_along_the_curve_stays_within_its_curvature_equivalent_force(
 /// past the port this window read 0.16 N, though the full runs read worse
 /// that way (`docs/validation-runs.md`, `docs/validation-diagnoses.md`);
 /// its largest errors are its first two frames. The reported 1-sigma
-/// carries the contact model's
-/// share, and at least 10 of the 12 errors are within twice it (11 are).
+/// carries the contact model's share, and at least 10 of the 12 errors are
+/// within twice it (11 are).
 #[test]
 fn a_long_insertion_through_the_rig_images_is_read_to_a_fifth_of_a_newton_within_its_sigma() {
     use super::session::{Session, SessionMethod};

@@ -116,8 +116,6 @@ pub fn bench_run(dir: &Path, method: Method, no_vessels: bool) -> crate::error::
     })
 }
 
-/// The reports as a validation document (Markdown): one row per run and
-/// method, then the spread over the runs of each method.
 /// Mean, smallest and largest of `values` (NaN and infinities for none).
 pub(super) fn spread(values: impl Iterator<Item = f64>) -> (f64, f64, f64) {
     let (sum, count, low, high) = values.fold(
@@ -127,6 +125,8 @@ pub(super) fn spread(values: impl Iterator<Item = f64>) -> (f64, f64, f64) {
     (sum / count as f64, low, high)
 }
 
+/// The reports as a validation document (Markdown): one row per run and
+/// method, then the spread over the runs of each method.
 fn runs_markdown(reports: &[RunReport]) -> String {
     use std::fmt::Write;
     let mut md = String::new();
@@ -184,7 +184,7 @@ fn runs_markdown(reports: &[RunReport]) -> String {
     }
     for method in methods {
         let of: Vec<&RunReport> = reports.iter().filter(|r| r.method == method).collect();
-        let spread = |value: &dyn Fn(&RunReport) -> f64| {
+        let cell = |value: &dyn Fn(&RunReport) -> f64| {
             let (mean, lo, hi) = spread(of.iter().map(|r| value(r)));
             format!("{mean:.3} ({lo:.3}-{hi:.3})")
         };
@@ -192,12 +192,12 @@ fn runs_markdown(reports: &[RunReport]) -> String {
             md,
             "| {method} | {} | {} | {} | {} | {} | {} | {} |",
             of.len(),
-            spread(&|r| r.frame_estimate.mae_n),
-            spread(&|r| r.frame_estimate.p95_n),
-            spread(&|r| r.frame_estimate.max_n),
-            spread(&|r| r.rendered.mae_n),
-            spread(&|r| r.rendered.p95_n),
-            spread(&|r| r.rendered.max_n),
+            cell(&|r| r.frame_estimate.mae_n),
+            cell(&|r| r.frame_estimate.p95_n),
+            cell(&|r| r.frame_estimate.max_n),
+            cell(&|r| r.rendered.mae_n),
+            cell(&|r| r.rendered.p95_n),
+            cell(&|r| r.rendered.max_n),
         );
     }
     md

@@ -51,9 +51,9 @@ pub struct EstimateArgs {
     /// (where its loaded rod starts, and its tangent) is pooled over the
     /// first 25 frames, read with the port free, and weighs in as a prior
     /// on every frame after (a port that jumps restarts the pool). A
-    /// pre-curved tip (`--tip-curve`) is measured
-    /// against the fit 5 mm past the port and gives the pool nothing: read with the
-    /// port free. Off by default: the port must not move.
+    /// pre-curved tip (`--tip-curve`) is measured against the fit 5 mm past
+    /// the port and gives the pool nothing: read with the port free. Off by
+    /// default: the port must not move.
     #[arg(long, conflicts_with = "port")]
     pub pool_port: bool,
     #[command(flatten)]

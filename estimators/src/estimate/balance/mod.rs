@@ -306,8 +306,8 @@ pub fn estimate_with_port(
     // port).
     let from_port = Reference::fit(shape, ei, &tip_moment, (0.0, s_max), j);
     // A pre-curved tip's onset (its rest moment is estimated with the loads
-    // and carried into the rod). The stations from FIT_END_MM are as dense, so
-    // it spans two of theirs too.
+    // and carried into the rod). The stations from FIT_END_MM are as dense,
+    // so it spans two of theirs too.
     let rest_from_s = from_port.balance.rest_onset(shape, options.tip_curve);
     let against_points = rest_from_s.is_none();
     // The balance runs from the port when the misfit is the points' (the

@@ -98,9 +98,9 @@ pub(super) fn rod_station(
 }
 
 /// The rod a selection describes: the fitted catheter from the balance's
-/// first station (the port, or FIT_END_MM past it with the port free) clamped at the
-/// model's pose there, under its contact forces as dead loads (and the tip
-/// moment).
+/// first station (the port, or `FIT_END_MM` past it with the port free)
+/// clamped at the model's pose there, under its contact forces as dead
+/// loads (and the tip moment).
 pub(super) fn loaded_rod(
     shape: &Shape,
     reference: &Reference,
