@@ -2,6 +2,17 @@
 
 use estimators::estimate::port::PortPose;
 
+/// An image size `WIDTHxHEIGHT` in pixels, 160x120 to 7680x4320.
+pub fn parse_image_size(text: &str) -> Result<(u32, u32), String> {
+    let bad = || format!("expected WIDTHxHEIGHT in pixels (e.g. 1920x1080), got `{text}`");
+    let (w, h) = text.trim().split_once('x').ok_or_else(bad)?;
+    let (w, h): (u32, u32) = (w.parse().map_err(|_| bad())?, h.parse().map_err(|_| bad())?);
+    if !(160..=7680).contains(&w) || !(120..=4320).contains(&h) {
+        return Err(bad());
+    }
+    Ok((w, h))
+}
+
 /// A kinetic friction coefficient in [0, 2).
 pub fn parse_friction(text: &str) -> Result<f64, String> {
     let mu: f64 = text

@@ -43,7 +43,8 @@ fn bench(c: &mut Criterion) {
     });
     let phantom = phantom::thesis();
     let centerline = run.next_frame().unwrap().state.centerline_mm;
-    // 1080p as `simulate` renders; 960x540 as the rig inside `serve`.
+    // 1080p as `simulate` and the rig inside `serve` render; 960x540 as
+    // `serve --rig-cameras` can decimate them.
     for (width, height) in [(1920, 1080), (960, 540)] {
         let cameras = RigCameras::new(&phantom, width, height, 1).unwrap();
         let mut seed = 0;

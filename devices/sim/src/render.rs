@@ -96,31 +96,58 @@ pub fn catheter_image(
     Ok(image)
 }
 
-/// Adds zero-mean Gaussian sensor noise of `sigma` gray levels (saturating).
+/// Adds zero-mean Gaussian sensor noise of `sigma` gray levels (rounded to
+/// whole levels, saturating), independent per pixel. Each pixel draws a
+/// 16-bit uniform index into the standard normal's quantiles (the table's
+/// tails end at 4.3 sigma), so a 1080p frame costs a few milliseconds.
 pub fn add_noise(image: &mut Mat, sigma: f64, seed: u64) -> opencv::Result<()> {
     if sigma <= 0.0 {
         return Ok(());
     }
-    core::set_rng_seed(seed as i32)?;
-    let mut noise = Mat::new_rows_cols_with_default(
-        image.rows(),
-        image.cols(),
-        core::CV_16SC1,
-        Scalar::all(0.0),
-    )?;
-    core::randn(&mut noise, &Scalar::all(0.0), &Scalar::all(sigma))?;
-    let mut widened = Mat::default();
-    image.convert_to(&mut widened, core::CV_16SC1, 1.0, 0.0)?;
-    let mut sum = Mat::default();
-    core::add(
-        &widened,
-        &noise,
-        &mut sum,
-        &core::no_array(),
-        core::CV_16SC1,
-    )?;
-    sum.convert_to(image, CV_8UC1, 1.0, 0.0)?;
+    if image.typ() != CV_8UC1 || !image.is_continuous() {
+        return Err(opencv::Error::new(
+            core::StsUnsupportedFormat,
+            "add_noise: expected a continuous 8-bit gray image",
+        ));
+    }
+    let mut scaled = Box::new([0i16; 1 << 16]);
+    for (level, q) in scaled.iter_mut().zip(standard_normal_quantiles()) {
+        *level = (sigma * q).round().clamp(-255.0, 255.0) as i16;
+    }
+    let mut rng = rand::rngs::SmallRng::seed_from_u64(seed);
+    let noisy = |pixel: &mut u8, index: u64| {
+        let level = i16::from(*pixel) + scaled[usize::from(index as u16)];
+        *pixel = level.clamp(0, 255) as u8;
+    };
+    let mut pixels = image.data_bytes_mut()?.chunks_exact_mut(4);
+    for four in pixels.by_ref() {
+        let bits: u64 = rng.random();
+        for (k, pixel) in four.iter_mut().enumerate() {
+            noisy(pixel, bits >> (16 * k));
+        }
+    }
+    let bits: u64 = rng.random();
+    for (k, pixel) in pixels.into_remainder().iter_mut().enumerate() {
+        noisy(pixel, bits >> (16 * k));
+    }
     Ok(())
+}
+
+/// The standard normal's quantiles at the midpoints of 2^16 equal
+/// probability bins, rescaled to unit variance (what the bins' coarseness
+/// and the cut tails took off).
+fn standard_normal_quantiles() -> &'static [f64] {
+    static TABLE: std::sync::OnceLock<Vec<f64>> = std::sync::OnceLock::new();
+    TABLE.get_or_init(|| {
+        use statrs::distribution::{ContinuousCDF, Normal};
+        let normal = Normal::standard();
+        let n = 1usize << 16;
+        let q: Vec<f64> = (0..n)
+            .map(|k| normal.inverse_cdf((k as f64 + 0.5) / n as f64))
+            .collect();
+        let variance = q.iter().map(|x| x * x).sum::<f64>() / n as f64;
+        q.iter().map(|x| x / variance.sqrt()).collect()
+    })
 }
 
 /// The board seen by `camera`, lying at `origin_mm` (its first inner
@@ -189,4 +216,62 @@ pub fn checkerboard_image(
     )?;
     add_noise(&mut blurred, style.noise_gray, seed)?;
     Ok(blurred)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Noise statistics on a flat gray 1080p frame: its mean, spread,
+    /// tails, the correlation between neighbours and between two seeds.
+    #[test]
+    fn sensor_noise_is_zero_mean_gaussian_of_its_sigma_and_independent() {
+        let flat = |seed: u64| {
+            let mut image =
+                Mat::new_rows_cols_with_default(1080, 1920, CV_8UC1, Scalar::all(128.0)).unwrap();
+            add_noise(&mut image, 3.0, seed).unwrap();
+            image
+                .data_bytes()
+                .unwrap()
+                .iter()
+                .map(|&p| f64::from(p) - 128.0)
+                .collect::<Vec<_>>()
+        };
+        let a = flat(1);
+        let b = flat(2);
+        let n = a.len() as f64;
+        let mean = a.iter().sum::<f64>() / n;
+        let variance = a.iter().map(|x| x * x).sum::<f64>() / n - mean * mean;
+        assert!(mean.abs() < 0.01, "mean {mean}");
+        // Rounding to whole levels adds 1/12 level^2.
+        let expected = 9.0 + 1.0 / 12.0;
+        assert!(
+            (variance / expected - 1.0).abs() < 0.01,
+            "variance {variance}"
+        );
+        let beyond_2_sigma = a.iter().filter(|x| x.abs() > 6.5).count() as f64 / n;
+        assert!((0.025..0.045).contains(&beyond_2_sigma), "{beyond_2_sigma}");
+        let correlation = |x: &[f64], y: &[f64]| {
+            x.iter().zip(y).map(|(p, q)| p * q).sum::<f64>() / (x.len() as f64 * variance)
+        };
+        assert!(correlation(&a[1..], &a[..a.len() - 1]).abs() < 0.005);
+        assert!(correlation(&a[1920..], &a[..a.len() - 1920]).abs() < 0.005);
+        assert!(correlation(&a, &b).abs() < 0.005);
+        assert_eq!(a, flat(1), "a seed repeats its noise");
+    }
+
+    #[test]
+    fn noise_saturates_at_black_and_white() {
+        for level in [0.0, 255.0] {
+            let mut image =
+                Mat::new_rows_cols_with_default(101, 101, CV_8UC1, Scalar::all(level)).unwrap();
+            add_noise(&mut image, 20.0, 3).unwrap();
+            let pixels = image.data_bytes().unwrap();
+            let moved = pixels.iter().filter(|&&p| f64::from(p) != level).count();
+            assert!(
+                (4100..6100).contains(&moved),
+                "{moved} of 10201 moved off {level}"
+            );
+        }
+    }
 }

@@ -83,10 +83,17 @@ pub struct ServeArgs {
     /// Scenario of the simulated rig, the default shape source: lsa, bca or
     /// aa, repeated with a new seed after each arrival; or interactive, where
     /// the console's robot controls (POST /api/v1/robot/target) drive it. Its cameras render
-    /// 960x540 (decimated from simulate's 1080p) and go through the real
-    /// stereo pipeline; its Mini40 is the reference force sensor.
+    /// at --rig-cameras and go through the real stereo pipeline; its Mini40
+    /// is the reference force sensor.
     #[arg(long, value_enum, value_name = "SCENARIO", conflicts_with_all = ["truth", "no_truth"])]
     pub rig: Option<RigMode>,
+
+    /// Image size of the simulated rig's two cameras, pixels: 1080p as
+    /// `simulate` renders; a smaller size frees CPU on a slower machine
+    /// and costs accuracy (the catheter's edges in fewer pixels).
+    #[arg(long, default_value = "1920x1080", value_name = "WxH", value_parser = crate::args::parse_image_size,
+          conflicts_with_all = ["frames", "stereo", "replay"])]
+    pub rig_cameras: (u32, u32),
 
     /// Ground truth replayed as the reference force sensor, one record per
     /// frame ({"t", "insertion_force" N, "base_force" [N;3], "axial_force" N}).
@@ -303,6 +310,8 @@ fn shape_sensor(
         let scenario = args.rig.unwrap_or(DEFAULT_RIG_MODE).as_str();
         let settings = RigSettings {
             force_limit_n: args.force_limit,
+            width_px: args.rig_cameras.0,
+            height_px: args.rig_cameras.1,
             ..RigSettings::new(scenario, catheter.clone())?
         };
         tracing::info!(scenario, "simulated rig");

@@ -57,8 +57,8 @@ pub struct SimulateArgs {
     #[arg(long)]
     pub truth_centerline: bool,
     /// Image size of both cameras, pixels.
-    #[arg(long, default_value = "1920x1080", value_name = "WxH")]
-    pub size: String,
+    #[arg(long, default_value = "1920x1080", value_name = "WxH", value_parser = crate::args::parse_image_size)]
+    pub size: (u32, u32),
     /// Capture skew of the right camera (unsynchronised USB cameras), ms.
     #[arg(long, default_value_t = 0.0, value_name = "MS")]
     pub skew_ms: f64,
@@ -106,7 +106,7 @@ pub fn run(args: SimulateArgs) -> crate::error::Result<()> {
     if args.duration.is_nan() || args.duration <= 0.0 {
         return Err(format!("--duration: {} s must be positive", args.duration).into());
     }
-    let (width, height) = parse_size(&args.size)?;
+    let (width, height) = args.size;
     let friction = match args.friction {
         PhantomFriction::Dry => Friction::DRY,
         PhantomFriction::Wet => Friction::WET,
@@ -373,16 +373,6 @@ fn parse_registration_error(text: &str) -> Result<(f64, f64), String> {
             .ok_or_else(|| format!("{name} `{v}` must be a number >= 0"))
     };
     Ok((number("MM", mm)?, number("DEG", deg)?))
-}
-
-fn parse_size(text: &str) -> Result<(u32, u32), String> {
-    let bad = || format!("--size: expected WIDTHxHEIGHT in pixels (e.g. 1920x1080), got `{text}`");
-    let (w, h) = text.split_once('x').ok_or_else(bad)?;
-    let (w, h): (u32, u32) = (w.parse().map_err(|_| bad())?, h.parse().map_err(|_| bad())?);
-    if !(160..=7680).contains(&w) || !(120..=4320).contains(&h) {
-        return Err(bad());
-    }
-    Ok((w, h))
 }
 
 fn round4(v: f64) -> f64 {

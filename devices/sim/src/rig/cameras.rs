@@ -141,6 +141,20 @@ impl RigCameras {
                       reference: &Mat,
                       samples: &[&[Vector3<f64>]],
                       k: u64| {
+            if let [centerline] = samples {
+                // One exposure: no average to take, the flicker in one pass.
+                let image = render::catheter_image(
+                    camera,
+                    reference,
+                    centerline,
+                    diameter_mm,
+                    &self.style,
+                    seed.wrapping_add(7 * k),
+                )?;
+                let mut flickered = Mat::default();
+                image.convert_to(&mut flickered, opencv::core::CV_8U, 1.0, flicker(k))?;
+                return Ok(flickered);
+            }
             let mut sum = Mat::default();
             for (j, centerline) in samples.iter().enumerate() {
                 let image = render::catheter_image(

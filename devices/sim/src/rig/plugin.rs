@@ -5,9 +5,9 @@
 //! reference force sensor. When the operator has reached the target (and
 //! held two seconds) the run starts again with the next seed.
 //!
-//! Decimated against `cathsense simulate`: the cameras render 960x540 by
-//! default (a 1080p pair would take a large share of the 66 ms of CPU per
-//! frame two cores have for everything; `cargo bench -p sim` measures it).
+//! The cameras render 1080p as `cathsense simulate` does (the sensor noise
+//! is drawn from a quantile table, so a pair costs a few milliseconds;
+//! `cargo bench -p sim` measures it); a smaller size is a setting.
 
 use super::cameras::RigCameras;
 use super::catheter_sim::{CatheterInPhantom, Friction, SimConfig, TipCurve};
@@ -101,8 +101,8 @@ impl RigSettings {
             scenario: scenario.into(),
             seed: Self::DEFAULT_SEED,
             rate_hz: 30.0,
-            width_px: 960,
-            height_px: 540,
+            width_px: 1920,
+            height_px: 1080,
             friction: PHANTOM_FRICTION,
             catheter,
             force_limit_n: 2.5,
