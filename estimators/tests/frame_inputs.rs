@@ -125,6 +125,7 @@ fn run(method: SessionMethod, load_n: f64, seed: u64, spoiled: usize, corruption
                     axial_force_n: force_n,
                     sigma_n: None,
                     model_sigma_n: 0.0,
+                    expected_change_n: 0.0,
                 }
             }
             Err(reason) => {

@@ -653,7 +653,8 @@ impl Pipeline {
                 .pending
                 .take()
                 .unwrap_or_else(|| Err(estimate.as_ref().err().cloned().unwrap_or_default()));
-            let (_, safe) = c.path.finish(t_s, theirs);
+            let turned_n = c.session.take_friction_turn_n();
+            let (_, safe) = c.path.finish(t_s, theirs, turned_n);
             if safe.state != OutputState::NoEstimate {
                 c.series.push(ForceSample {
                     t_s,
@@ -663,7 +664,8 @@ impl Pipeline {
                 });
             }
         }
-        let (estimate, safe) = self.path.finish(t_s, estimate);
+        let turned_n = self.session.take_friction_turn_n();
+        let (estimate, safe) = self.path.finish(t_s, estimate, turned_n);
         self.contacts = estimate.as_ref().map_or(Vec::new(), |e| {
             e.contacts
                 .iter()

@@ -56,11 +56,15 @@ impl FramePath {
     }
 
     /// The frame's estimate (or why there is none) with a non-finite or
-    /// implausible force refused, and the output made safe to render.
+    /// implausible force refused, and the output made safe to render;
+    /// `expected_change_n`: how much the force may have changed since the
+    /// previous frame for a known cause (the friction turning after a
+    /// reversal, [`super::session::Session::take_friction_turn_n`]).
     pub fn finish(
         &mut self,
         t_s: f64,
         estimate: Result<ForceEstimate, String>,
+        expected_change_n: f64,
     ) -> (Result<ForceEstimate, String>, SafeForce) {
         let estimate = estimate.and_then(|e| {
             FrameGuard::check_estimate(&e)
@@ -73,6 +77,7 @@ impl FramePath {
                 axial_force_n: e.axial_force_n,
                 sigma_n: e.uncertainty_n,
                 model_sigma_n: e.model_sigma_n(),
+                expected_change_n,
             },
             Err(reason) => Measurement::Rejected(reason.clone()),
         };
@@ -97,7 +102,7 @@ mod tests {
         let mut path = FramePath::new();
         let reason = path.fit(0.0, &line(2), FitOptions::default()).unwrap_err();
         assert!(reason.contains("2 points: at least 4"), "{reason}");
-        let (estimate, rendered) = path.finish(0.0, Err(reason.clone()));
+        let (estimate, rendered) = path.finish(0.0, Err(reason.clone()), 0.0);
         assert_eq!(estimate, Err(reason.clone()));
         assert_eq!(rendered.state, OutputState::NoEstimate);
         assert_eq!(rendered.reason, Some(reason));
@@ -114,7 +119,7 @@ mod tests {
             residual_nmm: 0.0,
             uncertainty_n: None,
         };
-        let (estimate, rendered) = path.finish(0.1, Ok(wild));
+        let (estimate, rendered) = path.finish(0.1, Ok(wild), 0.0);
         assert!(estimate.unwrap_err().contains("implausible"));
         assert_eq!(rendered.insertion_force_n, 0.0);
     }

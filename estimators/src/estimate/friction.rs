@@ -21,6 +21,16 @@
 //! business). Where the sliding speed is below [`STATIC_SPEED_MM_S`] the
 //! contact is taken as sticking and its friction left out (static friction
 //! is indeterminate from one frame).
+//!
+//! After the insertion reverses, the contacts do not all slide the new way
+//! at once: the catheter's slack along its path (the axial compression a
+//! push stored against the walls) is taken up first, and until then the
+//! friction still acts the old way at the contacts it has not reached.
+//! [`DahlState`] carries this as Dahl's friction model (first order in the
+//! displacement): the developed friction relaxes toward the new direction
+//! over the encoder's travel: after a push, over the slack the push stored
+//! (the kinetic friction over [`SLACK_STIFFNESS_N_PER_MM`]); after a pull,
+//! over [`TAKE_UP_MM`].
 
 use super::moment_balance::Balance;
 use crate::shape::Shape;
@@ -29,6 +39,68 @@ use nalgebra::{DVector, Vector3};
 /// Sliding speed below which a contact is taken as sticking, mm/s.
 pub const STATIC_SPEED_MM_S: f64 = 0.5;
 
+/// The stiffness of a pushed catheter's slack along its path, N/mm: a
+/// pushed catheter stores slack against the walls (compressed, bowed into
+/// them) in proportion to the friction it pushed against, and a
+/// retraction takes it up before the distal contacts slide back. Dahl's
+/// length is the kinetic friction over this; fitted on the simulated rig's
+/// jammed bca run at seed 14 (20 mm after a push against about 2 N).
+pub const SLACK_STIFFNESS_N_PER_MM: f64 = 0.1;
+
+/// The insertion over which the friction turns after a pull, mm: a pulled
+/// catheter is taut along the inside of its curves, so a push loads the
+/// contacts at once.
+pub const TAKE_UP_MM: f64 = 0.5;
+
+/// Dahl's friction state from the encoder's travel: the direction the
+/// contacts' friction has developed in, from -1 (fully retracting) to +1
+/// (fully inserting).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DahlState {
+    developed: Option<f64>,
+}
+
+impl Default for DahlState {
+    fn default() -> Self {
+        DahlState::new()
+    }
+}
+
+impl DahlState {
+    /// Before any travel: the first motion's friction is taken as developed.
+    pub fn new() -> DahlState {
+        DahlState { developed: None }
+    }
+
+    /// After `advance_mm` of travel (positive inserting): the state relaxes
+    /// toward the travel's direction, dz/dx = (sgn(dx) - z) / length (the
+    /// release after a push, the take-up after a pull)
+    /// integrated exactly over the step; returns how much it turned (the
+    /// change of the state, 0 to 2).
+    /// `kinetic_n`: the contacts' kinetic friction, mu sum |f_n| (N), which
+    /// sets the slack a push stored.
+    pub fn advance(&mut self, advance_mm: f64, kinetic_n: f64) -> f64 {
+        if !advance_mm.is_finite() || advance_mm == 0.0 {
+            return 0.0;
+        }
+        let direction = advance_mm.signum();
+        let z = self.developed.unwrap_or(direction);
+        let length_mm = if direction < 0.0 {
+            (kinetic_n / SLACK_STIFFNESS_N_PER_MM).max(TAKE_UP_MM)
+        } else {
+            TAKE_UP_MM
+        };
+        self.developed = Some(direction + (z - direction) * (-advance_mm.abs() / length_mm).exp());
+        (self.developed.unwrap_or(z) - z).abs()
+    }
+
+    /// The developed direction, from -1 (retracting) to +1 (inserting);
+    /// None before any travel.
+    pub fn developed(&self) -> Option<f64> {
+        self.developed
+    }
+}
+
 /// Kinetic friction with the material velocity of the frame.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Friction {
@@ -36,6 +108,9 @@ pub struct Friction {
     pub mu: f64,
     /// Material velocity at s = k / (n - 1) of the current frame, mm/s.
     velocity_mm_s: Vec<Vector3<f64>>,
+    /// The encoder's direction of travel (+1 inserting, -1 retracting)
+    /// and the friction developed along +1 ([`DahlState`]), when known.
+    dahl: Option<(f64, f64)>,
 }
 
 impl Friction {
@@ -91,7 +166,24 @@ impl Friction {
             .zip(&along)
             .map(|((x, t), a)| x.frame.d1 * (insertion_mm_s + a) + t)
             .collect();
-        Some(Friction { mu, velocity_mm_s })
+        Some(Friction {
+            mu,
+            velocity_mm_s,
+            dahl: None,
+        })
+    }
+
+    /// The same with the friction developed as `state` says after the
+    /// encoder's `advance_mm`: where a contact slides the way the encoder
+    /// moves, its friction is the state's share of the kinetic (the old
+    /// way until the slack is taken up); where it slides against it (the
+    /// shape's own change), the kinetic against its sliding.
+    pub fn with_dahl(mut self, state: &DahlState, advance_mm: f64) -> Friction {
+        self.dahl = state
+            .developed()
+            .filter(|_| advance_mm.is_finite() && advance_mm != 0.0)
+            .map(|z| (advance_mm.signum(), z.clamp(-1.0, 1.0)));
+        self
     }
 
     /// Material velocity at s, mm/s (linear between the samples).
@@ -117,7 +209,10 @@ impl Friction {
         if sliding.abs() < STATIC_SPEED_MM_S {
             0.0
         } else {
-            self.mu * sliding.signum()
+            match self.dahl {
+                Some((direction, z)) if sliding.signum() == direction => self.mu * z,
+                _ => self.mu * sliding.signum(),
+            }
         }
     }
 }
@@ -442,5 +537,61 @@ mod tests {
             Vector3::zeros()
         );
         assert!(Friction::from_frames(0.3, &shape, &shape, 0.0, None).is_none());
+    }
+
+    #[test]
+    fn dahl_state_keeps_the_old_direction_until_the_slack_is_taken_up() {
+        let mut state = DahlState::new();
+        let kinetic_n = 1.5;
+        let release_mm = kinetic_n / SLACK_STIFFNESS_N_PER_MM;
+        // The first motion is taken as developed: no turn.
+        assert_eq!(state.advance(1.0, kinetic_n), 0.0);
+        assert_eq!(state.developed(), Some(1.0));
+        // A retraction of one release length: z - (-1) shrinks by e.
+        let turned = state.advance(-release_mm, kinetic_n);
+        let z = state.developed().unwrap();
+        assert!((z - (-1.0 + 2.0 * (-1.0f64).exp())).abs() < 1e-12, "{z}");
+        assert!((turned - (1.0 - z)).abs() < 1e-12);
+        // Exact in the step: two half steps are one step.
+        let (mut a, mut b) = (state, state);
+        a.advance(-3.0, kinetic_n);
+        b.advance(-1.5, kinetic_n);
+        b.advance(-1.5, kinetic_n);
+        assert!((a.developed().unwrap() - b.developed().unwrap()).abs() < 1e-12);
+        // Less friction pushed against, less slack: it turns sooner.
+        let mut light = state;
+        light.advance(-3.0, 0.2 * kinetic_n);
+        assert!(light.developed().unwrap() < a.developed().unwrap());
+        // A push after the pull turns it within a few take-up lengths.
+        let mut pushed = a;
+        pushed.advance(5.0 * TAKE_UP_MM, kinetic_n);
+        assert!(pushed.developed().unwrap() > 0.98);
+        // Nothing moves it but travel.
+        let before = pushed;
+        assert_eq!(pushed.advance(0.0, kinetic_n), 0.0);
+        assert_eq!(pushed.advance(f64::NAN, kinetic_n), 0.0);
+        assert_eq!(pushed, before);
+    }
+
+    #[test]
+    fn a_retracted_catheter_keeps_the_pushs_friction_where_it_slides_with_the_encoder() {
+        // The same shape twice, retracted 1 mm between them: the material
+        // slides back along the whole rod.
+        let c = loaded_catheter(60.0, EI, &[(60.0, 0.2, 0.0)], None, 400, 0).unwrap();
+        let shape = fit(&c.points_mm, &FitOptions::default()).unwrap();
+        let d1 = shape.sample(0.5).frame.d1;
+        let model = Friction::from_frames(0.3, &shape, &shape, 0.05, Some(-1.0)).unwrap();
+        // Without a state: the kinetic friction against the sliding.
+        assert!((model.signed_mu(0.5, &d1) + 0.3).abs() < 1e-12);
+        let mut state = DahlState::new();
+        state.advance(50.0, 1.5);
+        state.advance(-1.0, 1.5);
+        let z = state.developed().unwrap();
+        let turned = model.clone().with_dahl(&state, -1.0);
+        // Just after the push, still most of its friction the old way.
+        assert!(z > 0.8, "{z}");
+        assert!((turned.signed_mu(0.5, &d1) - 0.3 * z).abs() < 1e-12);
+        // Without the encoder's travel the state says nothing.
+        assert!((model.with_dahl(&state, 0.0).signed_mu(0.5, &d1) + 0.3).abs() < 1e-12);
     }
 }

@@ -87,6 +87,10 @@ pub enum Measurement {
         axial_force_n: f64,
         sigma_n: Option<f64>,
         model_sigma_n: f64,
+        /// How much the force may have changed since the previous frame
+        /// for a cause the frames know (1-sigma, N): added to the track's
+        /// variance, so a known change is followed at once, not gated.
+        expected_change_n: f64,
     },
     /// No estimate, and why.
     Rejected(String),
@@ -159,7 +163,13 @@ impl SafeOutput {
                 axial_force_n,
                 sigma_n,
                 model_sigma_n,
+                expected_change_n,
             } => {
+                if let Some(track) = &mut self.track {
+                    if expected_change_n.is_finite() {
+                        track.p_n2 += expected_change_n.powi(2);
+                    }
+                }
                 let z = [insertion_force_n, axial_force_n];
                 let model_n2 = if model_sigma_n.is_finite() {
                     model_sigma_n.max(0.0).powi(2)
@@ -304,6 +314,7 @@ mod tests {
             axial_force_n: force_n,
             sigma_n: Some(0.02),
             model_sigma_n: 0.0,
+            expected_change_n: 0.0,
         }
     }
 
@@ -325,6 +336,7 @@ mod tests {
                         axial_force_n: 0.5,
                         sigma_n: Some(0.2),
                         model_sigma_n,
+                        expected_change_n: 0.0,
                     },
                 );
                 if k >= 2 {
@@ -362,6 +374,38 @@ mod tests {
             }
         }
         assert_eq!(held, 1);
+    }
+
+    /// A drop the frames' motion explains (the friction turning after a
+    /// reversal) is followed from its first frame; the same drop
+    /// unexplained is gated until frames confirm it.
+    #[test]
+    fn a_change_the_motion_explains_is_followed_at_once() {
+        let run = |expected_change_n: f64| {
+            let mut out = SafeOutput::default();
+            let mut y = None;
+            for k in 0..40 {
+                let force_n = if k < 30 { 1.2 } else { 0.2 };
+                let m = Measurement::Estimate {
+                    insertion_force_n: force_n,
+                    axial_force_n: force_n,
+                    sigma_n: Some(0.02),
+                    model_sigma_n: 0.0,
+                    expected_change_n: if k == 30 { expected_change_n } else { 0.0 },
+                };
+                let frame = out.update(k as f64 * DT, m);
+                if k == 30 {
+                    y = Some(frame);
+                }
+            }
+            y.unwrap()
+        };
+        let explained = run(1.0);
+        assert_eq!(explained.state, OutputState::Tracking);
+        assert!(explained.insertion_force_n < 0.3, "{explained:?}");
+        let unexplained = run(0.0);
+        assert_eq!(unexplained.state, OutputState::Held);
+        assert_eq!(unexplained.insertion_force_n, 1.2);
     }
 
     /// Stick-slip: a real step is taken after `confirm_frames` frames.
@@ -443,6 +487,7 @@ mod tests {
                         axial_force_n: z,
                         sigma_n: Some(0.05),
                         model_sigma_n: 0.0,
+                        expected_change_n: 0.0,
                     },
                 );
                 if k >= 300 && y.state == OutputState::Tracking {
@@ -503,7 +548,7 @@ mod tests {
                 let measurement = match frame {
                     Some((force, sigma_n, model_sigma_n)) => {
                         largest = largest.max(force);
-                        Measurement::Estimate { insertion_force_n: force, axial_force_n: force, sigma_n, model_sigma_n }
+                        Measurement::Estimate { insertion_force_n: force, axial_force_n: force, sigma_n, model_sigma_n, expected_change_n: 0.0 }
                     }
                     None => Measurement::Rejected("refused".into()),
                 };

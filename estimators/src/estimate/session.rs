@@ -6,7 +6,7 @@
 
 use super::anatomy::Anatomy;
 use super::balance::{self, BalanceOptions};
-use super::friction::Friction;
+use super::friction::{DahlState, Friction};
 use super::icord::{self, IcordOptions};
 use super::ifem::{self, IfemOptions};
 use super::moment_balance::PortPrior;
@@ -67,6 +67,13 @@ pub struct Session {
     port: PortPool,
     /// The previous frame: its time (s), shape and inserted length (mm).
     previous: Option<(f64, Shape, Option<f64>)>,
+    /// The friction's direction developed over the encoder's travel.
+    dahl: DahlState,
+    /// How much the newest frame's friction turned (the Dahl state's change
+    /// times the kinetic friction of its contacts), N.
+    friction_turn_n: f64,
+    /// The newest valid estimate's kinetic friction, mu sum |f_n|, N.
+    kinetic_n: f64,
 }
 
 impl Session {
@@ -87,6 +94,9 @@ impl Session {
             previous_contacts_mm: Vec::new(),
             port: PortPool::new(),
             previous: None,
+            dahl: DahlState::new(),
+            friction_turn_n: 0.0,
+            kinetic_n: 0.0,
         }
     }
 
@@ -106,6 +116,8 @@ impl Session {
         }
         self.previous = None;
         self.previous_contacts_mm.clear();
+        self.dahl = DahlState::new();
+        self.kinetic_n = 0.0;
     }
 
     /// Estimates the frame at `t_s` (s) and adds it to the history.
@@ -132,12 +144,20 @@ impl Session {
         tip_moment_nmm: Option<Vector3<f64>>,
         inserted_length_mm: Option<f64>,
     ) -> ForceEstimate {
+        let mut turned = 0.0;
         let friction = match (self.friction_mu, &self.previous) {
             (Some(mu), Some((t, previous, inserted_before))) if mu > 0.0 => {
                 let advance_mm = inserted_length_mm
                     .zip(*inserted_before)
                     .map(|(now, before)| now - before);
-                Friction::from_frames(mu, previous, shape, t_s - t, advance_mm)
+                let friction = Friction::from_frames(mu, previous, shape, t_s - t, advance_mm);
+                match advance_mm {
+                    Some(a) => {
+                        turned = self.dahl.advance(a, self.kinetic_n);
+                        friction.map(|f| f.with_dahl(&self.dahl, a))
+                    }
+                    None => friction,
+                }
             }
             _ => None,
         };
@@ -183,7 +203,22 @@ impl Session {
         if self.friction_mu.is_some_and(|mu| mu > 0.0) {
             self.previous = Some((t_s, shape.clone(), inserted_length_mm));
         }
+        let contact_n: f64 = estimate.contacts.iter().map(|c| c.force_n.norm()).sum();
+        let kinetic_n = self.friction_mu.unwrap_or(0.0) * contact_n;
+        self.friction_turn_n = turned * kinetic_n;
+        if kinetic_n.is_finite() {
+            self.kinetic_n = kinetic_n;
+        }
         estimate
+    }
+
+    /// How much the newest frame's friction turned after a reversal of the
+    /// insertion, N: the change of the developed share ([`DahlState`])
+    /// times the kinetic friction of the estimate's contacts. The force may
+    /// change this much between the frames without a bad frame's being
+    /// the cause. Taken once: a frame not estimated adds nothing.
+    pub fn take_friction_turn_n(&mut self) -> f64 {
+        std::mem::take(&mut self.friction_turn_n)
     }
 
     /// Balance with the port pooled: while the pool learns, a free

@@ -486,7 +486,8 @@ impl FrameEstimator {
         let fitted = self.path.fit(frame.t_s, &frame.points_mm, fit_options);
         let reversed = fitted.as_ref().is_ok_and(|f| f.reversed);
         let estimate = fitted.and_then(|f| self.estimate(frame, &f.shape));
-        let (estimate, rendered) = self.path.finish(frame.t_s, estimate);
+        let turned_n = self.session.take_friction_turn_n();
+        let (estimate, rendered) = self.path.finish(frame.t_s, estimate, turned_n);
         let elapsed_ms = started.elapsed().as_secs_f64() * 1e3;
         match estimate {
             Ok(estimate) => {
