@@ -7,7 +7,7 @@ use opencv::core::{Mat, Point, Scalar, Size, Vector};
 use opencv::prelude::*;
 use opencv::{imgcodecs, imgproc};
 
-/// Width of a preview, px: a quarter of the rig's 1280 px images is enough
+/// Width of a preview, px: a sixth of the rig's 1920 px images is enough
 /// to see the segmentation follow the catheter, at a few kB per image.
 pub const PREVIEW_WIDTH_PX: i32 = 320;
 
