@@ -383,4 +383,53 @@ mod tests {
             );
         }
     }
+
+    /// Pulled back after a push, the session's friction keeps the push's
+    /// direction until the slack is taken up (Dahl's state on the
+    /// encoder), then turns; the safe output is told how much it turned.
+    #[test]
+    fn a_pull_after_a_push_turns_the_friction_over_the_slack() {
+        let case = crate::synthetic::pushed_catheter(
+            60.0,
+            EI,
+            &[(60.0, 0.3, 0.0)],
+            0.3,
+            1.0,
+            Some(STEREO_NOISE_MM),
+            400,
+            3,
+        )
+        .unwrap();
+        let before = fit(&case.previous_points_mm, &FitOptions::default()).unwrap();
+        let now = fit(&case.current_points_mm, &FitOptions::default()).unwrap();
+        let mut session = Session::new(SessionMethod::Balance, EI, 0.034);
+        session.friction_mu = Some(0.3);
+        session.estimate(&before, 0.0, None, Some(59.0));
+        let pushed = session.estimate(&now, 0.05, None, Some(60.0));
+        assert!(pushed.friction_n.x < -0.05, "{:?}", pushed.friction_n);
+        assert_eq!(session.take_friction_turn_n(), 0.0, "no reversal yet");
+        // 0.1 mm back: the push's friction still holds, a little less of it.
+        let pulled = session.estimate(&now, 0.1, None, Some(59.9));
+        assert!(
+            pulled.friction_n.x < 0.0 && pulled.friction_n.x > pushed.friction_n.x,
+            "{:?} after {:?}",
+            pulled.friction_n,
+            pushed.friction_n
+        );
+        let turned = session.take_friction_turn_n();
+        assert!(turned > 0.0 && turned < 0.1, "{turned} N");
+        assert_eq!(session.take_friction_turn_n(), 0.0, "taken once");
+        // Pulled on well past the slack (the kinetic friction, about
+        // 0.1 N, over 0.1 N/mm): turned the retraction's way.
+        let mut last = pulled;
+        for k in 1..=20 {
+            last = session.estimate(
+                &now,
+                0.1 + 0.05 * k as f64,
+                None,
+                Some(59.9 - 0.5 * k as f64),
+            );
+        }
+        assert!(last.friction_n.x > 0.05, "{:?}", last.friction_n);
+    }
 }
