@@ -72,13 +72,12 @@ impl DahlState {
         DahlState { developed: None }
     }
 
-    /// After `advance_mm` of travel (positive inserting): the state relaxes
-    /// toward the travel's direction, dz/dx = (sgn(dx) - z) / length (the
-    /// release after a push, the take-up after a pull)
-    /// integrated exactly over the step; returns how much it turned (the
-    /// change of the state, 0 to 2).
-    /// `kinetic_n`: the contacts' kinetic friction, mu sum |f_n| (N), which
-    /// sets the slack a push stored.
+    /// After `advance_mm` of travel (positive inserting) against the
+    /// contacts' kinetic friction `kinetic_n` (mu sum |f_n|, N, which sets
+    /// the slack a push stored): the state relaxes toward the travel's
+    /// direction, dz/dx = (sgn(dx) - z) / length (the release after a push,
+    /// the take-up after a pull), integrated exactly over the step. Returns
+    /// how much it turned (the change of the state, 0 to 2).
     pub fn advance(&mut self, advance_mm: f64, kinetic_n: f64) -> f64 {
         if !advance_mm.is_finite() || advance_mm == 0.0 {
             return 0.0;
