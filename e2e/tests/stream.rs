@@ -575,15 +575,15 @@ async fn a_console_client_receives_at_most_250_kb_per_second() {
     // bytes per snapshot (less the camera previews, which are sent every
     // two seconds whatever the rate) are scaled to the full rate.
     let parse = |t: &String| -> Snapshot { serde_json::from_str(t).expect("schema") };
+    let console_snapshots: Vec<Snapshot> = console_texts.iter().map(parse).collect();
     let n = console_texts.len() as f64;
     assert!(
         n >= 15.0 * span.as_secs_f64(),
         "only {n} messages in {span:?}"
     );
-    let preview_bytes: usize = console_texts
+    let preview_bytes: usize = console_snapshots
         .iter()
-        .map(|t| {
-            let snapshot = parse(t);
+        .map(|snapshot| {
             if snapshot.cameras.is_empty() {
                 0
             } else {
@@ -604,8 +604,8 @@ async fn a_console_client_receives_at_most_250_kb_per_second() {
     let mut window = ForceWindow::default();
     let mut rebuilt = std::collections::HashMap::new();
     let mut increments = 0;
-    for text in console_warmup.iter().chain(&console_texts) {
-        let mut snapshot = parse(text);
+    let warmup = console_warmup.iter().map(parse);
+    for mut snapshot in warmup.chain(console_snapshots.iter().cloned()) {
         increments += usize::from(snapshot.forces_increment);
         window.complete(&mut snapshot);
         rebuilt.insert(snapshot.seq, snapshot.forces);
@@ -615,15 +615,13 @@ async fn a_console_client_receives_at_most_250_kb_per_second() {
         "{increments} increments"
     );
     assert!(
-        console_texts.iter().all(|t| parse(t).shape.is_some()),
+        console_snapshots.iter().all(|s| s.shape.is_some()),
         "the shape topic"
     );
     // The cameras topic: both cameras' previews every two seconds (the
     // debug build's rig may run slower than real time), in the bytes above.
-    let previews: Vec<protocol::CameraPreview> = console_texts
-        .iter()
-        .flat_map(|t| parse(t).cameras)
-        .collect();
+    let previews: Vec<&protocol::CameraPreview> =
+        console_snapshots.iter().flat_map(|s| &s.cameras).collect();
     assert!(
         previews.len() >= 4,
         "{} camera previews in {span:?}",

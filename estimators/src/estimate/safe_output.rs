@@ -309,12 +309,17 @@ mod tests {
     const DT: f64 = 1.0 / 30.0;
 
     fn estimate(force_n: f64) -> Measurement {
+        explained(force_n, 0.0)
+    }
+
+    /// A frame's estimate with a change its motion explains.
+    fn explained(force_n: f64, expected_change_n: f64) -> Measurement {
         Measurement::Estimate {
             insertion_force_n: force_n,
             axial_force_n: force_n,
             sigma_n: Some(0.02),
             model_sigma_n: 0.0,
-            expected_change_n: 0.0,
+            expected_change_n,
         }
     }
 
@@ -386,13 +391,7 @@ mod tests {
             let mut y = None;
             for k in 0..40 {
                 let force_n = if k < 30 { 1.2 } else { 0.2 };
-                let m = Measurement::Estimate {
-                    insertion_force_n: force_n,
-                    axial_force_n: force_n,
-                    sigma_n: Some(0.02),
-                    model_sigma_n: 0.0,
-                    expected_change_n: if k == 30 { expected_change_n } else { 0.0 },
-                };
+                let m = explained(force_n, if k == 30 { expected_change_n } else { 0.0 });
                 let frame = out.update(k as f64 * DT, m);
                 if k == 30 {
                     y = Some(frame);

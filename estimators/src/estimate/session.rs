@@ -321,8 +321,9 @@ mod tests {
         }
     }
 
-    #[test]
-    fn a_session_gives_each_method_its_friction_from_the_frame_before() {
+    /// A catheter pushed 1 mm against kinetic friction mu 0.3 at one
+    /// contact: the fitted frames before and after.
+    fn pushed_pair() -> (Shape, Shape) {
         let case = crate::synthetic::pushed_catheter(
             60.0,
             EI,
@@ -334,8 +335,15 @@ mod tests {
             3,
         )
         .unwrap();
-        let before = fit(&case.previous_points_mm, &FitOptions::default()).unwrap();
-        let now = fit(&case.current_points_mm, &FitOptions::default()).unwrap();
+        (
+            fit(&case.previous_points_mm, &FitOptions::default()).unwrap(),
+            fit(&case.current_points_mm, &FitOptions::default()).unwrap(),
+        )
+    }
+
+    #[test]
+    fn a_session_gives_each_method_its_friction_from_the_frame_before() {
+        let (before, now) = pushed_pair();
         let model = Friction::from_frames(0.3, &before, &now, 0.05, Some(1.0)).unwrap();
         for method in [
             SessionMethod::Balance,
@@ -389,19 +397,7 @@ mod tests {
     /// encoder), then turns; the safe output is told how much it turned.
     #[test]
     fn a_pull_after_a_push_turns_the_friction_over_the_slack() {
-        let case = crate::synthetic::pushed_catheter(
-            60.0,
-            EI,
-            &[(60.0, 0.3, 0.0)],
-            0.3,
-            1.0,
-            Some(STEREO_NOISE_MM),
-            400,
-            3,
-        )
-        .unwrap();
-        let before = fit(&case.previous_points_mm, &FitOptions::default()).unwrap();
-        let now = fit(&case.current_points_mm, &FitOptions::default()).unwrap();
+        let (before, now) = pushed_pair();
         let mut session = Session::new(SessionMethod::Balance, EI, 0.034);
         session.friction_mu = Some(0.3);
         session.estimate(&before, 0.0, None, Some(59.0));

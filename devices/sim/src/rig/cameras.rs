@@ -141,30 +141,30 @@ impl RigCameras {
                       reference: &Mat,
                       samples: &[&[Vector3<f64>]],
                       k: u64| {
-            if let [centerline] = samples {
-                // One exposure: no average to take, the flicker in one pass.
-                let image = render::catheter_image(
-                    camera,
-                    reference,
-                    centerline,
-                    diameter_mm,
-                    &self.style,
-                    seed.wrapping_add(7 * k),
-                )?;
-                let mut flickered = Mat::default();
-                image.convert_to(&mut flickered, opencv::core::CV_8U, 1.0, flicker(k))?;
-                return Ok(flickered);
-            }
-            let mut sum = Mat::default();
-            for (j, centerline) in samples.iter().enumerate() {
-                let image = render::catheter_image(
+            let draw = |j: usize, centerline: &[Vector3<f64>]| {
+                render::catheter_image(
                     camera,
                     reference,
                     centerline,
                     diameter_mm,
                     &self.style,
                     seed.wrapping_add(7 * k + 101 * j as u64),
+                )
+            };
+            if let [centerline] = samples {
+                // One exposure: no average to take, the flicker in one pass.
+                let mut flickered = Mat::default();
+                draw(0, centerline)?.convert_to(
+                    &mut flickered,
+                    opencv::core::CV_8U,
+                    1.0,
+                    flicker(k),
                 )?;
+                return Ok(flickered);
+            }
+            let mut sum = Mat::default();
+            for (j, centerline) in samples.iter().enumerate() {
+                let image = draw(j, centerline)?;
                 let mut as_float = Mat::default();
                 image.convert_to(&mut as_float, opencv::core::CV_32F, 1.0, 0.0)?;
                 if j == 0 {
