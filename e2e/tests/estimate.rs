@@ -353,13 +353,13 @@ fn bench_estimators_reports_accuracy_and_latency_per_method() {
         })
         .collect();
     // balance, icord and ifem, with white noise and with noise correlated
-    // along the curve.
-    assert_eq!(long.len(), 6, "{long:?}");
+    // along the curve (and balance with its moments as cell means).
+    assert_eq!(long.len(), 7, "{long:?}");
     let correlated = long
         .iter()
         .filter(|r| r["cases"].as_str().unwrap().contains("correlated"))
         .count();
-    assert_eq!(correlated, 3, "{long:?}");
+    assert_eq!(correlated, 4, "{long:?}");
     assert!(long.iter().all(|r| r["count"] == 4), "{long:?}");
     // The validation doc has one table row per report, with the same MAE.
     let doc = std::fs::read_to_string(&markdown).unwrap();
@@ -400,6 +400,7 @@ fn bench_estimators_reports_accuracy_and_latency_per_method() {
             "balance",
             "balance",
             "balance",
+            "balance",
             "icord",
             "icord",
             "ifem",
@@ -408,9 +409,9 @@ fn bench_estimators_reports_accuracy_and_latency_per_method() {
         ]
     );
     // Each through a session on pushed frames, with friction and without.
-    for (k, report) in reports.iter().enumerate().skip(19).take(6) {
+    for (k, report) in reports.iter().enumerate().skip(20).take(6) {
         let cases = report["cases"].as_str().unwrap();
-        let expected = if k % 2 == 1 {
+        let expected = if k % 2 == 0 {
             "friction modelled"
         } else {
             "frictionless"

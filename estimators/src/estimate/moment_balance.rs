@@ -46,6 +46,50 @@ pub(crate) struct Balance {
     /// Measured moment minus the known tip moment, as 2 J components
     /// (along d2, d3 of each station), N*mm.
     pub rhs: DVector<f64>,
+    /// Each station's cell, when its moments (measured and modelled) are
+    /// the means over it ([`Balance::into_cell_means`]); None: the
+    /// values at the stations.
+    pub cells: Option<Vec<Cell>>,
+}
+
+/// The stretch of centerline a station's moment is the mean over, its
+/// positions at its ends and midway (a quadratic in s between them).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Cell {
+    pub from_s: f64,
+    pub to_s: f64,
+    pub positions: [Vector3<f64>; 3],
+}
+
+impl Cell {
+    /// The integral of the centerline's position over the cell's first
+    /// share `t` (in units of the cell's length), by the quadratic through
+    /// its three positions: Simpson's rule's mean at t = 1.
+    fn position_integral(&self, t: f64) -> Vector3<f64> {
+        let (t2, t3) = (t * t, t * t * t);
+        let weights = [
+            2.0 * (t3 / 3.0 - 0.75 * t2 + 0.5 * t),
+            -4.0 * (t3 / 3.0 - 0.5 * t2),
+            2.0 * (t3 / 3.0 - 0.25 * t2),
+        ];
+        self.positions.iter().zip(weights).map(|(p, w)| p * w).sum()
+    }
+}
+
+/// The mean bending vector over a cell whose tangent turns from `a` to
+/// `b` over `cell_mm`, 1/mm: the rotation between them over the length.
+fn mean_bending_per_mm(a: &Vector3<f64>, b: &Vector3<f64>, cell_mm: f64) -> Vector3<f64> {
+    if cell_mm <= 0.0 {
+        return Vector3::zeros();
+    }
+    let axis = a.cross(b);
+    let sine = axis.norm();
+    let rotation = if sine > 1e-12 {
+        axis * (sine.atan2(a.dot(b)) / sine)
+    } else {
+        axis
+    };
+    rotation / cell_mm
 }
 
 impl Balance {
@@ -98,7 +142,74 @@ impl Balance {
                 d3,
             });
         }
-        Balance { stations, rhs }
+        Balance {
+            stations,
+            rhs,
+            cells: None,
+        }
+    }
+
+    /// These stations with each one's moment the mean over its cell
+    /// (halfway to its neighbours): EI times the rotation of the
+    /// fitted tangent across the cell over its length. Point values alias
+    /// what the fit's curvature does between stations (a fit that follows
+    /// noise correlated along the curve wiggles on a shorter scale) into
+    /// moments the misfit integrates as if they held over the whole cell;
+    /// the cells' rotations add up to the fit's own. A load's moments are
+    /// then the cells' means too ([`Balance::arm`]).
+    pub fn into_cell_means(
+        mut self,
+        shape: &Shape,
+        ei_nmm2: f64,
+        tip_moment_nmm: &Vector3<f64>,
+    ) -> Balance {
+        let j = self.stations.len();
+        let (s_min, s_max) = (self.stations[0].s, self.stations[j - 1].s);
+        let step = (s_max - s_min) / (j - 1) as f64;
+        let bounds: Vec<f64> = (0..=j)
+            .map(|k| (s_min + (k as f64 - 0.5) * step).clamp(s_min, s_max))
+            .collect();
+        let ends: Vec<crate::shape::ShapeSample> =
+            bounds.iter().map(|&s| shape.sample(s)).collect();
+        let cells: Vec<Cell> = (0..j)
+            .map(|k| Cell {
+                from_s: bounds[k],
+                to_s: bounds[k + 1],
+                positions: [
+                    ends[k].position_mm,
+                    shape.sample(0.5 * (bounds[k] + bounds[k + 1])).position_mm,
+                    ends[k + 1].position_mm,
+                ],
+            })
+            .collect();
+        let length_mm = shape.length_mm();
+        for (k, station) in self.stations.iter().enumerate() {
+            let cell_mm = (cells[k].to_s - cells[k].from_s) * length_mm;
+            let (a, b) = (&ends[k].frame.d1, &ends[k + 1].frame.d1);
+            let bending = mean_bending_per_mm(a, b, cell_mm) * ei_nmm2;
+            self.rhs[2 * k] = (bending - tip_moment_nmm).dot(&station.d2);
+            self.rhs[2 * k + 1] = (bending - tip_moment_nmm).dot(&station.d3);
+        }
+        self.cells = Some(cells);
+        self
+    }
+
+    /// The arm r of a point force at `s`, `position` about station `k`:
+    /// its moment there is r x f. Without cells, the arm from the station
+    /// when the force is distal of it; with them, the mean arm over the
+    /// cell, the part of the cell distal of the force counting none (so
+    /// the moment grows continuously as the force moves through).
+    fn arm(&self, k: usize, s: f64, position: &Vector3<f64>) -> Option<Vector3<f64>> {
+        match &self.cells {
+            None => (s > self.stations[k].s).then(|| position - self.stations[k].position),
+            Some(cells) => {
+                let cell = &cells[k];
+                (s > cell.from_s).then(|| {
+                    let share = ((s - cell.from_s) / (cell.to_s - cell.from_s)).min(1.0);
+                    position * share - cell.position_integral(share)
+                })
+            }
+        }
     }
 
     pub fn rows(&self) -> usize {
@@ -115,8 +226,8 @@ impl Balance {
     ) -> DVector<f64> {
         let mut moments = DVector::zeros(self.rows());
         for (row, st) in self.stations.iter().enumerate() {
-            if s > st.s {
-                let m = (position - st.position).cross(force_n);
+            if let Some(arm) = self.arm(row, s, position) {
+                let m = arm.cross(force_n);
                 moments[2 * row] = m.dot(&st.d2);
                 moments[2 * row + 1] = m.dot(&st.d3);
             }
@@ -137,11 +248,10 @@ pub(crate) fn point_load_columns(balance: &Balance, locus: &Station) -> DMatrix<
     let j = balance.stations.len();
     let mut block = DMatrix::zeros(2 * j, 2);
     for (row, station) in balance.stations.iter().enumerate() {
-        let (s, c_j, d2, d3) = (station.s, station.position, station.d2, station.d3);
-        if sigma <= s {
+        let (d2, d3) = (station.d2, station.d3);
+        let Some(arm) = balance.arm(row, sigma, &c_i) else {
             continue;
-        }
-        let arm = c_i - c_j;
+        };
         for (col, n) in [n1, n2].iter().enumerate() {
             let moment = arm.cross(n);
             block[(2 * row, col)] = moment.dot(&d2);
@@ -339,3 +449,101 @@ pub(crate) fn summarize(
 
 pub use super::position_metric::PortPrior;
 pub(crate) use super::position_metric::{MisfitNoise, PointOffsets, PositionMetric};
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::shape::{fit, FitOptions};
+
+    const EI: f64 = 715.7;
+
+    /// A planar wave, 120 mm along x, its curvature changing sign every
+    /// 30 mm: 400 noise-free points.
+    fn wave() -> Shape {
+        let points: Vec<[f64; 3]> = (0..400)
+            .map(|k| {
+                let x = 120.0 * k as f64 / 399.0;
+                [x, 6.0 * (std::f64::consts::TAU * x / 60.0).sin(), 0.0]
+            })
+            .collect();
+        fit(&points, &FitOptions::default()).expect("a smooth wave fits")
+    }
+
+    /// Eight stations over the first 60 % of the wave.
+    fn stations(shape: &Shape) -> Balance {
+        Balance::measure(shape, EI, &Vector3::zeros(), 0.0, 0.6, 8)
+    }
+
+    /// The tangent's rotation about z over the stations' span, rad, as the
+    /// balance's moments say (each station's over its cell, or by the
+    /// trapezoid between stations), and as the fit's tangents turn.
+    fn rotations(shape: &Shape, balance: &Balance) -> (f64, f64) {
+        let about_z = |k: usize| {
+            let st = &balance.stations[k];
+            (st.d2 * balance.rhs[2 * k] + st.d3 * balance.rhs[2 * k + 1]).z / EI
+        };
+        let length = shape.length_mm();
+        let said = match &balance.cells {
+            Some(cells) => (0..cells.len())
+                .map(|k| about_z(k) * (cells[k].to_s - cells[k].from_s) * length)
+                .sum(),
+            None => (1..balance.stations.len())
+                .map(|k| {
+                    let h = (balance.stations[k].s - balance.stations[k - 1].s) * length;
+                    0.5 * (about_z(k - 1) + about_z(k)) * h
+                })
+                .sum(),
+        };
+        let angle = |k: usize| {
+            let t = shape.sample(balance.stations[k].s).frame.d1;
+            t.y.atan2(t.x)
+        };
+        (said, angle(balance.stations.len() - 1) - angle(0))
+    }
+
+    /// Eight stations over 72 mm of the wave: their point values miss what
+    /// the curvature does between them, their cells' means add up to the
+    /// fit's own rotation.
+    #[test]
+    fn cell_means_add_up_to_the_fitted_rotation_where_point_values_alias() {
+        let shape = wave();
+        let (said, fitted) = rotations(&shape, &stations(&shape));
+        assert!(
+            (said - fitted).abs() > 0.05,
+            "point values {said} against {fitted}"
+        );
+        let cells = stations(&shape).into_cell_means(&shape, EI, &Vector3::zeros());
+        let (said, fitted) = rotations(&shape, &cells);
+        assert!(
+            (said - fitted).abs() < 1e-6,
+            "cells {said} against {fitted}"
+        );
+    }
+
+    /// A load's cell moment grows from nothing as it enters a cell to the
+    /// mean arm's as it leaves, with no step on the way, and beyond the
+    /// cell its arm is from the cell's mean position.
+    #[test]
+    fn a_loads_cell_moment_grows_continuously_through_the_cell() {
+        let shape = wave();
+        let balance = stations(&shape).into_cell_means(&shape, EI, &Vector3::zeros());
+        let cell = balance.cells.as_ref().expect("cells")[3];
+        let column = |s: f64| point_load_columns(&balance, &Station::at(&shape, s));
+        let rows = |m: &DMatrix<f64>| m.rows(6, 2).into_owned();
+        let entering = rows(&column(cell.from_s + 1e-6));
+        assert!(entering.norm() < 1e-3, "entering: {entering}");
+        let inside = rows(&column(cell.to_s - 1e-6));
+        let beyond = rows(&column(cell.to_s + 1e-6));
+        assert!(
+            (&inside - &beyond).norm() < 1e-3 * beyond.norm(),
+            "{inside} against {beyond}"
+        );
+        let far = Station::at(&shape, 0.9);
+        let [a, m, b] = cell.positions;
+        let moment = (far.position - (a + 4.0 * m + b) / 6.0).cross(&far.d2);
+        let station = balance.stations[3];
+        let block = column(0.9);
+        assert!((block[(6, 0)] - moment.dot(&station.d2)).abs() < 1e-9);
+        assert!((block[(7, 0)] - moment.dot(&station.d3)).abs() < 1e-9);
+    }
+}

@@ -479,6 +479,11 @@ pub fn run(args: BenchArgs) -> crate::error::Result<()> {
     let balance_options = BalanceOptions::new(ei, runway.stiffness_rel_uncertainty);
     let icord_options = IcordOptions::new(ei, runway.stiffness_rel_uncertainty);
     let balance: Estimator = &|shape| balance::estimate(shape, &balance_options);
+    let cell_means_options = BalanceOptions {
+        cell_means: true,
+        ..balance_options.clone()
+    };
+    let cell_means: Estimator = &|shape| balance::estimate(shape, &cell_means_options);
     let icord: Estimator = &|shape| icord::estimate(shape, &icord_options);
     let ifem_options = IfemOptions::new(ei, runway.stiffness_rel_uncertainty);
     let ifem: Estimator = &|shape| ifem::estimate(shape, &ifem_options);
@@ -560,6 +565,12 @@ pub fn run(args: BenchArgs) -> crate::error::Result<()> {
         let (long, label) = long_frames(ei, &args, &LONG_LENGTHS_MM, noise)?;
         for (method, estimate) in [("balance", balance), ("icord", icord), ("ifem", ifem)] {
             reports.push(rod_cases(method, estimate, &long, label.clone())?);
+        }
+        if matches!(noise, LongNoise::Correlated { .. }) {
+            // Not the default: it reads the rig's insertions low
+            // (docs/validation-diagnoses.md).
+            let label = format!("{label}, moments as cell means");
+            reports.push(rod_cases("balance", cell_means, &long, label)?);
         }
     }
     // The console's length budget: fit plus estimate at 600 mm.
@@ -726,7 +737,11 @@ fn validation_markdown(reports: &[MethodReport], args: &BenchArgs) -> String {
          walls hold it), 400 points with the stereo noise (white, or \
          correlated along the curve over 5 mm: an AR(1) process of the same \
          RMS), the port free; the \
-         600 mm row is the console's length budget for fit plus estimate.\n\
+         600 mm row is the console's length budget for fit plus estimate. \
+         balance reads the correlated ones a second time with its moments \
+         as the means over its stations' cells (`BalanceOptions::cell_means`), \
+         which is not the default: it reads the simulated rig's insertions \
+         low (see `docs/validation-diagnoses.md`).\n\
          - **sample insertion**: `data/sample-insertion.*`, 90 recorded \
          frames with their truth (see `data/README.md`).\n\
          - **pushed frames**: the forward-rod frames inserted 1 mm per 50 ms \

@@ -139,6 +139,12 @@ pub struct BalanceOptions {
     /// stays where it is while the catheter slides past it, so the search
     /// also starts from there (see [`estimate`]); empty: from none only.
     pub previous_contacts_mm: Vec<Vector3<f64>>,
+    /// Measure the fitted moment as each station's mean over its cell, and
+    /// model the loads' alike ([`Balance::into_cell_means`]), instead of
+    /// the values at the stations: it keeps a fit that follows noise
+    /// correlated along the curve from aliasing into loads, but reads the
+    /// rig's insertions low (docs/validation-diagnoses.md); off by default.
+    pub cell_means: bool,
 }
 
 impl BalanceOptions {
@@ -160,6 +166,7 @@ impl BalanceOptions {
             tip_curve: None,
             sites: None,
             previous_contacts_mm: Vec::new(),
+            cell_means: false,
         }
     }
 
@@ -304,7 +311,7 @@ pub fn estimate_with_port(
     // fitted centerline (against the points, the curvature step of a
     // noise-free rest shape, which the fit smooths, reads as a load at the
     // port).
-    let from_port = Reference::fit(shape, ei, &tip_moment, (0.0, s_max), j);
+    let from_port = Reference::fit(shape, ei, &tip_moment, (0.0, s_max), j, options.cell_means);
     // A pre-curved tip's onset (its rest moment is estimated with the loads
     // and carried into the rod). The stations from FIT_END_MM are as dense,
     // so it spans two of theirs too.
@@ -318,7 +325,14 @@ pub fn estimate_with_port(
         from_port
     } else {
         let start = (FIT_END_MM / shape.length_mm()).min(options.s_min);
-        Reference::fit(shape, ei, &tip_moment, (start, s_max), j)
+        Reference::fit(
+            shape,
+            ei,
+            &tip_moment,
+            (start, s_max),
+            j,
+            options.cell_means,
+        )
     };
     let points = if against_points {
         PointOffsets::bin(&fit.balance, shape.point_residuals())

@@ -14,16 +14,25 @@ pub(super) struct Reference<'a> {
 }
 
 impl<'a> Reference<'a> {
-    /// The fitted centerline, its moment EI u.
+    /// The fitted centerline, its moment EI u at the stations, or the
+    /// mean over each station's cell ([`Balance::into_cell_means`]).
     pub(super) fn fit(
         shape: &'a Shape,
         ei: f64,
         tip_moment: &Vector3<f64>,
         s: (f64, f64),
         j: usize,
+        cell_means: bool,
     ) -> Self {
         Reference {
-            balance: Balance::measure(shape, ei, tip_moment, s.0, s.1, j),
+            balance: {
+                let at_stations = Balance::measure(shape, ei, tip_moment, s.0, s.1, j);
+                if cell_means {
+                    at_stations.into_cell_means(shape, ei, tip_moment)
+                } else {
+                    at_stations
+                }
+            },
             station: Box::new(move |sigma| Station::near(shape, sigma)),
             shift_mm: None,
         }
@@ -56,7 +65,11 @@ impl<'a> Reference<'a> {
             stations.push(station);
         }
         Reference {
-            balance: Balance { stations, rhs },
+            balance: Balance {
+                stations,
+                rhs,
+                cells: None,
+            },
             station: Box::new(move |sigma| rod_station(&rod, sigma, from, length).0),
             shift_mm: Some(shift),
         }

@@ -701,3 +701,45 @@ fn the_previous_frames_contacts_start_the_search() {
         mae(&cold)
     );
 }
+
+/// Long catheters under light loads, their noise correlated along the
+/// curve over 5 mm (the bench's long frames, 250-1000 mm): the fit
+/// follows the noise, and its curvature sampled at the stations aliases
+/// into a row of opposite loads. The moments as cell means alias less:
+/// less than half the error, within 50 mN on average. Not the default
+/// (see [`BalanceOptions::cell_means`]).
+#[test]
+fn cell_means_keep_correlated_noise_from_aliasing_into_loads() {
+    let (mut point_errors, mut cell_errors) = (Vec::new(), Vec::new());
+    for length_mm in [250.0, 400.0, 600.0, 1000.0] {
+        let scale = (60.0f64 / length_mm).powi(2);
+        for (k, spec) in random_specs(42, 6, length_mm).into_iter().enumerate() {
+            let spec: Vec<LoadSpec> = spec
+                .iter()
+                .map(|&(s, f, phi)| (s, f * scale, phi))
+                .collect();
+            let seed = 42 + k as u64 + length_mm as u64;
+            let mut case = loaded_case(length_mm, &spec, None, seed);
+            case.points =
+                crate::synthetic::correlated_noise(&case.points, length_mm / 399.0, 5.0, seed);
+            let truth = true_base_force(&case).norm();
+            let shape = fit(&case.points, &FitOptions::default()).unwrap();
+            let options = BalanceOptions::new(EI, 0.034);
+            let point = estimate(&shape, &options).insertion_force_n;
+            let cells = BalanceOptions {
+                cell_means: true,
+                ..options
+            };
+            let cell = estimate(&shape, &cells).insertion_force_n;
+            point_errors.push((point - truth).abs());
+            cell_errors.push((cell - truth).abs());
+        }
+    }
+    let mean = |e: &[f64]| e.iter().sum::<f64>() / e.len() as f64;
+    let (point, cell) = (mean(&point_errors), mean(&cell_errors));
+    eprintln!("mean error: point values {point:.4} N, cell means {cell:.4} N");
+    assert!(
+        cell < 0.5 * point && cell < 0.05,
+        "{cell_errors:?} against {point_errors:?}"
+    );
+}
