@@ -110,27 +110,45 @@ pub fn add_noise(image: &mut Mat, sigma: f64, seed: u64) -> opencv::Result<()> {
             "add_noise: expected a continuous 8-bit gray image",
         ));
     }
-    let mut scaled = Box::new([0i16; 1 << 16]);
-    for (level, q) in scaled.iter_mut().zip(standard_normal_quantiles()) {
-        *level = (sigma * q).round().clamp(-255.0, 255.0) as i16;
-    }
-    let mut rng = rand::rngs::SmallRng::seed_from_u64(seed);
-    let noisy = |pixel: &mut u8, index: u64| {
-        let level = i16::from(*pixel) + scaled[usize::from(index as u16)];
-        *pixel = level.clamp(0, 255) as u8;
-    };
-    let mut pixels = image.data_bytes_mut()?.chunks_exact_mut(4);
-    for four in pixels.by_ref() {
+    let pixels = image.data_bytes_mut()?;
+    SCALED_QUANTILES.with(|cache| {
+        let mut cache = cache.borrow_mut();
+        if cache.as_ref().is_none_or(|(cached, _)| *cached != sigma) {
+            let mut scaled = Box::new([0i16; 1 << 16]);
+            for (level, q) in scaled.iter_mut().zip(standard_normal_quantiles()) {
+                *level = (sigma * q).round().clamp(-255.0, 255.0) as i16;
+            }
+            *cache = Some((sigma, scaled));
+        }
+        let scaled = &cache.as_ref().expect("just filled").1;
+        let mut rng = rand::rngs::SmallRng::seed_from_u64(seed);
+        let noisy = |pixel: &mut u8, index: u64| {
+            let level = i16::from(*pixel) + scaled[usize::from(index as u16)];
+            *pixel = level.clamp(0, 255) as u8;
+        };
+        let mut pixels = pixels.chunks_exact_mut(4);
+        for four in pixels.by_ref() {
+            let bits: u64 = rng.random();
+            for (k, pixel) in four.iter_mut().enumerate() {
+                noisy(pixel, bits >> (16 * k));
+            }
+        }
         let bits: u64 = rng.random();
-        for (k, pixel) in four.iter_mut().enumerate() {
+        for (k, pixel) in pixels.into_remainder().iter_mut().enumerate() {
             noisy(pixel, bits >> (16 * k));
         }
-    }
-    let bits: u64 = rng.random();
-    for (k, pixel) in pixels.into_remainder().iter_mut().enumerate() {
-        noisy(pixel, bits >> (16 * k));
-    }
+    });
     Ok(())
+}
+
+/// The Gaussian's levels per 16-bit index at the last sigma this thread's
+/// [`add_noise`] was called with: a camera calls it with its one sigma
+/// every frame.
+type ScaledQuantiles = Option<(f64, Box<[i16; 1 << 16]>)>;
+
+thread_local! {
+    static SCALED_QUANTILES: std::cell::RefCell<ScaledQuantiles> =
+        const { std::cell::RefCell::new(None) };
 }
 
 /// The standard normal's quantiles at the midpoints of 2^16 equal

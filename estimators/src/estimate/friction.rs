@@ -55,15 +55,9 @@ pub const TAKE_UP_MM: f64 = 0.5;
 /// Dahl's friction state from the encoder's travel: the direction the
 /// contacts' friction has developed in, from -1 (fully retracting) to +1
 /// (fully inserting).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct DahlState {
     developed: Option<f64>,
-}
-
-impl Default for DahlState {
-    fn default() -> Self {
-        DahlState::new()
-    }
 }
 
 impl DahlState {
@@ -89,8 +83,9 @@ impl DahlState {
         } else {
             TAKE_UP_MM
         };
-        self.developed = Some(direction + (z - direction) * (-advance_mm.abs() / length_mm).exp());
-        (self.developed.unwrap_or(z) - z).abs()
+        let next = direction + (z - direction) * (-advance_mm.abs() / length_mm).exp();
+        self.developed = Some(next);
+        (next - z).abs()
     }
 
     /// The developed direction, from -1 (retracting) to +1 (inserting);
