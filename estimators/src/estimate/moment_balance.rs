@@ -200,13 +200,21 @@ impl Balance {
     /// cell, the part of the cell distal of the force counting none (so
     /// the moment grows continuously as the force moves through).
     fn arm(&self, k: usize, s: f64, position: &Vector3<f64>) -> Option<Vector3<f64>> {
+        self.arm_terms(k, s)
+            .map(|(share, offset)| position * share - offset)
+    }
+
+    /// [`Balance::arm`] as `share` x position less `offset`: (1, station)
+    /// without cells; with them (1, cell mean) once the force is past the
+    /// cell, (t, integral over its first share t) while it is in it.
+    pub(crate) fn arm_terms(&self, k: usize, s: f64) -> Option<(f64, Vector3<f64>)> {
         match &self.cells {
-            None => (s > self.stations[k].s).then(|| position - self.stations[k].position),
+            None => (s > self.stations[k].s).then(|| (1.0, self.stations[k].position)),
             Some(cells) => {
                 let cell = &cells[k];
                 (s > cell.from_s).then(|| {
                     let share = ((s - cell.from_s) / (cell.to_s - cell.from_s)).min(1.0);
-                    position * share - cell.position_integral(share)
+                    (share, cell.position_integral(share))
                 })
             }
         }

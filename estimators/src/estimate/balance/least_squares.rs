@@ -2,6 +2,7 @@
 //! of contact blocks, and the normal equations of sets that differ by one
 //! block.
 
+use super::load_basis::{Load, LoadBasis, Span, SpanMatrix, SpanVector};
 use super::*;
 
 /// The blocks side by side (rows x 2 per block).
@@ -16,7 +17,7 @@ pub(super) fn stacked(blocks: &[&DMatrix<f64>]) -> DMatrix<f64> {
 /// misfit plus ridge |x|^2). The normal equations by Cholesky (two
 /// unknowns a contact over a few hundred rows, columns of one scale), QR
 /// on the rows augmented by sqrt(ridge) I when they are not positive
-/// ([`NormalEquations`]).
+/// ([`normal_solve`]).
 pub(super) fn solve(
     blocks: &[&DMatrix<f64>],
     rhs: &DVector<f64>,
@@ -25,12 +26,38 @@ pub(super) fn solve(
     if blocks.is_empty() {
         return Some((DVector::zeros(0), rhs.norm_squared()));
     }
-    let equations = NormalEquations::new(blocks.to_vec(), rhs, ridge);
-    equations.solve(
-        equations.gram.clone(),
-        equations.projections.clone(),
-        || blocks.to_vec(),
+    let a = stacked(blocks);
+    normal_solve(
+        a.tr_mul(&a),
+        a.tr_mul(rhs),
+        rhs.norm_squared(),
+        ridge,
+        || solve_augmented(blocks, rhs, ridge),
     )
+}
+
+/// The normal equations `gram` (no ridge) x = `projections` under `ridge`
+/// by Cholesky, the RSS from |rhs|^2 = `rhs_norm2`; `exact` (QR on the
+/// rows) where they are not positive or the RSS is lost to cancellation
+/// (below ~1e-9 of |rhs|^2).
+fn normal_solve(
+    mut gram: DMatrix<f64>,
+    projections: DVector<f64>,
+    rhs_norm2: f64,
+    ridge: f64,
+    exact: impl FnOnce() -> Option<(DVector<f64>, f64)>,
+) -> Option<(DVector<f64>, f64)> {
+    for d in 0..gram.nrows() {
+        gram[(d, d)] += ridge;
+    }
+    if let Some(cholesky) = gram.cholesky() {
+        let x = cholesky.solve(&projections);
+        let rss = (rhs_norm2 - projections.dot(&x)).max(0.0);
+        if rss > 1e-9 * rhs_norm2 {
+            return Some((x, rss));
+        }
+    }
+    exact()
 }
 
 /// [`solve`] by Householder QR on the rows augmented by sqrt(ridge) I.
@@ -59,68 +86,77 @@ pub(super) fn solve_augmented(
     Some((x, rss))
 }
 
-/// The normal equations of a set of blocks against `rhs`, kept so that a
-/// set differing in one block (a locus refined) or by one more (a
-/// candidate added) is solved at the cost of that block's rows: O(K) dot
-/// products instead of the whole Gram's O(K^2). By Cholesky, and by QR on
-/// the augmented rows where that is not positive or its RSS is lost to
-/// cancellation (below ~1e-12 of |rhs|^2).
+/// The normal equations of a set of loads against the basis's rhs, kept
+/// so that a set differing in one load (a locus refined) or by one more (a
+/// candidate added) is solved at the cost of that load's Gram row: O(K)
+/// 2 x 2 products ([`LoadBasis::gram`]) instead of the whole Gram's
+/// O(K^2). By Cholesky, and by QR on the augmented rows where that is not
+/// positive or its RSS is lost to cancellation ([`normal_solve`]).
 pub(super) struct NormalEquations<'a> {
-    pub(super) blocks: Vec<&'a DMatrix<f64>>,
-    /// B^T B of the blocks' columns (no ridge).
+    pub(super) basis: &'a LoadBasis,
+    pub(super) loads: Vec<&'a Load>,
+    /// B^T B of the loads' columns (no ridge).
     pub(super) gram: DMatrix<f64>,
     /// B^T rhs.
     pub(super) projections: DVector<f64>,
-    pub(super) rhs: &'a DVector<f64>,
     pub(super) ridge: f64,
 }
 
 impl<'a> NormalEquations<'a> {
-    pub(super) fn new(blocks: Vec<&'a DMatrix<f64>>, rhs: &'a DVector<f64>, ridge: f64) -> Self {
-        let p = 2 * blocks.len();
-        let column = |c: usize| blocks[c / 2].column(c % 2);
+    pub(super) fn new(basis: &'a LoadBasis, loads: Vec<&'a Load>, ridge: f64) -> Self {
+        let p = 2 * loads.len();
         let mut gram = DMatrix::zeros(p, p);
-        for r in 0..p {
-            for c in r..p {
-                let g = column(r).dot(&column(c));
-                gram[(r, c)] = g;
-                gram[(c, r)] = g;
+        let mut projections = DVector::zeros(p);
+        for (i, a) in loads.iter().enumerate() {
+            for (k, b) in loads.iter().enumerate().skip(i) {
+                let g = basis.gram(a, b);
+                gram.fixed_view_mut::<2, 2>(2 * i, 2 * k).copy_from(&g);
+                gram.fixed_view_mut::<2, 2>(2 * k, 2 * i)
+                    .copy_from(&g.transpose());
             }
+            projections
+                .fixed_rows_mut::<2>(2 * i)
+                .copy_from(&basis.projection(a));
         }
-        let projections = DVector::from_fn(p, |r, _| column(r).dot(rhs));
         NormalEquations {
-            blocks,
+            basis,
+            loads,
             gram,
             projections,
-            rhs,
             ridge,
         }
     }
 
-    /// The set with block `k` replaced by `trial`.
-    pub(super) fn replaced(&self, k: usize, trial: &DMatrix<f64>) -> Option<(DVector<f64>, f64)> {
-        let (mut gram, mut projections) = (self.gram.clone(), self.projections.clone());
-        for t in 0..2 {
-            let row = 2 * k + t;
-            let column = trial.column(t);
-            for (b, block) in self.blocks.iter().enumerate() {
-                let other = if b == k { trial } else { block };
-                for u in 0..2 {
-                    let g = column.dot(&other.column(u));
-                    gram[(row, 2 * b + u)] = g;
-                    gram[(2 * b + u, row)] = g;
-                }
-            }
-            projections[row] = column.dot(self.rhs);
+    /// The forces and RSS of the set.
+    pub(super) fn solved(&self) -> Option<(DVector<f64>, f64)> {
+        if self.loads.is_empty() {
+            return Some((DVector::zeros(0), self.basis.rhs_norm2));
         }
+        self.solve(self.gram.clone(), self.projections.clone(), || {
+            self.loads.clone()
+        })
+    }
+
+    /// The set with load `k` replaced by `trial`.
+    pub(super) fn replaced(&self, k: usize, trial: &Load) -> Option<(DVector<f64>, f64)> {
+        let (mut gram, mut projections) = (self.gram.clone(), self.projections.clone());
+        for (b, load) in self.loads.iter().enumerate() {
+            let g = self.basis.gram(trial, if b == k { trial } else { load });
+            gram.fixed_view_mut::<2, 2>(2 * k, 2 * b).copy_from(&g);
+            gram.fixed_view_mut::<2, 2>(2 * b, 2 * k)
+                .copy_from(&g.transpose());
+        }
+        projections
+            .fixed_rows_mut::<2>(2 * k)
+            .copy_from(&self.basis.projection(trial));
         self.solve(gram, projections, || {
-            let mut set = self.blocks.clone();
+            let mut set = self.loads.clone();
             set[k] = trial;
             set
         })
     }
 
-    /// The set without block `k`.
+    /// The set without load `k`.
     pub(super) fn removed(&self, k: usize) -> Option<(DVector<f64>, f64)> {
         let gram = self
             .gram
@@ -129,58 +165,147 @@ impl<'a> NormalEquations<'a> {
             .remove_columns(2 * k, 2);
         let projections = self.projections.clone().remove_rows(2 * k, 2);
         self.solve(gram, projections, || {
-            let mut set = self.blocks.clone();
+            let mut set = self.loads.clone();
             set.remove(k);
             set
         })
     }
 
     /// The set with `extra` added last.
-    pub(super) fn added(&self, extra: &DMatrix<f64>) -> Option<(DVector<f64>, f64)> {
+    pub(super) fn added(&self, extra: &Load) -> Option<(DVector<f64>, f64)> {
         let p = self.projections.len();
         let mut gram = self.gram.clone().resize(p + 2, p + 2, 0.0);
         let mut projections = self.projections.clone().resize_vertically(p + 2, 0.0);
-        for t in 0..2 {
-            let column = extra.column(t);
-            for (b, block) in self.blocks.iter().enumerate() {
-                for u in 0..2 {
-                    let g = column.dot(&block.column(u));
-                    gram[(p + t, 2 * b + u)] = g;
-                    gram[(2 * b + u, p + t)] = g;
-                }
-            }
-            for u in 0..2 {
-                gram[(p + t, p + u)] = column.dot(&extra.column(u));
-            }
-            projections[p + t] = column.dot(self.rhs);
+        for (b, load) in self.loads.iter().enumerate() {
+            let g = self.basis.gram(extra, load);
+            gram.fixed_view_mut::<2, 2>(p, 2 * b).copy_from(&g);
+            gram.fixed_view_mut::<2, 2>(2 * b, p)
+                .copy_from(&g.transpose());
         }
+        gram.fixed_view_mut::<2, 2>(p, p)
+            .copy_from(&self.basis.gram(extra, extra));
+        projections
+            .fixed_rows_mut::<2>(p)
+            .copy_from(&self.basis.projection(extra));
         self.solve(gram, projections, || {
-            let mut set = self.blocks.clone();
+            let mut set = self.loads.clone();
             set.push(extra);
             set
         })
     }
 
-    pub(super) fn solve<'b>(
+    fn solve<'b>(
         &self,
-        mut gram: DMatrix<f64>,
+        gram: DMatrix<f64>,
         projections: DVector<f64>,
-        set: impl FnOnce() -> Vec<&'b DMatrix<f64>>,
+        set: impl FnOnce() -> Vec<&'b Load>,
     ) -> Option<(DVector<f64>, f64)>
     where
         'a: 'b,
     {
+        if gram.nrows() == 0 {
+            return Some((DVector::zeros(0), self.basis.rhs_norm2));
+        }
+        normal_solve(gram, projections, self.basis.rhs_norm2, self.ridge, || {
+            let blocks: Vec<DMatrix<f64>> =
+                set().iter().map(|load| self.basis.block(load)).collect();
+            let blocks: Vec<&DMatrix<f64>> = blocks.iter().collect();
+            solve_augmented(&blocks, &self.basis.rhs, self.ridge)
+        })
+    }
+}
+
+/// The RSS of a set with one load varied (a locus's refinement), the
+/// others held: by the Schur complement of the varied load's two columns,
+/// r(T) = r_o - g^T S^-1 g with S = T^T T + ridge I - T^T A G^-1 A^T T and
+/// g = T^T (rhs - A x_o) (A, G, x_o the others' design, ridge Gram and
+/// forces). T = E v for the columns E of its [`Span`], so the parts in E
+/// are formed once per span a search visits and a trial costs 8 x 8
+/// products. Where S is not positive or the RSS is lost to cancellation,
+/// the whole set is solved ([`NormalEquations::replaced`]).
+pub(super) struct VariedLoad<'a> {
+    set: NormalEquations<'a>,
+    varied: usize,
+    /// The others' ridge Gram's factor, forces and RSS.
+    others: Option<(nalgebra::Cholesky<f64, nalgebra::Dyn>, DVector<f64>, f64)>,
+    others_loads: Vec<&'a Load>,
+    /// Per span visited: E^T (I - A G^-1 A^T) E and E^T (rhs - A x_o).
+    spans: std::cell::RefCell<Vec<(Span, SpanMatrix, SpanVector)>>,
+}
+
+impl<'a> VariedLoad<'a> {
+    pub(super) fn new(set: NormalEquations<'a>, varied: usize) -> Self {
+        let others_loads: Vec<&Load> = set
+            .loads
+            .iter()
+            .enumerate()
+            .filter(|&(k, _)| k != varied)
+            .map(|(_, load)| *load)
+            .collect();
+        let mut gram = set
+            .gram
+            .clone()
+            .remove_rows(2 * varied, 2)
+            .remove_columns(2 * varied, 2);
         for d in 0..gram.nrows() {
-            gram[(d, d)] += self.ridge;
+            gram[(d, d)] += set.ridge;
         }
-        let rhs_norm2 = self.rhs.norm_squared();
-        if let Some(cholesky) = gram.cholesky() {
-            let x = cholesky.solve(&projections);
-            let rss = (rhs_norm2 - projections.dot(&x)).max(0.0);
-            if rss > 1e-9 * rhs_norm2 {
-                return Some((x, rss));
+        let projections = set.projections.clone().remove_rows(2 * varied, 2);
+        let others = gram.cholesky().and_then(|factor| {
+            let x = factor.solve(&projections);
+            let rss = set.basis.rhs_norm2 - projections.dot(&x);
+            (rss > 1e-9 * set.basis.rhs_norm2).then_some((factor, x, rss))
+        });
+        VariedLoad {
+            set,
+            varied,
+            others,
+            others_loads,
+            spans: std::cell::RefCell::new(Vec::new()),
+        }
+    }
+
+    /// The penalised RSS with the varied load replaced by `trial`.
+    pub(super) fn rss(&self, trial: &Load) -> Option<f64> {
+        let exact = || self.set.replaced(self.varied, trial).map(|(_, r)| r);
+        let Some((factor, x, rss_others)) = &self.others else {
+            return exact();
+        };
+        let span = trial.span();
+        let known = self
+            .spans
+            .borrow()
+            .iter()
+            .find(|(s, ..)| *s == span)
+            .map(|&(_, m, h)| (m, h));
+        let (m, h) = known.unwrap_or_else(|| {
+            let basis = self.set.basis;
+            let p = 2 * self.others_loads.len();
+            let mut cross = DMatrix::zeros(p, 8);
+            for (b, load) in self.others_loads.iter().enumerate() {
+                cross
+                    .fixed_view_mut::<2, 8>(2 * b, 0)
+                    .copy_from(&basis.span_cross(span, load).transpose());
             }
+            let z = factor.solve(&cross);
+            let mut m = basis.span_gram(span);
+            let mut h = basis.span_rhs(span);
+            if p > 0 {
+                m -= SpanMatrix::from_iterator((cross.tr_mul(&z)).iter().copied());
+                h -= SpanVector::from_iterator((cross.tr_mul(x)).iter().copied());
+            }
+            self.spans.borrow_mut().push((span, m, h));
+            (m, h)
+        });
+        let v = trial.coefficients();
+        let s = v.transpose() * m * v + nalgebra::Matrix2::identity() * self.set.ridge;
+        let g = v.transpose() * h;
+        let decrease = s.cholesky()?.solve(&g).dot(&g);
+        let rss = rss_others - decrease;
+        if rss > 1e-9 * self.set.basis.rhs_norm2 {
+            Some(rss)
+        } else {
+            exact()
         }
-        solve_augmented(&set(), self.rhs, self.ridge)
     }
 }

@@ -20,7 +20,10 @@
 //!    0.35 mm); the port's position and tangent are free, or held by a
 //!    prior (`BalanceOptions::port`);
 //! 3. precompute, for every candidate locus, the two columns of its normal
-//!    force components (moment arms, in that norm);
+//!    force components (moment arms, in that norm), as linear maps of the
+//!    locus's force and position (`load_basis`: the search's Gram entries
+//!    then cost 6 x 6 products, a refined locus's trials its Schur
+//!    complement, `least_squares::VariedLoad`);
 //! 4. add loci greedily (the candidate that lowers the misfit most), refine
 //!    every locus by golden-section search after each addition, and keep
 //!    the addition while it pays its BIC price (the variance the points'
@@ -69,7 +72,7 @@ use crate::rod::{
     solve_clamped_from, PointLoad, RestCurvature, RodLoads, RodProperties, RodSolution,
 };
 use crate::shape::Shape;
-use least_squares::{solve, stacked, NormalEquations};
+use least_squares::{solve, stacked, NormalEquations, VariedLoad};
 use nalgebra::{DMatrix, DVector, Matrix3, Rotation3, Vector3};
 use noise::{noise_covariance_mm2, position_samples, row_variance_mm2};
 use reference::{loaded_rod, Reference};
@@ -523,6 +526,7 @@ fn world_moment_misfit(fit: &Reference, loci: &[f64], forces_n: &[Vector3<f64>])
 }
 
 mod least_squares;
+mod load_basis;
 mod noise;
 mod reference;
 mod search;

@@ -2,6 +2,7 @@
 //! exchanges, backward elimination and the significance test, each a phase
 //! of [`Search`], then the set's friction and port pose.
 
+use super::load_basis::{Load, LoadBasis};
 use super::*;
 
 /// Golden-section steps of a locus's refinement: its bracket of two
@@ -16,9 +17,9 @@ pub(super) const GOLDEN_STEPS: usize = 8;
 #[allow(clippy::too_many_arguments)]
 pub(super) fn refine_loci(
     loci: &mut [f64],
-    loci_blocks: &mut [DMatrix<f64>],
-    column: &dyn Fn(f64) -> DMatrix<f64>,
-    rhs: &DVector<f64>,
+    loci_blocks: &mut [Load],
+    column: &dyn Fn(f64) -> Load,
+    basis: &LoadBasis,
     ridge: f64,
     spacing: f64,
     s_min: f64,
@@ -42,12 +43,11 @@ pub(super) fn refine_loci(
                 continue;
             }
             let best = {
-                let equations = NormalEquations::new(loci_blocks.iter().collect(), rhs, ridge);
-                let rss_at = |trial: &DMatrix<f64>| {
-                    equations
-                        .replaced(i, trial)
-                        .map_or(f64::INFINITY, |(_, r)| r)
-                };
+                let varied = VariedLoad::new(
+                    NormalEquations::new(basis, loci_blocks.iter().collect(), ridge),
+                    i,
+                );
+                let rss_at = |trial: &Load| varied.rss(trial).unwrap_or(f64::INFINITY);
                 let current = rss_at(&loci_blocks[i]);
                 let (mut a, mut b) = (lo + 0.382 * (hi - lo), lo + 0.618 * (hi - lo));
                 let (mut fa, mut fb) = (rss_at(&column(a)), rss_at(&column(b)));
@@ -113,8 +113,9 @@ pub(super) struct Search<'p, 'a> {
     pub(super) options: &'p BalanceOptions,
     pub(super) reference: &'p Reference<'a>,
     pub(super) metric: &'p PositionMetric,
-    /// The measured moments in the metric: the misfit of no contacts.
-    pub(super) rhs: DVector<f64>,
+    /// The measured moments in the metric (the misfit of no contacts), and
+    /// the tables every load's block is combined from.
+    pub(super) basis: LoadBasis,
     /// The force prior's ridge (see [`solve`]).
     pub(super) ridge: f64,
     /// The points' variance per row, mm^2.
@@ -127,10 +128,10 @@ pub(super) struct Search<'p, 'a> {
     pub(super) spacing: f64,
     /// Candidate loci and their blocks (after [`Search::start`]).
     pub(super) candidates: Vec<Station>,
-    pub(super) blocks: Vec<DMatrix<f64>>,
+    pub(super) blocks: Vec<Load>,
     /// The current set: loci, their blocks, its RSS.
     pub(super) loci: Vec<f64>,
-    pub(super) loci_blocks: Vec<DMatrix<f64>>,
+    pub(super) loci_blocks: Vec<Load>,
     pub(super) best_rss: f64,
     pub(super) unloaded_rss: f64,
     /// The RSS of the start loci (see [`Selection::start_rss`]).
@@ -155,7 +156,8 @@ impl<'p, 'a> Search<'p, 'a> {
         } else {
             position_samples(shape)
         };
-        let unloaded_rss = rhs.norm_squared();
+        let basis = LoadBasis::new(&reference.balance, metric, &rhs);
+        let unloaded_rss = basis.rhs_norm2;
         Search {
             shape,
             options,
@@ -173,7 +175,7 @@ impl<'p, 'a> Search<'p, 'a> {
             best_rss: unloaded_rss,
             unloaded_rss,
             start_rss: None,
-            rhs,
+            basis,
         }
     }
 
@@ -197,9 +199,14 @@ impl<'p, 'a> Search<'p, 'a> {
     }
 
     /// A load's position-misfit block at `sigma`.
-    pub(super) fn weighed(&self, sigma: f64) -> DMatrix<f64> {
-        self.metric
-            .positions(&columns(&self.reference.balance, &self.locus_at(sigma)))
+    pub(super) fn weighed(&self, sigma: f64) -> Load {
+        self.basis
+            .load(&self.reference.balance, &self.locus_at(sigma))
+    }
+
+    /// The blocks of `loads` themselves (misfit rows x 2 each).
+    fn explicit(&self, loads: &[Load]) -> Vec<DMatrix<f64>> {
+        loads.iter().map(|load| self.basis.block(load)).collect()
     }
 
     /// The variance a model's residual implies, when larger than the
@@ -212,12 +219,12 @@ impl<'p, 'a> Search<'p, 'a> {
     }
 
     /// Refines `loci` and their blocks (see [`refine_loci`]).
-    pub(super) fn refine(&self, loci: &mut [f64], loci_blocks: &mut [DMatrix<f64>]) {
+    pub(super) fn refine(&self, loci: &mut [f64], loci_blocks: &mut [Load]) {
         refine_loci(
             loci,
             loci_blocks,
             &|sigma| self.weighed(sigma),
-            &self.rhs,
+            &self.basis,
             self.ridge,
             self.spacing,
             self.options.s_min,
@@ -226,9 +233,8 @@ impl<'p, 'a> Search<'p, 'a> {
     }
 
     /// The forces and RSS of a set of blocks.
-    pub(super) fn solve_set(&self, blocks: &[DMatrix<f64>]) -> Option<(DVector<f64>, f64)> {
-        let set: Vec<&DMatrix<f64>> = blocks.iter().collect();
-        solve(&set, &self.rhs, self.ridge)
+    pub(super) fn solve_set(&self, blocks: &[Load]) -> Option<(DVector<f64>, f64)> {
+        NormalEquations::new(&self.basis, blocks.iter().collect(), self.ridge).solved()
     }
 
     /// Takes the start's loci as the current set (refined unless only
@@ -244,7 +250,7 @@ impl<'p, 'a> Search<'p, 'a> {
         };
         if !start_loci.is_empty() {
             let mut l = start_loci.to_vec();
-            let mut b: Vec<DMatrix<f64>> = l.iter().map(|&s| self.weighed(s)).collect();
+            let mut b: Vec<Load> = l.iter().map(|&s| self.weighed(s)).collect();
             if search {
                 self.refine(&mut l, &mut b);
             }
@@ -264,7 +270,7 @@ impl<'p, 'a> Search<'p, 'a> {
             self.blocks = self
                 .candidates
                 .iter()
-                .map(|c| self.metric.positions(&columns(&self.reference.balance, c)))
+                .map(|c| self.basis.load(&self.reference.balance, c))
                 .collect();
         }
         search
@@ -273,8 +279,8 @@ impl<'p, 'a> Search<'p, 'a> {
     /// The set as it stands, without forces solved (a validated start).
     pub(super) fn validated(self) -> Selection {
         Selection {
+            blocks: self.explicit(&self.loci_blocks),
             loci: self.loci,
-            blocks: self.loci_blocks,
             x: DVector::zeros(0),
             rss: self.best_rss,
             friction: Vec::new(),
@@ -294,7 +300,7 @@ impl<'p, 'a> Search<'p, 'a> {
         while self.loci.len() < self.options.max_contacts {
             let mut step: Option<(usize, f64)> = None;
             let equations =
-                NormalEquations::new(self.loci_blocks.iter().collect(), &self.rhs, self.ridge);
+                NormalEquations::new(&self.basis, self.loci_blocks.iter().collect(), self.ridge);
             for c in 0..self.candidates.len() {
                 if self
                     .loci
@@ -336,7 +342,7 @@ impl<'p, 'a> Search<'p, 'a> {
         let min_gap = self.options.min_separation;
         for _ in 0..MAX_EXCHANGES {
             let equations =
-                NormalEquations::new(self.loci_blocks.iter().collect(), &self.rhs, self.ridge);
+                NormalEquations::new(&self.basis, self.loci_blocks.iter().collect(), self.ridge);
             let mut step: Option<(usize, usize, f64)> = None;
             for k in 0..self.loci.len() {
                 for c in 0..self.candidates.len() {
@@ -384,12 +390,12 @@ impl<'p, 'a> Search<'p, 'a> {
         while self.loci.len() > 1 {
             let sigma2 = self.variance_given(self.best_rss, self.loci.len());
             let equations =
-                NormalEquations::new(self.loci_blocks.iter().collect(), &self.rhs, self.ridge);
+                NormalEquations::new(&self.basis, self.loci_blocks.iter().collect(), self.ridge);
             let mut ranked: Vec<(usize, f64)> = (0..self.loci.len())
                 .filter_map(|k| equations.removed(k).map(|(_, r)| (k, r)))
                 .collect();
             ranked.sort_by(|a, b| a.1.total_cmp(&b.1));
-            let mut removal: Option<(Vec<f64>, Vec<DMatrix<f64>>, f64)> = None;
+            let mut removal: Option<(Vec<f64>, Vec<Load>, f64)> = None;
             for &(k, _) in ranked.iter().take(REFINED_REMOVALS) {
                 let (mut l, mut b) = (self.loci.clone(), self.loci_blocks.clone());
                 l.remove(k);
@@ -422,7 +428,8 @@ impl<'p, 'a> Search<'p, 'a> {
                 .solve_set(&self.loci_blocks)
                 .unwrap_or((DVector::zeros(2 * self.loci.len()), self.best_rss));
             let sigma2 = self.variance_given(rss, self.loci.len());
-            let set: Vec<&DMatrix<f64>> = self.loci_blocks.iter().collect();
+            let blocks = self.explicit(&self.loci_blocks);
+            let set: Vec<&DMatrix<f64>> = blocks.iter().collect();
             let z = contact_significance(&stacked(&set), &x, sigma2, ForceSpread::AlongForce)
                 .unwrap_or_else(|| vec![0.0; self.loci.len()]);
             let weakest = (0..self.loci.len())
@@ -454,6 +461,7 @@ impl<'p, 'a> Search<'p, 'a> {
         let balance = &self.reference.balance;
         let shape = self.shape;
         let stations: Vec<Station> = self.loci.iter().map(|&s| self.locus_at(s)).collect();
+        let blocks = self.explicit(&self.loci_blocks);
         let (x, rss, friction, friction_moments) = match &self.options.friction {
             None => (x, rss, vec![Vector3::zeros(); self.loci.len()], None),
             Some(model) => {
@@ -474,7 +482,7 @@ impl<'p, 'a> Search<'p, 'a> {
                 let friction_of = friction::point_contacts(balance, &friction_points);
                 let ((x, rss), friction) =
                     friction::iterate(&balance.rhs, (x, rss), &friction_of, |moments| {
-                        let set: Vec<&DMatrix<f64>> = self.loci_blocks.iter().collect();
+                        let set: Vec<&DMatrix<f64>> = blocks.iter().collect();
                         solve(&set, &self.metric.positions_of(moments), self.ridge)
                     });
                 let moments = friction_of(&x).1;
@@ -503,13 +511,14 @@ impl<'p, 'a> Search<'p, 'a> {
             .map(|(k, &sigma)| {
                 let h = LOCUS_STEP.min(1.0 - sigma);
                 let (lo, hi) = ((sigma - h).max(s_from), sigma + h);
-                let derivative = (self.weighed(hi) - self.weighed(lo)) / (hi - lo);
+                let block = |sigma| self.basis.block(&self.weighed(sigma));
+                let derivative = (block(hi) - block(lo)) / (hi - lo);
                 derivative.column(0) * x[2 * k] + derivative.column(1) * x[2 * k + 1]
             })
             .collect();
         Selection {
             loci: self.loci,
-            blocks: self.loci_blocks,
+            blocks,
             x,
             rss,
             friction,
