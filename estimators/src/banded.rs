@@ -45,15 +45,21 @@ impl BandedSymmetric {
         self.band[k] += value;
     }
 
+    /// Row `i`'s stored band: A(i, j) at `b - (i - j)`, j in i-b..=i.
+    fn row(&self, i: usize) -> &[f64] {
+        let w = self.b + 1;
+        &self.band[i * w..(i + 1) * w]
+    }
+
     /// A x.
     pub fn multiply(&self, x: &[f64]) -> Vec<f64> {
         let (n, b) = (self.n, self.b);
         let mut y = vec![0.0; n];
         for i in 0..n {
-            let diagonal = self.band[self.index(i, i)];
-            y[i] += diagonal * x[i];
-            for j in i.saturating_sub(b)..i {
-                let v = self.band[self.index(i, j)];
+            let row = self.row(i);
+            y[i] += row[b] * x[i];
+            let lo = i.saturating_sub(b);
+            for (j, &v) in (lo..i).zip(&row[b - (i - lo)..b]) {
                 y[i] += v * x[j];
                 y[j] += v * x[i];
             }
@@ -65,9 +71,13 @@ impl BandedSymmetric {
     pub fn plus_scaled(&self, weight: f64, other: &BandedSymmetric) -> BandedSymmetric {
         assert!(other.n == self.n && other.b <= self.b, "bands disagree");
         let mut sum = self.clone();
+        let (b, w) = (self.b, self.b + 1);
         for i in 0..self.n {
-            for j in i.saturating_sub(other.b)..=i {
-                sum.add(i, j, weight * other.get(i, j));
+            let theirs = other.row(i);
+            let mine = &mut sum.band[i * w..(i + 1) * w];
+            let lo = i.saturating_sub(other.b);
+            for d in 0..=(i - lo) {
+                mine[b - d] += weight * theirs[other.b - d];
             }
         }
         sum
@@ -83,29 +93,31 @@ impl BandedSymmetric {
     /// Cholesky factor L (A = L L^T) in the same band layout, or None when A
     /// is not positive definite.
     pub fn cholesky(&self) -> Option<BandedSymmetric> {
-        let (n, b) = (self.n, self.b);
+        let (n, b, w) = (self.n, self.b, self.b + 1);
         let mut l = self.clone();
         for j in 0..n {
             let lo = j.saturating_sub(b);
-            let mut d = l.band[l.index(j, j)];
-            for k in lo..j {
-                let v = l.band[l.index(j, k)];
+            let (head, tail) = l.band.split_at_mut((j + 1) * w);
+            let row_j = &mut head[j * w..];
+            let mut d = row_j[b];
+            for v in &row_j[b - (j - lo)..b] {
                 d -= v * v;
             }
             if d <= 0.0 || !d.is_finite() {
                 return None;
             }
             let d = d.sqrt();
-            let jj = l.index(j, j);
-            l.band[jj] = d;
+            row_j[b] = d;
+            let row_j = &*row_j;
             for i in j + 1..(j + b + 1).min(n) {
                 let lo_i = i.saturating_sub(b).max(lo);
-                let mut v = l.band[l.index(i, j)];
-                for k in lo_i..j {
-                    v -= l.band[l.index(i, k)] * l.band[l.index(j, k)];
+                let row_i = &mut tail[(i - j - 1) * w..(i - j) * w];
+                let at = b - (i - j);
+                let mut v = row_i[at];
+                for (x, y) in row_i[b + lo_i - i..at].iter().zip(&row_j[b + lo_i - j..b]) {
+                    v -= x * y;
                 }
-                let ij = l.index(i, j);
-                l.band[ij] = v / d;
+                row_i[at] = v / d;
             }
         }
         Some(l)
@@ -113,21 +125,24 @@ impl BandedSymmetric {
 
     /// Solves L L^T x = rhs with `self` = L from [`BandedSymmetric::cholesky`].
     pub fn cholesky_solve(&self, rhs: &[f64]) -> Vec<f64> {
-        let (n, b) = (self.n, self.b);
+        let (n, b, w) = (self.n, self.b, self.b + 1);
         let mut y = rhs.to_vec();
         for i in 0..n {
+            let row = self.row(i);
+            let lo = i.saturating_sub(b);
             let mut v = y[i];
-            for k in i.saturating_sub(b)..i {
-                v -= self.band[self.index(i, k)] * y[k];
+            for (l, yk) in row[b - (i - lo)..b].iter().zip(&y[lo..i]) {
+                v -= l * yk;
             }
-            y[i] = v / self.band[self.index(i, i)];
+            y[i] = v / row[b];
         }
         for i in (0..n).rev() {
             let mut v = y[i];
+            // L(k, i) at k w + b - (k - i): a stride of b through the rows.
             for k in i + 1..(i + b + 1).min(n) {
-                v -= self.band[self.index(k, i)] * y[k];
+                v -= self.band[k * w + b + i - k] * y[k];
             }
-            y[i] = v / self.band[self.index(i, i)];
+            y[i] = v / self.band[i * w + b];
         }
         y
     }
@@ -137,17 +152,25 @@ impl BandedSymmetric {
     /// Z_ij = delta_ij / L_ii^2 - sum_{k > i} L_ki Z_kj / L_ii, in O(n b^2):
     /// what a trace tr(A^-1 G) for a G of the same band needs.
     pub fn cholesky_inverse_band(&self) -> BandedSymmetric {
-        let (n, b) = (self.n, self.b);
+        let (n, b, w) = (self.n, self.b, self.b + 1);
         let mut z = BandedSymmetric::zeros(n, b);
+        // Z(p, q), p >= q, at p w + b - (p - q).
+        let at = |p: usize, q: usize| {
+            let (p, q) = if p >= q { (p, q) } else { (q, p) };
+            p * w + b + q - p
+        };
+        let mut column = Vec::with_capacity(b);
         for i in (0..n).rev() {
             let last = (i + b).min(n - 1);
-            let l_ii = self.band[self.index(i, i)];
+            let l_ii = self.band[i * w + b];
+            column.clear();
+            column.extend((i + 1..=last).map(|k| self.band[k * w + b + i - k]));
             for j in (i..=last).rev() {
                 let mut v = if i == j { 1.0 / l_ii } else { 0.0 };
-                for k in i + 1..=last {
-                    v -= self.band[self.index(k, i)] * z.get(k, j);
+                for (l_ki, k) in column.iter().zip(i + 1..=last) {
+                    v -= l_ki * z.band[at(k, j)];
                 }
-                z.set(j, i, v / l_ii);
+                z.band[at(j, i)] = v / l_ii;
             }
         }
         z
@@ -159,10 +182,12 @@ impl BandedSymmetric {
         let b = self.b.min(other.b);
         (0..self.n)
             .map(|i| {
-                let off: f64 = (i.saturating_sub(b)..i)
-                    .map(|j| self.get(i, j) * other.get(i, j))
+                let (mine, theirs) = (self.row(i), other.row(i));
+                let lo = i.saturating_sub(b);
+                let off: f64 = (lo..i)
+                    .map(|j| mine[self.b + j - i] * theirs[other.b + j - i])
                     .sum();
-                self.get(i, i) * other.get(i, i) + 2.0 * off
+                mine[self.b] * theirs[other.b] + 2.0 * off
             })
             .sum()
     }

@@ -256,12 +256,14 @@ pub struct PenalizedFit {
 /// RSS(lambda) <= (3 m - 3 tr H(lambda)) sigma^2, for the per-axis noise
 /// `noise_mm` (bisection on log lambda; RSS and the hat trace are O(k) per
 /// lambda). It smooths more than GCV, which optimises position, not
-/// curvature.
+/// curvature. `near`: the weight of a fit of the same points (at earlier
+/// parameters), where the search for this one starts.
 pub fn fit_penalized(
     points: &[Vector3<f64>],
     params: &[f64],
     segments: usize,
     noise_mm: f64,
+    near: Option<f64>,
 ) -> Result<PenalizedFit, ShapeError> {
     let degree = DEGREE;
     let knots = BSpline::uniform_knots(degree, segments);
@@ -373,11 +375,11 @@ pub fn fit_penalized(
         // points, hook (on the rig's long insertions 0.2-0.4 rad at the
         // port, curvature 0.3 / mm): generalised cross-validation chooses
         // instead, which needs no noise level.
-        gcv_minimum(|lambda| evaluate(lambda).0, lo, hi)
+        gcv_minimum(|lambda| evaluate(lambda).0, lo, hi, near)
     } else if excess(hi) <= 0.0 {
         hi
     } else {
-        discrepancy_root(excess, lo, hi, 1e-9 * n_obs * noise_mm * noise_mm)
+        discrepancy_root(excess, lo, hi, near, 1e-9 * n_obs * noise_mm * noise_mm)
     };
     let Trial {
         coefficients,
@@ -399,10 +401,28 @@ pub fn fit_penalized(
 /// 1e-6, or within `tolerance` of 0), for an excess that rises with lambda
 /// and is <= 0 at lo, > 0 at hi: bisection on log lambda down to a bracket
 /// of 4 (flat ends), then false position with the Illinois weighting
-/// (superlinear: a dozen evaluations instead of bisection's 26).
-fn discrepancy_root(excess: impl Fn(f64) -> f64, lo: f64, hi: f64, tolerance: f64) -> f64 {
+/// (superlinear: a dozen evaluations instead of bisection's 26); from the
+/// bracket of width 4 about `near` when that holds the root.
+fn discrepancy_root(
+    excess: impl Fn(f64) -> f64,
+    lo: f64,
+    hi: f64,
+    near: Option<f64>,
+    tolerance: f64,
+) -> f64 {
     let (mut a, mut b) = (lo.ln(), hi.ln());
-    let (mut fa, mut fb) = (excess(lo), excess(hi));
+    let bracket = near
+        .filter(|n| n.is_finite() && *n > 0.0)
+        .map(|n| ((n.ln() - 2.0).max(a), (n.ln() + 2.0).min(b)))
+        .filter(|(x, y)| x < y)
+        .map(|(x, y)| (x, y, excess(x.exp()), excess(y.exp())))
+        .filter(|&(_, _, fx, fy)| fx <= 0.0 && fy > 0.0);
+    let (mut fa, mut fb);
+    if let Some((x, y, fx, fy)) = bracket {
+        (a, b, fa, fb) = (x, y, fx, fy);
+    } else {
+        (fa, fb) = (excess(lo), excess(hi));
+    }
     while b - a > 4.0 {
         let mid = 0.5 * (a + b);
         let f = excess(mid.exp());
@@ -444,26 +464,59 @@ fn discrepancy_root(excess: impl Fn(f64) -> f64, lo: f64, hi: f64, tolerance: f6
     a.exp()
 }
 
+/// Golden-section steps of [`gcv_minimum`] from its bracket of two grid
+/// steps (one decade): 0.618^30 of it. Fewer (20: lambda to 0.02 %) change
+/// the balance's contact sets on the rig's long frames through near-ties
+/// in its search (docs/validation-diagnoses.md).
+const GCV_GOLDEN_STEPS: usize = 30;
+
 /// The smoothing weight in [lo, hi] of least GCV score: a log-spaced grid
 /// (GCV can have several minima), each point scored once, then
 /// golden-section on log lambda about the grid's best, one new score per
-/// step (each costs a banded factorisation and its inverse band).
-fn gcv_minimum(score: impl Fn(f64) -> f64, lo: f64, hi: f64) -> f64 {
+/// step (each costs a banded factorisation and its inverse band). With
+/// `near` (a fit of the same points), the grid's points about it only,
+/// widened while its best is at an edge: the minimum nearest it.
+fn gcv_minimum(score: impl Fn(f64) -> f64, lo: f64, hi: f64, near: Option<f64>) -> f64 {
     let (log_lo, log_hi) = (lo.ln(), hi.ln());
     let steps = 48;
     let step = (log_hi - log_lo) / steps as f64;
-    let (best, _) = (0..=steps)
-        .map(|i| {
-            let x = log_lo + i as f64 * step;
-            (x, score(x.exp()))
-        })
-        .min_by(|a, b| a.1.total_cmp(&b.1))
-        .expect("a grid");
+    let at = |i: usize| {
+        let x = log_lo + i as f64 * step;
+        (x, score(x.exp()))
+    };
+    let least = |scored: &[(f64, f64)]| {
+        scored
+            .iter()
+            .copied()
+            .enumerate()
+            .min_by(|a, b| a.1 .1.total_cmp(&b.1 .1))
+            .expect("a grid")
+    };
+    let best = match near.filter(|n| n.is_finite() && *n > 0.0) {
+        None => least(&(0..=steps).map(at).collect::<Vec<_>>()).1 .0,
+        Some(n) => {
+            let centre = ((n.ln() - log_lo) / step).round().clamp(0.0, steps as f64) as usize;
+            let (mut first, mut last) = (centre.saturating_sub(2), (centre + 2).min(steps));
+            let mut scored: Vec<(f64, f64)> = (first..=last).map(at).collect();
+            loop {
+                let (k, _) = least(&scored);
+                if k == 0 && first > 0 {
+                    first -= 1;
+                    scored.insert(0, at(first));
+                } else if k == scored.len() - 1 && last < steps {
+                    last += 1;
+                    scored.push(at(last));
+                } else {
+                    break least(&scored).1 .0;
+                }
+            }
+        }
+    };
     let ratio = (5f64.sqrt() - 1.0) / 2.0;
     let (mut a, mut b) = ((best - step).max(log_lo), (best + step).min(log_hi));
     let (mut x1, mut x2) = (b - ratio * (b - a), a + ratio * (b - a));
     let (mut f1, mut f2) = (score(x1.exp()), score(x2.exp()));
-    for _ in 0..30 {
+    for _ in 0..GCV_GOLDEN_STEPS {
         if f1 < f2 {
             (b, x2, f2) = (x2, x1, f1);
             x1 = b - ratio * (b - a);
@@ -575,7 +628,7 @@ mod tests {
                 )
             })
             .collect();
-        let fitted = fit_penalized(&points, &params, 25, 0.02).unwrap();
+        let fitted = fit_penalized(&points, &params, 25, 0.02, None).unwrap();
         for u in [0.0, 1.0] {
             let tangent = fitted.curve.derivatives(u).d1.normalize();
             let tilt = tangent.cross(&Vector3::x()).norm();
@@ -586,12 +639,51 @@ mod tests {
         assert!(fitted.lambda > 1e-12, "lambda {}", fitted.lambda);
     }
 
+    /// Started near another fit's weight (the same points, earlier
+    /// parameters), both rules find the weight they find from nothing:
+    /// cross-validation (the noise told a fifth of the points') and the
+    /// discrepancy rule (told the points' own), from a decade and a half
+    /// either side.
+    #[test]
+    fn a_search_started_near_finds_the_weight_a_cold_one_does() {
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, Normal};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+        let noise = Normal::new(0.0, 0.1).unwrap();
+        let m = 200;
+        let params: Vec<f64> = (0..m).map(|i| i as f64 / (m - 1) as f64).collect();
+        let points: Vec<Vector3<f64>> = params
+            .iter()
+            .map(|&u| {
+                Vector3::new(
+                    300.0 * u + noise.sample(&mut rng),
+                    20.0 * (3.0 * u).sin() + noise.sample(&mut rng),
+                    noise.sample(&mut rng),
+                )
+            })
+            .collect();
+        for told_mm in [0.02, 0.1] {
+            let cold = fit_penalized(&points, &params, 40, told_mm, None).unwrap();
+            for factor in [1.0, 30.0, 1.0 / 30.0] {
+                let warm = fit_penalized(&points, &params, 40, told_mm, Some(cold.lambda * factor))
+                    .unwrap();
+                let relative = (warm.lambda / cold.lambda - 1.0).abs();
+                assert!(
+                    relative < 1e-5,
+                    "noise {told_mm} mm, started at {factor} x: lambda {} against {}",
+                    warm.lambda,
+                    cold.lambda
+                );
+            }
+        }
+    }
+
     #[test]
     fn penalized_fit_reproduces_a_quintic_with_tiny_lambda() {
         let f = |u: f64| Vector3::new(80.0 * u, 10.0 * u * u * u - 5.0 * u, 3.0 * u.powi(5));
         let params: Vec<f64> = (0..120).map(|i| i as f64 / 119.0).collect();
         let points: Vec<Vector3<f64>> = params.iter().map(|&u| f(u)).collect();
-        let fit = fit_penalized(&points, &params, 6, 1e-9).unwrap();
+        let fit = fit_penalized(&points, &params, 6, 1e-9, None).unwrap();
         for &u in &[0.1, 0.5, 0.9] {
             assert!((fit.curve.derivatives(u).position - f(u)).norm() < 1e-6);
         }

@@ -706,10 +706,11 @@ fn fit_composite(
     let mut params = chord_parameters(points);
     loop {
         let attempt = (|| {
-            let mut fitted = bspline::fit_penalized(points, &params, segments, noise)?;
+            let mut fitted = bspline::fit_penalized(points, &params, segments, noise, None)?;
             for _ in 0..options.parameter_iterations {
                 reproject(&fitted.curve, points, &mut params);
-                fitted = bspline::fit_penalized(points, &params, segments, noise)?;
+                let near = Some(fitted.lambda);
+                fitted = bspline::fit_penalized(points, &params, segments, noise, near)?;
             }
             Ok::<_, ShapeError>(fitted)
         })();
