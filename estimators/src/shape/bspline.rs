@@ -464,11 +464,9 @@ fn discrepancy_root(
     a.exp()
 }
 
-/// Golden-section steps of [`gcv_minimum`] from its bracket of two grid
-/// steps (one decade): 0.618^30 of it. Fewer (20: lambda to 0.02 %) change
-/// the balance's contact sets on the rig's long frames through near-ties
-/// in its search (docs/validation-diagnoses.md).
-const GCV_GOLDEN_STEPS: usize = 30;
+/// Where [`gcv_minimum`] stops, in ln lambda: lambda to 1e-6 relative
+/// (what 30 golden-section steps from a decade reached).
+const GCV_TOLERANCE: f64 = 1e-6;
 
 /// The smoothing weight in [lo, hi] of least GCV score: a log-spaced grid
 /// (GCV can have several minima), each point scored once, then
@@ -493,7 +491,7 @@ fn gcv_minimum(score: impl Fn(f64) -> f64, lo: f64, hi: f64, near: Option<f64>) 
             .expect("a grid")
     };
     let best = match near.filter(|n| n.is_finite() && *n > 0.0) {
-        None => least(&(0..=steps).map(at).collect::<Vec<_>>()).1 .0,
+        None => least(&(0..=steps).map(at).collect::<Vec<_>>()).1,
         Some(n) => {
             let centre = ((n.ln() - log_lo) / step).round().clamp(0.0, steps as f64) as usize;
             let (mut first, mut last) = (centre.saturating_sub(2), (centre + 2).min(steps));
@@ -507,27 +505,90 @@ fn gcv_minimum(score: impl Fn(f64) -> f64, lo: f64, hi: f64, near: Option<f64>) 
                     last += 1;
                     scored.push(at(last));
                 } else {
-                    break least(&scored).1 .0;
+                    break least(&scored).1;
                 }
             }
         }
     };
-    let ratio = (5f64.sqrt() - 1.0) / 2.0;
-    let (mut a, mut b) = ((best - step).max(log_lo), (best + step).min(log_hi));
-    let (mut x1, mut x2) = (b - ratio * (b - a), a + ratio * (b - a));
-    let (mut f1, mut f2) = (score(x1.exp()), score(x2.exp()));
-    for _ in 0..GCV_GOLDEN_STEPS {
-        if f1 < f2 {
-            (b, x2, f2) = (x2, x1, f1);
-            x1 = b - ratio * (b - a);
-            f1 = score(x1.exp());
+    let (a, b) = ((best.0 - step).max(log_lo), (best.0 + step).min(log_hi));
+    brent_minimum(|x| score(x.exp()), (a, b), best, GCV_TOLERANCE).exp()
+}
+
+/// The minimum of `f` in the bracket `(a, b)` about `start` (x, f(x)) to
+/// `tolerance`, by Brent's method: parabolic steps through the three best
+/// points where they fall inside the bracket and shrink it, golden-section
+/// steps where not (a smooth minimum in a dozen evaluations, where golden
+/// section alone takes thirty).
+fn brent_minimum(
+    f: impl Fn(f64) -> f64,
+    (mut a, mut b): (f64, f64),
+    start: (f64, f64),
+    tolerance: f64,
+) -> f64 {
+    const GOLDEN: f64 = 0.381_966_011_250_105;
+    let (mut x, mut fx) = start;
+    let (mut w, mut fw, mut v, mut fv) = (x, fx, x, fx);
+    // The step before last and the last (parabolic steps must shrink).
+    let (mut e, mut d) = (0.0f64, 0.0f64);
+    for _ in 0..100 {
+        let middle = 0.5 * (a + b);
+        if (x - middle).abs() <= 2.0 * tolerance - 0.5 * (b - a) {
+            break;
+        }
+        let mut parabolic = None;
+        if e.abs() > tolerance {
+            let r = (x - w) * (fx - fv);
+            let q = (x - v) * (fx - fw);
+            let p = (x - v) * q - (x - w) * r;
+            let (p, q) = if q - r > 0.0 {
+                (-p, 2.0 * (q - r))
+            } else {
+                (p, -2.0 * (q - r))
+            };
+            if p.abs() < (0.5 * q * e).abs() && p > q * (a - x) && p < q * (b - x) {
+                let step = p / q;
+                let u = x + step;
+                parabolic = Some(if u - a < 2.0 * tolerance || b - u < 2.0 * tolerance {
+                    tolerance.copysign(middle - x)
+                } else {
+                    step
+                });
+            }
+        }
+        match parabolic {
+            Some(step) => (e, d) = (d, step),
+            None => {
+                e = if x >= middle { a - x } else { b - x };
+                d = GOLDEN * e;
+            }
+        }
+        let u = if d.abs() >= tolerance {
+            x + d
         } else {
-            (a, x1, f1) = (x1, x2, f2);
-            x2 = a + ratio * (b - a);
-            f2 = score(x2.exp());
+            x + tolerance.copysign(d)
+        };
+        let fu = f(u);
+        if fu <= fx {
+            if u >= x {
+                a = x;
+            } else {
+                b = x;
+            }
+            (v, fv, w, fw, x, fx) = (w, fw, x, fx, u, fu);
+        } else {
+            if u < x {
+                a = u;
+            } else {
+                b = u;
+            }
+            if fu <= fw || w == x {
+                (v, fv, w, fw) = (w, fw, u, fu);
+            } else if fu <= fv || v == x || v == w {
+                (v, fv) = (u, fu);
+            }
         }
     }
-    (0.5 * (a + b)).exp()
+    x
 }
 
 #[cfg(test)]
@@ -675,6 +736,44 @@ mod tests {
                     cold.lambda
                 );
             }
+        }
+    }
+
+    /// Brent's method finds a smooth minimum, a kinked one and one at the
+    /// bracket's end to its tolerance, the smooth one in a dozen
+    /// evaluations.
+    #[test]
+    fn brent_finds_smooth_kinked_and_end_minima() {
+        // The smooth case's minimum: its derivative's root, by bisection.
+        let slope = |x: f64| 2.0 * (x - 0.3) + 2.0 * (x - 0.3).powi(3) + x.cos() * 1e-3;
+        let (mut lo, mut hi) = (0.0, 0.6);
+        for _ in 0..60 {
+            let mid = 0.5 * (lo + hi);
+            if slope(mid) > 0.0 {
+                hi = mid;
+            } else {
+                lo = mid;
+            }
+        }
+        type Case<'f> = (&'f dyn Fn(f64) -> f64, f64, usize);
+        let cases: [Case; 3] = [
+            (
+                &|x: f64| (x - 0.3).powi(2) + 0.5 * (x - 0.3).powi(4) + x.sin() * 1e-3,
+                lo,
+                14,
+            ),
+            (&|x: f64| (x - 0.3).abs(), 0.3, 60),
+            (&|x: f64| x, -1.0, 60),
+        ];
+        for (k, (f, truth, most)) in cases.into_iter().enumerate() {
+            let calls = std::cell::Cell::new(0);
+            let counted = |x: f64| {
+                calls.set(calls.get() + 1);
+                f(x)
+            };
+            let x = brent_minimum(counted, (-1.0, 1.0), (0.5, f(0.5)), 1e-7);
+            assert!((x - truth).abs() < 1e-6, "case {k}: {x} against {truth}");
+            assert!(calls.get() <= most, "case {k}: {} evaluations", calls.get());
         }
     }
 

@@ -94,7 +94,7 @@ pub(super) fn solve_augmented(
 /// positive or its RSS is lost to cancellation ([`normal_solve`]).
 pub(super) struct NormalEquations<'a> {
     pub(super) basis: &'a LoadBasis,
-    pub(super) loads: Vec<&'a Load>,
+    pub(super) loads: Vec<Load>,
     /// B^T B of the loads' columns (no ridge).
     pub(super) gram: DMatrix<f64>,
     /// B^T rhs.
@@ -103,7 +103,7 @@ pub(super) struct NormalEquations<'a> {
 }
 
 impl<'a> NormalEquations<'a> {
-    pub(super) fn new(basis: &'a LoadBasis, loads: Vec<&'a Load>, ridge: f64) -> Self {
+    pub(super) fn new(basis: &'a LoadBasis, loads: Vec<Load>, ridge: f64) -> Self {
         let p = 2 * loads.len();
         let mut gram = DMatrix::zeros(p, p);
         let mut projections = DVector::zeros(p);
@@ -133,8 +133,24 @@ impl<'a> NormalEquations<'a> {
             return Some((DVector::zeros(0), self.basis.rhs_norm2));
         }
         self.solve(self.gram.clone(), self.projections.clone(), || {
-            self.loads.clone()
+            self.loads.iter().collect()
         })
+    }
+
+    /// Load `k` becomes `load` (its Gram row and projection).
+    pub(super) fn set(&mut self, k: usize, load: Load) {
+        self.loads[k] = load;
+        let load = &self.loads[k];
+        for (b, other) in self.loads.iter().enumerate() {
+            let g = self.basis.gram(load, other);
+            self.gram.fixed_view_mut::<2, 2>(2 * k, 2 * b).copy_from(&g);
+            self.gram
+                .fixed_view_mut::<2, 2>(2 * b, 2 * k)
+                .copy_from(&g.transpose());
+        }
+        self.projections
+            .fixed_rows_mut::<2>(2 * k)
+            .copy_from(&self.basis.projection(load));
     }
 
     /// The set with load `k` replaced by `trial`.
@@ -150,7 +166,7 @@ impl<'a> NormalEquations<'a> {
             .fixed_rows_mut::<2>(2 * k)
             .copy_from(&self.basis.projection(trial));
         self.solve(gram, projections, || {
-            let mut set = self.loads.clone();
+            let mut set: Vec<&Load> = self.loads.iter().collect();
             set[k] = trial;
             set
         })
@@ -165,7 +181,7 @@ impl<'a> NormalEquations<'a> {
             .remove_columns(2 * k, 2);
         let projections = self.projections.clone().remove_rows(2 * k, 2);
         self.solve(gram, projections, || {
-            let mut set = self.loads.clone();
+            let mut set: Vec<&Load> = self.loads.iter().collect();
             set.remove(k);
             set
         })
@@ -188,21 +204,18 @@ impl<'a> NormalEquations<'a> {
             .fixed_rows_mut::<2>(p)
             .copy_from(&self.basis.projection(extra));
         self.solve(gram, projections, || {
-            let mut set = self.loads.clone();
+            let mut set: Vec<&Load> = self.loads.iter().collect();
             set.push(extra);
             set
         })
     }
 
     fn solve<'b>(
-        &self,
+        &'b self,
         gram: DMatrix<f64>,
         projections: DVector<f64>,
         set: impl FnOnce() -> Vec<&'b Load>,
-    ) -> Option<(DVector<f64>, f64)>
-    where
-        'a: 'b,
-    {
+    ) -> Option<(DVector<f64>, f64)> {
         if gram.nrows() == 0 {
             return Some((DVector::zeros(0), self.basis.rhs_norm2));
         }
@@ -218,30 +231,22 @@ impl<'a> NormalEquations<'a> {
 /// The RSS of a set with one load varied (a locus's refinement), the
 /// others held: by the Schur complement of the varied load's two columns,
 /// r(T) = r_o - g^T S^-1 g with S = T^T T + ridge I - T^T A G^-1 A^T T and
-/// g = T^T (rhs - A x_o) (A, G, x_o the others' design, ridge Gram and
-/// forces). T = E v for the columns E of its [`Span`], so the parts in E
-/// are formed once per span a search visits and a trial costs 8 x 8
-/// products. Where S is not positive or the RSS is lost to cancellation,
-/// the whole set is solved ([`NormalEquations::replaced`]).
-pub(super) struct VariedLoad<'a> {
-    set: NormalEquations<'a>,
+/// g = T^T (rhs - A x_o) (A, G = L L^T, x_o the others' design, ridge Gram
+/// and forces). T = E v for the columns E of its [`Span`], so the parts in
+/// E are formed once per span a search visits (from W = L^-1 A^T E) and a
+/// trial costs 8 x 8 products. Where S is not positive or the RSS is lost
+/// to cancellation, the whole set is solved ([`NormalEquations::replaced`]).
+pub(super) struct VariedLoad<'e, 'a> {
+    set: &'e NormalEquations<'a>,
     varied: usize,
-    /// The others' ridge Gram's factor, forces and RSS.
-    others: Option<(nalgebra::Cholesky<f64, nalgebra::Dyn>, DVector<f64>, f64)>,
-    others_loads: Vec<&'a Load>,
+    /// The others' ridge Gram's factor L, L^-1 A^T rhs and their RSS.
+    others: Option<(DMatrix<f64>, DVector<f64>, f64)>,
     /// Per span visited: E^T (I - A G^-1 A^T) E and E^T (rhs - A x_o).
     spans: std::cell::RefCell<Vec<(Span, SpanMatrix, SpanVector)>>,
 }
 
-impl<'a> VariedLoad<'a> {
-    pub(super) fn new(set: NormalEquations<'a>, varied: usize) -> Self {
-        let others_loads: Vec<&Load> = set
-            .loads
-            .iter()
-            .enumerate()
-            .filter(|&(k, _)| k != varied)
-            .map(|(_, load)| *load)
-            .collect();
+impl<'e, 'a> VariedLoad<'e, 'a> {
+    pub(super) fn new(set: &'e NormalEquations<'a>, varied: usize) -> Self {
         let mut gram = set
             .gram
             .clone()
@@ -252,15 +257,15 @@ impl<'a> VariedLoad<'a> {
         }
         let projections = set.projections.clone().remove_rows(2 * varied, 2);
         let others = gram.cholesky().and_then(|factor| {
-            let x = factor.solve(&projections);
-            let rss = set.basis.rhs_norm2 - projections.dot(&x);
-            (rss > 1e-9 * set.basis.rhs_norm2).then_some((factor, x, rss))
+            let l = factor.unpack();
+            let y = l.solve_lower_triangular(&projections)?;
+            let rss = set.basis.rhs_norm2 - y.norm_squared();
+            (rss > 1e-9 * set.basis.rhs_norm2).then_some((l, y, rss))
         });
         VariedLoad {
             set,
             varied,
             others,
-            others_loads,
             spans: std::cell::RefCell::new(Vec::new()),
         }
     }
@@ -268,7 +273,7 @@ impl<'a> VariedLoad<'a> {
     /// The penalised RSS with the varied load replaced by `trial`.
     pub(super) fn rss(&self, trial: &Load) -> Option<f64> {
         let exact = || self.set.replaced(self.varied, trial).map(|(_, r)| r);
-        let Some((factor, x, rss_others)) = &self.others else {
+        let Some((l, y, rss_others)) = &self.others else {
             return exact();
         };
         let span = trial.span();
@@ -278,25 +283,35 @@ impl<'a> VariedLoad<'a> {
             .iter()
             .find(|(s, ..)| *s == span)
             .map(|&(_, m, h)| (m, h));
-        let (m, h) = known.unwrap_or_else(|| {
-            let basis = self.set.basis;
-            let p = 2 * self.others_loads.len();
-            let mut cross = DMatrix::zeros(p, 8);
-            for (b, load) in self.others_loads.iter().enumerate() {
-                cross
-                    .fixed_view_mut::<2, 8>(2 * b, 0)
-                    .copy_from(&basis.span_cross(span, load).transpose());
+        let (m, h) = match known {
+            Some(parts) => parts,
+            None => {
+                let basis = self.set.basis;
+                let p = l.nrows();
+                let mut w = DMatrix::zeros(p, 8);
+                let others = self
+                    .set
+                    .loads
+                    .iter()
+                    .enumerate()
+                    .filter(|&(k, _)| k != self.varied);
+                for (b, (_, load)) in others.enumerate() {
+                    w.fixed_view_mut::<2, 8>(2 * b, 0)
+                        .copy_from(&basis.span_cross(span, load).transpose());
+                }
+                let mut m = basis.span_gram(span);
+                let mut h = basis.span_rhs(span);
+                if p > 0 {
+                    if !l.solve_lower_triangular_mut(&mut w) {
+                        return exact();
+                    }
+                    m -= SpanMatrix::from_iterator(w.tr_mul(&w).iter().copied());
+                    h -= SpanVector::from_iterator(w.tr_mul(y).iter().copied());
+                }
+                self.spans.borrow_mut().push((span, m, h));
+                (m, h)
             }
-            let z = factor.solve(&cross);
-            let mut m = basis.span_gram(span);
-            let mut h = basis.span_rhs(span);
-            if p > 0 {
-                m -= SpanMatrix::from_iterator((cross.tr_mul(&z)).iter().copied());
-                h -= SpanVector::from_iterator((cross.tr_mul(x)).iter().copied());
-            }
-            self.spans.borrow_mut().push((span, m, h));
-            (m, h)
-        });
+        };
         let v = trial.coefficients();
         let s = v.transpose() * m * v + nalgebra::Matrix2::identity() * self.set.ridge;
         let g = v.transpose() * h;

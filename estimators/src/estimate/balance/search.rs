@@ -25,6 +25,7 @@ pub(super) fn refine_loci(
     s_min: f64,
     min_gap: f64,
 ) {
+    let mut equations = NormalEquations::new(basis, loci_blocks.to_vec(), ridge);
     for _pass in 0..2 {
         for i in 0..loci.len() {
             let mut lo = (loci[i] - spacing).max(s_min + 1e-6);
@@ -43,10 +44,7 @@ pub(super) fn refine_loci(
                 continue;
             }
             let best = {
-                let varied = VariedLoad::new(
-                    NormalEquations::new(basis, loci_blocks.iter().collect(), ridge),
-                    i,
-                );
+                let varied = VariedLoad::new(&equations, i);
                 let rss_at = |trial: &Load| varied.rss(trial).unwrap_or(f64::INFINITY);
                 let current = rss_at(&loci_blocks[i]);
                 let (mut a, mut b) = (lo + 0.382 * (hi - lo), lo + 0.618 * (hi - lo));
@@ -79,6 +77,7 @@ pub(super) fn refine_loci(
             if let Some(s) = best {
                 loci[i] = s;
                 loci_blocks[i] = column(s);
+                equations.set(i, loci_blocks[i].clone());
             }
         }
     }
@@ -234,7 +233,7 @@ impl<'p, 'a> Search<'p, 'a> {
 
     /// The forces and RSS of a set of blocks.
     pub(super) fn solve_set(&self, blocks: &[Load]) -> Option<(DVector<f64>, f64)> {
-        NormalEquations::new(&self.basis, blocks.iter().collect(), self.ridge).solved()
+        NormalEquations::new(&self.basis, blocks.to_vec(), self.ridge).solved()
     }
 
     /// Takes the start's loci as the current set (refined unless only
@@ -299,8 +298,7 @@ impl<'p, 'a> Search<'p, 'a> {
         let min_gap = self.options.min_separation;
         while self.loci.len() < self.options.max_contacts {
             let mut step: Option<(usize, f64)> = None;
-            let equations =
-                NormalEquations::new(&self.basis, self.loci_blocks.iter().collect(), self.ridge);
+            let equations = NormalEquations::new(&self.basis, self.loci_blocks.clone(), self.ridge);
             for c in 0..self.candidates.len() {
                 if self
                     .loci
@@ -341,8 +339,7 @@ impl<'p, 'a> Search<'p, 'a> {
     pub(super) fn exchange(&mut self) {
         let min_gap = self.options.min_separation;
         for _ in 0..MAX_EXCHANGES {
-            let equations =
-                NormalEquations::new(&self.basis, self.loci_blocks.iter().collect(), self.ridge);
+            let equations = NormalEquations::new(&self.basis, self.loci_blocks.clone(), self.ridge);
             let mut step: Option<(usize, usize, f64)> = None;
             for k in 0..self.loci.len() {
                 for c in 0..self.candidates.len() {
@@ -389,8 +386,7 @@ impl<'p, 'a> Search<'p, 'a> {
     pub(super) fn eliminate_backward(&mut self) {
         while self.loci.len() > 1 {
             let sigma2 = self.variance_given(self.best_rss, self.loci.len());
-            let equations =
-                NormalEquations::new(&self.basis, self.loci_blocks.iter().collect(), self.ridge);
+            let equations = NormalEquations::new(&self.basis, self.loci_blocks.clone(), self.ridge);
             let mut ranked: Vec<(usize, f64)> = (0..self.loci.len())
                 .filter_map(|k| equations.removed(k).map(|(_, r)| (k, r)))
                 .collect();
