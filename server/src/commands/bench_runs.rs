@@ -23,6 +23,50 @@ pub struct ErrorStats {
     pub within_2_sigma: Option<f64>,
 }
 
+/// What a frame takes (fit, estimate and safe output, as `estimate` and
+/// the live pipeline run it, one core), ms.
+#[derive(Debug, Clone, Serialize)]
+pub struct Latency {
+    pub median_ms: f64,
+    pub p95_ms: f64,
+    /// Frames with [`LONG_INSERTION_MM`] or more inserted, and their median.
+    pub long_frames: usize,
+    pub long_median_ms: Option<f64>,
+}
+
+/// The console's length budget: fit plus estimate within 10 ms from here.
+pub const LONG_INSERTION_MM: f64 = 600.0;
+
+/// Median and 95th percentile of `times_ms` (NaN for none).
+fn quantiles(mut times_ms: Vec<f64>) -> (f64, f64) {
+    times_ms.sort_by(f64::total_cmp);
+    let at = |q: f64| {
+        times_ms
+            .get(((q * times_ms.len() as f64) as usize).min(times_ms.len().saturating_sub(1)))
+            .copied()
+            .unwrap_or(f64::NAN)
+    };
+    (at(0.5), at(0.95))
+}
+
+impl Latency {
+    /// From each frame's (inserted length, mm, if known; time, ms).
+    fn of(frames: &[(Option<f64>, f64)]) -> Latency {
+        let (median_ms, p95_ms) = quantiles(frames.iter().map(|f| f.1).collect());
+        let long: Vec<f64> = frames
+            .iter()
+            .filter(|f| f.0.is_some_and(|mm| mm >= LONG_INSERTION_MM))
+            .map(|f| f.1)
+            .collect();
+        Latency {
+            median_ms,
+            p95_ms,
+            long_frames: long.len(),
+            long_median_ms: (!long.is_empty()).then(|| quantiles(long).0),
+        }
+    }
+}
+
 /// One method on one run.
 #[derive(Debug, Serialize)]
 pub struct RunReport {
@@ -38,6 +82,7 @@ pub struct RunReport {
     pub frame_estimate: ErrorStats,
     /// The safe output (what the hand feels), over frames it renders.
     pub rendered: ErrorStats,
+    pub latency: Latency,
 }
 
 /// Statistics of signed errors (estimate less truth, N), each with the
@@ -87,8 +132,14 @@ pub fn bench_run(dir: &Path, method: Method, no_vessels: bool) -> crate::error::
     };
     let mut estimator = FrameEstimator::new(&args)?;
     let (mut own, mut rendered, mut invalid) = (Vec::new(), Vec::new(), 0);
+    let mut times = Vec::with_capacity(frames.len());
     for frame in &frames {
+        let started = std::time::Instant::now();
         let line = estimator.frame(frame);
+        times.push((
+            frame.inserted_length_mm,
+            started.elapsed().as_secs_f64() * 1e3,
+        ));
         let Some(truth_n) = truth_at(frame.t_s) else {
             continue;
         };
@@ -113,6 +164,7 @@ pub fn bench_run(dir: &Path, method: Method, no_vessels: bool) -> crate::error::
         invalid,
         frame_estimate: stats(&own),
         rendered: stats(&rendered),
+        latency: Latency::of(&times),
     })
 }
 
@@ -139,20 +191,29 @@ fn runs_markdown(reports: &[RunReport]) -> String {
          force's against the run's truth, N: the frames' own estimates, and the force the \
          hand would feel (the safe output: gated, held, decayed). \"> +0.5\" counts frames \
          more than 0.5 N above the truth; \"2 sigma\" is the share of errors within twice \
-         the reported 1-sigma.\n",
-        env!("CARGO_PKG_VERSION")
+         the reported 1-sigma. \"ms\" is what a frame takes (fit, estimate and safe output, \
+         one core, {} cores on this machine, the runs in parallel), median and 95th \
+         percentile, and the median over the frames with {LONG_INSERTION_MM:.0} mm or more \
+         inserted.\n",
+        env!("CARGO_PKG_VERSION"),
+        std::thread::available_parallelism().map_or(1, |n| n.get()),
     );
     let _ = writeln!(
         md,
-        "| scenario | seed | method | frames | refused | MAE | p95 | max | > +0.5 | 2 sigma | rendered MAE | p95 | max | > +0.5 | 2 sigma |\n\
-         |---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
+        "| scenario | seed | method | frames | refused | MAE | p95 | max | > +0.5 | 2 sigma | rendered MAE | p95 | max | > +0.5 | 2 sigma | ms | ms from {LONG_INSERTION_MM:.0} mm |\n\
+         |---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
     );
     let pct = |s: Option<f64>| s.map_or("-".into(), |x| format!("{:.0} %", 100.0 * x));
+    let long = |l: &Latency| {
+        l.long_median_ms.map_or("-".into(), |ms| {
+            format!("{ms:.1} ({} frames)", l.long_frames)
+        })
+    };
     for r in reports {
-        let (f, o) = (&r.frame_estimate, &r.rendered);
+        let (f, o, l) = (&r.frame_estimate, &r.rendered, &r.latency);
         let _ = writeln!(
             md,
-            "| {} | {} | {} | {} | {} | {:.3} | {:.3} | {:.3} | {} | {} | {:.3} | {:.3} | {:.3} | {} | {} |",
+            "| {} | {} | {} | {} | {} | {:.3} | {:.3} | {:.3} | {} | {} | {:.3} | {:.3} | {:.3} | {} | {} | {:.1} / {:.1} | {} |",
             r.scenario,
             r.seed.map_or("-".into(), |s| s.to_string()),
             r.method,
@@ -168,13 +229,16 @@ fn runs_markdown(reports: &[RunReport]) -> String {
             o.max_n,
             o.above_truth_by_half_newton,
             pct(o.within_2_sigma),
+            l.median_ms,
+            l.p95_ms,
+            long(l),
         );
     }
     let _ = writeln!(
         md,
         "\n## Spread over the runs (mean, smallest and largest)\n\n\
-         | method | runs | MAE | p95 | max | rendered MAE | rendered p95 | rendered max |\n\
-         |---|---:|---|---|---|---|---|---|"
+         | method | runs | MAE | p95 | max | rendered MAE | rendered p95 | rendered max | median ms | median ms from {LONG_INSERTION_MM:.0} mm |\n\
+         |---|---:|---|---|---|---|---|---|---|---|"
     );
     let mut methods: Vec<&str> = Vec::new();
     for r in reports {
@@ -188,9 +252,16 @@ fn runs_markdown(reports: &[RunReport]) -> String {
             let (mean, lo, hi) = spread(of.iter().map(|r| value(r)));
             format!("{mean:.3} ({lo:.3}-{hi:.3})")
         };
+        let ms = |values: Vec<f64>| {
+            if values.is_empty() {
+                return "-".to_string();
+            }
+            let (mean, lo, hi) = spread(values.into_iter());
+            format!("{mean:.1} ({lo:.1}-{hi:.1})")
+        };
         let _ = writeln!(
             md,
-            "| {method} | {} | {} | {} | {} | {} | {} | {} |",
+            "| {method} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
             of.len(),
             cell(&|r| r.frame_estimate.mae_n),
             cell(&|r| r.frame_estimate.p95_n),
@@ -198,6 +269,8 @@ fn runs_markdown(reports: &[RunReport]) -> String {
             cell(&|r| r.rendered.mae_n),
             cell(&|r| r.rendered.p95_n),
             cell(&|r| r.rendered.max_n),
+            ms(of.iter().map(|r| r.latency.median_ms).collect()),
+            ms(of.iter().filter_map(|r| r.latency.long_median_ms).collect()),
         );
     }
     md
@@ -252,14 +325,18 @@ pub fn run(
         return Ok(());
     }
     println!(
-        "{:<8} {:>5} {:<8} {:>6} {:>5} | frame: {:>7} {:>7} {:>7} {:>5} {:>6} | rendered: {:>7} {:>7} {:>7} {:>5} {:>6}",
-        "scenario", "seed", "method", "frames", "inval", "MAE N", "p95 N", "max N", ">+.5", "2sig", "MAE N", "p95 N", "max N", ">+.5", "2sig"
+        "{:<8} {:>5} {:<8} {:>6} {:>5} | frame: {:>7} {:>7} {:>7} {:>5} {:>6} | rendered: {:>7} {:>7} {:>7} {:>5} {:>6} | {:>6} {:>6}",
+        "scenario", "seed", "method", "frames", "inval", "MAE N", "p95 N", "max N", ">+.5", "2sig", "MAE N", "p95 N", "max N", ">+.5", "2sig", "ms", "ms 600"
     );
     let sigma = |s: Option<f64>| s.map_or("-".into(), |x| format!("{:.0}%", 100.0 * x));
     for r in &reports {
         let (f, o) = (&r.frame_estimate, &r.rendered);
+        let long = r
+            .latency
+            .long_median_ms
+            .map_or("-".into(), |ms| format!("{ms:.1}"));
         println!(
-            "{:<8} {:>5} {:<8} {:>6} {:>5} |        {:>7.3} {:>7.3} {:>7.3} {:>5} {:>6} |           {:>7.3} {:>7.3} {:>7.3} {:>5} {:>6}",
+            "{:<8} {:>5} {:<8} {:>6} {:>5} |        {:>7.3} {:>7.3} {:>7.3} {:>5} {:>6} |           {:>7.3} {:>7.3} {:>7.3} {:>5} {:>6} | {:>6.1} {:>6}",
             r.scenario,
             r.seed.map_or("-".into(), |s| s.to_string()),
             r.method,
@@ -267,6 +344,7 @@ pub fn run(
             r.invalid,
             f.mae_n, f.p95_n, f.max_n, f.above_truth_by_half_newton, sigma(f.within_2_sigma),
             o.mae_n, o.p95_n, o.max_n, o.above_truth_by_half_newton, sigma(o.within_2_sigma),
+            r.latency.median_ms, long,
         );
     }
     Ok(())
@@ -305,6 +383,7 @@ mod tests {
             invalid: 0,
             frame_estimate: stats(&[(mae_n, None)]),
             rendered: stats(&[(mae_n, Some(0.1))]),
+            latency: Latency::of(&[(Some(650.0), 10.0 * mae_n), (None, 1.0)]),
         };
         let md = runs_markdown(&[
             report("balance", 0.2),
@@ -321,5 +400,27 @@ mod tests {
             "{md}"
         );
         assert_eq!(spread.matches("| icord | 2 |").count(), 1, "{md}");
+        // The long frames' medians, 2 and 4 ms: their mean and range.
+        assert_eq!(spread.matches("| 3.0 (2.0-4.0) |").count(), 1, "{md}");
+    }
+
+    /// The long frames' median is over the frames inserted 600 mm or
+    /// more only; frames without an inserted length are not long.
+    #[test]
+    fn latency_separates_the_long_insertions() {
+        let frames: Vec<(Option<f64>, f64)> = (0..100)
+            .map(|i| match i % 4 {
+                0 => (Some(700.0), 20.0 + i as f64 * 0.01),
+                1 => (None, 30.0),
+                _ => (Some(100.0), 1.0 + i as f64 * 0.01),
+            })
+            .collect();
+        let l = Latency::of(&frames);
+        assert_eq!(l.long_frames, 25);
+        // The 13th of 20.00, 20.04, ... 20.96 ms.
+        assert!((l.long_median_ms.unwrap() - 20.48).abs() < 1e-9, "{l:?}");
+        // 50 frames near 1 ms, 25 near 20 ms, 25 of 30 ms.
+        assert!(l.median_ms == 20.0 && l.p95_ms == 30.0, "{l:?}");
+        assert!(Latency::of(&[(None, 1.0)]).long_median_ms.is_none());
     }
 }
