@@ -31,13 +31,18 @@ impl FramePath {
     }
 
     /// Admits the frame at `t_s` (s) and fits its points with `options`
-    /// (its `previous_degree` is this path's), or says why not.
+    /// (its `previous_degree` is this path's), or says why not; the
+    /// frame's insertion (`options.inserted_length_mm`, the robot encoder)
+    /// goes to the safe output either way.
     pub fn fit(
         &mut self,
         t_s: f64,
         points_mm: &[[f64; 3]],
         options: FitOptions,
     ) -> Result<Fitted, String> {
+        if let Some(inserted_mm) = options.inserted_length_mm {
+            self.output.observe_insertion(inserted_mm);
+        }
         let admitted = self
             .guard
             .admit(t_s, points_mm)

@@ -2,7 +2,10 @@
 //! the per-frame estimates: a causal Kalman filter of the insertion and axial
 //! force (a random walk) whose innovation tells a real change from a bad
 //! frame. A frame outside the innovation gate, or without an estimate, holds
-//! the output; a hold longer than `hold_s` decays it to zero. A change seen
+//! the output; a hold longer than `hold_s` decays it to zero, and so does a
+//! hold once the robot has pulled the catheter back (a force held from a
+//! push does not apply to a pull: the friction turns within a fraction of
+//! a millimetre), and only agreeing frames start it again. A change seen
 //! by `confirm_frames` consecutive frames that agree with one another is real
 //! (stick-slip) and is taken; the filter itself is causal, without lag
 //! beyond its gain's smoothing.
@@ -35,6 +38,9 @@ pub struct SafeOutputOptions {
     pub hold_s: f64,
     /// Time constant of the decay to zero after the hold, s.
     pub decay_tau_s: f64,
+    /// Retraction (the robot encoder back from its furthest insertion since
+    /// the last trusted frame) that ends a hold at once, mm.
+    pub release_retraction_mm: f64,
 }
 
 impl Default for SafeOutputOptions {
@@ -47,6 +53,7 @@ impl Default for SafeOutputOptions {
             confirm_frames: 3,
             hold_s: 0.25,
             decay_tau_s: 0.5,
+            release_retraction_mm: 0.1,
         }
     }
 }
@@ -118,6 +125,12 @@ struct Track {
     /// The newest trusted frame's model variance, N^2 (what they do not).
     model_n2: f64,
     last_trusted_t_s: f64,
+    /// The furthest insertion since the last trusted frame, mm (None: no
+    /// encoder).
+    furthest_mm: Option<f64>,
+    /// When a hold was ended by a retraction, s: the track decays from then
+    /// and no longer gates frames (they must agree among themselves).
+    released_t_s: Option<f64>,
 }
 
 /// A gated or starting frame: time, forces, variance, model variance.
@@ -132,6 +145,8 @@ pub struct SafeOutput {
     /// The learnt variance of a frame's insertion force about the track,
     /// N^2 (None: no trusted frame yet).
     scatter_n2: Option<f64>,
+    /// The newest frame's insertion (the robot encoder), mm.
+    inserted_mm: Option<f64>,
 }
 
 impl SafeOutput {
@@ -141,6 +156,24 @@ impl SafeOutput {
             track: None,
             pending: Vec::new(),
             scatter_n2: None,
+            inserted_mm: None,
+        }
+    }
+
+    /// The robot encoder's insertion at the next frame, mm: a hold ends
+    /// when the catheter has been pulled back
+    /// [`SafeOutputOptions::release_retraction_mm`] from its furthest
+    /// insertion since the last trusted frame.
+    pub fn observe_insertion(&mut self, inserted_mm: f64) {
+        if !inserted_mm.is_finite() {
+            return;
+        }
+        self.inserted_mm = Some(inserted_mm);
+        if let Some(track) = &mut self.track {
+            let furthest = track
+                .furthest_mm
+                .map_or(inserted_mm, |f| f.max(inserted_mm));
+            track.furthest_mm = Some(furthest);
         }
     }
 
@@ -179,7 +212,7 @@ impl SafeOutput {
                 let r = (sigma_n.unwrap_or(0.0).powi(2) - model_n2)
                     .max(o.measurement_floor_n.powi(2))
                     .max(self.scatter_n2.unwrap_or(0.0));
-                match self.track.as_mut() {
+                match self.track.as_mut().filter(|t| t.released_t_s.is_none()) {
                     Some(track) => {
                         let s = track.p_n2 + r;
                         let worst = (z[0] - track.x_n[0]).abs().max((z[1] - track.x_n[1]).abs());
@@ -200,6 +233,7 @@ impl SafeOutput {
                             track.p_n2 *= 1.0 - gain;
                             track.model_n2 = model_n2;
                             track.last_trusted_t_s = t_s;
+                            track.furthest_mm = self.inserted_mm;
                             self.pending.clear();
                             return self.tracking();
                         }
@@ -251,6 +285,8 @@ impl SafeOutput {
             p_n2: r,
             model_n2,
             last_trusted_t_s: t_s,
+            furthest_mm: self.inserted_mm,
+            released_t_s: None,
         });
         self.pending.clear();
         true
@@ -272,7 +308,7 @@ impl SafeOutput {
     /// output starts again only from agreeing frames.
     fn holding(&mut self, t_s: f64, reason: String) -> SafeForce {
         let o = self.options;
-        let Some(track) = self.track else {
+        let Some(track) = self.track.as_mut() else {
             return SafeForce {
                 insertion_force_n: 0.0,
                 axial_force_n: 0.0,
@@ -281,16 +317,35 @@ impl SafeOutput {
                 reason: Some(reason),
             };
         };
-        let age_s = t_s - track.last_trusted_t_s;
-        let (scale, state) = if age_s <= o.hold_s {
-            (1.0, OutputState::Held)
-        } else {
-            let scale = (-(age_s - o.hold_s) / o.decay_tau_s).exp();
-            if scale < 0.01 {
-                self.track = None;
-                return self.holding(t_s, reason);
+        let retracted = track
+            .furthest_mm
+            .zip(self.inserted_mm)
+            .is_some_and(|(furthest, now)| furthest - now > o.release_retraction_mm);
+        if retracted && track.released_t_s.is_none() {
+            track.released_t_s = Some(t_s);
+        }
+        let track = *track;
+        let hold_ends_s = track.last_trusted_t_s + o.hold_s;
+        let (scale, state) = match track.released_t_s {
+            None if t_s <= hold_ends_s => (1.0, OutputState::Held),
+            released => {
+                // After the hold, or from the retraction that ended it.
+                let decay_from_s = released.map_or(hold_ends_s, |r| r.min(hold_ends_s));
+                let scale = (-(t_s - decay_from_s) / o.decay_tau_s).exp();
+                if scale < 0.01 {
+                    self.track = None;
+                    return self.holding(t_s, reason);
+                }
+                (scale, OutputState::Decaying)
             }
-            (scale, OutputState::Decaying)
+        };
+        let reason = match (track.released_t_s, track.furthest_mm.zip(self.inserted_mm)) {
+            (Some(_), Some((furthest, now))) => format!(
+                "{reason}; the catheter was pulled back {:.2} mm since the last trusted frame: \
+                 the force held from the push decays",
+                furthest - now
+            ),
+            _ => reason,
         };
         SafeForce {
             insertion_force_n: scale * track.x_n[0],
@@ -457,6 +512,57 @@ mod tests {
         let y = out.update(100.0 * DT, estimate(6.0));
         assert_eq!(y.state, OutputState::NoEstimate);
         assert_eq!(y.insertion_force_n, 0.0);
+    }
+
+    /// A hold ends once the robot pulls the catheter back: the output
+    /// decays from that frame (without a jump), a frame that agrees with
+    /// the held force does not take it back, and only agreeing frames
+    /// restart it. Stopped, or pushing on, the hold holds.
+    #[test]
+    fn a_retraction_ends_the_hold() {
+        let pushed = |out: &mut SafeOutput| {
+            for k in 0..10 {
+                out.observe_insertion(100.0 + 0.15 * k as f64);
+                out.update(k as f64 * DT, estimate(1.0));
+            }
+        };
+        for (step_mm, released) in [(-0.34, true), (0.0, false), (0.15, false)] {
+            let mut out = SafeOutput::default();
+            pushed(&mut out);
+            let mut previous = 1.0;
+            for k in 10..14 {
+                out.observe_insertion(101.35 + step_mm * (k - 9) as f64);
+                let y = out.update(k as f64 * DT, Measurement::Rejected("shape: kinked".into()));
+                let expected = if released {
+                    OutputState::Decaying
+                } else {
+                    OutputState::Held
+                };
+                assert_eq!(y.state, expected, "step {step_mm} mm, frame {k}: {y:?}");
+                assert!(y.insertion_force_n <= previous + 1e-12);
+                assert!(previous - y.insertion_force_n < 0.1, "{y:?}");
+                if released {
+                    assert!(y.reason.unwrap().contains("pulled back"));
+                }
+                previous = y.insertion_force_n;
+            }
+            if released {
+                assert!(previous < 0.95, "{previous}");
+                // The held force read again does not take it back up.
+                out.observe_insertion(99.0);
+                let y = out.update(14.0 * DT, estimate(1.0));
+                assert_eq!(y.state, OutputState::Decaying, "{y:?}");
+                assert!(y.insertion_force_n < previous, "{y:?}");
+                // Frames that agree among themselves restart it.
+                for k in 15..17 {
+                    out.observe_insertion(99.0 - 0.15 * (k - 14) as f64);
+                    out.update(k as f64 * DT, estimate(0.2));
+                }
+                let y = out.update(17.0 * DT, estimate(0.2));
+                assert_eq!(y.state, OutputState::Tracking, "{y:?}");
+                assert!((y.insertion_force_n - 0.2).abs() < 1e-9, "{y:?}");
+            }
+        }
     }
 
     /// Frames that scatter four times more than their 1-sigma says (a
