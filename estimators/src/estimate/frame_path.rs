@@ -1,7 +1,7 @@
 //! The path every frame takes before and after its estimator, shared by
 //! the live pipeline, `estimate` and `bench runs` so they cannot drift
 //! apart: admission ([`FrameGuard`]), the fit warm-started from the
-//! previous frame's Bezier degree, then the plausibility check and the
+//! previous frame's Bezier degree and smoothing weight, then the plausibility check and the
 //! safe output ([`SafeOutput`]) of whatever the estimator gave.
 
 use super::guard::{FrameGuard, Rejection};
@@ -23,6 +23,7 @@ pub struct FramePath {
     guard: FrameGuard,
     output: SafeOutput,
     previous_degree: Option<usize>,
+    previous_smoothing: Option<f64>,
 }
 
 impl FramePath {
@@ -49,11 +50,13 @@ impl FramePath {
             .map_err(|e| e.to_string())?;
         let options = FitOptions {
             previous_degree: self.previous_degree,
+            previous_smoothing: self.previous_smoothing,
             ..options
         };
         let shape = shape::fit(&admitted.points_mm, &options)
             .map_err(|e| Rejection::Shape(e).to_string())?;
         self.previous_degree = shape.bezier_degree().or(self.previous_degree);
+        self.previous_smoothing = shape.smoothing().or(self.previous_smoothing);
         Ok(Fitted {
             shape,
             reversed: admitted.reversed,

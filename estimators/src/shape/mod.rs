@@ -104,6 +104,9 @@ pub struct FitOptions {
     pub length_tolerance: f64,
     /// Degree chosen for the previous frame (warm start of the search).
     pub previous_degree: Option<usize>,
+    /// The composite curve's smoothing weight on the previous frame (where
+    /// the search for this one's starts: the GCV minimum nearest it).
+    pub previous_smoothing: Option<f64>,
     /// Parameter-correction passes after the chord-length fit.
     pub parameter_iterations: usize,
     /// Target knot spacing of the composite curve, mm.
@@ -128,6 +131,7 @@ impl Default for FitOptions {
             inserted_length_mm: None,
             length_tolerance: 0.05,
             previous_degree: None,
+            previous_smoothing: None,
             parameter_iterations: 3,
             segment_length_mm: 8.0,
             noise_mm: None,
@@ -294,6 +298,14 @@ impl Shape {
     /// rod linearised about the fit is measured against.
     pub fn point_residuals(&self) -> &[PointResidual] {
         &self.residuals
+    }
+
+    /// The composite curve's smoothing weight, if that is the model.
+    pub fn smoothing(&self) -> Option<f64> {
+        match &self.report.model {
+            FittedModel::Composite { lambda, .. } => Some(*lambda),
+            FittedModel::Bezier { .. } => None,
+        }
     }
 
     /// Degree of the Bezier, if that is the model.
@@ -706,7 +718,13 @@ fn fit_composite(
     let mut params = chord_parameters(points);
     loop {
         let attempt = (|| {
-            let mut fitted = bspline::fit_penalized(points, &params, segments, noise, None)?;
+            let mut fitted = bspline::fit_penalized(
+                points,
+                &params,
+                segments,
+                noise,
+                options.previous_smoothing,
+            )?;
             for _ in 0..options.parameter_iterations {
                 reproject(&fitted.curve, points, &mut params);
                 let near = Some(fitted.lambda);
