@@ -307,6 +307,7 @@ mod tests {
                 .iter()
                 .map(|&s| metric.positions(&columns(balance, &Station::near(&shape, s))))
                 .collect();
+            assert_varied_loads_match_the_whole_set(&shape, balance, &basis, &rhs);
             let scale = blocks.iter().map(|b| b.norm()).fold(0.0, f64::max);
             for (i, (load, block)) in loads.iter().zip(&blocks).enumerate() {
                 let error = (basis.block(load) - block).norm();
@@ -323,6 +324,42 @@ mod tests {
                 for (other, other_block) in loads.iter().zip(&blocks) {
                     let error = (basis.gram(load, other) - block.tr_mul(other_block)).norm();
                     assert!(error < 1e-11 * scale * scale, "cells {cell_means}: {error}");
+                }
+            }
+        }
+    }
+
+    /// A refined locus's trials priced by the Schur complement
+    /// ([`VariedLoad`]) cost what the whole set solved afresh does: by its
+    /// normal equations and by QR on the blocks themselves.
+    fn assert_varied_loads_match_the_whole_set(
+        shape: &Shape,
+        balance: &Balance,
+        basis: &LoadBasis,
+        rhs: &DVector<f64>,
+    ) {
+        let ridge = 0.01 / (CONTACT_FORCE_PRIOR_N * CONTACT_FORCE_PRIOR_N);
+        let loads: Vec<Load> = [0.2, 0.45, 0.77, 1.0]
+            .iter()
+            .map(|&s| basis.load(balance, &Station::near(shape, s)))
+            .collect();
+        let equations = NormalEquations::new(basis, loads.clone(), ridge);
+        let scale = rhs.norm_squared();
+        for varied in 0..loads.len() {
+            let trials = VariedLoad::new(&equations, varied);
+            for sigma in [0.15, 0.3, 0.4499, 0.6, 0.9, 0.999, 1.0] {
+                let trial = basis.load(balance, &Station::near(shape, sigma));
+                let schur = trials.rss(&trial).unwrap();
+                let whole = equations.replaced(varied, &trial).unwrap().1;
+                let mut blocks: Vec<DMatrix<f64>> = loads.iter().map(|l| basis.block(l)).collect();
+                blocks[varied] = basis.block(&trial);
+                let refs: Vec<&DMatrix<f64>> = blocks.iter().collect();
+                let qr = least_squares::solve_augmented(&refs, rhs, ridge).unwrap().1;
+                for (what, other) in [("normal equations", whole), ("QR", qr)] {
+                    assert!(
+                        (schur - other).abs() <= 1e-9 * scale,
+                        "load {varied} at {sigma}: {schur} against {other} by {what}"
+                    );
                 }
             }
         }
