@@ -287,26 +287,34 @@ impl<'e, 'a> VariedLoad<'e, 'a> {
             Some(parts) => parts,
             None => {
                 let basis = self.set.basis;
-                let p = l.nrows();
-                let mut w = DMatrix::zeros(p, 8);
+                let mut m = basis.span_gram(span);
+                let mut h = basis.span_rhs(span);
+                // W = L^-1 A^T E row by row (8 columns at once), then
+                // M -= W^T W and h -= W^T y.
                 let others = self
                     .set
                     .loads
                     .iter()
                     .enumerate()
-                    .filter(|&(k, _)| k != self.varied);
-                for (b, (_, load)) in others.enumerate() {
-                    w.fixed_view_mut::<2, 8>(2 * b, 0)
-                        .copy_from(&basis.span_cross(span, load).transpose());
-                }
-                let mut m = basis.span_gram(span);
-                let mut h = basis.span_rhs(span);
-                if p > 0 {
-                    if !l.solve_lower_triangular_mut(&mut w) {
+                    .filter(|&(k, _)| k != self.varied)
+                    .flat_map(|(_, load)| {
+                        let cross = basis.span_cross(span, load);
+                        [cross.column(0).into_owned(), cross.column(1).into_owned()]
+                    });
+                let mut w: Vec<SpanVector> = Vec::with_capacity(l.nrows());
+                for (i, column) in others.enumerate() {
+                    let mut row = column;
+                    for (k, earlier) in w.iter().enumerate() {
+                        row -= earlier * l[(i, k)];
+                    }
+                    let pivot = l[(i, i)];
+                    if !pivot.is_finite() || pivot <= 0.0 {
                         return exact();
                     }
-                    m -= SpanMatrix::from_iterator(w.tr_mul(&w).iter().copied());
-                    h -= SpanVector::from_iterator(w.tr_mul(y).iter().copied());
+                    row /= pivot;
+                    m -= row * row.transpose();
+                    h -= row * y[i];
+                    w.push(row);
                 }
                 self.spans.borrow_mut().push((span, m, h));
                 (m, h)

@@ -194,19 +194,33 @@ impl LoadBasis {
             u.fixed_view_mut::<3, 1>(0, c).copy_from(&arm.cross(n));
             u.fixed_view_mut::<3, 1>(3, c).copy_from(n);
         }
-        let mut passed = 0;
-        let mut partial = None;
-        for k in 0..self.stations {
-            match balance.arm_terms(k, locus.s) {
-                Some((share, _)) if share >= 1.0 && partial.is_none() => passed = k + 1,
-                Some((share, offset)) => {
-                    debug_assert!(partial.is_none(), "one cell holds the force");
-                    let map = arm_map(&balance.stations[k], share, &(offset - self.origin * share));
-                    partial = Some((k, map * u));
-                }
-                None => break,
+        // The stations the force is past lead (their share is 1), by
+        // bisection; the next one's cell may hold it.
+        let past = |k: usize| {
+            balance
+                .arm_terms(k, locus.s)
+                .is_some_and(|(share, _)| share >= 1.0)
+        };
+        let (mut passed, mut beyond) = (0, self.stations);
+        while passed < beyond {
+            let mid = (passed + beyond) / 2;
+            if past(mid) {
+                passed = mid + 1;
+            } else {
+                beyond = mid;
             }
         }
+        let partial = (passed < self.stations)
+            .then(|| balance.arm_terms(passed, locus.s))
+            .flatten()
+            .map(|(share, offset)| {
+                let map = arm_map(
+                    &balance.stations[passed],
+                    share,
+                    &(offset - self.origin * share),
+                );
+                (passed, map * u)
+            });
         Load { passed, u, partial }
     }
 
