@@ -265,9 +265,19 @@ fn records_frames_truth_reference_images_and_a_plot_that_agree() {
         (reported - mae).abs() < 1e-9,
         "bench {reported} N, by hand {mae} N"
     );
+    // Each frame's time is reported (this short run never reaches 600 mm).
+    let latency = &report["latency"];
+    assert!(latency["median_ms"].as_f64().unwrap() > 0.0, "{latency}");
+    assert!(
+        latency["p95_ms"].as_f64().unwrap() >= latency["median_ms"].as_f64().unwrap(),
+        "{latency}"
+    );
+    assert_eq!(latency["long_frames"], 0, "{latency}");
+    assert!(latency["long_median_ms"].is_null(), "{latency}");
     // And without the vessel model.
     assert_eq!(reports[1]["method"], "balance (no vessels)");
     let doc = fs::read_to_string(&doc).unwrap();
+    assert!(doc.contains("| ms | ms from 600 mm |"), "{doc}");
     assert!(doc.contains("| aa | 3 | balance | 90 |"), "{doc}");
     assert!(
         doc.contains("| aa | 3 | balance (no vessels) | 90 |"),
