@@ -654,6 +654,9 @@ impl Pipeline {
                 .take()
                 .unwrap_or_else(|| Err(estimate.as_ref().err().cloned().unwrap_or_default()));
             let turned_n = c.session.take_friction_turn_n();
+            if let Some(inserted_mm) = frame.inserted_length_mm {
+                c.path.observe_insertion(inserted_mm);
+            }
             let (_, safe) = c.path.finish(t_s, theirs, turned_n);
             if safe.state != OutputState::NoEstimate {
                 c.series.push(ForceSample {

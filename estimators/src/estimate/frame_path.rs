@@ -42,7 +42,7 @@ impl FramePath {
         options: FitOptions,
     ) -> Result<Fitted, String> {
         if let Some(inserted_mm) = options.inserted_length_mm {
-            self.output.observe_insertion(inserted_mm);
+            self.observe_insertion(inserted_mm);
         }
         let admitted = self
             .guard
@@ -61,6 +61,13 @@ impl FramePath {
             shape,
             reversed: admitted.reversed,
         })
+    }
+
+    /// The frame's insertion (the robot encoder, mm), for the safe output's
+    /// holds; [`FramePath::fit`] passes it on, a path whose frames are
+    /// fitted elsewhere (a second method on the same fit) is told here.
+    pub fn observe_insertion(&mut self, inserted_mm: f64) {
+        self.output.observe_insertion(inserted_mm);
     }
 
     /// The frame's estimate (or why there is none) with a non-finite or
@@ -130,5 +137,36 @@ mod tests {
         let (estimate, rendered) = path.finish(0.1, Ok(wild), 0.0);
         assert!(estimate.unwrap_err().contains("implausible"));
         assert_eq!(rendered.insertion_force_n, 0.0);
+    }
+
+    /// A path told the encoder without fitting (a second method on another
+    /// path's fit) releases its hold on a retraction as a fitted one does.
+    #[test]
+    fn a_path_told_the_encoder_releases_its_hold_on_a_retraction() {
+        let force = |n: f64| ForceEstimate {
+            insertion_force_n: n,
+            axial_force_n: n,
+            base_force_n: nalgebra::Vector3::new(n, 0.0, 0.0),
+            base_moment_nmm: nalgebra::Vector3::zeros(),
+            contacts: vec![],
+            tip_force_n: nalgebra::Vector3::zeros(),
+            friction_n: nalgebra::Vector3::zeros(),
+            residual_nmm: 0.0,
+            uncertainty_n: Some(0.05),
+        };
+        let mut path = FramePath::new();
+        for k in 0..5 {
+            path.observe_insertion(100.0 + 0.15 * k as f64);
+            let (_, rendered) = path.finish(k as f64 / 30.0, Ok(force(0.8)), 0.0);
+            // Three agreeing frames start the output.
+            assert_eq!(rendered.state == OutputState::Tracking, k >= 2, "frame {k}");
+        }
+        let refused = || Err("shape: kinked".to_string());
+        let (_, held) = path.finish(5.0 / 30.0, refused(), 0.0);
+        assert_eq!(held.state, OutputState::Held);
+        path.observe_insertion(100.0);
+        let (_, released) = path.finish(6.0 / 30.0, refused(), 0.0);
+        assert_eq!(released.state, OutputState::Decaying, "{released:?}");
+        assert!(released.reason.unwrap().contains("pulled back"));
     }
 }
