@@ -110,6 +110,21 @@ mod tests {
         (0..n).map(|i| [i as f64, 0.0, 0.0]).collect()
     }
 
+    /// An estimate of `n` newtons along x, no contacts.
+    fn force(n: f64, uncertainty_n: Option<f64>) -> ForceEstimate {
+        ForceEstimate {
+            insertion_force_n: n,
+            axial_force_n: n,
+            base_force_n: nalgebra::Vector3::new(n, 0.0, 0.0),
+            base_moment_nmm: nalgebra::Vector3::zeros(),
+            contacts: vec![],
+            tip_force_n: nalgebra::Vector3::zeros(),
+            friction_n: nalgebra::Vector3::zeros(),
+            residual_nmm: 0.0,
+            uncertainty_n,
+        }
+    }
+
     /// A refused frame reaches the output as a refusal, with its reason;
     /// an implausible estimate is refused in `finish`.
     #[test]
@@ -123,18 +138,7 @@ mod tests {
         assert_eq!(rendered.reason, Some(reason));
         let fitted = path.fit(0.1, &line(20), FitOptions::default()).unwrap();
         assert!(!fitted.reversed);
-        let wild = ForceEstimate {
-            insertion_force_n: 35.8,
-            axial_force_n: 35.8,
-            base_force_n: nalgebra::Vector3::new(35.8, 0.0, 0.0),
-            base_moment_nmm: nalgebra::Vector3::zeros(),
-            contacts: vec![],
-            tip_force_n: nalgebra::Vector3::zeros(),
-            friction_n: nalgebra::Vector3::zeros(),
-            residual_nmm: 0.0,
-            uncertainty_n: None,
-        };
-        let (estimate, rendered) = path.finish(0.1, Ok(wild), 0.0);
+        let (estimate, rendered) = path.finish(0.1, Ok(force(35.8, None)), 0.0);
         assert!(estimate.unwrap_err().contains("implausible"));
         assert_eq!(rendered.insertion_force_n, 0.0);
     }
@@ -143,21 +147,10 @@ mod tests {
     /// path's fit) releases its hold on a retraction as a fitted one does.
     #[test]
     fn a_path_told_the_encoder_releases_its_hold_on_a_retraction() {
-        let force = |n: f64| ForceEstimate {
-            insertion_force_n: n,
-            axial_force_n: n,
-            base_force_n: nalgebra::Vector3::new(n, 0.0, 0.0),
-            base_moment_nmm: nalgebra::Vector3::zeros(),
-            contacts: vec![],
-            tip_force_n: nalgebra::Vector3::zeros(),
-            friction_n: nalgebra::Vector3::zeros(),
-            residual_nmm: 0.0,
-            uncertainty_n: Some(0.05),
-        };
         let mut path = FramePath::new();
         for k in 0..5 {
             path.observe_insertion(100.0 + 0.15 * k as f64);
-            let (_, rendered) = path.finish(k as f64 / 30.0, Ok(force(0.8)), 0.0);
+            let (_, rendered) = path.finish(k as f64 / 30.0, Ok(force(0.8, Some(0.05))), 0.0);
             // Three agreeing frames start the output.
             assert_eq!(rendered.state == OutputState::Tracking, k >= 2, "frame {k}");
         }

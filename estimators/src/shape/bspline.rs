@@ -497,7 +497,7 @@ fn gcv_minimum(score: impl Fn(f64) -> f64, lo: f64, hi: f64, near: Option<f64>) 
             let (mut first, mut last) = (centre.saturating_sub(2), (centre + 2).min(steps));
             let mut scored: Vec<(f64, f64)> = (first..=last).map(at).collect();
             loop {
-                let (k, _) = least(&scored);
+                let (k, best) = least(&scored);
                 if k == 0 && first > 0 {
                     first -= 1;
                     scored.insert(0, at(first));
@@ -505,7 +505,7 @@ fn gcv_minimum(score: impl Fn(f64) -> f64, lo: f64, hi: f64, near: Option<f64>) 
                     last += 1;
                     scored.push(at(last));
                 } else {
-                    break least(&scored).1;
+                    break best;
                 }
             }
         }
@@ -671,24 +671,35 @@ mod tests {
     /// rule cannot be met even unpenalised; cross-validation then chooses
     /// the smoothing, and the ends do not hook. 125 points along 200 mm in
     /// 25 segments, as on the rig's long insertions.
-    #[test]
-    fn an_unreachable_noise_level_leaves_the_smoothing_to_cross_validation() {
+    /// `m` points of `curve` at evenly spaced parameters, each coordinate
+    /// with 0.1 mm of Gaussian noise drawn from `seed`.
+    fn noisy_points(
+        seed: u64,
+        m: usize,
+        curve: impl Fn(f64) -> Vector3<f64>,
+    ) -> (Vec<f64>, Vec<Vector3<f64>>) {
         use rand::SeedableRng;
         use rand_distr::{Distribution, Normal};
-        let mut rng = rand::rngs::StdRng::seed_from_u64(4);
+        let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
         let noise = Normal::new(0.0, 0.1).unwrap();
-        let m = 125;
         let params: Vec<f64> = (0..m).map(|i| i as f64 / (m - 1) as f64).collect();
-        let points: Vec<Vector3<f64>> = params
+        let points = params
             .iter()
             .map(|&u| {
-                Vector3::new(
-                    200.0 * u + noise.sample(&mut rng),
-                    noise.sample(&mut rng),
-                    noise.sample(&mut rng),
-                )
+                curve(u)
+                    + Vector3::new(
+                        noise.sample(&mut rng),
+                        noise.sample(&mut rng),
+                        noise.sample(&mut rng),
+                    )
             })
             .collect();
+        (params, points)
+    }
+
+    #[test]
+    fn an_unreachable_noise_level_leaves_the_smoothing_to_cross_validation() {
+        let (params, points) = noisy_points(4, 125, |u| Vector3::new(200.0 * u, 0.0, 0.0));
         let fitted = fit_penalized(&points, &params, 25, 0.02, None).unwrap();
         for u in [0.0, 1.0] {
             let tangent = fitted.curve.derivatives(u).d1.normalize();
@@ -707,22 +718,9 @@ mod tests {
     /// either side.
     #[test]
     fn a_search_started_near_finds_the_weight_a_cold_one_does() {
-        use rand::SeedableRng;
-        use rand_distr::{Distribution, Normal};
-        let mut rng = rand::rngs::StdRng::seed_from_u64(11);
-        let noise = Normal::new(0.0, 0.1).unwrap();
-        let m = 200;
-        let params: Vec<f64> = (0..m).map(|i| i as f64 / (m - 1) as f64).collect();
-        let points: Vec<Vector3<f64>> = params
-            .iter()
-            .map(|&u| {
-                Vector3::new(
-                    300.0 * u + noise.sample(&mut rng),
-                    20.0 * (3.0 * u).sin() + noise.sample(&mut rng),
-                    noise.sample(&mut rng),
-                )
-            })
-            .collect();
+        let (params, points) = noisy_points(11, 200, |u| {
+            Vector3::new(300.0 * u, 20.0 * (3.0 * u).sin(), 0.0)
+        });
         for told_mm in [0.02, 0.1] {
             let cold = fit_penalized(&points, &params, 40, told_mm, None).unwrap();
             for factor in [1.0, 30.0, 1.0 / 30.0] {

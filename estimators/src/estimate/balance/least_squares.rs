@@ -129,42 +129,47 @@ impl<'a> NormalEquations<'a> {
 
     /// The forces and RSS of the set.
     pub(super) fn solved(&self) -> Option<(DVector<f64>, f64)> {
-        if self.loads.is_empty() {
-            return Some((DVector::zeros(0), self.basis.rhs_norm2));
-        }
         self.solve(self.gram.clone(), self.projections.clone(), || {
             self.loads.iter().collect()
         })
     }
 
-    /// Load `k` becomes `load` (its Gram row and projection).
-    pub(super) fn set(&mut self, k: usize, load: Load) {
-        self.loads[k] = load;
-        let load = &self.loads[k];
+    /// Row and column `k` of `gram` and entry `k` of `projections` for
+    /// `load` at position `k` of the set (against the set's others, and
+    /// against itself when `k` is in the set).
+    fn write_load(
+        &self,
+        gram: &mut DMatrix<f64>,
+        projections: &mut DVector<f64>,
+        k: usize,
+        load: &Load,
+    ) {
         for (b, other) in self.loads.iter().enumerate() {
-            let g = self.basis.gram(load, other);
-            self.gram.fixed_view_mut::<2, 2>(2 * k, 2 * b).copy_from(&g);
-            self.gram
-                .fixed_view_mut::<2, 2>(2 * b, 2 * k)
-                .copy_from(&g.transpose());
-        }
-        self.projections
-            .fixed_rows_mut::<2>(2 * k)
-            .copy_from(&self.basis.projection(load));
-    }
-
-    /// The set with load `k` replaced by `trial`.
-    pub(super) fn replaced(&self, k: usize, trial: &Load) -> Option<(DVector<f64>, f64)> {
-        let (mut gram, mut projections) = (self.gram.clone(), self.projections.clone());
-        for (b, load) in self.loads.iter().enumerate() {
-            let g = self.basis.gram(trial, if b == k { trial } else { load });
+            let g = self.basis.gram(load, if b == k { load } else { other });
             gram.fixed_view_mut::<2, 2>(2 * k, 2 * b).copy_from(&g);
             gram.fixed_view_mut::<2, 2>(2 * b, 2 * k)
                 .copy_from(&g.transpose());
         }
         projections
             .fixed_rows_mut::<2>(2 * k)
-            .copy_from(&self.basis.projection(trial));
+            .copy_from(&self.basis.projection(load));
+    }
+
+    /// Load `k` becomes `load` (its Gram row and projection).
+    pub(super) fn set(&mut self, k: usize, load: Load) {
+        let (mut gram, mut projections) = (
+            std::mem::take(&mut self.gram),
+            std::mem::take(&mut self.projections),
+        );
+        self.write_load(&mut gram, &mut projections, k, &load);
+        (self.gram, self.projections) = (gram, projections);
+        self.loads[k] = load;
+    }
+
+    /// The set with load `k` replaced by `trial`.
+    pub(super) fn replaced(&self, k: usize, trial: &Load) -> Option<(DVector<f64>, f64)> {
+        let (mut gram, mut projections) = (self.gram.clone(), self.projections.clone());
+        self.write_load(&mut gram, &mut projections, k, trial);
         self.solve(gram, projections, || {
             let mut set: Vec<&Load> = self.loads.iter().collect();
             set[k] = trial;
@@ -192,17 +197,9 @@ impl<'a> NormalEquations<'a> {
         let p = self.projections.len();
         let mut gram = self.gram.clone().resize(p + 2, p + 2, 0.0);
         let mut projections = self.projections.clone().resize_vertically(p + 2, 0.0);
-        for (b, load) in self.loads.iter().enumerate() {
-            let g = self.basis.gram(extra, load);
-            gram.fixed_view_mut::<2, 2>(p, 2 * b).copy_from(&g);
-            gram.fixed_view_mut::<2, 2>(2 * b, p)
-                .copy_from(&g.transpose());
-        }
+        self.write_load(&mut gram, &mut projections, self.loads.len(), extra);
         gram.fixed_view_mut::<2, 2>(p, p)
             .copy_from(&self.basis.gram(extra, extra));
-        projections
-            .fixed_rows_mut::<2>(p)
-            .copy_from(&self.basis.projection(extra));
         self.solve(gram, projections, || {
             let mut set: Vec<&Load> = self.loads.iter().collect();
             set.push(extra);
