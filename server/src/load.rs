@@ -17,6 +17,11 @@ pub struct Load {
     pub received: Vec<u64>,
     /// Distinct camera frames the snapshots showed (the most any client saw).
     pub frames: u64,
+    /// Distinct camera frames each websocket client saw (a snapshot that
+    /// only refreshes the devices' state may be skipped for a newer one).
+    pub frames_received: Vec<u64>,
+    /// The longest any websocket client waited between two snapshots, s.
+    pub longest_gap_s: f64,
     /// REST requests answered 200.
     pub answered: usize,
     /// REST requests that failed or were not 200: status or error.
@@ -37,22 +42,28 @@ pub fn integer_after(text: &str, key: &str) -> Option<u64> {
         .ok()
 }
 
-/// One websocket client reading `url` until `deadline`: the `seq` of each
-/// snapshot and the distinct frames shown.
-async fn read_stream(url: String, deadline: Instant) -> Result<(Vec<u64>, u64), String> {
+/// What one websocket client saw: each snapshot's `seq`, the distinct
+/// frames shown, the longest wait between two snapshots (s).
+type Seen = (Vec<u64>, u64, f64);
+
+/// One websocket client reading `url` until `deadline`.
+async fn read_stream(url: String, deadline: Instant) -> Result<Seen, String> {
     let (mut socket, _) = tokio_tungstenite::connect_async(url)
         .await
         .map_err(|e| format!("websocket: {e}"))?;
     let (mut seqs, mut frames) = (Vec::new(), Vec::new());
+    let (mut last, mut longest_gap_s) = (Instant::now(), 0.0f64);
     while let Ok(Some(Ok(message))) = tokio::time::timeout_at(deadline.into(), socket.next()).await
     {
         if let Message::Text(text) = message {
+            longest_gap_s = longest_gap_s.max(last.elapsed().as_secs_f64());
+            last = Instant::now();
             seqs.extend(integer_after(&text[..text.len().min(200)], "seq"));
             frames.extend(integer_after(&text, "frame_count"));
         }
     }
     frames.dedup();
-    Ok((seqs, frames.len() as u64))
+    Ok((seqs, frames.len() as u64, longest_gap_s))
 }
 
 /// GETs `path` every `period` until `deadline`: answered, and what failed.
@@ -99,7 +110,8 @@ pub async fn under_load(
     (load.answered, load.failed) = rest.await.unwrap_or((0, vec!["REST task panicked".into()]));
     for (k, reader) in readers.into_iter().enumerate() {
         match reader.await {
-            Ok(Ok((seqs, frames))) => {
+            Ok(Ok((seqs, frames, longest_gap_s))) => {
+                load.longest_gap_s = load.longest_gap_s.max(longest_gap_s);
                 if !seqs.windows(2).all(|p| p[1] > p[0]) {
                     load.broken.push(format!("client {k}: seq went backwards"));
                 }
@@ -107,6 +119,7 @@ pub async fn under_load(
                     load.published = load.published.max(last.saturating_sub(*first) + 1);
                 }
                 load.frames = load.frames.max(frames);
+                load.frames_received.push(frames);
                 load.received.push(seqs.len() as u64);
             }
             Ok(Err(e)) => load.broken.push(format!("client {k}: {e}")),
