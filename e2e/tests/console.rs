@@ -6,6 +6,11 @@ use e2e::cdp::Browser;
 use e2e::{artifacts_dir, Server};
 use std::time::Duration;
 
+/// How long the console and the server may take to show an action's
+/// effect: a wait returns as soon as it shows, and two tests, their servers
+/// and browsers share a CI machine's two cores.
+const REACTS: Duration = Duration::from_secs(15);
+
 /// A cheap fingerprint of the canvas pixels (FNV-1a over the PNG data URL).
 const CANVAS_HASH: &str = "(() => { const s = document.querySelector('#shape-view').toDataURL(); \
     let h = 2166136261; for (let i = 0; i < s.length; i++) { h ^= s.charCodeAt(i); h = Math.imul(h, 16777619) >>> 0; } \
@@ -44,7 +49,7 @@ async fn console_goes_live_and_updates_without_errors() {
     page.wait_for(
         "(document.querySelector('#replay-badge')?.textContent || '').startsWith('replay ') && \
          (document.querySelector('#replay-badge')?.title || '').includes('sample-insertion.frames.jsonl')",
-        Duration::from_secs(5),
+        REACTS,
     )
     .await;
 
@@ -70,7 +75,7 @@ async fn console_goes_live_and_updates_without_errors() {
     page.wait_for(
         "(document.querySelector('#force-plot path.band')?.getAttribute('d') || '').endsWith('Z') && \
          (document.querySelector('#force-plot path.ma10')?.getAttribute('d') || '').startsWith('M')",
-        Duration::from_secs(5),
+        REACTS,
     )
     .await;
 
@@ -105,7 +110,7 @@ async fn console_goes_live_and_updates_without_errors() {
         "zoom {camera_1:?} -> {camera_2:?}"
     );
     let seq_3 = page.eval(CANVAS_SEQ).await.unwrap().as_f64().unwrap();
-    page.wait_for(&format!("{CANVAS_SEQ} > {seq_3}"), Duration::from_secs(5))
+    page.wait_for(&format!("{CANVAS_SEQ} > {seq_3}"), REACTS)
         .await;
 
     // Units on the numbers; both replayed devices listed as connected.
@@ -155,7 +160,7 @@ async fn console_goes_live_and_updates_without_errors() {
     page.wait_for(
         "(() => { const m = /capture→screen (\\d+) ms \\(publish (\\d+),/.exec(document.querySelector('#link-stats')?.textContent || ''); \
          return !!m && Number(m[1]) >= Number(m[2]); })()",
-        Duration::from_secs(5),
+        REACTS,
     )
     .await;
 
@@ -212,7 +217,7 @@ async fn console_buttons_drive_the_rig_in_interactive_mode() {
     // Insertion starts held by the interlock: resume, then insert.
     page.wait_for(
         "(document.querySelector('#robot-held')?.textContent || '').startsWith('held')",
-        Duration::from_secs(5),
+        REACTS,
     )
     .await;
     page.eval("document.querySelector('#robot-resume').click()")
@@ -220,40 +225,31 @@ async fn console_buttons_drive_the_rig_in_interactive_mode() {
         .unwrap();
     page.wait_for(
         "document.querySelector('#robot-held')?.textContent === 'free'",
-        Duration::from_secs(5),
+        REACTS,
     )
     .await;
     page.eval("document.querySelector('#robot-insert').click()")
         .await
         .unwrap();
     // The target goes to 45 mm and the encoder follows (5 mm at 20 mm/s).
-    page.wait_for(
-        &format!("{insertion}.includes('→ 45.0 mm')"),
-        Duration::from_secs(5),
-    )
-    .await;
-    page.wait_for(
-        &format!("{insertion}.startsWith('45.0')"),
-        Duration::from_secs(5),
-    )
-    .await;
+    page.wait_for(&format!("{insertion}.includes('→ 45.0 mm')"), REACTS)
+        .await;
+    page.wait_for(&format!("{insertion}.startsWith('45.0')"), REACTS)
+        .await;
     // A finer step, jogged from the keyboard: up inserts 1 mm, down
     // retracts 1 mm, right turns 30 degrees.
     set_value(&page, "#robot-step-mm", "1").await;
     page.wait_for(
         "document.querySelector('#robot-insert')?.textContent === 'insert 1 mm ▶'",
-        Duration::from_secs(5),
+        REACTS,
     )
     .await;
     let press = |key: &str| {
         format!("document.body.dispatchEvent(new KeyboardEvent('keydown', {{ key: '{key}', bubbles: true }}))")
     };
     page.eval(&press("ArrowUp")).await.unwrap();
-    page.wait_for(
-        &format!("{insertion}.includes('→ 46.0 mm')"),
-        Duration::from_secs(5),
-    )
-    .await;
+    page.wait_for(&format!("{insertion}.includes('→ 46.0 mm')"), REACTS)
+        .await;
     let robot = || async {
         let r = e2e::http::get(server.addr, protocol::ROBOT_PATH)
             .await
@@ -267,7 +263,7 @@ async fn console_buttons_drive_the_rig_in_interactive_mode() {
     );
     page.eval(&press("ArrowRight")).await.unwrap();
     let turned = before["target_rotation_deg"].as_f64().unwrap() + 30.0;
-    let deadline = std::time::Instant::now() + Duration::from_secs(5);
+    let deadline = std::time::Instant::now() + REACTS;
     while (robot().await["target_rotation_deg"].as_f64().unwrap() - turned).abs() > 1e-9 {
         assert!(
             std::time::Instant::now() < deadline,
@@ -276,11 +272,8 @@ async fn console_buttons_drive_the_rig_in_interactive_mode() {
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
     page.eval(&press("ArrowDown")).await.unwrap();
-    page.wait_for(
-        &format!("{insertion}.includes('→ 45.0 mm')"),
-        Duration::from_secs(5),
-    )
-    .await;
+    page.wait_for(&format!("{insertion}.includes('→ 45.0 mm')"), REACTS)
+        .await;
     let problems = page.console_problems();
     assert!(problems.is_empty(), "browser console: {problems:?}");
 }
@@ -474,14 +467,11 @@ async fn on_the_default_rig_the_rendered_force_follows_the_reference_without_spi
     );
     assert!(mae < 0.3, "MAE {mae} N against the reference");
     assert!(worst < 1.5, "the hand felt {worst} N above the reference");
-    page.wait_for(&format!("{PLOT_SAMPLES} > 100"), Duration::from_secs(5))
+    page.wait_for(&format!("{PLOT_SAMPLES} > 100"), REACTS)
         .await;
     // The interlock's limit is drawn, and the legend stays inside the plot.
-    page.wait_for(
-        "!!document.querySelector('#force-limit')",
-        Duration::from_secs(5),
-    )
-    .await;
+    page.wait_for("!!document.querySelector('#force-limit')", REACTS)
+        .await;
     let overflow = page.eval(LEGEND_OVERFLOW).await.unwrap();
     assert_eq!(
         overflow,
@@ -555,7 +545,7 @@ async fn a_session_is_recorded_annotated_and_stopped_from_the_console() {
         .unwrap();
     page.wait_for(
         "(document.querySelector('#session-state')?.textContent || '').startsWith('recording session')",
-        Duration::from_secs(5),
+        REACTS,
     )
     .await;
     // The running session's metrics, from the sessions API.
@@ -578,7 +568,7 @@ async fn a_session_is_recorded_annotated_and_stopped_from_the_console() {
         .unwrap();
     page.wait_for(
         "document.querySelector('#session-state')?.textContent === 'not recording'",
-        Duration::from_secs(5),
+        REACTS,
     )
     .await;
     let list = e2e::http::get(server.addr, "/api/v1/sessions")
@@ -622,7 +612,7 @@ async fn a_session_is_recorded_annotated_and_stopped_from_the_console() {
     set_value(&page, "#replay-timeline", "1").await;
     page.wait_for(
         "/^1\\.\\d \\//.test(document.querySelector('#replay-position')?.textContent || '')",
-        Duration::from_secs(5),
+        REACTS,
     )
     .await;
     let state = e2e::http::get(replay.addr, protocol::REPLAY_PATH)
@@ -672,7 +662,7 @@ async fn the_replay_timeline_pauses_seeks_and_changes_speed() {
         .unwrap();
     page.wait_for(
         "(document.querySelector('#replay-play')?.textContent || '').includes('play')",
-        Duration::from_secs(5),
+        REACTS,
     )
     .await;
     assert_eq!(replay().await["playing"], false);
@@ -687,7 +677,7 @@ async fn the_replay_timeline_pauses_seeks_and_changes_speed() {
     assert_eq!(state["speed"], 2.0, "{state}");
     page.wait_for(
         "(document.querySelector('#replay-position')?.textContent || '').startsWith('1.0 /')",
-        Duration::from_secs(5),
+        REACTS,
     )
     .await;
     // Paused on purpose is not a fault: the replay device stays connected.
@@ -842,7 +832,7 @@ async fn switching_the_method_from_the_console_changes_the_stream() {
 /// pipeline, the stream's estimate series and the plot's legend to name it.
 async fn switch_method(server: &Server, page: &e2e::cdp::Page, method: &str) {
     set_value(page, "#estimator-method", method).await;
-    let deadline = std::time::Instant::now() + Duration::from_secs(5);
+    let deadline = std::time::Instant::now() + REACTS;
     loop {
         let now = e2e::http::get(server.addr, "/api/v1/estimator")
             .await
@@ -857,7 +847,7 @@ async fn switch_method(server: &Server, page: &e2e::cdp::Page, method: &str) {
         );
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
-    let series = e2e::newest_in_stream(server, Duration::from_secs(5), |s| {
+    let series = e2e::newest_in_stream(server, REACTS, |s| {
         s.forces
             .iter()
             .find(|f| f.source == protocol::ForceSource::Estimate && f.id == method)
@@ -988,14 +978,14 @@ async fn keyboard_shortcuts_work_the_controls_they_name() {
     page.eval(&press("2")).await.unwrap();
     page.wait_for(
         "document.querySelector('#estimator-method')?.value === 'icord'",
-        Duration::from_secs(5),
+        REACTS,
     )
     .await;
     assert_eq!(get("/api/v1/estimator").await["method"], "icord");
     page.eval(&press("p")).await.unwrap();
     page.wait_for(
         "(document.querySelector('#replay-badge')?.textContent || '').includes('paused')",
-        Duration::from_secs(5),
+        REACTS,
     )
     .await;
     assert_eq!(get("/api/v1/replay").await["playing"], false);
