@@ -63,8 +63,8 @@ impl FramePath {
         })
     }
 
-    /// The frame's insertion (the robot encoder, mm), for the safe output's
-    /// holds; [`FramePath::fit`] passes it on, a path whose frames are
+    /// The frame's insertion (the robot encoder, mm), whose turn to a pull
+    /// releases the safe output; [`FramePath::fit`] passes it on, a path whose frames are
     /// fitted elsewhere (a second method on the same fit) is told here.
     pub fn observe_insertion(&mut self, inserted_mm: f64) {
         self.output.observe_insertion(inserted_mm);

@@ -2,10 +2,13 @@
 //! the per-frame estimates: a causal Kalman filter of the insertion and axial
 //! force (a random walk) whose innovation tells a real change from a bad
 //! frame. A frame outside the innovation gate, or without an estimate, holds
-//! the output; a hold longer than `hold_s` decays it to zero, and so does a
-//! hold once the robot has pulled the catheter back (a force held from a
-//! push does not apply to a pull: the friction turns within a fraction of
-//! a millimetre), and only agreeing frames start it again. A change seen
+//! the output; a hold longer than `hold_s` decays it to zero, and only
+//! agreeing frames start it again. When the robot turns from pushing to
+//! pulling the catheter back, the output made from the push, held or
+//! tracking, decays at once and faster (`release_decay_tau_s`): a force
+//! from a push does not apply to a pull (the friction turns within a
+//! fraction of a millimetre), and the estimates lag the turn while the
+//! contacts' friction model turns with them. A change seen
 //! by `confirm_frames` consecutive frames that agree with one another is real
 //! (stick-slip) and is taken; the filter itself is causal, without lag
 //! beyond its gain's smoothing.
@@ -39,8 +42,11 @@ pub struct SafeOutputOptions {
     /// Time constant of the decay to zero after the hold, s.
     pub decay_tau_s: f64,
     /// Retraction (the robot encoder back from its furthest insertion since
-    /// the last trusted frame) that ends a hold at once, mm.
+    /// it last turned) that is a pull, and advance that is a push again, mm.
     pub release_retraction_mm: f64,
+    /// Time constant of the decay of the push's output once a pull begins,
+    /// s, from the frame before it.
+    pub release_decay_tau_s: f64,
 }
 
 impl Default for SafeOutputOptions {
@@ -54,6 +60,7 @@ impl Default for SafeOutputOptions {
             hold_s: 0.25,
             decay_tau_s: 0.5,
             release_retraction_mm: 0.1,
+            release_decay_tau_s: 0.1,
         }
     }
 }
@@ -125,12 +132,21 @@ struct Track {
     /// The newest trusted frame's model variance, N^2 (what they do not).
     model_n2: f64,
     last_trusted_t_s: f64,
-    /// The furthest insertion since the last trusted frame, mm (None: no
-    /// encoder).
-    furthest_mm: Option<f64>,
-    /// When a hold was ended by a retraction, s: the track decays from then
-    /// and no longer gates frames (they must agree among themselves).
+    /// When a pull released the track (the frame before it), s: the track
+    /// decays from then and no longer gates frames (they must agree among
+    /// themselves).
     released_t_s: Option<f64>,
+}
+
+/// Which way the robot's encoder last moved by more than
+/// [`SafeOutputOptions::release_retraction_mm`], and how far it has gone
+/// since (its furthest insertion while pushing, its least while pulling).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Travel {
+    pulling: bool,
+    extreme_mm: f64,
+    /// Where the current pull began, mm.
+    pulled_from_mm: Option<f64>,
 }
 
 /// A gated or starting frame: time, forces, variance, model variance.
@@ -147,6 +163,9 @@ pub struct SafeOutput {
     scatter_n2: Option<f64>,
     /// The newest frame's insertion (the robot encoder), mm.
     inserted_mm: Option<f64>,
+    travel: Option<Travel>,
+    /// A pull began since the last frame was taken.
+    pull_began: bool,
 }
 
 impl SafeOutput {
@@ -157,23 +176,45 @@ impl SafeOutput {
             pending: Vec::new(),
             scatter_n2: None,
             inserted_mm: None,
+            travel: None,
+            pull_began: false,
         }
     }
 
-    /// The robot encoder's insertion at the next frame, mm: a hold ends
+    /// The robot encoder's insertion at the next frame, mm: a pull begins
     /// when the catheter has been pulled back
     /// [`SafeOutputOptions::release_retraction_mm`] from its furthest
-    /// insertion since the last trusted frame.
+    /// insertion since the encoder last turned.
     pub fn observe_insertion(&mut self, inserted_mm: f64) {
         if !inserted_mm.is_finite() {
             return;
         }
         self.inserted_mm = Some(inserted_mm);
-        if let Some(track) = &mut self.track {
-            let furthest = track
-                .furthest_mm
-                .map_or(inserted_mm, |f| f.max(inserted_mm));
-            track.furthest_mm = Some(furthest);
+        let turn = self.options.release_retraction_mm;
+        let travel = self.travel.get_or_insert(Travel {
+            pulling: false,
+            extreme_mm: inserted_mm,
+            pulled_from_mm: None,
+        });
+        if travel.pulling {
+            if inserted_mm - travel.extreme_mm > turn {
+                *travel = Travel {
+                    pulling: false,
+                    extreme_mm: inserted_mm,
+                    pulled_from_mm: None,
+                };
+            } else {
+                travel.extreme_mm = travel.extreme_mm.min(inserted_mm);
+            }
+        } else if travel.extreme_mm - inserted_mm > turn {
+            *travel = Travel {
+                pulling: true,
+                extreme_mm: inserted_mm,
+                pulled_from_mm: Some(travel.extreme_mm),
+            };
+            self.pull_began = true;
+        } else {
+            travel.extreme_mm = travel.extreme_mm.max(inserted_mm);
         }
     }
 
@@ -182,7 +223,12 @@ impl SafeOutput {
     pub fn update(&mut self, t_s: f64, measurement: Measurement) -> SafeForce {
         let o = self.options;
         let q2 = o.process_n_per_sqrt_s * o.process_n_per_sqrt_s;
+        let pull_began = std::mem::take(&mut self.pull_began);
         if let Some(track) = &mut self.track {
+            if pull_began && track.released_t_s.is_none() {
+                // The pull began after the frame before.
+                track.released_t_s = Some(track.t_s);
+            }
             track.p_n2 += q2 * (t_s - track.t_s).max(0.0);
             track.t_s = t_s;
         }
@@ -233,7 +279,6 @@ impl SafeOutput {
                             track.p_n2 *= 1.0 - gain;
                             track.model_n2 = model_n2;
                             track.last_trusted_t_s = t_s;
-                            track.furthest_mm = self.inserted_mm;
                             self.pending.clear();
                             return self.tracking();
                         }
@@ -285,7 +330,6 @@ impl SafeOutput {
             p_n2: r,
             model_n2,
             last_trusted_t_s: t_s,
-            furthest_mm: self.inserted_mm,
             released_t_s: None,
         });
         self.pending.clear();
@@ -304,8 +348,9 @@ impl SafeOutput {
     }
 
     /// The output while the newest frame is not trusted: held, then
-    /// decaying; once decayed to a hundredth the track is dropped, and the
-    /// output starts again only from agreeing frames.
+    /// decaying (at once and faster if a pull released it); once decayed to
+    /// a hundredth the track is dropped, and the output starts again only
+    /// from agreeing frames.
     fn holding(&mut self, t_s: f64, reason: String) -> SafeForce {
         let o = self.options;
         let Some(track) = self.track.as_mut() else {
@@ -317,33 +362,35 @@ impl SafeOutput {
                 reason: Some(reason),
             };
         };
-        let retracted = track
-            .furthest_mm
-            .zip(self.inserted_mm)
-            .is_some_and(|(furthest, now)| furthest - now > o.release_retraction_mm);
-        if retracted && track.released_t_s.is_none() {
-            track.released_t_s = Some(t_s);
-        }
         let track = *track;
         let hold_ends_s = track.last_trusted_t_s + o.hold_s;
-        let (scale, state) = match track.released_t_s {
-            None if t_s <= hold_ends_s => (1.0, OutputState::Held),
-            released => {
-                // After the hold, or from the retraction that ended it.
-                let decay_from_s = released.map_or(hold_ends_s, |r| r.min(hold_ends_s));
-                let scale = (-(t_s - decay_from_s) / o.decay_tau_s).exp();
-                if scale < 0.01 {
-                    self.track = None;
-                    return self.holding(t_s, reason);
-                }
-                (scale, OutputState::Decaying)
+        let scale = match track.released_t_s {
+            None if t_s <= hold_ends_s => 1.0,
+            None => (-(t_s - hold_ends_s) / o.decay_tau_s).exp(),
+            // From the pull, and from the hold's end if that came first.
+            Some(released) => {
+                (-(t_s - released) / o.release_decay_tau_s).exp()
+                    * (-(released - hold_ends_s).max(0.0) / o.decay_tau_s).exp()
             }
         };
-        let reason = match (track.released_t_s, track.furthest_mm.zip(self.inserted_mm)) {
-            (Some(_), Some((furthest, now))) => format!(
-                "{reason}; the catheter was pulled back {:.2} mm since the last trusted frame: \
-                 the force held from the push decays",
-                furthest - now
+        if scale < 0.01 {
+            self.track = None;
+            return self.holding(t_s, reason);
+        }
+        let state = if scale < 1.0 {
+            OutputState::Decaying
+        } else {
+            OutputState::Held
+        };
+        let pulled = self
+            .travel
+            .and_then(|t| t.pulled_from_mm)
+            .zip(self.inserted_mm);
+        let reason = match (track.released_t_s, pulled) {
+            (Some(_), Some((from, now))) => format!(
+                "{reason}; the catheter was pulled back {:.2} mm: the force from the push \
+                 decays",
+                from - now
             ),
             _ => reason,
         };
@@ -514,18 +561,24 @@ mod tests {
         assert_eq!(y.insertion_force_n, 0.0);
     }
 
+    /// A push at 4.5 mm/s for ten frames at 1 N.
+    fn pushed(out: &mut SafeOutput) {
+        for k in 0..10 {
+            out.observe_insertion(100.0 + 0.15 * k as f64);
+            out.update(k as f64 * DT, estimate(1.0));
+        }
+    }
+
     /// A hold ends once the robot pulls the catheter back: the output
-    /// decays from that frame (without a jump), a frame that agrees with
-    /// the held force does not take it back, and only agreeing frames
-    /// restart it. Stopped, or pushing on, the hold holds.
+    /// decays from the frame before the pull at `release_decay_tau_s`
+    /// (never a step: each frame takes off at most that decay's share), a
+    /// frame that agrees with the held force does not take it back, and
+    /// only agreeing frames restart it. Stopped, or pushing on, the hold
+    /// holds.
     #[test]
     fn a_retraction_ends_the_hold() {
-        let pushed = |out: &mut SafeOutput| {
-            for k in 0..10 {
-                out.observe_insertion(100.0 + 0.15 * k as f64);
-                out.update(k as f64 * DT, estimate(1.0));
-            }
-        };
+        let o = SafeOutputOptions::default();
+        let most_a_frame = 1.0 - (-DT / o.release_decay_tau_s).exp() + 1e-12;
         for (step_mm, released) in [(-0.34, true), (0.0, false), (0.15, false)] {
             let mut out = SafeOutput::default();
             pushed(&mut out);
@@ -540,14 +593,18 @@ mod tests {
                 };
                 assert_eq!(y.state, expected, "step {step_mm} mm, frame {k}: {y:?}");
                 assert!(y.insertion_force_n <= previous + 1e-12);
-                assert!(previous - y.insertion_force_n < 0.1, "{y:?}");
+                assert!(
+                    previous - y.insertion_force_n <= most_a_frame * previous,
+                    "{y:?}"
+                );
                 if released {
+                    let expected = (-((k - 9) as f64 * DT) / o.release_decay_tau_s).exp();
+                    assert!((y.insertion_force_n - expected).abs() < 1e-9, "{y:?}");
                     assert!(y.reason.unwrap().contains("pulled back"));
                 }
                 previous = y.insertion_force_n;
             }
             if released {
-                assert!(previous < 0.95, "{previous}");
                 // The held force read again does not take it back up.
                 out.observe_insertion(99.0);
                 let y = out.update(14.0 * DT, estimate(1.0));
@@ -561,7 +618,43 @@ mod tests {
                 let y = out.update(17.0 * DT, estimate(0.2));
                 assert_eq!(y.state, OutputState::Tracking, "{y:?}");
                 assert!((y.insertion_force_n - 0.2).abs() < 1e-9, "{y:?}");
+                // A hold while the pull goes on holds what the pull's
+                // frames said.
+                out.observe_insertion(98.5);
+                let y = out.update(18.0 * DT, Measurement::Rejected("shape: kinked".into()));
+                assert_eq!(y.state, OutputState::Held, "{y:?}");
+                assert!((y.insertion_force_n - 0.2).abs() < 1e-9, "{y:?}");
             }
+        }
+    }
+
+    /// A pull ends the push's output while it is tracking too: estimates
+    /// that still read the push's force (the friction model turning with
+    /// the travel) decay with the held force instead of being followed,
+    /// until three frames agree; a pause, or the robot's jitter under the
+    /// turn's threshold, does not.
+    #[test]
+    fn a_retraction_releases_a_tracking_output() {
+        for (step_mm, released) in [(-0.34, true), (-0.05, false), (0.0, false)] {
+            let mut out = SafeOutput::default();
+            pushed(&mut out);
+            out.observe_insertion(101.35 + step_mm);
+            let y = out.update(10.0 * DT, estimate(1.0));
+            if !released {
+                assert_eq!(y.state, OutputState::Tracking, "step {step_mm} mm: {y:?}");
+                continue;
+            }
+            assert_eq!(y.state, OutputState::Decaying, "{y:?}");
+            assert!(y.insertion_force_n < 0.75, "{y:?}");
+            assert!(y.reason.as_deref().unwrap().starts_with("starting: 1 of 3"));
+            out.observe_insertion(101.35 + 2.0 * step_mm);
+            let y = out.update(11.0 * DT, estimate(0.9));
+            assert_eq!(y.state, OutputState::Decaying, "{y:?}");
+            assert!(y.insertion_force_n < 0.55, "{y:?}");
+            out.observe_insertion(101.35 + 3.0 * step_mm);
+            let y = out.update(12.0 * DT, estimate(0.8));
+            assert_eq!(y.state, OutputState::Tracking, "{y:?}");
+            assert!((y.insertion_force_n - 0.8).abs() < 1e-9, "{y:?}");
         }
     }
 
