@@ -24,7 +24,8 @@ pub struct ErrorStats {
 }
 
 /// What a frame takes (fit, estimate and safe output, as `estimate` and
-/// the live pipeline run it, one core), ms.
+/// the live pipeline run it): its CPU time on one core, ms (wall time for
+/// the methods that spread over threads, [`Method::on_one_thread`]).
 #[derive(Debug, Clone, Serialize)]
 pub struct Latency {
     pub median_ms: f64,
@@ -134,11 +135,15 @@ pub fn bench_run(dir: &Path, method: Method, no_vessels: bool) -> crate::error::
     let (mut own, mut rendered, mut invalid) = (Vec::new(), Vec::new(), 0);
     let mut times = Vec::with_capacity(frames.len());
     for frame in &frames {
-        let started = std::time::Instant::now();
+        let (cpu, wall) = (crate::clock::thread_cpu(), std::time::Instant::now());
         let line = estimator.frame(frame);
         times.push((
             frame.inserted_length_mm,
-            started.elapsed().as_secs_f64() * 1e3,
+            if method.on_one_thread() {
+                crate::clock::thread_cpu_ms_since(cpu)
+            } else {
+                wall.elapsed().as_secs_f64() * 1e3
+            },
         ));
         let Some(truth_n) = truth_at(frame.t_s) else {
             continue;
@@ -191,10 +196,12 @@ fn runs_markdown(reports: &[RunReport]) -> String {
          force's against the run's truth, N: the frames' own estimates, and the force the \
          hand would feel (the safe output: gated, held, decayed). \"> +0.5\" counts frames \
          more than 0.5 N above the truth; \"2 sigma\" is the share of errors within twice \
-         the reported 1-sigma. \"ms\" is what a frame takes (fit, estimate and safe output, \
-         one core, {} cores on this machine, the runs in parallel), median and 95th \
-         percentile, and the median over the frames with {LONG_INSERTION_MM:.0} mm or more \
-         inserted.\n",
+         the reported 1-sigma. \"ms\" is what a frame takes (fit, estimate and safe output): \
+         its CPU time on the one core that estimates it ({} cores on this machine, the runs \
+         in parallel; a shared host's stolen time is not in it, as wall time would have it; \
+         icord and the published methods, which spread over threads, in wall time), median \
+         and 95th percentile, and the median over the frames with {LONG_INSERTION_MM:.0} mm \
+         or more inserted.\n",
         env!("CARGO_PKG_VERSION"),
         std::thread::available_parallelism().map_or(1, |n| n.get()),
     );

@@ -164,6 +164,12 @@ pub enum Method {
 }
 
 impl Method {
+    /// Whether the method estimates a frame on the calling thread alone
+    /// (icord and the published methods spread their swarms over threads).
+    pub fn on_one_thread(self) -> bool {
+        matches!(self, Method::Balance | Method::Ifem | Method::Steerable)
+    }
+
     /// The method's name on every output line.
     pub fn as_str(self) -> &'static str {
         match self {
