@@ -11,6 +11,11 @@ use std::time::Duration;
 /// and browsers share a CI machine's two cores.
 const REACTS: Duration = Duration::from_secs(15);
 
+/// The tests on the simulated rig (two 1080p cameras, segmentation and the
+/// pipeline in a debug build: the machine's two cores) run alone; the
+/// others share the machine among themselves.
+static MACHINE: tokio::sync::RwLock<()> = tokio::sync::RwLock::const_new(());
+
 /// A cheap fingerprint of the canvas pixels (FNV-1a over the PNG data URL).
 const CANVAS_HASH: &str = "(() => { const s = document.querySelector('#shape-view').toDataURL(); \
     let h = 2166136261; for (let i = 0; i < s.length; i++) { h ^= s.charCodeAt(i); h = Math.imul(h, 16777619) >>> 0; } \
@@ -22,6 +27,7 @@ const PLOT_SAMPLES: &str = "Number(document.querySelector('#force-plot')?.datase
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn console_goes_live_and_updates_without_errors() {
+    let _shared = MACHINE.read().await;
     let bundle = e2e::workspace_root().join("static/pkg/frontend_bg.wasm");
     assert!(
         bundle.is_file(),
@@ -194,6 +200,7 @@ async fn camera(page: &e2e::cdp::Page) -> Vec<f64> {
 /// the REST API: a click moves the robot's target and then its encoder.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn console_buttons_drive_the_rig_in_interactive_mode() {
+    let _alone = MACHINE.write().await;
     // The buttons are under test, not the interlock (its own tests hold and
     // resume it): a limit above the rig's estimates.
     let server = Server::start(
@@ -284,6 +291,7 @@ async fn console_buttons_drive_the_rig_in_interactive_mode() {
 /// while the observer's cookie still may not move the robot.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_server_with_tokens_is_entered_through_the_login_page() {
+    let _shared = MACHINE.read().await;
     let store = artifacts_dir().join("console_login.store.sqlite");
     for suffix in ["", "-wal", "-shm"] {
         let _ = std::fs::remove_file(format!("{}{suffix}", store.display()));
@@ -348,6 +356,7 @@ async fn a_server_with_tokens_is_entered_through_the_login_page() {
 /// with its metrics table and both plots drawn (screenshot as artifact).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_recorded_session_reports_to_a_page_whose_plots_render() {
+    let _shared = MACHINE.read().await;
     let store = artifacts_dir().join("report.store.sqlite");
     for suffix in ["", "-wal", "-shm"] {
         let _ = std::fs::remove_file(format!("{}{suffix}", store.display()));
@@ -423,6 +432,7 @@ async fn a_recorded_session_reports_to_a_page_whose_plots_render() {
 /// The screenshot is an artifact.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn on_the_default_rig_the_rendered_force_follows_the_reference_without_spikes() {
+    let _alone = MACHINE.write().await;
     use futures_util::StreamExt;
     let server = Server::start("console_rig", &["--rig", "aa"]);
     let browser = Browser::launch("console_rig").await;
@@ -530,6 +540,7 @@ const BELOW_THE_FOLD: &str = "['#shape-view', '#force-plot', '#alarms'].filter(i
 /// it; the store has it, complete, with its annotation.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_session_is_recorded_annotated_and_stopped_from_the_console() {
+    let _shared = MACHINE.read().await;
     let server = Server::start("console_session", &[]);
     let browser = Browser::launch("console_session").await;
     let page = browser.new_page().await;
@@ -642,6 +653,7 @@ async fn a_session_is_recorded_annotated_and_stopped_from_the_console() {
 /// speed; the server's replay follows (`GET /api/v1/replay`).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_replay_timeline_pauses_seeks_and_changes_speed() {
+    let _shared = MACHINE.read().await;
     let server = Server::start("console_replay", &[]);
     let browser = Browser::launch("console_replay").await;
     let page = browser.new_page().await;
@@ -737,6 +749,7 @@ async fn acknowledge(page: &e2e::cdp::Page, alarm: &str, within: Duration) {
 /// acknowledged, while the force stays above the limit.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn an_alarm_is_raised_when_the_force_crosses_the_limit_and_acknowledged() {
+    let _alone = MACHINE.write().await;
     let server = Server::start("console_alarm", &["--rig", "aa", "--force-limit", "0.3"]);
     let browser = Browser::launch("console_alarm").await;
     let page = browser.new_page().await;
@@ -764,6 +777,7 @@ async fn an_alarm_is_raised_when_the_force_crosses_the_limit_and_acknowledged() 
 /// the estimators assume; a comparison method is drawn beside the live one.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn switching_the_method_from_the_console_changes_the_stream() {
+    let _shared = MACHINE.read().await;
     let _ = std::fs::remove_dir_all(artifacts_dir().join("console_method.catheters"));
     let server = Server::start("console_method", &[]);
     let browser = Browser::launch("console_method").await;
@@ -872,6 +886,7 @@ async fn switch_method(server: &Server, page: &e2e::cdp::Page, method: &str) {
 /// reload.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_operators_alarm_limit_raises_a_force_alarm_that_beeps() {
+    let _alone = MACHINE.write().await;
     // The rig's force (0.4-0.8 N in its first minute) against the limit.
     let server = Server::start("console_alarm_limit", &["--rig", "aa"]);
     let browser = Browser::launch("console_alarm_limit").await;
@@ -945,6 +960,7 @@ async fn the_operators_alarm_limit_raises_a_force_alarm_that_beeps() {
 /// `a` acknowledges an alarm; a key typed into a field is the field's.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn keyboard_shortcuts_work_the_controls_they_name() {
+    let _shared = MACHINE.read().await;
     let server = Server::start("console_keys", &[]);
     let browser = Browser::launch("console_keys").await;
     let page = browser.new_page().await;
