@@ -143,9 +143,8 @@ struct Track {
 /// since (its furthest insertion while pushing, its least while pulling).
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Travel {
-    pulling: bool,
     extreme_mm: f64,
-    /// Where the current pull began, mm.
+    /// Where the current pull began, mm; None while pushing.
     pulled_from_mm: Option<f64>,
 }
 
@@ -191,24 +190,19 @@ impl SafeOutput {
         }
         self.inserted_mm = Some(inserted_mm);
         let turn = self.options.release_retraction_mm;
-        let travel = self.travel.get_or_insert(Travel {
-            pulling: false,
+        let pushing = Travel {
             extreme_mm: inserted_mm,
             pulled_from_mm: None,
-        });
-        if travel.pulling {
+        };
+        let travel = self.travel.get_or_insert(pushing);
+        if travel.pulled_from_mm.is_some() {
             if inserted_mm - travel.extreme_mm > turn {
-                *travel = Travel {
-                    pulling: false,
-                    extreme_mm: inserted_mm,
-                    pulled_from_mm: None,
-                };
+                *travel = pushing;
             } else {
                 travel.extreme_mm = travel.extreme_mm.min(inserted_mm);
             }
         } else if travel.extreme_mm - inserted_mm > turn {
             *travel = Travel {
-                pulling: true,
                 extreme_mm: inserted_mm,
                 pulled_from_mm: Some(travel.extreme_mm),
             };

@@ -134,17 +134,16 @@ pub fn bench_run(dir: &Path, method: Method, no_vessels: bool) -> crate::error::
     let mut estimator = FrameEstimator::new(&args)?;
     let (mut own, mut rendered, mut invalid) = (Vec::new(), Vec::new(), 0);
     let mut times = Vec::with_capacity(frames.len());
+    let on_one_thread = method.on_one_thread();
     for frame in &frames {
         let (cpu, wall) = (crate::clock::thread_cpu(), std::time::Instant::now());
         let line = estimator.frame(frame);
-        times.push((
-            frame.inserted_length_mm,
-            if method.on_one_thread() {
-                crate::clock::thread_cpu_ms_since(cpu)
-            } else {
-                wall.elapsed().as_secs_f64() * 1e3
-            },
-        ));
+        let ms = if on_one_thread {
+            crate::clock::thread_cpu_ms_since(cpu)
+        } else {
+            wall.elapsed().as_secs_f64() * 1e3
+        };
+        times.push((frame.inserted_length_mm, ms));
         let Some(truth_n) = truth_at(frame.t_s) else {
             continue;
         };
