@@ -13,8 +13,8 @@
 //! (stick-slip) and is taken; the filter itself is causal, without lag
 //! beyond its gain's smoothing.
 //!
-//! A frame's own 1-sigma is taken only as a floor of its variance: the
-//! frame-to-frame scatter of the estimates is learnt from the innovations
+//! A frame's own 1-sigma (at `frame_sigma_share` of it) is taken only as a
+//! floor of its variance: the frame-to-frame scatter of the estimates is learnt from the innovations
 //! of the trusted frames (their mean square less the track's own variance,
 //! over the last `scatter_memory_frames`: an adaptive measurement noise),
 //! so the filter averages as many frames as the estimator's actual scatter
@@ -29,11 +29,22 @@ pub struct SafeOutputOptions {
     pub process_n_per_sqrt_s: f64,
     /// Floor of a frame's 1-sigma, N: no estimator's own is taken tighter.
     pub measurement_floor_n: f64,
+    /// The share of a frame's own 1-sigma (less the model's) taken as its
+    /// measurement noise: the estimators' 1-sigma bounds a frame's error
+    /// and overstates its scatter, and weighing the frames by all of it
+    /// leans the output on the few that report least (a wall's lean they
+    /// miss reads them low; docs/validation-diagnoses.md).
+    pub frame_sigma_share: f64,
     /// Trusted frames the learnt scatter remembers (the weight of the
     /// newest innovation is its inverse); 0: the frames' own 1-sigma only.
     pub scatter_memory_frames: f64,
     /// Innovation gate, in sigma of the innovation.
     pub gate_sigma: f64,
+    /// A trusted frame's innovation beyond this many sigma moves the output
+    /// as one at it does (a Huber weight): a frame inside the gate but far
+    /// from the output, with a 1-sigma that claims more than it holds,
+    /// does not step the force in the hand.
+    pub huber_sigma: f64,
     /// Consecutive gated frames, agreeing with one another, that are a real
     /// change (and frames that start the output).
     pub confirm_frames: usize,
@@ -54,6 +65,8 @@ impl Default for SafeOutputOptions {
         SafeOutputOptions {
             process_n_per_sqrt_s: 0.2,
             measurement_floor_n: 0.05,
+            frame_sigma_share: 0.5,
+            huber_sigma: 2.0,
             scatter_memory_frames: 50.0,
             gate_sigma: 4.0,
             confirm_frames: 3,
@@ -249,7 +262,12 @@ impl SafeOutput {
                 } else {
                     0.0
                 };
-                let r = (sigma_n.unwrap_or(0.0).powi(2) - model_n2)
+                // A frame's own variance less the model's share (common to
+                // every frame, it does not average out), taken at
+                // `frame_sigma_share` of its 1-sigma.
+                let own = (sigma_n.unwrap_or(0.0).powi(2) - model_n2).max(0.0)
+                    * o.frame_sigma_share.powi(2);
+                let r = own
                     .max(o.measurement_floor_n.powi(2))
                     .max(self.scatter_n2.unwrap_or(0.0));
                 match self.track.as_mut().filter(|t| t.released_t_s.is_none()) {
@@ -266,7 +284,9 @@ impl SafeOutput {
                                     None => excess,
                                 });
                             }
-                            let gain = track.p_n2 / s;
+                            // Beyond `huber_sigma` an innovation counts as
+                            // one at it: no single frame steps the output.
+                            let gain = track.p_n2 / s * (o.huber_sigma / k_sigma).min(1.0);
                             for (x, z) in track.x_n.iter_mut().zip(z) {
                                 *x += gain * (z - *x);
                             }
@@ -650,6 +670,79 @@ mod tests {
             assert_eq!(y.state, OutputState::Tracking, "{y:?}");
             assert!((y.insertion_force_n - 0.8).abs() < 1e-9, "{y:?}");
         }
+    }
+
+    /// A trusted frame far from the output (inside the gate) moves it as a
+    /// frame `huber_sigma` away would: after a steady 1 N, a frame 3 sigma
+    /// of the innovation above it steps the output by 2/3 of the Kalman
+    /// step, and by all of it with the weight off.
+    #[test]
+    fn a_far_frame_inside_the_gate_moves_the_output_as_one_at_the_huber_bound() {
+        for (huber_sigma, share_of_step) in [(2.0, 2.0 / 3.0), (f64::INFINITY, 1.0)] {
+            let o = SafeOutputOptions {
+                huber_sigma,
+                ..SafeOutputOptions::default()
+            };
+            let mut out = SafeOutput::new(o);
+            let mut y = out.update(0.0, estimate(1.0));
+            for k in 1..100 {
+                y = out.update(k as f64 * DT, estimate(1.0));
+            }
+            assert_eq!(y.state, OutputState::Tracking);
+            // The frame's own variance is under the floor; the learnt
+            // scatter of a constant stream is none.
+            let p = y.sigma_n.powi(2) + o.process_n_per_sqrt_s.powi(2) * DT;
+            let innovation_sd = (p + o.measurement_floor_n.powi(2)).sqrt();
+            let next = out.update(100.0 * DT, estimate(1.0 + 3.0 * innovation_sd));
+            assert_eq!(next.state, OutputState::Tracking, "{next:?}");
+            let kalman_step = p / innovation_sd.powi(2) * 3.0 * innovation_sd;
+            let step = next.insertion_force_n - y.insertion_force_n;
+            assert!(
+                (step - share_of_step * kalman_step).abs() < 1e-9,
+                "huber {huber_sigma}: step {step} N, Kalman's {kalman_step} N"
+            );
+        }
+    }
+
+    /// A frame's own 1-sigma is taken at `frame_sigma_share` of it: frames
+    /// that claim 0.05 and 0.1 N, alternating at 1.0 and 1.3 N, are weighed
+    /// alike at the 0.05 N floor (the output's mean is their mean); taken
+    /// at their word, the second weighs a quarter and the output leans to
+    /// the first (the Huber weight off: it weighs frames by their distance,
+    /// not their claim).
+    #[test]
+    fn frames_within_twice_the_floor_are_weighed_alike() {
+        let mean_output = |frame_sigma_share: f64| {
+            let mut out = SafeOutput::new(SafeOutputOptions {
+                frame_sigma_share,
+                scatter_memory_frames: 0.0,
+                huber_sigma: f64::INFINITY,
+                ..SafeOutputOptions::default()
+            });
+            let mut sum = 0.0;
+            for k in 0..400 {
+                let (z, sigma) = if k % 2 == 0 { (1.0, 0.05) } else { (1.3, 0.1) };
+                let y = out.update(
+                    k as f64 * DT,
+                    Measurement::Estimate {
+                        insertion_force_n: z,
+                        axial_force_n: z,
+                        sigma_n: Some(sigma),
+                        model_sigma_n: 0.0,
+                        expected_change_n: 0.0,
+                    },
+                );
+                if k >= 200 {
+                    assert_eq!(y.state, OutputState::Tracking, "frame {k}: {y:?}");
+                    sum += y.insertion_force_n;
+                }
+            }
+            sum / 200.0
+        };
+        let halved = mean_output(SafeOutputOptions::default().frame_sigma_share);
+        let whole = mean_output(1.0);
+        assert!((halved - 1.15).abs() < 1e-3, "at half: {halved} N");
+        assert!(whole < 1.1, "at their word: {whole} N");
     }
 
     /// Frames that scatter four times more than their 1-sigma says (a
