@@ -28,6 +28,13 @@ pub struct SegmentationParams {
     pub close_radius_px: i32,
     /// A component smaller than this is "no catheter", px.
     pub min_area_px: i32,
+    /// Refine each centre on a window symmetric about it (no thresholded
+    /// edge ends its sums): it removes the pull to the pixel grid that
+    /// makes the stereo depth's error repeat where the catheter lies. Off by
+    /// default: the balance estimator is tuned on the locked points, and on
+    /// the simulated rig's runs the force reads more scattered without it
+    /// (docs/validation-diagnoses.md).
+    pub symmetric_recentring: bool,
 }
 
 impl Default for SegmentationParams {
@@ -37,6 +44,7 @@ impl Default for SegmentationParams {
             open_radius_px: 0,
             close_radius_px: 2,
             min_area_px: 200,
+            symmetric_recentring: false,
         }
     }
 }
@@ -224,7 +232,14 @@ pub fn segment(
         });
     }
     let rough = path_to(&queue, tip, width);
-    let path_px = recentre(&rough, smooth.data_bytes()?, foreground, width, height);
+    let path_px = recentre(
+        &rough,
+        smooth.data_bytes()?,
+        foreground,
+        width,
+        height,
+        params.symmetric_recentring,
+    );
     Ok(Segmentation {
         mask: closed,
         path_px,
@@ -361,19 +376,23 @@ fn path_to(queue: &[(u32, u32)], end: u32, width: i32) -> Vec<(f64, f64)> {
     path
 }
 
+/// How far across the catheter a profile may reach, px.
+const MAX_REACH_PX: f64 = 40.0;
+
 /// Moves every second point of the rough path (which hugs the inside of
 /// bends) to the intensity-weighted centre of the catheter across it: the
 /// difference image sampled every 0.5 px along the local normal, as far as
-/// the foreground reaches on either side.
+/// the foreground reaches on either side; with `symmetric`, then refined
+/// on a window symmetric about that centre ([`symmetric_centre`]).
 fn recentre(
     rough: &[(f64, f64)],
     diff: &[u8],
     foreground: &[u8],
     width: i32,
     height: i32,
+    symmetric: bool,
 ) -> Vec<[f64; 2]> {
     const HALF_WINDOW: usize = 4;
-    const MAX_REACH_PX: f64 = 40.0;
     let inside = |x: f64, y: f64| {
         let (xi, yi) = (x.round() as i32, y.round() as i32);
         xi >= 0
@@ -422,9 +441,58 @@ fn recentre(
             }
         }
         let offset = if weight > 0.0 { moment / weight } else { 0.0 };
+        let offset = if symmetric {
+            symmetric_centre(offset, &|t| sample(x + nx * t, y + ny * t), &|t| {
+                inside(x + nx * t, y + ny * t)
+            })
+        } else {
+            offset
+        };
         out.push([x + nx * offset, y + ny * offset]);
     }
     out
+}
+
+/// The profile's centre (px along the normal from the rough point) refined
+/// on a window symmetric about the first estimate `start`: the foreground's
+/// edges are whole pixels, so the first pass's sums end unevenly and pull
+/// the centre towards the pixel grid (pixel locking), an error that repeats
+/// wherever the catheter lies and so reads as shape. Weights are the
+/// intensity above a fifth of the profile's peak (no edge cuts them off),
+/// sampled every quarter pixel over the half-width the foreground spans
+/// plus a pixel; three passes, each about the last centre.
+fn symmetric_centre(start: f64, sample: &dyn Fn(f64) -> f64, inside: &dyn Fn(f64) -> bool) -> f64 {
+    let reach = |direction: f64| {
+        let mut t = 0.0;
+        while t < MAX_REACH_PX && inside(start + direction * (t + 0.5)) {
+            t += 0.5;
+        }
+        t
+    };
+    let half = reach(1.0).max(reach(-1.0)) + 1.0;
+    let mut centre = start;
+    for _ in 0..3 {
+        let steps = (half / 0.25).ceil() as i32;
+        let values: Vec<(f64, f64)> = (-steps..=steps)
+            .map(|k| {
+                let t = k as f64 * 0.25;
+                (t, sample(centre + t))
+            })
+            .collect();
+        let peak = values.iter().map(|v| v.1).fold(0.0, f64::max);
+        let floor = 0.2 * peak;
+        let (mut weight, mut moment) = (0.0, 0.0);
+        for (t, v) in values {
+            let w = (v - floor).max(0.0);
+            weight += w;
+            moment += w * t;
+        }
+        if weight <= 0.0 {
+            break;
+        }
+        centre += moment / weight;
+    }
+    centre
 }
 
 /// Segments without a configured port: the catheter's two ends are found
@@ -581,7 +649,7 @@ mod tests {
         let tip_pixel = queue[tip as usize].0 as usize;
         assert!(tip_pixel / w == 80, "tip at row {}", tip_pixel / w);
         let rough = path_to(&queue, tip, w as i32);
-        let path = recentre(&rough, &diff, &fg, w as i32, h as i32);
+        let path = recentre(&rough, &diff, &fg, w as i32, h as i32, false);
         // Away from the corner and the ends, points sit on the band's axis.
         for p in &path {
             if p[0] > 5.0 && p[0] < 85.0 {
@@ -592,5 +660,53 @@ mod tests {
             }
         }
         assert!(nearest_foreground(&fg, w as i32, h as i32, [60.0, 60.0], 10).is_none());
+    }
+
+    /// A band 9 px wide, drawn with its edges antialiased (each row's share
+    /// of the band) and smoothed as the difference image is, at every tenth
+    /// of a pixel between rows: its centre is found within 0.02 px at every
+    /// phase. Summed only over the thresholded foreground (the default) it
+    /// is pulled towards the pixel grid by more than 0.05 px (pixel
+    /// locking).
+    #[test]
+    fn recentring_does_not_lock_to_the_pixel_grid() {
+        let (w, h) = (60usize, 40usize);
+        let mut worst_locked: f64 = 0.0;
+        for tenth in 0..10 {
+            let centre = 20.0 + tenth as f64 / 10.0;
+            let coverage = |y: f64| {
+                let (lo, hi) = ((y - 0.5).max(centre - 4.5), (y + 0.5).min(centre + 4.5));
+                (hi - lo).max(0.0)
+            };
+            let row = |y: usize| {
+                let c = |k: f64| coverage(k);
+                let y = y as f64;
+                140.0 * (c(y - 1.0) + 2.0 * c(y) + c(y + 1.0)) / 4.0
+            };
+            let mut diff = vec![0u8; w * h];
+            let mut fg = vec![0u8; w * h];
+            for y in 0..h {
+                let v = row(y).round() as u8;
+                for x in 0..w {
+                    diff[y * w + x] = v;
+                    fg[y * w + x] = if v > 70 { 255 } else { 0 };
+                }
+            }
+            let rough: Vec<(f64, f64)> = (0..w).map(|x| (x as f64, centre.round())).collect();
+            let found = |symmetric| {
+                let path = recentre(&rough, &diff, &fg, w as i32, h as i32, symmetric);
+                path[4..path.len() - 4]
+                    .iter()
+                    .map(|p| (p[1] - centre).abs())
+                    .fold(0.0, f64::max)
+            };
+            let refined = found(true);
+            assert!(refined < 0.02, "centre {centre} px: off by {refined} px");
+            worst_locked = worst_locked.max(found(false));
+        }
+        assert!(
+            worst_locked > 0.05,
+            "the foreground's sums: {worst_locked} px"
+        );
     }
 }

@@ -56,6 +56,11 @@ pub struct SimulateArgs {
     /// an estimator's.
     #[arg(long)]
     pub truth_centerline: bool,
+    /// Segment with each centre refined on a window symmetric about it,
+    /// free of the pull to the pixel grid (not yet the default: see
+    /// docs/validation-diagnoses.md).
+    #[arg(long)]
+    pub symmetric_recentring: bool,
     /// Image size of both cameras, pixels.
     #[arg(long, default_value = "1920x1080", value_name = "WxH", value_parser = crate::args::parse_image_size)]
     pub size: (u32, u32),
@@ -125,6 +130,7 @@ pub fn run(args: SimulateArgs) -> crate::error::Result<()> {
     let mut scenario = settings.scenario_run(&phantom, args.seed)?;
     let cameras = RigCameras::new(&phantom, width, height, args.seed).map_err(|e| e.to_string())?;
     let mut sensor = cameras.sensor().map_err(|e| e.to_string())?;
+    sensor.params.symmetric_recentring = args.symmetric_recentring;
 
     let create = |name: &str| -> Result<BufWriter<File>, String> {
         File::create(out.join(name))
@@ -275,6 +281,7 @@ pub fn run(args: SimulateArgs) -> crate::error::Result<()> {
             "skew_ms": args.skew_ms,
             "exposure_frames": args.exposure,
             "images": args.images,
+            "symmetric_recentring": args.symmetric_recentring,
         },
         "insertion_force_n": {"mean": round4(mean(&forces)), "max": round4(forces.iter().cloned().fold(0.0, f64::max))},
         "sim_ms_per_frame": stats(&mut sim_ms),
