@@ -414,6 +414,7 @@ fn recentre(
     };
     let n = rough.len();
     let mut out = Vec::with_capacity(n / 2 + 1);
+    let mut profile = Vec::new();
     for i in (0..n)
         .step_by(2)
         .chain((n.is_multiple_of(2) && n > 0).then_some(n - 1))
@@ -431,19 +432,23 @@ fn recentre(
         }
         let (nx, ny) = (-ty / norm, tx / norm);
         let (mut weight, mut moment) = (0.0, 0.0);
-        for direction in [1.0, -1.0] {
+        // The foreground's last samples on either side, px along the normal.
+        let mut ends = [0.0; 2];
+        for (end, direction) in ends.iter_mut().zip([1.0, -1.0]) {
             let mut t: f64 = if direction > 0.0 { 0.0 } else { -0.5 };
             while t.abs() <= MAX_REACH_PX && inside(x + nx * t, y + ny * t) {
                 let w = sample(x + nx * t, y + ny * t);
                 weight += w;
                 moment += w * t;
+                *end = t;
                 t += 0.5 * direction;
             }
         }
         let offset = if weight > 0.0 { moment / weight } else { 0.0 };
         let offset = if symmetric {
-            symmetric_centre(offset, &|t| sample(x + nx * t, y + ny * t), &|t| {
-                inside(x + nx * t, y + ny * t)
+            let half = (ends[0] - offset).max(offset - ends[1]).max(0.0) + 1.0;
+            symmetric_centre(offset, half, &mut profile, &|t| {
+                sample(x + nx * t, y + ny * t)
             })
         } else {
             offset
@@ -459,30 +464,27 @@ fn recentre(
 /// the centre towards the pixel grid (pixel locking), an error that repeats
 /// wherever the catheter lies and so reads as shape. Weights are the
 /// intensity above a fifth of the profile's peak (no edge cuts them off),
-/// sampled every quarter pixel over the half-width the foreground spans
-/// plus a pixel; three passes, each about the last centre.
-fn symmetric_centre(start: f64, sample: &dyn Fn(f64) -> f64, inside: &dyn Fn(f64) -> bool) -> f64 {
-    let reach = |direction: f64| {
-        let mut t = 0.0;
-        while t < MAX_REACH_PX && inside(start + direction * (t + 0.5)) {
-            t += 0.5;
-        }
-        t
-    };
-    let half = reach(1.0).max(reach(-1.0)) + 1.0;
+/// sampled every quarter pixel over `half` px either side (the half-width
+/// the foreground spans about `start`, plus a pixel); three passes, each
+/// about the last centre. `profile` is scratch space, kept between calls.
+fn symmetric_centre(
+    start: f64,
+    half: f64,
+    profile: &mut Vec<(f64, f64)>,
+    sample: &dyn Fn(f64) -> f64,
+) -> f64 {
+    let steps = (half / 0.25).ceil() as i32;
     let mut centre = start;
     for _ in 0..3 {
-        let steps = (half / 0.25).ceil() as i32;
-        let values: Vec<(f64, f64)> = (-steps..=steps)
-            .map(|k| {
-                let t = k as f64 * 0.25;
-                (t, sample(centre + t))
-            })
-            .collect();
-        let peak = values.iter().map(|v| v.1).fold(0.0, f64::max);
+        profile.clear();
+        profile.extend((-steps..=steps).map(|k| {
+            let t = k as f64 * 0.25;
+            (t, sample(centre + t))
+        }));
+        let peak = profile.iter().map(|v| v.1).fold(0.0, f64::max);
         let floor = 0.2 * peak;
         let (mut weight, mut moment) = (0.0, 0.0);
-        for (t, v) in values {
+        for &(t, v) in profile.iter() {
             let w = (v - floor).max(0.0);
             weight += w;
             moment += w * t;
@@ -679,9 +681,8 @@ mod tests {
                 (hi - lo).max(0.0)
             };
             let row = |y: usize| {
-                let c = |k: f64| coverage(k);
                 let y = y as f64;
-                140.0 * (c(y - 1.0) + 2.0 * c(y) + c(y + 1.0)) / 4.0
+                140.0 * (coverage(y - 1.0) + 2.0 * coverage(y) + coverage(y + 1.0)) / 4.0
             };
             let mut diff = vec![0u8; w * h];
             let mut fg = vec![0u8; w * h];
