@@ -428,6 +428,18 @@ mod tests {
         explained(force_n, 0.0)
     }
 
+    /// A frame's estimate (insertion and axial force alike) claiming
+    /// `sigma_n`, none of it the model's.
+    fn claiming(force_n: f64, sigma_n: f64) -> Measurement {
+        Measurement::Estimate {
+            insertion_force_n: force_n,
+            axial_force_n: force_n,
+            sigma_n: Some(sigma_n),
+            model_sigma_n: 0.0,
+            expected_change_n: 0.0,
+        }
+    }
+
     /// A frame's estimate with a change its motion explains.
     fn explained(force_n: f64, expected_change_n: f64) -> Measurement {
         Measurement::Estimate {
@@ -722,16 +734,7 @@ mod tests {
             let mut sum = 0.0;
             for k in 0..400 {
                 let (z, sigma) = if k % 2 == 0 { (1.0, 0.05) } else { (1.3, 0.1) };
-                let y = out.update(
-                    k as f64 * DT,
-                    Measurement::Estimate {
-                        insertion_force_n: z,
-                        axial_force_n: z,
-                        sigma_n: Some(sigma),
-                        model_sigma_n: 0.0,
-                        expected_change_n: 0.0,
-                    },
-                );
+                let y = out.update(k as f64 * DT, claiming(z, sigma));
                 if k >= 200 {
                     assert_eq!(y.state, OutputState::Tracking, "frame {k}: {y:?}");
                     sum += y.insertion_force_n;
@@ -765,16 +768,7 @@ mod tests {
             let (mut squared, mut covered, mut counted) = (0.0, 0, 0);
             for k in 0..3000 {
                 let z: f64 = (0.7 + noise.sample(&mut rng)).max(0.0);
-                let y = out.update(
-                    k as f64 * DT,
-                    Measurement::Estimate {
-                        insertion_force_n: z,
-                        axial_force_n: z,
-                        sigma_n: Some(0.05),
-                        model_sigma_n: 0.0,
-                        expected_change_n: 0.0,
-                    },
-                );
+                let y = out.update(k as f64 * DT, claiming(z, 0.05));
                 if k >= 300 && y.state == OutputState::Tracking {
                     let error = y.insertion_force_n - 0.7;
                     squared += error * error;
